@@ -1,0 +1,1 @@
+"""One agent: its actor, critic and reward network, its learner and the consensus math."""

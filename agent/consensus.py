@@ -1,0 +1,78 @@
+"""Consensus over the communication graph: Metropolis weights (eq. 7) and the averaging step (eq. 4).
+
+Pure functions, no I/O. Parameters travel as ``Params``: an ordered mapping from tensor name to a
+float32 array, the same on every agent for the same network.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+Params = dict[str, np.ndarray]
+
+
+def degrees(n_agents: int, edges: Iterable[tuple[int, int]]) -> np.ndarray:
+    """Degree of every vertex of the undirected graph."""
+    d = np.zeros(n_agents, dtype=np.int64)
+    for i, j in edges:
+        d[i] += 1
+        d[j] += 1
+    return d
+
+
+def metropolis_weights(n_agents: int, edges: Iterable[tuple[int, int]]) -> np.ndarray:
+    """Eq. (7): ``w(i,j) = 1 / (1 + max(d_i, d_j))`` on every edge, ``w(i,i) = 1 - sum_k w(i,k)``.
+
+    ``edges`` are undirected pairs of distinct vertices. The result is symmetric and doubly
+    stochastic; on the complete graph every entry is ``1/N``.
+    """
+    edges = [(int(i), int(j)) for i, j in edges]
+    d = degrees(n_agents, edges)
+    w = np.zeros((n_agents, n_agents), dtype=np.float64)
+    for i, j in edges:
+        w[i, j] = w[j, i] = 1.0 / (1.0 + max(d[i], d[j]))
+    w[np.diag_indices(n_agents)] = 1.0 - w.sum(axis=1)
+    return w
+
+
+def consensus_row(weights: np.ndarray, agent: int, behaviour: str) -> np.ndarray:
+    """The weights agent ``agent`` applies in eq. (4).
+
+    A cooperative agent uses its row of the Metropolis matrix; a malicious one skips consensus,
+    which is the row ``e_i`` (paper section III-B). Its neighbours keep weighing it normally.
+    """
+    if behaviour == "malicious":
+        row = np.zeros(weights.shape[1], dtype=np.float64)
+        row[agent] = 1.0
+        return row
+    if behaviour != "cooperative":
+        raise ValueError(f"unknown behaviour {behaviour!r}; choose cooperative or malicious")
+    return np.asarray(weights[agent], dtype=np.float64)
+
+
+def neighbours(weights: np.ndarray, agent: int) -> list[int]:
+    """The agents whose parameters ``agent`` receives: every ``j != agent`` with ``w(agent, j) > 0``."""
+    return [j for j in range(weights.shape[0]) if j != agent and weights[agent, j] > 0]
+
+
+def consensus_average(row: np.ndarray, params: Mapping[int, Params]) -> Params:
+    """Eq. (4): ``theta_i <- sum_j w(i,j) theta~_j``, tensor by tensor.
+
+    ``params`` maps agent id to that agent's parameters (its own included). Terms are summed in
+    increasing agent id, in float64, so the result does not depend on message arrival order; agents
+    with weight 0 are skipped, so a row ``e_i`` returns agent i's parameters bit for bit.
+    """
+    contributors = [j for j in sorted(params) if row[j] != 0.0]
+    missing = [j for j in range(len(row)) if row[j] != 0.0 and j not in params]
+    if missing:
+        raise KeyError(f"consensus needs the parameters of agents {missing}")
+    names = list(params[contributors[0]])
+    out: Params = {}
+    for name in names:
+        acc = np.zeros(params[contributors[0]][name].shape, dtype=np.float64)
+        for j in contributors:
+            acc += row[j] * params[j][name].astype(np.float64)
+        out[name] = acc.astype(np.float32)
+    return out

@@ -1,0 +1,1 @@
+"""The coordinator: run configuration, runners, outputs and the ``swarm`` command line."""

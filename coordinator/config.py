@@ -1,0 +1,133 @@
+"""The run configuration: one validated pydantic model, loadable from YAML, overridden by CLI flags."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from agent.config import LearningConfig
+from environment.rewards import REWARDS
+from topologies import Topology, TopologyError, complete, load_topology, validate
+
+RewardName = Literal["manhattan", "euclidean", "n-norm", "chebyshev", "chebyshev-true", "combined"]
+assert set(RewardName.__args__) == set(REWARDS)  # type: ignore[attr-defined]
+Transport = Literal["inproc"]
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run; the message is one line naming the field and the fix."""
+
+
+class InlineTopology(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = "inline"
+    agents: int
+    edges: list[list[int]]
+
+
+class RunConfig(BaseModel):
+    """Everything that determines a run's numbers (and where it writes them)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    agents: int = Field(5, ge=2, description="number of agents N")
+    grid_size: int = Field(6, ge=2, description="side of the square grid")
+    episodes: int = Field(200, ge=1, description="episodes per run")
+    steps: int = Field(1000, ge=1, description="maximum steps per episode")
+    reward: RewardName = Field("manhattan", description="immediate reward function")
+    n_norm: float = Field(5.0, ge=3, description="n of the n-norm reward (eq. 10), n >= 3")
+    topology: str | InlineTopology | None = Field(
+        None, description="graph file or shipped graph name; an inline graph in a resolved config; None: complete graph"
+    )
+    malicious: list[int] = Field(default_factory=list, description="ids (0-based) of malicious agents")
+    seed: int = Field(0, ge=0, description="seed of every random number in the run")
+    save_trajectories: bool = Field(False, description="write trajectories.npz and trajectories.mat")
+    transport: Transport = Field("inproc", description="how agents talk")
+    learning: LearningConfig = Field(default_factory=LearningConfig)
+
+    @model_validator(mode="after")
+    def _check(self) -> "RunConfig":
+        if self.agents > self.grid_size**2:
+            raise ValueError(f"agents: {self.agents} agents do not fit on {self.grid_size**2} distinct cells")
+        bad = [m for m in self.malicious if not 0 <= m < self.agents]
+        if bad:
+            raise ValueError(f"malicious: ids {bad} outside 0..{self.agents - 1} (ids are 0-based)")
+        if len(set(self.malicious)) != len(self.malicious):
+            raise ValueError(f"malicious: ids {self.malicious} repeat an agent")
+        return self
+
+    def behaviours(self) -> list[str]:
+        return ["malicious" if i in self.malicious else "cooperative" for i in range(self.agents)]
+
+    def resolve_topology(self) -> Topology:
+        """The communication graph of the run, checked against ``agents``."""
+        spec = self.topology
+        if spec is None:
+            return complete(self.agents)
+        if isinstance(spec, InlineTopology):
+            topo = validate(spec.name, spec.agents, spec.edges, "config 'topology'")
+            if topo.n_agents != self.agents:
+                raise TopologyError(f"config 'topology': graph has {topo.n_agents} agents but the run has {self.agents}")
+            return topo
+        return load_topology(spec, self.agents)
+
+    def resolved(self) -> "RunConfig":
+        """This config with the topology inlined, so the written config.yaml alone reproduces the run."""
+        topo = self.resolve_topology()
+        return self.model_copy(update={"topology": InlineTopology(name=topo.name, agents=topo.n_agents, edges=[list(e) for e in topo.edges])})
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+
+def describe_validation_error(exc: ValidationError, flags: dict[str, str] | None = None) -> str:
+    """The first problem of a pydantic error as one line: ``field: message (got value)``."""
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"])
+    field = (flags or {}).get(loc, loc)
+    msg = err["msg"].removeprefix("Value error, ")
+    if "input" in err and err["type"] not in ("value_error", "missing") and not isinstance(err["input"], dict):
+        msg += f" (got {err['input']!r})"
+    return f"{field}: {msg}" if field else msg
+
+
+def load_config_file(path: Path) -> dict:
+    """Read a YAML config into a plain mapping, with one-line errors naming the file."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: not valid YAML{at}: {getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a config must be a mapping of fields, got {type(data).__name__}")
+    return data
+
+
+def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | None = None) -> RunConfig:
+    """Config file values, then every CLI override that was given, validated together."""
+    data = load_config_file(file) if file else {}
+    learning = dict(data.get("learning") or {})
+    for key, value in overrides.items():
+        if value is None:
+            continue
+        if key.startswith("learning."):
+            learning[key.split(".", 1)[1]] = value
+        else:
+            data[key] = value
+    if learning:
+        data["learning"] = learning
+    where = f"{file}: " if file else ""
+    try:
+        cfg = RunConfig.model_validate(data)
+        cfg.resolve_topology()
+    except ValidationError as exc:
+        raise ConfigError(where + describe_validation_error(exc, flags)) from None
+    return cfg

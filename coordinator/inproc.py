@@ -1,0 +1,126 @@
+"""The in-process runner: the environment and every agent in one process.
+
+It runs the very learner and consensus code of the swarm; only the message passing differs
+(here a function call, there Zenoh), which is why both give identical numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from agent.consensus import neighbours
+from agent.learner import ConsensusRound, Learner
+from coordinator.config import RunConfig
+from environment.grid import GridWorld, observe
+from environment.metrics import EpisodeRecord, episode_metrics
+from topologies import Topology
+
+ENV_STREAM = 0  # SeedSequence stream of the environment; agents use 1
+
+
+def make_world(cfg: RunConfig) -> GridWorld:
+    return GridWorld(
+        n_agents=cfg.agents,
+        grid_size=cfg.grid_size,
+        max_steps=cfg.steps,
+        reward=cfg.reward,
+        n_norm=cfg.n_norm,
+        seed=np.random.SeedSequence([cfg.seed, ENV_STREAM]),
+    )
+
+
+def make_learner(cfg: RunConfig, topo: Topology, agent_id: int) -> Learner:
+    torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
+    return Learner(
+        agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=topo.weights, behaviour=cfg.behaviours()[agent_id]
+    )
+
+
+_DONE = object()
+
+
+def _advance(update: ConsensusRound, message):
+    try:
+        return next(update) if message is None else update.send(message)
+    except StopIteration:
+        return _DONE
+
+
+def drive_lockstep(updates: list[ConsensusRound], weights: np.ndarray) -> int:
+    """Run every agent's update, handing each its neighbours' parameters at every consensus round."""
+    published = [_advance(u, None) for u in updates]
+    rounds = 0
+    while not all(p is _DONE for p in published):
+        if any(p is _DONE for p in published):
+            raise RuntimeError("agents disagree on the number of consensus rounds")
+        rounds += 1
+        published = [
+            _advance(u, {j: published[j] for j in neighbours(weights, i)}) for i, u in enumerate(updates)
+        ]
+    return rounds
+
+
+def episode_rows(record: EpisodeRecord, cfg: RunConfig, behaviours: list[str], topology: str) -> list[dict]:
+    rows = episode_metrics(record, cfg.grid_size**2 - 1, cfg.grid_size)
+    for row in rows:
+        row["behaviour"] = behaviours[row["agent"]]
+        row["topology"] = topology
+    return rows
+
+
+class InProcessRunner:
+    def __init__(self, cfg: RunConfig) -> None:
+        self.cfg = cfg
+        self.topology = cfg.resolve_topology()
+        self.weights = self.topology.weights
+        self.world = make_world(cfg)
+        self.learners = [make_learner(cfg, self.topology, i) for i in range(cfg.agents)]
+
+    def run_episode(self, e: int) -> tuple[list[dict], dict[str, np.ndarray]]:
+        """One episode and its learning updates; returns its metrics rows and its trajectory."""
+        cfg, world, learners = self.cfg, self.world, self.learners
+        step_schedule = cfg.learning.schedule == "step"
+        record = EpisodeRecord(e)
+        record.positions.append(world.reset())
+        obs = observe(record.positions[-1], cfg.grid_size)
+        predicted: list[list[float]] = []
+        while True:
+            actions = np.array([l.act(obs, e) for l in learners], dtype=np.int64)
+            res = world.step(actions)
+            next_obs = observe(res.positions, cfg.grid_size)
+            record.actions.append(actions)
+            record.rewards.append(res.rewards)
+            record.positions.append(res.positions)
+            if step_schedule:
+                drive_lockstep(
+                    [
+                        l.step_update(obs, int(actions[i]), float(res.rewards[i]), next_obs, res.terminated)
+                        for i, l in enumerate(learners)
+                    ],
+                    self.weights,
+                )
+                predicted.append([l.predicted_reward for l in learners])
+            obs = next_obs
+            if res.terminated or res.truncated:
+                record.terminated = res.terminated
+                break
+        positions, actions_arr, rewards = record.arrays()
+        if not step_schedule:
+            states = observe(positions, cfg.grid_size)
+            drive_lockstep(
+                [l.episode_update(e, states, actions_arr[:, i], rewards[:, i]) for i, l in enumerate(learners)],
+                self.weights,
+            )
+            predicted_arr = np.stack([l.predicted_rewards for l in learners], axis=1)
+        else:
+            predicted_arr = np.asarray(predicted, dtype=np.float64)
+        rows = episode_rows(record, cfg, [l.behaviour for l in learners], self.topology.name)
+        trajectory = {"positions": positions, "actions": actions_arr, "rewards": rewards, "predicted_rewards": predicted_arr}
+        return rows, trajectory
+
+    def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
+        for e in range(self.cfg.episodes):
+            on_episode(*self.run_episode(e))

@@ -1,0 +1,145 @@
+"""Everything a run writes into its directory: config.yaml, episodes.csv, summary.json, trajectories.
+
+``episodes.csv`` is appended and flushed after every episode, so an interrupted run keeps every
+episode it finished. Floats are written with ``repr`` (shortest exact round trip), so two runs
+with equal numbers have byte-identical files.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+EPISODE_COLUMNS = [
+    "episode",
+    "agent",
+    "behaviour",
+    "topology",
+    "reward",
+    "steps",
+    "terminated",
+    "final_distance",
+    "time_on_target",
+]
+
+
+def normalise(r: np.ndarray) -> np.ndarray:
+    """Eq. (35): ``(R - R_min) / (R_max - R_min) - 1``, mapping an agent's vector of cumulative
+    rewards over the episodes into [-1, 0]. A constant vector (no spread) maps to 0."""
+    r = np.asarray(r, dtype=np.float64)
+    spread = r.max() - r.min()
+    return np.zeros_like(r) if spread == 0 else (r - r.min()) / spread - 1.0
+
+
+def percent_increase(initial: float, final: float) -> float:
+    """Table V's ``100 * (final - initial) / |initial|``."""
+    return 100.0 * (final - initial) / abs(initial)
+
+
+def summarise(rows: list[dict], n_agents: int, wall_time: float) -> dict:
+    """One row of Tables I/II (and III/IV after eq. 35) plus reward-independent measures."""
+    episodes = sorted({r["episode"] for r in rows})
+    per_agent = []
+    for i in range(n_agents):
+        mine = sorted((r for r in rows if r["agent"] == i), key=lambda r: r["episode"])
+        rewards = np.array([r["reward"] for r in mine])
+        per_agent.append(
+            {
+                "agent": i,
+                "label": f"Agent {i + 1}",
+                "behaviour": mine[-1]["behaviour"],
+                "mean_reward": float(rewards.mean()),
+                "mean_normalized_reward": float(normalise(rewards).mean()),
+                "mean_final_distance": float(np.mean([r["final_distance"] for r in mine])),
+                "mean_time_on_target": float(np.mean([r["time_on_target"] for r in mine])),
+            }
+        )
+    reached = [e for e in episodes if any(r["terminated"] for r in rows if r["episode"] == e)]
+    team_keys = ["mean_reward", "mean_normalized_reward", "mean_final_distance", "mean_time_on_target"]
+    return {
+        "episodes": len(episodes),
+        "agents": per_agent,
+        "team": {k: float(np.mean([a[k] for a in per_agent])) for k in team_keys},
+        "first_episode_all_on_target": reached[0] if reached else None,
+        "episodes_all_on_target": len(reached),
+        "wall_time_seconds": wall_time,
+        "notes": {
+            "team": "mean over agents; the normalised team value is the mean of the agents' normalised averages (as in the paper's Tables III/IV)",
+            "mean_normalized_reward": "eq. (35) applied to each agent's vector of per-episode cumulative rewards, then averaged over episodes",
+        },
+    }
+
+
+def atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+class RunWriter:
+    """Writes one run's directory. Use as a context manager so the files are closed on any exit."""
+
+    def __init__(self, out: Path, config_yaml: str, *, n_agents: int, max_steps: int, save_trajectories: bool):
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        atomic_write(self.out / "config.yaml", config_yaml)
+        self.n_agents = n_agents
+        self.max_steps = max_steps
+        self.rows: list[dict] = []
+        self._csv_file = open(self.out / "episodes.csv", "w", newline="")
+        self._csv = csv.DictWriter(self._csv_file, fieldnames=EPISODE_COLUMNS)
+        self._csv.writeheader()
+        self.save_trajectories = save_trajectories
+        self._traj: dict[str, list[np.ndarray]] = {k: [] for k in ("positions", "actions", "rewards", "predicted_rewards", "lengths")}
+
+    def __enter__(self) -> "RunWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def episode(self, rows: list[dict], trajectory: dict[str, np.ndarray] | None = None) -> None:
+        """Record one episode: its metrics rows and, when saving trajectories, its arrays."""
+        for row in rows:
+            self._csv.writerow({k: row[k] for k in EPISODE_COLUMNS})
+        self._csv_file.flush()
+        self.rows.extend(rows)
+        if self.save_trajectories and trajectory is not None:
+            self._add_trajectory(**trajectory)
+
+    def _add_trajectory(self, positions, actions, rewards, predicted_rewards) -> None:
+        T, N = self.max_steps, self.n_agents
+        length = len(actions)
+        pad = {
+            "positions": np.full((T + 1, N), -1, dtype=np.int64),
+            "actions": np.full((T, N), -1, dtype=np.int64),
+            "rewards": np.full((T, N), np.nan),
+            "predicted_rewards": np.full((T, N), np.nan),
+        }
+        pad["positions"][: length + 1] = positions
+        pad["actions"][:length] = actions
+        pad["rewards"][:length] = rewards
+        pad["predicted_rewards"][:length] = predicted_rewards
+        for k, v in pad.items():
+            self._traj[k].append(v)
+        self._traj["lengths"].append(np.int64(length))
+
+    def finish(self, wall_time: float) -> dict:
+        """Write summary.json (and the trajectory files); return the summary."""
+        summary = summarise(self.rows, self.n_agents, wall_time)
+        atomic_write(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+        if self.save_trajectories and self._traj["lengths"]:
+            arrays = {k: np.stack(v) for k, v in self._traj.items()}
+            np.savez_compressed(self.out / "trajectories.npz", **arrays)
+            from scipy.io import savemat
+
+            savemat(self.out / "trajectories.mat", arrays, do_compression=True)
+        return summary
+
+    def close(self) -> None:
+        if not self._csv_file.closed:
+            self._csv_file.close()

@@ -1,0 +1,133 @@
+"""The grid world of the paper (REFERENCE.md, "Environment").
+
+``GridWorld`` is the simulation itself: pure numpy, owned by whichever process serves the
+environment. ``GridWorldParallelEnv`` wraps it as a PettingZoo ``ParallelEnv`` so that any other
+algorithm can be plugged into the same world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from environment.rewards import RewardFn, make_reward
+
+LEFT, DOWN, RIGHT, UP, STAY = 0, 1, 2, 3, 4
+ACTION_NAMES = ("LEFT", "DOWN", "RIGHT", "UP", "STAY")
+N_ACTIONS = 5
+# (row, col) offset of each action, in the reference code's order.
+MOVES = np.array([[0, -1], [1, 0], [0, 1], [-1, 0], [0, 0]], dtype=np.int64)
+
+
+def observation_scale(grid_size: int) -> tuple[float, float]:
+    """Centre and scale of the observation: mean and *variance* of the cell indices 0..G^2-1.
+
+    For the 6x6 grid this is ``(17.5, 107.92)``, as the reference code divides by the variance.
+    """
+    cells = grid_size * grid_size
+    return (cells - 1) / 2.0, (cells * cells - 1) / 12.0
+
+
+def observe(positions: np.ndarray, grid_size: int) -> np.ndarray:
+    """The global observation every agent sees: all cell indices, ``(s - mean) / variance``."""
+    centre, scale = observation_scale(grid_size)
+    return ((positions.astype(np.float64) - centre) / scale).astype(np.float32)
+
+
+def offsets(positions: np.ndarray, target: int, grid_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """``|dx|`` (row offset) and ``|dy|`` (column offset) of every agent to the target cell."""
+    rows, cols = np.divmod(positions, grid_size)
+    trow, tcol = divmod(target, grid_size)
+    return np.abs(rows - trow).astype(np.float64), np.abs(cols - tcol).astype(np.float64)
+
+
+def manhattan_distance(positions: np.ndarray, target: int, grid_size: int) -> np.ndarray:
+    """Reward-independent measure: Manhattan distance of every agent to the target, in cells."""
+    dx, dy = offsets(positions, target, grid_size)
+    return (dx + dy).astype(np.int64)
+
+
+def move(positions: np.ndarray, actions: np.ndarray, grid_size: int) -> np.ndarray:
+    """Apply one action per agent, clipped at the borders; agents may share a cell."""
+    rows, cols = np.divmod(positions, grid_size)
+    delta = MOVES[actions]
+    rows = np.clip(rows + delta[:, 0], 0, grid_size - 1)
+    cols = np.clip(cols + delta[:, 1], 0, grid_size - 1)
+    return rows * grid_size + cols
+
+
+@dataclass(frozen=True)
+class StepResult:
+    positions: np.ndarray  # (N,) cell indices after the move
+    rewards: np.ndarray  # (N,) immediate rewards r_{t+1} on the post-move positions
+    terminated: bool  # every agent stands on the consensus cell
+    truncated: bool  # the step budget is spent
+
+
+class GridWorld:
+    """N agents on a ``grid_size`` x ``grid_size`` grid, all heading for one consensus cell.
+
+    The random state (distinct start cells, redrawn every episode) lives here and nowhere else,
+    so whichever process owns the world owns its randomness.
+    """
+
+    def __init__(
+        self,
+        *,
+        n_agents: int = 5,
+        grid_size: int = 6,
+        max_steps: int = 1000,
+        reward: str | RewardFn = "manhattan",
+        n_norm: float = 5.0,
+        target: int | None = None,
+        seed: int | np.random.SeedSequence | None = None,
+    ) -> None:
+        cells = grid_size * grid_size
+        if not 1 <= n_agents <= cells:
+            raise ValueError(f"n_agents must be in 1..{cells} for a {grid_size}x{grid_size} grid, got {n_agents}")
+        self.n_agents = n_agents
+        self.grid_size = grid_size
+        self.max_steps = max_steps
+        self.target = cells - 1 if target is None else target
+        if not 0 <= self.target < cells:
+            raise ValueError(f"target must be a cell in 0..{cells - 1}, got {self.target}")
+        self.reward_fn = make_reward(reward, n_norm) if isinstance(reward, str) else reward
+        self.rng = np.random.default_rng(seed)
+        self.positions = np.zeros(n_agents, dtype=np.int64)
+        self.t = 0
+
+    def reset(self) -> np.ndarray:
+        """Start an episode: N distinct cells drawn uniformly at random."""
+        cells = self.grid_size * self.grid_size
+        self.positions = self.rng.choice(cells, size=self.n_agents, replace=False).astype(np.int64)
+        self.t = 0
+        return self.positions.copy()
+
+    def rewards_at(self, positions: np.ndarray) -> np.ndarray:
+        dx, dy = offsets(positions, self.target, self.grid_size)
+        return np.asarray(self.reward_fn(dx, dy), dtype=np.float64)
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        actions = np.asarray(actions, dtype=np.int64)
+        if actions.shape != (self.n_agents,) or actions.min() < 0 or actions.max() >= N_ACTIONS:
+            raise ValueError(f"need one action in 0..{N_ACTIONS - 1} per agent, got {actions.tolist()}")
+        self.positions = move(self.positions, actions, self.grid_size)
+        self.t += 1
+        terminated = bool(np.all(self.positions == self.target))
+        return StepResult(
+            positions=self.positions.copy(),
+            rewards=self.rewards_at(self.positions),
+            terminated=terminated,
+            truncated=not terminated and self.t >= self.max_steps,
+        )
+
+    def observe(self) -> np.ndarray:
+        return observe(self.positions, self.grid_size)
+
+    # Random state as plain data, for checkpoints.
+    def get_rng_state(self) -> dict:
+        return self.rng.bit_generator.state
+
+    def set_rng_state(self, state: dict) -> None:
+        self.rng.bit_generator.state = state
