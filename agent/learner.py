@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from agent.config import Behaviour, LearningConfig
+from protocol.config import Behaviour, LearningConfig
 from agent.consensus import Params, consensus_average, consensus_row
 from agent.networks import forward_numpy, get_params, mlp, set_params
 from environment.grid import N_ACTIONS
@@ -252,3 +252,11 @@ class Learner:
         self.behaviour = state["behaviour"]
         self.update_counts = dict(state["update_counts"])
         self._policy = None
+
+
+def make_learner(cfg, weights: np.ndarray, agent_id: int) -> Learner:
+    """Agent ``agent_id`` of the run configured by ``cfg`` (a ``protocol.config.RunConfig``)."""
+    torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
+    return Learner(
+        agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id]
+    )

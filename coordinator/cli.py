@@ -12,7 +12,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from coordinator.config import ConfigError, RunConfig, build_config
+from protocol.config import ConfigError, RunConfig, build_config
 from topologies import GENERATORS, TopologyError, dump, load_topology
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -62,7 +62,7 @@ def run(
     grid_size: Optional[int] = typer.Option(None, "--grid-size", help="side of the grid [default: 6]"),
     out: Optional[Path] = typer.Option(None, "--out", help="run directory [default: runs/REWARD__MODE__SCHEDULE__seedS__TIME]"),
     save_trajectories: Optional[bool] = typer.Option(None, "--save-trajectories/--no-save-trajectories", help="write trajectories.npz and .mat"),
-    transport: Optional[str] = typer.Option(None, "--transport", help="inproc: all agents in this process"),
+    transport: Optional[str] = typer.Option(None, "--transport", help="zenoh: a process per agent and one for the environment (default) | inproc: all in this process"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
@@ -81,17 +81,24 @@ def run(
         fail(f"--out: {out} exists and is not a directory; choose another path")
     if (out / "episodes.csv").exists():
         fail(f"--out: {out} already holds a run (episodes.csv); choose a new directory so no results are overwritten")
-    code = run_inproc(resolved, out, progress)
+    code = execute(resolved, out, progress)
     raise typer.Exit(code)
 
 
-def run_inproc(cfg: RunConfig, out: Path, show_progress: bool) -> int:
-    from coordinator.inproc import InProcessRunner
+def execute(cfg: RunConfig, out: Path, show_progress: bool) -> int:
+    """Run ``cfg`` on its transport, writing ``out``; returns the exit code (130 when interrupted)."""
     from coordinator.outputs import RunWriter
     from coordinator.progress import episode_progress
 
+    if cfg.transport == "inproc":
+        from coordinator.inproc import InProcessRunner
+
+        runner = InProcessRunner(cfg)
+    else:
+        from coordinator.swarm import SwarmRunner
+
+        runner = SwarmRunner(cfg, out)
     start = time.perf_counter()
-    runner = InProcessRunner(cfg)
     with RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps,
                    save_trajectories=cfg.save_trajectories) as writer, episode_progress(show_progress) as bar:
         task = bar.add_task("training", total=cfg.episodes, team="-")
@@ -107,12 +114,71 @@ def run_inproc(cfg: RunConfig, out: Path, show_progress: bool) -> int:
             summary = writer.finish(time.perf_counter() - start)
             typer.echo(f"interrupted after {summary['episodes']} episodes; results so far in {out}", err=True)
             return 130
+        except Exception as exc:
+            from coordinator.swarm import SwarmError
+
+            if not isinstance(exc, SwarmError):
+                raise
+            if writer.rows:
+                writer.finish(time.perf_counter() - start)
+            typer.echo(f"error: {exc}", err=True)
+            return 1
         summary = writer.finish(time.perf_counter() - start)
     typer.echo(
         f"team reward {summary['team']['mean_reward']:.2f} (normalised {summary['team']['mean_normalized_reward']:.4f}) "
         f"over {summary['episodes']} episodes in {summary['wall_time_seconds']:.1f} s -> {out}"
     )
     return 0
+
+
+def _child_config(run_dir: Path) -> RunConfig:
+    from protocol.config import RunConfig, load_config_file
+
+    return RunConfig.model_validate(load_config_file(run_dir / "config.yaml"))
+
+
+def _child_main(role: str, body) -> None:
+    """Run a child's body; report a failure to the coordinator in one line and exit non-zero."""
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {role} %(levelname)s %(message)s")
+    try:
+        body()
+    except KeyboardInterrupt:
+        raise typer.Exit(130)
+    except Exception as exc:
+        from protocol.bus import RunStopped
+
+        if isinstance(exc, RunStopped):
+            logging.getLogger("swarm").info("%s", exc)
+            raise typer.Exit(3)
+        logging.getLogger("swarm").exception("%s failed", role)
+        raise typer.Exit(1)
+
+
+@app.command("agent", hidden=True)
+def agent_cmd(
+    agent_id: int = typer.Option(..., "--id", help="0-based agent id"),
+    run_dir: Path = typer.Option(..., "--run-dir"),
+    run_id: str = typer.Option(..., "--run-id"),
+    hub: str = typer.Option(..., "--hub"),
+) -> None:
+    """One agent process of a swarm (started by `swarm run`)."""
+    from agent.process import serve
+
+    _child_main(f"agent/{agent_id}", lambda: serve(_child_config(run_dir), agent_id, run_id, hub))
+
+
+@app.command("env", hidden=True)
+def env_cmd(
+    run_dir: Path = typer.Option(..., "--run-dir"),
+    run_id: str = typer.Option(..., "--run-id"),
+    hub: str = typer.Option(..., "--hub"),
+) -> None:
+    """The environment process of a swarm (started by `swarm run`)."""
+    from environment.process import serve
+
+    _child_main("env", lambda: serve(_child_config(run_dir), run_id, hub))
 
 
 @topology_app.command("show")

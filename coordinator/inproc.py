@@ -9,35 +9,12 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-import torch
 
 from agent.consensus import neighbours
-from agent.learner import ConsensusRound, Learner
-from coordinator.config import RunConfig
-from environment.grid import GridWorld, observe
-from environment.metrics import EpisodeRecord, episode_metrics
-from topologies import Topology
-
-ENV_STREAM = 0  # SeedSequence stream of the environment; agents use 1
-
-
-def make_world(cfg: RunConfig) -> GridWorld:
-    return GridWorld(
-        n_agents=cfg.agents,
-        grid_size=cfg.grid_size,
-        max_steps=cfg.steps,
-        reward=cfg.reward,
-        n_norm=cfg.n_norm,
-        seed=np.random.SeedSequence([cfg.seed, ENV_STREAM]),
-    )
-
-
-def make_learner(cfg: RunConfig, topo: Topology, agent_id: int) -> Learner:
-    torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
-    return Learner(
-        agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=topo.weights, behaviour=cfg.behaviours()[agent_id]
-    )
-
+from agent.learner import ConsensusRound, make_learner
+from environment.grid import make_world, observe
+from environment.metrics import EpisodeRecord, episode_rows
+from protocol.config import RunConfig
 
 _DONE = object()
 
@@ -63,21 +40,13 @@ def drive_lockstep(updates: list[ConsensusRound], weights: np.ndarray) -> int:
     return rounds
 
 
-def episode_rows(record: EpisodeRecord, cfg: RunConfig, behaviours: list[str], topology: str) -> list[dict]:
-    rows = episode_metrics(record, cfg.grid_size**2 - 1, cfg.grid_size)
-    for row in rows:
-        row["behaviour"] = behaviours[row["agent"]]
-        row["topology"] = topology
-    return rows
-
-
 class InProcessRunner:
     def __init__(self, cfg: RunConfig) -> None:
         self.cfg = cfg
         self.topology = cfg.resolve_topology()
         self.weights = self.topology.weights
         self.world = make_world(cfg)
-        self.learners = [make_learner(cfg, self.topology, i) for i in range(cfg.agents)]
+        self.learners = [make_learner(cfg, self.weights, i) for i in range(cfg.agents)]
 
     def run_episode(self, e: int) -> tuple[list[dict], dict[str, np.ndarray]]:
         """One episode and its learning updates; returns its metrics rows and its trajectory."""
@@ -117,7 +86,7 @@ class InProcessRunner:
             predicted_arr = np.stack([l.predicted_rewards for l in learners], axis=1)
         else:
             predicted_arr = np.asarray(predicted, dtype=np.float64)
-        rows = episode_rows(record, cfg, [l.behaviour for l in learners], self.topology.name)
+        rows = episode_rows(cfg, e, positions, rewards, record.terminated, [l.behaviour for l in learners], self.topology.name)
         trajectory = {"positions": positions, "actions": actions_arr, "rewards": rewards, "predicted_rewards": predicted_arr}
         return rows, trajectory
 

@@ -131,3 +131,18 @@ class GridWorld:
 
     def set_rng_state(self, state: dict) -> None:
         self.rng.bit_generator.state = state
+
+
+ENV_STREAM = 0  # SeedSequence stream of the environment; agents use 1
+
+
+def make_world(cfg) -> GridWorld:
+    """The world of a run (``cfg`` a ``protocol.config.RunConfig``), seeded from the run's seed."""
+    return GridWorld(
+        n_agents=cfg.agents,
+        grid_size=cfg.grid_size,
+        max_steps=cfg.steps,
+        reward=cfg.reward,
+        n_norm=cfg.n_norm,
+        seed=np.random.SeedSequence([cfg.seed, ENV_STREAM]),
+    )

@@ -36,23 +36,37 @@ class EpisodeRecord:
         )
 
 
-def episode_metrics(record: EpisodeRecord, target: int, grid_size: int) -> list[dict]:
+def episode_metrics(
+    episode: int, positions: np.ndarray, rewards: np.ndarray, terminated: bool, target: int, grid_size: int
+) -> list[dict]:
     """Per agent: cumulative reward, episode length, final Manhattan distance, fraction of steps on target.
 
-    The fraction counts the post-move positions s_1..s_T that stand on the consensus cell.
+    ``positions`` (T+1, N) and ``rewards`` (T, N) as in :meth:`EpisodeRecord.arrays`. The fraction
+    counts the post-move positions s_1..s_T that stand on the consensus cell.
     """
-    positions, _, rewards = record.arrays()
+    length = len(rewards)
     final = manhattan_distance(positions[-1], target, grid_size)
-    on_target = (positions[1:] == target).mean(axis=0) if record.length else np.zeros(positions.shape[1])
+    on_target = (positions[1:] == target).mean(axis=0) if length else np.zeros(positions.shape[1])
     return [
         {
-            "episode": record.episode,
+            "episode": episode,
             "agent": i,
             "reward": float(rewards[:, i].sum()),
-            "steps": record.length,
-            "terminated": record.terminated,
+            "steps": length,
+            "terminated": terminated,
             "final_distance": int(final[i]),
             "time_on_target": float(on_target[i]),
         }
         for i in range(positions.shape[1])
     ]
+
+
+def episode_rows(
+    cfg, episode: int, positions: np.ndarray, rewards: np.ndarray, terminated: bool, behaviours: list[str], topology: str
+) -> list[dict]:
+    """The rows of ``episodes.csv`` for one episode of the run configured by ``cfg``."""
+    rows = episode_metrics(episode, positions, rewards, terminated, cfg.grid_size**2 - 1, cfg.grid_size)
+    for row in rows:
+        row["behaviour"] = behaviours[row["agent"]]
+        row["topology"] = topology
+    return rows

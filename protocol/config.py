@@ -1,4 +1,7 @@
-"""The run configuration: one validated pydantic model, loadable from YAML, overridden by CLI flags."""
+"""The run configuration shared by every role: validated pydantic models, loadable from YAML.
+
+The coordinator builds it from a file and CLI flags and writes it, resolved, into the run
+directory; every process of the swarm reads it back from there."""
 
 from __future__ import annotations
 
@@ -8,13 +11,33 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agent.config import LearningConfig
 from environment.rewards import REWARDS
 from topologies import Topology, TopologyError, complete, load_topology, validate
 
+Schedule = Literal["episode", "step"]
+Behaviour = Literal["cooperative", "malicious"]
 RewardName = Literal["manhattan", "euclidean", "n-norm", "chebyshev", "chebyshev-true", "combined"]
 assert set(RewardName.__args__) == set(REWARDS)  # type: ignore[attr-defined]
-Transport = Literal["inproc"]
+Transport = Literal["zenoh", "inproc"]
+
+
+class LearningConfig(BaseModel):
+    """Everything an agent's learner needs besides its id and seed. Defaults are the paper's."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    schedule: Schedule = Field("episode", description="episode: reference code's batch scheme; step: eqs. (1)-(6)")
+    hidden: int = Field(30, ge=1, description="width of both hidden layers of every network")
+    actor_lr: float = Field(0.001, gt=0, description="Adam learning rate of the actor")
+    critic_lr: float = Field(0.01, gt=0, description="Adam learning rate of the critic")
+    reward_lr: float = Field(0.01, gt=0, description="Adam learning rate of the reward network")
+    gamma: float = Field(0.95, ge=0, lt=1, description="discount factor")
+    reward_steps: int = Field(100, ge=1, description="episode schedule: full-batch reward-net steps per episode")
+    critic_steps: int = Field(100, ge=1, description="episode schedule: critic steps max(critic_steps - e, 1)")
+    actor_steps: int = Field(10, ge=1, description="episode schedule: actor steps max(actor_steps - e // 10, 1)")
+    epsilon_start: float = Field(0.5, ge=0, le=1, description="exploration: epsilon = epsilon_start / (e + 1) ...")
+    epsilon_episodes: int = Field(10, ge=0, description="... for episodes e < epsilon_episodes ...")
+    epsilon_final: float = Field(0.01, ge=0, le=1, description="... then epsilon_final")
 
 
 class ConfigError(ValueError):
@@ -45,7 +68,9 @@ class RunConfig(BaseModel):
     malicious: list[int] = Field(default_factory=list, description="ids (0-based) of malicious agents")
     seed: int = Field(0, ge=0, description="seed of every random number in the run")
     save_trajectories: bool = Field(False, description="write trajectories.npz and trajectories.mat")
-    transport: Transport = Field("inproc", description="how agents talk")
+    transport: Transport = Field("zenoh", description="zenoh: one OS process per agent and one for the environment; inproc: all in one process")
+    listen: str | None = Field(None, description="zenoh hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447; None: a free loopback port")
+    timeout: float = Field(120.0, gt=0, description="seconds any process waits for a message before it names who is late and stops the run")
     learning: LearningConfig = Field(default_factory=LearningConfig)
 
     @model_validator(mode="after")
