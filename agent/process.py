@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 import os
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -17,14 +19,16 @@ from agent.learner import ConsensusRound, Learner, make_learner
 from environment.grid import observe
 from protocol.bus import Bus, join_run, leave_run
 from protocol.config import RunConfig
+from protocol.stats import latency_summary, write_stats
 from protocol.messages import Action, AgentReport, Control, Hello, Parameters, State
 
 log = logging.getLogger("swarm.agent")
 
 
 class AgentShell:
-    def __init__(self, bus: Bus, cfg: RunConfig, agent_id: int) -> None:
-        self.bus, self.cfg, self.id = bus, cfg, agent_id
+    def __init__(self, bus: Bus, cfg: RunConfig, agent_id: int, run_dir: Path) -> None:
+        self.bus, self.cfg, self.id, self.run_dir = bus, cfg, agent_id, run_dir
+        self.round_seconds: list[float] = []
         self.weights = cfg.resolve_topology().weights
         self.learner: Learner = make_learner(cfg, self.weights, agent_id)
         self.neighbours = neighbours(self.weights, agent_id)
@@ -42,6 +46,7 @@ class AgentShell:
         try:
             own = next(update)
             while True:
+                sent = time.perf_counter()
                 self.bus.send(self.bus.keys.params(self.id), Parameters(agent=self.id, episode=episode, round=self.round, params=own))
                 r = self.round
                 got = self.bus.gather(
@@ -51,6 +56,7 @@ class AgentShell:
                     self.timeout,
                     f"parameters of consensus round {r} (episode {episode})",
                 )
+                self.round_seconds.append(time.perf_counter() - sent)
                 self.round += 1
                 rounds += 1
                 own = update.send({j: got[j].params for j in sorted(got)})
@@ -107,9 +113,10 @@ class AgentShell:
                 ),
             )
             log.info("episode %d: %d steps, reward %.2f, %d consensus rounds", e, t, sum(rewards), rounds)
+        write_stats(self.run_dir, bus.role, {"consensus_round": latency_summary(self.round_seconds)})
         leave_run(bus, self.timeout)
 
 
-def serve(cfg: RunConfig, agent_id: int, run_id: str, hub: str) -> None:
+def serve(cfg: RunConfig, agent_id: int, run_dir: Path, run_id: str, hub: str) -> None:
     with Bus(run_id, f"agent/{agent_id}", listen=["tcp/127.0.0.1:0"], connect=[hub]) as bus:
-        AgentShell(bus, cfg, agent_id).run()
+        AgentShell(bus, cfg, agent_id, run_dir).run()

@@ -166,7 +166,7 @@ def agent_cmd(
     """One agent process of a swarm (started by `swarm run`)."""
     from agent.process import serve
 
-    _child_main(f"agent/{agent_id}", lambda: serve(_child_config(run_dir), agent_id, run_id, hub))
+    _child_main(f"agent/{agent_id}", lambda: serve(_child_config(run_dir), agent_id, run_dir, run_id, hub))
 
 
 @app.command("env", hidden=True)
@@ -178,7 +178,7 @@ def env_cmd(
     """The environment process of a swarm (started by `swarm run`)."""
     from environment.process import serve
 
-    _child_main("env", lambda: serve(_child_config(run_dir), run_id, hub))
+    _child_main("env", lambda: serve(_child_config(run_dir), run_dir, run_id, hub))
 
 
 @topology_app.command("show")

@@ -6,6 +6,7 @@ It runs the very learner and consensus code of the swarm; only the message passi
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -47,6 +48,8 @@ class InProcessRunner:
         self.weights = self.topology.weights
         self.world = make_world(cfg)
         self.learners = [make_learner(cfg, self.weights, i) for i in range(cfg.agents)]
+        # Seconds of the last episode spent acting and stepping the world vs. learning (benchmarks).
+        self.last_timing = {"rollout": 0.0, "training": 0.0}
 
     def run_episode(self, e: int) -> tuple[list[dict], dict[str, np.ndarray]]:
         """One episode and its learning updates; returns its metrics rows and its trajectory."""
@@ -56,6 +59,8 @@ class InProcessRunner:
         record.positions.append(world.reset())
         obs = observe(record.positions[-1], cfg.grid_size)
         predicted: list[list[float]] = []
+        start = time.perf_counter()
+        training = 0.0
         while True:
             actions = np.array([l.act(obs, e) for l in learners], dtype=np.int64)
             res = world.step(actions)
@@ -64,6 +69,7 @@ class InProcessRunner:
             record.rewards.append(res.rewards)
             record.positions.append(res.positions)
             if step_schedule:
+                t0 = time.perf_counter()
                 drive_lockstep(
                     [
                         l.step_update(obs, int(actions[i]), float(res.rewards[i]), next_obs, res.terminated)
@@ -72,11 +78,13 @@ class InProcessRunner:
                     self.weights,
                 )
                 predicted.append([l.predicted_reward for l in learners])
+                training += time.perf_counter() - t0
             obs = next_obs
             if res.terminated or res.truncated:
                 record.terminated = res.terminated
                 break
         positions, actions_arr, rewards = record.arrays()
+        t0 = time.perf_counter()
         if not step_schedule:
             states = observe(positions, cfg.grid_size)
             drive_lockstep(
@@ -86,6 +94,8 @@ class InProcessRunner:
             predicted_arr = np.stack([l.predicted_rewards for l in learners], axis=1)
         else:
             predicted_arr = np.asarray(predicted, dtype=np.float64)
+        training += time.perf_counter() - t0
+        self.last_timing = {"rollout": time.perf_counter() - start - training, "training": training}
         rows = episode_rows(cfg, e, positions, rewards, record.terminated, [l.behaviour for l in learners], self.topology.name)
         trajectory = {"positions": positions, "actions": actions_arr, "rewards": rewards, "predicted_rewards": predicted_arr}
         return rows, trajectory

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 import os
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -16,24 +18,27 @@ from environment.grid import make_world
 from environment.metrics import EpisodeRecord
 from protocol.bus import Bus, join_run, leave_run
 from protocol.config import RunConfig
+from protocol.stats import latency_summary, write_stats
 from protocol.messages import Action, Control, EpisodeData, Hello, State
 
 log = logging.getLogger("swarm.env")
 
 
-def run_environment(bus: Bus, cfg: RunConfig) -> None:
+def run_environment(bus: Bus, cfg: RunConfig, run_dir: Path) -> None:
     keys = bus.keys
     world = make_world(cfg)
     agents = range(cfg.agents)
     bus.subscribe(keys.control, Control)
     bus.subscribe(keys.action("*"), Action)
     join_run(bus, {f"agent/{i}" for i in agents}, Hello(role="env", pid=os.getpid()), cfg.timeout)
+    step_latency: list[float] = []
     for e in range(cfg.episodes):
         record = EpisodeRecord(e)
         record.positions.append(world.reset())
         bus.send(keys.state, State(episode=e, t=0, positions=record.positions[-1]))
         t = 0
         while True:
+            sent = time.perf_counter()
             got = bus.gather(
                 lambda m: isinstance(m, Action) and m.episode == e and m.t == t,
                 lambda m: m.agent,
@@ -41,6 +46,8 @@ def run_environment(bus: Bus, cfg: RunConfig) -> None:
                 cfg.timeout,
                 f"actions of episode {e} step {t}",
             )
+            if t > 0:  # the first wait of an episode includes the agents' training
+                step_latency.append(time.perf_counter() - sent)
             actions = np.array([got[i].action for i in agents], dtype=np.int64)
             res = world.step(actions)
             t += 1
@@ -61,9 +68,10 @@ def run_environment(bus: Bus, cfg: RunConfig) -> None:
             EpisodeData(episode=e, positions=positions, actions=actions_arr, rewards=rewards, terminated=record.terminated),
         )
         log.info("episode %d: %d steps, team reward %.2f", e, t, float(rewards.sum(axis=0).mean()))
+    write_stats(run_dir, "env", {"lockstep_step": latency_summary(step_latency), "garbage_dropped": bus.garbage})
     leave_run(bus, cfg.timeout)
 
 
-def serve(cfg: RunConfig, run_id: str, hub: str) -> None:
+def serve(cfg: RunConfig, run_dir: Path, run_id: str, hub: str) -> None:
     with Bus(run_id, "env", listen=["tcp/127.0.0.1:0"], connect=[hub]) as bus:
-        run_environment(bus, cfg)
+        run_environment(bus, cfg, run_dir)
