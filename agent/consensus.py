@@ -7,6 +7,7 @@ float32 array, the same on every agent for the same network.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from fractions import Fraction
 
 import numpy as np
 
@@ -31,9 +32,17 @@ def metropolis_weights(n_agents: int, edges: Iterable[tuple[int, int]]) -> np.nd
     edges = [(int(i), int(j)) for i, j in edges]
     d = degrees(n_agents, edges)
     w = np.zeros((n_agents, n_agents), dtype=np.float64)
+    # The self weights in exact rational arithmetic, then rounded once: on the complete graph
+    # w(i,i) is then the same float as w(i,j) (1 - 4 * 0.2 would be 0.19999999999999996), so
+    # every agent applies the very same row and agents that average the same parameters agree
+    # bit for bit.
+    self_weight = [Fraction(1)] * n_agents
     for i, j in edges:
-        w[i, j] = w[j, i] = 1.0 / (1.0 + max(d[i], d[j]))
-    w[np.diag_indices(n_agents)] = 1.0 - w.sum(axis=1)
+        share = Fraction(1, 1 + int(max(d[i], d[j])))
+        w[i, j] = w[j, i] = float(share)
+        self_weight[i] -= share
+        self_weight[j] -= share
+    w[np.diag_indices(n_agents)] = [float(x) for x in self_weight]
     return w
 
 

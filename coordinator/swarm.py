@@ -9,6 +9,7 @@ that dies or stops answering stops the run with a message naming it.
 from __future__ import annotations
 
 import ctypes
+import json
 import os
 import shutil
 import signal
@@ -22,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coordinator.outputs import atomic_write
 from environment.metrics import episode_rows
 from protocol.bus import Bus, BusTimeout, RunStopped, free_port
 from protocol.config import RunConfig
@@ -112,6 +114,7 @@ class SwarmRunner:
     def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
         cfg = self.cfg
         roles = ["env", *(f"agent/{i}" for i in range(cfg.agents))]
+        self.write_run_info()
         # Children first: this process must not fork once its Zenoh session is open.
         self._spawn("env", ["env"])
         for i in range(cfg.agents):
@@ -121,6 +124,11 @@ class SwarmRunner:
                 self._run(bus, roles, on_episode)
         finally:
             self.stop_children()
+
+    def write_run_info(self) -> None:
+        """``run.json``: where this run's bus listens and who coordinates it, for tools that join it."""
+        info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "key_prefix": f"swarm/{self.run_id}"}
+        atomic_write(self.out / "run.json", json.dumps(info, indent=2) + "\n")
 
     def _watchdog(self) -> None:
         self.check_children()

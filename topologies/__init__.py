@@ -15,6 +15,7 @@ file and the problem.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -179,11 +180,21 @@ def random_connected(n: int, p: float = 0.3, seed: int = 0) -> Topology:
 GENERATORS = {"complete": complete, "ring": ring, "star": star, "line": line, "random": random_connected}
 
 
+def _yaml_scalar(text: str) -> str:
+    """``text`` as a YAML scalar: plain when it reads back as itself, else double-quoted."""
+    try:
+        if yaml.safe_load(f"k: {text}") == {"k": text}:
+            return text
+    except yaml.YAMLError:
+        pass
+    return json.dumps(text, ensure_ascii=False)
+
+
 def dump(topo: Topology, description: str = "") -> str:
     """The YAML text of a topology, in the file format above (one edge per line)."""
     lines = [f"name: {topo.name}"]
     if description:
-        lines.append(f"description: {description}")
+        lines.append(f"description: {_yaml_scalar(description)}")
     lines.append(f"agents: {topo.n_agents}")
     lines.append("edges:")
     lines += [f"  - [{i}, {j}]" for i, j in topo.edges]

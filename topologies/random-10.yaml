@@ -1,5 +1,5 @@
 name: random-10
-description: random connected graph of 10 agents: spanning tree plus edges with p=0.2, seed 10
+description: "random connected graph of 10 agents: spanning tree plus edges with p=0.2, seed 10"
 agents: 10
 edges:
   - [0, 1]

@@ -1,5 +1,5 @@
 name: random-20
-description: random connected graph of 20 agents: spanning tree plus edges with p=0.2, seed 20
+description: "random connected graph of 20 agents: spanning tree plus edges with p=0.2, seed 20"
 agents: 20
 edges:
   - [0, 1]

@@ -1,0 +1,131 @@
+"""The swarm against the in-process runner, the lockstep step against a bare Zenoh ping-pong,
+the consensus round, and the memory of every process.
+
+    python benchmarks/bench_swarm.py [--episodes 20] [--steps 1000] [--step-episodes 2] [--step-steps 200]
+
+Targets on a 2-core machine: the swarm within 1.3x of the in-process runner on the episode
+schedule and within 3x on the step schedule; one lockstep step within 5x of the ping-pong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coordinator.inproc import InProcessRunner
+from coordinator.outputs import RunWriter
+from coordinator.swarm import SwarmRunner
+from protocol.bus import free_port, zenoh_config
+from protocol.config import RunConfig
+from protocol.stats import memory_usage
+
+
+def timed_run(cfg: RunConfig, out: Path) -> dict:
+    """Run ``cfg``; return the total wall time and the mean time per episode after the first."""
+    stamps: list[float] = []
+    start = time.perf_counter()
+    runner = InProcessRunner(cfg) if cfg.transport == "inproc" else SwarmRunner(cfg, out)
+    with RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps, save_trajectories=False) as w:
+        runner.run(lambda rows, traj: (w.episode(rows, traj), stamps.append(time.perf_counter())))
+        w.finish(time.perf_counter() - start)
+    total = time.perf_counter() - start
+    per_episode = (stamps[-1] - stamps[0]) / (len(stamps) - 1) if len(stamps) > 1 else total
+    return {"total": total, "first_episode_at": stamps[0] - start, "per_episode": per_episode}
+
+
+def echo_server(endpoint: str) -> None:
+    import zenoh
+
+    with zenoh.open(zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint])) as s:
+        pub = s.declare_publisher("bench/pong", congestion_control=zenoh.CongestionControl.BLOCK)
+        sub = s.declare_subscriber("bench/ping")
+        for sample in sub:
+            data = sample.payload.to_bytes()
+            pub.put(data)
+            if data == b"quit":
+                break
+
+
+def ping_pong(n: int = 2000) -> dict:
+    """Round trips of a 64-byte message to a fresh echo process over Zenoh peers on loopback."""
+    import zenoh
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    child = subprocess.Popen([sys.executable, __file__, "--echo", endpoint])
+    try:
+        with zenoh.open(zenoh_config(listen=[endpoint], connect=[])) as s:
+            pub = s.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.BLOCK)
+            sub = s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(16))
+            payload = b"x" * 64
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:  # until the echo process is reachable
+                pub.put(payload)
+                if sub.try_recv() is not None or (time.sleep(0.05) or sub.try_recv() is not None):
+                    break
+            while sub.try_recv() is not None:
+                pass
+            times = []
+            for _ in range(n):
+                t0 = time.perf_counter()
+                pub.put(payload)
+                sub.recv()
+                times.append(time.perf_counter() - t0)
+            pub.put(b"quit")
+        us = np.array(times) * 1e6
+        return {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99))}
+    finally:
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--step-episodes", type=int, default=2)
+    ap.add_argument("--step-steps", type=int, default=200)
+    ap.add_argument("--agents", type=int, default=5)
+    ap.add_argument("--echo", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.echo:
+        echo_server(args.echo)
+        return
+    print(f"bare Zenoh ping-pong, 64 B: {ping_pong()}")
+    plans = [("episode", args.episodes, args.steps), ("step", args.step_episodes, args.step_steps)]
+    for schedule, episodes, steps in plans:
+        base = dict(agents=args.agents, episodes=episodes, steps=steps, learning={"schedule": schedule})
+        with tempfile.TemporaryDirectory() as tmp:
+            inproc = timed_run(RunConfig(**base, transport="inproc"), Path(tmp) / "inproc")
+            swarm = timed_run(RunConfig(**base, transport="zenoh"), Path(tmp) / "swarm")
+            same = (Path(tmp) / "inproc" / "episodes.csv").read_bytes() == (Path(tmp) / "swarm" / "episodes.csv").read_bytes()
+            logs = Path(tmp) / "swarm" / "logs"
+            stats = {p.stem.removesuffix(".stats"): json.loads(p.read_text()) for p in logs.glob("*.stats.json")}
+        print(f"\nschedule={schedule}: {args.agents} agents, {episodes} episodes x {steps} steps; episodes.csv identical: {same}")
+        print(f"  in-process: {inproc['total']:.1f} s in all, {inproc['per_episode'] * 1e3:.1f} ms per episode")
+        print(f"  swarm:      {swarm['total']:.1f} s in all ({swarm['first_episode_at']:.1f} s to the first episode, start-up included), "
+              f"{swarm['per_episode'] * 1e3:.1f} ms per episode")
+        print(f"  ratio swarm / in-process per episode: {swarm['per_episode'] / inproc['per_episode']:.2f}"
+              f"  (whole run {swarm['total'] / inproc['total']:.2f})")
+        env = stats.get("env", {})
+        print(f"  lockstep environment step: {env.get('lockstep_step')}")
+        rounds = [s["consensus_round"] for k, s in stats.items() if k.startswith("agent")]
+        if rounds and rounds[0].get("count"):
+            print(f"  consensus round (publish -> all neighbours' parameters in): median "
+                  f"{np.median([r['median_us'] for r in rounds]):.0f} us, p99 {np.max([r['p99_us'] for r in rounds]):.0f} us")
+        for role in sorted(stats):
+            m = stats[role]["memory"]
+            print(f"  memory {role:9s}: peak RSS {m['peak_rss_mib']:6.1f} MiB, PSS {m.get('pss_mib', float('nan')):6.1f} MiB")
+    print(f"  memory coordinator (this process, runs both): {memory_usage()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,52 @@
+"""Shared helpers of the test suite: running the ``swarm`` CLI in-process and checking its errors."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from coordinator.cli import app
+
+# Tiny budgets every CLI run of the suite uses unless a test says otherwise.
+TINY = ["--transport", "inproc", "--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]
+
+
+class Swarm:
+    """``swarm ARGS`` in this process, returning typer's ``Result`` (exit code, stdout, stderr)."""
+
+    def __init__(self) -> None:
+        self.runner = CliRunner()
+
+    def __call__(self, *args: str):
+        return self.runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+    def ok(self, *args: str):
+        result = self(*args)
+        assert result.exit_code == 0, f"swarm {' '.join(map(str, args))} failed: {result.stderr}"
+        return result
+
+
+@pytest.fixture
+def swarm() -> Swarm:
+    return Swarm()
+
+
+def assert_one_line_error(result, *needles: str) -> str:
+    """A refused command: non-zero exit, nothing but one ``error: ...`` line on stderr naming ``needles``."""
+    assert result.exit_code != 0, f"expected a failure, got exit 0 with stdout {result.stdout!r}"
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, f"expected a one-line error, got {result.stderr!r}"
+    line = lines[0]
+    assert line.startswith("error: "), line
+    for needle in needles:
+        assert needle in line, f"{needle!r} not named in {line!r}"
+    assert "Traceback" not in result.stderr + result.stdout
+    return line
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_torch_thread():
+    """One intra-op thread, as every runner of the project uses (and faster for these tiny nets)."""
+    import torch
+
+    torch.set_num_threads(1)
