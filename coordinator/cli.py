@@ -38,6 +38,8 @@ FLAGS = {
     "transport": "--transport",
     "learning.schedule": "--schedule",
     "grid_size": "--grid-size",
+    "listen": "--listen",
+    "timeout": "--timeout",
 }
 
 
@@ -51,18 +53,20 @@ def default_out(cfg: RunConfig) -> Path:
 def run(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML run configuration; flags given here override it"),
     agents: Optional[int] = typer.Option(None, "--agents", help="number of agents N [default: 5]"),
-    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes [default: 200]"),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run [default: 200]"),
     steps: Optional[int] = typer.Option(None, "--steps", help="maximum steps per episode [default: 1000]"),
     reward: Optional[str] = typer.Option(None, "--reward", help="manhattan | euclidean | n-norm | chebyshev | chebyshev-true | combined [default: manhattan]"),
     n_norm: Optional[float] = typer.Option(None, "--n-norm", help="n of the n-norm reward, n >= 3 [default: 5]"),
     topology: Optional[str] = typer.Option(None, "--topology", help="graph file, or a shipped graph name such as ring-5 [default: complete graph]"),
     malicious: Optional[list[int]] = typer.Option(None, "--malicious", help="0-based id of a malicious agent; repeatable"),
     schedule: Optional[str] = typer.Option(None, "--schedule", help="episode (reference code, default) | step (eqs. 1-6)"),
-    seed: Optional[int] = typer.Option(None, "--seed", help="seed of all randomness [default: 0]"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="seed of all randomness: same seed, same numbers, on either transport [default: 0]"),
     grid_size: Optional[int] = typer.Option(None, "--grid-size", help="side of the grid [default: 6]"),
     out: Optional[Path] = typer.Option(None, "--out", help="run directory [default: runs/REWARD__MODE__SCHEDULE__seedS__TIME]"),
-    save_trajectories: Optional[bool] = typer.Option(None, "--save-trajectories/--no-save-trajectories", help="write trajectories.npz and .mat"),
+    save_trajectories: Optional[bool] = typer.Option(None, "--save-trajectories/--no-save-trajectories", help="also write trajectories.npz and trajectories.mat [default: off]"),
     transport: Optional[str] = typer.Option(None, "--transport", help="zenoh: a process per agent and one for the environment (default) | inproc: all in this process"),
+    listen: Optional[str] = typer.Option(None, "--listen", help="zenoh hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447 [default: a free loopback port]"),
+    timeout: Optional[float] = typer.Option(None, "--timeout", help="seconds a swarm process waits for a message before the run stops naming who is late [default: 120]"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
@@ -70,6 +74,7 @@ def run(
         "agents": agents, "episodes": episodes, "steps": steps, "reward": reward, "n_norm": n_norm,
         "topology": topology, "malicious": malicious or None, "seed": seed, "grid_size": grid_size,
         "save_trajectories": save_trajectories, "transport": transport, "learning.schedule": schedule,
+        "listen": listen, "timeout": timeout,
     }
     try:
         cfg = build_config(config, overrides, FLAGS)
@@ -228,5 +233,29 @@ def topology_generate(
         sys.stdout.write(text)
 
 
+def _is_usage_error(exc: BaseException) -> bool:
+    # click's UsageError family, whether click is its own package or vendored inside typer
+    return any(cls.__name__ == "UsageError" for cls in type(exc).__mro__)
+
+
+def main() -> None:
+    """Entry point of the ``swarm`` script: usage errors become one ``error:`` line too."""
+    try:
+        code = app(standalone_mode=False, prog_name="swarm")
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        sys.exit(130)
+    except Exception as exc:
+        if not _is_usage_error(exc):
+            raise
+        if not exc.format_message():  # no arguments: the help was shown
+            sys.exit(0)
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see 'swarm {ctx.command_path.split(' ', 1)[-1]} --help')" if ctx is not None and " " in ctx.command_path else ""
+        typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+        sys.exit(2)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
 if __name__ == "__main__":
-    app()
+    main()

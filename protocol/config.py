@@ -5,6 +5,7 @@ directory; every process of the swarm reads it back from there."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -75,6 +76,8 @@ class RunConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "RunConfig":
+        if self.listen is not None and not re.fullmatch(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}", self.listen):
+            raise ValueError(f"listen: {self.listen!r} is not a Zenoh endpoint; write it like tcp/127.0.0.1:7447")
         if self.agents > self.grid_size**2:
             raise ValueError(f"agents: {self.agents} agents do not fit on {self.grid_size**2} distinct cells")
         bad = [m for m in self.malicious if not 0 <= m < self.agents]
