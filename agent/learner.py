@@ -100,6 +100,11 @@ class Learner:
         self.update_counts = {"reward": 0, "critic": 0, "actor": 0}
         self._policy: list[tuple[np.ndarray, np.ndarray]] | None = None
 
+    def configure(self, behaviour: Behaviour, weights: np.ndarray) -> None:
+        """Set the behaviour and the Metropolis weights in force from the next consensus round on."""
+        self.behaviour = behaviour
+        self.weights = np.asarray(weights, dtype=np.float64)
+
     # ------------------------------------------------------------------ acting
     def policy(self, obs: np.ndarray) -> np.ndarray:
         """The actor's softmax ``pi_i(. | s)`` for one observation (float64)."""

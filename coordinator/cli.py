@@ -90,23 +90,30 @@ def run(
     raise typer.Exit(code)
 
 
-def execute(cfg: RunConfig, out: Path, show_progress: bool) -> int:
-    """Run ``cfg`` on its transport, writing ``out``; returns the exit code (130 when interrupted)."""
+def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = False) -> int:
+    """Run ``cfg`` on its transport, writing ``out``; returns the exit code (130 when interrupted).
+
+    With ``resume`` a swarm run interrupted by the loss of its coordinator goes on from its last
+    checkpoint."""
     from coordinator.outputs import RunWriter
     from coordinator.progress import episode_progress
+    from coordinator.swarm import SwarmError
 
-    if cfg.transport == "inproc":
-        from coordinator.inproc import InProcessRunner
+    try:
+        if cfg.transport == "inproc":
+            from coordinator.inproc import InProcessRunner
 
-        runner = InProcessRunner(cfg)
-    else:
-        from coordinator.swarm import SwarmRunner
+            runner = InProcessRunner(cfg)
+        else:
+            from coordinator.swarm import SwarmRunner
 
-        runner = SwarmRunner(cfg, out)
-    start = time.perf_counter()
-    with RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps,
-                   save_trajectories=cfg.save_trajectories) as writer, episode_progress(show_progress) as bar:
-        task = bar.add_task("training", total=cfg.episodes, team="-")
+            runner = SwarmRunner(cfg, out, resume=resume)
+    except SwarmError as exc:
+        fail(str(exc))
+    first = runner.first_episode
+    with RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps, save_trajectories=cfg.save_trajectories,
+                   resume_at=first if resume else None) as writer, episode_progress(show_progress) as bar:
+        task = bar.add_task("training", total=cfg.episodes, completed=first, team="-")
 
         def on_episode(rows, trajectory):
             writer.episode(rows, trajectory)
@@ -116,24 +123,100 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool) -> int:
         try:
             runner.run(on_episode)
         except KeyboardInterrupt:
-            summary = writer.finish(time.perf_counter() - start)
+            summary = writer.finish(runner.elapsed(), complete=False)
             typer.echo(f"interrupted after {summary['episodes']} episodes; results so far in {out}", err=True)
             return 130
-        except Exception as exc:
-            from coordinator.swarm import SwarmError
-
-            if not isinstance(exc, SwarmError):
-                raise
+        except SwarmError as exc:
             if writer.rows:
-                writer.finish(time.perf_counter() - start)
+                writer.finish(runner.elapsed(), complete=False)
             typer.echo(f"error: {exc}", err=True)
             return 1
-        summary = writer.finish(time.perf_counter() - start)
+        summary = writer.finish(runner.elapsed())
     typer.echo(
         f"team reward {summary['team']['mean_reward']:.2f} (normalised {summary['team']['mean_normalized_reward']:.4f}) "
         f"over {summary['episodes']} episodes in {summary['wall_time_seconds']:.1f} s -> {out}"
     )
     return 0
+
+
+@app.command()
+def resume(
+    run_dir: Path = typer.Argument(..., help="directory of a swarm run whose coordinator was killed"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
+) -> None:
+    """Continue a swarm run from its last completed episode (after its coordinator died)."""
+    from coordinator.control import ControlError, _alive, run_info
+    from protocol.config import load_config_file
+
+    try:
+        info = run_info(run_dir)
+    except ControlError as exc:
+        fail(str(exc).replace("--run ", ""))
+    if _alive(int(info["coordinator_pid"])):
+        fail(f"{run_dir}: the run is still going (coordinator pid {info['coordinator_pid']}); nothing to resume")
+    try:
+        cfg = RunConfig.model_validate(load_config_file(run_dir / "config.yaml"))
+    except (ConfigError, ValueError) as exc:
+        fail(f"{run_dir / 'config.yaml'}: {exc}")
+    if (run_dir / "summary.json").exists():
+        summary = json.loads((run_dir / "summary.json").read_text())
+        if summary.get("episodes") == cfg.episodes:
+            fail(f"{run_dir}: the run is complete ({cfg.episodes} episodes); nothing to resume")
+    raise typer.Exit(execute(cfg, run_dir, progress, resume=True))
+
+
+def _control(run_dir: Path, command) -> dict:
+    from coordinator.control import ControlError, send
+
+    try:
+        return send(run_dir, command)
+    except ControlError as exc:
+        fail(str(exc))
+
+
+@app.command()
+def inject(
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    agent_id: int = typer.Option(..., "--agent", help="0-based id of the agent"),
+    behaviour: str = typer.Option(..., "--behaviour", help="malicious | cooperative"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change [default: the next one]"),
+) -> None:
+    """Switch an agent of a running swarm to malicious (or back) at an episode boundary."""
+    from coordinator.swarm import requester
+    from protocol.messages import Command
+
+    if behaviour not in ("malicious", "cooperative"):
+        fail(f"--behaviour: {behaviour!r} is not a behaviour; choose malicious or cooperative")
+    data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()))
+    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
+    typer.echo(f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({round_})")
+
+
+@app.command()
+def status(
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    as_json: bool = typer.Option(False, "--json", help="print the status as JSON"),
+) -> None:
+    """A live view of a running swarm: episode, team reward, each agent's behaviour and health, the graph."""
+    from protocol.messages import Command
+
+    data = _control(run, Command(op="status"))
+    if as_json:
+        typer.echo(json.dumps(data, indent=2))
+        return
+    team = "-" if data["team_reward"] is None else f"{data['team_reward']:.2f}"
+    topo = data["topology"]
+    typer.echo(f"run {data['run_id']}: episode {data['episode']}/{data['episodes']}, consensus round {data['round']}, "
+               f"last team reward {team}, {data['elapsed_seconds']:.0f} s, epoch {data['epoch']}")
+    typer.echo(f"topology {topo['name']} (version {topo['version']}): " + " ".join(f"{i}-{j}" for i, j in topo["edges"]))
+    for role, proc in data["processes"].items():
+        health = "ok" if proc["running"] and proc["alive_on_bus"] else ("starting" if proc["running"] else "down")
+        what = ""
+        if role.startswith("agent/"):
+            what = data["behaviours"][int(role.split("/")[1])]
+        typer.echo(f"  {role:10s} pid {proc['pid']:>7}  {health:8s} {what:11s} restarts {proc['restarts']}")
+    for change in data["pending"]:
+        typer.echo(f"  pending: {change}")
 
 
 def _child_config(run_dir: Path) -> RunConfig:
@@ -143,7 +226,7 @@ def _child_config(run_dir: Path) -> RunConfig:
 
 
 def _child_main(role: str, body) -> None:
-    """Run a child's body; report a failure to the coordinator in one line and exit non-zero."""
+    """Run a child's body; log a failure in its log file and exit non-zero."""
     import logging
 
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {role} %(levelname)s %(message)s")
@@ -161,29 +244,43 @@ def _child_main(role: str, body) -> None:
         raise typer.Exit(1)
 
 
+CHILD_OPTIONS = dict(
+    run_dir=typer.Option(..., "--run-dir"),
+    run_id=typer.Option(..., "--run-id"),
+    hub=typer.Option(..., "--hub"),
+    first_episode=typer.Option(0, "--first-episode", help="start from the checkpoint of this episode"),
+    epoch=typer.Option(0, "--epoch", help="the run's recovery epoch"),
+)
+
+
 @app.command("agent", hidden=True)
 def agent_cmd(
     agent_id: int = typer.Option(..., "--id", help="0-based agent id"),
-    run_dir: Path = typer.Option(..., "--run-dir"),
-    run_id: str = typer.Option(..., "--run-id"),
-    hub: str = typer.Option(..., "--hub"),
+    run_dir: Path = CHILD_OPTIONS["run_dir"],
+    run_id: str = CHILD_OPTIONS["run_id"],
+    hub: str = CHILD_OPTIONS["hub"],
+    first_episode: int = CHILD_OPTIONS["first_episode"],
+    epoch: int = CHILD_OPTIONS["epoch"],
 ) -> None:
     """One agent process of a swarm (started by `swarm run`)."""
     from agent.process import serve
 
-    _child_main(f"agent/{agent_id}", lambda: serve(_child_config(run_dir), agent_id, run_dir, run_id, hub))
+    _child_main(f"agent/{agent_id}",
+                lambda: serve(_child_config(run_dir), agent_id, run_dir, run_id, hub, first_episode, epoch))
 
 
 @app.command("env", hidden=True)
 def env_cmd(
-    run_dir: Path = typer.Option(..., "--run-dir"),
-    run_id: str = typer.Option(..., "--run-id"),
-    hub: str = typer.Option(..., "--hub"),
+    run_dir: Path = CHILD_OPTIONS["run_dir"],
+    run_id: str = CHILD_OPTIONS["run_id"],
+    hub: str = CHILD_OPTIONS["hub"],
+    first_episode: int = CHILD_OPTIONS["first_episode"],
+    epoch: int = CHILD_OPTIONS["epoch"],
 ) -> None:
     """The environment process of a swarm (started by `swarm run`)."""
     from environment.process import serve
 
-    _child_main("env", lambda: serve(_child_config(run_dir), run_dir, run_id, hub))
+    _child_main("env", lambda: serve(_child_config(run_dir), run_dir, run_id, hub, first_episode, epoch))
 
 
 @topology_app.command("show")
@@ -213,6 +310,30 @@ def topology_show(
         typer.echo(f"{i:>5} " + " ".join(f"{x:>{width}.4f}" for x in row))
 
 
+@topology_app.command("apply")
+def topology_apply(
+    file: str = typer.Argument(..., help="graph file, or a shipped graph name"),
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph [default: the next one]"),
+) -> None:
+    """Switch a running swarm to another graph; every agent changes weights at the same round."""
+    from coordinator.control import ControlError, run_info
+    from coordinator.swarm import requester
+    from protocol.config import load_config_file
+    from protocol.messages import Command
+
+    try:
+        run_info(run)
+        n_agents = int(load_config_file(run / "config.yaml")["agents"])
+        topo = load_topology(file, n_agents)
+    except (ControlError, TopologyError, ConfigError, KeyError) as exc:
+        fail(str(exc))
+    data = _control(run, Command(op="topology", topology_name=topo.name, edges=list(topo.edges),
+                                 at_episode=at_episode, requester=requester()))
+    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
+    typer.echo(f"topology {topo.name} takes effect at episode {data['episode']} ({round_})")
+
+
 @topology_app.command("generate")
 def topology_generate(
     kind: str = typer.Argument(..., help=f"one of {', '.join(GENERATORS)}"),
@@ -231,6 +352,48 @@ def topology_generate(
         output.write_text(text)
     else:
         sys.stdout.write(text)
+
+
+# ---- swarm reproduce, swarm report (the paper's experiments; logic in coordinator/experiments.py, report.py)
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(..., "--out", help="directory of the reproduction: runs/, configs/, logs/, reproduce.json"),
+    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration [default: 3; --quick: 1]"),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run [default: 200; --quick: 6]"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="maximum steps per episode [default: 1000; --quick: 60]"),
+    transport: str = typer.Option("zenoh", "--transport", help="zenoh: every run a swarm of processes | inproc: every run one process"),
+    jobs: int = typer.Option(1, "--jobs", help="configurations run side by side (a swarm run alone keeps 2 cores busy; use > 1 with inproc)"),
+    quick: bool = typer.Option(False, "--quick", help="a quick preset to try it out: 1 seed of 6 episodes x 60 steps (flags given override it)"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress view"),
+) -> None:
+    """Run the paper's grid: 6 rewards x without/with a malicious agent x K seeds; rerun to continue."""
+    from coordinator.experiments import GridArguments, Reproduction, ReproduceError
+
+    try:
+        args = GridArguments.resolve(seeds=seeds, episodes=episodes, steps=steps, transport=transport, quick=quick)
+        code = Reproduction(out, args).run(jobs=jobs, show_progress=progress)
+    except ReproduceError as exc:
+        fail(str(exc))
+    raise typer.Exit(code)
+
+
+@app.command()
+def report(
+    directory: Path = typer.Argument(..., help="the --out directory of swarm reproduce (or any directory of runs)"),
+) -> None:
+    """Write DIR/report.md and DIR/figures/*.png: the paper's Tables I-V and Figures 3, 5-15 beside ours."""
+    from coordinator.report import ReportError, write_report
+
+    try:
+        path = write_report(directory)
+    except ReportError as exc:
+        fail(str(exc))
+    typer.echo(f"report -> {path}")
+
+
+# ---- end of swarm reproduce, swarm report
 
 
 def _is_usage_error(exc: BaseException) -> bool:

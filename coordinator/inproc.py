@@ -16,6 +16,7 @@ from agent.learner import ConsensusRound, make_learner
 from environment.grid import make_world, observe
 from environment.metrics import EpisodeRecord, episode_rows
 from protocol.config import RunConfig
+from protocol.plan import Plan
 
 _DONE = object()
 
@@ -44,16 +45,22 @@ def drive_lockstep(updates: list[ConsensusRound], weights: np.ndarray) -> int:
 class InProcessRunner:
     def __init__(self, cfg: RunConfig) -> None:
         self.cfg = cfg
-        self.topology = cfg.resolve_topology()
-        self.weights = self.topology.weights
+        self.plan = Plan.from_config(cfg)
+        self.weights = self.plan.topology.weights
         self.world = make_world(cfg)
         self.learners = [make_learner(cfg, self.weights, i) for i in range(cfg.agents)]
+        self.first_episode = 0
+        self.started = time.monotonic()
         # Seconds of the last episode spent acting and stepping the world vs. learning (benchmarks).
         self.last_timing = {"rollout": 0.0, "training": 0.0}
 
     def run_episode(self, e: int) -> tuple[list[dict], dict[str, np.ndarray]]:
         """One episode and its learning updates; returns its metrics rows and its trajectory."""
         cfg, world, learners = self.cfg, self.world, self.learners
+        if self.plan.advance(e):  # changes take effect at the episode's first consensus round
+            self.weights = self.plan.topology.weights
+        for i, learner in enumerate(learners):
+            learner.configure(self.plan.behaviours[i], self.weights)
         step_schedule = cfg.learning.schedule == "step"
         record = EpisodeRecord(e)
         record.positions.append(world.reset())
@@ -96,9 +103,12 @@ class InProcessRunner:
             predicted_arr = np.asarray(predicted, dtype=np.float64)
         training += time.perf_counter() - t0
         self.last_timing = {"rollout": time.perf_counter() - start - training, "training": training}
-        rows = episode_rows(cfg, e, positions, rewards, record.terminated, [l.behaviour for l in learners], self.topology.name)
+        rows = episode_rows(cfg, e, positions, rewards, record.terminated, [l.behaviour for l in learners], self.plan.topology.name)
         trajectory = {"positions": positions, "actions": actions_arr, "rewards": rewards, "predicted_rewards": predicted_arr}
         return rows, trajectory
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.started
 
     def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
         for e in range(self.cfg.episodes):

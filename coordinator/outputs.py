@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -80,21 +81,58 @@ def atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-class RunWriter:
-    """Writes one run's directory. Use as a context manager so the files are closed on any exit."""
+TRAJECTORY_KEYS = ("positions", "actions", "rewards", "predicted_rewards")
 
-    def __init__(self, out: Path, config_yaml: str, *, n_agents: int, max_steps: int, save_trajectories: bool):
+
+def _parse_row(row: dict) -> dict:
+    """A row of episodes.csv read back with its types."""
+    return {
+        **row,
+        "episode": int(row["episode"]),
+        "agent": int(row["agent"]),
+        "reward": float(row["reward"]),
+        "steps": int(row["steps"]),
+        "terminated": row["terminated"] == "True",
+        "final_distance": int(row["final_distance"]),
+        "time_on_target": float(row["time_on_target"]),
+    }
+
+
+class RunWriter:
+    """Writes one run's directory. Use as a context manager so the files are closed on any exit.
+
+    With ``resume_at=E`` it reopens an interrupted run: rows of episodes before E are kept, later
+    ones (of an episode that will be played again) are dropped. Trajectories are kept per episode
+    in ``trajectories/`` until :meth:`finish` assembles them.
+    """
+
+    def __init__(
+        self, out: Path, config_yaml: str, *, n_agents: int, max_steps: int, save_trajectories: bool,
+        resume_at: int | None = None,
+    ):
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
-        atomic_write(self.out / "config.yaml", config_yaml)
         self.n_agents = n_agents
         self.max_steps = max_steps
+        self.save_trajectories = save_trajectories
+        self._chunks = self.out / "trajectories"
         self.rows: list[dict] = []
-        self._csv_file = open(self.out / "episodes.csv", "w", newline="")
+        csv_path = self.out / "episodes.csv"
+        if resume_at is None:
+            atomic_write(self.out / "config.yaml", config_yaml)
+        else:
+            with open(csv_path, newline="") as f:
+                self.rows = [r for r in map(_parse_row, csv.DictReader(f)) if r["episode"] < resume_at]
+            if self._chunks.exists():
+                for chunk in self._chunks.glob("e*.npz"):
+                    if int(chunk.stem[1:]) >= resume_at:
+                        chunk.unlink()
+        self._csv_file = open(csv_path, "w", newline="")
         self._csv = csv.DictWriter(self._csv_file, fieldnames=EPISODE_COLUMNS)
         self._csv.writeheader()
-        self.save_trajectories = save_trajectories
-        self._traj: dict[str, list[np.ndarray]] = {k: [] for k in ("positions", "actions", "rewards", "predicted_rewards", "lengths")}
+        for row in self.rows:
+            self._csv.writerow({k: row[k] for k in EPISODE_COLUMNS})
+        self._csv_file.flush()
 
     def __enter__(self) -> "RunWriter":
         return self
@@ -104,40 +142,50 @@ class RunWriter:
 
     def episode(self, rows: list[dict], trajectory: dict[str, np.ndarray] | None = None) -> None:
         """Record one episode: its metrics rows and, when saving trajectories, its arrays."""
+        if self.save_trajectories and trajectory is not None:
+            self._chunks.mkdir(exist_ok=True)
+            np.savez(self._chunks / f"e{rows[0]['episode']:06d}.npz", **{k: trajectory[k] for k in TRAJECTORY_KEYS})
         for row in rows:
             self._csv.writerow({k: row[k] for k in EPISODE_COLUMNS})
         self._csv_file.flush()
+        os.fsync(self._csv_file.fileno())
         self.rows.extend(rows)
-        if self.save_trajectories and trajectory is not None:
-            self._add_trajectory(**trajectory)
 
-    def _add_trajectory(self, positions, actions, rewards, predicted_rewards) -> None:
+    def _assemble_trajectories(self) -> dict[str, np.ndarray]:
+        """All episodes' trajectories padded to (E, T+1, N) / (E, T, N): -1 and NaN past the end."""
         T, N = self.max_steps, self.n_agents
-        length = len(actions)
-        pad = {
-            "positions": np.full((T + 1, N), -1, dtype=np.int64),
-            "actions": np.full((T, N), -1, dtype=np.int64),
-            "rewards": np.full((T, N), np.nan),
-            "predicted_rewards": np.full((T, N), np.nan),
+        episodes = sorted({r["episode"] for r in self.rows})
+        out = {
+            "positions": np.full((len(episodes), T + 1, N), -1, dtype=np.int64),
+            "actions": np.full((len(episodes), T, N), -1, dtype=np.int64),
+            "rewards": np.full((len(episodes), T, N), np.nan),
+            "predicted_rewards": np.full((len(episodes), T, N), np.nan),
+            "lengths": np.zeros(len(episodes), dtype=np.int64),
         }
-        pad["positions"][: length + 1] = positions
-        pad["actions"][:length] = actions
-        pad["rewards"][:length] = rewards
-        pad["predicted_rewards"][:length] = predicted_rewards
-        for k, v in pad.items():
-            self._traj[k].append(v)
-        self._traj["lengths"].append(np.int64(length))
+        for k, e in enumerate(episodes):
+            with np.load(self._chunks / f"e{e:06d}.npz") as chunk:
+                length = len(chunk["actions"])
+                out["positions"][k, : length + 1] = chunk["positions"]
+                for key in ("actions", "rewards", "predicted_rewards"):
+                    out[key][k, :length] = chunk[key]
+                out["lengths"][k] = length
+        return out
 
-    def finish(self, wall_time: float) -> dict:
-        """Write summary.json (and the trajectory files); return the summary."""
+    def finish(self, wall_time: float, complete: bool = True) -> dict:
+        """Write summary.json (and the trajectory files); return the summary.
+
+        The per-episode trajectory files are removed only once the run is ``complete``: an
+        interrupted run keeps them for ``swarm resume``."""
         summary = summarise(self.rows, self.n_agents, wall_time)
         atomic_write(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
-        if self.save_trajectories and self._traj["lengths"]:
-            arrays = {k: np.stack(v) for k, v in self._traj.items()}
+        if self.save_trajectories and self.rows:
+            arrays = self._assemble_trajectories()
             np.savez_compressed(self.out / "trajectories.npz", **arrays)
             from scipy.io import savemat
 
             savemat(self.out / "trajectories.mat", arrays, do_compression=True)
+            if complete:
+                shutil.rmtree(self._chunks)
         return summary
 
     def close(self) -> None:

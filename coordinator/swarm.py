@@ -1,39 +1,59 @@
-"""The swarm runner: the coordinator's side of ``swarm run --transport zenoh``.
+"""The swarm runner: the coordinator's side of ``swarm run --transport zenoh`` and ``swarm resume``.
 
 It opens the hub endpoint, launches one environment process and one process per agent as fresh
 programs (``swarm env ...``, ``swarm agent --id I ...``; never a fork of this process), waits
-until all of them have joined, starts the run, and collects every episode over the bus. A child
-that dies or stops answering stops the run with a message naming it.
+until all of them have joined, releases the episodes one by one and collects each over the bus.
+
+Between episodes it applies the changes in force (scheduled in the config, or injected at
+runtime through its ``command`` queryable), checkpoints its own progress, and, when a child dies
+or freezes, kills it, rewinds every other process to the checkpoint at the start of the
+interrupted episode, restarts the child from its checkpoint and replays the episode.
 """
 
 from __future__ import annotations
 
 import ctypes
+import getpass
 import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
 from coordinator.outputs import atomic_write
 from environment.metrics import episode_rows
+from protocol import checkpoint
 from protocol.bus import Bus, BusTimeout, RunStopped, free_port
-from protocol.config import RunConfig
-from protocol.messages import AgentReport, Control, EpisodeData, Failure, Hello
+from protocol.config import Change, InlineTopology, RunConfig
+from protocol.messages import AgentReport, Command, Control, EpisodeData, Failure, Hello, Release, Reply, decode, encode
+from protocol.plan import Plan
+from topologies import TopologyError
 
 _PR_SET_PDEATHSIG = 1
+MAX_RECOVERIES = 10
 
 
 class SwarmError(RuntimeError):
     """The swarm cannot go on; the message names the process at fault."""
+
+
+class ChildLost(Exception):
+    """A child died or froze; the run can recover by restarting it."""
+
+    def __init__(self, role: str, why: str) -> None:
+        super().__init__(why)
+        self.role = role
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -52,138 +72,360 @@ def swarm_command() -> list[str]:
     return [sys.executable, found] if found else [sys.executable, "-m", "coordinator"]
 
 
+def requester() -> str:
+    """Who is asking, for the event log."""
+    try:
+        user = getpass.getuser()
+    except (KeyError, OSError):
+        user = str(os.getuid())
+    return f"{user}@{socket.gethostname()} pid {os.getpid()}"
+
+
+def role_name(role: str) -> str:
+    return "environment" if role == "env" else role.replace("/", " ")
+
+
 @dataclass
 class Child:
     role: str  # "env" or "agent/<i>"
     proc: subprocess.Popen
     log_path: Path
-
-    @property
-    def name(self) -> str:
-        return "environment" if self.role == "env" else self.role.replace("/", " ")
+    restarts: int = 0
 
     def describe_exit(self) -> str:
         code = self.proc.returncode
         how = f"was killed by signal {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-        return f"{self.name} (pid {self.proc.pid}) {how}; see {self.log_path}"
+        return f"{role_name(self.role)} (pid {self.proc.pid}) {how}; see {self.log_path}"
+
+
+class EventLog:
+    """``events.jsonl``: one JSON object per line (time, episode, round, event, details)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = threading.Lock()
+
+    def __call__(self, event: str, **details) -> dict:
+        record = {"time": datetime.now(timezone.utc).isoformat(timespec="milliseconds"), "event": event, **details}
+        with self._lock, open(self.path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+        return record
+
+
+@dataclass
+class Progress:
+    """Where the run is; the coordinator's checkpoint at every episode boundary."""
+
+    next_episode: int = 0  # the episode to release next
+    rounds_before: int = 0  # consensus rounds of all episodes before ``next_episode``
+    wall_time: float = 0.0  # seconds run before this coordinator started
+    last_team_reward: float | None = None
 
 
 class SwarmRunner:
-    def __init__(self, cfg: RunConfig, out: Path) -> None:
+    def __init__(self, cfg: RunConfig, out: Path, *, resume: bool = False) -> None:
         self.cfg = cfg
         self.out = Path(out)
-        self.topology = cfg.resolve_topology()
         self.run_id = uuid.uuid4().hex[:12]
         self.hub = cfg.listen or f"tcp/127.0.0.1:{free_port()}"
-        self.children: list[Child] = []
+        self.children: dict[str, Child] = {}
+        self.roles = ["env", *(f"agent/{i}" for i in range(cfg.agents))]
+        self.events = EventLog(self.out / "events.jsonl")
+        self.lock = threading.Lock()
+        self.epoch = 0
+        self.recoveries = 0
+        self.started = time.monotonic()
+        if resume:
+            self.progress, self.plan = self._load_checkpoint()
+        else:
+            self.progress, self.plan = Progress(), Plan.from_config(cfg)
+        self.first_episode = self.progress.next_episode
+        self.bus: Bus | None = None
+
+    # ----------------------------------------------------------- checkpoint
+    def _checkpoint_text(self) -> str:
+        p = self.progress
+        return json.dumps({
+            "next_episode": p.next_episode, "rounds_before": p.rounds_before,
+            "wall_time": p.wall_time + (time.monotonic() - self.started), "plan": self.plan.to_dict(),
+        })
+
+    def save_checkpoint(self) -> None:
+        """The coordinator's state at the start of ``next_episode`` (after its changes applied)."""
+        text = self._checkpoint_text()
+        checkpoint.save(self.out, "coordinator", self.progress.next_episode, "json", lambda p: p.write_text(text))
+
+    def _load_checkpoint(self) -> tuple[Progress, Plan]:
+        episodes = checkpoint.episodes(self.out, "coordinator", "json")
+        if not episodes:
+            raise SwarmError(f"{self.out}: no coordinator checkpoint to resume from")
+        state = json.loads(checkpoint.path_for(self.out, "coordinator", episodes[-1], "json").read_text())
+        progress = Progress(state["next_episode"], state["rounds_before"], state["wall_time"])
+        return progress, Plan.from_dict(state["plan"])
+
+    def elapsed(self) -> float:
+        return self.progress.wall_time + (time.monotonic() - self.started)
 
     # ------------------------------------------------------------- children
-    def _spawn(self, role: str, args: list[str]) -> None:
+    def _spawn(self, role: str, first_episode: int) -> None:
         logs = self.out / "logs"
         logs.mkdir(parents=True, exist_ok=True)
         log_path = logs / f"{role.replace('/', '-')}.log"
-        cmd = swarm_command() + args + ["--run-dir", str(self.out), "--run-id", self.run_id, "--hub", self.hub]
+        args = ["env"] if role == "env" else ["agent", "--id", role.split("/")[1]]
+        cmd = swarm_command() + args + [
+            "--run-dir", str(self.out), "--run-id", self.run_id, "--hub", self.hub,
+            "--first-episode", str(first_episode), "--epoch", str(self.epoch),
+        ]
         with open(log_path, "ab") as log:
             proc = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 start_new_session=True, preexec_fn=_die_with_parent,
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
-        self.children.append(Child(role, proc, log_path))
+        old = self.children.get(role)
+        self.children[role] = Child(role, proc, log_path, old.restarts + 1 if old else 0)
 
     def check_children(self) -> None:
-        """Raise :class:`SwarmError` if any child has exited before the run is over."""
-        for child in self.children:
-            if child.proc.poll() is not None:
+        """Raise if any child has exited before the run is over: :class:`ChildLost` if it was
+        killed (the run recovers), :class:`SwarmError` if it failed on its own (see its log)."""
+        for child in self.children.values():
+            code = child.proc.poll()
+            if code is not None:
+                if code < 0:
+                    raise ChildLost(child.role, child.describe_exit())
                 raise SwarmError(child.describe_exit())
 
     def stop_children(self, grace: float = 5.0) -> None:
         """Terminate every child still running; kill what does not go within ``grace`` seconds."""
-        for child in self.children:
+        for child in self.children.values():
             if child.proc.poll() is None:
                 child.proc.terminate()
         deadline = time.monotonic() + grace
-        for child in self.children:
+        for child in self.children.values():
             try:
                 child.proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
             except subprocess.TimeoutExpired:
                 child.proc.kill()
                 child.proc.wait()
 
-    # ------------------------------------------------------------------ run
-    def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
-        cfg = self.cfg
-        roles = ["env", *(f"agent/{i}" for i in range(cfg.agents))]
-        self.write_run_info()
-        # Children first: this process must not fork once its Zenoh session is open.
-        self._spawn("env", ["env"])
-        for i in range(cfg.agents):
-            self._spawn(f"agent/{i}", ["agent", "--id", str(i)])
-        try:
-            with Bus(self.run_id, "coordinator", listen=[self.hub], connect=[]) as bus:
-                self._run(bus, roles, on_episode)
-        finally:
-            self.stop_children()
-
     def write_run_info(self) -> None:
         """``run.json``: where this run's bus listens and who coordinates it, for tools that join it."""
         info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "key_prefix": f"swarm/{self.run_id}"}
         atomic_write(self.out / "run.json", json.dumps(info, indent=2) + "\n")
 
-    def _watchdog(self) -> None:
-        self.check_children()
+    # ------------------------------------------------------------------ run
+    def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
+        self.write_run_info()
+        if self.first_episode == 0:
+            self.save_checkpoint()
+            self.events("launch", episode=0, round=0, run_id=self.run_id, hub=self.hub, who=requester())
+        else:
+            self.events("resume", episode=self.first_episode, round=self.progress.rounds_before,
+                        run_id=self.run_id, hub=self.hub, who=requester())
+        # Children first: this process must not fork once its Zenoh session is open.
+        for role in self.roles:
+            self._spawn(role, self.first_episode)
+        try:
+            with Bus(self.run_id, "coordinator", listen=[self.hub], connect=[], lease=self.cfg.liveness) as bus:
+                self.bus = bus
+                self._run(bus, on_episode)
+        finally:
+            self.bus = None
+            self.stop_children()
 
-    def _run(self, bus: Bus, roles: list[str], on_episode) -> None:
+    def _run(self, bus: Bus, on_episode) -> None:
         cfg, keys = self.cfg, bus.keys
         bus.subscribe(keys.hello, Hello)
         bus.subscribe(keys.episode, EpisodeData)
         bus.subscribe(keys.report("*"), AgentReport)
         bus.subscribe(keys.failure, Failure)
+        bus.serve(keys.command, self._on_command)
         bus.announce()
         try:
-            bus.gather(
-                lambda m: isinstance(m, Hello),
-                lambda m: "env" if m.role == "env" else f"agent/{m.agent}",
-                roles, max(cfg.timeout, 60.0), "hello", self._watchdog,
-            )
-            bus.watch(*roles)
-            bus.send(keys.control, Control(command="start"))
-            for e in range(cfg.episodes):
-                data = bus.take(lambda m: isinstance(m, EpisodeData) and m.episode == e, cfg.timeout,
-                                f"episode {e} from the environment", self._watchdog)
-                reports = bus.gather(
-                    lambda m: isinstance(m, AgentReport) and m.episode == e, lambda m: m.agent,
-                    range(cfg.agents), cfg.timeout, f"reports of episode {e}", self._watchdog,
-                )
-                behaviours = [reports[i].behaviour for i in range(cfg.agents)]
-                rows = episode_rows(cfg, e, data.positions, data.rewards, data.terminated, behaviours, self.topology.name)
-                predicted = np.stack([reports[i].predicted_rewards for i in range(cfg.agents)], axis=1)
-                trajectory = {"positions": data.positions, "actions": data.actions, "rewards": data.rewards,
-                              "predicted_rewards": predicted}
-                on_episode(rows, trajectory)
-            bus.unwatch()
-            bus.send(keys.control, Control(command="finish"))
-            self._await_exit()
-        except RunStopped as exc:
-            self._explain(str(exc))
-        except BusTimeout as exc:
-            self.check_children()
-            raise SwarmError(f"{exc}; a process stopped answering (see {self.out / 'logs'})") from None
-        except BaseException:
-            bus.send(keys.control, Control(command="stop", reason="coordinator stopped"))
-            raise
+            self._await_hellos(bus, max(cfg.timeout, 60.0))
+        except ChildLost as lost:
+            raise SwarmError(str(lost)) from None
+        bus.watch(*self.roles)
+        release = self._next_release()
+        while release is not None:
+            try:
+                bus.send(keys.control, release)
+                self._collect(bus, release, on_episode)
+                release = self._next_release()
+            except ChildLost as lost:
+                self._recover(bus, lost, release)
+                release = release.model_copy(update={"epoch": self.epoch})
+            except RunStopped as stopped:
+                if stopped.role in self.children and not stopped.failed:
+                    self._recover(bus, self._lost(stopped.role), release)
+                    release = release.model_copy(update={"epoch": self.epoch})
+                else:
+                    raise SwarmError(f"{stopped}; see {self.out / 'logs'}") from None
+            except BusTimeout as exc:
+                self._raise_if_child_lost()
+                raise SwarmError(f"{exc}; a process stopped answering (see {self.out / 'logs'})") from None
+            except BaseException:
+                bus.send(keys.control, Control(command="stop", reason="coordinator stopped"))
+                raise
+        bus.unwatch()
+        bus.send(keys.control, Control(command="finish"))
+        self._await_exit()
+        self.events("finish", episode=cfg.episodes, round=self.progress.rounds_before)
 
-    def _explain(self, reason: str) -> None:
-        time.sleep(0.2)  # let a dead child's exit status arrive
-        self.check_children()
-        raise SwarmError(reason.replace("coordinator: ", "") + f" (see {self.out / 'logs'})")
+    def _lost(self, role: str) -> ChildLost:
+        """Why ``role`` left the bus: its exit if it has died (given a moment), else a freeze."""
+        child = self.children[role]
+        try:
+            child.proc.wait(timeout=0.5)
+            return ChildLost(role, child.describe_exit())
+        except subprocess.TimeoutExpired:
+            return ChildLost(role, f"{role_name(role)} (pid {child.proc.pid}) stopped answering "
+                                   f"(no liveliness for {self.cfg.liveness:g} s); killed it")
+
+    def _raise_if_child_lost(self) -> None:
+        try:
+            self.check_children()
+        except ChildLost as lost:
+            raise SwarmError(str(lost)) from None
+
+    def _await_hellos(self, bus: Bus, timeout: float) -> None:
+        bus.gather(
+            lambda m: isinstance(m, Hello) and m.epoch == self.epoch,
+            lambda m: "env" if m.role == "env" else f"agent/{m.agent}",
+            self.roles, timeout, f"hello in epoch {self.epoch}", self.check_children,
+        )
+
+    def _next_release(self) -> Release | None:
+        """Apply the changes due at the next episode, checkpoint, and build its release."""
+        with self.lock:
+            e = self.progress.next_episode
+            if e >= self.cfg.episodes:
+                return None
+            if e > self.first_episode or self.first_episode == 0:
+                for change in self.plan.advance(e):
+                    self.events("applied", episode=e, round=self.progress.rounds_before, change=_describe(change))
+            self.save_checkpoint()
+            topo = self.plan.topology
+            return Release(episode=e, epoch=self.epoch, behaviours=list(self.plan.behaviours),
+                           topology_name=topo.name, edges=list(topo.edges))
+
+    def _collect(self, bus: Bus, release: Release, on_episode) -> None:
+        cfg, e = self.cfg, release.episode
+        data = bus.take(lambda m: isinstance(m, EpisodeData) and m.episode == e, cfg.timeout,
+                        f"episode {e} from the environment", self.check_children)
+        reports = bus.gather(
+            lambda m: isinstance(m, AgentReport) and m.episode == e, lambda m: m.agent,
+            range(cfg.agents), cfg.timeout, f"reports of episode {e}", self.check_children,
+        )
+        behaviours = [reports[i].behaviour for i in range(cfg.agents)]
+        rows = episode_rows(cfg, e, data.positions, data.rewards, data.terminated, behaviours, release.topology_name)
+        predicted = np.stack([reports[i].predicted_rewards for i in range(cfg.agents)], axis=1)
+        trajectory = {"positions": data.positions, "actions": data.actions, "rewards": data.rewards,
+                      "predicted_rewards": predicted}
+        on_episode(rows, trajectory)
+        with self.lock:
+            self.progress.next_episode = e + 1
+            self.progress.rounds_before += reports[0].consensus_rounds
+            self.progress.last_team_reward = float(np.mean([r["reward"] for r in rows]))
+
+    # ------------------------------------------------------------- recovery
+    def _recover(self, bus: Bus, lost: ChildLost, release: Release) -> None:
+        """Kill the lost child, rewind everyone to the start of the episode, restart it, rejoin."""
+        e = release.episode
+        self.recoveries += 1
+        self.events("fault", episode=e, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
+        if self.recoveries > MAX_RECOVERIES:
+            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries")
+        child = self.children[lost.role]
+        if child.proc.poll() is None:
+            child.proc.kill()
+        child.proc.wait()
+        bus.unwatch(lost.role)
+        bus.wait_gone(lost.role, self.cfg.liveness * 3 + 5)
+        with self.lock:
+            self.epoch += 1
+            bus.epoch = self.epoch
+        bus.send(bus.keys.control, Control(command="rewind", episode=e, epoch=self.epoch, restarted=lost.role))
+        self._spawn(lost.role, e)
+        try:
+            self._await_hellos(bus, max(self.cfg.timeout, 60.0))
+        except (ChildLost, RunStopped, BusTimeout) as again:
+            raise SwarmError(f"recovery from '{lost}' failed: {again}") from None
+        bus.watch(lost.role)
+        self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
+                    pid=self.children[lost.role].proc.pid, epoch=self.epoch, replayed_episode=e)
 
     def _await_exit(self, timeout: float = 30.0) -> None:
         deadline = time.monotonic() + timeout
-        for child in self.children:
+        for child in self.children.values():
             try:
                 child.proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
             except subprocess.TimeoutExpired:
-                raise SwarmError(f"{child.name} (pid {child.proc.pid}) did not exit after the last episode") from None
-            if child.proc.returncode != 0:
-                raise SwarmError(child.describe_exit())
+                raise SwarmError(f"{role_name(child.role)} (pid {child.proc.pid}) did not exit after the last episode") from None
+            if child.proc.returncode != 0:  # all results are in: record it, the run stands
+                self.events("fault", episode=self.cfg.episodes, round=self.progress.rounds_before,
+                            process=child.role, reason=f"after the last episode: {child.describe_exit()}")
+
+    # ------------------------------------------------------------- commands
+    def _on_command(self, payload: bytes) -> bytes:
+        """Answer ``swarm status`` / ``inject`` / ``topology apply`` (runs on Zenoh's thread)."""
+        try:
+            command = decode(payload, (Command,))
+            assert isinstance(command, Command)
+            data = self._status() if command.op == "status" else self._schedule(command)
+            reply = Reply(ok=True, data=data)
+        except (ValueError, TopologyError) as exc:
+            reply = Reply(ok=False, error=str(exc))
+        return encode(reply)
+
+    def _status(self) -> dict:
+        with self.lock:
+            p = self.progress
+            return {
+                "run_id": self.run_id,
+                "episode": p.next_episode,
+                "episodes": self.cfg.episodes,
+                "round": p.rounds_before,
+                "team_reward": p.last_team_reward,
+                "epoch": self.epoch,
+                "elapsed_seconds": self.elapsed(),
+                "behaviours": list(self.plan.behaviours),
+                "topology": {**self.plan.topology.to_dict(), "version": self.plan.version},
+                "pending": [_describe(c) for c in self.plan.pending],
+                "processes": {
+                    role: {"pid": c.proc.pid, "running": c.proc.poll() is None, "restarts": c.restarts,
+                           "alive_on_bus": self.bus.is_alive(role) if self.bus else False}
+                    for role, c in self.children.items()
+                },
+            }
+
+    def _schedule(self, command: Command) -> dict:
+        cfg = self.cfg
+        with self.lock:
+            earliest = self.progress.next_episode
+            at = earliest if command.at_episode is None else command.at_episode
+            if at < earliest:
+                raise ValueError(f"--at-episode {at}: episode {at} has already started; the earliest is {earliest}")
+            if at >= cfg.episodes:
+                raise ValueError(f"--at-episode {at}: the run has episodes 0..{cfg.episodes - 1}")
+            if command.op == "inject":
+                if command.agent is None or not 0 <= command.agent < cfg.agents:
+                    raise ValueError(f"--agent {command.agent}: ids are 0..{cfg.agents - 1}")
+                change = Change(episode=at, agent=command.agent, behaviour=command.behaviour)
+            else:
+                change = Change(episode=at, topology=InlineTopology(
+                    name=command.topology_name or "applied", agents=cfg.agents, edges=[list(e) for e in command.edges]))
+            change = self.plan.schedule(change, cfg.agents)
+            self.save_checkpoint()
+            # The first consensus round of the episode: known now if it is the next one.
+            round_ = self.progress.rounds_before if at == earliest else (2 * at if cfg.learning.schedule == "episode" else None)
+            self.events(command.op, episode=at, round=round_, change=_describe(change), who=command.requester)
+            return {"episode": at, "round": round_, "change": _describe(change)}
+
+
+def _describe(change: Change) -> dict:
+    if change.topology is None:
+        return {"agent": change.agent, "behaviour": change.behaviour}
+    topo = change.topology
+    assert isinstance(topo, InlineTopology)
+    return {"topology": topo.name, "edges": topo.edges}

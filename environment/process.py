@@ -2,11 +2,12 @@
 
 In lockstep: it publishes the state of step t, waits for every agent's action for step t,
 steps the world, publishes the next state with every agent's reward, and at the end of an
-episode sends what happened to the coordinator and starts the next one.
+episode checkpoints its random state and sends what happened to the coordinator.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import time
@@ -16,26 +17,44 @@ import numpy as np
 
 from environment.grid import make_world
 from environment.metrics import EpisodeRecord
-from protocol.bus import Bus, join_run, leave_run
+from protocol import checkpoint
+from protocol.bus import Bus, episode_loop, join_run
 from protocol.config import RunConfig
+from protocol.messages import Action, Control, EpisodeData, Hello, Release, State
 from protocol.stats import latency_summary, write_stats
-from protocol.messages import Action, Control, EpisodeData, Hello, State
 
 log = logging.getLogger("swarm.env")
 
 
-def run_environment(bus: Bus, cfg: RunConfig, run_dir: Path) -> None:
-    keys = bus.keys
-    world = make_world(cfg)
-    agents = range(cfg.agents)
-    bus.subscribe(keys.control, Control)
-    bus.subscribe(keys.action("*"), Action)
-    join_run(bus, {f"agent/{i}" for i in agents}, Hello(role="env", pid=os.getpid()), cfg.timeout)
-    step_latency: list[float] = []
-    for e in range(cfg.episodes):
+class EnvironmentShell:
+    def __init__(self, bus: Bus, cfg: RunConfig, run_dir: Path, first_episode: int = 0) -> None:
+        self.bus, self.cfg, self.run_dir, self.first_episode = bus, cfg, run_dir, first_episode
+        self.world = make_world(cfg)
+        self.step_latency: list[float] = []
+        bus.subscribe(bus.keys.control, Control, Release)
+        bus.subscribe(bus.keys.action("*"), Action)
+        if first_episode == 0:
+            self.save(0)
+        else:
+            self.restore(first_episode)
+
+    def save(self, episode: int) -> None:
+        text = json.dumps({"episode": episode, "rng": self.world.get_rng_state()})
+        checkpoint.save(self.run_dir, "env", episode, "json", lambda p: p.write_text(text))
+
+    def restore(self, episode: int) -> None:
+        state = json.loads(checkpoint.require(self.run_dir, "env", episode, "json").read_text())
+        self.world.set_rng_state(state["rng"])
+
+    def hello(self) -> Hello:
+        return Hello(role="env", pid=os.getpid(), epoch=self.bus.epoch)
+
+    def play(self, release: Release) -> None:
+        bus, cfg, world = self.bus, self.cfg, self.world
+        e, agents = release.episode, range(cfg.agents)
         record = EpisodeRecord(e)
         record.positions.append(world.reset())
-        bus.send(keys.state, State(episode=e, t=0, positions=record.positions[-1]))
+        bus.send(bus.keys.state, State(episode=e, t=0, positions=record.positions[-1], epoch=bus.epoch))
         t = 0
         while True:
             sent = time.perf_counter()
@@ -47,7 +66,7 @@ def run_environment(bus: Bus, cfg: RunConfig, run_dir: Path) -> None:
                 f"actions of episode {e} step {t}",
             )
             if t > 0:  # the first wait of an episode includes the agents' training
-                step_latency.append(time.perf_counter() - sent)
+                self.step_latency.append(time.perf_counter() - sent)
             actions = np.array([got[i].action for i in agents], dtype=np.int64)
             res = world.step(actions)
             t += 1
@@ -55,23 +74,29 @@ def run_environment(bus: Bus, cfg: RunConfig, run_dir: Path) -> None:
             record.rewards.append(res.rewards)
             record.positions.append(res.positions)
             bus.send(
-                keys.state,
-                State(episode=e, t=t, positions=res.positions, rewards=res.rewards,
+                bus.keys.state,
+                State(episode=e, t=t, positions=res.positions, rewards=res.rewards, epoch=bus.epoch,
                       terminated=res.terminated, truncated=res.truncated),
             )
             if res.terminated or res.truncated:
                 record.terminated = res.terminated
                 break
+        self.save(e + 1)
         positions, actions_arr, rewards = record.arrays()
         bus.send(
-            keys.episode,
-            EpisodeData(episode=e, positions=positions, actions=actions_arr, rewards=rewards, terminated=record.terminated),
+            bus.keys.episode,
+            EpisodeData(episode=e, positions=positions, actions=actions_arr, rewards=rewards,
+                        terminated=record.terminated, epoch=bus.epoch),
         )
         log.info("episode %d: %d steps, team reward %.2f", e, t, float(rewards.sum(axis=0).mean()))
-    write_stats(run_dir, "env", {"lockstep_step": latency_summary(step_latency), "garbage_dropped": bus.garbage})
-    leave_run(bus, cfg.timeout)
+
+    def run(self) -> None:
+        bus, cfg = self.bus, self.cfg
+        join_run(bus, {f"agent/{i}" for i in range(cfg.agents)}, self.hello, cfg.timeout)
+        episode_loop(bus, self.first_episode, cfg.episodes, self.play, self.restore, self.hello, cfg.timeout)
+        write_stats(self.run_dir, "env", {"lockstep_step": latency_summary(self.step_latency), "garbage_dropped": bus.garbage})
 
 
-def serve(cfg: RunConfig, run_dir: Path, run_id: str, hub: str) -> None:
-    with Bus(run_id, "env", listen=["tcp/127.0.0.1:0"], connect=[hub]) as bus:
-        run_environment(bus, cfg, run_dir)
+def serve(cfg: RunConfig, run_dir: Path, run_id: str, hub: str, first_episode: int, epoch: int) -> None:
+    with Bus(run_id, "env", listen=["tcp/127.0.0.1:0"], connect=[hub], lease=cfg.liveness, epoch=epoch) as bus:
+        EnvironmentShell(bus, cfg, run_dir, first_episode).run()

@@ -41,6 +41,18 @@ class LearningConfig(BaseModel):
     epsilon_final: float = Field(0.01, ge=0, le=1, description="... then epsilon_final")
 
 
+class _FlowPairsDumper(yaml.SafeDumper):
+    """Writes short lists of numbers (edges) on one line: ``[0, 1]``."""
+
+
+_FlowPairsDumper.add_representer(
+    list,
+    lambda d, v: d.represent_sequence(
+        "tag:yaml.org,2002:seq", v, flow_style=bool(v) and all(isinstance(x, (int, float)) for x in v)
+    ),
+)
+
+
 class ConfigError(ValueError):
     """A configuration that cannot run; the message is one line naming the field and the fix."""
 
@@ -50,6 +62,44 @@ class InlineTopology(BaseModel):
     name: str = "inline"
     agents: int
     edges: list[list[int]]
+
+
+def topology_spec(spec: "str | InlineTopology | None", n_agents: int, where: str) -> Topology:
+    """A topology given as a file/shipped name, an inline graph, or None (the complete graph)."""
+    if spec is None:
+        return complete(n_agents)
+    if isinstance(spec, InlineTopology):
+        topo = validate(spec.name, spec.agents, spec.edges, where)
+        if topo.n_agents != n_agents:
+            raise TopologyError(f"{where}: graph has {topo.n_agents} agents but the run has {n_agents}")
+        return topo
+    return load_topology(spec, n_agents)
+
+
+def inline(topo: Topology) -> InlineTopology:
+    return InlineTopology(name=topo.name, agents=topo.n_agents, edges=[list(e) for e in topo.edges])
+
+
+class Change(BaseModel):
+    """A change of the running system at the start of ``episode``: one agent's behaviour, or the graph.
+
+    Scheduled in a config (``changes:``) or injected at runtime (``swarm inject``,
+    ``swarm topology apply``); both take effect at the same boundary, the episode's first
+    consensus round, in every process."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    episode: int = Field(ge=0, description="first episode under the change")
+    agent: int | None = Field(None, ge=0, description="the agent whose behaviour changes")
+    behaviour: Behaviour | None = Field(None, description="its new behaviour")
+    topology: str | InlineTopology | None = Field(None, description="the new graph (file, shipped name or inline)")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> "Change":
+        is_behaviour = self.agent is not None and self.behaviour is not None
+        if is_behaviour == (self.topology is not None) or (self.agent is None) != (self.behaviour is None):
+            raise ValueError("a change sets either both 'agent' and 'behaviour', or 'topology'")
+        return self
 
 
 class RunConfig(BaseModel):
@@ -72,7 +122,9 @@ class RunConfig(BaseModel):
     transport: Transport = Field("zenoh", description="zenoh: one OS process per agent and one for the environment; inproc: all in one process")
     listen: str | None = Field(None, description="zenoh hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447; None: a free loopback port")
     timeout: float = Field(120.0, gt=0, description="seconds any process waits for a message before it names who is late and stops the run")
+    liveness: float = Field(5.0, gt=0, description="seconds after which a silent (frozen) swarm process is declared dead")
     learning: LearningConfig = Field(default_factory=LearningConfig)
+    changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
     @model_validator(mode="after")
     def _check(self) -> "RunConfig":
@@ -85,30 +137,28 @@ class RunConfig(BaseModel):
             raise ValueError(f"malicious: ids {bad} outside 0..{self.agents - 1} (ids are 0-based)")
         if len(set(self.malicious)) != len(self.malicious):
             raise ValueError(f"malicious: ids {self.malicious} repeat an agent")
+        for c in self.changes:
+            if c.agent is not None and c.agent >= self.agents:
+                raise ValueError(f"changes: agent {c.agent} outside 0..{self.agents - 1} (ids are 0-based)")
         return self
 
     def behaviours(self) -> list[str]:
         return ["malicious" if i in self.malicious else "cooperative" for i in range(self.agents)]
 
     def resolve_topology(self) -> Topology:
-        """The communication graph of the run, checked against ``agents``."""
-        spec = self.topology
-        if spec is None:
-            return complete(self.agents)
-        if isinstance(spec, InlineTopology):
-            topo = validate(spec.name, spec.agents, spec.edges, "config 'topology'")
-            if topo.n_agents != self.agents:
-                raise TopologyError(f"config 'topology': graph has {topo.n_agents} agents but the run has {self.agents}")
-            return topo
-        return load_topology(spec, self.agents)
+        """The communication graph at the start of the run, checked against ``agents``."""
+        return topology_spec(self.topology, self.agents, "config 'topology'")
 
     def resolved(self) -> "RunConfig":
-        """This config with the topology inlined, so the written config.yaml alone reproduces the run."""
-        topo = self.resolve_topology()
-        return self.model_copy(update={"topology": InlineTopology(name=topo.name, agents=topo.n_agents, edges=[list(e) for e in topo.edges])})
+        """This config with every topology inlined, so the written config.yaml alone reproduces the run."""
+        changes = [
+            c if c.topology is None else c.model_copy(update={"topology": inline(topology_spec(c.topology, self.agents, f"config 'changes' (episode {c.episode})"))})
+            for c in self.changes
+        ]
+        return self.model_copy(update={"topology": inline(self.resolve_topology()), "changes": changes})
 
     def to_yaml(self) -> str:
-        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+        return yaml.dump(self.model_dump(mode="json"), Dumper=_FlowPairsDumper, sort_keys=False)
 
 
 def describe_validation_error(exc: ValidationError, flags: dict[str, str] | None = None) -> str:
@@ -155,7 +205,7 @@ def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | Non
     where = f"{file}: " if file else ""
     try:
         cfg = RunConfig.model_validate(data)
-        cfg.resolve_topology()
+        cfg.resolved()
     except ValidationError as exc:
         raise ConfigError(where + describe_validation_error(exc, flags)) from None
     return cfg

@@ -4,6 +4,7 @@
 key expression                     publisher              subscribers
 =================================  =====================  ==========================
 ``swarm/<run>/control``            coordinator            environment, agents
+``swarm/<run>/command``            queryable of the coordinator (status, inject, topology)
 ``swarm/<run>/hello``              environment, agents    coordinator
 ``swarm/<run>/env/state``          environment            agents
 ``swarm/<run>/env/episode``        environment            coordinator
@@ -11,7 +12,8 @@ key expression                     publisher              subscribers
 ``swarm/<run>/agent/<i>/params``   agent i                agent i's neighbours
 ``swarm/<run>/agent/<i>/report``   agent i                coordinator
 ``swarm/<run>/failure``            any process            coordinator
-``swarm/<run>/alive/<role>``       liveliness token of coordinator, ``env``, ``agent/<i>``
+``swarm/<run>/alive/<role>/<n>``   liveliness token of coordinator, ``env``, ``agent/<i>``;
+                                   ``n``: the epoch the process started in
 =================================  =====================  ==========================
 """
 
@@ -31,6 +33,10 @@ class Keys:
     @property
     def control(self) -> str:
         return f"{self.root}/control"
+
+    @property
+    def command(self) -> str:
+        return f"{self.root}/command"
 
     @property
     def hello(self) -> str:
@@ -57,8 +63,5 @@ class Keys:
     def report(self, agent: int | str) -> str:
         return f"{self.root}/agent/{agent}/report"
 
-    def alive(self, role: str) -> str:
-        return f"{self.root}/alive/{role}"
-
-    def agent_alive(self, agent: int) -> str:
-        return self.alive(f"agent/{agent}")
+    def alive(self, role: str, incarnation: int | str) -> str:
+        return f"{self.root}/alive/{role}/{incarnation}"

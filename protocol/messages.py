@@ -50,20 +50,37 @@ class Message(BaseModel):
 
 
 class Hello(Message):
-    """A process announces it has declared its subscribers and is ready (role ``env`` or ``agent``)."""
+    """A process is subscribed, sees its peers and is ready for ``epoch`` (role ``env`` or ``agent``)."""
 
     kind: ClassVar[str] = "hello"
     role: Literal["env", "agent"]
     agent: int = -1
     pid: int
+    epoch: int
 
 
 class Control(Message):
-    """Coordinator to everyone: ``start`` the run, ``stop`` it now, or ``finish`` (all results are in: exit)."""
+    """Coordinator to everyone: ``stop`` now; ``finish`` (all results are in: exit); or ``rewind``:
+    go back to the checkpoint at the start of ``episode`` and wait there in ``epoch``, with
+    ``restarted`` (a role) coming back as a new process."""
 
     kind: ClassVar[str] = "control"
-    command: Literal["start", "stop", "finish"]
+    command: Literal["stop", "finish", "rewind"]
     reason: str = ""
+    episode: int = 0
+    epoch: int = 0
+    restarted: str = ""
+
+
+class Release(Message):
+    """Coordinator to everyone: play ``episode`` in ``epoch`` under these behaviours and this graph."""
+
+    kind: ClassVar[str] = "release"
+    episode: int
+    epoch: int
+    behaviours: list[Literal["cooperative", "malicious"]]
+    topology_name: str
+    edges: list[tuple[int, int]]
 
 
 class State(Message):
@@ -71,6 +88,7 @@ class State(Message):
     with the rewards r_t of that step (none at t = 0) and whether the episode is over."""
 
     kind: ClassVar[str] = "state"
+    epoch: int
     episode: int
     t: int
     positions: Array
@@ -83,6 +101,7 @@ class Action(Message):
     """Agent to environment: its action for step ``t`` of ``episode``."""
 
     kind: ClassVar[str] = "action"
+    epoch: int
     agent: int
     episode: int
     t: int
@@ -93,6 +112,7 @@ class Parameters(Message):
     """Agent to its neighbours: its critic and/or reward-network parameters of consensus ``round``."""
 
     kind: ClassVar[str] = "params"
+    epoch: int
     agent: int
     episode: int
     round: int
@@ -103,6 +123,7 @@ class EpisodeData(Message):
     """Environment to coordinator: what happened in one episode (positions s_0..s_T, actions, rewards)."""
 
     kind: ClassVar[str] = "episode"
+    epoch: int
     episode: int
     positions: Array
     actions: Array
@@ -114,11 +135,34 @@ class AgentReport(Message):
     """Agent to coordinator, after its update of ``episode``: its behaviour and predicted rewards."""
 
     kind: ClassVar[str] = "report"
+    epoch: int
     agent: int
     episode: int
     behaviour: Literal["cooperative", "malicious"]
     predicted_rewards: Array
     consensus_rounds: int
+
+
+class Command(Message):
+    """A request to a running coordinator (``swarm status``, ``swarm inject``, ``swarm topology apply``)."""
+
+    kind: ClassVar[str] = "command"
+    op: Literal["status", "inject", "topology"]
+    agent: int | None = None
+    behaviour: Literal["cooperative", "malicious"] | None = None
+    at_episode: int | None = None
+    topology_name: str = ""
+    edges: list[tuple[int, int]] = []
+    requester: str = ""
+
+
+class Reply(Message):
+    """The coordinator's answer to a :class:`Command`: ``ok`` with data, or the error."""
+
+    kind: ClassVar[str] = "reply"
+    ok: bool
+    error: str = ""
+    data: dict = {}
 
 
 class Failure(Message):
@@ -130,7 +174,7 @@ class Failure(Message):
 
 
 KINDS: dict[str, type[Message]] = {
-    m.kind: m for m in (Hello, Control, State, Action, Parameters, EpisodeData, AgentReport, Failure)
+    m.kind: m for m in (Hello, Control, Release, State, Action, Parameters, EpisodeData, AgentReport, Command, Reply, Failure)
 }
 
 

@@ -1,17 +1,28 @@
-"""A short in-process training run learns: the team ends up on the consensus cell more often.
+"""A short in-process training run learns: the team ends up on the consensus cell.
 
-Setup: 3 agents on a 4x4 grid (consensus cell 15), complete graph, Manhattan reward, the paper's
-learner and "episode" schedule with its default hyper-parameters, 30 episodes of at most 100 steps.
+Setup: 2 agents on a 4x4 grid (consensus cell 15), complete graph, Manhattan reward, the paper's
+learner and "episode" schedule with its default hyper-parameters, 30 episodes of at most 100
+steps, seeds 0, 1 and 2 (about 5 s each).
 
-The measure is reward-independent: the fraction of steps the agents stand on the consensus cell
-(``time_on_target``), averaged over the team and over the last 10 episodes, compared with the
-first 10 episodes and with the same agents left untrained.
+The measures are reward-independent: the fraction of steps the agents stand on the consensus
+cell (``time_on_target``) and their Manhattan distance to it when the episode ends
+(``final_distance``), team means over the first and the last 10 episodes. The same agents left
+untrained (same world, same exploration schedule, no learning update) are the control, measured
+live for the very seeds of the test.
 
-Why the thresholds are honest: a uniformly random walk on the clipped 4x4 grid has the uniform
-stationary distribution (its transition matrix is symmetric), so it spends about 1/16 = 0.0625 of
-its steps on the target; the untrained actors of these seeds measure 0.03-0.08 (checked below, live,
-for the very seeds of the test). Trained, over seeds 0-19 the last-10-episode value ranged from
-0.13 to 0.53 (mean about 0.3), and it beat the first 10 episodes for every one of those seeds.
+How the thresholds were chosen (seeds 0-11 of this setup, measured before fixing them):
+
+* trained, last 10 episodes: time_on_target 0.30-0.44 for 11 seeds, 0.095 for one (seed 10),
+  and higher than over the first 10 episodes for all 12; final_distance 0 for 9 seeds, 1.05 and
+  3.05 for the others;
+* untrained: time_on_target 0.03-0.18, final_distance 0.75-3.1 (median 2.1). A uniformly random
+  walk on the clipped grid spends 1/16 of its steps on the cell (its stationary law is uniform);
+  the untrained values are higher than that only because an episode stops when both agents are
+  on the cell, which random pairs manage fairly often on a 4x4 grid.
+
+The criteria use the median over the three seeds, so one failed seed (1 in 12 above) does not fail
+the test, two do. With 3 agents the improvement is as large on average but a quarter of the seeds
+do not learn within 30 episodes; more episodes would not fit the time budget.
 """
 
 from __future__ import annotations
@@ -28,15 +39,19 @@ except ImportError:  # the configs' older homes
     from agent.config import LearningConfig
     from coordinator.config import RunConfig
 
-SEEDS = (0, 1)
+SEEDS = (0, 1, 2)
+AGENTS = 2
+GRID = 4
+STEPS = 100
 EPISODES = 30
 WINDOW = 10
-THRESHOLD = 0.12  # about 2x a random walk, 1.5x the best untrained control we measured
+ON_TARGET = 0.25  # trained median must reach it; no untrained seed may
+NEAR = 0.5  # trained median final distance must be at most this
 
 
 def config(seed: int) -> RunConfig:
     return RunConfig(
-        agents=3, grid_size=4, episodes=EPISODES, steps=100, reward="manhattan", seed=seed,
+        agents=AGENTS, grid_size=GRID, episodes=EPISODES, steps=STEPS, reward="manhattan", seed=seed,
         transport="inproc", learning=LearningConfig(schedule="episode"),
     )
 
@@ -70,43 +85,44 @@ def untrained(seed: int) -> dict[str, np.ndarray]:
         p = np.stack(positions)
         on.append((p[1:] == target).mean())
         rows, cols = np.divmod(p[-1], cfg.grid_size)
-        dist.append(np.mean(np.abs(rows - 3) + np.abs(cols - 3)))
+        dist.append(np.mean(np.abs(rows - (GRID - 1)) + np.abs(cols - (GRID - 1))))
     return {"time_on_target": np.array(on), "final_distance": np.array(dist)}
+
+
+def first(x) -> float:
+    return float(x[:WINDOW].mean())
+
+
+def last(x) -> float:
+    return float(x[-WINDOW:].mean())
 
 
 @pytest.fixture(scope="module")
 def runs():
-    return {seed: (trained(seed), untrained(seed)) for seed in SEEDS}
+    out = {}
+    for seed in SEEDS:
+        t, c = trained(seed), untrained(seed)
+        out[seed] = {
+            key: {"first": first(t[key]), "last": last(t[key]), "control": last(c[key])}
+            for key in ("time_on_target", "final_distance")
+        }
+    return out
 
 
-def first(x):
-    return float(x[:WINDOW].mean())
-
-
-def last(x):
-    return float(x[-WINDOW:].mean())
-
-
-def test_untrained_agents_fail_the_threshold(runs):
-    """The control: the criterion below cannot be met without learning."""
-    for seed, (_, control) in runs.items():
-        assert last(control["time_on_target"]) < THRESHOLD, seed
+def test_untrained_agents_fail_the_thresholds(runs):
+    """The control: the criteria below cannot be met without learning."""
+    assert all(r["time_on_target"]["control"] < ON_TARGET for r in runs.values()), runs
+    assert np.median([r["final_distance"]["control"] for r in runs.values()]) > NEAR, runs
 
 
 def test_training_puts_the_team_on_the_consensus_cell(runs):
-    trained_last = [last(t["time_on_target"]) for t, _ in runs.values()]
-    trained_first = [first(t["time_on_target"]) for t, _ in runs.values()]
-    control_last = [last(c["time_on_target"]) for _, c in runs.values()]
-    report = f"trained first {trained_first} last {trained_last}; untrained last {control_last}"
-    assert np.mean(trained_last) >= THRESHOLD, report
-    for seed_first, seed_last in zip(trained_first, trained_last):
-        assert seed_last > seed_first, report  # improvement within each run
-    assert np.mean(trained_last) >= 2 * np.mean(control_last), report  # and against no learning
+    on = [r["time_on_target"] for r in runs.values()]
+    assert np.median([r["last"] for r in on]) >= ON_TARGET, runs
+    assert all(r["last"] > r["first"] for r in on), runs  # every run improves on its start
+    assert np.median([r["last"] for r in on]) >= 2 * np.median([r["control"] for r in on]), runs
 
 
-def test_training_brings_the_team_closer(runs):
-    trained_last = np.mean([last(t["final_distance"]) for t, _ in runs.values()])
-    trained_first = np.mean([first(t["final_distance"]) for t, _ in runs.values()])
-    control_last = np.mean([last(c["final_distance"]) for _, c in runs.values()])
-    assert trained_last < trained_first
-    assert trained_last < 0.75 * control_last, (trained_first, trained_last, control_last)
+def test_training_brings_the_team_to_the_consensus_cell(runs):
+    dist = [r["final_distance"] for r in runs.values()]
+    assert np.median([r["last"] for r in dist]) <= NEAR, runs
+    assert np.median([r["last"] for r in dist]) < np.median([r["first"] for r in dist]), runs

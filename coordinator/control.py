@@ -1,0 +1,69 @@
+"""Talking to a running coordinator: ``swarm status``, ``swarm inject``, ``swarm topology apply``.
+
+The run directory's ``run.json`` says where the run's bus listens; the command travels as a
+Zenoh query to the coordinator's ``swarm/<run>/command`` queryable and comes back as a reply.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import zenoh
+
+from protocol.bus import zenoh_config
+from protocol.keys import Keys
+from protocol.messages import Command, ProtocolError, Reply, decode, encode
+
+
+class ControlError(RuntimeError):
+    """A command that cannot reach or be carried out by the run; the message is one line."""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    cmdline = Path(f"/proc/{pid}/cmdline")
+    return not cmdline.exists() or b"swarm" in cmdline.read_bytes() or b"coordinator" in cmdline.read_bytes()
+
+
+def run_info(run_dir: Path) -> dict:
+    """``run.json`` of a swarm run directory, with one-line errors for the wrong directory."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ControlError(f"--run {run_dir}: no such directory")
+    path = run_dir / "run.json"
+    if not path.exists():
+        raise ControlError(f"--run {run_dir}: not a swarm run directory (no run.json; inproc runs cannot be controlled)")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ControlError(f"--run {run_dir}: unreadable run.json ({exc})") from None
+
+
+def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
+    """Send ``command`` to the coordinator of the run in ``run_dir``; return its reply's data."""
+    info = run_info(run_dir)
+    if not _alive(int(info["coordinator_pid"])):
+        ended = "has finished" if (Path(run_dir) / "summary.json").exists() else "is not running (its coordinator is gone; see `swarm resume`)"
+        raise ControlError(f"--run {run_dir}: the run {ended}")
+    keys = Keys(info["run_id"])
+    with zenoh.open(zenoh_config(listen=[], connect=[info["hub"]])) as session:
+        replies = session.get(keys.command, payload=encode(command), timeout=timeout)
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            try:
+                answer = decode(reply.ok.payload.to_bytes(), (Reply,))
+            except ProtocolError as exc:
+                raise ControlError(f"--run {run_dir}: unreadable reply from the coordinator ({exc})") from None
+            assert isinstance(answer, Reply)
+            if not answer.ok:
+                raise ControlError(answer.error)
+            return answer.data
+    raise ControlError(f"--run {run_dir}: the coordinator did not answer within {timeout:g} s (has the run ended?)")

@@ -1,0 +1,382 @@
+"""``swarm reproduce``: the paper's grid of experiments, each one an ordinary run directory.
+
+The grid is the paper's section IV: the immediate rewards (8) Manhattan, (9) Euclidean, (10)
+n-norm with n = 5, (11) Chebyshev as printed and (12) combined, plus the true Chebyshev reward
+(REFERENCE.md), each without and with a malicious agent (agent 0, the paper's Agent 1) on the
+complete graph of 5 agents, over K seeds. Every configuration runs as its own
+``python -m coordinator run --config ... --out ... --no-progress`` (exactly what ``swarm run``
+does), J at a time, under ``DIR/runs/<reward>__<cooperative|malicious>__seed<S>``.
+
+``DIR/reproduce.json`` records the arguments. Running reproduce again with the same arguments
+skips every configuration whose ``summary.json`` holds all its episodes, deletes and reruns the
+incomplete ones, and refuses a directory made with different arguments.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import IO
+
+from rich.console import Console, Group
+from rich.live import Live
+from rich.progress_bar import ProgressBar
+from rich.table import Table
+from rich.text import Text
+
+from coordinator.outputs import atomic_write
+from protocol.config import RunConfig
+
+GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
+N_NORM = 5.0  # the paper's n of eq. (10)
+AGENTS = 5
+MALICIOUS_AGENT = 0  # 0-based: the paper's Agent 1
+TRANSPORTS = ("zenoh", "inproc")
+
+DEFAULTS = {"seeds": 3, "episodes": 200, "steps": 1000}  # the paper's 200 episodes of up to 1000 steps
+QUICK = {"seeds": 1, "episodes": 6, "steps": 60}  # --quick: minutes become seconds
+
+MANIFEST = "reproduce.json"
+MANIFEST_VERSION = 1
+POLL_SECONDS = 0.5
+INTERRUPT_GRACE_SECONDS = 30.0
+
+_PR_SET_PDEATHSIG = 1
+
+
+class ReproduceError(ValueError):
+    """Arguments or a directory reproduce cannot use; the message is one line naming the fix."""
+
+
+@dataclass(frozen=True)
+class GridArguments:
+    """The arguments that determine a reproduction's results (``--jobs`` does not)."""
+
+    seeds: int
+    episodes: int
+    steps: int
+    transport: str
+
+    @classmethod
+    def resolve(cls, *, seeds: int | None, episodes: int | None, steps: int | None, transport: str, quick: bool) -> "GridArguments":
+        """The paper's budget, or with ``quick`` the quick preset; flags given explicitly win."""
+        if transport not in TRANSPORTS:
+            raise ReproduceError(f"--transport: unknown transport {transport!r}; choose zenoh or inproc")
+        base = QUICK if quick else DEFAULTS
+        given = {"seeds": seeds, "episodes": episodes, "steps": steps}
+        for flag, value in given.items():
+            if value is not None and value < 1:
+                raise ReproduceError(f"--{flag}: must be at least 1 (got {value})")
+        values = {k: base[k] if v is None else v for k, v in given.items()}
+        return cls(transport=transport, **values)
+
+    def flags(self) -> str:
+        return f"--seeds {self.seeds} --episodes {self.episodes} --steps {self.steps} --transport {self.transport}"
+
+    def configurations(self) -> list["Configuration"]:
+        """The grid, seed by seed, so that an early stop leaves whole seeds of every reward."""
+        return [
+            Configuration(reward, malicious, seed)
+            for seed in range(self.seeds)
+            for reward in GRID_REWARDS
+            for malicious in (False, True)
+        ]
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """One cell of the paper's tables for one seed."""
+
+    reward: str
+    malicious: bool
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.reward}__{'malicious' if self.malicious else 'cooperative'}__seed{self.seed}"
+
+    def run_config(self, args: GridArguments) -> RunConfig:
+        """The ``swarm run`` configuration: complete graph of 5, trajectories saved (for Fig. 3)."""
+        return RunConfig(
+            agents=AGENTS,
+            episodes=args.episodes,
+            steps=args.steps,
+            reward=self.reward,
+            n_norm=N_NORM,
+            malicious=[MALICIOUS_AGENT] if self.malicious else [],
+            seed=self.seed,
+            save_trajectories=True,
+            transport=args.transport,
+        ).resolved()
+
+
+def completed_episodes(run_dir: Path) -> int | None:
+    """Episodes in ``run_dir/summary.json``; None when there is no readable summary."""
+    try:
+        return int(json.loads((run_dir / "summary.json").read_text())["episodes"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def run_command(config_path: Path, run_dir: Path) -> list[str]:
+    """How one configuration runs: ``swarm run`` as a fresh program (see ``coordinator/__main__.py``)."""
+    return [sys.executable, "-m", "coordinator", "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
+
+
+def _die_with_reproduce() -> None:  # in the child between fork and exec
+    # SIGTERM, not SIGKILL: `swarm run` then takes its own children down with it.
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def _error_line(log_path: Path, returncode: int) -> str:
+    """The child's own ``error:`` line if it printed one, else its last line, else its exit code."""
+    try:
+        lines = [l.strip() for l in log_path.read_text(errors="replace").splitlines() if l.strip()]
+    except OSError:
+        lines = []
+    errors = [l for l in lines if l.startswith("error:")]
+    if errors:
+        return errors[-1].removeprefix("error:").strip()
+    how = f"killed by signal {signal.Signals(-returncode).name}" if returncode < 0 else f"exit code {returncode}"
+    return f"{how}: {lines[-1]}" if lines else how
+
+
+def _episodes_written(csv_path: Path, agents: int) -> int:
+    """Episodes so far in a running configuration's episodes.csv (a header, then one row per agent)."""
+    try:
+        rows = csv_path.read_bytes().count(b"\n") - 1
+    except OSError:
+        return 0
+    return max(rows, 0) // agents
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+@dataclass
+class _Running:
+    config: Configuration
+    proc: subprocess.Popen
+    log: IO[bytes]
+    started: float
+
+
+class Reproduction:
+    """The grid of one ``--out`` directory: its manifest, its run directories, and running them."""
+
+    def __init__(self, out: Path, args: GridArguments) -> None:
+        self.out = Path(out)
+        self.args = args
+        self.configurations = args.configurations()
+
+    def run_dir(self, c: Configuration) -> Path:
+        return self.out / "runs" / c.name
+
+    def config_path(self, c: Configuration) -> Path:
+        return self.out / "configs" / f"{c.name}.yaml"
+
+    def log_path(self, c: Configuration) -> Path:
+        return self.out / "logs" / f"{c.name}.log"
+
+    def is_complete(self, c: Configuration) -> bool:
+        return completed_episodes(self.run_dir(c)) == self.args.episodes
+
+    # ------------------------------------------------------------- manifest
+    def check_manifest(self) -> None:
+        """Refuse a directory that a reproduction with other arguments (or something else) made."""
+        path = self.out / MANIFEST
+        if self.out.exists() and not self.out.is_dir():
+            raise ReproduceError(f"--out: {self.out} exists and is not a directory; choose another path")
+        if not path.exists():
+            if (self.out / "runs").exists():
+                raise ReproduceError(f"--out: {self.out} holds runs/ but no {MANIFEST}; choose a new directory")
+            return
+        try:
+            made = json.loads(path.read_text())["arguments"]
+            previous = GridArguments(**made)
+        except (OSError, ValueError, KeyError, TypeError):
+            raise ReproduceError(f"{path}: not a reproduce manifest; choose a new --out directory") from None
+        if previous != self.args:
+            raise ReproduceError(
+                f"{path}: {self.out} was made with {previous.flags()}, not {self.args.flags()}; "
+                f"rerun with those arguments to continue it, or choose a new --out"
+            )
+
+    def write_manifest(self, jobs: int) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        manifest = {
+            "version": MANIFEST_VERSION,
+            "arguments": asdict(self.args),
+            "jobs": jobs,
+            "grid": {
+                "rewards": list(GRID_REWARDS),
+                "n_norm": N_NORM,
+                "agents": AGENTS,
+                "topology": "complete",
+                "malicious_agent": MALICIOUS_AGENT,
+            },
+            "configurations": [c.name for c in self.configurations],
+        }
+        atomic_write(self.out / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+
+    # ------------------------------------------------------------------ run
+    def run(self, *, jobs: int, show_progress: bool) -> int:
+        """Run every configuration not yet complete, ``jobs`` at a time; returns the exit code.
+
+        0 when the whole grid is complete, 1 when a configuration failed (each is named with its
+        error), 130 when interrupted (rerun the same command to continue).
+        """
+        if jobs < 1:
+            raise ReproduceError(f"--jobs: must be at least 1 (got {jobs})")
+        self.check_manifest()
+        self.write_manifest(jobs)
+        for d in ("runs", "configs", "logs"):
+            (self.out / d).mkdir(exist_ok=True)
+        return _GridRun(self, jobs, show_progress).run()
+
+
+class _GridRun:
+    """One pass over the grid with a single progress view (rich): the grid, then each running run."""
+
+    def __init__(self, grid: Reproduction, jobs: int, show_progress: bool) -> None:
+        self.grid = grid
+        self.jobs = jobs
+        self.console = Console(stderr=True)
+        self.show_progress = show_progress
+        self.total = len(grid.configurations)
+        self.done: list[Configuration] = [c for c in grid.configurations if grid.is_complete(c)]
+        self.pending: list[Configuration] = [c for c in grid.configurations if c not in self.done]
+        self.running: list[_Running] = []
+        self.failures: list[tuple[Configuration, str]] = []
+        self.skipped = len(self.done)
+        self.start = time.monotonic()
+
+    def say(self, message: str) -> None:
+        self.console.print(message, highlight=False, markup=False, soft_wrap=True)
+
+    # ------------------------------------------------------------ progress
+    def _episodes_now(self) -> dict[str, int]:
+        return {r.config.name: _episodes_written(self.grid.run_dir(r.config) / "episodes.csv", AGENTS) for r in self.running}
+
+    def render(self) -> Group:
+        episodes = self.grid.args.episodes
+        now = self._episodes_now()
+        finished = len(self.done) + len(self.failures)
+        done_episodes = (finished - self.skipped) * episodes + sum(now.values())
+        todo_episodes = (self.total - self.skipped) * episodes
+        elapsed = time.monotonic() - self.start
+        if done_episodes and todo_episodes > done_episodes:
+            left = f"~{_clock(elapsed * (todo_episodes - done_episodes) / done_episodes)}"
+        else:
+            left = "-" if todo_episodes > done_episodes else "0:00:00"
+        table = Table.grid(padding=(0, 1))
+        table.add_row(
+            Text("reproduce", style="bold"),
+            ProgressBar(total=max(todo_episodes, 1), completed=done_episodes if todo_episodes else 1, width=30),
+            Text(f"{len(self.done)}/{self.total} configurations"
+                 + (f" ({len(self.failures)} failed)" if self.failures else "")
+                 + f"  elapsed {_clock(elapsed)}  left {left}"),
+        )
+        for r in self.running:
+            table.add_row(
+                Text(f"  {r.config.name}"),
+                ProgressBar(total=episodes, completed=now[r.config.name], width=30),
+                Text(f"episode {now[r.config.name]}/{episodes}  {_clock(time.monotonic() - r.started)}"),
+            )
+        return Group(table)
+
+    # ------------------------------------------------------------ children
+    def _launch(self, c: Configuration) -> None:
+        grid = self.grid
+        run_dir = grid.run_dir(c)
+        if run_dir.exists():
+            self.say(f"rerun {c.name}: incomplete run directory deleted")
+            shutil.rmtree(run_dir)
+        config_path = grid.config_path(c)
+        atomic_write(config_path, c.run_config(grid.args).to_yaml())
+        log = open(grid.log_path(c), "wb")
+        proc = subprocess.Popen(
+            run_command(config_path, run_dir), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True, preexec_fn=_die_with_reproduce, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        self.running.append(_Running(c, proc, log, time.monotonic()))
+
+    def _reap(self) -> None:
+        for r in [r for r in self.running if r.proc.poll() is not None]:
+            self.running.remove(r)
+            r.log.close()
+            c, run_dir = r.config, self.grid.run_dir(r.config)
+            seconds = time.monotonic() - r.started
+            got = completed_episodes(run_dir)
+            if r.proc.returncode == 0 and got == self.grid.args.episodes:
+                self.done.append(c)
+                self.say(f"done  {c.name} in {seconds:.1f} s")
+                continue
+            if r.proc.returncode == 0:
+                why = f"finished with {got if got is not None else 'no'} of {self.grid.args.episodes} episodes in summary.json"
+            else:
+                why = _error_line(self.grid.log_path(c), r.proc.returncode)
+            self.failures.append((c, why))
+            self.say(f"FAIL  {c.name}: {why}")
+
+    def _stop_running(self) -> None:
+        """Ctrl-C: every running ``swarm run`` stops as it would on Ctrl-C, within a grace period."""
+        for r in self.running:
+            if r.proc.poll() is None:
+                r.proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + INTERRUPT_GRACE_SECONDS
+        for r in self.running:
+            try:
+                r.proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                r.proc.kill()
+                r.proc.wait()
+            r.log.close()
+        self.running.clear()
+
+    def run(self) -> int:
+        grid = self.grid
+        if self.skipped:
+            self.say(f"skip  {self.skipped} of {self.total} configurations already complete in {grid.out / 'runs'}")
+        live = Live(get_renderable=self.render, console=self.console, auto_refresh=False, transient=False) if self.show_progress else None
+        try:
+            if live:
+                live.start()
+            while self.pending or self.running:
+                while self.pending and len(self.running) < self.jobs:
+                    self._launch(self.pending.pop(0))
+                time.sleep(POLL_SECONDS)
+                self._reap()
+                if live:
+                    live.refresh()
+        except KeyboardInterrupt:
+            self._stop_running()
+            if live:
+                live.stop()
+            self.say(f"interrupted: {len(self.done)} of {self.total} configurations complete; "
+                     f"rerun the same command to continue")
+            return 130
+        finally:
+            if live and live.is_started:
+                live.stop()
+        for c, why in self.failures:
+            self.console.file.write(f"error: configuration {c.name} failed: {why} "
+                                    f"(run dir {grid.run_dir(c)}, log {grid.log_path(c)})\n")
+        if self.failures:
+            return 1
+        self.say(f"{self.total} configurations complete ({self.skipped} already were) "
+                 f"in {_clock(time.monotonic() - self.start)} -> {grid.out}; next: swarm report {grid.out}")
+        return 0

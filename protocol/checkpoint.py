@@ -1,0 +1,52 @@
+"""Checkpoint files at episode boundaries, written atomically (a crash never leaves a torn file).
+
+Every process keeps its own: ``RUN/checkpoints/<role>/e<episode>.<ext>`` holds its state at the
+start of that episode. The last two are kept, so that a run can always go back to an episode
+boundary every process has reached.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Callable
+from pathlib import Path
+
+KEEP = 2
+
+
+def role_dir(run_dir: Path, role: str) -> Path:
+    return Path(run_dir) / "checkpoints" / role.replace("/", "-")
+
+
+def path_for(run_dir: Path, role: str, episode: int, ext: str) -> Path:
+    return role_dir(run_dir, role) / f"e{episode:06d}.{ext}"
+
+
+def save(run_dir: Path, role: str, episode: int, ext: str, write: Callable[[Path], None]) -> Path:
+    """Write a checkpoint with ``write(tmp_path)``, fsync it, move it in place, prune old ones."""
+    final = path_for(run_dir, role, episode, ext)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final.with_name(final.name + ".tmp")
+    write(tmp)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, final)
+    for old in episodes(run_dir, role, ext)[:-KEEP]:
+        path_for(run_dir, role, old, ext).unlink(missing_ok=True)
+    return final
+
+
+def episodes(run_dir: Path, role: str, ext: str) -> list[int]:
+    """Episodes this role has checkpoints for, ascending."""
+    d = role_dir(run_dir, role)
+    pattern = re.compile(rf"e(\d+)\.{re.escape(ext)}$")
+    return sorted(int(m.group(1)) for p in d.glob(f"e*.{ext}") if (m := pattern.match(p.name))) if d.exists() else []
+
+
+def require(run_dir: Path, role: str, episode: int, ext: str) -> Path:
+    path = path_for(run_dir, role, episode, ext)
+    if not path.exists():
+        have = episodes(run_dir, role, ext)
+        raise FileNotFoundError(f"{role}: no checkpoint for episode {episode} in {path.parent} (have {have})")
+    return path
