@@ -40,6 +40,7 @@ FLAGS = {
     "grid_size": "--grid-size",
     "listen": "--listen",
     "timeout": "--timeout",
+    "liveness": "--liveness",
 }
 
 
@@ -67,6 +68,7 @@ def run(
     transport: Optional[str] = typer.Option(None, "--transport", help="zenoh: a process per agent and one for the environment (default) | inproc: all in this process"),
     listen: Optional[str] = typer.Option(None, "--listen", help="zenoh hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447 [default: a free loopback port]"),
     timeout: Optional[float] = typer.Option(None, "--timeout", help="seconds a swarm process waits for a message before the run stops naming who is late [default: 120]"),
+    liveness: Optional[float] = typer.Option(None, "--liveness", help="seconds of silence after which a (frozen) swarm process is restarted [default: 5]"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
@@ -74,7 +76,7 @@ def run(
         "agents": agents, "episodes": episodes, "steps": steps, "reward": reward, "n_norm": n_norm,
         "topology": topology, "malicious": malicious or None, "seed": seed, "grid_size": grid_size,
         "save_trajectories": save_trajectories, "transport": transport, "learning.schedule": schedule,
-        "listen": listen, "timeout": timeout,
+        "listen": listen, "timeout": timeout, "liveness": liveness,
     }
     try:
         cfg = build_config(config, overrides, FLAGS)

@@ -215,7 +215,7 @@ class Bus:
         peer; :class:`Rewind` when the coordinator rewinds the run. ``on_idle`` runs about every
         half second while waiting (a watchdog hook).
         """
-        self._stash = [m for m in self._stash if getattr(m, "epoch", self.epoch) == self.epoch]
+        self._stash = [m for m in self._stash if isinstance(m, Control) or getattr(m, "epoch", self.epoch) == self.epoch]
         for k, m in enumerate(self._stash):
             if match(m):
                 return self._stash.pop(k)
@@ -241,7 +241,7 @@ class Bus:
                     raise RunStopped(f"{self.role}: stopped by the coordinator ({item.reason or 'no reason given'})")
                 if item.command == "rewind":
                     raise Rewind(item)
-            if getattr(item, "epoch", self.epoch) != self.epoch:
+            if not isinstance(item, Control) and getattr(item, "epoch", self.epoch) != self.epoch:
                 continue
             if match(item):
                 return item

@@ -5,51 +5,30 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-SWARM = [sys.executable, "-m", "coordinator"]
+from swarmtools import (
+    assert_nothing_left, child_pid, episodes_done, finish, run, start, wait_for_episodes,
+)
+
 SMALL = ["--agents", "4", "--episodes", "2", "--steps", "15", "--no-progress"]
-
-
-def processes_mentioning(text: str) -> list[int]:
-    """Pids of live processes whose command line contains ``text``."""
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            state = (entry / "stat").read_text().split(")")[-1].split()[0]
-        except OSError:
-            continue
-        if text in cmdline and state != "Z":
-            pids.append(int(entry.name))
-    return pids
 
 
 @pytest.fixture
 def clean(tmp_path):
     """Fail the test if any process started for it outlives it (and kill such processes)."""
     yield tmp_path
-    deadline = time.monotonic() + 10
-    while processes_mentioning(str(tmp_path)) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    left = processes_mentioning(str(tmp_path))
-    for pid in left:
-        os.kill(pid, signal.SIGKILL)
-    assert not left, f"processes left behind: {left}"
+    assert_nothing_left(tmp_path)
 
 
 def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [*SWARM, "run", "--out", str(out), *SMALL, *args], capture_output=True, text=True, timeout=timeout
-    )
+    return run("run", "--out", str(out), *SMALL, *args, timeout=timeout)
 
 
 @pytest.mark.parametrize("schedule", ["episode", "step"])
@@ -91,53 +70,35 @@ def test_trajectories_equal_across_transports(clean):
 
 
 def start_long_run(out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [*SWARM, "run", "--out", str(out), "--agents", "3", "--episodes", "500", "--steps", "200", "--no-progress", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    return start("run", "--out", str(out), "--agents", "3", "--episodes", "500", "--steps", "200", "--no-progress", *extra)
 
 
-def wait_for_episodes(out: Path, n: int, proc: subprocess.Popen, timeout: float = 120) -> None:
-    deadline = time.monotonic() + timeout
-    csv = out / "episodes.csv"
-    while time.monotonic() < deadline:
-        if csv.exists() and len(csv.read_text().splitlines()) > n * 3:
-            return
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.2)
-    raise AssertionError(f"no {n} episodes within {timeout} s")
-
-
-def child_pid(out: Path, role_args: str) -> int:
-    pids = [p for p in processes_mentioning(f"--run-dir {out} ") if role_args in Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
-    assert len(pids) == 1, pids
-    return pids[0]
-
-
-@pytest.mark.parametrize("victim", ["agent --id 1", "env"])
-def test_dead_child_stops_the_run_naming_it(clean, victim):
+def test_unrecoverable_child_stops_the_run_naming_it(clean):
+    """A killed agent is restarted from its checkpoint; if that fails too, the run stops and says why."""
     out = clean / "run"
     proc = start_long_run(out)
     try:
-        wait_for_episodes(out, 2, proc)
-        pid = child_pid(out, f" {victim} ")
+        wait_for_episodes(out, 2, 3, proc)
+        shutil.rmtree(out / "checkpoints" / "agent-1")
+        pid = child_pid(out, "agent --id 1")
         os.kill(pid, signal.SIGKILL)
-        _, err = proc.communicate(timeout=60)
+        err = finish(proc, timeout=90)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 1
-    name = "agent 1" if victim.startswith("agent") else "environment"
-    assert f"error: {name} (pid {pid}) was killed by signal SIGKILL" in err, err
-    assert len(err.strip().splitlines()) == 1, err
-    assert len((out / "episodes.csv").read_text().splitlines()) > 2 * 3  # what was collected is kept
+    assert proc.returncode == 1, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"error: recovery from 'agent 1 (pid {pid}) was killed by signal SIGKILL"), err
+    assert "agent 1" in lines[0].split("failed:")[1] and "exited with code 1" in lines[0], err
+    assert episodes_done(out, 3) >= 2  # what was collected is kept
 
 
 def test_ctrl_c_stops_everything_and_keeps_results(clean):
     out = clean / "run"
     proc = start_long_run(out)
     try:
-        wait_for_episodes(out, 2, proc)
+        wait_for_episodes(out, 2, 3, proc)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -150,11 +111,7 @@ def test_ctrl_c_stops_everything_and_keeps_results(clean):
 
 
 def test_two_concurrent_runs_do_not_interfere(clean):
-    procs = {
-        seed: subprocess.Popen([*SWARM, "run", "--out", str(clean / f"z{seed}"), *SMALL, "--seed", str(seed)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        for seed in (1, 2)
-    }
+    procs = {seed: start("run", "--out", str(clean / f"z{seed}"), *SMALL, "--seed", str(seed)) for seed in (1, 2)}
     for seed, proc in procs.items():
         _, err = proc.communicate(timeout=240)
         assert proc.returncode == 0, err
@@ -173,6 +130,7 @@ def test_garbage_on_the_bus_is_dropped(clean):
 
     from protocol.bus import zenoh_config
     from protocol.keys import Keys
+    from protocol.messages import Reply, decode
 
     out = clean / "run"
     proc = start_long_run(out, "--episodes", "6", "--steps", "40")
@@ -186,18 +144,23 @@ def test_garbage_on_the_bus_is_dropped(clean):
             k for i in range(3) for k in (keys.action(i), keys.params(i), keys.report(i))
         ]
         with zenoh.open(zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[info["hub"]])) as session:
-            wait_for_episodes(out, 1, proc)
+            wait_for_episodes(out, 1, 3, proc)
             for n in range(20):
                 for key in targets:
                     session.put(key, [b"\x00garbage", b"\x93\x01\x02\x03", b'{"v": 1}'][n % 3])
                 time.sleep(0.05)
+            # garbage to the coordinator's command queryable gets an error reply, not a crash
+            replies = [r.ok for r in session.get(keys.command, payload=b"\x00junk", timeout=10) if r.ok is not None]
+            assert len(replies) == 1
+            answer = decode(replies[0].payload.to_bytes(), (Reply,))
+            assert not answer.ok and "msgpack" in answer.error
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
-    ref = subprocess.run([*SWARM, "run", "--out", str(clean / "ref"), "--agents", "3", "--episodes", "6", "--steps", "40",
-                          "--no-progress", "--transport", "inproc"], capture_output=True, text=True, timeout=120)
+    ref = run("run", "--out", str(clean / "ref"), "--agents", "3", "--episodes", "6", "--steps", "40",
+              "--no-progress", "--transport", "inproc")
     assert ref.returncode == 0, ref.stderr
     assert (out / "episodes.csv").read_text() == (clean / "ref" / "episodes.csv").read_text()
     env_stats = json.loads((out / "logs" / "env.stats.json").read_text())

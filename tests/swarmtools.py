@@ -1,0 +1,93 @@
+"""Helpers of the end-to-end swarm tests: start runs as real processes, find and clean them up."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SWARM = [sys.executable, "-m", "coordinator"]
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """Pids of live (non-zombie) processes whose command line contains ``text``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (entry / "stat").read_text().split(")")[-1].split()[0]
+        except OSError:
+            continue
+        if text in cmdline and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+def assert_nothing_left(tmp_path: Path) -> None:
+    """Fail if a process started for this test outlives it (killing any such process first)."""
+    deadline = time.monotonic() + 10
+    while processes_mentioning(str(tmp_path)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = processes_mentioning(str(tmp_path))
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGCONT)
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    assert not left, f"processes left behind: {left}"
+
+
+def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def start(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([*SWARM, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def episodes_done(out: Path, agents: int) -> int:
+    csv = out / "episodes.csv"
+    return max(len(csv.read_text().splitlines()) - 1, 0) // agents if csv.exists() else 0
+
+
+def wait_for_episodes(out: Path, n: int, agents: int, proc: subprocess.Popen, timeout: float = 120) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        done = episodes_done(out, agents)
+        if done >= n:
+            return done
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    raise AssertionError(f"no {n} episodes within {timeout} s")
+
+
+def child_pid(out: Path, role_args: str) -> int:
+    """The pid of the child of the run in ``out`` whose command line holds ``role_args``."""
+    pids = [
+        p for p in processes_mentioning(f"--run-dir {out} ")
+        if f" {role_args} " in Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    ]
+    assert len(pids) == 1, pids
+    return pids[0]
+
+
+def finish(proc: subprocess.Popen, timeout: float = 180) -> str:
+    """Wait for a started run; return its stderr (killing it if it overruns)."""
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return err
+
+
+def events(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]

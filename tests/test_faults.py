@@ -1,0 +1,181 @@
+"""Runtime control and faults of a running swarm, each checked against an uninterrupted run.
+
+inject and revert, a topology change (and a rejected bad file), kill -9 of an agent and of the
+environment, a frozen agent, kill -9 of the coordinator followed by ``swarm resume``; commands
+against ended runs and wrong directories. Small budgets, loopback only, nothing left running.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import pytest
+import yaml
+
+from swarmtools import (
+    assert_nothing_left, child_pid, episodes_done, events, finish, processes_mentioning, run, start, wait_for_episodes,
+)
+
+AGENTS = 3
+BUDGET = ["--agents", str(AGENTS), "--steps", "120", "--no-progress"]
+
+
+@pytest.fixture
+def clean(tmp_path):
+    yield tmp_path
+    assert_nothing_left(tmp_path)
+
+
+def config(tmp_path, name: str, changes: list[dict] | None = None, slow: bool = False) -> str:
+    """A run config file; ``slow``: heavier reward-net fits, so that CLI calls land between episodes."""
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({"changes": changes or [], **({"learning": {"reward_steps": 600}} if slow else {})}))
+    return str(path)
+
+
+def reference(tmp_path, episodes: int, cfg: str | None = None, *extra: str) -> str:
+    """episodes.csv of the same run, uninterrupted and in one process (with ``cfg``'s scheduled changes)."""
+    cfg = cfg or config(tmp_path, "reference")
+    r = run("run", "--config", cfg, "--out", str(tmp_path / "reference"), "--episodes", str(episodes),
+            "--transport", "inproc", *BUDGET, *extra)
+    assert r.returncode == 0, r.stderr
+    return (tmp_path / "reference" / "episodes.csv").read_text()
+
+
+def test_inject_revert_and_topology_at_runtime(clean):
+    out, episodes = clean / "run", 60
+    proc = start("run", "--out", str(out), "--episodes", str(episodes), "--config", config(clean, "slow", slow=True), *BUDGET)
+    try:
+        done = wait_for_episodes(out, 2, AGENTS, proc)
+        at = done + 25
+        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", str(at))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.startswith(f"agent 1 becomes malicious at episode {at} (consensus round {2 * at})")
+        status = run("status", "--run", str(out), "--json")
+        assert status.returncode == 0, status.stderr
+        state = json.loads(status.stdout)
+        assert state["pending"] == [{"agent": 1, "behaviour": "malicious"}] and state["episodes"] == episodes
+        assert set(state["processes"]) == {"env", "agent/0", "agent/1", "agent/2"}
+        text = run("status", "--run", str(out))
+        assert "agent/1" in text.stdout and "topology complete-3" in text.stdout
+        bad = clean / "bad.yaml"
+        bad.write_text("agents: 3\nedges: [[0, 1], [0, 0]]\n")
+        r = run("topology", "apply", str(bad), "--run", str(out))
+        assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+            f"error: {bad}: edge #1 [0, 0] is a self loop; remove it"], r.stderr
+        line = clean / "line.yaml"
+        line.write_text("name: line-3\nagents: 3\nedges: [[0, 1], [1, 2]]\n")
+        r = run("topology", "apply", str(line), "--run", str(out), "--at-episode", str(at + 3))
+        assert r.returncode == 0, r.stderr
+        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "cooperative", "--at-episode", str(at + 6))
+        assert r.returncode == 0, r.stderr
+        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", "0")
+        assert r.returncode == 2 and "has already started" in r.stderr, r.stderr
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    got = (out / "episodes.csv").read_text()
+    rows = [line.split(",") for line in got.splitlines()[1:]]
+    assert {r[2] for r in rows if r[1] == "1" and int(r[0]) in range(at, at + 6)} == {"malicious"}
+    assert {r[2] for r in rows if r[1] == "1" and int(r[0]) not in range(at, at + 6)} == {"cooperative"}
+    assert {r[3] for r in rows if int(r[0]) >= at + 3} == {"line-3"}
+    assert got == reference(clean, episodes, config(clean, "scheduled", [
+        {"episode": at, "agent": 1, "behaviour": "malicious"},
+        {"episode": at + 3, "topology": str(line)},
+        {"episode": at + 6, "agent": 1, "behaviour": "cooperative"},
+    ], slow=True))
+    kinds = [e["event"] for e in events(out)]
+    assert kinds.count("inject") == 2 and kinds.count("topology") == 1 and kinds.count("applied") == 3
+    applied = [e for e in events(out) if e["event"] == "applied"]
+    assert [e["episode"] for e in applied] == [at, at + 3, at + 6]
+    assert all("who" in e for e in events(out) if e["event"] in ("inject", "topology"))
+
+
+def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(clean):
+    out, episodes = clean / "run", 45
+    proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "2", *BUDGET)
+    victims = []
+    try:
+        for n, role in ((3, "agent --id 1"), (10, "env"), (17, "agent --id 2")):
+            wait_for_episodes(out, n, AGENTS, proc)
+            time.sleep(0.3)  # somewhere inside an episode
+            pid = child_pid(out, role)
+            victims.append(pid)
+            os.kill(pid, signal.SIGSTOP if role == "agent --id 2" else signal.SIGKILL)
+            deadline = time.monotonic() + 60
+            while sum(e["event"] == "recovery" for e in events(out)) < len(victims):
+                assert time.monotonic() < deadline, events(out)
+                time.sleep(0.2)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    faults = [e for e in events(out) if e["event"] == "fault"]
+    recoveries = [e for e in events(out) if e["event"] == "recovery"]
+    assert [f["process"] for f in faults] == ["agent/1", "env", "agent/2"]
+    assert "SIGKILL" in faults[0]["reason"] and "SIGKILL" in faults[1]["reason"]
+    assert "stopped answering" in faults[2]["reason"]
+    assert [r["replayed_episode"] for r in recoveries] == [f["episode"] for f in faults]
+    assert not any(pid in processes_mentioning(str(out)) for pid in victims)
+    assert (out / "episodes.csv").read_text() == reference(clean, episodes, None, "--liveness", "2")
+
+
+def test_coordinator_killed_then_resumed(clean):
+    out, episodes = clean / "run", 30
+    proc = start("run", "--out", str(out), "--episodes", str(episodes), "--save-trajectories", *BUDGET)
+    try:
+        wait_for_episodes(out, 8, AGENTS, proc)
+        children = processes_mentioning(f"--run-dir {out} ")
+        assert len(children) == AGENTS + 1
+        proc.kill()
+        proc.communicate()
+        deadline = time.monotonic() + 10
+        while processes_mentioning(str(out)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not processes_mentioning(str(out)), "children outlived their coordinator"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    stopped_at = episodes_done(out, AGENTS)
+    assert stopped_at < episodes
+    r = run("status", "--run", str(out))
+    assert r.returncode == 2 and "swarm resume" in r.stderr, r.stderr
+    r = run("resume", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert (out / "episodes.csv").read_text() == reference(clean, episodes, None, "--save-trajectories")
+    import numpy as np
+
+    got, want = np.load(out / "trajectories.npz"), np.load(clean / "reference" / "trajectories.npz")
+    for key in want.files:
+        np.testing.assert_array_equal(got[key], want[key])
+    resumed = [e for e in events(out) if e["event"] == "resume"]
+    assert len(resumed) == 1 and resumed[0]["episode"] <= stopped_at
+    r = run("resume", str(out))
+    assert r.returncode == 2 and "nothing to resume" in r.stderr
+
+
+def test_commands_against_ended_runs_and_wrong_directories(clean):
+    r = run("run", "--out", str(clean / "done"), "--episodes", "1", "--agents", "2", "--steps", "5", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    inproc = clean / "inproc"
+    assert run("run", "--out", str(inproc), "--episodes", "1", "--agents", "2", "--steps", "5", "--no-progress",
+               "--transport", "inproc").returncode == 0
+    cases = [
+        (["status", "--run", str(clean / "done")], "the run has finished"),
+        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "malicious"], "the run has finished"),
+        (["status", "--run", str(clean / "nowhere")], "no such directory"),
+        (["status", "--run", str(inproc)], "not a swarm run directory"),
+        (["topology", "apply", "ring-5", "--run", str(clean / "nowhere")], "no such directory"),
+        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "evil"], "--behaviour"),
+        (["resume", str(clean / "done")], "nothing to resume"),
+    ]
+    for args, needle in cases:
+        r = run(*args)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], (args, r.stderr)
