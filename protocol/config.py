@@ -161,15 +161,22 @@ class RunConfig(BaseModel):
         return yaml.dump(self.model_dump(mode="json"), Dumper=_FlowPairsDumper, sort_keys=False)
 
 
-def describe_validation_error(exc: ValidationError, flags: dict[str, str] | None = None) -> str:
-    """The first problem of a pydantic error as one line: ``field: message (got value)``."""
+def describe_validation_error(exc: ValidationError, flags: dict[str, str] | None = None) -> tuple[str, str]:
+    """The first problem of a pydantic error as ``(field, "field: message (got value)")``.
+
+    ``field`` is the config field at fault; ``flags`` maps fields to the CLI flags that name them
+    in the message."""
     err = exc.errors()[0]
     loc = ".".join(str(p) for p in err["loc"])
-    field = (flags or {}).get(loc, loc)
     msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        return loc, f"{loc}: unknown field; remove it or fix its spelling (the fields are listed in the README)"
+    if not loc and ":" in msg:  # the model's own checks start with the field they are about
+        loc, msg = (part.strip() for part in msg.split(":", 1))
     if "input" in err and err["type"] not in ("value_error", "missing") and not isinstance(err["input"], dict):
         msg += f" (got {err['input']!r})"
-    return f"{field}: {msg}" if field else msg
+    name = (flags or {}).get(loc, loc)
+    return loc, f"{name}: {msg}" if name else msg
 
 
 def load_config_file(path: Path) -> dict:
@@ -202,10 +209,14 @@ def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | Non
             data[key] = value
     if learning:
         data["learning"] = learning
-    where = f"{file}: " if file else ""
+    given = {k for k, v in overrides.items() if v is not None}
     try:
         cfg = RunConfig.model_validate(data)
-        cfg.resolved()
     except ValidationError as exc:
-        raise ConfigError(where + describe_validation_error(exc, flags)) from None
+        field, line = describe_validation_error(exc, {k: v for k, v in (flags or {}).items() if k in given})
+        raise ConfigError(line if field in given or not file else f"{file}: {line}") from None
+    try:
+        cfg.resolved()
+    except TopologyError as exc:
+        raise ConfigError(str(exc) if "topology" in given or not file or str(file) in str(exc) else f"{file}: {exc}") from None
     return cfg

@@ -288,3 +288,24 @@ def test_an_empty_out_directory_is_used(swarm, tmp_path):
     out.mkdir()
     swarm.ok("run", *TINY, "--out", str(out))
     assert (out / "episodes.csv").exists()
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["run", "--agents", "abc"], "--agents"),
+        (["run", "--episodes", "1.5"], "--episodes"),
+        (["run", "--bogus"], "--bogus"),
+        (["topology", "show"], "file"),
+    ],
+)
+def test_usage_errors_of_the_swarm_script_are_one_line(monkeypatch, capsys, argv, needle):
+    """Errors the command-line parser itself catches (types, unknown flags) go through ``main``."""
+    from coordinator.cli import main
+
+    monkeypatch.setattr("sys.argv", ["swarm", *argv])
+    with pytest.raises(SystemExit) as info:
+        main()
+    assert info.value.code != 0
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines

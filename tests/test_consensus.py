@@ -211,3 +211,16 @@ def test_consensus_average_is_independent_of_insertion_order():
         out = consensus_average(row, shuffled)
         for name in reference:
             assert out[name].tobytes() == reference[name].tobytes(), order
+
+
+def test_consensus_average_sums_in_agent_id_order_whatever_the_arrival_order():
+    """Values whose float sum depends on the order: 1e30 + 1 - 1e30 is 0 or 1 depending on it."""
+    big = np.float32(1e30)
+    params = {0: {"x": np.array([big], np.float32)}, 1: {"x": np.array([3.0], np.float32)}, 2: {"x": np.array([-big], np.float32)}}
+    row = np.full(3, 1 / 3)
+    results = set()
+    for order in itertools.permutations(range(3)):
+        results.add(consensus_average(row, {j: params[j] for j in order})["x"].tobytes())
+    assert len(results) == 1
+    # summed 0, 1, 2: (1e30 + 1) loses the 1, then - 1e30 gives 0
+    assert consensus_average(row, {2: params[2], 1: params[1], 0: params[0]})["x"][0] == 0.0

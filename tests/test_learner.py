@@ -13,10 +13,7 @@ from coordinator.inproc import drive_lockstep
 from environment.grid import observe
 from topologies import complete, ring
 
-try:
-    from protocol.config import LearningConfig
-except ImportError:  # the learning config's older home
-    from agent.config import LearningConfig
+from protocol.config import LearningConfig
 
 N = 3
 T = 6

@@ -33,11 +33,7 @@ import pytest
 from coordinator.inproc import InProcessRunner
 from environment.grid import observe
 
-try:
-    from protocol.config import LearningConfig, RunConfig
-except ImportError:  # the configs' older homes
-    from agent.config import LearningConfig
-    from coordinator.config import RunConfig
+from protocol.config import LearningConfig, RunConfig
 
 SEEDS = (0, 1, 2)
 AGENTS = 2
