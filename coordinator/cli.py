@@ -53,22 +53,22 @@ def default_out(cfg: RunConfig) -> Path:
 @app.command()
 def run(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML run configuration; flags given here override it"),
-    agents: Optional[int] = typer.Option(None, "--agents", help="number of agents N [default: 5]"),
-    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run [default: 200]"),
-    steps: Optional[int] = typer.Option(None, "--steps", help="maximum steps per episode [default: 1000]"),
-    reward: Optional[str] = typer.Option(None, "--reward", help="manhattan | euclidean | n-norm | chebyshev | chebyshev-true | combined [default: manhattan]"),
-    n_norm: Optional[float] = typer.Option(None, "--n-norm", help="n of the n-norm reward, n >= 3 [default: 5]"),
-    topology: Optional[str] = typer.Option(None, "--topology", help="graph file, or a shipped graph name such as ring-5 [default: complete graph]"),
+    agents: Optional[int] = typer.Option(None, "--agents", help="number of agents N (default: 5)"),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default: 200)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="maximum steps per episode (default: 1000)"),
+    reward: Optional[str] = typer.Option(None, "--reward", help="manhattan | euclidean | n-norm | chebyshev | chebyshev-true | combined (default: manhattan)"),
+    n_norm: Optional[float] = typer.Option(None, "--n-norm", help="n of the n-norm reward, n >= 3 (default: 5)"),
+    topology: Optional[str] = typer.Option(None, "--topology", help="graph file, or a shipped graph name such as ring-5 (default: complete graph)"),
     malicious: Optional[list[int]] = typer.Option(None, "--malicious", help="0-based id of a malicious agent; repeatable"),
     schedule: Optional[str] = typer.Option(None, "--schedule", help="episode (reference code, default) | step (eqs. 1-6)"),
-    seed: Optional[int] = typer.Option(None, "--seed", help="seed of all randomness: same seed, same numbers, on either transport [default: 0]"),
-    grid_size: Optional[int] = typer.Option(None, "--grid-size", help="side of the grid [default: 6]"),
-    out: Optional[Path] = typer.Option(None, "--out", help="run directory [default: runs/REWARD__MODE__SCHEDULE__seedS__TIME]"),
-    save_trajectories: Optional[bool] = typer.Option(None, "--save-trajectories/--no-save-trajectories", help="also write trajectories.npz and trajectories.mat [default: off]"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="seed of all randomness: same seed, same numbers, on either transport (default: 0)"),
+    grid_size: Optional[int] = typer.Option(None, "--grid-size", help="side of the grid (default: 6)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="run directory (default: runs/REWARD__MODE__SCHEDULE__seedS__TIME)"),
+    save_trajectories: Optional[bool] = typer.Option(None, "--save-trajectories/--no-save-trajectories", help="also write trajectories.npz and trajectories.mat (default: off)"),
     transport: Optional[str] = typer.Option(None, "--transport", help="zenoh: a process per agent and one for the environment (default) | inproc: all in this process"),
-    listen: Optional[str] = typer.Option(None, "--listen", help="zenoh hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447 [default: a free loopback port]"),
-    timeout: Optional[float] = typer.Option(None, "--timeout", help="seconds a swarm process waits for a message before the run stops naming who is late [default: 120]"),
-    liveness: Optional[float] = typer.Option(None, "--liveness", help="seconds of silence after which a (frozen) swarm process is restarted [default: 5]"),
+    listen: Optional[str] = typer.Option(None, "--listen", help="zenoh hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447 (default: a free loopback port)"),
+    timeout: Optional[float] = typer.Option(None, "--timeout", help="seconds a swarm process waits for a message before the run stops naming who is late (default: 120)"),
+    liveness: Optional[float] = typer.Option(None, "--liveness", help="seconds of silence after which a (frozen) swarm process is restarted (default: 5)"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
@@ -181,7 +181,7 @@ def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     agent_id: int = typer.Option(..., "--agent", help="0-based id of the agent"),
     behaviour: str = typer.Option(..., "--behaviour", help="malicious | cooperative"),
-    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change [default: the next one]"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
     """Switch an agent of a running swarm to malicious (or back) at an episode boundary."""
     from coordinator.swarm import requester
@@ -208,7 +208,7 @@ def status(
         return
     team = "-" if data["team_reward"] is None else f"{data['team_reward']:.2f}"
     topo = data["topology"]
-    typer.echo(f"run {data['run_id']}: episode {data['episode']}/{data['episodes']}, consensus round {data['round']}, "
+    typer.echo(f"run {data['run_id']}: playing episode {data['episode']} ({data['completed']}/{data['episodes']} done), consensus round {data['round']}, "
                f"last team reward {team}, {data['elapsed_seconds']:.0f} s, epoch {data['epoch']}")
     typer.echo(f"topology {topo['name']} (version {topo['version']}): " + " ".join(f"{i}-{j}" for i, j in topo["edges"]))
     for role, proc in data["processes"].items():
@@ -316,7 +316,7 @@ def topology_show(
 def topology_apply(
     file: str = typer.Argument(..., help="graph file, or a shipped graph name"),
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
-    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph [default: the next one]"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph (default: the next one)"),
 ) -> None:
     """Switch a running swarm to another graph; every agent changes weights at the same round."""
     from coordinator.control import ControlError, run_info
@@ -362,9 +362,9 @@ def topology_generate(
 @app.command()
 def reproduce(
     out: Path = typer.Option(..., "--out", help="directory of the reproduction: runs/, configs/, logs/, reproduce.json"),
-    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration [default: 3; --quick: 1]"),
-    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run [default: 200; --quick: 6]"),
-    steps: Optional[int] = typer.Option(None, "--steps", help="maximum steps per episode [default: 1000; --quick: 60]"),
+    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default 3; --quick: 1)"),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200; --quick: 6)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="maximum steps per episode (default 1000; --quick: 60)"),
     transport: str = typer.Option("zenoh", "--transport", help="zenoh: every run a swarm of processes | inproc: every run one process"),
     jobs: int = typer.Option(1, "--jobs", help="configurations run side by side (a swarm run alone keeps 2 cores busy; use > 1 with inproc)"),
     quick: bool = typer.Option(False, "--quick", help="a quick preset to try it out: 1 seed of 6 episodes x 60 steps (flags given override it)"),

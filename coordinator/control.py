@@ -53,7 +53,11 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
         ended = "has finished" if (Path(run_dir) / "summary.json").exists() else "is not running (its coordinator is gone; see `swarm resume`)"
         raise ControlError(f"--run {run_dir}: the run {ended}")
     keys = Keys(info["run_id"])
-    with zenoh.open(zenoh_config(listen=[], connect=[info["hub"]])) as session:
+    try:
+        session = zenoh.open(zenoh_config(listen=[], connect=[info["hub"]], mode="client"))
+    except zenoh.ZError as exc:
+        raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({exc})") from None
+    with session:
         replies = session.get(keys.command, payload=encode(command), timeout=timeout)
         for reply in replies:
             if reply.ok is None:

@@ -369,6 +369,9 @@ class _GridRun:
             self.say(f"interrupted: {len(self.done)} of {self.total} configurations complete; "
                      f"rerun the same command to continue")
             return 130
+        except BaseException:
+            self._stop_running()  # never leave a run going on its own
+            raise
         finally:
             if live and live.is_started:
                 live.stop()

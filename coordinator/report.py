@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from coordinator.experiments import MANIFEST
 from coordinator.outputs import atomic_write, normalise, percent_increase
@@ -127,6 +128,11 @@ def load_run(run_dir: Path) -> RunData | str:
         return str(exc)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         return f"{run_dir}: unreadable run ({type(exc).__name__}: {exc})"
+    fields = ("mean_reward", "mean_normalized_reward")
+    agents = summary.get("agents") if isinstance(summary, dict) else None
+    if (not isinstance(agents, list) or len(agents) != cfg.agents or not isinstance(summary.get("team"), dict)
+            or any(f not in a for a in agents + [summary["team"]] for f in fields)):
+        return f"{run_dir}: summary.json lacks the per-agent and team averages; not used"
     run = RunData(run_dir, cfg, summary, **arrays)
     if summary.get("episodes") != cfg.episodes or run.episodes != cfg.episodes:
         return f"{run_dir}: incomplete ({run.episodes} of {cfg.episodes} episodes); not used"
@@ -402,6 +408,11 @@ def _agent_name(i: int, malicious: bool) -> str:
     return f"Agent {i + 1}" + (" (malicious)" if malicious and i == MALICIOUS_AGENT else "")
 
 
+def _episode_axis(ax) -> None:
+    ax.set_xlabel("episode")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
 def _save(fig: Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -473,7 +484,7 @@ def figure_rewards(results: Results, key: str, out: Path, *, normalized: bool) -
     for ax, malicious in zip(axes[:2], MODES, strict=True):
         runs = groups[malicious]
         ax.set_title(f"({'b' if malicious else 'a'}) each agent, {mode_label(malicious)}", fontsize=10)
-        ax.set_xlabel("episode")
+        _episode_axis(ax)
         ax.set_ylabel(what)
         ax.grid(alpha=0.3)
         if not runs:
@@ -496,7 +507,7 @@ def figure_rewards(results: Results, key: str, out: Path, *, normalized: bool) -
         if len(runs) > 1:
             std = team.std(axis=0, ddof=1)
             ax.fill_between(x, mean - std, mean + std, color=MODE_COLOURS[malicious], alpha=0.2)
-    ax.set_xlabel("episode")
+    _episode_axis(ax)
     ax.set_ylabel(f"team {what}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -565,13 +576,19 @@ def figure_measures(results: Results, out: Path) -> Path:
                     continue
                 e = min(r.episodes for r in runs)
                 curve = np.mean([getattr(r, field)[:e].mean(axis=1) for r in runs], axis=0)
-                ax.plot(np.arange(1, e + 1), curve, color=colours[key], lw=1.2, label=reward_label(key))
+                # later rewards thinner, so a reward whose curve equals an earlier one's (combined and
+                # chebyshev, see the report) still shows both colours
+                width = 2.6 - 1.8 * keys.index(key) / max(len(keys) - 1, 1)
+                ax.plot(np.arange(1, e + 1), curve, color=colours[key], lw=width, label=reward_label(key))
             ax.set_title(f"team mean, {mode_label(malicious)}", fontsize=10)
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
+            if ax.get_lines():
+                ax.legend(fontsize=8)
+            else:
+                ax.text(0.5, 0.5, f"{NA}: not run", ha="center", va="center", transform=ax.transAxes)
             if row == 1:
-                ax.set_xlabel("episode")
+                _episode_axis(ax)
     fig.suptitle("Reward-independent measures per episode (mean over agents and seeds)")
     return _save(fig, out / "reward_independent.png")
 
@@ -685,8 +702,9 @@ def malicious_findings(results: Results, paper: PaperResults) -> list[str]:
         f"Over the {c} rewards run both ways: our malicious Agent 1 gains (its average cumulative reward is higher with "
         f"the attack than the same agent's without) for {counts['gains'][0]}, the other agents lose for "
         f"{counts['others_lose'][0]}, and Agent 1 is the best agent under attack for {counts['best'][0]}. "
-        f"In the paper's Tables I/II the same holds for {counts['gains'][1]}, {counts['others_lose'][1]} and "
-        f"{counts['best'][1]} of the {papers} of its rewards compared here.",
+        f"In the paper's Tables I/II, over the {papers} of its rewards compared here, Agent 1 gains for "
+        f"{counts['gains'][1]}, the others lose for {counts['others_lose'][1]}, and Agent 1 is the best for "
+        f"{counts['best'][1]}.",
     ]
     return text
 
@@ -739,7 +757,7 @@ def scale_findings(results: Results, paper: PaperResults) -> list[str]:
 
 
 def percent_findings(results: Results, paper: PaperResults) -> list[str]:
-    same = total = 0
+    same = total = paper_positive = 0
     deviation = 0.0
     for (key, normalized, malicious), value in paper.percent_increase.items():
         recomputed = paper_percent_from_tables(paper, key, malicious=malicious, normalized=normalized)
@@ -749,11 +767,12 @@ def percent_findings(results: Results, paper: PaperResults) -> list[str]:
         if ours is not None:
             total += 1
             same += (ours > 0) == (value.value > 0)
+            paper_positive += value.value > 0
     lines = [f"- The paper's percent increases (section IV-E) agree with recomputing them from its Tables I-IV to within "
              f"{deviation:.3f} percentage points; the formula is `100 (final - initial) / |initial|` with Manhattan as initial."]
     if total:
-        lines.append(f"- {same} of {total} of our percent increases have the paper's sign (all of the paper's are "
-                     f"increases over Manhattan).")
+        lines.append(f"- {same} of {total} of our percent increases have the paper's sign ({paper_positive} of those "
+                     f"{total} of the paper's are increases over Manhattan).")
     return lines
 
 
@@ -820,7 +839,7 @@ def _manifest_line(directory: Path) -> str:
         args = json.loads(path.read_text())["arguments"]
     except (OSError, ValueError, KeyError, TypeError):
         return "Runs found under this directory (no `reproduce.json`: not made by `swarm reproduce`)."
-    return (f"Made by `swarm reproduce --out {directory.name} --seeds {args['seeds']} --episodes {args['episodes']} "
+    return (f"Made by `swarm reproduce --out {directory} --seeds {args['seeds']} --episodes {args['episodes']} "
             f"--steps {args['steps']} --transport {args['transport']}`.")
 
 

@@ -116,7 +116,7 @@ class EventLog:
 class Progress:
     """Where the run is; the coordinator's checkpoint at every episode boundary."""
 
-    next_episode: int = 0  # the episode to release next
+    next_episode: int = 0  # the first episode not yet collected
     rounds_before: int = 0  # consensus rounds of all episodes before ``next_episode``
     wall_time: float = 0.0  # seconds run before this coordinator started
     last_team_reward: float | None = None
@@ -140,6 +140,7 @@ class SwarmRunner:
         else:
             self.progress, self.plan = Progress(), Plan.from_config(cfg)
         self.first_episode = self.progress.next_episode
+        self.released = self.first_episode - 1  # the last episode released
         self.bus: Bus | None = None
 
     # ----------------------------------------------------------- checkpoint
@@ -305,6 +306,7 @@ class SwarmRunner:
                 for change in self.plan.advance(e):
                     self.events("applied", episode=e, round=self.progress.rounds_before, change=_describe(change))
             self.save_checkpoint()
+            self.released = e
             topo = self.plan.topology
             return Release(episode=e, epoch=self.epoch, behaviours=list(self.plan.behaviours),
                            topology_name=topo.name, edges=list(topo.edges))
@@ -349,7 +351,7 @@ class SwarmRunner:
         self._spawn(lost.role, e)
         try:
             self._await_hellos(bus, max(self.cfg.timeout, 60.0))
-        except (ChildLost, RunStopped, BusTimeout) as again:
+        except (ChildLost, RunStopped, BusTimeout, SwarmError) as again:
             raise SwarmError(f"recovery from '{lost}' failed: {again}") from None
         bus.watch(lost.role)
         self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
@@ -383,7 +385,8 @@ class SwarmRunner:
             p = self.progress
             return {
                 "run_id": self.run_id,
-                "episode": p.next_episode,
+                "episode": self.released,
+                "completed": p.next_episode,
                 "episodes": self.cfg.episodes,
                 "round": p.rounds_before,
                 "team_reward": p.last_team_reward,
@@ -402,7 +405,7 @@ class SwarmRunner:
     def _schedule(self, command: Command) -> dict:
         cfg = self.cfg
         with self.lock:
-            earliest = self.progress.next_episode
+            earliest = self.released + 1  # changes never reach into an episode already released
             at = earliest if command.at_episode is None else command.at_episode
             if at < earliest:
                 raise ValueError(f"--at-episode {at}: episode {at} has already started; the earliest is {earliest}")
@@ -417,8 +420,9 @@ class SwarmRunner:
                     name=command.topology_name or "applied", agents=cfg.agents, edges=[list(e) for e in command.edges]))
             change = self.plan.schedule(change, cfg.agents)
             self.save_checkpoint()
-            # The first consensus round of the episode: known now if it is the next one.
-            round_ = self.progress.rounds_before if at == earliest else (2 * at if cfg.learning.schedule == "episode" else None)
+            # The episode's first consensus round: two rounds per episode on the episode schedule;
+            # on the step schedule it depends on episode lengths to come (the event log has it).
+            round_ = 2 * at if cfg.learning.schedule == "episode" else None
             self.events(command.op, episode=at, round=round_, change=_describe(change), who=command.requester)
             return {"episode": at, "round": round_, "change": _describe(change)}
 

@@ -52,13 +52,19 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
-def zenoh_config(*, listen: Iterable[str], connect: Iterable[str], lease: float | None = None) -> zenoh.Config:
+def zenoh_config(
+    *, listen: Iterable[str], connect: Iterable[str], lease: float | None = None, mode: str = "peer"
+) -> zenoh.Config:
     """Peer mode with explicit endpoints and multicast scouting off, so runs never see each other.
 
     ``lease`` (seconds) bounds how long a frozen peer keeps its links, and so its liveliness token.
+    ``mode="client"`` makes a session that talks through the hub alone (no mesh links to the
+    swarm's processes), for short-lived tools.
     """
     cfg = zenoh.Config()
-    cfg.insert_json5("mode", json.dumps("peer"))
+    cfg.insert_json5("mode", json.dumps(mode))
+    if mode == "client":
+        cfg.insert_json5("connect/timeout_ms", "5000")
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     cfg.insert_json5("scouting/multicast/enabled", "false")

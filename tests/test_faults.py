@@ -7,6 +7,7 @@ against ended runs and wrong directories. Small budgets, loopback only, nothing 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -29,10 +30,9 @@ def clean(tmp_path):
     assert_nothing_left(tmp_path)
 
 
-def config(tmp_path, name: str, changes: list[dict] | None = None, slow: bool = False) -> str:
-    """A run config file; ``slow``: heavier reward-net fits, so that CLI calls land between episodes."""
+def config(tmp_path, name: str, changes: list[dict] | None = None) -> str:
     path = tmp_path / f"{name}.yaml"
-    path.write_text(yaml.safe_dump({"changes": changes or [], **({"learning": {"reward_steps": 600}} if slow else {})}))
+    path.write_text(yaml.safe_dump({"changes": changes or []}))
     return str(path)
 
 
@@ -46,36 +46,53 @@ def reference(tmp_path, episodes: int, cfg: str | None = None, *extra: str) -> s
 
 
 def test_inject_revert_and_topology_at_runtime(clean):
-    out, episodes = clean / "run", 60
-    proc = start("run", "--out", str(out), "--episodes", str(episodes), "--config", config(clean, "slow", slow=True), *BUDGET)
+    out, episodes = clean / "run", 30
+    # The environment is held (SIGSTOP, with a liveness bound long enough not to count as a
+    # fault) while the commands go in, so the test does not race the run.
+    proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "120", *BUDGET)
+    env = None
     try:
-        done = wait_for_episodes(out, 2, AGENTS, proc)
-        at = done + 25
-        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", str(at))
-        assert r.returncode == 0, r.stderr
-        assert r.stdout.startswith(f"agent 1 becomes malicious at episode {at} (consensus round {2 * at})")
+        wait_for_episodes(out, 2, AGENTS, proc)
+        env = child_pid(out, "env")
+        os.kill(env, signal.SIGSTOP)
         status = run("status", "--run", str(out), "--json")
         assert status.returncode == 0, status.stderr
         state = json.loads(status.stdout)
-        assert state["pending"] == [{"agent": 1, "behaviour": "malicious"}] and state["episodes"] == episodes
+        assert state["episodes"] == episodes and state["pending"] == []
         assert set(state["processes"]) == {"env", "agent/0", "agent/1", "agent/2"}
-        text = run("status", "--run", str(out))
-        assert "agent/1" in text.stdout and "topology complete-3" in text.stdout
+        at = state["episode"] + 2
+        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", str(at))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == f"agent 1 becomes malicious at episode {at} (consensus round {2 * at})"
         bad = clean / "bad.yaml"
         bad.write_text("agents: 3\nedges: [[0, 1], [0, 0]]\n")
         r = run("topology", "apply", str(bad), "--run", str(out))
         assert r.returncode == 2 and r.stderr.strip().splitlines() == [
             f"error: {bad}: edge #1 [0, 0] is a self loop; remove it"], r.stderr
+        r = run("topology", "apply", "ring-5", "--run", str(out))
+        assert r.returncode == 2 and "graph has 5 agents but the run has 3" in r.stderr, r.stderr
         line = clean / "line.yaml"
         line.write_text("name: line-3\nagents: 3\nedges: [[0, 1], [1, 2]]\n")
         r = run("topology", "apply", str(line), "--run", str(out), "--at-episode", str(at + 3))
         assert r.returncode == 0, r.stderr
         r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "cooperative", "--at-episode", str(at + 6))
         assert r.returncode == 0, r.stderr
-        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", "0")
+        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", str(at - 2))
         assert r.returncode == 2 and "has already started" in r.stderr, r.stderr
+        state = json.loads(run("status", "--run", str(out), "--json").stdout)
+        assert state["pending"] == [
+            {"agent": 1, "behaviour": "malicious"},
+            {"topology": "line-3", "edges": [[0, 1], [1, 2]]},
+            {"agent": 1, "behaviour": "cooperative"},
+        ]
+        text = run("status", "--run", str(out)).stdout
+        assert "agent/1" in text and "topology complete-3" in text and "pending" in text
+        os.kill(env, signal.SIGCONT)
         err = finish(proc)
     finally:
+        if env is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(env, signal.SIGCONT)
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
@@ -84,16 +101,18 @@ def test_inject_revert_and_topology_at_runtime(clean):
     assert {r[2] for r in rows if r[1] == "1" and int(r[0]) in range(at, at + 6)} == {"malicious"}
     assert {r[2] for r in rows if r[1] == "1" and int(r[0]) not in range(at, at + 6)} == {"cooperative"}
     assert {r[3] for r in rows if int(r[0]) >= at + 3} == {"line-3"}
+    assert {r[3] for r in rows if int(r[0]) < at + 3} == {"complete-3"}
     assert got == reference(clean, episodes, config(clean, "scheduled", [
         {"episode": at, "agent": 1, "behaviour": "malicious"},
         {"episode": at + 3, "topology": str(line)},
         {"episode": at + 6, "agent": 1, "behaviour": "cooperative"},
-    ], slow=True))
-    kinds = [e["event"] for e in events(out)]
-    assert kinds.count("inject") == 2 and kinds.count("topology") == 1 and kinds.count("applied") == 3
-    applied = [e for e in events(out) if e["event"] == "applied"]
-    assert [e["episode"] for e in applied] == [at, at + 3, at + 6]
-    assert all("who" in e for e in events(out) if e["event"] in ("inject", "topology"))
+    ]))
+    log = events(out)
+    kinds = [e["event"] for e in log]
+    assert kinds.count("inject") == 2 and kinds.count("topology") == 1 and kinds.count("fault") == 0
+    applied = [e for e in log if e["event"] == "applied"]
+    assert [(e["episode"], e["round"]) for e in applied] == [(at, 2 * at), (at + 3, 2 * at + 6), (at + 6, 2 * at + 12)]
+    assert all("who" in e for e in log if e["event"] in ("inject", "topology"))
 
 
 def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(clean):

@@ -31,9 +31,12 @@ def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     return run("run", "--out", str(out), *SMALL, *args, timeout=timeout)
 
 
-@pytest.mark.parametrize("schedule", ["episode", "step"])
-@pytest.mark.parametrize("topology", ["complete", "ring"])
-@pytest.mark.parametrize("malicious", [False, True], ids=["cooperative", "malicious"])
+# Each factor both ways (a covering design of the 2 x 2 x 2 grid); test_faults adds runs whose
+# behaviours and graph change mid-run, on the same comparison.
+@pytest.mark.parametrize(
+    "schedule, topology, malicious",
+    [("episode", "complete", False), ("episode", "ring", True), ("step", "complete", True), ("step", "ring", False)],
+)
 def test_swarm_equals_inproc(clean, schedule, topology, malicious):
     """For the same config and seed both transports write byte-identical episodes.csv."""
     ring = clean / "ring-4.yaml"
