@@ -135,6 +135,7 @@ class SwarmRunner:
         self.epoch = 0
         self.recoveries = 0
         self.started = time.monotonic()
+        self.resumed = resume
         if resume:
             self.progress, self.plan = self._load_checkpoint()
         else:
@@ -217,7 +218,7 @@ class SwarmRunner:
     # ------------------------------------------------------------------ run
     def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
         self.write_run_info()
-        if self.first_episode == 0:
+        if not self.resumed:
             self.save_checkpoint()
             self.events("launch", episode=0, round=0, run_id=self.run_id, hub=self.hub, who=requester())
         else:
