@@ -147,17 +147,16 @@ def resume(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
 ) -> None:
     """Continue a swarm run from its last completed episode (after its coordinator died)."""
-    from coordinator.control import ControlError, _alive, run_info
-    from protocol.config import load_config_file
+    from coordinator.control import ControlError, coordinator_alive, run_info
 
     try:
         info = run_info(run_dir)
     except ControlError as exc:
         fail(str(exc).replace("--run ", ""))
-    if _alive(int(info["coordinator_pid"])):
+    if coordinator_alive(int(info["coordinator_pid"])):
         fail(f"{run_dir}: the run is still going (coordinator pid {info['coordinator_pid']}); nothing to resume")
     try:
-        cfg = RunConfig.model_validate(load_config_file(run_dir / "config.yaml"))
+        cfg = run_config(run_dir)
     except (ConfigError, ValueError) as exc:
         fail(f"{run_dir / 'config.yaml'}: {exc}")
     if (run_dir / "summary.json").exists():
@@ -221,8 +220,9 @@ def status(
         typer.echo(f"  pending: {change}")
 
 
-def _child_config(run_dir: Path) -> RunConfig:
-    from protocol.config import RunConfig, load_config_file
+def run_config(run_dir: Path) -> RunConfig:
+    """The resolved configuration a run directory holds."""
+    from protocol.config import load_config_file
 
     return RunConfig.model_validate(load_config_file(run_dir / "config.yaml"))
 
@@ -268,7 +268,7 @@ def agent_cmd(
     from agent.process import serve
 
     _child_main(f"agent/{agent_id}",
-                lambda: serve(_child_config(run_dir), agent_id, run_dir, run_id, hub, first_episode, epoch))
+                lambda: serve(run_config(run_dir), agent_id, run_dir, run_id, hub, first_episode, epoch))
 
 
 @app.command("env", hidden=True)
@@ -282,7 +282,7 @@ def env_cmd(
     """The environment process of a swarm (started by `swarm run`)."""
     from environment.process import serve
 
-    _child_main("env", lambda: serve(_child_config(run_dir), run_dir, run_id, hub, first_episode, epoch))
+    _child_main("env", lambda: serve(run_config(run_dir), run_dir, run_id, hub, first_episode, epoch))
 
 
 @topology_app.command("show")

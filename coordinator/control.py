@@ -21,7 +21,8 @@ class ControlError(RuntimeError):
     """A command that cannot reach or be carried out by the run; the message is one line."""
 
 
-def _alive(pid: int) -> bool:
+def coordinator_alive(pid: int) -> bool:
+    """Whether ``pid`` is a live process that looks like a swarm coordinator."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -49,7 +50,7 @@ def run_info(run_dir: Path) -> dict:
 def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
     """Send ``command`` to the coordinator of the run in ``run_dir``; return its reply's data."""
     info = run_info(run_dir)
-    if not _alive(int(info["coordinator_pid"])):
+    if not coordinator_alive(int(info["coordinator_pid"])):
         ended = "has finished" if (Path(run_dir) / "summary.json").exists() else "is not running (its coordinator is gone; see `swarm resume`)"
         raise ControlError(f"--run {run_dir}: the run {ended}")
     keys = Keys(info["run_id"])

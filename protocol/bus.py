@@ -68,6 +68,9 @@ def zenoh_config(
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     cfg.insert_json5("scouting/multicast/enabled", "false")
+    # Shared memory would map a 16 MiB segment of every peer into every process (N^2 memory);
+    # the swarm's messages are small, loopback TCP carries them well.
+    cfg.insert_json5("transport/shared_memory/enabled", "false")
     if lease is not None:
         cfg.insert_json5("transport/link/tx/lease", str(int(lease * 1000)))
         cfg.insert_json5("transport/link/tx/keep_alive", "4")
