@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from protocol.config import Behaviour, LearningConfig
 from agent.consensus import Params, consensus_average, consensus_row
 from agent.networks import forward_numpy, get_params, mlp, set_params
+from agent.optim import Adam
 from environment.grid import N_ACTIONS
 
 ConsensusRound = Generator[Params, dict[int, Params], None]
@@ -91,9 +92,9 @@ class Learner:
         self.actor = mlp(n_agents, cfg.hidden, N_ACTIONS, gen)
         self.critic = mlp(n_agents, cfg.hidden, 1, gen)
         self.reward_net = mlp(n_agents, cfg.hidden, 1, gen)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
-        self.reward_opt = torch.optim.Adam(self.reward_net.parameters(), lr=cfg.reward_lr)
+        self.actor_opt = Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.reward_opt = Adam(self.reward_net.parameters(), lr=cfg.reward_lr)
         self.rng = np.random.default_rng(act_seq)
         self.weights = np.asarray(weights, dtype=np.float64)
         self.behaviour: Behaviour = behaviour
@@ -143,7 +144,7 @@ class Learner:
             set_params(net, {k.split("/", 1)[1]: v for k, v in averaged.items() if k.startswith(prefix + "/")})
 
     # -------------------------------------------------------- episode schedule
-    def _fit(self, opt: torch.optim.Optimizer, loss_fn, steps: int, counter: str) -> float:
+    def _fit(self, opt: Adam, loss_fn, steps: int, counter: str) -> float:
         loss = torch.zeros(())
         for _ in range(steps):
             opt.zero_grad()

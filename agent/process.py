@@ -71,7 +71,7 @@ class AgentShell:
                 r = self.round
                 bus.send(bus.keys.params(self.id), Parameters(agent=self.id, episode=episode, round=r, params=own, epoch=bus.epoch))
                 got = bus.gather(
-                    lambda m: isinstance(m, Parameters) and m.round == r,
+                    lambda m, r=r: isinstance(m, Parameters) and m.round == r,
                     lambda m: m.agent,
                     self.neighbours,
                     self.timeout,
