@@ -38,6 +38,7 @@ from protocol.bus import Bus, BusTimeout, RunStopped, free_port
 from protocol.config import Change, InlineTopology, RunConfig
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Failure, Hello, Release, Reply, decode, encode
 from protocol.plan import Plan
+from protocol.stats import write_stats
 from topologies import TopologyError
 
 _PR_SET_PDEATHSIG = 1
@@ -234,6 +235,7 @@ class SwarmRunner:
         finally:
             self.bus = None
             self.stop_children()
+            write_stats(self.out, "coordinator", {"recoveries": self.recoveries, "epoch": self.epoch})
 
     def _run(self, bus: Bus, on_episode) -> None:
         cfg, keys = self.cfg, bus.keys
