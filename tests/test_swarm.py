@@ -11,6 +11,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarmtools import (
@@ -31,12 +32,9 @@ def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     return run("run", "--out", str(out), *SMALL, *args, timeout=timeout)
 
 
-# Each factor both ways (a covering design of the 2 x 2 x 2 grid); test_faults adds runs whose
-# behaviours and graph change mid-run, on the same comparison.
-@pytest.mark.parametrize(
-    "schedule, topology, malicious",
-    [("episode", "complete", False), ("episode", "ring", True), ("step", "complete", True), ("step", "ring", False)],
-)
+@pytest.mark.parametrize("schedule", ["episode", "step"])
+@pytest.mark.parametrize("topology", ["complete", "ring"])
+@pytest.mark.parametrize("malicious", [False, True], ids=["cooperative", "malicious"])
 def test_swarm_equals_inproc(clean, schedule, topology, malicious):
     """For the same config and seed both transports write byte-identical episodes.csv."""
     ring = clean / "ring-4.yaml"
@@ -46,6 +44,7 @@ def test_swarm_equals_inproc(clean, schedule, topology, malicious):
         args += ["--topology", str(ring)]
     if malicious:
         args += ["--malicious", "0"]
+    args += ["--save-trajectories"]
     zen = swarm_run(clean / "zenoh", *args, "--transport", "zenoh")
     assert zen.returncode == 0, zen.stderr
     inp = swarm_run(clean / "inproc", *args, "--transport", "inproc")
@@ -58,18 +57,9 @@ def test_swarm_equals_inproc(clean, schedule, topology, malicious):
     assert behaviours == ({"malicious"} if malicious else {"cooperative"})
     logs = sorted(p.name for p in (clean / "zenoh" / "logs").glob("*.log"))
     assert logs == ["agent-0.log", "agent-1.log", "agent-2.log", "agent-3.log", "env.log"]
-
-
-def test_trajectories_equal_across_transports(clean):
-    import numpy as np
-
-    for transport in ("zenoh", "inproc"):
-        r = swarm_run(clean / transport, "--transport", transport, "--save-trajectories", "--malicious", "1")
-        assert r.returncode == 0, r.stderr
-    a = np.load(clean / "zenoh" / "trajectories.npz")
-    b = np.load(clean / "inproc" / "trajectories.npz")
-    for key in ("positions", "actions", "rewards", "predicted_rewards", "lengths"):
-        np.testing.assert_array_equal(a[key], b[key])
+    with np.load(clean / "zenoh" / "trajectories.npz") as z, np.load(clean / "inproc" / "trajectories.npz") as i:
+        for key in ("positions", "actions", "rewards", "predicted_rewards", "lengths"):
+            np.testing.assert_array_equal(z[key], i[key])
 
 
 def start_long_run(out: Path, *extra: str) -> subprocess.Popen:
