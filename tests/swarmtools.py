@@ -48,8 +48,13 @@ def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=timeout)
 
 
+def _interruptible() -> None:  # in the child: take Ctrl-C even if the test runner was started ignoring it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([*SWARM, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen([*SWARM, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
 
 
 def episodes_done(out: Path, agents: int) -> int:
