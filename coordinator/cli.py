@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from datetime import datetime
 from pathlib import Path
 from typing import Optional
@@ -196,27 +197,46 @@ def inject(
 def status(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     as_json: bool = typer.Option(False, "--json", help="print the status as JSON"),
+    watch: Optional[float] = typer.Option(None, "--watch", min=0.2, help="refresh every SECONDS until the run ends"),
 ) -> None:
     """A live view of a running swarm: episode, team reward, each agent's behaviour and health, the graph."""
     from protocol.messages import Command
 
-    data = _control(run, Command(op="status"))
-    if as_json:
-        typer.echo(json.dumps(data, indent=2))
+    if watch is None:
+        data = _control(run, Command(op="status"))
+        typer.echo(json.dumps(data, indent=2) if as_json else status_text(data))
         return
+    from coordinator.control import ControlError, send
+    from rich.console import Console
+    from rich.live import Live
+    from rich.text import Text
+
+    with Live(Text(status_text(_control(run, Command(op="status")))), console=Console(), auto_refresh=False) as live:
+        while True:
+            time.sleep(watch)
+            try:
+                data = send(run, Command(op="status"))
+            except ControlError as exc:  # the run ended (or went away) while we watched
+                live.update(Text(f"{exc}"), refresh=True)
+                return
+            live.update(Text(status_text(data)), refresh=True)
+
+
+def status_text(data: dict) -> str:
+    """``swarm status`` as lines of text."""
     team = "-" if data["team_reward"] is None else f"{data['team_reward']:.2f}"
     topo = data["topology"]
-    typer.echo(f"run {data['run_id']}: playing episode {data['episode']} ({data['completed']}/{data['episodes']} done), consensus round {data['round']}, "
-               f"last team reward {team}, {data['elapsed_seconds']:.0f} s, epoch {data['epoch']}")
-    typer.echo(f"topology {topo['name']} (version {topo['version']}): " + " ".join(f"{i}-{j}" for i, j in topo["edges"]))
+    lines = [
+        f"run {data['run_id']}: playing episode {data['episode']} ({data['completed']}/{data['episodes']} done), "
+        f"consensus round {data['round']}, last team reward {team}, {data['elapsed_seconds']:.0f} s, epoch {data['epoch']}",
+        f"topology {topo['name']} (version {topo['version']}): " + " ".join(f"{i}-{j}" for i, j in topo["edges"]),
+    ]
     for role, proc in data["processes"].items():
         health = "ok" if proc["running"] and proc["alive_on_bus"] else ("starting" if proc["running"] else "down")
-        what = ""
-        if role.startswith("agent/"):
-            what = data["behaviours"][int(role.split("/")[1])]
-        typer.echo(f"  {role:10s} pid {proc['pid']:>7}  {health:8s} {what:11s} restarts {proc['restarts']}")
-    for change in data["pending"]:
-        typer.echo(f"  pending: {change}")
+        what = data["behaviours"][int(role.split("/")[1])] if role.startswith("agent/") else ""
+        lines.append(f"  {role:10s} pid {proc['pid']:>7}  {health:8s} {what:11s} restarts {proc['restarts']}")
+    lines += [f"  pending: {change}" for change in data["pending"]]
+    return "\n".join(lines)
 
 
 def run_config(run_dir: Path) -> RunConfig:

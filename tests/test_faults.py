@@ -198,3 +198,18 @@ def test_commands_against_ended_runs_and_wrong_directories(clean):
         r = run(*args)
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], (args, r.stderr)
+
+
+def test_status_watch_follows_the_run_to_its_end(clean):
+    out = clean / "run"
+    proc = start("run", "--out", str(out), "--episodes", "8", *BUDGET)
+    try:
+        wait_for_episodes(out, 1, AGENTS, proc)
+        r = run("status", "--run", str(out), "--watch", "0.3", timeout=120)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert r.returncode == 0, r.stderr
+    assert "playing episode" in r.stdout and "the run has finished" in r.stdout
