@@ -211,13 +211,24 @@ def status(
     from rich.live import Live
     from rich.text import Text
 
-    with Live(Text(status_text(_control(run, Command(op="status")))), console=Console(), auto_refresh=False) as live:
+    console = Console()
+    text = status_text(_control(run, Command(op="status")))
+    if not console.is_terminal:  # a log or a pipe: one block per refresh
+        while True:
+            typer.echo(text + "\n")
+            time.sleep(watch)
+            try:
+                text = status_text(send(run, Command(op="status")))
+            except ControlError as exc:  # the run ended (or went away) while we watched
+                typer.echo(str(exc))
+                return
+    with Live(Text(text), console=console, auto_refresh=False) as live:
         while True:
             time.sleep(watch)
             try:
                 data = send(run, Command(op="status"))
-            except ControlError as exc:  # the run ended (or went away) while we watched
-                live.update(Text(f"{exc}"), refresh=True)
+            except ControlError as exc:
+                live.update(Text(str(exc)), refresh=True)
                 return
             live.update(Text(status_text(data)), refresh=True)
 

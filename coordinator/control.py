@@ -50,14 +50,21 @@ def run_info(run_dir: Path) -> dict:
 def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
     """Send ``command`` to the coordinator of the run in ``run_dir``; return its reply's data."""
     info = run_info(run_dir)
-    if not coordinator_alive(int(info["coordinator_pid"])):
-        ended = "has finished" if (Path(run_dir) / "summary.json").exists() else "is not running (its coordinator is gone; see `swarm resume`)"
-        raise ControlError(f"--run {run_dir}: the run {ended}")
+    pid = int(info["coordinator_pid"])
+
+    def ended() -> ControlError:
+        how = "has finished" if (Path(run_dir) / "summary.json").exists() else "is not running (its coordinator is gone; see `swarm resume`)"
+        return ControlError(f"--run {run_dir}: the run {how}")
+
+    if not coordinator_alive(pid):
+        raise ended()
     keys = Keys(info["run_id"])
     try:
         session = zenoh.open(zenoh_config(listen=[], connect=[info["hub"]], mode="client"))
     except zenoh.ZError as exc:
-        raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({exc})") from None
+        if not coordinator_alive(pid):  # it ended while we connected
+            raise ended() from None
+        raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})") from None
     with session:
         replies = session.get(keys.command, payload=encode(command), timeout=timeout)
         for reply in replies:
@@ -71,4 +78,6 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
             if not answer.ok:
                 raise ControlError(answer.error)
             return answer.data
-    raise ControlError(f"--run {run_dir}: the coordinator did not answer within {timeout:g} s (has the run ended?)")
+    if not coordinator_alive(pid):
+        raise ended()
+    raise ControlError(f"--run {run_dir}: the coordinator did not answer within {timeout:g} s")
