@@ -232,6 +232,12 @@ class SwarmRunner:
             with Bus(self.run_id, "coordinator", listen=[self.hub], connect=[], lease=self.cfg.liveness) as bus:
                 self.bus = bus
                 self._run(bus, on_episode)
+        except KeyboardInterrupt:
+            self.events("interrupted", episode=self.progress.next_episode, round=self.progress.rounds_before)
+            raise
+        except SwarmError as exc:
+            self.events("failed", episode=self.progress.next_episode, round=self.progress.rounds_before, reason=str(exc))
+            raise
         finally:
             self.bus = None
             self.stop_children()
