@@ -14,7 +14,6 @@ incomplete ones, and refuses a directory made with different arguments.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import shutil
@@ -32,6 +31,7 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from coordinator.lifecycle import die_with_parent
 from coordinator.outputs import atomic_write
 from protocol.config import RunConfig
 
@@ -49,7 +49,6 @@ MANIFEST_VERSION = 1
 POLL_SECONDS = 0.5
 INTERRUPT_GRACE_SECONDS = 30.0
 
-_PR_SET_PDEATHSIG = 1
 
 
 class ReproduceError(ValueError):
@@ -130,13 +129,6 @@ def run_command(config_path: Path, run_dir: Path) -> list[str]:
     """How one configuration runs: ``swarm run`` as a fresh program (see ``coordinator/__main__.py``)."""
     return [sys.executable, "-m", "coordinator", "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
 
-
-def _die_with_reproduce() -> None:  # in the child between fork and exec
-    # SIGTERM, not SIGKILL: `swarm run` then takes its own children down with it.
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
 
 
 def _error_line(log_path: Path, returncode: int) -> str:
@@ -310,7 +302,8 @@ class _GridRun:
         log = open(grid.log_path(c), "wb")
         proc = subprocess.Popen(
             run_command(config_path, run_dir), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True, preexec_fn=_die_with_reproduce, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            start_new_session=True, preexec_fn=die_with_parent(signal.SIGTERM),  # SIGTERM: `swarm run` then stops its own children
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
         self.running.append(_Running(c, proc, log, time.monotonic()))
 

@@ -12,7 +12,6 @@ interrupted episode, restarts the child from its checkpoint and replays the epis
 
 from __future__ import annotations
 
-import ctypes
 import getpass
 import json
 import os
@@ -31,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coordinator.lifecycle import die_with_parent
 from coordinator.outputs import atomic_write
 from environment.metrics import episode_rows
 from protocol import checkpoint
@@ -41,7 +41,6 @@ from protocol.plan import Plan
 from protocol.stats import write_stats
 from topologies import TopologyError
 
-_PR_SET_PDEATHSIG = 1
 MAX_RECOVERIES = 10
 
 
@@ -55,13 +54,6 @@ class ChildLost(Exception):
     def __init__(self, role: str, why: str) -> None:
         super().__init__(why)
         self.role = role
-
-
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    except OSError:
-        pass
 
 
 def swarm_command() -> list[str]:
@@ -182,7 +174,7 @@ class SwarmRunner:
         with open(log_path, "ab") as log:
             proc = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=_die_with_parent,
+                start_new_session=True, preexec_fn=die_with_parent(signal.SIGKILL),
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         old = self.children.get(role)

@@ -13,7 +13,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from environment.rewards import REWARDS
-from topologies import Topology, TopologyError, complete, load_topology, validate
+from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
 
 Schedule = Literal["episode", "step"]
 Behaviour = Literal["cooperative", "malicious"]
@@ -186,9 +186,7 @@ def load_config_file(path: Path) -> dict:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML{at}: {getattr(exc, 'problem', exc)}") from None
+        raise ConfigError(f"{path}: {describe_yaml_error(exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

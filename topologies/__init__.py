@@ -102,6 +102,13 @@ def _component(n: int, edges: list[tuple[int, int]]) -> set[int]:
     return seen
 
 
+def describe_yaml_error(exc: yaml.YAMLError) -> str:
+    """A YAML parse error in one line: ``not valid YAML at line N: problem``."""
+    mark = getattr(exc, "problem_mark", None)
+    at = f" at line {mark.line + 1}" if mark is not None else ""
+    return f"not valid YAML{at}: {getattr(exc, 'problem', exc)}"
+
+
 def resolve(spec: str | Path) -> Path:
     """A topology argument as a file: an existing path, else a shipped graph by name (``ring-5``)."""
     path = Path(spec)
@@ -127,9 +134,7 @@ def load_topology(spec: str | Path, n_agents: int | None = None) -> Topology:
     except (OSError, UnicodeDecodeError) as exc:
         raise TopologyError(f"{where}: cannot read file ({exc.__class__.__name__}: {exc})") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise TopologyError(f"{where}: not valid YAML{at}: {getattr(exc, 'problem', exc)}") from None
+        raise TopologyError(f"{where}: {describe_yaml_error(exc)}") from None
     if not isinstance(data, dict):
         raise TopologyError(f"{where}: expected a mapping with keys 'agents' and 'edges', got {type(data).__name__}")
     unknown = sorted(set(data) - ALLOWED_KEYS)
