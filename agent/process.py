@@ -17,11 +17,12 @@ import torch
 
 from agent.consensus import metropolis_weights, neighbours
 from agent.learner import ConsensusRound, Learner, make_learner
+from agent.networks import get_params
 from environment.grid import observe
 from protocol import checkpoint
-from protocol.bus import Bus, episode_loop, join_run
+from protocol.bus import Bus, BusAccess, episode_loop, join_run, take_part
 from protocol.config import RunConfig
-from protocol.messages import Action, AgentReport, Control, Hello, Parameters, Release, State
+from protocol.messages import Action, AgentReport, Control, Hello, Message, Parameters, ProtocolError, Release, State
 from protocol.stats import latency_summary, write_stats
 
 log = logging.getLogger("swarm.agent")
@@ -41,11 +42,24 @@ class AgentShell:
         bus.subscribe(keys.control, Control, Release)
         bus.subscribe(keys.state, State)
         # Every agent's parameters, filtered on arrival: the graph may change while the run goes on.
-        bus.subscribe(keys.params("*"), Parameters, accept=lambda m: m.agent in self.neighbours)
+        self.spec = parameter_spec(self.learner, cfg.learning.schedule)
+        bus.subscribe(keys.params("*"), Parameters, accept=lambda m: m.agent in self.neighbours, check=self.check_params)
         if first_episode == 0:
             self.save(0)
         else:
             self.restore(first_episode)
+
+    def check_params(self, message: Message) -> None:
+        """Refuse parameters that would not fit this agent's networks (names, shapes, dtypes)."""
+        assert isinstance(message, Parameters)
+        names = frozenset(message.params)
+        if names not in self.spec["rounds"]:
+            raise ProtocolError(f"parameters of agent {message.agent}: unexpected networks {sorted(names)[:3]}...")
+        for name, value in message.params.items():
+            shape, dtype = self.spec["arrays"][name]
+            if value.shape != shape or value.dtype != dtype:
+                raise ProtocolError(f"parameters of agent {message.agent}: {name} is {value.dtype}{list(value.shape)}, "
+                                    f"expected {dtype}{list(shape)}")
 
     # ----------------------------------------------------------- checkpoints
     def save(self, episode: int) -> None:
@@ -128,7 +142,8 @@ class AgentShell:
         bus.send(
             bus.keys.report(self.id),
             AgentReport(agent=self.id, episode=e, behaviour=learner.behaviour, epoch=bus.epoch,
-                        predicted_rewards=np.asarray(predicted, dtype=np.float64), consensus_rounds=rounds),
+                        predicted_rewards=np.asarray(predicted, dtype=np.float64), consensus_rounds=rounds,
+                        rejected=dict(bus.rejected)),
         )
         log.info("episode %d: %d steps, reward %.2f, %s, %d consensus rounds", e, t, sum(rewards), learner.behaviour, rounds)
 
@@ -137,9 +152,21 @@ class AgentShell:
         peers = {"env", *(f"agent/{j}" for j in range(cfg.agents) if j != self.id)}
         join_run(bus, peers, self.hello, self.timeout)
         episode_loop(bus, self.first_episode, cfg.episodes, self.play, self.restore, self.hello, self.timeout)
-        write_stats(self.run_dir, bus.role, {"consensus_round": latency_summary(self.round_seconds), "garbage_dropped": bus.garbage})
+        write_stats(self.run_dir, bus.role, {"consensus_round": latency_summary(self.round_seconds),
+                                             "garbage_dropped": bus.garbage, "rejected": dict(bus.rejected)})
 
 
-def serve(cfg: RunConfig, agent_id: int, run_dir: Path, run_id: str, hub: str, first_episode: int, epoch: int) -> None:
-    with Bus(run_id, f"agent/{agent_id}", listen=["tcp/127.0.0.1:0"], connect=[hub], lease=cfg.liveness, epoch=epoch) as bus:
-        AgentShell(bus, cfg, agent_id, run_dir, first_episode).run()
+def parameter_spec(learner: Learner, schedule: str) -> dict:
+    """What a neighbour's :class:`Parameters` may hold: the key set of each kind of consensus round
+    and every array's shape and dtype."""
+    nets = {"reward": learner.reward_net, "critic": learner.critic}
+    arrays = {f"{p}/{k}": (v.shape, v.dtype) for p, net in nets.items() for k, v in get_params(net).items()}
+    by_net = {p: frozenset(k for k in arrays if k.startswith(p + "/")) for p in nets}
+    rounds = {by_net["reward"], by_net["critic"]} if schedule == "episode" else {by_net["reward"] | by_net["critic"]}
+    return {"arrays": arrays, "rounds": rounds}
+
+
+def serve(access: BusAccess, agent_id: int, state_dir: Path, join_timeout: float) -> None:
+    """Join the run as agent ``agent_id`` and play it to the end (``swarm agent``)."""
+    take_part(access, f"agent/{agent_id}", join_timeout,
+              lambda bus, cfg, first: AgentShell(bus, cfg, agent_id, state_dir, first).run())

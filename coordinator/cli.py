@@ -70,6 +70,12 @@ def run(
     timeout: Optional[float] = typer.Option(None, "--timeout", help="seconds a swarm process waits for a message before the run stops naming who is late (default: 120)"),
     liveness: Optional[float] = typer.Option(None, "--liveness", help="seconds of silence after which a (frozen) swarm process is restarted (default: 5)"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
+    connect: Optional[str] = typer.Option(None, "--connect", help="zenoh: meet at this router (`swarm router` or zenohd), e.g. tcp/10.0.0.1:7447, instead of hosting the hub"),
+    spawn: str = typer.Option("all", "--spawn", help="zenoh: which processes this command starts: all | env | none; the others join from other hosts (needs --connect)"),
+    run_id: Optional[str] = typer.Option(None, "--run-id", help="zenoh: the run's name on the bus, which remote processes join with --run (default: random)"),
+    secret_file: Optional[Path] = typer.Option(None, "--secret-file", help="zenoh: the run's secret, mode 0600; made if missing (default: OUT/secret). Copy it to hosts that join"),
+    zenoh_config: Optional[Path] = typer.Option(None, "--zenoh-config", help="zenoh: a Zenoh JSON5 config file under every session of the run (TLS, user/password; see deploy/zenoh)"),
+    join_timeout: float = typer.Option(120.0, "--join-timeout", help="zenoh: seconds to wait for processes started elsewhere to join"),
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
     overrides = {
@@ -88,11 +94,19 @@ def run(
         fail(f"--out: {out} exists and is not a directory; choose another path")
     if (out / "episodes.csv").exists():
         fail(f"--out: {out} already holds a run (episodes.csv); choose a new directory so no results are overwritten")
-    code = execute(resolved, out, progress)
+    deployment = None
+    if resolved.transport == "zenoh":
+        from coordinator.swarm import Deployment
+
+        deployment = Deployment(connect=connect, spawn=spawn, run_id=run_id, secret_file=secret_file,
+                                zenoh_config=zenoh_config, join_timeout=join_timeout)
+    elif connect or spawn != "all" or run_id or secret_file or zenoh_config:
+        fail("--connect, --spawn, --run-id, --secret-file and --zenoh-config need --transport zenoh")
+    code = execute(resolved, out, progress, deployment=deployment)
     raise typer.Exit(code)
 
 
-def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = False) -> int:
+def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = False, deployment=None) -> int:
     """Run ``cfg`` on its transport, writing ``out``; returns the exit code (130 when interrupted).
 
     With ``resume`` a swarm run interrupted by the loss of its coordinator goes on from its last
@@ -109,7 +123,7 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = Fa
         else:
             from coordinator.swarm import SwarmRunner
 
-            runner = SwarmRunner(cfg, out, resume=resume)
+            runner = SwarmRunner(cfg, out, resume=resume, deployment=deployment)
     except SwarmError as exc:
         fail(str(exc))
     first = runner.first_episode
@@ -163,7 +177,15 @@ def resume(
         summary = json.loads((run_dir / "summary.json").read_text())
         if summary.get("episodes") == cfg.episodes:
             fail(f"{run_dir}: the run is complete ({cfg.episodes} episodes); nothing to resume")
-    raise typer.Exit(execute(cfg, run_dir, progress, resume=True))
+    from coordinator.swarm import Deployment
+
+    remote = not info.get("embedded_hub", True)
+    deployment = Deployment(
+        connect=info["hub"] if remote else None, spawn=info.get("spawn", "all"),
+        run_id=info["run_id"] if remote else None, secret_file=info.get("secret_file"),
+        zenoh_config=info.get("zenoh_config"), join_timeout=info.get("join_timeout", 120.0),
+    )
+    raise typer.Exit(execute(cfg, run_dir, progress, resume=True, deployment=deployment))
 
 
 def _control(run_dir: Path, command) -> dict:
@@ -245,8 +267,12 @@ def status_text(data: dict) -> str:
     for role, proc in data["processes"].items():
         health = "ok" if proc["running"] and proc["alive_on_bus"] else ("starting" if proc["running"] else "down")
         what = data["behaviours"][int(role.split("/")[1])] if role.startswith("agent/") else ""
-        lines.append(f"  {role:10s} pid {proc['pid']:>7}  {health:8s} {what:11s} restarts {proc['restarts']}")
+        where = "" if proc.get("local", True) else f"  on {proc.get('host') or '?'}"
+        lines.append(f"  {role:10s} pid {proc['pid'] if proc['pid'] is not None else '-':>7}  {health:8s} {what:11s} "
+                     f"restarts {proc['restarts']}{where}")
     lines += [f"  pending: {change}" for change in data["pending"]]
+    for role, counts in data.get("rejected", {}).items():
+        lines.append(f"  rejected by {role}: " + ", ".join(f"{n} {reason}" for reason, n in sorted(counts.items())))
     return "\n".join(lines)
 
 
@@ -258,61 +284,148 @@ def run_config(run_dir: Path) -> RunConfig:
 
 
 def _child_main(role: str, body) -> None:
-    """Run a child's body; log a failure in its log file and exit non-zero."""
+    """Run a child's body; log a failure in its log file and exit non-zero. A process that cannot
+    join its run (no router, no coordinator, refused) says why in one ``error:`` line."""
     import logging
+
+    from protocol.bus import BusTimeout, JoinRefused, RunStopped
 
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {role} %(levelname)s %(message)s")
     try:
         body()
     except KeyboardInterrupt:
         raise typer.Exit(130)
-    except Exception as exc:
-        from protocol.bus import RunStopped
-
-        if isinstance(exc, RunStopped):
-            logging.getLogger("swarm").info("%s", exc)
-            raise typer.Exit(3)
+    except (JoinRefused, BusTimeout) as exc:
+        fail(str(exc), code=1)
+    except RunStopped as exc:
+        logging.getLogger("swarm").info("%s", exc)
+        raise typer.Exit(3)
+    except Exception:
         logging.getLogger("swarm").exception("%s failed", role)
         raise typer.Exit(1)
 
 
 CHILD_OPTIONS = dict(
-    run_dir=typer.Option(..., "--run-dir"),
-    run_id=typer.Option(..., "--run-id"),
-    hub=typer.Option(..., "--hub"),
-    first_episode=typer.Option(0, "--first-episode", help="start from the checkpoint of this episode"),
-    epoch=typer.Option(0, "--epoch", help="the run's recovery epoch"),
+    connect=typer.Option(..., "--connect", help="the run's router (or the coordinator's hub), e.g. tcp/10.0.0.1:7447"),
+    run_id=typer.Option(..., "--run", help="the run id to join (swarm run --run-id, or run.json)"),
+    secret_file=typer.Option(..., "--secret-file", help="the run's secret (a copy of the coordinator's, mode 0600)"),
+    state_dir=typer.Option(None, "--state-dir", help="where this process keeps its checkpoints, stats and log (default: ./swarm-state/RUN)"),
+    zenoh_config=typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file for the session (TLS, user/password)"),
+    join_timeout=typer.Option(300.0, "--join-timeout", help="seconds to wait for the router and the coordinator"),
+    embedded_hub=typer.Option(False, "--embedded-hub", hidden=True, help="--connect is the coordinator's own hub (a local run)"),
 )
 
 
-@app.command("agent", hidden=True)
+def _child(role: str, connect: str, run_id: str, secret_file: Path, state_dir: Optional[Path], zenoh_config: Optional[Path],
+           embedded_hub: bool, join_timeout: float, serve) -> None:
+    """Check a child's options, then run it: ``serve(access, state_dir, join_timeout)``."""
+    from coordinator.swarm import RUN_ID
+    from protocol.auth import SecretError, load_secret
+    from protocol.bus import BusAccess
+
+    if not RUN_ID.fullmatch(run_id):
+        fail(f"--run: {run_id!r} is not a run id (letters, digits, '-' or '_')")
+    if zenoh_config is not None and not zenoh_config.is_file():
+        fail(f"--zenoh-config: {zenoh_config}: no such file")
+    if join_timeout <= 0:
+        fail(f"--join-timeout: {join_timeout:g} must be > 0 seconds")
+    try:
+        secret = load_secret(secret_file)
+    except SecretError as exc:
+        fail(str(exc))
+    state_dir = Path(state_dir or Path("swarm-state") / run_id)
+    state_dir.mkdir(parents=True, exist_ok=True)
+    access = BusAccess(run_id, secret, connect, embedded=embedded_hub, base=zenoh_config.absolute() if zenoh_config else None)
+    _child_main(role, lambda: serve(access, state_dir, join_timeout))
+
+
+@app.command("agent")
 def agent_cmd(
     agent_id: int = typer.Option(..., "--id", help="0-based agent id"),
-    run_dir: Path = CHILD_OPTIONS["run_dir"],
+    connect: str = CHILD_OPTIONS["connect"],
     run_id: str = CHILD_OPTIONS["run_id"],
-    hub: str = CHILD_OPTIONS["hub"],
-    first_episode: int = CHILD_OPTIONS["first_episode"],
-    epoch: int = CHILD_OPTIONS["epoch"],
+    secret_file: Path = CHILD_OPTIONS["secret_file"],
+    state_dir: Optional[Path] = CHILD_OPTIONS["state_dir"],
+    zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
+    join_timeout: float = CHILD_OPTIONS["join_timeout"],
+    embedded_hub: bool = CHILD_OPTIONS["embedded_hub"],
 ) -> None:
-    """One agent process of a swarm (started by `swarm run`)."""
+    """One agent of a swarm run: joins the run (from any host) and learns until it ends."""
     from agent.process import serve
 
-    _child_main(f"agent/{agent_id}",
-                lambda: serve(run_config(run_dir), agent_id, run_dir, run_id, hub, first_episode, epoch))
+    if agent_id < 0:
+        fail(f"--id: {agent_id} is not an agent id (ids are 0-based)")
+    _child(f"agent/{agent_id}", connect, run_id, secret_file, state_dir, zenoh_config, embedded_hub, join_timeout,
+           lambda access, d, t: serve(access, agent_id, d, t))
 
 
-@app.command("env", hidden=True)
+@app.command("env")
 def env_cmd(
-    run_dir: Path = CHILD_OPTIONS["run_dir"],
+    connect: str = CHILD_OPTIONS["connect"],
     run_id: str = CHILD_OPTIONS["run_id"],
-    hub: str = CHILD_OPTIONS["hub"],
-    first_episode: int = CHILD_OPTIONS["first_episode"],
-    epoch: int = CHILD_OPTIONS["epoch"],
+    secret_file: Path = CHILD_OPTIONS["secret_file"],
+    state_dir: Optional[Path] = CHILD_OPTIONS["state_dir"],
+    zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
+    join_timeout: float = CHILD_OPTIONS["join_timeout"],
+    embedded_hub: bool = CHILD_OPTIONS["embedded_hub"],
 ) -> None:
-    """The environment process of a swarm (started by `swarm run`)."""
+    """The environment of a swarm run: joins the run (from any host) and serves the grid world until it ends."""
     from environment.process import serve
 
-    _child_main("env", lambda: serve(run_config(run_dir), run_dir, run_id, hub, first_episode, epoch))
+    _child("env", connect, run_id, secret_file, state_dir, zenoh_config, embedded_hub, join_timeout, serve)
+
+
+@app.command()
+def router(
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint to listen on; repeatable (default: those of --zenoh-config, else tcp/0.0.0.0:7447)"),
+    zenoh_config: Optional[Path] = typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file (TLS, user/password, access control; see deploy/zenoh)"),
+) -> None:
+    """A Zenoh router for runs across hosts (interchangeable with zenohd); runs until Ctrl-C or SIGTERM."""
+    import re
+    import signal
+    import threading
+
+    from protocol.bus import zenoh_config as make_config
+
+    endpoints = listen or (None if zenoh_config is not None else ["tcp/0.0.0.0:7447"])
+    for ep in endpoints or []:
+        if not re.fullmatch(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}", ep):
+            fail(f"--listen: {ep!r} is not a Zenoh endpoint; write it like tcp/0.0.0.0:7447")
+    if zenoh_config is not None and not zenoh_config.is_file():
+        fail(f"--zenoh-config: {zenoh_config}: no such file")
+    import zenoh
+
+    try:
+        cfg = make_config(listen=endpoints, connect=[], mode="router", base=zenoh_config)
+        if endpoints is None:
+            endpoints = json.loads(cfg.get_json("listen/endpoints")) or ["tcp/0.0.0.0:7447"]
+            if isinstance(endpoints, dict):  # per-mode endpoints
+                endpoints = endpoints.get("router", [])
+            cfg.insert_json5("listen/endpoints", json.dumps(endpoints))
+        session = zenoh.open(cfg)
+    except (ValueError, zenoh.ZError) as exc:
+        fail(f"router: {str(exc).splitlines()[0]}")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with session:
+        typer.echo(f"router listening on {' '.join(endpoints)} (zid {session.info.zid()})", err=False)
+        sys.stdout.flush()
+        while not stop.wait(1.0):
+            pass
+    typer.echo("router stopped")
+
+
+@app.command()
+def secret(file: Path = typer.Argument(..., help="where to write the new secret (mode 0600; never overwritten)")) -> None:
+    """Make a new per-run secret: give it to `swarm run --secret-file` and copy it to every host that joins."""
+    from protocol.auth import SecretError, new_secret
+
+    try:
+        new_secret(file)
+    except SecretError as exc:
+        fail(str(exc))
+    typer.echo(f"new secret in {file} (mode 0600): copy it to each host of the run, never paste it on a command line")
 
 
 @topology_app.command("show")

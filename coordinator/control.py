@@ -1,7 +1,8 @@
 """Talking to a running coordinator: ``swarm status``, ``swarm inject``, ``swarm topology apply``.
 
-The run directory's ``run.json`` says where the run's bus listens; the command travels as a
-Zenoh query to the coordinator's ``swarm/<run>/command`` queryable and comes back as a reply.
+The run directory's ``run.json`` says where the run's bus listens and where its secret is; the
+command travels, sealed with the secret, as a Zenoh query to the coordinator's
+``swarm/<run>/command`` queryable and comes back as a sealed reply.
 """
 
 from __future__ import annotations
@@ -12,9 +13,10 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.bus import zenoh_config
+from protocol.auth import SecretError, Sealer, load_secret
+from protocol.bus import BusAccess, ask
 from protocol.keys import Keys
-from protocol.messages import Command, ProtocolError, Reply, decode, encode
+from protocol.messages import Command
 
 
 class ControlError(RuntimeError):
@@ -60,21 +62,26 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
         raise ended()
     keys = Keys(info["run_id"])
     try:
-        session = zenoh.open(zenoh_config(listen=[], connect=[info["hub"]], mode="client"))
+        secret = load_secret(Path(info.get("secret_file") or Path(run_dir) / "secret"))
+    except SecretError as exc:
+        raise ControlError(f"--run {run_dir}: {exc}") from None
+    base = info.get("zenoh_config")
+    access = BusAccess(info["run_id"], secret, info["hub"], embedded=info.get("embedded_hub", True),
+                       base=Path(base) if base else None)
+    try:
+        here = os.getcwd()
+        os.chdir(info.get("cwd") or here)  # relative certificate paths resolve as for the coordinator
+        try:
+            session = access.client()
+        finally:
+            os.chdir(here)
     except zenoh.ZError as exc:
         if not coordinator_alive(pid):  # it ended while we connected
             raise ended() from None
         raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})") from None
     with session:
-        replies = session.get(keys.command, payload=encode(command), timeout=timeout)
-        for reply in replies:
-            if reply.ok is None:
-                continue
-            try:
-                answer = decode(reply.ok.payload.to_bytes(), (Reply,))
-            except ProtocolError as exc:
-                raise ControlError(f"--run {run_dir}: unreadable reply from the coordinator ({exc})") from None
-            assert isinstance(answer, Reply)
+        answer = ask(session, Sealer(secret, info["run_id"], "tool", incarnation=os.getpid()), keys.command, command, timeout)
+        if answer is not None:
             if not answer.ok:
                 raise ControlError(answer.error)
             return answer.data

@@ -1,8 +1,10 @@
 """The swarm runner: the coordinator's side of ``swarm run --transport zenoh`` and ``swarm resume``.
 
-It opens the hub endpoint, launches one environment process and one process per agent as fresh
-programs (``swarm env ...``, ``swarm agent --id I ...``; never a fork of this process), waits
-until all of them have joined, releases the episodes one by one and collects each over the bus.
+It opens the hub endpoint (or connects to a router), launches the environment process and one
+process per agent as fresh programs (``swarm env ...``, ``swarm agent --id I ...``; never a fork
+of this process) unless they run elsewhere (``--spawn``), admits each of them through its
+``join`` queryable, waits until all have said hello, releases the episodes one by one and
+collects each over the bus.
 
 Between episodes it applies the changes in force (scheduled in the config, or injected at
 runtime through its ``command`` queryable), checkpoints its own progress, and, when a child dies
@@ -15,6 +17,7 @@ from __future__ import annotations
 import getpass
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -34,14 +37,50 @@ from coordinator.lifecycle import die_with_parent
 from coordinator.outputs import atomic_write
 from environment.metrics import episode_rows
 from protocol import checkpoint
-from protocol.bus import Bus, BusTimeout, RunStopped, free_port
+from protocol.auth import SecretError, load_secret, new_secret
+from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
 from protocol.config import Change, InlineTopology, RunConfig
-from protocol.messages import AgentReport, Command, Control, EpisodeData, Failure, Hello, Release, Reply, decode, encode
+from protocol.messages import AgentReport, Command, Control, EpisodeData, Failure, Hello, Join, Message, Release, Reply
 from protocol.plan import Plan
 from protocol.stats import write_stats
 from topologies import TopologyError
 
 MAX_RECOVERIES = 10
+COMMAND_WINDOW_NS = 60 * 10**9  # commands older (or newer) than this are replays (or forgeries)
+RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+@dataclass(frozen=True)
+class Deployment:
+    """Where the run's processes are and how they meet (none of it changes the numbers).
+
+    ``connect``: a router endpoint (None: the coordinator hosts the hub itself); ``spawn``: which
+    processes the coordinator starts (``all``, ``env``, ``none``), the others join from elsewhere
+    within ``join_timeout`` seconds; ``run_id``: the run's name on the bus (default: random);
+    ``secret_file``: the per-run secret (default: RUN_DIR/secret, made if missing);
+    ``zenoh_config``: a Zenoh config file for every session (TLS, user/password)."""
+
+    connect: str | None = None
+    spawn: str = "all"
+    run_id: str | None = None
+    secret_file: Path | None = None
+    zenoh_config: Path | None = None
+    join_timeout: float = 120.0
+
+    def check(self) -> None:
+        if self.spawn not in ("all", "env", "none"):
+            raise SwarmError(f"--spawn: {self.spawn!r} is not one of all, env, none")
+        if self.spawn != "all" and self.connect is None:
+            raise SwarmError(f"--spawn {self.spawn}: processes on other hosts join through a router; "
+                             "start `swarm router` and pass --connect ENDPOINT")
+        if self.run_id is not None and not RUN_ID.fullmatch(self.run_id):
+            raise SwarmError(f"--run-id: {self.run_id!r} must be 1-64 letters, digits, '-' or '_'")
+        if self.connect is not None and not re.fullmatch(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}", self.connect):
+            raise SwarmError(f"--connect: {self.connect!r} is not a Zenoh endpoint; write it like tcp/10.0.0.1:7447")
+        if self.zenoh_config is not None and not Path(self.zenoh_config).is_file():
+            raise SwarmError(f"--zenoh-config: {self.zenoh_config}: no such file")
+        if self.join_timeout <= 0:
+            raise SwarmError(f"--join-timeout: {self.join_timeout:g} must be > 0 seconds")
 
 
 class SwarmError(RuntimeError):
@@ -116,13 +155,28 @@ class Progress:
 
 
 class SwarmRunner:
-    def __init__(self, cfg: RunConfig, out: Path, *, resume: bool = False) -> None:
+    def __init__(self, cfg: RunConfig, out: Path, *, resume: bool = False, deployment: Deployment | None = None) -> None:
         self.cfg = cfg
         self.out = Path(out)
-        self.run_id = uuid.uuid4().hex[:12]
-        self.hub = cfg.listen or f"tcp/127.0.0.1:{free_port()}"
+        self.deploy = d = deployment or Deployment()
+        d.check()
+        self.run_id = d.run_id or uuid.uuid4().hex[:12]
+        self.hub = d.connect or cfg.listen or f"tcp/127.0.0.1:{free_port()}"
+        self.secret_file = Path(d.secret_file or self.out / "secret").absolute()
+        self.out.mkdir(parents=True, exist_ok=True)
+        try:
+            secret = load_secret(self.secret_file) if self.secret_file.exists() else new_secret(self.secret_file)
+        except SecretError as exc:
+            raise SwarmError(str(exc)) from None
+        self.access = BusAccess(self.run_id, secret, self.hub, embedded=d.connect is None,
+                                base=Path(d.zenoh_config).absolute() if d.zenoh_config else None)
         self.children: dict[str, Child] = {}
         self.roles = ["env", *(f"agent/{i}" for i in range(cfg.agents))]
+        self.local_roles = {"all": self.roles, "env": ["env"], "none": []}[d.spawn]
+        self.members: dict[str, dict] = {}  # role -> pid, host, epoch of the process admitted last
+        self.expecting: set[str] = set(self.roles)  # roles the join queryable admits now
+        self.config_data = cfg.resolved().model_dump(mode="json")
+        self.reported: dict[str, dict] = {}  # role -> frames it dropped, by reason, as last reported
         self.events = EventLog(self.out / "events.jsonl")
         self.lock = threading.Lock()
         self.epoch = 0
@@ -134,6 +188,7 @@ class SwarmRunner:
         else:
             self.progress, self.plan = Progress(), Plan.from_config(cfg)
         self.first_episode = self.progress.next_episode
+        self.join_episode = self.first_episode  # where a process admitted now starts
         self.released = self.first_episode - 1  # the last episode released
         self.bus: Bus | None = None
 
@@ -162,15 +217,20 @@ class SwarmRunner:
         return self.progress.wall_time + (time.monotonic() - self.started)
 
     # ------------------------------------------------------------- children
-    def _spawn(self, role: str, first_episode: int) -> None:
+    def _spawn(self, role: str) -> None:
         logs = self.out / "logs"
         logs.mkdir(parents=True, exist_ok=True)
         log_path = logs / f"{role.replace('/', '-')}.log"
         args = ["env"] if role == "env" else ["agent", "--id", role.split("/")[1]]
+        # The secret travels as the path of a file only its owner may read; never on the command line.
         cmd = swarm_command() + args + [
-            "--run-dir", str(self.out), "--run-id", self.run_id, "--hub", self.hub,
-            "--first-episode", str(first_episode), "--epoch", str(self.epoch),
+            "--connect", self.hub, "--run", self.run_id, "--secret-file", str(self.secret_file),
+            "--state-dir", str(self.out.absolute()), "--join-timeout", str(max(self.cfg.timeout, 60.0)),
         ]
+        if self.access.embedded:
+            cmd.append("--embedded-hub")
+        if self.access.base is not None:
+            cmd += ["--zenoh-config", str(self.access.base)]
         with open(log_path, "ab") as log:
             proc = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
@@ -205,7 +265,11 @@ class SwarmRunner:
 
     def write_run_info(self) -> None:
         """``run.json``: where this run's bus listens and who coordinates it, for tools that join it."""
-        info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "key_prefix": f"swarm/{self.run_id}"}
+        info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "key_prefix": f"swarm/{self.run_id}",
+                "embedded_hub": self.access.embedded, "secret_file": str(self.secret_file),
+                "zenoh_config": str(self.access.base) if self.access.base else None, "spawn": self.deploy.spawn,
+                "join_timeout": self.deploy.join_timeout,
+                "cwd": os.getcwd()}  # where relative paths in the Zenoh config (certificates) resolve
         atomic_write(self.out / "run.json", json.dumps(info, indent=2) + "\n")
 
     # ------------------------------------------------------------------ run
@@ -218,10 +282,10 @@ class SwarmRunner:
             self.events("resume", episode=self.first_episode, round=self.progress.rounds_before,
                         run_id=self.run_id, hub=self.hub, who=requester())
         # Children first: this process must not fork once its Zenoh session is open.
-        for role in self.roles:
-            self._spawn(role, self.first_episode)
+        for role in self.local_roles:
+            self._spawn(role)
         try:
-            with Bus(self.run_id, "coordinator", listen=[self.hub], connect=[], lease=self.cfg.liveness) as bus:
+            with self.access.bus("coordinator", lease=self.cfg.liveness, hub=self.access.embedded) as bus:
                 self.bus = bus
                 self._run(bus, on_episode)
         except KeyboardInterrupt:
@@ -241,10 +305,11 @@ class SwarmRunner:
         bus.subscribe(keys.episode, EpisodeData)
         bus.subscribe(keys.report("*"), AgentReport)
         bus.subscribe(keys.failure, Failure)
-        bus.serve(keys.command, self._on_command)
+        bus.serve(keys.command, (Command,), self._on_command)
+        bus.serve(keys.join, (Join,), self._on_join)
         bus.announce()
         try:
-            self._await_hellos(bus, max(cfg.timeout, 60.0))
+            self._await_hellos(bus, self.roles)
         except ChildLost as lost:
             raise SwarmError(str(lost)) from None
         bus.watch(*self.roles)
@@ -258,7 +323,7 @@ class SwarmRunner:
                 self._recover(bus, lost, release)
                 release = release.model_copy(update={"epoch": self.epoch})
             except RunStopped as stopped:
-                if stopped.role in self.children and not stopped.failed:
+                if stopped.role in self.roles and not stopped.failed:
                     self._recover(bus, self._lost(stopped.role), release)
                     release = release.model_copy(update={"epoch": self.epoch})
                 else:
@@ -276,6 +341,9 @@ class SwarmRunner:
 
     def _lost(self, role: str) -> ChildLost:
         """Why ``role`` left the bus: its exit if it has died (given a moment), else a freeze."""
+        if role not in self.children:
+            who = self.members.get(role, {})
+            return ChildLost(role, f"{role_name(role)} (pid {who.get('pid')} on {who.get('host')}) left the bus")
         child = self.children[role]
         try:
             child.proc.wait(timeout=0.5)
@@ -290,12 +358,33 @@ class SwarmRunner:
         except ChildLost as lost:
             raise SwarmError(str(lost)) from None
 
-    def _await_hellos(self, bus: Bus, timeout: float) -> None:
-        bus.gather(
-            lambda m: isinstance(m, Hello) and m.epoch == self.epoch,
-            lambda m: "env" if m.role == "env" else f"agent/{m.agent}",
-            self.roles, timeout, f"hello in epoch {self.epoch}", self.check_children,
-        )
+    def _await_hellos(self, bus: Bus, waiting: list[str]) -> None:
+        """Wait for the hello of every role in ``waiting``, admitting them through ``join`` meanwhile."""
+        with self.lock:
+            self.expecting = set(waiting)
+        remote = [r for r in waiting if r not in self.children]
+        timeout = max(self.cfg.timeout, 60.0) if not remote else max(self.deploy.join_timeout, self.cfg.timeout)
+        got: set[str] = set()
+
+        def key(m: Message) -> str:
+            role = "env" if m.role == "env" else f"agent/{m.agent}"
+            got.add(role)
+            with self.lock:
+                self.expecting.discard(role)
+            return role
+
+        try:
+            bus.gather(lambda m: isinstance(m, Hello) and m.epoch == self.epoch, key, waiting, timeout,
+                       f"hello in epoch {self.epoch}", self.check_children)
+        except BusTimeout:
+            missing = [r for r in waiting if r not in got]
+            far = [r for r in missing if r not in self.children]
+            hint = (f"; start each on its host: swarm {'agent --id I' if any(r != 'env' for r in far) else 'env'} "
+                    f"--connect {self.hub} --run {self.run_id} --secret-file FILE") if far else ""
+            raise BusTimeout(f"no hello from {', '.join(missing)} within {timeout:g} s{hint}") from None
+        finally:
+            with self.lock:
+                self.expecting = set()
 
     def _next_release(self) -> Release | None:
         """Apply the changes due at the next episode, checkpoint, and build its release."""
@@ -320,6 +409,8 @@ class SwarmRunner:
             lambda m: isinstance(m, AgentReport) and m.episode == e, lambda m: m.agent,
             range(cfg.agents), cfg.timeout, f"reports of episode {e}", self.check_children,
         )
+        self._note_rejections(e, {"coordinator": dict(bus.rejected), "env": data.rejected,
+                                  **{f"agent/{i}": reports[i].rejected for i in range(cfg.agents)}})
         behaviours = [reports[i].behaviour for i in range(cfg.agents)]
         rows = episode_rows(cfg, e, data.positions, data.rewards, data.terminated, behaviours, release.topology_name)
         predicted = np.stack([reports[i].predicted_rewards for i in range(cfg.agents)], axis=1)
@@ -339,24 +430,28 @@ class SwarmRunner:
         self.events("fault", episode=e, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
         if self.recoveries > MAX_RECOVERIES:
             raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries")
-        child = self.children[lost.role]
-        if child.proc.poll() is None:
-            child.proc.kill()
-        child.proc.wait()
+        child = self.children.get(lost.role)
+        if child is not None:
+            if child.proc.poll() is None:
+                child.proc.kill()
+            child.proc.wait()
         bus.unwatch(lost.role)
         bus.wait_gone(lost.role, self.cfg.liveness * 3 + 5)
         with self.lock:
             self.epoch += 1
             bus.epoch = self.epoch
+            self.join_episode = e
         bus.send(bus.keys.control, Control(command="rewind", episode=e, epoch=self.epoch, restarted=lost.role))
-        self._spawn(lost.role, e)
+        if lost.role in self.children:
+            self._spawn(lost.role)
         try:
-            self._await_hellos(bus, max(self.cfg.timeout, 60.0))
+            self._await_hellos(bus, [lost.role])
         except (ChildLost, RunStopped, BusTimeout, SwarmError) as again:
             raise SwarmError(f"recovery from '{lost}' failed: {again}") from None
         bus.watch(lost.role)
+        pid = self.children[lost.role].proc.pid if lost.role in self.children else self.members[lost.role]["pid"]
         self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
-                    pid=self.children[lost.role].proc.pid, epoch=self.epoch, replayed_episode=e)
+                    pid=pid, epoch=self.epoch, replayed_episode=e)
 
     def _await_exit(self, timeout: float = 30.0) -> None:
         deadline = time.monotonic() + timeout
@@ -370,16 +465,46 @@ class SwarmRunner:
                             process=child.role, reason=f"after the last episode: {child.describe_exit()}")
 
     # ------------------------------------------------------------- commands
-    def _on_command(self, payload: bytes) -> bytes:
-        """Answer ``swarm status`` / ``inject`` / ``topology apply`` (runs on Zenoh's thread)."""
+    def _on_command(self, command: Message, envelope: dict) -> Reply | None:
+        """Answer ``swarm status`` / ``inject`` / ``topology apply`` (runs on Zenoh's thread).
+
+        A command's sequence number is its sender's clock: one outside the window is a replay."""
+        assert isinstance(command, Command) and self.bus is not None
+        if abs(time.time_ns() - envelope["seq"]) > COMMAND_WINDOW_NS:
+            self.bus.rejected["replay"] += 1
+            return None
         try:
-            command = decode(payload, (Command,))
-            assert isinstance(command, Command)
             data = self._status() if command.op == "status" else self._schedule(command)
-            reply = Reply(ok=True, data=data)
+            return Reply(ok=True, data=data)
         except (ValueError, TopologyError) as exc:
-            reply = Reply(ok=False, error=str(exc))
-        return encode(reply)
+            return Reply(ok=False, error=str(exc))
+
+    def _on_join(self, join: Message, envelope: dict) -> Reply:
+        """Admit a process that asks for a place in the run (runs on Zenoh's thread)."""
+        assert isinstance(join, Join) and self.bus is not None
+        role = envelope["from"]
+        if role not in self.roles:
+            return Reply(ok=False, error=f"{role}: this run has env and agent/0..agent/{self.cfg.agents - 1}",
+                         data={"retry": False})
+        with self.lock:
+            if role not in self.expecting or self.bus.is_alive(role):
+                where = self.members.get(role)
+                taken = f" (pid {where['pid']} on {where['host']} has it)" if where and self.bus.is_alive(role) else ""
+                return Reply(ok=False, error=f"{role} is not awaited now{taken}", data={"retry": True})
+            joins = self.members.get(role, {}).get("joins", 0) + 1
+            self.members[role] = {"pid": join.pid, "host": join.host, "epoch": self.epoch, "joins": joins}
+            data = {"config": self.config_data, "epoch": self.epoch, "first_episode": self.join_episode}
+        self.events("join", episode=self.join_episode, round=self.progress.rounds_before, process=role,
+                    pid=join.pid, host=join.host, epoch=data["epoch"])
+        return Reply(ok=True, data=data)
+
+    def _note_rejections(self, e: int, counts: dict[str, dict]) -> None:
+        """Log, once per change, the frames each process has dropped (forged, malformed, replayed)."""
+        for role, now in counts.items():
+            now = {k: v for k, v in now.items() if v}
+            if now and now != self.reported.get(role):
+                self.reported[role] = now
+                self.events("rejected", episode=e, round=self.progress.rounds_before, process=role, frames=now)
 
     def _status(self) -> dict:
         with self.lock:
@@ -396,12 +521,20 @@ class SwarmRunner:
                 "behaviours": list(self.plan.behaviours),
                 "topology": {**self.plan.topology.to_dict(), "version": self.plan.version},
                 "pending": [_describe(c) for c in self.plan.pending],
-                "processes": {
-                    role: {"pid": c.proc.pid, "running": c.proc.poll() is None, "restarts": c.restarts,
-                           "alive_on_bus": self.bus.is_alive(role) if self.bus else False}
-                    for role, c in self.children.items()
-                },
+                "processes": {role: self._process_status(role) for role in self.roles},
+                "rejected": {role: counts for role, counts in
+                             {**self.reported, "coordinator": dict(self.bus.rejected) if self.bus else {}}.items() if counts},
             }
+
+    def _process_status(self, role: str) -> dict:
+        alive = self.bus.is_alive(role) if self.bus else False
+        child = self.children.get(role)
+        if child is not None:
+            return {"pid": child.proc.pid, "host": socket.gethostname(), "local": True,
+                    "running": child.proc.poll() is None, "restarts": child.restarts, "alive_on_bus": alive}
+        member = self.members.get(role, {})
+        return {"pid": member.get("pid"), "host": member.get("host"), "local": False, "running": alive,
+                "restarts": max(member.get("joins", 1) - 1, 0), "alive_on_bus": alive}
 
     def _schedule(self, command: Command) -> dict:
         cfg = self.cfg

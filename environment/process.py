@@ -18,7 +18,7 @@ import numpy as np
 from environment.grid import make_world
 from environment.metrics import EpisodeRecord
 from protocol import checkpoint
-from protocol.bus import Bus, episode_loop, join_run
+from protocol.bus import Bus, BusAccess, episode_loop, join_run, take_part
 from protocol.config import RunConfig
 from protocol.messages import Action, Control, EpisodeData, Hello, Release, State
 from protocol.stats import latency_summary, write_stats
@@ -86,7 +86,7 @@ class EnvironmentShell:
         bus.send(
             bus.keys.episode,
             EpisodeData(episode=e, positions=positions, actions=actions_arr, rewards=rewards,
-                        terminated=record.terminated, epoch=bus.epoch),
+                        terminated=record.terminated, epoch=bus.epoch, rejected=dict(bus.rejected)),
         )
         log.info("episode %d: %d steps, team reward %.2f", e, t, float(rewards.sum(axis=0).mean()))
 
@@ -94,9 +94,10 @@ class EnvironmentShell:
         bus, cfg = self.bus, self.cfg
         join_run(bus, {f"agent/{i}" for i in range(cfg.agents)}, self.hello, cfg.timeout)
         episode_loop(bus, self.first_episode, cfg.episodes, self.play, self.restore, self.hello, cfg.timeout)
-        write_stats(self.run_dir, "env", {"lockstep_step": latency_summary(self.step_latency), "garbage_dropped": bus.garbage})
+        write_stats(self.run_dir, "env", {"lockstep_step": latency_summary(self.step_latency),
+                                          "garbage_dropped": bus.garbage, "rejected": dict(bus.rejected)})
 
 
-def serve(cfg: RunConfig, run_dir: Path, run_id: str, hub: str, first_episode: int, epoch: int) -> None:
-    with Bus(run_id, "env", listen=["tcp/127.0.0.1:0"], connect=[hub], lease=cfg.liveness, epoch=epoch) as bus:
-        EnvironmentShell(bus, cfg, run_dir, first_episode).run()
+def serve(access: BusAccess, state_dir: Path, join_timeout: float) -> None:
+    """Join the run as its environment and serve it to the end (``swarm env``)."""
+    take_part(access, "env", join_timeout, lambda bus, cfg, first: EnvironmentShell(bus, cfg, state_dir, first).run())

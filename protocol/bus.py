@@ -2,24 +2,31 @@
 
 Incoming samples are decoded on Zenoh's callback thread and queued; the process's main thread
 takes the messages it waits for with :meth:`Bus.take` / :meth:`Bus.gather`, which never wait
-longer than their timeout and then name who is late. Garbage on the bus is counted and logged,
-never delivered; so are messages of an abandoned epoch (after a rewind). Everything that must
-arrive is published reliable, with congestion control BLOCK.
+longer than their timeout and then name who is late. Every frame is sealed with the run's
+secret (:mod:`protocol.auth`); frames that fail authentication or validation are counted by
+reason and logged, never delivered; messages of an abandoned epoch (after a rewind) are
+dropped. Everything that must arrive is published reliable, with congestion control BLOCK.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import socket
+import tempfile
 import time
+from collections import Counter
 from collections.abc import Callable, Hashable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
 
 import zenoh
 
+from protocol.auth import MAX_FRAME, Rejected, Sealer, bus_credentials
 from protocol.keys import Keys
-from protocol.messages import Control, Failure, Hello, Message, ProtocolError, Release, decode, encode
+from protocol.messages import Control, Failure, Hello, Join, Message, ProtocolError, Release, Reply
 
 log = logging.getLogger("swarm.bus")
 
@@ -53,19 +60,27 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def zenoh_config(
-    *, listen: Iterable[str], connect: Iterable[str], lease: float | None = None, mode: str = "peer"
+    *, listen: Iterable[str] | None, connect: Iterable[str], lease: float | None = None, mode: str = "peer",
+    base: Path | None = None, credentials: tuple[str, str] | None = None, dictionary: Path | None = None,
 ) -> zenoh.Config:
-    """Peer mode with explicit endpoints and multicast scouting off, so runs never see each other.
+    """A session with explicit endpoints and multicast scouting off, so runs never see each other.
 
     ``lease`` (seconds) bounds how long a frozen peer keeps its links, and so its liveliness token.
-    ``mode="client"`` makes a session that talks through the hub alone (no mesh links to the
-    swarm's processes), for short-lived tools.
+    ``mode="client"`` makes a session that talks through the hub or router alone (no mesh links).
+    ``base`` is a Zenoh JSON5 config file to start from (TLS certificates, user/password: see
+    ``deploy/zenoh``); mode, endpoints, scouting and shared memory are set on top of it.
+    ``credentials`` (user, password) authenticate this session to its peers; with ``dictionary``,
+    a file of ``user:password`` lines, it also refuses peers that do not present them.
     """
-    cfg = zenoh.Config()
+    try:
+        cfg = zenoh.Config.from_file(str(base)) if base is not None else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise ValueError(f"--zenoh-config {base}: {str(exc).splitlines()[0]}") from None
     cfg.insert_json5("mode", json.dumps(mode))
     if mode == "client":
         cfg.insert_json5("connect/timeout_ms", "5000")
-    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if listen is not None:  # None: the endpoints of ``base``
+        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     # Shared memory would map a 16 MiB segment of every peer into every process (N^2 memory);
@@ -74,7 +89,67 @@ def zenoh_config(
     if lease is not None:
         cfg.insert_json5("transport/link/tx/lease", str(int(lease * 1000)))
         cfg.insert_json5("transport/link/tx/keep_alive", "4")
+    if credentials is not None:
+        cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(credentials[0]))
+        cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(credentials[1]))
+    if dictionary is not None:
+        cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(dictionary)))
     return cfg
+
+
+def open_session(
+    *, listen: Iterable[str], connect: Iterable[str], lease: float | None = None, mode: str = "peer",
+    base: Path | None = None, credentials: tuple[str, str] | None = None,
+) -> zenoh.Session:
+    """Open a session (see :func:`zenoh_config`). A session that listens and has ``credentials``
+    also demands them of whoever connects to it: Zenoh reads them from a dictionary file, which
+    lives (mode 0600) only while the session opens."""
+    listen = list(listen)
+    if credentials is None or not listen:
+        return zenoh.open(zenoh_config(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=credentials))
+    fd, name = tempfile.mkstemp(prefix="swarm-bus-", suffix=".users")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{credentials[0]}:{credentials[1]}\n")
+        return zenoh.open(zenoh_config(listen=listen, connect=connect, lease=lease, mode=mode, base=base,
+                                       credentials=credentials, dictionary=Path(name)))
+    finally:
+        os.unlink(name)
+
+
+@dataclass(frozen=True)
+class BusAccess:
+    """How a process reaches the bus of run ``run_id`` at ``endpoint``.
+
+    Every process but the hub is a Zenoh client of the endpoint, a router: the coordinator's own
+    (``embedded``), whose Zenoh user/password are derived from the run's secret, or one of
+    ``swarm router`` or ``zenohd``, which authenticates clients as ``base`` (a Zenoh config file:
+    TLS, user/password) says. (A mesh of peers would save a hop, but Zenoh 1.10's peers with
+    user/password authentication at times fail to link up when they start together.)
+    """
+
+    run_id: str
+    secret: bytes
+    endpoint: str
+    embedded: bool = True
+    base: Path | None = None
+
+    @property
+    def credentials(self) -> tuple[str, str] | None:
+        return bus_credentials(self.secret) if self.embedded else None
+
+    def bus(self, role: str, *, lease: float | None, epoch: int = 0, hub: bool = False) -> "Bus":
+        """The bus of one process of the run; ``hub``: this process hosts the embedded hub."""
+        if hub:
+            listen, connect, mode = [self.endpoint], [], "router"
+        else:
+            listen, connect, mode = [], [self.endpoint], "client"
+        return Bus(self.run_id, role, secret=self.secret, listen=listen, connect=connect, lease=lease, epoch=epoch,
+                   mode=mode, base=self.base, credentials=self.credentials)
+
+    def client(self) -> zenoh.Session:
+        """A short-lived client session through the hub or router (for joining, and for tools)."""
+        return open_session(listen=[], connect=[self.endpoint], mode="client", base=self.base, credentials=self.credentials)
 
 
 _GONE = "gone"
@@ -88,20 +163,22 @@ class Bus:
     """
 
     def __init__(
-        self, run_id: str, role: str, *, listen: Iterable[str], connect: Iterable[str],
-        lease: float | None = None, epoch: int = 0,
+        self, run_id: str, role: str, *, secret: bytes, listen: Iterable[str], connect: Iterable[str],
+        lease: float | None = None, epoch: int = 0, mode: str = "peer", base: Path | None = None,
+        credentials: tuple[str, str] | None = None,
     ) -> None:
         self.keys = Keys(run_id)
         self.role = role
         self.epoch = epoch
         self.incarnation = epoch
-        self.session = zenoh.open(zenoh_config(listen=listen, connect=connect, lease=lease))
+        self.sealer = Sealer(secret, run_id, role, epoch)
+        self.rejected: Counter[str] = Counter()
+        self.session = open_session(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=credentials)
         self._queue: queue.Queue = queue.Queue()
         self._stash: list[Message] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list = []
         self._alive: dict[str, set[str]] = {}
-        self.garbage = 0
         self._token = None
         self._watch_roles: set[str] = set()
         self._prefix = f"{self.keys.root}/alive/"
@@ -132,35 +209,83 @@ class Bus:
             if role in self._watch_roles:
                 self._queue.put((_GONE, role))
 
-    def _on_sample(self, sample: zenoh.Sample, kinds: tuple[type[Message], ...], accept) -> None:
+    @property
+    def garbage(self) -> int:
+        """Frames dropped so far, of every reason."""
+        return sum(self.rejected.values())
+
+    def set_incarnation(self, epoch: int) -> None:
+        """This process started in ``epoch`` (known once it has joined the run)."""
+        self.epoch = self.incarnation = self.sealer.incarnation = epoch
+
+    def _reject(self, key: str, exc: ProtocolError) -> None:
+        reason = exc.reason if isinstance(exc, Rejected) else "schema"
+        self.rejected[reason] += 1
+        n = self.garbage
+        if n <= 10 or n % 1000 == 0:
+            log.warning("%s: dropped a frame on %s (%s); %d dropped so far", self.role, key, exc, n)
+
+    def _open(self, payload: zenoh.ZBytes, key: str, kinds, **kw) -> tuple[Message, dict] | None:
+        if len(payload) > MAX_FRAME:  # do not even copy it
+            self._reject(key, Rejected("size", f"{len(payload)} bytes, more than {MAX_FRAME}"))
+            return None
         try:
-            message = decode(sample.payload.to_bytes(), kinds)
+            return self.sealer.open(payload.to_bytes(), key, kinds, **kw)
         except ProtocolError as exc:
-            self.garbage += 1
-            if self.garbage <= 10 or self.garbage % 1000 == 0:
-                log.warning("%s: dropped a bad payload on %s (%s); %d so far", self.role, sample.key_expr, exc, self.garbage)
+            self._reject(key, exc)
+            return None
+
+    def _on_sample(self, sample: zenoh.Sample, kinds: tuple[type[Message], ...], accept, check) -> None:
+        key = str(sample.key_expr)
+        opened = self._open(sample.payload, key, kinds)
+        if opened is None:
             return
+        message = opened[0]
+        if check is not None:
+            try:
+                check(message)
+            except ProtocolError as exc:
+                self._reject(key, exc)
+                return
         if accept is None or accept(message):
             self._queue.put(message)
 
     # ------------------------------------------------------------------ api
-    def subscribe(self, key_expr: str, *kinds: type[Message], accept: Callable[[Message], bool] | None = None) -> None:
-        """Deliver messages of ``kinds`` published on ``key_expr`` by other processes to :meth:`take`;
-        ``accept`` (run on Zenoh's thread) drops unwanted ones before they are queued."""
+    def subscribe(
+        self, key_expr: str, *kinds: type[Message], accept: Callable[[Message], bool] | None = None,
+        check: Callable[[Message], None] | None = None,
+    ) -> None:
+        """Deliver messages of ``kinds`` published on ``key_expr`` by other processes to :meth:`take`.
+
+        Run on Zenoh's thread: ``check`` raises :class:`ProtocolError` for a message that is
+        authentic but invalid here (wrong shapes, say), which is then counted and dropped;
+        ``accept`` drops unwanted ones (not for us) silently."""
         self._subscribers.append(
             self.session.declare_subscriber(
-                key_expr, lambda s: self._on_sample(s, kinds, accept), allowed_origin=zenoh.Locality.REMOTE
+                key_expr, lambda s: self._on_sample(s, kinds, accept, check), allowed_origin=zenoh.Locality.REMOTE
             )
         )
 
-    def serve(self, key_expr: str, handler: Callable[[bytes], bytes]) -> None:
-        """Answer queries on ``key_expr`` with ``handler(payload)`` (on Zenoh's thread)."""
+    def serve(
+        self, key_expr: str, kinds: tuple[type[Message], ...], handler: Callable[[Message, dict], Reply | None]
+    ) -> None:
+        """Answer queries on ``key_expr`` (on Zenoh's thread): ``handler(message, envelope)`` gets
+        each authentic query of ``kinds`` and returns the reply, or None to send none. Queries that
+        fail authentication or validation get no answer, and are counted."""
 
         def on_query(query: zenoh.Query) -> None:
-            payload = query.payload.to_bytes() if query.payload is not None else b""
-            query.reply(key_expr, handler(payload))
+            opened = self._open(query.payload if query.payload is not None else zenoh.ZBytes(b""), key_expr, kinds)
+            if opened is None:
+                return
+            reply = handler(*opened)
+            if reply is not None:
+                query.reply(key_expr, self.sealer.seal(reply.model_copy(update={"answer_to": opened[1]["seq"]})))
 
         self._subscribers.append(self.session.declare_queryable(key_expr, on_query))
+
+    def query(self, key_expr: str, message: Message, timeout: float) -> Reply | None:
+        """Ask the coordinator's queryable on ``key_expr``; its authentic reply, or None if none came."""
+        return ask(self.session, self.sealer, key_expr, message, timeout)
 
     def announce(self) -> None:
         """Declare this process's liveliness token: do it after subscribing, so peers that see the
@@ -189,7 +314,7 @@ class Bus:
                 key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
                 express=True,
             )
-        pub.put(encode(message))
+        pub.put(self.sealer.seal(message))
 
     def wait_alive(self, roles: Iterable[str], timeout: float, incarnation: int | None = None) -> None:
         """Wait until every role in ``roles`` has a liveliness token (of ``incarnation``, if given)."""
@@ -282,7 +407,85 @@ class Bus:
         return got
 
 
+def ask(session: zenoh.Session, sealer: Sealer, key_expr: str, message: Message, timeout: float) -> Reply | None:
+    """Send one sealed query; return the first authentic reply of the coordinator to it. Replies
+    that are not sealed with the run's secret, or answer another query, are skipped."""
+    frame = sealer.seal(message)
+    seq = sealer.last_seq
+    for reply in session.get(key_expr, payload=frame, timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            answer, _ = sealer.open(reply.ok.payload.to_bytes(), key_expr, (Reply,), replay_check=False, owner="coordinator")
+        except ProtocolError as exc:
+            log.warning("%s: dropped a reply on %s (%s)", sealer.sender, key_expr, exc)
+            continue
+        assert isinstance(answer, Reply)
+        if answer.answer_to == seq:
+            return answer
+    return None
+
+
 # ------------------------------------------------------------ child life cycle
+class JoinRefused(RuntimeError):
+    """The coordinator will not have this process in the run (the reason is one line)."""
+
+
+@dataclass(frozen=True)
+class Admission:
+    """The coordinator's answer to a process that joins: the run's configuration (a mapping),
+    the epoch to start in and the episode whose checkpoint to start from."""
+
+    config: dict
+    epoch: int
+    first_episode: int
+
+
+def request_join(access: BusAccess, role: str, timeout: float, interval: float = 0.5) -> Admission:
+    """Ask the run's coordinator for a place as ``role``; wait for it (and for the router or
+    hub) up to ``timeout`` seconds, so processes may start in any order."""
+    sealer = Sealer(access.secret, access.run_id, role, incarnation=os.getpid())
+    keys, deadline = Keys(access.run_id), time.monotonic() + timeout
+    why, told = f"no router or hub answers at {access.endpoint}", 0.0
+    while time.monotonic() < deadline:
+        try:
+            session = access.client()
+        except zenoh.ZError as exc:
+            why = f"cannot reach {access.endpoint} ({str(exc).splitlines()[0]})"
+            time.sleep(interval)
+            continue
+        with session:
+            why = f"no coordinator of run {access.run_id} answers at {access.endpoint}"
+            while time.monotonic() < deadline:
+                reply = ask(session, sealer, keys.join, Join(role=role, pid=os.getpid(), host=socket.gethostname()),
+                            min(2.0, max(deadline - time.monotonic(), 0.1)))
+                if reply is not None and reply.ok:
+                    d = reply.data
+                    return Admission(d["config"], int(d["epoch"]), int(d["first_episode"]))
+                if reply is not None:
+                    if not reply.data.get("retry"):
+                        raise JoinRefused(reply.error)
+                    why = reply.error
+                if time.monotonic() - told > 10:
+                    log.info("%s: waiting to join run %s: %s", role, access.run_id, why)
+                    told = time.monotonic()
+                time.sleep(interval)
+    raise BusTimeout(f"{role}: could not join run {access.run_id} within {timeout:g} s: {why}")
+
+
+
+def take_part(access: BusAccess, role: str, join_timeout: float, play: Callable[[Bus, object, int], None]) -> None:
+    """A child's whole life: join the run, open its bus with the run's settings, play its part.
+
+    ``play(bus, cfg, first_episode)`` builds the role's shell and runs it."""
+    from protocol.config import RunConfig
+
+    admission = request_join(access, role, join_timeout)
+    cfg = RunConfig.model_validate(admission.config)
+    with access.bus(role, lease=cfg.liveness, epoch=admission.epoch) as bus:
+        play(bus, cfg, admission.first_episode)
+
+
 def join_run(bus: Bus, peers: Iterable[str], hello: Callable[[], Hello], timeout: float) -> None:
     """A child's start-up handshake, after it has subscribed to everything it needs.
 

@@ -5,6 +5,7 @@ key expression                     publisher              subscribers
 =================================  =====================  ==========================
 ``swarm/<run>/control``            coordinator            environment, agents
 ``swarm/<run>/command``            queryable of the coordinator (status, inject, topology)
+``swarm/<run>/join``               queryable of the coordinator (processes asking to join)
 ``swarm/<run>/hello``              environment, agents    coordinator
 ``swarm/<run>/env/state``          environment            agents
 ``swarm/<run>/env/episode``        environment            coordinator
@@ -37,6 +38,10 @@ class Keys:
     @property
     def command(self) -> str:
         return f"{self.root}/command"
+
+    @property
+    def join(self) -> str:
+        return f"{self.root}/join"
 
     @property
     def hello(self) -> str:

@@ -1,20 +1,21 @@
 """Every message of the swarm: pydantic models at the boundary, msgpack on the wire.
 
-A payload is the msgpack map ``{"v": SCHEMA_VERSION, "kind": KIND, "body": {...}}``. numpy arrays
-travel as ``{"dtype", "shape", "data"}`` with the raw bytes, so floats arrive bit for bit.
-:func:`decode` turns bytes into a message or raises :class:`ProtocolError`: garbage on the bus,
-a message of another schema version or of an unexpected kind is rejected, never half-read.
+A message's body is its pydantic model dumped to a map; :mod:`protocol.auth` wraps it in the
+sealed envelope that travels. numpy arrays travel as ``{"dtype", "shape", "data"}`` with the raw
+bytes, so floats arrive bit for bit; arrays of NaN or infinite floats are refused.
+:func:`validate_body` turns a body into a message or raises :class:`ProtocolError`: a message of
+an unexpected kind, or with a bad field, is rejected, never half-read.
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Any, ClassVar, Literal
 
-import msgpack
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, PlainSerializer, ValidationError
+from environment.grid import N_ACTIONS
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 class ProtocolError(ValueError):
@@ -38,7 +39,10 @@ def decode_array(value: Any) -> np.ndarray:
     data = value["data"]
     if not isinstance(data, bytes) or len(data) != dtype.itemsize * int(np.prod(shape, dtype=np.int64)):
         raise ValueError(f"array data does not hold {shape} values of {dtype}")
-    return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
+    array = np.frombuffer(data, dtype=dtype).reshape(shape).copy()
+    if dtype.kind == "f" and not np.isfinite(array).all():
+        raise ValueError("array holds NaN or infinite values")
+    return array
 
 
 Array = Annotated[np.ndarray, BeforeValidator(decode_array), PlainSerializer(encode_array)]
@@ -105,7 +109,7 @@ class Action(Message):
     agent: int
     episode: int
     t: int
-    action: int
+    action: int = Field(ge=0, lt=N_ACTIONS)
 
 
 class Parameters(Message):
@@ -129,6 +133,7 @@ class EpisodeData(Message):
     actions: Array
     rewards: Array
     terminated: bool
+    rejected: dict[str, int] = {}  # frames the environment dropped so far, by reason
 
 
 class AgentReport(Message):
@@ -141,6 +146,7 @@ class AgentReport(Message):
     behaviour: Literal["cooperative", "malicious"]
     predicted_rewards: Array
     consensus_rounds: int
+    rejected: dict[str, int] = {}  # frames this agent dropped so far, by reason (protocol.auth.REASONS)
 
 
 class Command(Message):
@@ -156,10 +162,23 @@ class Command(Message):
     requester: str = ""
 
 
+class Join(Message):
+    """A process (``env`` or ``agent/<i>``), started by the coordinator or on another host, asks to
+    take its part in the run; the :class:`Reply` carries the run's configuration, the epoch and the
+    episode to start from."""
+
+    kind: ClassVar[str] = "join"
+    role: str
+    pid: int
+    host: str = ""
+
+
 class Reply(Message):
-    """The coordinator's answer to a :class:`Command`: ``ok`` with data, or the error."""
+    """The coordinator's answer to a :class:`Command` or :class:`Join` (whose sequence number is
+    ``answer_to``): ``ok`` with data, or the error."""
 
     kind: ClassVar[str] = "reply"
+    answer_to: int = 0
     ok: bool
     error: str = ""
     data: dict = {}
@@ -174,31 +193,16 @@ class Failure(Message):
 
 
 KINDS: dict[str, type[Message]] = {
-    m.kind: m for m in (Hello, Control, Release, State, Action, Parameters, EpisodeData, AgentReport, Command, Reply, Failure)
+    m.kind: m for m in (
+        Hello, Control, Release, State, Action, Parameters, EpisodeData, AgentReport, Command, Join, Reply, Failure
+    )
 }
 
 
-def encode(message: Message) -> bytes:
-    return msgpack.packb(
-        {"v": SCHEMA_VERSION, "kind": message.kind, "body": message.model_dump()}, use_bin_type=True
-    )
-
-
-def decode(payload: bytes, expected: tuple[type[Message], ...] | None = None) -> Message:
-    """Parse one payload; raise :class:`ProtocolError` naming what is wrong with it."""
+def validate_body(cls: type[Message], body: Any) -> Message:
+    """The message of kind ``cls`` whose dumped fields are ``body``; raise :class:`ProtocolError` naming the bad field."""
     try:
-        envelope = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except Exception as exc:  # msgpack raises several unrelated types on garbage
-        raise ProtocolError(f"not msgpack ({exc.__class__.__name__})") from None
-    if not isinstance(envelope, dict) or set(envelope) != {"v", "kind", "body"}:
-        raise ProtocolError("not a message envelope {v, kind, body}")
-    if envelope["v"] != SCHEMA_VERSION:
-        raise ProtocolError(f"schema version {envelope['v']!r}, this build speaks {SCHEMA_VERSION}")
-    cls = KINDS.get(envelope["kind"]) if isinstance(envelope["kind"], str) else None
-    if cls is None or (expected and cls not in expected):
-        raise ProtocolError(f"unexpected message kind {envelope['kind']!r}")
-    try:
-        return cls.model_validate(envelope["body"])
+        return cls.model_validate(body)
     except ValidationError as exc:
         err = exc.errors()[0]
         raise ProtocolError(f"bad {cls.kind} message: {'.'.join(map(str, err['loc']))}: {err['msg']}") from None

@@ -76,7 +76,7 @@ def wait_for_episodes(out: Path, n: int, agents: int, proc: subprocess.Popen, ti
 def child_pid(out: Path, role_args: str) -> int:
     """The pid of the child of the run in ``out`` whose command line holds ``role_args``."""
     pids = [
-        p for p in processes_mentioning(f"--run-dir {out} ")
+        p for p in processes_mentioning(f"--state-dir {out} ")
         if f" {role_args} " in Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()
     ]
     assert len(pids) == 1, pids

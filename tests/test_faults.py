@@ -150,7 +150,7 @@ def test_coordinator_killed_then_resumed(clean):
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--save-trajectories", *BUDGET)
     try:
         wait_for_episodes(out, 8, AGENTS, proc)
-        children = processes_mentioning(f"--run-dir {out} ")
+        children = processes_mentioning(f"--state-dir {out} ")
         assert len(children) == AGENTS + 1
         proc.kill()
         proc.communicate()

@@ -1,5 +1,5 @@
 """The swarm end to end on loopback: same numbers as the in-process runner, clean shutdown,
-failure detection, isolation of concurrent runs, garbage on the bus."""
+failure detection, isolation of concurrent runs. (Hostile processes on the bus: test_security.py.)"""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import os
 import shutil
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
@@ -115,46 +114,3 @@ def test_two_concurrent_runs_do_not_interfere(clean):
     assert (clean / "z1" / "episodes.csv").read_text() != (clean / "z2" / "episodes.csv").read_text()
     hubs = {json.loads((clean / f"z{s}" / "run.json").read_text())["hub"] for s in (1, 2)}
     assert len(hubs) == 2
-
-
-def test_garbage_on_the_bus_is_dropped(clean):
-    """Bytes that are not messages, on every key the run listens to, change nothing."""
-    import zenoh
-
-    from protocol.bus import zenoh_config
-    from protocol.keys import Keys
-    from protocol.messages import Reply, decode
-
-    out = clean / "run"
-    proc = start_long_run(out, "--episodes", "6", "--steps", "40")
-    try:
-        deadline = time.monotonic() + 60
-        while not (out / "run.json").exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        info = json.loads((out / "run.json").read_text())
-        keys = Keys(info["run_id"])
-        targets = [keys.state, keys.control, keys.hello, keys.episode, keys.failure] + [
-            k for i in range(3) for k in (keys.action(i), keys.params(i), keys.report(i))
-        ]
-        with zenoh.open(zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[info["hub"]])) as session:
-            wait_for_episodes(out, 1, 3, proc)
-            for n in range(20):
-                for key in targets:
-                    session.put(key, [b"\x00garbage", b"\x93\x01\x02\x03", b'{"v": 1}'][n % 3])
-                time.sleep(0.05)
-            # garbage to the coordinator's command queryable gets an error reply, not a crash
-            replies = [r.ok for r in session.get(keys.command, payload=b"\x00junk", timeout=10) if r.ok is not None]
-            assert len(replies) == 1
-            answer = decode(replies[0].payload.to_bytes(), (Reply,))
-            assert not answer.ok and "msgpack" in answer.error
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err
-    ref = run("run", "--out", str(clean / "ref"), "--agents", "3", "--episodes", "6", "--steps", "40",
-              "--no-progress", "--transport", "inproc")
-    assert ref.returncode == 0, ref.stderr
-    assert (out / "episodes.csv").read_text() == (clean / "ref" / "episodes.csv").read_text()
-    env_stats = json.loads((out / "logs" / "env.stats.json").read_text())
-    assert env_stats["garbage_dropped"] > 0

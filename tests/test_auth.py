@@ -1,0 +1,139 @@
+"""Sealed frames (protocol.auth): who may speak, and what a receiver drops, reason by reason."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+
+import msgpack
+import numpy as np
+import pytest
+
+from protocol.auth import (
+    MAX_FRAME, TAG_BYTES, Rejected, SecretError, Sealer, allowed_senders, bus_credentials, load_secret, new_secret,
+)
+from protocol.keys import Keys
+from protocol.messages import Action, Command, Control, Hello, Parameters, State
+
+SECRET = bytes(range(32))
+RUN = "r1"
+K = Keys(RUN)
+
+
+def params(agent: int = 1, value: float = 0.5) -> Parameters:
+    return Parameters(epoch=0, agent=agent, episode=0, round=0, params={"critic/0.weight": np.full((2, 3), value)})
+
+
+def reason(fn) -> str:
+    with pytest.raises(Rejected) as info:
+        fn()
+    return info.value.reason
+
+
+def test_a_sealed_frame_opens_bit_for_bit():
+    sender, receiver = Sealer(SECRET, RUN, "agent/1", 3), Sealer(SECRET, RUN, "agent/2")
+    frame = sender.seal(params(value=0.1))
+    message, env = receiver.open(frame, K.params(1))
+    assert isinstance(message, Parameters) and message.agent == 1
+    assert message.params["critic/0.weight"].tobytes() == np.full((2, 3), 0.1).tobytes()
+    assert (env["from"], env["run"], env["inc"], env["seq"]) == ("agent/1", RUN, 3, sender.last_seq)
+    # the tag is HMAC-SHA256 over the envelope, under a key derived from the secret
+    key = hmac.new(SECRET, b"swarm/message-hmac", hashlib.sha256).digest()
+    assert frame[-TAG_BYTES:] == hmac.new(key, frame[:-TAG_BYTES], hashlib.sha256).digest()
+
+
+def test_tampering_or_another_secret_fails_authentication():
+    frame = bytearray(Sealer(SECRET, RUN, "agent/1").seal(params()))
+    receiver = Sealer(SECRET, RUN, "env")
+    for i in (0, len(frame) // 2, len(frame) - 1):
+        bad = bytearray(frame)
+        bad[i] ^= 1
+        assert reason(lambda: receiver.open(bytes(bad), K.params(1))) == "auth"
+    forged = Sealer(os.urandom(32), RUN, "agent/1").seal(params())
+    assert reason(lambda: receiver.open(forged, K.params(1))) == "auth"
+    assert reason(lambda: receiver.open(b"", K.params(1))) == "auth"
+    assert reason(lambda: receiver.open(b"\x00garbage", K.params(1))) == "auth"
+    unsigned = msgpack.packb({"v": 2, "kind": "control", "body": {"command": "stop"}})
+    assert reason(lambda: receiver.open(unsigned + bytes(32), K.control)) == "auth"
+
+
+def test_the_same_secret_in_another_run_is_refused():
+    frame = Sealer(SECRET, "other-run", "coordinator").seal(Control(command="stop"))
+    assert reason(lambda: Sealer(SECRET, RUN, "env").open(frame, K.control)) == "run"
+
+
+def test_senders_may_speak_only_on_their_own_keys_as_themselves():
+    env = Sealer(SECRET, RUN, "env")
+    agent1 = Sealer(SECRET, RUN, "agent/1")
+    receiver = Sealer(SECRET, RUN, "agent/2")
+    # agent 1 on agent 2's key, or on the environment's or the coordinator's
+    assert reason(lambda: receiver.open(agent1.seal(params(1)), K.params(2))) == "sender"
+    state = State(epoch=0, episode=0, t=0, positions=np.zeros((3, 2), dtype=np.int64))
+    assert reason(lambda: receiver.open(agent1.seal(state), K.state)) == "sender"
+    assert reason(lambda: receiver.open(agent1.seal(Control(command="stop")), K.control)) == "sender"
+    # on its own key but in agent 3's name
+    assert reason(lambda: receiver.open(agent1.seal(params(3)), K.params(1))) == "sender"
+    assert reason(lambda: receiver.open(agent1.seal(Hello(role="env", pid=1, epoch=0)), K.hello)) == "sender"
+    # tools send commands only; nobody else does
+    assert reason(lambda: receiver.open(env.seal(Command(op="status")), K.command)) == "sender"
+    tool = Sealer(SECRET, RUN, "tool")
+    assert receiver.open(tool.seal(Command(op="status")), K.command)[0] == Command(op="status")
+    assert reason(lambda: receiver.open(tool.seal(Hello(role="env", pid=1, epoch=0)), K.hello)) == "sender"
+    assert receiver.open(env.seal(state), K.state)[0].t == 0
+    with pytest.raises(ValueError):
+        Sealer(SECRET, RUN, "intruder")
+
+
+def test_key_ownership_table():
+    root = K.root
+    assert allowed_senders(root, K.control) == "coordinator"
+    assert allowed_senders(root, K.state) == "env" == allowed_senders(root, K.episode)
+    assert allowed_senders(root, K.action(7)) == "agent/7" == allowed_senders(root, K.report(7))
+    assert allowed_senders(root, K.hello) == "*" and allowed_senders(root, K.command) == "tool"
+    assert allowed_senders(root, "swarm/other/control") is None
+    assert allowed_senders(root, f"{root}/agent/x/params") is None
+
+
+def test_replays_are_dropped_but_new_frames_and_new_incarnations_pass():
+    sender, receiver = Sealer(SECRET, RUN, "agent/1"), Sealer(SECRET, RUN, "agent/2")
+    first, second = sender.seal(params()), sender.seal(params())
+    receiver.open(first, K.params(1))
+    assert reason(lambda: receiver.open(first, K.params(1))) == "replay"
+    receiver.open(second, K.params(1))
+    assert reason(lambda: receiver.open(first, K.params(1))) == "replay"
+    restarted = Sealer(SECRET, RUN, "agent/1", incarnation=1)
+    receiver.open(restarted.seal(params()), K.params(1))
+
+
+def test_oversized_and_invalid_bodies():
+    receiver = Sealer(SECRET, RUN, "agent/2")
+    assert reason(lambda: receiver.open(b"\x00" * (MAX_FRAME + 1), K.params(1))) == "size"
+    agent1 = Sealer(SECRET, RUN, "agent/1")
+    for bad in (np.nan, np.inf, -np.inf):
+        assert reason(lambda: receiver.open(agent1.seal(params(value=bad)), K.params(1))) == "schema"
+    assert reason(lambda: receiver.open(agent1.seal(Action(epoch=0, agent=1, episode=0, t=0, action=4)), K.params(1), (Parameters,))) == "schema"
+    with pytest.raises(ValueError):
+        Action(epoch=0, agent=1, episode=0, t=0, action=5)
+
+
+def test_secret_files(tmp_path):
+    path = tmp_path / "run.key"
+    secret = new_secret(path)
+    assert len(secret) == 32 and oct(path.stat().st_mode & 0o777) == "0o600"
+    assert load_secret(path) == secret
+    with pytest.raises(SecretError, match="exists already"):
+        new_secret(path)
+    path.chmod(0o644)
+    with pytest.raises(SecretError, match="chmod 600"):
+        load_secret(path)
+    with pytest.raises(SecretError, match="swarm secret"):
+        load_secret(tmp_path / "missing")
+    short = tmp_path / "short"
+    short.write_text("abcd\n")
+    short.chmod(0o600)
+    with pytest.raises(SecretError, match="too short"):
+        load_secret(short)
+    user, password = bus_credentials(secret)
+    assert (user, password) == bus_credentials(secret) and password != secret.hex()
+    assert bus_credentials(os.urandom(32))[1] != password

@@ -1,0 +1,69 @@
+"""The multi-host commands' bad input: one ``error:`` line naming the option, and a non-zero exit."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import assert_one_line_error
+
+SMALL = ["--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]
+
+
+@pytest.fixture
+def key(tmp_path, swarm):
+    path = tmp_path / "run.key"
+    swarm.ok("secret", path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["--spawn", "some", "--connect", "tcp/127.0.0.1:1"], ["--spawn", "all, env, none"]),
+        (["--spawn", "none"], ["--spawn none", "--connect", "swarm router"]),
+        (["--spawn", "env"], ["--spawn env", "--connect"]),
+        (["--run-id", "a/b"], ["--run-id", "letters"]),
+        (["--connect", "localhost"], ["--connect", "tcp/"]),
+        (["--join-timeout", "0", "--connect", "tcp/127.0.0.1:1"], ["--join-timeout"]),
+        (["--zenoh-config", "/no/such.json5"], ["--zenoh-config", "no such file"]),
+        (["--transport", "inproc", "--connect", "tcp/127.0.0.1:1"], ["--transport zenoh"]),
+    ],
+)
+def test_bad_run_options(swarm, tmp_path, args, needles):
+    assert_one_line_error(swarm("run", "--out", tmp_path / "r", *SMALL, *args), *needles)
+    assert not (tmp_path / "r" / "episodes.csv").exists()
+
+
+def test_secret_files_on_the_command_line(swarm, tmp_path, key):
+    assert_one_line_error(swarm("secret", key), str(key), "exists already")
+    key.chmod(0o644)
+    assert_one_line_error(swarm("run", "--out", tmp_path / "r", *SMALL, "--secret-file", key), "--secret-file", "chmod 600")
+    assert_one_line_error(
+        swarm("agent", "--id", "0", "--connect", "tcp/127.0.0.1:1", "--run", "x", "--secret-file", key), "chmod 600")
+    assert_one_line_error(
+        swarm("env", "--connect", "tcp/127.0.0.1:1", "--run", "x", "--secret-file", tmp_path / "nope"), "--secret-file", "swarm secret")
+
+
+def test_bad_child_options(swarm, key):
+    base = ["--connect", "tcp/127.0.0.1:1", "--secret-file", str(key)]
+    assert_one_line_error(swarm("agent", "--id", "-1", "--run", "x", *base), "--id")
+    assert_one_line_error(swarm("agent", "--id", "0", "--run", "x/y", *base), "--run")
+    assert_one_line_error(swarm("env", "--run", "x", "--join-timeout", "-2", *base), "--join-timeout")
+    assert_one_line_error(swarm("router", "--listen", "nowhere"), "--listen")
+
+
+def test_an_agent_with_no_run_to_join_says_so(tmp_path, key):
+    started = time.monotonic()
+    r = subprocess.run(
+        [sys.executable, "-m", "coordinator", "agent", "--id", "0", "--connect", "tcp/127.0.0.1:9", "--run", "ghost",
+         "--secret-file", str(key), "--state-dir", str(tmp_path / "state"), "--join-timeout", "2"],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert r.returncode == 1
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: agent/0: could not join run ghost within 2 s") and "tcp/127.0.0.1:9" in last, r.stderr
+    assert time.monotonic() - started < 30

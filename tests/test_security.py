@@ -1,0 +1,114 @@
+"""Who may speak on a run's bus, end to end on loopback.
+
+An outsider without the run's secret cannot even connect to the coordinator's hub; a hostile
+process that is on the bus (it has the hub's password, not the run's secret) and floods every
+key with garbage, forged, oversized and replayed frames changes no number of the run, and what
+it sent shows up as rejected frames in the stats, the event log and ``swarm status``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from protocol.auth import bus_credentials, load_secret
+from protocol.bus import zenoh_config
+from swarmtools import assert_nothing_left, child_pid, events, finish, run, start, wait_for_episodes
+
+HERE = Path(__file__).parent
+ARGS = ["--agents", "3", "--episodes", "8", "--steps", "40", "--no-progress"]
+
+
+@pytest.fixture
+def clean(tmp_path):
+    yield tmp_path
+    assert_nothing_left(tmp_path)
+
+
+def wait_for_run_info(out: Path, proc: subprocess.Popen, timeout: float = 60) -> dict:
+    deadline = time.monotonic() + timeout
+    while not (out / "run.json").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.1)
+    return json.loads((out / "run.json").read_text())
+
+
+def client(hub: str, credentials=None) -> zenoh.Session:
+    cfg = zenoh_config(listen=[], connect=[hub], mode="client", credentials=credentials)
+    cfg.insert_json5("connect/timeout_ms", "1500")
+    return zenoh.open(cfg)
+
+
+def test_an_outsider_cannot_connect_to_the_hub(clean):
+    out = clean / "run"
+    proc = start("run", "--out", str(out), *ARGS)
+    try:
+        info = wait_for_run_info(out, proc)
+        wait_for_episodes(out, 1, 3, proc)
+        for credentials in (None, ("swarm", "guess"), ("intruder", bus_credentials(load_secret(out / "secret"))[1])):
+            with pytest.raises(zenoh.ZError):
+                client(info["hub"], credentials).close()
+        # with the run's credentials the same hub lets a session in
+        client(info["hub"], bus_credentials(load_secret(out / "secret"))).close()
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+
+
+def test_a_hostile_process_on_the_bus_changes_nothing(clean):
+    out = clean / "run"
+    proc = start("run", "--out", str(out), *ARGS, "--liveness", "20")
+    hostile = None
+    try:
+        info = wait_for_run_info(out, proc)
+        user, password = bus_credentials(load_secret(out / "secret"))
+        env = {**os.environ, "SWARM_TEST_BUS_USER": user, "SWARM_TEST_BUS_PASSWORD": password,
+               "PYTHONPATH": os.pathsep.join([str(HERE.parent), str(HERE)])}
+        hostile = subprocess.Popen([sys.executable, str(HERE / "hostile.py"), info["hub"], info["run_id"], "3", "300", str(clean / "stop")],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        wait_for_episodes(out, 2, 3, proc)
+        # hold the environment (the run waits for it) and look at the run while the flood goes on
+        env_pid = child_pid(out, "env")
+        os.kill(env_pid, signal.SIGSTOP)
+        try:
+            time.sleep(1.0)
+            status = run("status", "--run", str(out), "--json", timeout=30)
+        finally:
+            os.kill(env_pid, signal.SIGCONT)
+        assert status.returncode == 0, status.stderr
+        seen = json.loads(status.stdout)["rejected"]
+        assert seen.get("coordinator", {}).get("auth", 0) > 0, seen
+        err = finish(proc)
+        assert proc.returncode == 0, err
+        (clean / "stop").touch()
+        flood, why = hostile.communicate(timeout=60)
+        assert hostile.returncode == 0, why
+    finally:
+        if hostile is not None and hostile.poll() is None:
+            hostile.kill()
+            hostile.communicate()
+        if proc.poll() is None:
+            proc.kill()
+    flood = json.loads(flood)
+    assert flood["sent"] > 1000 and flood["replayed"] > 0 and flood["oversized"] > 0, flood
+    assert flood["queries"] > 0 and flood["replies"] == 0, flood  # forged commands and joins get no answer
+    ref = run("run", "--out", str(clean / "ref"), *ARGS, "--transport", "inproc")
+    assert ref.returncode == 0, ref.stderr
+    assert (out / "episodes.csv").read_text() == (clean / "ref" / "episodes.csv").read_text()
+    stats = {role: json.loads((out / "logs" / f"{role}.stats.json").read_text()) for role in ("env", "agent-0", "agent-2")}
+    for role, s in stats.items():
+        assert s["rejected"].get("auth", 0) > 0, (role, s)
+        assert s["rejected"].get("sender", 0) + s["rejected"].get("replay", 0) > 0, (role, s)
+    assert stats["agent-0"]["rejected"].get("size", 0) > 0, stats["agent-0"]
+    rejected = [e for e in events(out) if e["event"] == "rejected"]
+    assert {e["process"] for e in rejected} >= {"coordinator", "env", "agent/0", "agent/1", "agent/2"}
