@@ -32,6 +32,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from coordinator.lifecycle import die_with_parent
 from coordinator.outputs import atomic_write
@@ -285,7 +286,7 @@ class SwarmRunner:
         for role in self.local_roles:
             self._spawn(role)
         try:
-            with self.access.bus("coordinator", lease=self.cfg.liveness, hub=self.access.embedded) as bus:
+            with self._open_bus() as bus:
                 self.bus = bus
                 self._run(bus, on_episode)
         except KeyboardInterrupt:
@@ -298,6 +299,21 @@ class SwarmRunner:
             self.bus = None
             self.stop_children()
             write_stats(self.out, "coordinator", {"recoveries": self.recoveries, "epoch": self.epoch})
+
+    def _open_bus(self) -> Bus:
+        """The coordinator's bus: it hosts the hub, or waits (up to the join timeout) for the router."""
+        deadline = time.monotonic() + self.deploy.join_timeout
+        while True:
+            try:
+                return self.access.bus("coordinator", lease=self.cfg.liveness, hub=self.access.embedded)
+            except zenoh.ZError as exc:
+                if self.access.embedded:
+                    raise SwarmError(f"cannot open the hub at {self.hub} ({str(exc).splitlines()[0]})") from None
+                if time.monotonic() > deadline:
+                    raise SwarmError(f"--connect {self.hub}: no router answered within {self.deploy.join_timeout:g} s; "
+                                     "start one with `swarm router`") from None
+                self.check_children()
+                time.sleep(0.5)
 
     def _run(self, bus: Bus, on_episode) -> None:
         cfg, keys = self.cfg, bus.keys
@@ -463,6 +479,13 @@ class SwarmRunner:
             if child.proc.returncode != 0:  # all results are in: record it, the run stands
                 self.events("fault", episode=self.cfg.episodes, round=self.progress.rounds_before,
                             process=child.role, reason=f"after the last episode: {child.describe_exit()}")
+        # Processes elsewhere: stay on the bus until they have left it, so they all get the finish.
+        for role in (r for r in self.roles if r not in self.children and self.bus is not None):
+            try:
+                self.bus.wait_gone(role, max(deadline - time.monotonic(), 0.1))
+            except BusTimeout:
+                self.events("fault", episode=self.cfg.episodes, round=self.progress.rounds_before,
+                            process=role, reason="still on the bus after the last episode")
 
     # ------------------------------------------------------------- commands
     def _on_command(self, command: Message, envelope: dict) -> Reply | None:

@@ -1,0 +1,74 @@
+"""Processes that the coordinator did not start (``--spawn env``), through a router, on loopback:
+a remote agent that is killed and started again by hand rejoins, the episode is replayed, and
+the numbers are those of the local run; a second process claiming the same agent id is refused."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from protocol.bus import free_port
+from swarmtools import SWARM, assert_nothing_left, events, run, wait_for_episodes
+
+ARGS = ["--agents", "3", "--episodes", "60", "--steps", "40", "--seed", "3", "--no-progress", "--liveness", "2"]
+
+
+@pytest.fixture
+def clean(tmp_path):
+    yield tmp_path
+    assert_nothing_left(tmp_path)
+
+
+def start(log: Path, *args: str) -> subprocess.Popen:
+    with open(log, "a") as f:
+        return subprocess.Popen([*SWARM, *args], stdout=f, stderr=subprocess.STDOUT, text=True)
+
+
+def test_remote_agents_rejoin_after_a_kill(clean):
+    key, port = clean / "run.key", free_port()
+    hub = f"tcp/127.0.0.1:{port}"
+    assert run("secret", str(key)).returncode == 0
+    procs: dict[str, subprocess.Popen] = {}
+
+    def agent(i: int) -> subprocess.Popen:
+        return start(clean / f"agent-{i}.log", "agent", "--id", str(i), "--connect", hub, "--run", "remote",
+                     "--secret-file", str(key), "--state-dir", str(clean / f"host-{i}"))
+
+    try:
+        procs["router"] = start(clean / "router.log", "router", "--listen", hub)
+        procs.update({f"agent/{i}": agent(i) for i in range(3)})
+        out = clean / "run"
+        procs["coordinator"] = coord = start(clean / "coordinator.log", "run", "--out", str(out), *ARGS, "--connect", hub,
+                                             "--spawn", "env", "--run-id", "remote", "--secret-file", str(key))
+        wait_for_episodes(out, 3, 3, coord)
+        # an impostor with the same id is turned away while agent 1 is in the run
+        impostor = subprocess.run([*SWARM, "agent", "--id", "1", "--connect", hub, "--run", "remote", "--secret-file", str(key),
+                                   "--state-dir", str(clean / "impostor"), "--join-timeout", "3"],
+                                  capture_output=True, text=True, timeout=60)
+        assert impostor.returncode == 1 and "agent/1 is not awaited now" in impostor.stderr, impostor.stderr
+        procs["agent/1"].send_signal(signal.SIGKILL)
+        procs["agent/1"].wait()
+        time.sleep(0.5)
+        procs["agent/1"] = agent(1)  # what systemd's Restart=on-failure does
+        coord.wait(timeout=240)
+        assert coord.returncode == 0, (clean / "coordinator.log").read_text()
+        for i in range(3):
+            assert procs[f"agent/{i}"].wait(timeout=30) == 0, (clean / f"agent-{i}.log").read_text()
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    ref = run("run", "--out", str(clean / "ref"), *ARGS, "--transport", "inproc")
+    assert ref.returncode == 0, ref.stderr
+    assert (out / "episodes.csv").read_text() == (clean / "ref" / "episodes.csv").read_text()
+    log = events(out)
+    assert [e["process"] for e in log if e["event"] == "recovery"] == ["agent/1"]
+    assert sum(1 for e in log if e["event"] == "join" and e["process"] == "agent/1") == 2
+    info = json.loads((out / "run.json").read_text())
+    assert info["spawn"] == "env" and not info["embedded_hub"] and info["run_id"] == "remote"
