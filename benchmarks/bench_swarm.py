@@ -40,10 +40,11 @@ def timed_run(cfg: RunConfig, out: Path) -> dict:
     return {"total": total, "first_episode_at": stamps[0] - start, "per_episode": per_episode}
 
 
-def echo_server(endpoint: str) -> None:
+def echo_server(endpoint: str, mode: str = "peer") -> None:
     import zenoh
 
-    with zenoh.open(zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint])) as s:
+    listen = ["tcp/127.0.0.1:0"] if mode == "peer" else []
+    with zenoh.open(zenoh_config(listen=listen, connect=[endpoint], mode=mode)) as s:
         pub = s.declare_publisher("bench/pong", congestion_control=zenoh.CongestionControl.BLOCK)
         sub = s.declare_subscriber("bench/ping")
         for sample in sub:
@@ -53,14 +54,22 @@ def echo_server(endpoint: str) -> None:
                 break
 
 
-def ping_pong(n: int = 2000) -> dict:
-    """Round trips of a 64-byte message to a fresh echo process over Zenoh peers on loopback."""
+def ping_pong(n: int = 2000, via_router: bool = False) -> dict:
+    """Round trips of a 64-byte message to a fresh echo process over Zenoh peers on loopback, or
+    (``via_router``) between two clients of a router in a third process, as the swarm's are."""
     import zenoh
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    child = subprocess.Popen([sys.executable, __file__, "--echo", endpoint])
+    router = None
+    if via_router:
+        router = subprocess.Popen([sys.executable, "-m", "coordinator", "router", "--listen", endpoint],
+                                  stdout=subprocess.DEVNULL)
+        time.sleep(2.0)
+    mode = "client" if via_router else "peer"
+    child = subprocess.Popen([sys.executable, __file__, "--echo", endpoint, "--echo-mode", mode])
     try:
-        with zenoh.open(zenoh_config(listen=[endpoint], connect=[])) as s:
+        with zenoh.open(zenoh_config(listen=[] if via_router else [endpoint], connect=[endpoint] if via_router else [],
+                                     mode=mode)) as s:
             pub = s.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.BLOCK)
             sub = s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(16))
             payload = b"x" * 64
@@ -85,6 +94,9 @@ def ping_pong(n: int = 2000) -> dict:
             child.wait(timeout=10)
         except subprocess.TimeoutExpired:
             child.kill()
+        if router is not None:
+            router.terminate()
+            router.wait(timeout=10)
 
 
 def main() -> None:
@@ -95,11 +107,13 @@ def main() -> None:
     ap.add_argument("--step-steps", type=int, default=200)
     ap.add_argument("--agents", type=int, default=5)
     ap.add_argument("--echo", help=argparse.SUPPRESS)
+    ap.add_argument("--echo-mode", default="peer", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.echo:
-        echo_server(args.echo)
+        echo_server(args.echo, args.echo_mode)
         return
-    print(f"bare Zenoh ping-pong, 64 B: {ping_pong()}")
+    print(f"bare Zenoh ping-pong, 64 B, peer to peer: {ping_pong()}")
+    print(f"bare Zenoh ping-pong, 64 B, client -> router -> client (the swarm's path): {ping_pong(via_router=True)}")
     plans = [("episode", args.episodes, args.steps), ("step", args.step_episodes, args.step_steps)]
     for schedule, episodes, steps in plans:
         base = dict(agents=args.agents, episodes=episodes, steps=steps, learning={"schedule": schedule})

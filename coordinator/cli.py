@@ -381,15 +381,15 @@ def router(
     zenoh_config: Optional[Path] = typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file (TLS, user/password, access control; see deploy/zenoh)"),
 ) -> None:
     """A Zenoh router for runs across hosts (interchangeable with zenohd); runs until Ctrl-C or SIGTERM."""
-    import re
     import signal
     import threading
 
     from protocol.bus import zenoh_config as make_config
+    from protocol.config import ENDPOINT
 
     endpoints = listen or (None if zenoh_config is not None else ["tcp/0.0.0.0:7447"])
     for ep in endpoints or []:
-        if not re.fullmatch(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}", ep):
+        if not ENDPOINT.fullmatch(ep):
             fail(f"--listen: {ep!r} is not a Zenoh endpoint; write it like tcp/0.0.0.0:7447")
     if zenoh_config is not None and not zenoh_config.is_file():
         fail(f"--zenoh-config: {zenoh_config}: no such file")

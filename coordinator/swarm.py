@@ -40,7 +40,7 @@ from environment.metrics import episode_rows
 from protocol import checkpoint
 from protocol.auth import SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
-from protocol.config import Change, InlineTopology, RunConfig
+from protocol.config import ENDPOINT, Change, InlineTopology, RunConfig
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Failure, Hello, Join, Message, Release, Reply
 from protocol.plan import Plan
 from protocol.stats import write_stats
@@ -76,7 +76,7 @@ class Deployment:
                              "start `swarm router` and pass --connect ENDPOINT")
         if self.run_id is not None and not RUN_ID.fullmatch(self.run_id):
             raise SwarmError(f"--run-id: {self.run_id!r} must be 1-64 letters, digits, '-' or '_'")
-        if self.connect is not None and not re.fullmatch(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}", self.connect):
+        if self.connect is not None and not ENDPOINT.fullmatch(self.connect):
             raise SwarmError(f"--connect: {self.connect!r} is not a Zenoh endpoint; write it like tcp/10.0.0.1:7447")
         if self.zenoh_config is not None and not Path(self.zenoh_config).is_file():
             raise SwarmError(f"--zenoh-config: {self.zenoh_config}: no such file")
@@ -326,8 +326,8 @@ class SwarmRunner:
         bus.announce()
         try:
             self._await_hellos(bus, self.roles)
-        except ChildLost as lost:
-            raise SwarmError(str(lost)) from None
+        except (ChildLost, BusTimeout) as exc:
+            raise SwarmError(str(exc)) from None
         bus.watch(*self.roles)
         release = self._next_release()
         while release is not None:

@@ -53,6 +53,9 @@ _FlowPairsDumper.add_representer(
 )
 
 
+ENDPOINT = re.compile(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}")  # a Zenoh endpoint, e.g. tcp/127.0.0.1:7447
+
+
 class ConfigError(ValueError):
     """A configuration that cannot run; the message is one line naming the field and the fix."""
 
@@ -128,7 +131,7 @@ class RunConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "RunConfig":
-        if self.listen is not None and not re.fullmatch(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}", self.listen):
+        if self.listen is not None and not ENDPOINT.fullmatch(self.listen):
             raise ValueError(f"listen: {self.listen!r} is not a Zenoh endpoint; write it like tcp/127.0.0.1:7447")
         if self.agents > self.grid_size**2:
             raise ValueError(f"agents: {self.agents} agents do not fit on {self.grid_size**2} distinct cells")

@@ -67,3 +67,31 @@ def test_an_agent_with_no_run_to_join_says_so(tmp_path, key):
     last = r.stderr.strip().splitlines()[-1]
     assert last.startswith("error: agent/0: could not join run ghost within 2 s") and "tcp/127.0.0.1:9" in last, r.stderr
     assert time.monotonic() - started < 30
+
+
+def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
+    from protocol.bus import free_port
+
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    router = subprocess.Popen([sys.executable, "-m", "coordinator", "router", "--listen", hub],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        r = subprocess.run(
+            [sys.executable, "-m", "coordinator", "run", "--out", str(tmp_path / "r"), *SMALL, "--connect", hub,
+             "--spawn", "none", "--run-id", "lonely", "--secret-file", str(key), "--join-timeout", "3", "--timeout", "3"],
+            capture_output=True, text=True, timeout=120,
+        )
+    finally:
+        router.terminate()
+        router.wait(timeout=10)
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: no hello from env, agent/0, agent/1, agent/2 within"), r.stderr
+    assert f"--connect {hub} --run lonely" in lines[0]
+    # and without a router at all
+    r = subprocess.run(
+        [sys.executable, "-m", "coordinator", "run", "--out", str(tmp_path / "r2"), *SMALL, "--connect", hub,
+         "--spawn", "none", "--run-id", "lonely", "--secret-file", str(key), "--join-timeout", "1"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert r.returncode != 0 and r.stderr.strip().splitlines()[-1].startswith(f"error: --connect {hub}: no router answered"), r.stderr

@@ -72,3 +72,41 @@ def test_remote_agents_rejoin_after_a_kill(clean):
     assert sum(1 for e in log if e["event"] == "join" and e["process"] == "agent/1") == 2
     info = json.loads((out / "run.json").read_text())
     assert info["spawn"] == "env" and not info["embedded_hub"] and info["run_id"] == "remote"
+
+
+def test_a_remote_run_resumes_after_its_coordinator_is_killed(clean):
+    key, hub = clean / "run.key", f"tcp/127.0.0.1:{free_port()}"
+    assert run("secret", str(key)).returncode == 0
+    args = ["--agents", "2", "--episodes", "40", "--steps", "40", "--seed", "5", "--no-progress"]
+    procs: dict[str, subprocess.Popen] = {}
+
+    def agent(i: int) -> subprocess.Popen:
+        return start(clean / f"agent-{i}.log", "agent", "--id", str(i), "--connect", hub, "--run", "again",
+                     "--secret-file", str(key), "--state-dir", str(clean / f"host-{i}"))
+
+    out = clean / "run"
+    try:
+        procs["router"] = start(clean / "router.log", "router", "--listen", hub)
+        procs.update({f"agent/{i}": agent(i) for i in range(2)})
+        procs["coordinator"] = coord = start(clean / "coordinator.log", "run", "--out", str(out), *args, "--connect", hub,
+                                             "--spawn", "env", "--run-id", "again", "--secret-file", str(key))
+        wait_for_episodes(out, 3, 2, coord)
+        coord.send_signal(signal.SIGKILL)
+        coord.wait()
+        for i in range(2):  # the agents see the coordinator go, and stop (exit 3: systemd restarts them)
+            assert procs[f"agent/{i}"].wait(timeout=60) == 3
+        procs.update({f"agent/{i}": agent(i) for i in range(2)})
+        procs["resumed"] = resumed = start(clean / "resume.log", "resume", str(out), "--no-progress")
+        assert resumed.wait(timeout=240) == 0, (clean / "resume.log").read_text()
+        for i in range(2):
+            assert procs[f"agent/{i}"].wait(timeout=30) == 0, (clean / f"agent-{i}.log").read_text()
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    ref = run("run", "--out", str(clean / "ref"), *args, "--transport", "inproc")
+    assert ref.returncode == 0, ref.stderr
+    assert (out / "episodes.csv").read_text() == (clean / "ref" / "episodes.csv").read_text()
+    assert json.loads((out / "run.json").read_text())["run_id"] == "again"
+    assert [e["event"] for e in events(out)].count("resume") == 1

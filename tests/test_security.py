@@ -49,20 +49,22 @@ def client(hub: str, credentials=None) -> zenoh.Session:
 
 def test_an_outsider_cannot_connect_to_the_hub(clean):
     out = clean / "run"
-    proc = start("run", "--out", str(out), *ARGS)
+    proc = start("run", "--out", str(out), "--agents", "2", "--episodes", "500", "--steps", "40", "--no-progress")
     try:
         info = wait_for_run_info(out, proc)
-        wait_for_episodes(out, 1, 3, proc)
-        for credentials in (None, ("swarm", "guess"), ("intruder", bus_credentials(load_secret(out / "secret"))[1])):
+        wait_for_episodes(out, 1, 2, proc)
+        right = bus_credentials(load_secret(out / "secret"))
+        client(info["hub"], right).close()  # with the run's credentials the hub lets a session in
+        for credentials in (None, ("swarm", "guess"), ("intruder", right[1])):
             with pytest.raises(zenoh.ZError):
                 client(info["hub"], credentials).close()
-        # with the run's credentials the same hub lets a session in
-        client(info["hub"], bus_credentials(load_secret(out / "secret"))).close()
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGINT)
         err = finish(proc)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, err
+    assert proc.returncode == 130, err
 
 
 def test_a_hostile_process_on_the_bus_changes_nothing(clean):

@@ -360,3 +360,33 @@ def test_peers_link_with_mutual_tls_and_passwords(site):
     assert ok.returncode == 0, ok.stdout + ok.stderr
     assert json.loads(ok.stdout.splitlines()[-1]) == {"got": True, "peers": 1}
 
+
+
+def test_a_whole_run_over_mutual_tls(site, tls_router, tmp_path):
+    """The swarm itself over the shipped TLS configs: every process a TLS client of the router,
+    started in the site directory; `swarm status` works from elsewhere; same numbers as in one process."""
+    from swarmtools import SWARM as SWARM_MODULE, assert_nothing_left, run, wait_for_episodes
+
+    out = tmp_path / "run"
+    args = ["--agents", "3", "--episodes", "20", "--steps", "40", "--no-progress"]
+    proc = subprocess.Popen([*SWARM_MODULE, "run", "--out", str(out), *args, "--connect", tls_router.endpoint,
+                             "--zenoh-config", "client-tls.json5"], cwd=site, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_episodes(out, 2, 3, proc)
+        status = subprocess.run([*SWARM_MODULE, "status", "--run", str(out), "--json"], cwd="/", capture_output=True,
+                                text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        assert status.returncode == 0, status.stderr
+        assert all(p["alive_on_bus"] for p in json.loads(status.stdout)["processes"].values())
+        _, err = proc.communicate(timeout=180)
+        assert proc.returncode == 0, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    info = json.loads((out / "run.json").read_text())
+    assert info["hub"].startswith("tls/") and not info["embedded_hub"] and info["zenoh_config"].endswith("client-tls.json5")
+    ref = run("run", "--out", str(tmp_path / "ref"), *args, "--transport", "inproc")
+    assert ref.returncode == 0, ref.stderr
+    assert (out / "episodes.csv").read_text() == (tmp_path / "ref" / "episodes.csv").read_text()
+    assert_nothing_left(tmp_path)
