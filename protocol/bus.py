@@ -89,6 +89,11 @@ def zenoh_config(
     if lease is not None:
         cfg.insert_json5("transport/link/tx/lease", str(int(lease * 1000)))
         cfg.insert_json5("transport/link/tx/keep_alive", "4")
+    if mode == "peer":
+        # Only one of two peers that gossip tells about each other opens their link: peers with
+        # user/password that connect to each other at once can fail to link at all (zenoh #2577).
+        cfg.insert_json5("scouting/gossip/autoconnect_strategy",
+                         json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
     if credentials is not None:
         cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(credentials[0]))
         cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(credentials[1]))
@@ -121,11 +126,11 @@ def open_session(
 class BusAccess:
     """How a process reaches the bus of run ``run_id`` at ``endpoint``.
 
-    Every process but the hub is a Zenoh client of the endpoint, a router: the coordinator's own
-    (``embedded``), whose Zenoh user/password are derived from the run's secret, or one of
-    ``swarm router`` or ``zenohd``, which authenticates clients as ``base`` (a Zenoh config file:
-    TLS, user/password) says. (A mesh of peers would save a hop, but Zenoh 1.10's peers with
-    user/password authentication at times fail to link up when they start together.)
+    ``embedded``: the endpoint is the coordinator's own hub; every process joins it as a peer
+    listening on loopback, gossip links every pair directly, and the Zenoh user/password of every
+    link are derived from the run's secret. Otherwise the endpoint is a router (``swarm router``
+    or ``zenohd``) and every process is its client, authenticated as ``base`` (a Zenoh config
+    file: TLS, user/password) says; the router relays between hosts.
     """
 
     run_id: str
@@ -141,7 +146,9 @@ class BusAccess:
     def bus(self, role: str, *, lease: float | None, epoch: int = 0, hub: bool = False) -> "Bus":
         """The bus of one process of the run; ``hub``: this process hosts the embedded hub."""
         if hub:
-            listen, connect, mode = [self.endpoint], [], "router"
+            listen, connect, mode = [self.endpoint], [], "peer"
+        elif self.embedded:
+            listen, connect, mode = ["tcp/127.0.0.1:0"], [self.endpoint], "peer"
         else:
             listen, connect, mode = [], [self.endpoint], "client"
         return Bus(self.run_id, role, secret=self.secret, listen=listen, connect=connect, lease=lease, epoch=epoch,
