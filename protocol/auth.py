@@ -128,7 +128,7 @@ def _speaker(body: Any, kind: str) -> str | None:
         return None
     if kind == "hello":
         return "env" if body.get("role") == "env" else f"agent/{body.get('agent')}"
-    if kind == "failure":
+    if kind in ("failure", "join"):
         return body.get("role")
     if kind in ("action", "params", "report"):
         return f"agent/{body.get('agent')}"

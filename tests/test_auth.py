@@ -137,3 +137,47 @@ def test_secret_files(tmp_path):
     user, password = bus_credentials(secret)
     assert (user, password) == bus_credentials(secret) and password != secret.hex()
     assert bus_credentials(os.urandom(32))[1] != password
+
+
+def test_neighbours_parameters_must_fit_the_agents_networks():
+    from types import SimpleNamespace
+
+    from agent.consensus import metropolis_weights
+    from agent.learner import make_learner
+    from agent.networks import get_params
+    from agent.process import AgentShell, parameter_spec
+    from protocol.config import RunConfig
+    from protocol.messages import ProtocolError
+
+    for schedule in ("episode", "step"):
+        cfg = RunConfig(agents=3, learning={"schedule": schedule})
+        learner = make_learner(cfg, metropolis_weights(3, [(0, 1), (1, 2), (0, 2)]), 0)
+        shell = SimpleNamespace(spec=parameter_spec(learner, schedule))
+        critic = {f"critic/{k}": v for k, v in get_params(learner.critic).items()}
+        reward = {f"reward/{k}": v for k, v in get_params(learner.reward_net).items()}
+        rounds = [reward, critic] if schedule == "episode" else [{**reward, **critic}]
+
+        def msg(p):
+            return Parameters(epoch=0, agent=1, episode=0, round=0, params=p)
+
+        for good in rounds:
+            AgentShell.check_params(shell, msg(good))
+        name = next(iter(rounds[0]))
+        bad = [
+            {**rounds[0], name: np.zeros((1, 1))},  # a wrong shape
+            {**rounds[0], name: rounds[0][name].astype(np.float16)},  # a wrong dtype
+            {**rounds[0], "critic/extra": np.zeros(1)},  # a network it does not have
+            {k: v for k, v in rounds[0].items() if k != name},  # one array missing
+        ]
+        for p in bad:
+            with pytest.raises(ProtocolError):
+                AgentShell.check_params(shell, msg(p))
+
+
+def test_a_join_in_another_roles_name_is_refused():
+    from protocol.messages import Join
+
+    frame = Sealer(SECRET, RUN, "agent/1").seal(Join(role="agent/2", pid=1))
+    assert reason(lambda: Sealer(SECRET, RUN, "coordinator").open(frame, K.join, (Join,))) == "sender"
+    ok = Sealer(SECRET, RUN, "agent/2").seal(Join(role="agent/2", pid=1))
+    assert Sealer(SECRET, RUN, "coordinator").open(ok, K.join, (Join,))[1]["from"] == "agent/2"
