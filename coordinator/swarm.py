@@ -161,6 +161,8 @@ class SwarmRunner:
         self.out = Path(out)
         self.deploy = d = deployment or Deployment()
         d.check()
+        if d.connect is not None and cfg.listen is not None:
+            raise SwarmError("--listen and --connect exclude each other: the hub is either this process or a router")
         self.run_id = d.run_id or uuid.uuid4().hex[:12]
         self.hub = d.connect or cfg.listen or f"tcp/127.0.0.1:{free_port()}"
         self.secret_file = Path(d.secret_file or self.out / "secret").absolute()

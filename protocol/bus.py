@@ -462,7 +462,8 @@ def request_join(access: BusAccess, role: str, timeout: float, interval: float =
             time.sleep(interval)
             continue
         with session:
-            why = f"no coordinator of run {access.run_id} answers at {access.endpoint}"
+            why = (f"no coordinator of run {access.run_id} answers at {access.endpoint} "
+                   "(is it started, with this --run and a copy of this secret file?)")
             while time.monotonic() < deadline:
                 reply = ask(session, sealer, keys.join, Join(role=role, pid=os.getpid(), host=socket.gethostname()),
                             min(2.0, max(deadline - time.monotonic(), 0.1)))

@@ -31,6 +31,7 @@ def key(tmp_path, swarm):
         (["--join-timeout", "0", "--connect", "tcp/127.0.0.1:1"], ["--join-timeout"]),
         (["--zenoh-config", "/no/such.json5"], ["--zenoh-config", "no such file"]),
         (["--transport", "inproc", "--connect", "tcp/127.0.0.1:1"], ["--transport zenoh"]),
+        (["--listen", "tcp/127.0.0.1:7000", "--connect", "tcp/127.0.0.1:1"], ["--listen and --connect"]),
     ],
 )
 def test_bad_run_options(swarm, tmp_path, args, needles):

@@ -112,5 +112,6 @@ def test_a_hostile_process_on_the_bus_changes_nothing(clean):
         assert s["rejected"].get("auth", 0) > 0, (role, s)
         assert s["rejected"].get("sender", 0) + s["rejected"].get("replay", 0) > 0, (role, s)
     assert stats["agent-0"]["rejected"].get("size", 0) > 0, stats["agent-0"]
+    print("\nflood:", flood, "rejected:", {role: st["rejected"] for role, st in stats.items()})
     rejected = [e for e in events(out) if e["event"] == "rejected"]
     assert {e["process"] for e in rejected} >= {"coordinator", "env", "agent/0", "agent/1", "agent/2"}
