@@ -29,6 +29,19 @@ def start(log: Path, *args: str) -> subprocess.Popen:
         return subprocess.Popen([*SWARM, *args], stdout=f, stderr=subprocess.STDOUT, text=True)
 
 
+def reap(procs: dict[str, subprocess.Popen]) -> None:
+    for p in procs.values():
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def assert_equals_inproc(out: Path, ref: Path, args: list[str]) -> None:
+    r = run("run", "--out", str(ref), *args, "--transport", "inproc")
+    assert r.returncode == 0, r.stderr
+    assert (out / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
+
+
 def test_remote_agents_rejoin_after_a_kill(clean):
     key, port = clean / "run.key", free_port()
     hub = f"tcp/127.0.0.1:{port}"
@@ -60,13 +73,8 @@ def test_remote_agents_rejoin_after_a_kill(clean):
         for i in range(3):
             assert procs[f"agent/{i}"].wait(timeout=30) == 0, (clean / f"agent-{i}.log").read_text()
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-    ref = run("run", "--out", str(clean / "ref"), *ARGS, "--transport", "inproc")
-    assert ref.returncode == 0, ref.stderr
-    assert (out / "episodes.csv").read_text() == (clean / "ref" / "episodes.csv").read_text()
+        reap(procs)
+    assert_equals_inproc(out, clean / "ref", ARGS)
     log = events(out)
     assert [e["process"] for e in log if e["event"] == "recovery"] == ["agent/1"]
     assert sum(1 for e in log if e["event"] == "join" and e["process"] == "agent/1") == 2
@@ -101,12 +109,7 @@ def test_a_remote_run_resumes_after_its_coordinator_is_killed(clean):
         for i in range(2):
             assert procs[f"agent/{i}"].wait(timeout=30) == 0, (clean / f"agent-{i}.log").read_text()
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-    ref = run("run", "--out", str(clean / "ref"), *args, "--transport", "inproc")
-    assert ref.returncode == 0, ref.stderr
-    assert (out / "episodes.csv").read_text() == (clean / "ref" / "episodes.csv").read_text()
+        reap(procs)
+    assert_equals_inproc(out, clean / "ref", args)
     assert json.loads((out / "run.json").read_text())["run_id"] == "again"
     assert [e["event"] for e in events(out)].count("resume") == 1
