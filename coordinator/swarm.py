@@ -287,6 +287,11 @@ class SwarmRunner:
         # Children first: this process must not fork once its Zenoh session is open.
         for role in self.local_roles:
             self._spawn(role)
+        far = [r for r in self.roles if r not in self.local_roles]
+        if far:
+            print(f"run {self.run_id} waits for {', '.join(far)} (up to {self.deploy.join_timeout:g} s); on their hosts: "
+                  f"swarm {'agent --id I' if far != ['env'] else 'env'} --connect {self.hub} --run {self.run_id} "
+                  f"--secret-file COPY-OF-{self.secret_file.name}", file=sys.stderr, flush=True)
         try:
             with self._open_bus() as bus:
                 self.bus = bus

@@ -87,8 +87,9 @@ def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
         router.wait(timeout=10)
     assert r.returncode == 1
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: no hello from env, agent/0, agent/1, agent/2 within"), r.stderr
-    assert f"--connect {hub} --run lonely" in lines[0]
+    assert len(lines) == 2 and lines[0].startswith("run lonely waits for env, agent/0, agent/1, agent/2 (up to 3 s)"), r.stderr
+    assert lines[1].startswith("error: no hello from env, agent/0, agent/1, agent/2 within"), r.stderr
+    assert f"--connect {hub} --run lonely" in lines[1]
     # and without a router at all
     r = subprocess.run(
         [sys.executable, "-m", "coordinator", "run", "--out", str(tmp_path / "r2"), *SMALL, "--connect", hub,
