@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import itertools
 import os
 import re
 import secrets
@@ -144,21 +145,23 @@ class Sealer:
         self.run_id, self.sender, self.incarnation = run_id, sender, incarnation
         self.root = f"swarm/{run_id}"
         self._key = _derive(secret, "message-hmac")
-        self._seq = time.time_ns()  # above every number an earlier incarnation on this host used
+        # Above every number an earlier incarnation on this host used; next() is atomic, so
+        # threads that seal at once (replies on Zenoh's thread) never share a number.
+        self._seq = itertools.count(time.time_ns() + 1)
         self._last: dict[tuple[str, int, str], int] = {}
 
     def seal(self, message: Message) -> bytes:
-        self._seq += 1
+        return self.seal_numbered(message)[0]
+
+    def seal_numbered(self, message: Message) -> tuple[bytes, int]:
+        """The sealed frame of ``message`` and its sequence number."""
+        seq = next(self._seq)
         payload = msgpack.packb(
             {"v": SCHEMA_VERSION, "kind": message.kind, "run": self.run_id, "from": self.sender,
-             "inc": self.incarnation, "seq": self._seq, "body": message.model_dump()},
+             "inc": self.incarnation, "seq": seq, "body": message.model_dump()},
             use_bin_type=True,
         )
-        return payload + hmac.new(self._key, payload, hashlib.sha256).digest()
-
-    @property
-    def last_seq(self) -> int:
-        return self._seq
+        return payload + hmac.new(self._key, payload, hashlib.sha256).digest(), seq
 
     def open(
         self, frame: bytes, key: str, expected: tuple[type[Message], ...] | None = None, *,

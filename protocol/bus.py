@@ -417,8 +417,7 @@ class Bus:
 def ask(session: zenoh.Session, sealer: Sealer, key_expr: str, message: Message, timeout: float) -> Reply | None:
     """Send one sealed query; return the first authentic reply of the coordinator to it. Replies
     that are not sealed with the run's secret, or answer another query, are skipped."""
-    frame = sealer.seal(message)
-    seq = sealer.last_seq
+    frame, seq = sealer.seal_numbered(message)
     for reply in session.get(key_expr, payload=frame, timeout=timeout):
         if reply.ok is None:
             continue

@@ -33,11 +33,12 @@ def reason(fn) -> str:
 
 def test_a_sealed_frame_opens_bit_for_bit():
     sender, receiver = Sealer(SECRET, RUN, "agent/1", 3), Sealer(SECRET, RUN, "agent/2")
-    frame = sender.seal(params(value=0.1))
+    frame, seq = sender.seal_numbered(params(value=0.1))
     message, env = receiver.open(frame, K.params(1))
     assert isinstance(message, Parameters) and message.agent == 1
     assert message.params["critic/0.weight"].tobytes() == np.full((2, 3), 0.1).tobytes()
-    assert (env["from"], env["run"], env["inc"], env["seq"]) == ("agent/1", RUN, 3, sender.last_seq)
+    assert (env["from"], env["run"], env["inc"], env["seq"]) == ("agent/1", RUN, 3, seq)
+    assert sender.seal_numbered(params())[1] == seq + 1
     # the tag is HMAC-SHA256 over the envelope, under a key derived from the secret
     key = hmac.new(SECRET, b"swarm/message-hmac", hashlib.sha256).digest()
     assert frame[-TAG_BYTES:] == hmac.new(key, frame[:-TAG_BYTES], hashlib.sha256).digest()
