@@ -470,7 +470,10 @@ class SwarmRunner:
         try:
             self._await_hellos(bus, [lost.role])
         except (ChildLost, RunStopped, BusTimeout, SwarmError) as again:
-            raise SwarmError(f"recovery from '{lost}' failed: {again}") from None
+            hint = ""
+            if isinstance(again, RunStopped) and again.role in self.roles and not self.access.embedded:
+                hint = f" (two processes left the bus together: is the router at {self.hub} still up?)"
+            raise SwarmError(f"recovery from '{lost}' failed: {again}{hint}") from None
         bus.watch(lost.role)
         pid = self.children[lost.role].proc.pid if lost.role in self.children else self.members[lost.role]["pid"]
         self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
