@@ -319,19 +319,14 @@ CHILD_OPTIONS = dict(
 def _child(role: str, connect: str, run_id: str, secret_file: Path, state_dir: Optional[Path], zenoh_config: Optional[Path],
            embedded_hub: bool, join_timeout: float, serve) -> None:
     """Check a child's options, then run it: ``serve(access, state_dir, join_timeout)``."""
-    from coordinator.swarm import RUN_ID
+    from coordinator.swarm import SwarmError, check_meeting
     from protocol.auth import SecretError, load_secret
     from protocol.bus import BusAccess
 
-    if not RUN_ID.fullmatch(run_id):
-        fail(f"--run: {run_id!r} is not a run id (letters, digits, '-' or '_')")
-    if zenoh_config is not None and not zenoh_config.is_file():
-        fail(f"--zenoh-config: {zenoh_config}: no such file")
-    if join_timeout <= 0:
-        fail(f"--join-timeout: {join_timeout:g} must be > 0 seconds")
     try:
+        check_meeting(connect, run_id, "--run", zenoh_config, join_timeout)
         secret = load_secret(secret_file)
-    except SecretError as exc:
+    except (SwarmError, SecretError) as exc:
         fail(str(exc))
     state_dir = Path(state_dir or Path("swarm-state") / run_id)
     state_dir.mkdir(parents=True, exist_ok=True)

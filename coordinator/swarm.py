@@ -74,14 +74,21 @@ class Deployment:
         if self.spawn != "all" and self.connect is None:
             raise SwarmError(f"--spawn {self.spawn}: processes on other hosts join through a router; "
                              "start `swarm router` and pass --connect ENDPOINT")
-        if self.run_id is not None and not RUN_ID.fullmatch(self.run_id):
-            raise SwarmError(f"--run-id: {self.run_id!r} must be 1-64 letters, digits, '-' or '_'")
-        if self.connect is not None and not ENDPOINT.fullmatch(self.connect):
-            raise SwarmError(f"--connect: {self.connect!r} is not a Zenoh endpoint; write it like tcp/10.0.0.1:7447")
-        if self.zenoh_config is not None and not Path(self.zenoh_config).is_file():
-            raise SwarmError(f"--zenoh-config: {self.zenoh_config}: no such file")
-        if self.join_timeout <= 0:
-            raise SwarmError(f"--join-timeout: {self.join_timeout:g} must be > 0 seconds")
+        check_meeting(self.connect, self.run_id, "--run-id", self.zenoh_config, self.join_timeout)
+
+
+def check_meeting(connect: str | None, run_id: str | None, run_flag: str, zenoh_config: Path | None,
+                  join_timeout: float) -> None:
+    """The options by which a process finds its run's bus, for ``swarm run`` and the processes
+    that join it; raises :class:`SwarmError` naming the flag (``run_flag`` for the run id)."""
+    if run_id is not None and not RUN_ID.fullmatch(run_id):
+        raise SwarmError(f"{run_flag}: {run_id!r} must be 1-64 letters, digits, '-' or '_'")
+    if connect is not None and not ENDPOINT.fullmatch(connect):
+        raise SwarmError(f"--connect: {connect!r} is not a Zenoh endpoint; write it like tcp/10.0.0.1:7447")
+    if zenoh_config is not None and not Path(zenoh_config).is_file():
+        raise SwarmError(f"--zenoh-config: {zenoh_config}: no such file")
+    if join_timeout <= 0:
+        raise SwarmError(f"--join-timeout: {join_timeout:g} must be > 0 seconds")
 
 
 class SwarmError(RuntimeError):
@@ -176,7 +183,7 @@ class SwarmRunner:
         self.children: dict[str, Child] = {}
         self.roles = ["env", *(f"agent/{i}" for i in range(cfg.agents))]
         self.local_roles = {"all": self.roles, "env": ["env"], "none": []}[d.spawn]
-        self.members: dict[str, dict] = {}  # role -> pid, host, epoch of the process admitted last
+        self.members: dict[str, dict] = {}  # role -> pid and host of the process admitted last, and its joins
         self.expecting: set[str] = set(self.roles)  # roles the join queryable admits now
         self.config_data = cfg.resolved().model_dump(mode="json")
         self.reported: dict[str, dict] = {}  # role -> frames it dropped, by reason, as last reported
@@ -290,8 +297,7 @@ class SwarmRunner:
         far = [r for r in self.roles if r not in self.local_roles]
         if far:
             print(f"run {self.run_id} waits for {', '.join(far)} (up to {self.deploy.join_timeout:g} s); on their hosts: "
-                  f"swarm {'agent --id I' if far != ['env'] else 'env'} --connect {self.hub} --run {self.run_id} "
-                  f"--secret-file COPY-OF-{self.secret_file.name}", file=sys.stderr, flush=True)
+                  f"{self._join_command(far, f'COPY-OF-{self.secret_file.name}')}", file=sys.stderr, flush=True)
         try:
             with self._open_bus() as bus:
                 self.bus = bus
@@ -402,12 +408,16 @@ class SwarmRunner:
         except BusTimeout:
             missing = [r for r in waiting if r not in got]
             far = [r for r in missing if r not in self.children]
-            hint = (f"; start each on its host: swarm {'agent --id I' if any(r != 'env' for r in far) else 'env'} "
-                    f"--connect {self.hub} --run {self.run_id} --secret-file FILE") if far else ""
+            hint = f"; start each on its host: {self._join_command(far, 'FILE')}" if far else ""
             raise BusTimeout(f"no hello from {', '.join(missing)} within {timeout:g} s{hint}") from None
         finally:
             with self.lock:
                 self.expecting = set()
+
+    def _join_command(self, roles: list[str], secret_file: str) -> str:
+        """The command that starts ``roles`` on another host, for messages."""
+        what = "env" if roles == ["env"] else "agent --id I"
+        return f"swarm {what} --connect {self.hub} --run {self.run_id} --secret-file {secret_file}"
 
     def _next_release(self) -> Release | None:
         """Apply the changes due at the next episode, checkpoint, and build its release."""
@@ -475,9 +485,8 @@ class SwarmRunner:
                 hint = f" (two processes left the bus together: is the router at {self.hub} still up?)"
             raise SwarmError(f"recovery from '{lost}' failed: {again}{hint}") from None
         bus.watch(lost.role)
-        pid = self.children[lost.role].proc.pid if lost.role in self.children else self.members[lost.role]["pid"]
         self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
-                    pid=pid, epoch=self.epoch, replayed_episode=e)
+                    pid=self._process_status(lost.role)["pid"], epoch=self.epoch, replayed_episode=e)
 
     def _await_exit(self, timeout: float = 30.0) -> None:
         deadline = time.monotonic() + timeout
@@ -525,7 +534,7 @@ class SwarmRunner:
                 taken = f" (pid {where['pid']} on {where['host']} has it)" if where and self.bus.is_alive(role) else ""
                 return Reply(ok=False, error=f"{role} is not awaited now{taken}", data={"retry": True})
             joins = self.members.get(role, {}).get("joins", 0) + 1
-            self.members[role] = {"pid": join.pid, "host": join.host, "epoch": self.epoch, "joins": joins}
+            self.members[role] = {"pid": join.pid, "host": join.host, "joins": joins}
             data = {"config": self.config_data, "epoch": self.epoch, "first_episode": self.join_episode}
         self.events("join", episode=self.join_episode, round=self.progress.rounds_before, process=role,
                     pid=join.pid, host=join.host, epoch=data["epoch"])

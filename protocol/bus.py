@@ -221,10 +221,6 @@ class Bus:
         """Frames dropped so far, of every reason."""
         return sum(self.rejected.values())
 
-    def set_incarnation(self, epoch: int) -> None:
-        """This process started in ``epoch`` (known once it has joined the run)."""
-        self.epoch = self.incarnation = self.sealer.incarnation = epoch
-
     def _reject(self, key: str, exc: ProtocolError) -> None:
         reason = exc.reason if isinstance(exc, Rejected) else "schema"
         self.rejected[reason] += 1
@@ -289,10 +285,6 @@ class Bus:
                 query.reply(key_expr, self.sealer.seal(reply.model_copy(update={"answer_to": opened[1]["seq"]})))
 
         self._subscribers.append(self.session.declare_queryable(key_expr, on_query))
-
-    def query(self, key_expr: str, message: Message, timeout: float) -> Reply | None:
-        """Ask the coordinator's queryable on ``key_expr``; its authentic reply, or None if none came."""
-        return ask(self.session, self.sealer, key_expr, message, timeout)
 
     def announce(self) -> None:
         """Declare this process's liveliness token: do it after subscribing, so peers that see the
@@ -478,7 +470,6 @@ def request_join(access: BusAccess, role: str, timeout: float, interval: float =
                     told = time.monotonic()
                 time.sleep(interval)
     raise BusTimeout(f"{role}: could not join run {access.run_id} within {timeout:g} s: {why}")
-
 
 
 def take_part(access: BusAccess, role: str, join_timeout: float, play: Callable[[Bus, object, int], None]) -> None:
