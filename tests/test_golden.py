@@ -1,0 +1,41 @@
+"""Golden numbers: fixed-seed runs give the numbers recorded in ``tests/golden/`` before the
+episode-end and adversary-kind changes (commit "Golden files of today's numbers").
+
+Each case is a small in-process run; its ``episodes.csv`` must equal the recorded one and every
+trajectory array (positions, actions, rewards, the reward networks' predictions) must hash to the
+recorded digest. A change that breaks this test changes the science: say which numbers and why.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+GOLDEN = Path(__file__).parent / "golden"
+RING4 = "agents: 4\nedges: [[0, 1], [1, 2], [2, 3], [3, 0]]\n"
+
+CASES = {
+    "episode-complete-cooperative": ["--agents", "2", "--grid-size", "3", "--episodes", "16", "--steps", "60", "--seed", "1"],
+    "episode-complete-malicious": ["--agents", "2", "--grid-size", "3", "--episodes", "16", "--steps", "60", "--seed", "1", "--malicious", "0"],
+    "step-ring-malicious": ["--agents", "4", "--grid-size", "3", "--episodes", "3", "--steps", "30", "--seed", "2", "--schedule", "step", "--topology", "RING4", "--malicious", "1"],
+    "step-complete-cooperative": ["--agents", "2", "--grid-size", "3", "--episodes", "4", "--steps", "30", "--seed", "4", "--schedule", "step"],
+    "episode-paper-malicious": ["--episodes", "15", "--steps", "150", "--seed", "0", "--malicious", "0", "--reward", "euclidean"],
+}
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_fixed_seed_runs_keep_their_golden_numbers(swarm, tmp_path, name):
+    ring = tmp_path / "ring-4.yaml"
+    ring.write_text(RING4)
+    args = [str(ring) if a == "RING4" else a for a in CASES[name]]
+    out = tmp_path / "run"
+    swarm.ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--out", out, *args)
+    assert (out / "episodes.csv").read_text() == (GOLDEN / f"{name}.csv").read_text()
+    digests = json.loads((GOLDEN / "trajectories.json").read_text())[name]
+    with np.load(out / "trajectories.npz") as z:
+        got = {k: hashlib.sha256(np.ascontiguousarray(z[k]).tobytes()).hexdigest() for k in sorted(z.files)}
+    assert got == digests
