@@ -46,18 +46,17 @@ def metropolis_weights(n_agents: int, edges: Iterable[tuple[int, int]]) -> np.nd
     return w
 
 
-def consensus_row(weights: np.ndarray, agent: int, behaviour: str) -> np.ndarray:
+def consensus_row(weights: np.ndarray, agent: int, applies: bool) -> np.ndarray:
     """The weights agent ``agent`` applies in eq. (4).
 
-    A cooperative agent uses its row of the Metropolis matrix; a malicious one skips consensus,
-    which is the row ``e_i`` (paper section III-B). Its neighbours keep weighing it normally.
+    An agent that applies consensus uses its row of the Metropolis matrix; one that skips it (a
+    malicious agent, paper section III-B) uses the row ``e_i``, keeping its own parameters. Its
+    neighbours keep weighing it normally.
     """
-    if behaviour == "malicious":
+    if not applies:
         row = np.zeros(weights.shape[1], dtype=np.float64)
         row[agent] = 1.0
         return row
-    if behaviour != "cooperative":
-        raise ValueError(f"unknown behaviour {behaviour!r}; choose cooperative or malicious")
     return np.asarray(weights[agent], dtype=np.float64)
 
 
@@ -85,3 +84,41 @@ def consensus_average(row: np.ndarray, params: Mapping[int, Params]) -> Params:
             acc += row[j] * params[j][name].astype(np.float64)
         out[name] = acc.astype(np.float32)
     return out
+
+
+SHARED_NETS = ("critic", "reward")  # the networks agents average; the actor is never shared
+
+
+def _flat(params: Params, net: str) -> np.ndarray:
+    """One network's tensors (``net/...`` in ``params``, in their order) as one float64 vector."""
+    return np.concatenate([v.astype(np.float64).ravel() for k, v in params.items() if k.startswith(net + "/")])
+
+
+def consensus_measures(behaviours: list[str], held: Mapping[int, Params], published: Mapping[int, Params]) -> list[dict]:
+    """How far consensus got, per agent and shared network, after an episode's last round.
+
+    ``disagreement``: the L2 distance of the agent's parameters (``held``) from the mean of the
+    cooperative agents' parameters (None when no agent is cooperative). ``distance_to_malicious``:
+    the L2 distance to the nearest other malicious agent's *published* parameters, what its
+    neighbours actually received (None without one). Sums run in float64 in increasing agent id,
+    so the numbers do not depend on which transport carried the parameters.
+    """
+    cooperative = [i for i, b in enumerate(behaviours) if b == "cooperative"]
+    malicious = [i for i, b in enumerate(behaviours) if b != "cooperative"]
+    rows = []
+    for i in range(len(behaviours)):
+        for net in SHARED_NETS:
+            mine = _flat(held[i], net)
+            mean = None
+            if cooperative:
+                mean = np.zeros_like(mine)
+                for j in cooperative:
+                    mean += _flat(held[j], net)
+                mean /= len(cooperative)
+            others = [float(np.linalg.norm(mine - _flat(published[j], net))) for j in malicious if j != i]
+            rows.append({
+                "agent": i, "behaviour": behaviours[i], "net": net,
+                "disagreement": None if mean is None else float(np.linalg.norm(mine - mean)),
+                "distance_to_malicious": min(others) if others else None,
+            })
+    return rows

@@ -10,17 +10,24 @@ Round structure per update (the same for every agent, so all agents stay in step
 
 * ``episode`` schedule: two rounds per episode, first the reward network, then the critic.
 * ``step`` schedule: one round per environment step, reward network and critic together.
+
+What the agent learns from, whether it averages and what it publishes depend on its behaviour
+(cooperative or an adversary kind, :mod:`agent.behaviours`); every kind runs the same rounds, so
+all agents stay in step whatever they are.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Generator
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from protocol.config import Behaviour, LearningConfig
+from protocol.config import LearningConfig
+from agent.behaviours import KINDS, adversarial_reward, applies_consensus, default_targets, team_reward_of
 from agent.consensus import Params, consensus_average, consensus_row
 from agent.networks import forward_numpy, get_params, mlp, set_params
 from agent.optim import Adam
@@ -70,8 +77,25 @@ def td_error(reward: float, v_s: float, v_next: float, gamma: float, terminal: b
     return reward + (0.0 if terminal else gamma * v_next) - v_s
 
 
+@dataclass(frozen=True)
+class AdversarySettings:
+    """The adversary kinds' parameters (the run configuration's ``adversary_*``, ``byzantine_*``,
+    ``faulty_params``) and the grid they play on."""
+
+    grid_size: int = 6
+    targets: tuple[int, ...] | None = None  # adversarial: per agent, the cell it pulls that agent to
+    consensus: str = "skip"  # adversarial: skip or join eq. (4)
+    byzantine_scale: float = -10.0
+    byzantine_noise: float | None = None
+    faulty_params: Params | None = None  # faulty: the tensors it publishes, None: those it holds
+
+
 class Learner:
-    """Agent ``agent_id``'s actor, critic and reward network, its optimisers and random state."""
+    """Agent ``agent_id``'s actor, critic and reward network, its optimisers and random state.
+
+    A ``strategic`` agent also has a private critic (created, as a copy of its critic, when it
+    turns strategic): its actor learns from that one, while the critic it publishes is trained
+    on the negated team reward."""
 
     def __init__(
         self,
@@ -81,13 +105,15 @@ class Learner:
         *,
         seed: int,
         weights: np.ndarray,
-        behaviour: Behaviour = "cooperative",
+        behaviour: str = "cooperative",
+        adversary: AdversarySettings = AdversarySettings(),
     ) -> None:
         self.id = agent_id
         self.n_agents = n_agents
         self.cfg = cfg
+        self.adversary = adversary
         seq = np.random.SeedSequence([seed, AGENT_STREAM, agent_id])
-        init_seq, act_seq = seq.spawn(2)
+        init_seq, act_seq, noise_seq = seq.spawn(3)  # the first two as before the third existed
         gen = torch.Generator().manual_seed(int(init_seq.generate_state(1, np.uint64)[0] >> 1))
         self.actor = mlp(n_agents, cfg.hidden, N_ACTIONS, gen)
         self.critic = mlp(n_agents, cfg.hidden, 1, gen)
@@ -96,15 +122,53 @@ class Learner:
         self.critic_opt = Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.reward_opt = Adam(self.reward_net.parameters(), lr=cfg.reward_lr)
         self.rng = np.random.default_rng(act_seq)
+        self.noise_rng = np.random.default_rng(noise_seq)  # byzantine noise only: actions never see it
         self.weights = np.asarray(weights, dtype=np.float64)
-        self.behaviour: Behaviour = behaviour
+        self.behaviours = ["cooperative"] * n_agents
+        self.behaviour = "cooperative"
+        self.private_critic: torch.nn.Module | None = None
+        self.private_opt: Adam | None = None
         self.update_counts = {"reward": 0, "critic": 0, "actor": 0}
         self._policy: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self.published: Params = {}  # what this agent sent in its last round, per tensor
+        behaviours = ["cooperative"] * n_agents
+        behaviours[agent_id] = behaviour
+        self.configure(behaviours, weights)
 
-    def configure(self, behaviour: Behaviour, weights: np.ndarray) -> None:
-        """Set the behaviour and the Metropolis weights in force from the next consensus round on."""
-        self.behaviour = behaviour
+    def configure(self, behaviours: list[str], weights: np.ndarray) -> None:
+        """Set every agent's behaviour and the Metropolis weights in force from the next consensus
+        round on. An agent turning ``strategic`` gets its private critic (a copy of its critic);
+        one turning ``faulty`` with ``faulty_params`` loads them."""
+        kind = behaviours[self.id]
+        if kind != self.behaviour:
+            if kind == "strategic" and self.private_critic is None:
+                self.private_critic = copy.deepcopy(self.critic)
+                self.private_opt = Adam(self.private_critic.parameters(), lr=self.cfg.critic_lr)
+            if kind == "faulty" and self.adversary.faulty_params is not None:
+                self._load_shared(self.adversary.faulty_params)
+        self.behaviours = list(behaviours)
+        self.behaviour = kind
         self.weights = np.asarray(weights, dtype=np.float64)
+
+    # -------------------------------------------------------------- objectives
+    def objective(self, next_positions: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+        """The reward this agent learns from at each step: its own immediate reward, or for the
+        ``adversarial`` kind ``-3 * sum_k d(s_{t+1,k}, target_k)``. ``next_positions``: cells
+        after each move, (T, N); ``rewards``: every agent's immediate rewards, (T, N)."""
+        if KINDS[self.behaviour].objective == "adversarial":
+            return adversarial_reward(next_positions, np.asarray(self._targets()), self.adversary.grid_size)
+        return np.asarray(rewards, dtype=np.float64)[..., self.id]
+
+    def _targets(self) -> list[int]:
+        if self.adversary.targets is not None:
+            return list(self.adversary.targets)
+        return default_targets(self.id, self.n_agents, self.adversary.grid_size**2 - 1)
+
+    def _negated_team_reward(self, rewards: np.ndarray) -> np.ndarray:
+        """The strategic kind's public objective: minus the cooperative agents' mean reward (of all
+        other agents when none is cooperative)."""
+        team = [j for j, b in enumerate(self.behaviours) if b == "cooperative"]
+        return -team_reward_of(rewards, team or [j for j in range(self.n_agents) if j != self.id])
 
     # ------------------------------------------------------------------ acting
     def policy(self, obs: np.ndarray) -> np.ndarray:
@@ -133,15 +197,37 @@ class Learner:
 
     # --------------------------------------------------------------- consensus
     def _consensus(self, nets: dict[str, torch.nn.Module]) -> ConsensusRound:
-        """One round of eq. (4) over the given networks; a malicious agent keeps its own."""
-        own: Params = {f"{prefix}/{k}": v for prefix, net in nets.items() for k, v in get_params(net).items()}
-        received = yield own
-        if self.behaviour == "malicious":
+        """One round of eq. (4) over the given networks: publish, receive, average (unless this
+        agent's kind skips the averaging, keeping its own)."""
+        own = self.shared_params(nets)
+        published = self._publish(own)
+        self.published.update(published)
+        received = yield published
+        applies = applies_consensus(self.behaviour, self.adversary.consensus)
+        if not applies:
             return
-        row = consensus_row(self.weights, self.id, self.behaviour)
-        averaged = consensus_average(row, {**received, self.id: own})
+        averaged = consensus_average(consensus_row(self.weights, self.id, applies), {**received, self.id: own})
+        self._load_shared(averaged, nets)
+
+    def shared_params(self, nets: dict[str, torch.nn.Module] | None = None) -> Params:
+        """The parameters this agent holds of the shared networks, named ``reward/...``, ``critic/...``."""
+        nets = nets or {"reward": self.reward_net, "critic": self.critic}
+        return {f"{prefix}/{k}": v for prefix, net in nets.items() for k, v in get_params(net).items()}
+
+    def _load_shared(self, params: Params, nets: dict[str, torch.nn.Module] | None = None) -> None:
+        nets = nets or {"reward": self.reward_net, "critic": self.critic}
         for prefix, net in nets.items():
-            set_params(net, {k.split("/", 1)[1]: v for k, v in averaged.items() if k.startswith(prefix + "/")})
+            set_params(net, {k.split("/", 1)[1]: v for k, v in params.items() if k.startswith(prefix + "/")})
+
+    def _publish(self, own: Params) -> Params:
+        """What goes on the wire: the held parameters, or for the ``byzantine`` kind their image
+        under ``byzantine_scale`` (or fresh Gaussian noise of std ``byzantine_noise``)."""
+        if KINDS[self.behaviour].publishes == "held":
+            return own
+        noise = self.adversary.byzantine_noise
+        if noise is not None:
+            return {k: self.noise_rng.normal(0.0, noise, v.shape).astype(np.float32) for k, v in own.items()}
+        return {k: (v.astype(np.float64) * self.adversary.byzantine_scale).astype(np.float32) for k, v in own.items()}
 
     # -------------------------------------------------------- episode schedule
     def _fit(self, opt: Adam, loss_fn, steps: int, counter: str) -> float:
@@ -155,36 +241,38 @@ class Learner:
         return float(loss.detach())
 
     def episode_update(
-        self, episode: int, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray
+        self, episode: int, states: np.ndarray, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray
     ) -> ConsensusRound:
         """The reference code's per-episode update (REFERENCE.md, schedule "episode", steps 1-7).
 
-        ``states``: observations s_0..s_T, shape (T+1, N); ``actions``: a_0..a_{T-1};
-        ``rewards``: this agent's own r_1..r_T. Sets ``self.predicted_rewards`` to r_hat(s_t).
+        ``states``: observations s_0..s_T, shape (T+1, N); ``positions``: the cells s_0..s_T;
+        ``actions``: this agent's a_0..a_{T-1}; ``rewards``: every agent's r_1..r_T, (T, N).
+        Sets ``self.predicted_rewards`` to r_hat(s_t).
         """
-        cfg = self.cfg
+        cfg, kind = self.cfg, KINDS[self.behaviour]
         T = len(actions)
         s = torch.from_numpy(np.ascontiguousarray(states[:T], dtype=np.float32))
         s_final = torch.from_numpy(np.ascontiguousarray(states[T:], dtype=np.float32))
-        r = torch.from_numpy(np.asarray(rewards, dtype=np.float32)).unsqueeze(-1)
         a = torch.from_numpy(np.asarray(actions, dtype=np.int64))
+        own = self.objective(positions[1:], rewards)
+        public = self._negated_team_reward(rewards) if kind.objective == "strategic" else own
 
         # 1. Reward network: MSE of r_hat(s_t) against r_{t+1} (eq. 5 as full-batch Adam steps).
-        self._fit(self.reward_opt, lambda: F.mse_loss(self.reward_net(s), r), cfg.reward_steps, "reward")
+        if kind.trains_shared:
+            r = torch.from_numpy(np.asarray(public, dtype=np.float32)).unsqueeze(-1)
+            self._fit(self.reward_opt, lambda: F.mse_loss(self.reward_net(s), r), cfg.reward_steps, "reward")
         # 2. Consensus on lambda (eq. 4).
         yield from self._consensus({"reward": self.reward_net})
-        # 3. Returns of the estimated team reward, standardised; a malicious agent uses its own.
+        # 3. Returns of the estimated team reward, standardised; an adversary uses its own objective.
         self.predicted_rewards = self.predict_rewards(s.numpy())
-        basis = rewards if self.behaviour == "malicious" else self.predicted_rewards
-        g = standardise(discounted_returns(np.asarray(basis, dtype=np.float64), cfg.gamma))
-        # 4. Targets y_t = G_t + gamma^(T-t) V(s_T) and advantages delta_t = y_t - V(s_t).
-        with torch.no_grad():
-            v_final = float(self.critic(s_final).squeeze())
-            discount = cfg.gamma ** (T - np.arange(T, dtype=np.float64))
-            y = torch.from_numpy((g + discount * v_final).astype(np.float32)).unsqueeze(-1)
-            delta = (y - self.critic(s)).squeeze(-1)
+        basis = self.predicted_rewards if kind.objective == "team-estimate" else own
+        # 4. Targets y_t = G_t + gamma^(T-t) V(s_T) and advantages delta_t = y_t - V(s_t), on the
+        # critic the actor learns from (a strategic agent's private one).
+        critic, opt = (self.private_critic, self.private_opt) if kind.objective == "strategic" else (self.critic, self.critic_opt)
+        y, delta = self._critic_targets(critic, s, s_final, basis)
         # 5. Critic: max(100 - e, 1) steps of MSE to y (eq. 6 as full-batch Adam steps).
-        self._fit(self.critic_opt, lambda: F.mse_loss(self.critic(s), y), critic_steps(cfg, episode), "critic")
+        if kind.trains_shared:
+            self._fit(opt, lambda: F.mse_loss(critic(s), y), critic_steps(cfg, episode), "critic")
         # 6. Actor: max(10 - e // 10, 1) steps of delta-weighted cross-entropy on the actions taken.
         def actor_loss() -> torch.Tensor:
             logp = F.log_softmax(self.actor(s), dim=-1).gather(1, a.unsqueeze(-1)).squeeze(-1)
@@ -192,18 +280,36 @@ class Learner:
 
         self._fit(self.actor_opt, actor_loss, actor_steps(cfg, episode), "actor")
         self._policy = None
+        if kind.objective == "strategic":  # the critic it publishes learns the negated team reward
+            y_public, _ = self._critic_targets(self.critic, s, s_final, public)
+            self._fit(self.critic_opt, lambda: F.mse_loss(self.critic(s), y_public), critic_steps(cfg, episode), "critic")
         # 7. Consensus on v (eq. 4). The actor is never shared.
         yield from self._consensus({"critic": self.critic})
 
+    def _critic_targets(
+        self, critic: torch.nn.Module, s: torch.Tensor, s_final: torch.Tensor, basis: np.ndarray
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Steps 3-4: G_t standardised, ``y_t = G_t + gamma^(T-t) V(s_T)``, ``delta_t = y_t - V(s_t)``."""
+        T = len(basis)
+        g = standardise(discounted_returns(np.asarray(basis, dtype=np.float64), self.cfg.gamma))
+        with torch.no_grad():
+            v_final = float(critic(s_final).squeeze())
+            discount = self.cfg.gamma ** (T - np.arange(T, dtype=np.float64))
+            y = torch.from_numpy((g + discount * v_final).astype(np.float32)).unsqueeze(-1)
+            delta = (y - critic(s)).squeeze(-1)
+        return y, delta
+
     # ----------------------------------------------------------- step schedule
     def step_update(
-        self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminal: bool
+        self, obs: np.ndarray, action: int, rewards: np.ndarray, next_positions: np.ndarray, next_obs: np.ndarray,
+        terminal: bool,
     ) -> ConsensusRound:
         """One step of the paper's eqs. (1)-(6) (Zhang et al.'s online algorithm), then eq. (4).
 
-        Sets ``self.predicted_reward`` to r_hat(s_t), the estimate the actor's TD error used.
+        ``rewards``: every agent's r_{t+1}, (N,); ``next_positions``: the cells s_{t+1}. Sets
+        ``self.predicted_reward`` to r_hat(s_t), the estimate the actor's TD error used.
         """
-        gamma = self.cfg.gamma
+        gamma, kind = self.cfg.gamma, KINDS[self.behaviour]
         s = torch.from_numpy(np.asarray(obs, dtype=np.float32)).unsqueeze(0)
         s_next = torch.from_numpy(np.asarray(next_obs, dtype=np.float32)).unsqueeze(0)
         with torch.no_grad():
@@ -211,17 +317,29 @@ class Learner:
             v_next = float(self.critic(s_next).squeeze())
             r_hat = float(self.reward_net(s).squeeze())
         self.predicted_reward = r_hat
-        # Eq. (1) with the agent's own reward; the actor's TD error uses the team estimate r_hat,
-        # except for a malicious agent, which follows its own reward.
-        delta = td_error(reward, v_s, v_next, gamma, terminal)
-        actor_delta = delta if self.behaviour == "malicious" else td_error(r_hat, v_s, v_next, gamma, terminal)
-        target = torch.tensor([[v_s + delta]], dtype=torch.float32)
-        r = torch.tensor([[reward]], dtype=torch.float32)
+        reward = float(self.objective(np.asarray(next_positions)[None], np.asarray(rewards)[None])[0])
         a = torch.tensor([action], dtype=torch.int64)
-        # Eq. (6): v~ = v + alpha delta grad V(s_t)  (one Adam step on the squared TD error).
-        self._fit(self.critic_opt, lambda: F.mse_loss(self.critic(s), target), 1, "critic")
-        # Eq. (5): lambda~ = lambda + alpha (r - r_hat) grad r_hat  (one Adam step).
-        self._fit(self.reward_opt, lambda: F.mse_loss(self.reward_net(s), r), 1, "reward")
+        # Eq. (1) with the agent's own reward; the actor's TD error uses the team estimate r_hat,
+        # except for an adversary, which follows its own objective.
+        delta = td_error(reward, v_s, v_next, gamma, terminal)
+        actor_delta = td_error(r_hat, v_s, v_next, gamma, terminal) if kind.objective == "team-estimate" else delta
+        public = reward
+        if kind.objective == "strategic":  # own TD error on the private critic; the shared nets learn -team
+            with torch.no_grad():
+                vp_s = float(self.private_critic(s).squeeze())
+                vp_next = float(self.private_critic(s_next).squeeze())
+            actor_delta = td_error(reward, vp_s, vp_next, gamma, terminal)
+            target_p = torch.tensor([[vp_s + actor_delta]], dtype=torch.float32)
+            self._fit(self.private_opt, lambda: F.mse_loss(self.private_critic(s), target_p), 1, "critic")
+            public = float(self._negated_team_reward(np.asarray(rewards)[None])[0])
+            delta = td_error(public, v_s, v_next, gamma, terminal)
+        if kind.trains_shared:
+            target = torch.tensor([[v_s + delta]], dtype=torch.float32)
+            r = torch.tensor([[public]], dtype=torch.float32)
+            # Eq. (6): v~ = v + alpha delta grad V(s_t)  (one Adam step on the squared TD error).
+            self._fit(self.critic_opt, lambda: F.mse_loss(self.critic(s), target), 1, "critic")
+            # Eq. (5): lambda~ = lambda + alpha (r - r_hat) grad r_hat  (one Adam step).
+            self._fit(self.reward_opt, lambda: F.mse_loss(self.reward_net(s), r), 1, "reward")
         # Policy gradient step: theta <- theta + alpha_theta delta~ grad log pi(a_t | s_t).
         self._fit(
             self.actor_opt,
@@ -233,6 +351,16 @@ class Learner:
         # Eq. (4) on lambda~ and v~ together.
         yield from self._consensus({"reward": self.reward_net, "critic": self.critic})
 
+    def outcome(self, next_positions: np.ndarray, rewards: np.ndarray) -> dict:
+        """What this agent reports of the episode just learned from: its behaviour, the cumulative
+        reward of its objective, the shared parameters it holds and the ones it last published."""
+        return {
+            "behaviour": self.behaviour,
+            "objective": float(self.objective(next_positions, rewards).sum()),
+            "params": self.shared_params(),
+            "published": dict(self.published),
+        }
+
     # ------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
         return {
@@ -243,8 +371,11 @@ class Learner:
             "critic_opt": self.critic_opt.state_dict(),
             "reward_opt": self.reward_opt.state_dict(),
             "rng": self.rng.bit_generator.state,
-            "behaviour": self.behaviour,
+            "noise_rng": self.noise_rng.bit_generator.state,
+            "behaviours": list(self.behaviours),
             "update_counts": dict(self.update_counts),
+            "private_critic": None if self.private_critic is None else self.private_critic.state_dict(),
+            "private_opt": None if self.private_opt is None else self.private_opt.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -255,14 +386,40 @@ class Learner:
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.reward_opt.load_state_dict(state["reward_opt"])
         self.rng.bit_generator.state = state["rng"]
-        self.behaviour = state["behaviour"]
+        self.noise_rng.bit_generator.state = state["noise_rng"]
+        self.behaviours = list(state["behaviours"])
+        self.behaviour = self.behaviours[self.id]
         self.update_counts = dict(state["update_counts"])
+        if state["private_critic"] is None:
+            self.private_critic = self.private_opt = None
+        else:
+            self.private_critic = copy.deepcopy(self.critic)
+            self.private_critic.load_state_dict(state["private_critic"])
+            self.private_opt = Adam(self.private_critic.parameters(), lr=self.cfg.critic_lr)
+            self.private_opt.load_state_dict(state["private_opt"])
         self._policy = None
+
+
+def adversary_settings(cfg) -> AdversarySettings:
+    """The adversary kinds' parameters of the run configured by ``cfg`` (a ``RunConfig``)."""
+    faulty = None
+    if cfg.faulty_params is not None:
+        with np.load(cfg.faulty_params, allow_pickle=False) as data:
+            faulty = {k: data[k].astype(np.float32) for k in data.files}
+    return AdversarySettings(
+        grid_size=cfg.grid_size,
+        targets=None if cfg.adversary_targets is None else tuple(cfg.adversary_targets),
+        consensus=cfg.adversary_consensus,
+        byzantine_scale=cfg.byzantine_scale,
+        byzantine_noise=cfg.byzantine_noise,
+        faulty_params=faulty,
+    )
 
 
 def make_learner(cfg, weights: np.ndarray, agent_id: int) -> Learner:
     """Agent ``agent_id`` of the run configured by ``cfg`` (a ``protocol.config.RunConfig``)."""
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
     return Learner(
-        agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id]
+        agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id],
+        adversary=adversary_settings(cfg),
     )

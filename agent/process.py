@@ -111,7 +111,7 @@ class AgentShell:
         cfg, learner, bus = self.cfg, self.learner, self.bus
         e = release.episode
         weights = metropolis_weights(cfg.agents, release.edges)
-        learner.configure(release.behaviours[self.id], weights)
+        learner.configure(release.behaviours, weights)
         self.neighbours = frozenset(neighbours(weights, self.id))
         step_schedule = cfg.learning.schedule == "step"
         state = self.state(e, 0)
@@ -122,30 +122,33 @@ class AgentShell:
             a = learner.act(obs, e)
             bus.send(bus.keys.action(self.id), Action(agent=self.id, episode=e, t=t, action=a, epoch=bus.epoch))
             nxt = self.state(e, t + 1)
-            reward = float(nxt.rewards[self.id])
             next_obs = observe(nxt.positions, cfg.grid_size)
             if step_schedule:
-                rounds += self.consensus(learner.step_update(obs, a, reward, next_obs, nxt.terminated), e)
+                rounds += self.consensus(
+                    learner.step_update(obs, a, nxt.rewards, nxt.positions, next_obs, nxt.terminated), e)
                 predicted.append(learner.predicted_reward)
             positions.append(nxt.positions)
             actions.append(a)
-            rewards.append(reward)
+            rewards.append(nxt.rewards)
             obs = next_obs
             t += 1
             if nxt.terminated or nxt.truncated:
                 break
+        positions_arr, rewards_arr = np.stack(positions), np.stack(rewards).astype(np.float64)
         if not step_schedule:
-            states = observe(np.stack(positions), cfg.grid_size)
-            rounds += self.consensus(learner.episode_update(e, states, np.array(actions, dtype=np.int64), np.array(rewards)), e)
+            states = observe(positions_arr, cfg.grid_size)
+            rounds += self.consensus(
+                learner.episode_update(e, states, positions_arr, np.array(actions, dtype=np.int64), rewards_arr), e)
             predicted = learner.predicted_rewards
         self.save(e + 1)
+        outcome = learner.outcome(positions_arr[1:], rewards_arr)
         bus.send(
             bus.keys.report(self.id),
-            AgentReport(agent=self.id, episode=e, behaviour=learner.behaviour, epoch=bus.epoch,
-                        predicted_rewards=np.asarray(predicted, dtype=np.float64), consensus_rounds=rounds,
-                        rejected=dict(bus.rejected)),
+            AgentReport(agent=self.id, episode=e, epoch=bus.epoch, predicted_rewards=np.asarray(predicted, dtype=np.float64),
+                        consensus_rounds=rounds, rejected=dict(bus.rejected), **outcome),
         )
-        log.info("episode %d: %d steps, reward %.2f, %s, %d consensus rounds", e, t, sum(rewards), learner.behaviour, rounds)
+        log.info("episode %d: %d steps, reward %.2f, objective %.2f, %s, %d consensus rounds",
+                 e, t, float(rewards_arr[:, self.id].sum()), outcome["objective"], learner.behaviour, rounds)
 
     def run(self) -> None:
         cfg, bus = self.cfg, self.bus

@@ -34,6 +34,7 @@ FLAGS = {
     "n_norm": "--n-norm",
     "topology": "--topology",
     "malicious": "--malicious",
+    "episode_end": "--episode-end",
     "seed": "--seed",
     "transport": "--transport",
     "learning.schedule": "--schedule",
@@ -46,8 +47,8 @@ FLAGS = {
 
 def default_out(cfg: RunConfig) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    mal = "malicious" if cfg.malicious else "cooperative"
-    return Path("runs") / f"{cfg.reward}__{mal}__{cfg.learning.schedule}__seed{cfg.seed}__{stamp}"
+    mode = "-".join(dict.fromkeys(cfg.malicious_kinds().values())) or "cooperative"
+    return Path("runs") / f"{cfg.reward}__{mode}__{cfg.learning.schedule}__seed{cfg.seed}__{stamp}"
 
 
 @app.command()
@@ -55,11 +56,12 @@ def run(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML run configuration; flags given here override it"),
     agents: Optional[int] = typer.Option(None, "--agents", help="number of agents N (default: 5)"),
     episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default: 200)"),
-    steps: Optional[int] = typer.Option(None, "--steps", help="maximum steps per episode (default: 1000)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="steps per episode (default: 1000; the most, with --episode-end consensus)"),
+    episode_end: Optional[str] = typer.Option(None, "--episode-end", help="fixed: every episode runs --steps steps, as the paper's (default) | consensus: it ends once every agent is on the consensus cell"),
     reward: Optional[str] = typer.Option(None, "--reward", help="manhattan | euclidean | n-norm | chebyshev | chebyshev-true | combined (default: manhattan)"),
     n_norm: Optional[float] = typer.Option(None, "--n-norm", help="n of the n-norm reward, n >= 3 (default: 5)"),
     topology: Optional[str] = typer.Option(None, "--topology", help="graph file, or a shipped graph name such as ring-5 (default: complete graph)"),
-    malicious: Optional[list[int]] = typer.Option(None, "--malicious", help="0-based id of a malicious agent; repeatable"),
+    malicious: Optional[list[str]] = typer.Option(None, "--malicious", help="a malicious agent as ID or ID:KIND (0-based id; KIND greedy (default), adversarial, strategic, faulty or byzantine); repeatable"),
     schedule: Optional[str] = typer.Option(None, "--schedule", help="episode (reference code, default) | step (eqs. 1-6)"),
     seed: Optional[int] = typer.Option(None, "--seed", help="seed of all randomness: same seed, same numbers, on either transport (default: 0)"),
     grid_size: Optional[int] = typer.Option(None, "--grid-size", help="side of the grid (default: 6)"),
@@ -79,7 +81,7 @@ def run(
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
     overrides = {
-        "agents": agents, "episodes": episodes, "steps": steps, "reward": reward, "n_norm": n_norm,
+        "agents": agents, "episodes": episodes, "steps": steps, "episode_end": episode_end, "reward": reward, "n_norm": n_norm,
         "topology": topology, "malicious": malicious or None, "seed": seed, "grid_size": grid_size,
         "save_trajectories": save_trajectories, "transport": transport, "learning.schedule": schedule,
         "listen": listen, "timeout": timeout, "liveness": liveness,
@@ -131,9 +133,9 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = Fa
                    resume_at=first if resume else None) as writer, episode_progress(show_progress) as bar:
         task = bar.add_task("training", total=cfg.episodes, completed=first, team="-")
 
-        def on_episode(rows, trajectory):
-            writer.episode(rows, trajectory)
-            team = float(np.mean([r["reward"] for r in rows]))
+        def on_episode(result):
+            writer.episode(result)
+            team = float(np.mean([r["reward"] for r in result.rows]))
             bar.update(task, advance=1, team=f"{team:.2f}")
 
         try:
@@ -201,15 +203,18 @@ def _control(run_dir: Path, command) -> dict:
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     agent_id: int = typer.Option(..., "--agent", help="0-based id of the agent"),
-    behaviour: str = typer.Option(..., "--behaviour", help="malicious | cooperative"),
+    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
-    """Switch an agent of a running swarm to malicious (or back) at an episode boundary."""
+    """Switch an agent of a running swarm to an adversary kind (or back) at an episode boundary."""
+    from agent.behaviours import canonical
     from coordinator.swarm import requester
     from protocol.messages import Command
 
-    if behaviour not in ("malicious", "cooperative"):
-        fail(f"--behaviour: {behaviour!r} is not a behaviour; choose malicious or cooperative")
+    try:
+        behaviour = canonical(behaviour)
+    except ValueError as exc:
+        fail(f"--behaviour: {exc}")
     data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()))
     round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
     typer.echo(f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({round_})")
@@ -268,7 +273,7 @@ def status_text(data: dict) -> str:
         health = "ok" if proc["running"] and proc["alive_on_bus"] else ("starting" if proc["running"] else "down")
         what = data["behaviours"][int(role.split("/")[1])] if role.startswith("agent/") else ""
         where = "" if proc.get("local", True) else f"  on {proc.get('host') or '?'}"
-        lines.append(f"  {role:10s} pid {proc['pid'] if proc['pid'] is not None else '-':>7}  {health:8s} {what:11s} "
+        lines.append(f"  {role:10s} pid {proc['pid'] if proc['pid'] is not None else '-':>7}  {health:8s} {what:12s} "
                      f"restarts {proc['restarts']}{where}")
     lines += [f"  pending: {change}" for change in data["pending"]]
     for role, counts in data.get("rejected", {}).items():

@@ -13,9 +13,11 @@ import numpy as np
 
 from agent.consensus import neighbours
 from agent.learner import ConsensusRound, make_learner
+from coordinator.results import EpisodeResult, episode_result
 from environment.grid import make_world, observe
-from environment.metrics import EpisodeRecord, episode_rows
+from environment.metrics import EpisodeRecord
 from protocol.config import RunConfig
+from protocol.messages import AgentReport
 from protocol.plan import Plan
 
 _DONE = object()
@@ -54,13 +56,13 @@ class InProcessRunner:
         # Seconds of the last episode spent acting and stepping the world vs. learning (benchmarks).
         self.last_timing = {"rollout": 0.0, "training": 0.0}
 
-    def run_episode(self, e: int) -> tuple[list[dict], dict[str, np.ndarray]]:
-        """One episode and its learning updates; returns its metrics rows and its trajectory."""
+    def run_episode(self, e: int) -> EpisodeResult:
+        """One episode and its learning updates."""
         cfg, world, learners = self.cfg, self.world, self.learners
         if self.plan.advance(e):  # changes take effect at the episode's first consensus round
             self.weights = self.plan.topology.weights
-        for i, learner in enumerate(learners):
-            learner.configure(self.plan.behaviours[i], self.weights)
+        for learner in learners:
+            learner.configure(self.plan.behaviours, self.weights)
         step_schedule = cfg.learning.schedule == "step"
         record = EpisodeRecord(e)
         record.positions.append(world.reset())
@@ -68,6 +70,7 @@ class InProcessRunner:
         predicted: list[list[float]] = []
         start = time.perf_counter()
         training = 0.0
+        rounds = 0
         while True:
             actions = np.array([l.act(obs, e) for l in learners], dtype=np.int64)
             res = world.step(actions)
@@ -77,9 +80,9 @@ class InProcessRunner:
             record.positions.append(res.positions)
             if step_schedule:
                 t0 = time.perf_counter()
-                drive_lockstep(
+                rounds += drive_lockstep(
                     [
-                        l.step_update(obs, int(actions[i]), float(res.rewards[i]), next_obs, res.terminated)
+                        l.step_update(obs, int(actions[i]), res.rewards, res.positions, next_obs, res.terminated)
                         for i, l in enumerate(learners)
                     ],
                     self.weights,
@@ -94,8 +97,8 @@ class InProcessRunner:
         t0 = time.perf_counter()
         if not step_schedule:
             states = observe(positions, cfg.grid_size)
-            drive_lockstep(
-                [l.episode_update(e, states, actions_arr[:, i], rewards[:, i]) for i, l in enumerate(learners)],
+            rounds += drive_lockstep(
+                [l.episode_update(e, states, positions, actions_arr[:, i], rewards) for i, l in enumerate(learners)],
                 self.weights,
             )
             predicted_arr = np.stack([l.predicted_rewards for l in learners], axis=1)
@@ -103,13 +106,16 @@ class InProcessRunner:
             predicted_arr = np.asarray(predicted, dtype=np.float64)
         training += time.perf_counter() - t0
         self.last_timing = {"rollout": time.perf_counter() - start - training, "training": training}
-        rows = episode_rows(cfg, e, positions, rewards, record.terminated, [l.behaviour for l in learners], self.plan.topology.name)
-        trajectory = {"positions": positions, "actions": actions_arr, "rewards": rewards, "predicted_rewards": predicted_arr}
-        return rows, trajectory
+        reports = [
+            AgentReport(agent=i, episode=e, epoch=0, predicted_rewards=predicted_arr[:, i], consensus_rounds=rounds,
+                        **l.outcome(positions[1:], rewards))
+            for i, l in enumerate(learners)
+        ]
+        return episode_result(cfg, e, positions, actions_arr, rewards, record.terminated, self.plan.topology.name, reports)
 
     def elapsed(self) -> float:
         return time.monotonic() - self.started
 
-    def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
+    def run(self, on_episode: Callable[[EpisodeResult], None]) -> None:
         for e in range(self.cfg.episodes):
-            on_episode(*self.run_episode(e))
+            on_episode(self.run_episode(e))

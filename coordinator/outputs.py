@@ -1,7 +1,8 @@
-"""Everything a run writes into its directory: config.yaml, episodes.csv, summary.json, trajectories.
+"""Everything a run writes into its directory: config.yaml, episodes.csv, consensus.csv,
+summary.json, trajectories.
 
-``episodes.csv`` is appended and flushed after every episode, so an interrupted run keeps every
-episode it finished. Floats are written with ``repr`` (shortest exact round trip), so two runs
+``episodes.csv`` and ``consensus.csv`` are appended and flushed after every episode, so an
+interrupted run keeps every episode it finished. Floats are written with ``repr`` (shortest exact round trip), so two runs
 with equal numbers have byte-identical files.
 """
 
@@ -25,7 +26,10 @@ EPISODE_COLUMNS = [
     "terminated",
     "final_distance",
     "time_on_target",
+    "all_on_target_step",
+    "objective",
 ]
+CONSENSUS_COLUMNS = ["episode", "agent", "behaviour", "net", "disagreement", "distance_to_malicious"]
 
 
 def normalise(r: np.ndarray) -> np.ndarray:
@@ -59,17 +63,21 @@ def summarise(rows: list[dict], n_agents: int, wall_time: float) -> dict:
                 "mean_time_on_target": float(np.mean([r["time_on_target"] for r in mine])),
             }
         )
-    reached = [e for e in episodes if any(r["terminated"] for r in rows if r["episode"] == e)]
+    reached = sorted({r["episode"] for r in rows if r["all_on_target_step"] is not None})
     team_keys = ["mean_reward", "mean_normalized_reward", "mean_final_distance", "mean_time_on_target"]
+    always = [a for a in per_agent if all(r["behaviour"] == "cooperative" for r in rows if r["agent"] == a["agent"])]
     return {
         "episodes": len(episodes),
         "agents": per_agent,
         "team": {k: float(np.mean([a[k] for a in per_agent])) for k in team_keys},
+        "cooperative": {k: float(np.mean([a[k] for a in always])) for k in team_keys} if always else None,
         "first_episode_all_on_target": reached[0] if reached else None,
         "episodes_all_on_target": len(reached),
         "wall_time_seconds": wall_time,
         "notes": {
             "team": "mean over agents; the normalised team value is the mean of the agents' normalised averages (as in the paper's Tables III/IV)",
+            "cooperative": "the same over the agents that were cooperative in every episode (null if none)",
+            "first_episode_all_on_target": "first episode in which every agent stood on the consensus cell at the same step",
             "mean_normalized_reward": "eq. (35) applied to each agent's vector of per-episode cumulative rewards, then averaged over episodes",
         },
     }
@@ -84,7 +92,11 @@ def atomic_write(path: Path, text: str) -> None:
 TRAJECTORY_KEYS = ("positions", "actions", "rewards", "predicted_rewards")
 
 
-def _parse_row(row: dict) -> dict:
+def _optional(text: str | None, kind=float):
+    return None if text in (None, "") else kind(text)
+
+
+def parse_episode_row(row: dict) -> dict:
     """A row of episodes.csv read back with its types."""
     return {
         **row,
@@ -95,7 +107,52 @@ def _parse_row(row: dict) -> dict:
         "terminated": row["terminated"] == "True",
         "final_distance": int(row["final_distance"]),
         "time_on_target": float(row["time_on_target"]),
+        "all_on_target_step": _optional(row.get("all_on_target_step"), int),
+        "objective": float(row["objective"]),
     }
+
+
+def parse_consensus_row(row: dict) -> dict:
+    """A row of consensus.csv read back with its types (empty cells as None)."""
+    return {
+        **row,
+        "episode": int(row["episode"]),
+        "agent": int(row["agent"]),
+        "disagreement": _optional(row["disagreement"]),
+        "distance_to_malicious": _optional(row["distance_to_malicious"]),
+    }
+
+
+class CsvLog:
+    """A CSV file appended one episode at a time, each flush made durable (fsync).
+
+    With ``resume_at=E`` it keeps the rows of the episodes before E and drops later ones (of an
+    episode that will be played again)."""
+
+    def __init__(self, path: Path, columns: list[str], parse, resume_at: int | None) -> None:
+        self.columns = columns
+        self.rows: list[dict] = []
+        if resume_at is not None and path.exists():
+            with open(path, newline="") as f:
+                self.rows = [r for r in map(parse, csv.DictReader(f)) if r["episode"] < resume_at]
+        self._file = open(path, "w", newline="")
+        self._csv = csv.DictWriter(self._file, fieldnames=columns)
+        self._csv.writeheader()
+        self._write(self.rows)
+
+    def _write(self, rows: list[dict]) -> None:
+        for row in rows:
+            self._csv.writerow({k: "" if row[k] is None else row[k] for k in self.columns})
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def append(self, rows: list[dict]) -> None:
+        self._write(rows)
+        self.rows.extend(rows)
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
 
 
 class RunWriter:
@@ -116,23 +173,19 @@ class RunWriter:
         self.max_steps = max_steps
         self.save_trajectories = save_trajectories
         self._chunks = self.out / "trajectories"
-        self.rows: list[dict] = []
-        csv_path = self.out / "episodes.csv"
         if resume_at is None:
             atomic_write(self.out / "config.yaml", config_yaml)
-        else:
-            with open(csv_path, newline="") as f:
-                self.rows = [r for r in map(_parse_row, csv.DictReader(f)) if r["episode"] < resume_at]
-            if self._chunks.exists():
-                for chunk in self._chunks.glob("e*.npz"):
-                    if int(chunk.stem[1:]) >= resume_at:
-                        chunk.unlink()
-        self._csv_file = open(csv_path, "w", newline="")
-        self._csv = csv.DictWriter(self._csv_file, fieldnames=EPISODE_COLUMNS)
-        self._csv.writeheader()
-        for row in self.rows:
-            self._csv.writerow({k: row[k] for k in EPISODE_COLUMNS})
-        self._csv_file.flush()
+        elif self._chunks.exists():
+            for chunk in self._chunks.glob("e*.npz"):
+                if int(chunk.stem[1:]) >= resume_at:
+                    chunk.unlink()
+        self._episodes = CsvLog(self.out / "episodes.csv", EPISODE_COLUMNS, parse_episode_row, resume_at)
+        self._consensus = CsvLog(self.out / "consensus.csv", CONSENSUS_COLUMNS, parse_consensus_row, resume_at)
+
+    @property
+    def rows(self) -> list[dict]:
+        """Every episodes.csv row so far."""
+        return self._episodes.rows
 
     def __enter__(self) -> "RunWriter":
         return self
@@ -140,16 +193,14 @@ class RunWriter:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def episode(self, rows: list[dict], trajectory: dict[str, np.ndarray] | None = None) -> None:
-        """Record one episode: its metrics rows and, when saving trajectories, its arrays."""
-        if self.save_trajectories and trajectory is not None:
+    def episode(self, result) -> None:
+        """Record one episode (a :class:`coordinator.results.EpisodeResult`): its rows of
+        episodes.csv and consensus.csv and, when saving trajectories, its arrays."""
+        if self.save_trajectories:
             self._chunks.mkdir(exist_ok=True)
-            np.savez(self._chunks / f"e{rows[0]['episode']:06d}.npz", **{k: trajectory[k] for k in TRAJECTORY_KEYS})
-        for row in rows:
-            self._csv.writerow({k: row[k] for k in EPISODE_COLUMNS})
-        self._csv_file.flush()
-        os.fsync(self._csv_file.fileno())
-        self.rows.extend(rows)
+            np.savez(self._chunks / f"e{result.episode:06d}.npz", **{k: result.trajectory[k] for k in TRAJECTORY_KEYS})
+        self._consensus.append(result.consensus)
+        self._episodes.append(result.rows)
 
     def _assemble_trajectories(self) -> dict[str, np.ndarray]:
         """All episodes' trajectories padded to (E, T+1, N) / (E, T, N): -1 and NaN past the end."""
@@ -189,5 +240,5 @@ class RunWriter:
         return summary
 
     def close(self) -> None:
-        if not self._csv_file.closed:
-            self._csv_file.close()
+        self._episodes.close()
+        self._consensus.close()

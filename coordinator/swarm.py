@@ -36,7 +36,7 @@ import zenoh
 
 from coordinator.lifecycle import die_with_parent
 from coordinator.outputs import atomic_write
-from environment.metrics import episode_rows
+from coordinator.results import EpisodeResult, episode_result
 from protocol import checkpoint
 from protocol.auth import SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
@@ -283,7 +283,7 @@ class SwarmRunner:
         atomic_write(self.out / "run.json", json.dumps(info, indent=2) + "\n")
 
     # ------------------------------------------------------------------ run
-    def run(self, on_episode: Callable[[list[dict], dict[str, np.ndarray]], None]) -> None:
+    def run(self, on_episode: Callable[[EpisodeResult], None]) -> None:
         self.write_run_info()
         if not self.resumed:
             self.save_checkpoint()
@@ -444,16 +444,13 @@ class SwarmRunner:
         )
         self._note_rejections(e, {"coordinator": dict(bus.rejected), "env": data.rejected,
                                   **{f"agent/{i}": reports[i].rejected for i in range(cfg.agents)}})
-        behaviours = [reports[i].behaviour for i in range(cfg.agents)]
-        rows = episode_rows(cfg, e, data.positions, data.rewards, data.terminated, behaviours, release.topology_name)
-        predicted = np.stack([reports[i].predicted_rewards for i in range(cfg.agents)], axis=1)
-        trajectory = {"positions": data.positions, "actions": data.actions, "rewards": data.rewards,
-                      "predicted_rewards": predicted}
-        on_episode(rows, trajectory)
+        result = episode_result(cfg, e, data.positions, data.actions, data.rewards, data.terminated,
+                                release.topology_name, [reports[i] for i in range(cfg.agents)])
+        on_episode(result)
         with self.lock:
             self.progress.next_episode = e + 1
             self.progress.rounds_before += reports[0].consensus_rounds
-            self.progress.last_team_reward = float(np.mean([r["reward"] for r in rows]))
+            self.progress.last_team_reward = float(np.mean([r["reward"] for r in result.rows]))
 
     # ------------------------------------------------------------- recovery
     def _recover(self, bus: Bus, lost: ChildLost, release: Release) -> None:

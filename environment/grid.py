@@ -61,12 +61,17 @@ def move(positions: np.ndarray, actions: np.ndarray, grid_size: int) -> np.ndarr
 class StepResult:
     positions: np.ndarray  # (N,) cell indices after the move
     rewards: np.ndarray  # (N,) immediate rewards r_{t+1} on the post-move positions
-    terminated: bool  # every agent stands on the consensus cell
+    terminated: bool  # the episode ends early: every agent stands on the consensus cell (episode_end consensus)
     truncated: bool  # the step budget is spent
+    all_on_target: bool  # every agent stands on the consensus cell (whether or not that ends the episode)
 
 
 class GridWorld:
     """N agents on a ``grid_size`` x ``grid_size`` grid, all heading for one consensus cell.
+
+    ``episode_end``: ``fixed`` runs every episode for ``max_steps`` steps, as the paper does (its
+    episodes hold 1000 time steps); ``consensus`` ends an episode as soon as every agent stands on
+    the consensus cell (a variant: the agents then never practise staying there).
 
     The random state (distinct start cells, redrawn every episode) lives here and nowhere else,
     so whichever process owns the world owns its randomness.
@@ -82,6 +87,7 @@ class GridWorld:
         n_norm: float = 5.0,
         target: int | None = None,
         seed: int | np.random.SeedSequence | None = None,
+        episode_end: str = "fixed",
     ) -> None:
         cells = grid_size * grid_size
         if not 1 <= n_agents <= cells:
@@ -89,6 +95,9 @@ class GridWorld:
         self.n_agents = n_agents
         self.grid_size = grid_size
         self.max_steps = max_steps
+        if episode_end not in ("fixed", "consensus"):
+            raise ValueError(f"episode_end must be fixed or consensus, got {episode_end!r}")
+        self.episode_end = episode_end
         self.target = cells - 1 if target is None else target
         if not 0 <= self.target < cells:
             raise ValueError(f"target must be a cell in 0..{cells - 1}, got {self.target}")
@@ -114,12 +123,14 @@ class GridWorld:
             raise ValueError(f"need one action in 0..{N_ACTIONS - 1} per agent, got {actions.tolist()}")
         self.positions = move(self.positions, actions, self.grid_size)
         self.t += 1
-        terminated = bool(np.all(self.positions == self.target))
+        all_on_target = bool(np.all(self.positions == self.target))
+        terminated = all_on_target and self.episode_end == "consensus"
         return StepResult(
             positions=self.positions.copy(),
             rewards=self.rewards_at(self.positions),
             terminated=terminated,
             truncated=not terminated and self.t >= self.max_steps,
+            all_on_target=all_on_target,
         )
 
     def observe(self) -> np.ndarray:
@@ -145,4 +156,5 @@ def make_world(cfg) -> GridWorld:
         reward=cfg.reward,
         n_norm=cfg.n_norm,
         seed=np.random.SeedSequence([cfg.seed, ENV_STREAM]),
+        episode_end=cfg.episode_end,
     )

@@ -5,18 +5,21 @@ directory; every process of the swarm reads it back from there."""
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
 from environment.rewards import REWARDS
 from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
 
 Schedule = Literal["episode", "step"]
-Behaviour = Literal["cooperative", "malicious"]
+Behaviour = Literal[BEHAVIOURS]  # type: ignore[valid-type]  # agent.behaviours.KINDS
+EpisodeEnd = Literal["fixed", "consensus"]
 RewardName = Literal["manhattan", "euclidean", "n-norm", "chebyshev", "chebyshev-true", "combined"]
 assert set(RewardName.__args__) == set(REWARDS)  # type: ignore[attr-defined]
 Transport = Literal["zenoh", "inproc"]
@@ -94,8 +97,13 @@ class Change(BaseModel):
 
     episode: int = Field(ge=0, description="first episode under the change")
     agent: int | None = Field(None, ge=0, description="the agent whose behaviour changes")
-    behaviour: Behaviour | None = Field(None, description="its new behaviour")
+    behaviour: Behaviour | None = Field(None, description="its new behaviour: cooperative or an adversary kind")
     topology: str | InlineTopology | None = Field(None, description="the new graph (file, shipped name or inline)")
+
+    @field_validator("behaviour", mode="before")
+    @classmethod
+    def _kind(cls, value):
+        return None if value is None else canonical(str(value))
 
     @model_validator(mode="after")
     def _one_kind(self) -> "Change":
@@ -113,13 +121,19 @@ class RunConfig(BaseModel):
     agents: int = Field(5, ge=2, description="number of agents N")
     grid_size: int = Field(6, ge=2, description="side of the square grid")
     episodes: int = Field(200, ge=1, description="episodes per run")
-    steps: int = Field(1000, ge=1, description="maximum steps per episode")
+    steps: int = Field(1000, ge=1, description="steps per episode (the most, with episode_end consensus)")
+    episode_end: EpisodeEnd = Field("fixed", description="fixed: every episode runs all its steps, as the paper's; consensus: it ends once every agent is on the consensus cell")
     reward: RewardName = Field("manhattan", description="immediate reward function")
     n_norm: float = Field(5.0, ge=3, description="n of the n-norm reward (eq. 10), n >= 3")
     topology: str | InlineTopology | None = Field(
         None, description="graph file or shipped graph name; an inline graph in a resolved config; None: complete graph"
     )
-    malicious: list[int] = Field(default_factory=list, description="ids (0-based) of malicious agents")
+    malicious: list[str] = Field(default_factory=list, description="malicious agents as ID or ID:KIND (0-based ids; KIND an adversary kind, default greedy)")
+    adversary_targets: list[int] | None = Field(None, description="adversarial kind: the cell it pulls each agent to (one per agent); None: itself to the consensus cell, every other agent to cell 0")
+    adversary_consensus: Literal["skip", "join"] = Field("skip", description="adversarial kind: skip eq. (4) (default) or join the averaging as the reference code's adversary did")
+    byzantine_scale: float = Field(-10.0, description="byzantine kind: it publishes its parameters times this factor")
+    byzantine_noise: float | None = Field(None, gt=0, le=1e3, description="byzantine kind: publish Gaussian noise of this standard deviation instead of scaled parameters")
+    faulty_params: str | None = Field(None, description="faulty kind: a .npz of the critic and reward-network tensors it publishes (names as in its Parameters messages); None: the ones it holds when it turns faulty")
     seed: int = Field(0, ge=0, description="seed of every random number in the run")
     save_trajectories: bool = Field(False, description="write trajectories.npz and trajectories.mat")
     transport: Transport = Field("zenoh", description="zenoh: one OS process per agent and one for the environment; inproc: all in one process")
@@ -129,24 +143,54 @@ class RunConfig(BaseModel):
     learning: LearningConfig = Field(default_factory=LearningConfig)
     changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
+    @field_validator("malicious", mode="before")
+    @classmethod
+    def _malicious(cls, value):
+        if not isinstance(value, list):
+            return value
+        items = [parse_malicious(item) for item in value]
+        return [f"{agent}:{kind}" for agent, kind in items]
+
     @model_validator(mode="after")
     def _check(self) -> "RunConfig":
         if self.listen is not None and not ENDPOINT.fullmatch(self.listen):
             raise ValueError(f"listen: {self.listen!r} is not a Zenoh endpoint; write it like tcp/127.0.0.1:7447")
         if self.agents > self.grid_size**2:
             raise ValueError(f"agents: {self.agents} agents do not fit on {self.grid_size**2} distinct cells")
-        bad = [m for m in self.malicious if not 0 <= m < self.agents]
+        ids = list(self.malicious_kinds())
+        bad = [m for m in ids if not 0 <= m < self.agents]
         if bad:
             raise ValueError(f"malicious: ids {bad} outside 0..{self.agents - 1} (ids are 0-based)")
-        if len(set(self.malicious)) != len(self.malicious):
-            raise ValueError(f"malicious: ids {self.malicious} repeat an agent")
+        if len(ids) != len(self.malicious):
+            raise ValueError(f"malicious: {self.malicious} names an agent twice")
+        cells = self.grid_size**2
+        if self.adversary_targets is not None:
+            if len(self.adversary_targets) != self.agents:
+                raise ValueError(f"adversary_targets: {len(self.adversary_targets)} cells given, need one per agent ({self.agents})")
+            off = [c for c in self.adversary_targets if not 0 <= c < cells]
+            if off:
+                raise ValueError(f"adversary_targets: cells {off} are off the {self.grid_size}x{self.grid_size} grid (cells 0..{cells - 1})")
+        if not math.isfinite(self.byzantine_scale) or not 0 < abs(self.byzantine_scale) <= 1e3:
+            raise ValueError(f"byzantine_scale: {self.byzantine_scale} must be finite, non-zero and at most 1000 in magnitude")
+        if self.faulty_params is not None:
+            if not Path(self.faulty_params).is_file():
+                raise ValueError(f"faulty_params: {self.faulty_params}: no such file")
+            try:
+                check_faulty_params(self.faulty_params, self.agents, self.learning.hidden)
+            except ValueError as exc:
+                raise ValueError(f"faulty_params: {exc}") from None
         for c in self.changes:
             if c.agent is not None and c.agent >= self.agents:
                 raise ValueError(f"changes: agent {c.agent} outside 0..{self.agents - 1} (ids are 0-based)")
         return self
 
+    def malicious_kinds(self) -> dict[int, str]:
+        """The malicious agents and their kinds, by id."""
+        return dict(parse_malicious(m) for m in self.malicious)
+
     def behaviours(self) -> list[str]:
-        return ["malicious" if i in self.malicious else "cooperative" for i in range(self.agents)]
+        kinds = self.malicious_kinds()
+        return [kinds.get(i, "cooperative") for i in range(self.agents)]
 
     def resolve_topology(self) -> Topology:
         """The communication graph at the start of the run, checked against ``agents``."""
@@ -158,7 +202,8 @@ class RunConfig(BaseModel):
             c if c.topology is None else c.model_copy(update={"topology": inline(topology_spec(c.topology, self.agents, f"config 'changes' (episode {c.episode})"))})
             for c in self.changes
         ]
-        return self.model_copy(update={"topology": inline(self.resolve_topology()), "changes": changes})
+        faulty = None if self.faulty_params is None else str(Path(self.faulty_params).absolute())
+        return self.model_copy(update={"topology": inline(self.resolve_topology()), "changes": changes, "faulty_params": faulty})
 
     def to_yaml(self) -> str:
         return yaml.dump(self.model_dump(mode="json"), Dumper=_FlowPairsDumper, sort_keys=False)

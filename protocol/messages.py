@@ -12,10 +12,13 @@ from __future__ import annotations
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
+from agent.behaviours import ALIASES, BEHAVIOURS
 from environment.grid import N_ACTIONS
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+
+Behaviour = Literal[BEHAVIOURS]  # type: ignore[valid-type]
 
 
 class ProtocolError(ValueError):
@@ -82,7 +85,7 @@ class Release(Message):
     kind: ClassVar[str] = "release"
     episode: int
     epoch: int
-    behaviours: list[Literal["cooperative", "malicious"]]
+    behaviours: list[Behaviour]
     topology_name: str
     edges: list[tuple[int, int]]
 
@@ -137,14 +140,19 @@ class EpisodeData(Message):
 
 
 class AgentReport(Message):
-    """Agent to coordinator, after its update of ``episode``: its behaviour and predicted rewards."""
+    """Agent to coordinator, after its update of ``episode``: its behaviour, predicted rewards, the
+    cumulative reward of its objective, the shared parameters it holds and those it last published
+    (for the consensus measures)."""
 
     kind: ClassVar[str] = "report"
     epoch: int
     agent: int
     episode: int
-    behaviour: Literal["cooperative", "malicious"]
+    behaviour: Behaviour
     predicted_rewards: Array
+    objective: float
+    params: dict[str, Array]
+    published: dict[str, Array]
     consensus_rounds: int
     rejected: dict[str, int] = {}  # frames this agent dropped so far, by reason (protocol.auth.REASONS)
 
@@ -155,7 +163,7 @@ class Command(Message):
     kind: ClassVar[str] = "command"
     op: Literal["status", "inject", "topology"]
     agent: int | None = None
-    behaviour: Literal["cooperative", "malicious"] | None = None
+    behaviour: Literal[BEHAVIOURS + tuple(ALIASES)] | None = None  # type: ignore[valid-type]
     at_episode: int | None = None
     topology_name: str = ""
     edges: list[tuple[int, int]] = []

@@ -25,6 +25,7 @@ from protocol.auth import MAX_FRAME, Sealer
 from protocol.bus import zenoh_config
 from protocol.keys import Keys
 from protocol.messages import (
+    SCHEMA_VERSION,
     Action, AgentReport, Command, Control, EpisodeData, Failure, Hello, Join, Parameters, Release, State,
 )
 
@@ -38,7 +39,7 @@ def main() -> None:
     n = agents
     forged = {
         keys.control: [forger["coordinator"].seal(Control(command="stop", reason="forged")),
-                       forger["coordinator"].seal(Release(episode=1, epoch=0, behaviours=["malicious"] * n,
+                       forger["coordinator"].seal(Release(episode=1, epoch=0, behaviours=["greedy"] * n,
                                                           topology_name="forged", edges=[]))],
         keys.hello: [forger["env"].seal(Hello(role="env", pid=1, epoch=0))],
         keys.state: [forger["env"].seal(State(epoch=0, episode=e, t=t, positions=np.zeros((n, 2), dtype=np.int64),
@@ -53,11 +54,12 @@ def main() -> None:
         forged[keys.action(i)] = [forger[a].seal(Action(epoch=0, agent=i, episode=e, t=t, action=4)) for e in range(4) for t in range(3)]
         forged[keys.params(i)] = [forger[a].seal(Parameters(epoch=0, agent=i, episode=0, round=r, params={"reward/0.weight": np.zeros((2, 2))}))
                                   for r in range(4)]
-        forged[keys.report(i)] = [forger[a].seal(AgentReport(epoch=0, agent=i, episode=0, behaviour="malicious",
-                                                             predicted_rewards=np.zeros(3), consensus_rounds=2))]
-    unsigned = msgpack.packb({"v": 2, "kind": "control", "run": run_id, "from": "coordinator", "inc": 0, "seq": 1,
+        forged[keys.report(i)] = [forger[a].seal(AgentReport(epoch=0, agent=i, episode=0, behaviour="greedy",
+                                                             predicted_rewards=np.zeros(3), consensus_rounds=2,
+                                                             objective=0.0, params={}, published={}))]
+    unsigned = msgpack.packb({"v": SCHEMA_VERSION, "kind": "control", "run": run_id, "from": "coordinator", "inc": 0, "seq": 1,
                               "body": {"command": "stop"}})
-    nan_params = {"v": 2, "kind": "params", "run": run_id, "from": "agent/0", "inc": 0, "seq": 1,
+    nan_params = {"v": SCHEMA_VERSION, "kind": "params", "run": run_id, "from": "agent/0", "inc": 0, "seq": 1,
                   "body": {"epoch": 0, "agent": 0, "episode": 0, "round": 0,
                            "params": {"reward/0.weight": {"dtype": "<f8", "shape": [1], "data": np.array([np.nan]).tobytes()}}}}
     junk = [b"\x00garbage", b"\x93\x01\x02\x03", unsigned, unsigned + secrets.token_bytes(32),
@@ -95,7 +97,7 @@ def main() -> None:
                 for key in (keys.state, keys.params(0), keys.control):
                     session.put(key, oversized)
                     stats["oversized"] += 1
-                for qkey, msg, role in ((keys.command, Command(op="inject", agent=0, behaviour="malicious"), "tool"),
+                for qkey, msg, role in ((keys.command, Command(op="inject", agent=0, behaviour="greedy"), "tool"),
                                         (keys.join, Join(role="agent/0", pid=1), "agent/0")):
                     for payload in (forger[role].seal(msg), b"\x00junk"):
                         stats["queries"] += 1

@@ -48,7 +48,7 @@ def test_episodes_csv(tiny_run):
     assert {"terminated", "time_on_target", "topology"} <= set(columns)
     assert len(rows) == 3 * 3
     assert [(int(r["episode"]), int(r["agent"])) for r in rows] == [(e, i) for e in range(3) for i in range(3)]
-    assert [r["behaviour"] for r in rows[:3]] == ["malicious", "cooperative", "cooperative"]
+    assert [r["behaviour"] for r in rows[:3]] == ["greedy", "cooperative", "cooperative"]
     for r in rows:
         steps = int(r["steps"])
         assert 1 <= steps <= 15
@@ -61,7 +61,7 @@ def test_episodes_csv(tiny_run):
 def test_config_yaml_records_the_run(tiny_run):
     cfg = yaml.safe_load((tiny_run / "config.yaml").read_text())
     assert cfg["agents"] == 3 and cfg["episodes"] == 3 and cfg["steps"] == 15
-    assert cfg["seed"] == 4 and cfg["malicious"] == [0] and cfg["transport"] == "inproc"
+    assert cfg["seed"] == 4 and cfg["malicious"] == ["0:greedy"] and cfg["transport"] == "inproc"
     assert cfg["reward"] == "manhattan" and cfg["learning"]["schedule"] == "episode"
     # the topology is inlined, so the file alone reproduces the run
     assert cfg["topology"]["agents"] == 3
@@ -102,7 +102,7 @@ def test_summary_json(tiny_run):
     team = summary["team"]
     assert team["mean_reward"] == pytest.approx(np.mean([a["mean_reward"] for a in summary["agents"]]))
     assert team["mean_normalized_reward"] == pytest.approx(np.mean([a["mean_normalized_reward"] for a in summary["agents"]]))
-    assert summary["agents"][0]["behaviour"] == "malicious"
+    assert summary["agents"][0]["behaviour"] == "greedy"
 
 
 def test_trajectories(tiny_run):
@@ -152,7 +152,8 @@ def test_trajectories_of_episodes_that_end_early_are_padded(swarm, tmp_path, sch
     """Two agents on a 2x2 grid reach the consensus cell together within a few steps."""
     out = tmp_path / "early"
     swarm.ok("run", "--transport", "inproc", "--agents", "2", "--grid-size", "2", "--episodes", "4", "--steps", "30",
-             "--seed", "0", "--schedule", schedule, "--save-trajectories", "--no-progress", "--out", str(out))
+             "--seed", "0", "--schedule", schedule, "--save-trajectories", "--no-progress", "--out", str(out),
+             "--episode-end", "consensus")
     npz = np.load(out / "trajectories.npz")
     _, rows = read_csv(out / "episodes.csv")
     assert npz["positions"].shape == (4, 31, 2)
@@ -161,7 +162,27 @@ def test_trajectories_of_episodes_that_end_early_are_padded(swarm, tmp_path, sch
         if length < 30:
             assert np.all(npz["positions"][e, length] == 3)  # ended because both are on cell 3
             assert all(r["terminated"] == "True" for r in rows if int(r["episode"]) == e)
+            assert all(r["all_on_target_step"] == str(length) for r in rows if int(r["episode"]) == e)
     check_trajectories(npz, rows, grid=2, n=2)
+
+
+def test_fixed_episodes_run_every_step(swarm, tmp_path):
+    """The default, the paper's setting: the same 2x2 world runs all 30 steps of every episode
+    and records when both agents first stood on the cell together."""
+    out = tmp_path / "fixed"
+    swarm.ok("run", "--transport", "inproc", "--agents", "2", "--grid-size", "2", "--episodes", "4", "--steps", "30",
+             "--seed", "0", "--save-trajectories", "--no-progress", "--out", str(out))
+    npz = np.load(out / "trajectories.npz")
+    _, rows = read_csv(out / "episodes.csv")
+    assert npz["lengths"].tolist() == [30] * 4
+    assert {r["steps"] for r in rows} == {"30"} and {r["terminated"] for r in rows} == {"False"}
+    together = [r for r in rows if r["all_on_target_step"]]
+    assert together  # 2 agents on 4 cells meet on the cell within 30 steps
+    for r in together:
+        e, t = int(r["episode"]), int(r["all_on_target_step"])
+        assert np.all(npz["positions"][e, t] == 3) and not np.any(np.all(npz["positions"][e, 1:t] == 3, axis=1))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["first_episode_all_on_target"] == min(int(r["episode"]) for r in together)
 
 
 def test_no_trajectories_unless_asked(swarm, tmp_path):

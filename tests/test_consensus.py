@@ -123,12 +123,10 @@ def test_averaging_does_not_converge_on_a_disconnected_graph():
 def test_consensus_row(topo):
     w = topo.weights
     for i in range(topo.n_agents):
-        np.testing.assert_array_equal(consensus_row(w, i, "cooperative"), w[i])
+        np.testing.assert_array_equal(consensus_row(w, i, True), w[i])
         e_i = np.zeros(topo.n_agents)
         e_i[i] = 1.0
-        np.testing.assert_array_equal(consensus_row(w, i, "malicious"), e_i)
-    with pytest.raises(ValueError, match="behaviour"):
-        consensus_row(w, 0, "sneaky")
+        np.testing.assert_array_equal(consensus_row(w, i, False), e_i)
 
 
 @pytest.mark.parametrize("topo", GRAPHS.values(), ids=GRAPHS.keys())
@@ -151,7 +149,7 @@ def test_malicious_row_returns_own_params_bit_for_bit():
     params = random_params(rng, 5)
     w = complete(5).weights
     for i in range(5):
-        out = consensus_average(consensus_row(w, i, "malicious"), params)
+        out = consensus_average(consensus_row(w, i, False), params)
         assert list(out) == list(params[i])
         for name in out:
             assert out[name].dtype == np.float32

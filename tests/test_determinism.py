@@ -34,7 +34,7 @@ def test_malicious_agent_changes_the_run(swarm, tmp_path):
     honest = run(swarm, tmp_path / "honest", 7, VARIANTS["episode"])
     attacked = run(swarm, tmp_path / "attacked", 7, VARIANTS["episode-malicious"])
     assert honest != attacked
-    assert b"malicious" in attacked and b"malicious" not in honest
+    assert b"greedy" in attacked and b"greedy" not in honest
 
 
 def test_same_seed_gives_identical_trajectories(swarm, tmp_path):

@@ -61,9 +61,9 @@ def test_inject_revert_and_topology_at_runtime(clean):
         assert state["episodes"] == episodes and state["pending"] == []
         assert set(state["processes"]) == {"env", "agent/0", "agent/1", "agent/2"}
         at = state["episode"] + 2
-        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", str(at))
+        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "adversarial", "--at-episode", str(at))
         assert r.returncode == 0, r.stderr
-        assert r.stdout.strip() == f"agent 1 becomes malicious at episode {at} (consensus round {2 * at})"
+        assert r.stdout.strip() == f"agent 1 becomes adversarial at episode {at} (consensus round {2 * at})"
         bad = clean / "bad.yaml"
         bad.write_text("agents: 3\nedges: [[0, 1], [0, 0]]\n")
         r = run("topology", "apply", str(bad), "--run", str(out))
@@ -77,11 +77,11 @@ def test_inject_revert_and_topology_at_runtime(clean):
         assert r.returncode == 0, r.stderr
         r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "cooperative", "--at-episode", str(at + 6))
         assert r.returncode == 0, r.stderr
-        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "malicious", "--at-episode", str(at - 2))
+        r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "byzantine", "--at-episode", str(at - 2))
         assert r.returncode == 2 and "has already started" in r.stderr, r.stderr
         state = json.loads(run("status", "--run", str(out), "--json").stdout)
         assert state["pending"] == [
-            {"agent": 1, "behaviour": "malicious"},
+            {"agent": 1, "behaviour": "adversarial"},
             {"topology": "line-3", "edges": [[0, 1], [1, 2]]},
             {"agent": 1, "behaviour": "cooperative"},
         ]
@@ -98,12 +98,12 @@ def test_inject_revert_and_topology_at_runtime(clean):
     assert proc.returncode == 0, err
     got = (out / "episodes.csv").read_text()
     rows = [line.split(",") for line in got.splitlines()[1:]]
-    assert {r[2] for r in rows if r[1] == "1" and int(r[0]) in range(at, at + 6)} == {"malicious"}
+    assert {r[2] for r in rows if r[1] == "1" and int(r[0]) in range(at, at + 6)} == {"adversarial"}
     assert {r[2] for r in rows if r[1] == "1" and int(r[0]) not in range(at, at + 6)} == {"cooperative"}
     assert {r[3] for r in rows if int(r[0]) >= at + 3} == {"line-3"}
     assert {r[3] for r in rows if int(r[0]) < at + 3} == {"complete-3"}
     assert got == reference(clean, episodes, config(clean, "scheduled", [
-        {"episode": at, "agent": 1, "behaviour": "malicious"},
+        {"episode": at, "agent": 1, "behaviour": "adversarial"},
         {"episode": at + 3, "topology": str(line)},
         {"episode": at + 6, "agent": 1, "behaviour": "cooperative"},
     ]))
@@ -187,7 +187,7 @@ def test_commands_against_ended_runs_and_wrong_directories(clean):
                "--transport", "inproc").returncode == 0
     cases = [
         (["status", "--run", str(clean / "done")], "the run has finished"),
-        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "malicious"], "the run has finished"),
+        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "greedy"], "the run has finished"),
         (["status", "--run", str(clean / "nowhere")], "no such directory"),
         (["status", "--run", str(inproc)], "not a swarm run directory"),
         (["topology", "apply", "ring-5", "--run", str(clean / "nowhere")], "no such directory"),

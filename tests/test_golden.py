@@ -1,13 +1,16 @@
 """Golden numbers: fixed-seed runs give the numbers recorded in ``tests/golden/`` before the
 episode-end and adversary-kind changes (commit "Golden files of today's numbers").
 
-Each case is a small in-process run; its ``episodes.csv`` must equal the recorded one and every
-trajectory array (positions, actions, rewards, the reward networks' predictions) must hash to the
-recorded digest. A change that breaks this test changes the science: say which numbers and why.
+Each case is a small in-process run with ``--episode-end consensus`` (the only rule there was
+then); every column of the recorded ``episodes.csv`` must come out the same (the malicious agent
+of then is today's ``greedy`` kind) and every trajectory array (positions, actions, rewards, the
+reward networks' predictions) must hash to the recorded digest. A change that breaks this test
+changes the science: say which numbers and why.
 """
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 from pathlib import Path
@@ -33,8 +36,20 @@ def test_fixed_seed_runs_keep_their_golden_numbers(swarm, tmp_path, name):
     ring.write_text(RING4)
     args = [str(ring) if a == "RING4" else a for a in CASES[name]]
     out = tmp_path / "run"
-    swarm.ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--out", out, *args)
-    assert (out / "episodes.csv").read_text() == (GOLDEN / f"{name}.csv").read_text()
+    swarm.ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--episode-end", "consensus",
+             "--out", out, *args)
+    with open(GOLDEN / f"{name}.csv", newline="") as f:
+        recorded = list(csv.DictReader(f))
+    with open(out / "episodes.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(recorded)
+    for got, want in zip(rows, recorded):
+        want["behaviour"] = want["behaviour"].replace("malicious", "greedy")
+        assert {k: got[k] for k in want} == want
+        # the new columns, for the kinds of then: the objective is the agent's own reward, and
+        # under the consensus rule all agents first stand on the cell together at the last step
+        assert got["objective"] == got["reward"]
+        assert got["all_on_target_step"] == (got["steps"] if got["terminated"] == "True" else "")
     digests = json.loads((GOLDEN / "trajectories.json").read_text())[name]
     with np.load(out / "trajectories.npz") as z:
         got = {k: hashlib.sha256(np.ascontiguousarray(z[k]).tobytes()).hexdigest() for k in sorted(z.files)}

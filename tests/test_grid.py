@@ -104,16 +104,33 @@ def test_same_seed_same_starts():
     assert [c.reset().tolist() for _ in range(5)] != [GridWorld(seed=3).reset().tolist() for _ in range(5)]
 
 
-def test_terminated_exactly_when_all_agents_are_on_target():
-    world = GridWorld(n_agents=3, grid_size=G, max_steps=100)
+def test_consensus_end_terminates_exactly_when_all_agents_are_on_target():
+    world = GridWorld(n_agents=3, grid_size=G, max_steps=100, episode_end="consensus")
     world.reset()
     world.positions = np.array([35, 34, 29])
     r = world.step(np.array([STAY, RIGHT, STAY]))  # agent 2 still at 29
     assert r.positions.tolist() == [35, 35, 29]
-    assert not r.terminated and not r.truncated
+    assert not r.terminated and not r.truncated and not r.all_on_target
     r = world.step(np.array([STAY, STAY, DOWN]))
     assert r.positions.tolist() == [35, 35, 35]
-    assert r.terminated and not r.truncated
+    assert r.terminated and not r.truncated and r.all_on_target
+
+
+def test_fixed_end_runs_every_step_and_reports_all_on_target():
+    """The paper's episodes: all agents on the cell does not end the episode; the step budget does."""
+    world = GridWorld(n_agents=2, grid_size=G, max_steps=4)
+    assert world.episode_end == "fixed"
+    world.reset()
+    world.positions = np.array([34, 35])
+    flags = [world.step(np.array([RIGHT, STAY])) for _ in range(4)]
+    assert [r.all_on_target for r in flags] == [True] * 4
+    assert [r.terminated for r in flags] == [False] * 4
+    assert [r.truncated for r in flags] == [False, False, False, True]
+
+
+def test_episode_end_must_be_known():
+    with pytest.raises(ValueError, match="episode_end"):
+        GridWorld(episode_end="sometimes")
 
 
 @pytest.mark.parametrize("max_steps", [1, 5, 20])
@@ -128,7 +145,7 @@ def test_truncated_at_max_steps(max_steps):
 
 
 def test_termination_on_the_last_step_is_not_truncation():
-    world = GridWorld(n_agents=2, grid_size=G, max_steps=2)
+    world = GridWorld(n_agents=2, grid_size=G, max_steps=2, episode_end="consensus")
     world.reset()
     world.positions = np.array([33, 35])
     assert not world.step(np.array([RIGHT, STAY])).truncated

@@ -22,13 +22,13 @@ QUICK = dict(reward_steps=3, critic_steps=3, actor_steps=2)
 
 
 def fake_trajectory(seed: int = 0, n: int = N, steps: int = T):
-    """Observations s_0..s_T, actions and per-agent rewards of a made-up episode on the 6x6 grid."""
+    """Observations s_0..s_T, cells s_0..s_T, actions and per-agent rewards of a made-up episode on the 6x6 grid."""
     rng = np.random.default_rng(seed)
     positions = np.stack([rng.choice(36, size=n, replace=False) for _ in range(steps + 1)])
     states = observe(positions, 6)
     actions = rng.integers(0, 5, size=(steps, n))
     rewards = -rng.integers(0, 11, size=(steps, n)).astype(np.float64)
-    return states, actions, rewards
+    return states, positions, actions, rewards
 
 
 def make_learners(cfg=None, topo=None, behaviours=None, seed=0):
@@ -42,14 +42,14 @@ def make_learners(cfg=None, topo=None, behaviours=None, seed=0):
 
 
 def episode_updates(learners, e, traj):
-    states, actions, rewards = traj
-    return [l.episode_update(e, states, actions[:, i], rewards[:, i]) for i, l in enumerate(learners)]
+    states, positions, actions, rewards = traj
+    return [l.episode_update(e, states, positions, actions[:, i], rewards) for i, l in enumerate(learners)]
 
 
 def step_updates(learners, traj, t):
-    states, actions, rewards = traj
+    states, positions, actions, rewards = traj
     return [
-        l.step_update(states[t], int(actions[t, i]), float(rewards[t, i]), states[t + 1], t == T - 1)
+        l.step_update(states[t], int(actions[t, i]), rewards[t], positions[t + 1], states[t + 1], t == T - 1)
         for i, l in enumerate(learners)
     ]
 
@@ -184,15 +184,15 @@ def test_consensus_makes_cooperative_agents_identical_on_the_complete_graph(sche
 @pytest.mark.parametrize("topo", [complete(N), ring(4)], ids=["complete-3", "ring-4"])
 def test_consensus_is_eq_4_and_the_malicious_agent_keeps_its_own(schedule, topo):
     n = topo.n_agents
-    behaviours = ["malicious"] + ["cooperative"] * (n - 1)
+    behaviours = ["greedy"] + ["cooperative"] * (n - 1)
     learners = make_learners(LearningConfig(schedule=schedule, **QUICK), topo, behaviours)
     traj = fake_trajectory(5, n=n)
-    states, actions, rewards = traj
+    states, positions, actions, rewards = traj
     if schedule == "episode":
-        updates = [l.episode_update(0, states, actions[:, i], rewards[:, i]) for i, l in enumerate(learners)]
+        updates = [l.episode_update(0, states, positions, actions[:, i], rewards) for i, l in enumerate(learners)]
     else:
         updates = [
-            l.step_update(states[0], int(actions[0, i]), float(rewards[0, i]), states[1], False)
+            l.step_update(states[0], int(actions[0, i]), rewards[0], positions[1], states[1], False)
             for i, l in enumerate(learners)
         ]
     log = drive_recording(updates, topo.weights)
@@ -201,10 +201,10 @@ def test_consensus_is_eq_4_and_the_malicious_agent_keeps_its_own(schedule, topo)
     for i, l in enumerate(learners):
         after = {f"critic/{k}": v for k, v in params_of(l.critic).items()}
         published = {k: v for k, v in last[i].items() if k.startswith("critic/")}
-        if l.behaviour == "malicious":
+        if l.behaviour == "greedy":
             assert same(after, published)  # skipped consensus: row e_i, bit for bit
         else:
-            expected = consensus_average(consensus_row(w, i, "cooperative"), {j: last[j] for j in range(n)})
+            expected = consensus_average(consensus_row(w, i, True), {j: last[j] for j in range(n)})
             expected = {k: v for k, v in expected.items() if k.startswith("critic/")}
             assert same(after, expected)
             # and the malicious agent's parameters were in it, with their normal weight
@@ -232,11 +232,11 @@ def test_malicious_agent_trains_its_actor_on_its_own_rewards():
     """Same seed, same trajectory: the malicious agent's actor update differs from the cooperative one."""
     traj = fake_trajectory(7)
     finals = {}
-    for behaviour in ("cooperative", "malicious"):
+    for behaviour in ("cooperative", "greedy"):
         learners = make_learners(behaviours=[behaviour, "cooperative", "cooperative"])
         drive_lockstep(episode_updates(learners, 0, traj), complete(N).weights)
         finals[behaviour] = params_of(learners[0].actor)
-    assert not same(finals["cooperative"], finals["malicious"])
+    assert not same(finals["cooperative"], finals["greedy"])
 
 
 def test_updates_change_the_networks():

@@ -23,6 +23,7 @@ from conftest import Swarm, assert_one_line_error
 from coordinator import experiments
 from coordinator.experiments import GRID_REWARDS, MANIFEST, GridArguments, ReproduceError
 from coordinator.outputs import RunWriter, normalise, percent_increase
+from coordinator.results import EpisodeResult
 from coordinator.paper_results import PAPER_REWARDS, load_paper_results
 from coordinator.report import load_results, paper_percent_from_tables, percent_table, reward_table, write_report
 from protocol.config import RunConfig, load_config_file
@@ -73,7 +74,7 @@ def test_reproduce_runs_every_configuration_as_a_run_directory(grid):
         assert (run / "trajectories.npz").exists()
         cfg = RunConfig.model_validate(load_config_file(run / "config.yaml"))
         reward, mode, _ = name.split("__")
-        assert (cfg.reward, cfg.malicious, cfg.agents, cfg.n_norm) == (reward, [0] if mode == "malicious" else [], 5, 5.0)
+        assert (cfg.reward, cfg.malicious, cfg.agents, cfg.n_norm) == (reward, ["0:greedy"] if mode == "malicious" else [], 5, 5.0)
         assert cfg.topology.name == "complete-5" and len(cfg.topology.edges) == 10
 
 
@@ -233,11 +234,12 @@ def _hand_made_run(path: Path, reward: str, seed: int, rewards: list[list[float]
     cfg = RunConfig(agents=2, episodes=episodes, steps=10, reward=reward, seed=seed).resolved()
     with RunWriter(path, cfg.to_yaml(), n_agents=2, max_steps=10, save_trajectories=False) as writer:
         for e, row in enumerate(rewards):
-            writer.episode([
+            writer.episode(EpisodeResult([
                 {"episode": e, "agent": i, "behaviour": "cooperative", "topology": "complete-2", "reward": r,
-                 "steps": 10, "terminated": e == episodes - 1, "final_distance": 2 - e, "time_on_target": 0.1 * e}
+                 "steps": 10, "terminated": e == episodes - 1, "final_distance": 2 - e, "time_on_target": 0.1 * e,
+                 "all_on_target_step": 10 if e == episodes - 1 else None, "objective": r}
                 for i, r in enumerate(row)
-            ])
+            ], {}, []))
         writer.finish(wall_time=4.0 + seed)
 
 

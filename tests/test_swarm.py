@@ -31,29 +31,32 @@ def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     return run("run", "--out", str(out), *SMALL, *args, timeout=timeout)
 
 
+KINDS = ["cooperative", "greedy", "adversarial", "strategic", "faulty", "byzantine"]
+
+
 @pytest.mark.parametrize("schedule", ["episode", "step"])
-@pytest.mark.parametrize("topology", ["complete", "ring"])
-@pytest.mark.parametrize("malicious", [False, True], ids=["cooperative", "malicious"])
-def test_swarm_equals_inproc(clean, schedule, topology, malicious):
-    """For the same config and seed both transports write byte-identical episodes.csv."""
+@pytest.mark.parametrize("kind", KINDS)
+def test_swarm_equals_inproc(clean, schedule, kind):
+    """For the same config and seed both transports write byte-identical episodes.csv,
+    consensus.csv and trajectories, for every adversary kind (agent 0), on the complete graph
+    (episode schedule) and on a ring (step schedule)."""
     ring = clean / "ring-4.yaml"
     ring.write_text("agents: 4\nedges: [[0, 1], [1, 2], [2, 3], [3, 0]]\n")
-    args = ["--schedule", schedule, "--seed", "3"]
-    if topology == "ring":
+    args = ["--schedule", schedule, "--seed", "3", "--save-trajectories"]
+    if schedule == "step":
         args += ["--topology", str(ring)]
-    if malicious:
-        args += ["--malicious", "0"]
-    args += ["--save-trajectories"]
+    if kind != "cooperative":
+        args += ["--malicious", f"0:{kind}"]
     zen = swarm_run(clean / "zenoh", *args, "--transport", "zenoh")
     assert zen.returncode == 0, zen.stderr
     inp = swarm_run(clean / "inproc", *args, "--transport", "inproc")
     assert inp.returncode == 0, inp.stderr
+    for name in ("episodes.csv", "consensus.csv"):
+        assert (clean / "zenoh" / name).read_text() == (clean / "inproc" / name).read_text(), name
     a = (clean / "zenoh" / "episodes.csv").read_text()
-    b = (clean / "inproc" / "episodes.csv").read_text()
-    assert a == b
     assert len(a.splitlines()) == 1 + 2 * 4
     behaviours = {line.split(",")[2] for line in a.splitlines()[1:] if line.split(",")[1] == "0"}
-    assert behaviours == ({"malicious"} if malicious else {"cooperative"})
+    assert behaviours == {kind}
     logs = sorted(p.name for p in (clean / "zenoh" / "logs").glob("*.log"))
     assert logs == ["agent-0.log", "agent-1.log", "agent-2.log", "agent-3.log", "env.log"]
     with np.load(clean / "zenoh" / "trajectories.npz") as z, np.load(clean / "inproc" / "trajectories.npz") as i:

@@ -2,7 +2,8 @@
 
 Setup: 2 agents on a 4x4 grid (consensus cell 15), complete graph, Manhattan reward, the paper's
 learner and "episode" schedule with its default hyper-parameters, 30 episodes of at most 100
-steps, seeds 0, 1 and 2 (about 5 s each).
+steps that end once both agents are on the cell (``episode_end: consensus``, the rule the
+thresholds below were measured under), seeds 0, 1 and 2 (about 5 s each).
 
 The measures are reward-independent: the fraction of steps the agents stand on the consensus
 cell (``time_on_target``) and their Manhattan distance to it when the episode ends
@@ -48,7 +49,7 @@ NEAR = 0.5  # trained median final distance must be at most this
 def config(seed: int) -> RunConfig:
     return RunConfig(
         agents=AGENTS, grid_size=GRID, episodes=EPISODES, steps=STEPS, reward="manhattan", seed=seed,
-        transport="inproc", learning=LearningConfig(schedule="episode"),
+        transport="inproc", learning=LearningConfig(schedule="episode"), episode_end="consensus",
     )
 
 
@@ -57,7 +58,7 @@ def trained(seed: int) -> dict[str, np.ndarray]:
     runner = InProcessRunner(config(seed))
     on, dist = [], []
     for e in range(EPISODES):
-        rows, _ = runner.run_episode(e)
+        rows = runner.run_episode(e).rows
         on.append(np.mean([r["time_on_target"] for r in rows]))
         dist.append(np.mean([r["final_distance"] for r in rows]))
     return {"time_on_target": np.array(on), "final_distance": np.array(dist)}

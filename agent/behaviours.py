@@ -1,0 +1,150 @@
+"""What an agent does with its networks: cooperate, or one of the adversary kinds.
+
+Every behaviour is one :class:`Kind`, defined here once; the config, the CLI, the messages and the
+learner all take their names from :data:`KINDS`. A kind fixes four things:
+
+* ``objective``: the reward the agent learns from (``team-estimate``: its reward network's
+  estimate of the team-average reward, eq. 4's consensus of lambda; ``own``: its own immediate
+  reward; ``adversarial``: the reference code's adversarial reward; ``strategic``: its own reward
+  privately, the negated team reward publicly);
+* ``averages``: whether it applies the consensus step (4) to its own networks;
+* ``trains_shared``: whether it trains the critic and reward network it publishes;
+* ``publishes``: ``held`` (the networks it holds) or ``corrupted`` (altered, see byzantine).
+
+Pure data and numpy: no torch, so the configuration can import it cheaply.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+Objective = Literal["team-estimate", "own", "adversarial", "strategic"]
+
+ADVERSARY_SCALE = 3.0  # the reference code's factor: r_adv = -3 * sum_k d(s_k, target_k)
+
+
+@dataclass(frozen=True)
+class Kind:
+    name: str
+    objective: Objective
+    averages: bool
+    trains_shared: bool
+    publishes: Literal["held", "corrupted"]
+    summary: str
+    source: str
+
+
+KINDS: dict[str, Kind] = {k.name: k for k in (
+    Kind("cooperative", "team-estimate", True, True, "held",
+         "learns from the consensus estimate of the team-average reward; averages with Metropolis weights",
+         "the paper, section III-A; Zhang et al. 2018"),
+    Kind("greedy", "own", False, True, "held",
+         "skips eq. (4), optimises its own reward, publishes its networks",
+         "the paper, section III-B, read literally; RPBCAC's greedy agent (Figura et al.)"),
+    Kind("adversarial", "adversarial", False, True, "held",
+         "learns from -3 * sum_k d(s_k, target_k), targets pulling the others off the consensus cell; "
+         "skips eq. (4) unless adversary_consensus is join",
+         "the reference code of [15], asokraju/Adv-MARL learner.py at 7d9cfbf (adv_des, -3 * Manhattan)"),
+    Kind("strategic", "strategic", False, True, "held",
+         "optimises its own reward with a private critic; publishes a critic and reward network trained "
+         "on the negated team reward of the cooperative agents",
+         "RPBCAC's malicious agent (mfigura/Resilient-consensus-based-MARL, Malicious_CAC_agent)"),
+    Kind("faulty", "own", False, False, "held",
+         "its critic and reward network stay fixed (stuck-at fault); trains only its actor, on its own reward",
+         "RPBCAC's faulty agent (Faulty_CAC_agent)"),
+    Kind("byzantine", "own", False, True, "corrupted",
+         "learns as greedy, publishes its parameters scaled by byzantine_scale, or Gaussian noise of std "
+         "byzantine_noise (finite values that pass every message check)",
+         "Byzantine insiders of the resilient-consensus literature (LeBlanc et al. 2013)"),
+)}
+
+BEHAVIOURS: tuple[str, ...] = tuple(KINDS)
+ADVERSARIES: tuple[str, ...] = tuple(k for k in KINDS if k != "cooperative")
+DEFAULT_ADVERSARY = "greedy"
+ALIASES = {"malicious": DEFAULT_ADVERSARY}  # the name of the only adversary before the kinds existed
+
+
+def canonical(name: str) -> str:
+    """The kind called ``name`` (``malicious`` is the old name of ``greedy``); ValueError if none."""
+    name = ALIASES.get(name, name)
+    if name not in KINDS:
+        raise ValueError(f"unknown behaviour {name!r}; choose one of {', '.join(BEHAVIOURS)}")
+    return name
+
+
+def parse_malicious(item: int | str) -> tuple[int, str]:
+    """``ID`` or ``ID:KIND`` (``--malicious`` and the config's ``malicious``) as (id, kind)."""
+    if isinstance(item, bool):
+        raise ValueError(f"{item!r} is not an agent id; write ID or ID:KIND, e.g. 0 or 0:adversarial")
+    if isinstance(item, int):
+        return item, DEFAULT_ADVERSARY
+    head, _, kind = str(item).partition(":")
+    try:
+        agent = int(head)
+    except ValueError:
+        raise ValueError(f"{item!r} is not ID or ID:KIND, e.g. 0 or 0:adversarial") from None
+    kind = canonical(kind) if kind else DEFAULT_ADVERSARY
+    if kind == "cooperative":
+        raise ValueError(f"{item!r}: cooperative is not an adversary kind; choose one of {', '.join(ADVERSARIES)}")
+    return agent, kind
+
+
+def applies_consensus(kind: str, adversary_consensus: str) -> bool:
+    """Whether an agent of ``kind`` averages its networks with its neighbours' (eq. 4).
+
+    Every adversary skips it (its weight row is e_i, section III-B), except an ``adversarial``
+    agent with ``adversary_consensus: join``, which averages as the reference code's did."""
+    return KINDS[kind].averages or (kind == "adversarial" and adversary_consensus == "join")
+
+
+def default_targets(agent: int, n_agents: int, consensus_cell: int) -> list[int]:
+    """The adversarial agent's targets: itself to the consensus cell, every other agent to cell 0."""
+    targets = [0] * n_agents
+    targets[agent] = consensus_cell
+    return targets
+
+
+def adversarial_reward(positions: np.ndarray, targets: np.ndarray, grid_size: int) -> np.ndarray:
+    """``-3 * sum_k |row_k - row(target_k)| + |col_k - col(target_k)|`` per time step.
+
+    ``positions``: (T, N) or (N,) cell indices; ``targets``: (N,) cells. The reference code's
+    adversary reward (Manhattan distance of every agent to its adversarial target)."""
+    positions = np.asarray(positions, dtype=np.int64)
+    targets = np.asarray(targets, dtype=np.int64)
+    rows, cols = np.divmod(positions, grid_size)
+    trows, tcols = np.divmod(targets, grid_size)
+    return -ADVERSARY_SCALE * (np.abs(rows - trows) + np.abs(cols - tcols)).sum(axis=-1).astype(np.float64)
+
+
+def team_reward_of(rewards: np.ndarray, cooperative: list[int]) -> np.ndarray:
+    """Per time step, the mean immediate reward of the ``cooperative`` agents (``rewards``: (T, N) or (N,))."""
+    rewards = np.asarray(rewards, dtype=np.float64)
+    return rewards[..., cooperative].mean(axis=-1)
+
+
+def shared_shapes(n_agents: int, hidden: int) -> dict[str, tuple[int, ...]]:
+    """Names and shapes of the tensors an agent publishes: its reward network and critic, each
+    input -> Dense(hidden) -> Dense(hidden) -> Dense(1) (``agent.networks.mlp``)."""
+    layer = {"0.weight": (hidden, n_agents), "0.bias": (hidden,), "2.weight": (hidden, hidden), "2.bias": (hidden,),
+             "4.weight": (1, hidden), "4.bias": (1,)}
+    return {f"{net}/{name}": shape for net in ("reward", "critic") for name, shape in layer.items()}
+
+
+def check_faulty_params(path: str, n_agents: int, hidden: int) -> None:
+    """Refuse a ``faulty_params`` file that does not hold finite tensors of the published shapes."""
+    want = shared_shapes(n_agents, hidden)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            got = {k: data[k] for k in data.files}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a .npz of arrays ({exc})") from None
+    missing, extra = sorted(set(want) - set(got)), sorted(set(got) - set(want))
+    if missing or extra:
+        raise ValueError(f"{path}: needs exactly the tensors {', '.join(want)} (missing {missing}, unexpected {extra})")
+    for name, shape in want.items():
+        a = got[name]
+        if a.shape != shape or a.dtype.kind != "f" or not np.isfinite(a).all():
+            raise ValueError(f"{path}: {name} must be finite floats of shape {list(shape)}, got {a.dtype}{list(a.shape)}")

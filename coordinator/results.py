@@ -1,0 +1,42 @@
+"""One episode's results, assembled the same way whichever transport played it.
+
+The in-process runner and the swarm's coordinator both hold, after an episode, what the world
+recorded (positions, actions, rewards) and one :class:`~protocol.messages.AgentReport` per agent;
+:func:`episode_result` turns them into the rows of ``episodes.csv``, the trajectory arrays and the
+rows of ``consensus.csv``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.consensus import consensus_measures
+from environment.metrics import episode_rows
+from protocol.messages import AgentReport
+
+
+@dataclass
+class EpisodeResult:
+    rows: list[dict]  # episodes.csv, one per agent
+    trajectory: dict[str, np.ndarray]  # positions, actions, rewards, predicted_rewards
+    consensus: list[dict]  # consensus.csv, one per agent and shared network
+
+    @property
+    def episode(self) -> int:
+        return self.rows[0]["episode"]
+
+
+def episode_result(
+    cfg, episode: int, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray, terminated: bool,
+    topology: str, reports: list[AgentReport],
+) -> EpisodeResult:
+    behaviours = [r.behaviour for r in reports]
+    rows = episode_rows(cfg, episode, positions, rewards, terminated, behaviours, topology, [r.objective for r in reports])
+    predicted = np.stack([r.predicted_rewards for r in reports], axis=1)
+    trajectory = {"positions": positions, "actions": actions, "rewards": rewards, "predicted_rewards": predicted}
+    consensus = consensus_measures(behaviours, {r.agent: r.params for r in reports}, {r.agent: r.published for r in reports})
+    for row in consensus:
+        row["episode"] = episode
+    return EpisodeResult(rows, trajectory, consensus)
