@@ -1,12 +1,8 @@
-"""``swarm reproduce``: the paper's grid of experiments, each one an ordinary run directory.
+"""``swarm reproduce``: run a grid of experiments (:mod:`experiments.grids`), each configuration an
+ordinary run directory.
 
-The grid is the paper's section IV: the immediate rewards (8) Manhattan, (9) Euclidean, (10)
-n-norm with n = 5, (11) Chebyshev as printed and (12) combined, plus the true Chebyshev reward
-(REFERENCE.md), each without and with a malicious agent (agent 0, the paper's Agent 1) on the
-complete graph of 5 agents, over K seeds. Every configuration runs as its own
-``python -m coordinator run --config ... --out ... --no-progress`` (exactly what ``swarm run``
-does), J at a time, under ``DIR/runs/<reward>__<cooperative|malicious>__seed<S>``.
-
+Every configuration runs as its own ``python -m coordinator run --config ... --out ...
+--no-progress`` (exactly what ``swarm run`` does), J at a time, under ``DIR/runs/<name>``.
 ``DIR/reproduce.json`` records the arguments. Running reproduce again with the same arguments
 skips every configuration whose ``summary.json`` holds all its episodes, deletes and reruns the
 incomplete ones, and refuses a directory made with different arguments.
@@ -21,7 +17,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -33,88 +29,12 @@ from rich.text import Text
 
 from coordinator.lifecycle import die_with_parent
 from coordinator.outputs import atomic_write
-from protocol.config import RunConfig
-
-GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
-N_NORM = 5.0  # the paper's n of eq. (10)
-AGENTS = 5
-MALICIOUS_AGENT = 0  # 0-based: the paper's Agent 1
-TRANSPORTS = ("zenoh", "inproc")
-
-DEFAULTS = {"seeds": 3, "episodes": 200, "steps": 1000}  # the paper's 200 episodes of up to 1000 steps
-QUICK = {"seeds": 1, "episodes": 6, "steps": 60}  # --quick: minutes become seconds
+from experiments.grids import AGENTS, Configuration, GridArguments, ReproduceError
 
 MANIFEST = "reproduce.json"
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2
 POLL_SECONDS = 0.5
 INTERRUPT_GRACE_SECONDS = 30.0
-
-
-
-class ReproduceError(ValueError):
-    """Arguments or a directory reproduce cannot use; the message is one line naming the fix."""
-
-
-@dataclass(frozen=True)
-class GridArguments:
-    """The arguments that determine a reproduction's results (``--jobs`` does not)."""
-
-    seeds: int
-    episodes: int
-    steps: int
-    transport: str
-
-    @classmethod
-    def resolve(cls, *, seeds: int | None, episodes: int | None, steps: int | None, transport: str, quick: bool) -> "GridArguments":
-        """The paper's budget, or with ``quick`` the quick preset; flags given explicitly win."""
-        if transport not in TRANSPORTS:
-            raise ReproduceError(f"--transport: unknown transport {transport!r}; choose zenoh or inproc")
-        base = QUICK if quick else DEFAULTS
-        given = {"seeds": seeds, "episodes": episodes, "steps": steps}
-        for flag, value in given.items():
-            if value is not None and value < 1:
-                raise ReproduceError(f"--{flag}: must be at least 1 (got {value})")
-        values = {k: base[k] if v is None else v for k, v in given.items()}
-        return cls(transport=transport, **values)
-
-    def flags(self) -> str:
-        return f"--seeds {self.seeds} --episodes {self.episodes} --steps {self.steps} --transport {self.transport}"
-
-    def configurations(self) -> list["Configuration"]:
-        """The grid, seed by seed, so that an early stop leaves whole seeds of every reward."""
-        return [
-            Configuration(reward, malicious, seed)
-            for seed in range(self.seeds)
-            for reward in GRID_REWARDS
-            for malicious in (False, True)
-        ]
-
-
-@dataclass(frozen=True)
-class Configuration:
-    """One cell of the paper's tables for one seed."""
-
-    reward: str
-    malicious: bool
-    seed: int
-
-    @property
-    def name(self) -> str:
-        return f"{self.reward}__{'malicious' if self.malicious else 'cooperative'}__seed{self.seed}"
-
-    def run_config(self, args: GridArguments) -> RunConfig:
-        """The ``swarm run`` configuration: complete graph of 5, trajectories saved (for Fig. 3)."""
-        return RunConfig(
-            agents=AGENTS,
-            episodes=args.episodes,
-            steps=args.steps,
-            reward=self.reward,
-            n_norm=N_NORM,
-            malicious=[MALICIOUS_AGENT] if self.malicious else [],
-            seed=self.seed,
-            save_trajectories=True,
-            transport=args.transport,
-        ).resolved()
 
 
 def completed_episodes(run_dir: Path) -> int | None:
@@ -184,7 +104,7 @@ class Reproduction:
         return self.out / "logs" / f"{c.name}.log"
 
     def is_complete(self, c: Configuration) -> bool:
-        return completed_episodes(self.run_dir(c)) == self.args.episodes
+        return completed_episodes(self.run_dir(c)) == c.episodes
 
     # ------------------------------------------------------------- manifest
     def check_manifest(self) -> None:
@@ -197,9 +117,14 @@ class Reproduction:
                 raise ReproduceError(f"--out: {self.out} holds runs/ but no {MANIFEST}; choose a new directory")
             return
         try:
-            made = json.loads(path.read_text())["arguments"]
-            previous = GridArguments(**made)
-        except (OSError, ValueError, KeyError, TypeError):
+            manifest = json.loads(path.read_text())
+            if manifest.get("version") != MANIFEST_VERSION:
+                raise ReproduceError(f"{path}: made by another version of swarm reproduce (manifest version "
+                                     f"{manifest.get('version')}, this one writes {MANIFEST_VERSION}); choose a new --out directory")
+            previous = GridArguments.from_json(manifest["arguments"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            if isinstance(exc, ReproduceError):
+                raise
             raise ReproduceError(f"{path}: not a reproduce manifest; choose a new --out directory") from None
         if previous != self.args:
             raise ReproduceError(
@@ -211,15 +136,9 @@ class Reproduction:
         self.out.mkdir(parents=True, exist_ok=True)
         manifest = {
             "version": MANIFEST_VERSION,
-            "arguments": asdict(self.args),
+            "arguments": self.args.to_json(),
             "jobs": jobs,
-            "grid": {
-                "rewards": list(GRID_REWARDS),
-                "n_norm": N_NORM,
-                "agents": AGENTS,
-                "topology": "complete",
-                "malicious_agent": MALICIOUS_AGENT,
-            },
+            "grid": self.args.describe(),
             "configurations": [c.name for c in self.configurations],
         }
         atomic_write(self.out / MANIFEST, json.dumps(manifest, indent=2) + "\n")
@@ -254,39 +173,52 @@ class _GridRun:
         self.running: list[_Running] = []
         self.failures: list[tuple[Configuration, str]] = []
         self.skipped = len(self.done)
+        self.already = list(self.done)
         self.start = time.monotonic()
 
     def say(self, message: str) -> None:
         self.console.print(message, highlight=False, markup=False, soft_wrap=True)
 
     # ------------------------------------------------------------ progress
+    def _team(self, r: "_Running") -> str:
+        """``, team -1234.5``: the team reward of the running configuration's last episode."""
+        try:
+            header, *lines = (self.grid.run_dir(r.config) / "episodes.csv").read_text().splitlines()
+            column = header.split(",").index("reward")
+            last = [line.split(",") for line in lines[-AGENTS:]] if len(lines) >= AGENTS else []
+            return f", team {sum(float(f[column]) for f in last) / AGENTS:.1f}" if last else ""
+        except (OSError, ValueError, IndexError):
+            return ""
+
     def _episodes_now(self) -> dict[str, int]:
         return {r.config.name: _episodes_written(self.grid.run_dir(r.config) / "episodes.csv", AGENTS) for r in self.running}
 
     def render(self) -> Group:
-        episodes = self.grid.args.episodes
         now = self._episodes_now()
-        finished = len(self.done) + len(self.failures)
-        done_episodes = (finished - self.skipped) * episodes + sum(now.values())
-        todo_episodes = (self.total - self.skipped) * episodes
+        # the step schedule's episodes are of another length: count steps, not episodes
+        work = lambda c: c.episodes * c.steps
+        done_work = sum(work(c) for c in self.done + [c for c, _ in self.failures] if c not in self.already)
+        done_work += sum(now[r.config.name] * r.config.steps for r in self.running)
+        todo_work = sum(work(c) for c in self.grid.configurations if c not in self.already)
         elapsed = time.monotonic() - self.start
-        if done_episodes and todo_episodes > done_episodes:
-            left = f"~{_clock(elapsed * (todo_episodes - done_episodes) / done_episodes)}"
+        if done_work and todo_work > done_work:
+            left = f"~{_clock(elapsed * (todo_work - done_work) / done_work)}"
         else:
-            left = "-" if todo_episodes > done_episodes else "0:00:00"
+            left = "-" if todo_work > done_work else "0:00:00"
         table = Table.grid(padding=(0, 1))
         table.add_row(
             Text("reproduce", style="bold"),
-            ProgressBar(total=max(todo_episodes, 1), completed=done_episodes if todo_episodes else 1, width=30),
+            ProgressBar(total=max(todo_work, 1), completed=done_work if todo_work else 1, width=30),
             Text(f"{len(self.done)}/{self.total} configurations"
                  + (f" ({len(self.failures)} failed)" if self.failures else "")
                  + f"  elapsed {_clock(elapsed)}  left {left}"),
         )
         for r in self.running:
+            episodes = r.config.episodes
             table.add_row(
                 Text(f"  {r.config.name}"),
                 ProgressBar(total=episodes, completed=now[r.config.name], width=30),
-                Text(f"episode {now[r.config.name]}/{episodes}  {_clock(time.monotonic() - r.started)}"),
+                Text(f"episode {now[r.config.name]}/{episodes}{self._team(r)}  {_clock(time.monotonic() - r.started)}"),
             )
         return Group(table)
 
@@ -298,7 +230,7 @@ class _GridRun:
             self.say(f"rerun {c.name}: incomplete run directory deleted")
             shutil.rmtree(run_dir)
         config_path = grid.config_path(c)
-        atomic_write(config_path, c.run_config(grid.args).to_yaml())
+        atomic_write(config_path, c.run_config(grid.args.transport).to_yaml())
         log = open(grid.log_path(c), "wb")
         proc = subprocess.Popen(
             run_command(config_path, run_dir), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
@@ -314,12 +246,12 @@ class _GridRun:
             c, run_dir = r.config, self.grid.run_dir(r.config)
             seconds = time.monotonic() - r.started
             got = completed_episodes(run_dir)
-            if r.proc.returncode == 0 and got == self.grid.args.episodes:
+            if r.proc.returncode == 0 and got == c.episodes:
                 self.done.append(c)
                 self.say(f"done  {c.name} in {seconds:.1f} s")
                 continue
             if r.proc.returncode == 0:
-                why = f"finished with {got if got is not None else 'no'} of {self.grid.args.episodes} episodes in summary.json"
+                why = f"finished with {got if got is not None else 'no'} of {c.episodes} episodes in summary.json"
             else:
                 why = _error_line(self.grid.log_path(c), r.proc.returncode)
             self.failures.append((c, why))

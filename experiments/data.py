@@ -1,0 +1,233 @@
+"""The runs under a directory, read back from their files, and grouped into configurations.
+
+A run directory is what ``swarm run`` writes (``config.yaml``, ``episodes.csv``,
+``consensus.csv``, ``summary.json``); it is one seed of one configuration. Runs that differ only
+in their seed form a :class:`Group`, identified by its :class:`Setting`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from agent.behaviours import BEHAVIOURS
+from agent.consensus import SHARED_NETS
+from coordinator.outputs import normalise, parse_consensus_row, parse_episode_row
+from protocol.config import ConfigError, RunConfig, load_config_file
+
+
+class ReportError(ValueError):
+    """A directory the report cannot be written from; the message is one line."""
+
+
+def reward_key(cfg: RunConfig) -> str:
+    """The paper's name of a run's reward: ``n-norm`` becomes ``5-norm`` (eq. 10 with its n)."""
+    return f"{cfg.n_norm:g}-norm" if cfg.reward == "n-norm" else cfg.reward
+
+
+def mode_of(cfg: RunConfig) -> str:
+    """``cooperative``, or the kinds of the run's malicious agents (``greedy``, ``greedy+faulty``)."""
+    kinds = sorted(set(cfg.malicious_kinds().values()))
+    return "+".join(kinds) if kinds else "cooperative"
+
+
+@dataclass(frozen=True, order=True)
+class Setting:
+    """What makes a configuration, the seed aside."""
+
+    reward: str
+    mode: str
+    episode_end: str
+    schedule: str
+    topology: str
+    episodes: int
+    steps: int
+    agents: int
+
+
+def _read_csv(path: Path, parse) -> list[dict]:
+    with open(path, newline="") as f:
+        return [parse(r) for r in csv.DictReader(f)]
+
+
+@dataclass
+class RunData:
+    """One run directory: its configuration, summary, and per-episode measures as arrays."""
+
+    path: Path
+    config: RunConfig
+    summary: dict
+    rewards: np.ndarray  # (E, N) cumulative reward of each agent in each episode
+    objective: np.ndarray  # (E, N) cumulative reward of the objective each agent learned from
+    steps: np.ndarray  # (E,) episode lengths
+    terminated: np.ndarray  # (E,) the episode ended early, all agents on the consensus cell
+    together: np.ndarray  # (E,) first step with every agent on the cell (NaN: never)
+    final_distance: np.ndarray  # (E, N) Manhattan distance to the consensus cell at episode end
+    time_on_target: np.ndarray  # (E, N) fraction of the episode's steps on the consensus cell
+    behaviours: np.ndarray  # (E, N) behaviour names
+    disagreement: np.ndarray  # (E, N, nets) L2 distance from the cooperative mean (NaN: none)
+    to_malicious: np.ndarray  # (E, N, nets) L2 distance to the nearest malicious agent's published (NaN: none)
+
+    @property
+    def setting(self) -> Setting:
+        c = self.config
+        topo = c.topology.name if c.topology is not None and not isinstance(c.topology, str) else str(c.topology)
+        return Setting(reward_key(c), mode_of(c), c.episode_end, c.learning.schedule, topo, c.episodes, c.steps, c.agents)
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
+
+    @property
+    def episodes(self) -> int:
+        return len(self.steps)
+
+    @property
+    def malicious(self) -> list[int]:
+        return sorted(self.config.malicious_kinds())
+
+    @property
+    def cooperative(self) -> list[int]:
+        """Agents cooperative throughout the run."""
+        return [i for i in range(self.config.agents) if (self.behaviours[:, i] == "cooperative").all()]
+
+    def normalised_rewards(self) -> np.ndarray:
+        """Eq. (35) on each agent's vector of per-episode cumulative rewards, as in the summary."""
+        return np.stack([normalise(self.rewards[:, i]) for i in range(self.rewards.shape[1])], axis=1)
+
+    def last_quarter(self) -> slice:
+        return slice(self.episodes - max(self.episodes // 4, 1), None)
+
+    def trajectories(self) -> dict[str, np.ndarray] | None:
+        path = self.path / "trajectories.npz"
+        if not path.exists():
+            return None
+        with np.load(path) as data:
+            return {k: data[k] for k in data.files}
+
+
+def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
+    rows = _read_csv(run_dir / "episodes.csv", parse_episode_row)
+    episodes = sorted({r["episode"] for r in rows})
+    index = {e: k for k, e in enumerate(episodes)}
+    E = len(episodes)
+    out = {
+        "rewards": np.full((E, agents), np.nan), "objective": np.full((E, agents), np.nan),
+        "final_distance": np.full((E, agents), np.nan), "time_on_target": np.full((E, agents), np.nan),
+        "behaviours": np.full((E, agents), "", dtype=object),
+        "steps": np.zeros(E, dtype=np.int64), "terminated": np.zeros(E, dtype=bool), "together": np.full(E, np.nan),
+        "disagreement": np.full((E, agents, len(SHARED_NETS)), np.nan),
+        "to_malicious": np.full((E, agents, len(SHARED_NETS)), np.nan),
+    }
+    for r in rows:
+        k, i = index[r["episode"]], r["agent"]
+        out["rewards"][k, i] = r["reward"]
+        out["objective"][k, i] = r["objective"]
+        out["final_distance"][k, i] = r["final_distance"]
+        out["time_on_target"][k, i] = r["time_on_target"]
+        out["behaviours"][k, i] = r["behaviour"]
+        out["steps"][k] = r["steps"]
+        out["terminated"][k] = r["terminated"]
+        if r["all_on_target_step"] is not None:
+            out["together"][k] = r["all_on_target_step"]
+    for r in _read_csv(run_dir / "consensus.csv", parse_consensus_row):
+        if r["episode"] not in index:
+            continue
+        k, i, n = index[r["episode"]], r["agent"], SHARED_NETS.index(r["net"])
+        if r["disagreement"] is not None:
+            out["disagreement"][k, i, n] = r["disagreement"]
+        if r["distance_to_malicious"] is not None:
+            out["to_malicious"][k, i, n] = r["distance_to_malicious"]
+    return out
+
+
+def load_run(run_dir: Path) -> RunData | str:
+    """The run in ``run_dir``, or the reason it cannot be used (one line)."""
+    try:
+        cfg = RunConfig.model_validate(load_config_file(run_dir / "config.yaml"))
+        summary = json.loads((run_dir / "summary.json").read_text())
+        arrays = _arrays(run_dir, cfg.agents)
+    except ConfigError as exc:
+        return str(exc)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return f"{run_dir}: unreadable run ({type(exc).__name__}: {exc})"
+    fields = ("mean_reward", "mean_normalized_reward")
+    agents = summary.get("agents") if isinstance(summary, dict) else None
+    if (not isinstance(agents, list) or len(agents) != cfg.agents or not isinstance(summary.get("team"), dict)
+            or any(f not in a for a in agents + [summary["team"]] for f in fields)):
+        return f"{run_dir}: summary.json lacks the per-agent and team averages; not used"
+    run = RunData(run_dir, cfg, summary, **arrays)
+    if summary.get("episodes") != cfg.episodes or run.episodes != cfg.episodes:
+        return f"{run_dir}: incomplete ({run.episodes} of {cfg.episodes} episodes); not used"
+    return run
+
+
+@dataclass
+class Group:
+    """The seeds of one configuration."""
+
+    setting: Setting
+    runs: list[RunData]
+
+    def by_seed(self, measure) -> dict[int, float]:
+        """``{seed: measure(run)}``."""
+        return {r.seed: float(measure(r)) for r in self.runs}
+
+    @property
+    def seeds(self) -> list[int]:
+        return [r.seed for r in self.runs]
+
+
+@dataclass
+class Results:
+    """Every usable run under a directory, grouped by setting."""
+
+    directory: Path
+    runs: list[RunData]
+    notes: list[str]
+
+    def groups(self) -> dict[Setting, Group]:
+        out: dict[Setting, list[RunData]] = {}
+        for r in self.runs:
+            out.setdefault(r.setting, []).append(r)
+        return {s: Group(s, sorted(rs, key=lambda r: r.seed)) for s, rs in sorted(out.items())}
+
+    def find(self, **match) -> Group | None:
+        """The one group whose setting has these values (None if none)."""
+        hits = [g for s, g in self.groups().items() if all(getattr(s, k) == v for k, v in match.items())]
+        return hits[0] if len(hits) == 1 else None
+
+    def values(self, name: str) -> list:
+        """The distinct values of one field of the settings, in order (modes: cooperative, then
+        the kinds in the order of :data:`agent.behaviours.BEHAVIOURS`)."""
+        found = {getattr(s, name) for s in self.groups()}
+        if name == "mode":
+            return sorted(found, key=lambda x: (BEHAVIOURS.index(x) if x in BEHAVIOURS else len(BEHAVIOURS), x))
+        return sorted(found)
+
+    @property
+    def agents(self) -> int:
+        return max(r.config.agents for r in self.runs)
+
+
+def load_results(directory: Path) -> Results:
+    """Every run directory below ``directory``; a :class:`ReportError` when there is none."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ReportError(f"{directory}: no such directory; give the --out directory of swarm reproduce or of swarm run")
+    runs: list[RunData] = []
+    notes: list[str] = []
+    for summary in sorted(directory.rglob("summary.json")):
+        if not (summary.parent / "config.yaml").exists() or not (summary.parent / "episodes.csv").exists():
+            continue
+        loaded = load_run(summary.parent)
+        (runs if isinstance(loaded, RunData) else notes).append(loaded)
+    if not runs:
+        why = f" ({len(notes)} unusable: {notes[0]})" if notes else ""
+        raise ReportError(f"{directory}: no complete runs (run directories with summary.json) found{why}; "
+                          f"run swarm reproduce --out {directory} first")
+    return Results(directory, runs, notes)

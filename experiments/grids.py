@@ -1,0 +1,189 @@
+"""The experiment grids of ``swarm reproduce``: which runs make a study, and what they are called.
+
+* ``paper`` (the default): the paper's section IV. The immediate rewards (8) Manhattan, (9)
+  Euclidean, (10) n-norm with n = 5, (11) Chebyshev as printed, (12) combined, and the true
+  Chebyshev reward, each without and with a malicious agent (agent 0, the paper's Agent 1) of
+  every ``--adversary`` kind, on the complete graph of 5 agents, with the paper's fixed 1000-step
+  episodes (``--episode-end both`` adds the same runs with episodes that end at consensus, to
+  measure what early ending does), over K seeds. Runs are ``REWARD__MODE__END__seedS``.
+* ``attacks``: every adversary kind (and the cooperative baseline) x both training schedules x
+  the complete graph of 5 and the ring of 5, Manhattan reward, fixed episodes; the step schedule
+  with its own, shorter budget. Runs are ``MODE__SCHEDULE__GRAPH__seedS``.
+
+Every run is an ordinary ``swarm run`` configuration; the grid only names and lists them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from agent.behaviours import ADVERSARIES, canonical
+from protocol.config import LearningConfig, RunConfig
+
+PAPER_GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
+N_NORM = 5.0  # the paper's n of eq. (10)
+AGENTS = 5
+MALICIOUS_AGENT = 0  # 0-based: the paper's Agent 1
+TRANSPORTS = ("zenoh", "inproc")
+EPISODE_ENDS = {"fixed": ("fixed",), "consensus": ("consensus",), "both": ("fixed", "consensus")}
+ATTACK_TOPOLOGIES = ("complete-5", "ring-5")
+ATTACK_SCHEDULES = ("episode", "step")
+
+
+class ReproduceError(ValueError):
+    """Arguments or a directory reproduce cannot use; the message is one line naming the fix."""
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """One run of a grid (one seed of one configuration)."""
+
+    grid: str
+    reward: str
+    mode: str  # cooperative, or the malicious agent's kind
+    episode_end: str
+    schedule: str
+    topology: str
+    seed: int
+    episodes: int
+    steps: int
+
+    @property
+    def name(self) -> str:
+        if self.grid == "attacks":
+            return f"{self.mode}__{self.schedule}__{self.topology}__seed{self.seed}"
+        return f"{self.reward}__{self.mode}__{self.episode_end}__seed{self.seed}"
+
+    def run_config(self, transport: str) -> RunConfig:
+        """The ``swarm run`` configuration, trajectories saved (Fig. 3 needs them)."""
+        return RunConfig(
+            agents=AGENTS, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
+            reward=self.reward, n_norm=N_NORM, topology=self.topology,
+            malicious=[] if self.mode == "cooperative" else [f"{MALICIOUS_AGENT}:{self.mode}"],
+            seed=self.seed, save_trajectories=True, transport=transport,
+            learning=LearningConfig(schedule=self.schedule),
+        ).resolved()
+
+
+@dataclass(frozen=True)
+class GridArguments:
+    """The arguments that determine a grid's runs and so its results (``--jobs`` does not)."""
+
+    grid: str
+    seeds: int
+    episodes: int
+    steps: int
+    transport: str
+    adversaries: tuple[str, ...]
+    rewards: tuple[str, ...] = PAPER_GRID_REWARDS
+    episode_end: str = "fixed"
+    step_episodes: int = 30
+    step_steps: int = 200
+
+    @classmethod
+    def resolve(cls, *, grid: str = "paper", seeds: int | None = None, episodes: int | None = None,
+                steps: int | None = None, transport: str = "zenoh", quick: bool = False,
+                adversaries: list[str] | None = None, rewards: list[str] | None = None,
+                episode_end: str | None = None, step_episodes: int | None = None,
+                step_steps: int | None = None) -> "GridArguments":
+        """The grid's defaults, or with ``quick`` its quick preset; flags given explicitly win."""
+        if grid not in DEFAULTS:
+            raise ReproduceError(f"--grid: unknown grid {grid!r}; choose one of {', '.join(DEFAULTS)}")
+        if transport not in TRANSPORTS:
+            raise ReproduceError(f"--transport: unknown transport {transport!r}; choose zenoh or inproc")
+        base = {**DEFAULTS[grid], **(QUICK[grid] if quick else {})}
+        given = {"seeds": seeds, "episodes": episodes, "steps": steps, "step_episodes": step_episodes,
+                 "step_steps": step_steps}
+        for name, value in given.items():
+            if value is not None and value < 1:
+                raise ReproduceError(f"--{name.replace('_', '-')}: must be at least 1 (got {value})")
+        values = {k: base[k] if v is None else v for k, v in given.items()}
+        kinds = tuple(dict.fromkeys(_kind(k) for k in adversaries)) if adversaries else base["adversaries"]
+        if rewards:
+            unknown = [r for r in rewards if r not in PAPER_GRID_REWARDS]
+            if unknown:
+                raise ReproduceError(f"--reward: unknown reward {unknown[0]!r}; choose from {', '.join(PAPER_GRID_REWARDS)}")
+            chosen = tuple(r for r in PAPER_GRID_REWARDS if r in rewards)
+        else:
+            chosen = base["rewards"]
+        end = episode_end or base["episode_end"]
+        if end not in EPISODE_ENDS:
+            raise ReproduceError(f"--episode-end: {end!r} is not one of {', '.join(EPISODE_ENDS)}")
+        if grid == "attacks" and (rewards or episode_end):
+            raise ReproduceError("--reward and --episode-end belong to --grid paper; the attacks grid runs Manhattan, fixed episodes")
+        return cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end, **values)
+
+    def flags(self) -> str:
+        """The command-line flags that give these arguments."""
+        text = f"--grid {self.grid} --seeds {self.seeds} --episodes {self.episodes} --steps {self.steps}"
+        text += "".join(f" --adversary {k}" for k in self.adversaries)
+        if self.grid == "paper":
+            text += "".join(f" --reward {r}" for r in self.rewards) + f" --episode-end {self.episode_end}"
+        else:
+            text += f" --step-episodes {self.step_episodes} --step-steps {self.step_steps}"
+        return text + f" --transport {self.transport}"
+
+    def to_json(self) -> dict:
+        data = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "GridArguments":
+        names = {f.name for f in fields(cls)}
+        if set(data) != names:
+            raise ValueError(f"fields {sorted(data)} are not {sorted(names)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+    def configurations(self) -> list[Configuration]:
+        """The grid, seed by seed, so that an early stop leaves whole seeds of every configuration."""
+        modes = ("cooperative", *self.adversaries)
+        out = []
+        for seed in range(self.seeds):
+            if self.grid == "paper":
+                for end in EPISODE_ENDS[self.episode_end]:
+                    for reward in self.rewards:
+                        for mode in modes:
+                            out.append(Configuration("paper", reward, mode, end, "episode", "complete-5", seed,
+                                                     self.episodes, self.steps))
+            else:
+                for schedule in ATTACK_SCHEDULES:
+                    episodes, steps = (self.episodes, self.steps) if schedule == "episode" else (self.step_episodes, self.step_steps)
+                    for topology in ATTACK_TOPOLOGIES:
+                        for mode in modes:
+                            out.append(Configuration("attacks", "manhattan", mode, "fixed", schedule, topology, seed,
+                                                     episodes, steps))
+        return out
+
+    def describe(self) -> dict:
+        """The grid's fixed settings, for the manifest."""
+        common = {"agents": AGENTS, "malicious_agent": MALICIOUS_AGENT, "n_norm": N_NORM,
+                  "modes": ["cooperative", *self.adversaries]}
+        if self.grid == "paper":
+            return {**common, "rewards": list(self.rewards), "topology": "complete-5", "schedule": "episode",
+                    "episode_ends": list(EPISODE_ENDS[self.episode_end])}
+        return {**common, "rewards": ["manhattan"], "topologies": list(ATTACK_TOPOLOGIES),
+                "schedules": list(ATTACK_SCHEDULES), "episode_ends": ["fixed"]}
+
+
+def _kind(name: str) -> str:
+    try:
+        kind = canonical(name)
+    except ValueError as exc:
+        raise ReproduceError(f"--adversary: {exc}") from None
+    if kind == "cooperative":
+        raise ReproduceError(f"--adversary: cooperative is not an adversary kind; choose from {', '.join(ADVERSARIES)}")
+    return kind
+
+
+# The paper's 200 episodes of 1000 steps; 5 seeds so that every comparison has a spread.
+DEFAULTS: dict[str, dict] = {
+    "paper": {"seeds": 5, "episodes": 200, "steps": 1000, "adversaries": ("greedy", "adversarial"),
+              "rewards": PAPER_GRID_REWARDS, "episode_end": "fixed", "step_episodes": 30, "step_steps": 200},
+    "attacks": {"seeds": 3, "episodes": 200, "steps": 1000, "adversaries": ADVERSARIES,
+                "rewards": ("manhattan",), "episode_end": "fixed", "step_episodes": 30, "step_steps": 200},
+}
+# --quick: minutes become seconds; two seeds, so that the intervals are there to read.
+QUICK: dict[str, dict] = {
+    "paper": {"seeds": 2, "episodes": 6, "steps": 60},
+    "attacks": {"seeds": 2, "episodes": 6, "steps": 60, "step_episodes": 2, "step_steps": 30},
+}

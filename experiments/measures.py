@@ -1,0 +1,109 @@
+"""Per-run measures: one number per run (so one value per seed of a configuration).
+
+Reward measures are the paper's (average over the episodes of the cumulative reward per episode);
+the others do not depend on the reward's scale (distance to the consensus cell, time on it, when
+the agents first stood on it together) or measure consensus itself (consensus.csv). ``agents``
+selects whose values are averaged (None: every agent).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from agent.consensus import SHARED_NETS
+from experiments.data import RunData
+
+Measure = Callable[[RunData], float]
+
+
+def _cols(run: RunData, agents: Sequence[int] | None) -> list[int]:
+    return list(range(run.config.agents)) if agents is None else list(agents)
+
+
+def reward(agents: Sequence[int] | None = None) -> Measure:
+    """Average over episodes of the mean cumulative reward of ``agents`` (the team's: every agent)."""
+    return lambda run: float(run.rewards[:, _cols(run, agents)].mean())
+
+
+def normalised_reward(agents: Sequence[int] | None = None) -> Measure:
+    """The same after eq. (35) on each agent's per-episode vector (Tables III/IV)."""
+    return lambda run: float(run.normalised_rewards()[:, _cols(run, agents)].mean())
+
+
+def objective(agents: Sequence[int]) -> Measure:
+    """Average cumulative reward of the objective the agents learned from (an adversary's own)."""
+    return lambda run: float(run.objective[:, list(agents)].mean())
+
+
+def final_distance(agents: Sequence[int] | None = None, last_quarter: bool = True) -> Measure:
+    """Mean Manhattan distance to the consensus cell at episode end (over the last quarter of the episodes)."""
+    def measure(run: RunData) -> float:
+        rows = run.last_quarter() if last_quarter else slice(None)
+        return float(run.final_distance[rows][:, _cols(run, agents)].mean())
+    return measure
+
+
+def time_on_target(agents: Sequence[int] | None = None, last_quarter: bool = True) -> Measure:
+    """Mean fraction of the steps spent on the consensus cell."""
+    def measure(run: RunData) -> float:
+        rows = run.last_quarter() if last_quarter else slice(None)
+        return float(run.time_on_target[rows][:, _cols(run, agents)].mean())
+    return measure
+
+
+def episode_length(run: RunData) -> float:
+    return float(run.steps.mean())
+
+
+def first_all_on_target(run: RunData) -> float:
+    """1-based number of the first episode in which every agent stood on the cell at one step (NaN: never)."""
+    hit = np.flatnonzero(~np.isnan(run.together))
+    return float(hit[0] + 1) if len(hit) else float("nan")
+
+
+def episodes_all_on_target(run: RunData) -> float:
+    return float((~np.isnan(run.together)).sum())
+
+
+def steps_to_all_on_target(run: RunData) -> float:
+    """Mean first step with every agent on the cell, over the last quarter's episodes where it happened."""
+    t = run.together[run.last_quarter()]
+    t = t[~np.isnan(t)]
+    return float(t.mean()) if len(t) else float("nan")
+
+
+def disagreement(net: str, agents: Sequence[int] | None = None) -> Measure:
+    """Mean L2 distance of the agents' ``net`` from the cooperative agents' mean, last quarter."""
+    n = SHARED_NETS.index(net)
+
+    def measure(run: RunData) -> float:
+        values = run.disagreement[run.last_quarter()][:, _cols(run, agents), n]
+        return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+    return measure
+
+
+def distance_to_malicious(net: str, agents: Sequence[int]) -> Measure:
+    """Mean L2 distance of the agents' ``net`` to the malicious agent's published one, last quarter."""
+    n = SHARED_NETS.index(net)
+
+    def measure(run: RunData) -> float:
+        values = run.to_malicious[run.last_quarter()][:, list(agents), n]
+        return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+    return measure
+
+
+def wall_time(run: RunData) -> float:
+    return float(run.summary.get("wall_time_seconds", float("nan")))
+
+
+def per_episode(run: RunData, field: str, agents: Sequence[int] | None = None, net: str | None = None) -> np.ndarray:
+    """A per-episode curve (E,) of one field, averaged over ``agents`` (and for consensus fields, one net)."""
+    if field in ("disagreement", "to_malicious"):
+        values = getattr(run, field)[:, _cols(run, agents), SHARED_NETS.index(net or "critic")]
+        out = np.full(len(values), np.nan)
+        known = np.isfinite(values).any(axis=1)
+        out[known] = np.nanmean(values[known], axis=1)
+        return out
+    return getattr(run, field)[:, _cols(run, agents)].mean(axis=1)

@@ -1,0 +1,192 @@
+"""The report of the paper grid (or of any directory of runs): ``report.md`` and its figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from experiments import paper_findings as f
+from experiments.data import Results
+from experiments.figures import agent_colour, figure_curves, figure_positions, mode_colour
+from experiments.markdown import HOW_TO_READ, NA, NO_PAPER, figure, markdown_table
+from experiments.paper import PaperResults
+from experiments.paper_tables import (
+    END_LABELS, PaperView, behaviour_with_without_table, consensus_table, episode_end_table, measures_table,
+    paper_table, percent_table, reward_label, timing_table, with_without_table,
+)
+
+PAPER_FIGURES: dict[str, tuple[int, int]] = {
+    "manhattan": (5, 10), "euclidean": (6, 11), "5-norm": (7, 12), "chebyshev": (8, 13), "combined": (9, 14),
+}
+
+
+def _mode_name(mode: str) -> str:
+    return "no malicious agent" if mode == "cooperative" else f"{mode} malicious agent"
+
+
+def write_figures(view: PaperView, out: Path) -> dict[str, Path | None]:
+    others = view.others()
+    figures: dict[str, Path | None] = {}
+    for key in view.keys:
+        label = reward_label(key)
+        rows = [(_mode_name(mode), view.group(key, mode)) for mode in view.modes]
+        cf = " (cf. paper Fig. 3)" if key == "manhattan" else ""
+        figures[f"positions_{key}"] = figure_positions(rows, f"{label} reward: positions over the steps{cf}",
+                                                       out / f"positions_{key}.png")
+        for normalised in (False, True):
+            paper_fig = PAPER_FIGURES.get(key)
+            cf = f" (cf. paper Fig. {paper_fig[int(normalised)]})" if paper_fig else ""
+            what = "normalised cumulative reward (eq. 35)" if normalised else "cumulative reward"
+            panels = []
+            for mode in view.modes:
+                g = view.group(key, mode)
+                panels.append((f"each agent, {_mode_name(mode)}", what, [
+                    (f"Agent {i + 1}" + (" (malicious)" if mode != "cooperative" and i in view.malicious_agents() else ""),
+                     g, {"field": "rewards", "agents": [i], "normalised": normalised, "colour": agent_colour(i), "lw": 1.0,
+                         "bands": False})
+                    for i in range(view.results.agents)]))
+            panels.append(("team (mean over agents)", what, [
+                (_mode_name(mode), view.group(key, mode), {"field": "rewards", "normalised": normalised,
+                                                            "colour": mode_colour(mode)}) for mode in view.modes]))
+            name = f"rewards{'_normalised' if normalised else ''}_{key}"
+            figures[name] = figure_curves(panels, f"{label} reward: {what} per episode{cf}", out / f"{name}.png",
+                                          columns=min(len(panels), 4))
+        panels = []
+        for net in ("critic", "reward"):
+            panels.append((f"Agents 2-5: distance from the cooperative mean, {net}", "L2 distance", [
+                (_mode_name(mode), view.group(key, mode), {"field": "disagreement", "agents": others, "net": net,
+                                                            "colour": mode_colour(mode)}) for mode in view.modes]))
+            panels.append((f"Agents 2-5: distance to Agent 1's published {net}", "L2 distance", [
+                (_mode_name(mode), view.group(key, mode), {"field": "to_malicious", "agents": others, "net": net,
+                                                            "colour": mode_colour(mode)}) for mode in view.kinds]))
+        figures[f"consensus_{key}"] = figure_curves(panels, f"{label} reward: consensus measures per episode",
+                                                    out / f"consensus_{key}.png", columns=2)
+    for mode in view.modes:
+        panels = []
+        for field, what in (("final_distance", "final distance to the consensus cell (cells)"),
+                            ("time_on_target", "fraction of steps on the consensus cell")):
+            for end in view.ends:
+                panels.append((f"team, {_mode_name(mode)}, episodes {END_LABELS[end]}", what, [
+                    (reward_label(key), view.group(key, mode, end), {"field": field, "colour": f"C{k}"})
+                    for k, key in enumerate(f.distinct_keys(view))]))
+        figures[f"reward_independent_{mode}"] = figure_curves(panels, f"Reward-independent measures, {_mode_name(mode)}",
+                                                              out / f"reward_independent_{mode}.png", columns=len(view.ends))
+    return figures
+
+
+def _manifest_line(directory: Path) -> str:
+    try:
+        manifest = json.loads((directory / "reproduce.json").read_text())
+        from experiments.grids import GridArguments
+
+        args = GridArguments.from_json(manifest["arguments"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return "Runs found under this directory (no `reproduce.json`: not made by `swarm reproduce`)."
+    return f"Made by `swarm reproduce --out {directory} {args.flags()}`."
+
+
+def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]) -> str:
+    view = PaperView(results)
+    d = results.directory
+    settings = sorted({(r.config.episodes, r.config.steps) for r in results.runs})
+    parts = [
+        "# Consensus with and without a malicious agent, under five immediate rewards: our runs beside the paper's",
+        "",
+        _manifest_line(d),
+        f"{len(results.runs)} runs of {len(results.groups())} configurations; "
+        + ", ".join(f"{e} episodes of {s} steps" for e, s in settings)
+        + f"; {results.agents} agents; the malicious agent is Agent 1 (id 0); episodes "
+        + " and ".join(END_LABELS[e] for e in view.ends) + ".",
+        "",
+        HOW_TO_READ,
+        f"`{NA}`: not run; `{NO_PAPER}`: the paper has no such value. The n-norm reward is eq. (10) with n = 5; "
+        "Chebyshev is eq. (11) as printed; true Chebyshev is `-max(|dx|, |dy|)`, ours. *Agents 2-5* are the agents "
+        "that are never malicious.",
+        "",
+        "## Findings",
+        "",
+        *f.summary_lines(view, paper),
+        "",
+        "## 1. Behaviour, whatever the reward's scale",
+        "",
+        markdown_table(measures_table(view)),
+        "",
+        "Team means over agents (Agent 1 included). Final distance: Manhattan distance to the consensus cell at episode "
+        "end; time on target: fraction of the steps on the cell; both over the last quarter of the episodes. First "
+        "episode all on target: the first (1-based) episode in which every agent stood on the cell at the same step.",
+        "",
+        *f.behaviour_findings(view),
+        "",
+        "## 2. Consensus",
+        "",
+        markdown_table(consensus_table(view)),
+        "",
+        "After each episode's last consensus round (`consensus.csv`), over the last quarter of the episodes: the L2 "
+        "distance of an agent's critic or reward-network parameters from the mean of the cooperative agents' "
+        "(*disagreement*; 0 on the complete graph, where cooperative agents average the same parameters), and from the "
+        "parameters the malicious agent published.",
+        "",
+    ]
+    parts += ["## 3. Without vs with the malicious agent", ""]
+    for kind in view.kinds:
+        parts += [
+            f"### The {kind} malicious agent",
+            "",
+            markdown_table(with_without_table(view, paper, kind)),
+            "",
+            markdown_table(behaviour_with_without_table(view, kind)),
+            "",
+        ]
+    if set(view.ends) == {"fixed", "consensus"}:
+        parts += ["## 4. What ending episodes at consensus does", "", markdown_table(episode_end_table(view)), "",
+                  "The same seeds with the paper's fixed 1000-step episodes and with episodes that end once every agent "
+                  "is on the consensus cell; the ratio is per seed, then over seeds.", "",
+                  *f.early_ending_findings(view, paper), ""]
+    parts += ["## 5. The paper's Tables I-IV beside ours", ""]
+    for normalized in (False, True):
+        for mode in view.modes:
+            what = "after normalisation (eq. 35)" if normalized else "average cumulative reward"
+            parts += [f"### {what}, {_mode_name(mode)}", "",
+                      markdown_table(paper_table(view, paper, mode=mode, normalized=normalized)), ""]
+    parts += [
+        "Normalisation: eq. (35) on each agent's vector of per-episode cumulative rewards, averaged over the episodes; "
+        "the team value is the mean of the agents' (this reproduces the paper's Table III team column from its agent "
+        "columns). The paper's Table II/IV column is set beside every malicious kind.",
+        "",
+        "## 6. Execution time (Table V) and percent increases (section IV-E)",
+        "",
+        markdown_table(timing_table(view, paper)),
+        "",
+        markdown_table(percent_table(view, paper, view.kinds[0] if view.kinds else None)),
+        "",
+        *f.timing_findings(view, paper),
+        "",
+        "## 7. Figures",
+        "",
+    ]
+    for key in view.keys:
+        paper_fig = PAPER_FIGURES.get(key)
+        parts += [f"### {reward_label(key)} reward", "",
+                  figure(figures, f"positions_{key}", "Positions over the steps of four episodes", d),
+                  figure(figures, f"rewards_{key}", f"Cumulative reward per episode{f' (cf. paper Fig. {paper_fig[0]})' if paper_fig else ''}", d),
+                  figure(figures, f"rewards_normalised_{key}", "Normalised cumulative reward per episode", d),
+                  figure(figures, f"consensus_{key}", "Consensus measures per episode", d)]
+    parts += ["### Reward-independent measures", ""]
+    parts += [figure(figures, f"reward_independent_{mode}", f"Final distance and time on target, {_mode_name(mode)}", d)
+              for mode in view.modes]
+    parts += [
+        "## 8. Where we agree with the paper, where we differ, and why",
+        "",
+        *f.claim_findings(view),
+        *f.ordering_findings(view, paper),
+        *f.chebyshev_combined_findings(view, paper),
+        *f.scale_note(view),
+        "- Normalisation: eq. (35) maps each agent's per-episode vector into [-1, 0] with its own minimum and maximum, "
+        "so Tables III/IV describe the shape of the learning curves, not their level.",
+        "- Spread: the paper gives one number per cell without seeds; ours carry their 95% intervals, and a difference "
+        "inside its interval is not a finding.",
+        "",
+    ]
+    if results.notes:
+        parts += ["## Runs not used", "", *[f"- {note}" for note in results.notes], ""]
+    return "\n".join(parts)

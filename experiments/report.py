@@ -1,0 +1,32 @@
+"""``swarm report DIR``: ``DIR/report.md`` and ``DIR/figures/*.png`` from the runs under DIR.
+
+The report is the attacks report when the runs span schedules or graphs (``swarm reproduce --grid
+attacks``), the paper report otherwise (``swarm reproduce``, any directory of runs, one run).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from coordinator.outputs import atomic_write
+from experiments import attacks_report, paper_report
+from experiments.data import ReportError, load_results
+from experiments.paper import load_paper_results
+from experiments.paper_tables import PaperView
+
+__all__ = ["ReportError", "write_report"]
+
+
+def write_report(directory: Path) -> Path:
+    """Write ``DIR/report.md`` and ``DIR/figures/*.png`` from the runs under ``directory``."""
+    directory = Path(directory)
+    results = load_results(directory)
+    out = directory / "figures"
+    if len(results.values("schedule")) > 1 or len(results.values("topology")) > 1:
+        text = attacks_report.build(results, attacks_report.write_figures(attacks_report.AttackView(results), out))
+    else:
+        paper = load_paper_results()
+        text = paper_report.build(results, paper, paper_report.write_figures(PaperView(results), out))
+    path = directory / "report.md"
+    atomic_write(path, text)
+    return path
