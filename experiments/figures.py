@@ -3,6 +3,7 @@ steps (the paper's Fig. 3), bars of the normalised tables (Fig. 15)."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -55,10 +56,12 @@ def band(group: Group, field: str, agents: Sequence[int] | None = None, net: str
     else:
         rows = [per_episode(r, field, agents, net)[:e] for r in group.runs]
     curves = np.stack(rows)
-    mean = np.nanmean(curves, axis=0) if np.isfinite(curves).any() else np.full(e, np.nan)
-    if len(curves) < 2:
-        return mean, None
-    half = st.t.ppf(0.5 + LEVEL / 2, len(curves) - 1) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(len(curves))
+    with warnings.catch_warnings():  # episodes where no seed has a value (no malicious agent) stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(curves, axis=0)
+        if len(curves) < 2:
+            return mean, None
+        half = st.t.ppf(0.5 + LEVEL / 2, len(curves) - 1) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(len(curves))
     return mean, half
 
 

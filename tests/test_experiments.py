@@ -1,0 +1,382 @@
+"""``swarm reproduce`` and ``swarm report``: both grids end to end, resumption, refused arguments, the
+statistics by hand, and the tables' arithmetic on hand-made runs.
+
+The end-to-end grids are cut to seconds (2 seeds, 2 episodes of 10 steps, in-process runs, 2 at a
+time, a few rewards and kinds); every configuration runs as a real ``swarm run`` subprocess, then
+the report is written from them.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import Swarm, assert_one_line_error
+from coordinator.outputs import RunWriter, normalise, percent_increase
+from coordinator.results import EpisodeResult
+from experiments import runner
+from experiments.data import load_results
+from experiments.grids import GridArguments, ReproduceError
+from experiments.paper import PAPER_REWARDS, load_paper_results
+from experiments.paper_tables import PaperView, paper_table, percent_table, with_without_table
+from experiments.report import write_report
+from experiments.runner import MANIFEST
+from experiments.stats import Stat, difference
+from protocol.config import RunConfig, load_config_file
+
+BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
+PAPER = [*BUDGET, "--reward", "manhattan", "--reward", "chebyshev", "--reward", "combined", "--adversary", "greedy",
+         "--episode-end", "both"]
+ATTACKS = [*BUDGET, "--grid", "attacks", "--adversary", "faulty", "--adversary", "byzantine", "--step-episodes", "2",
+           "--step-steps", "10"]
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+INTERVAL = r"[+-]\d+\.\d+ \[[+-]\d+\.\d+, [+-]\d+\.\d+\](, within noise)?"
+
+
+def paper_names() -> list[str]:
+    return [f"{r}__{m}__{end}__seed{s}" for s in range(2) for end in ("fixed", "consensus")
+            for r in ("manhattan", "chebyshev", "combined") for m in ("cooperative", "greedy")]
+
+
+@pytest.fixture(scope="module")
+def paper_grid(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("repro") / "paper"
+    Swarm().ok("reproduce", *PAPER, "--jobs", "2", "--out", out)
+    Swarm().ok("report", out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def attack_grid(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("repro") / "attacks"
+    Swarm().ok("reproduce", *ATTACKS, "--jobs", "2", "--out", out)
+    Swarm().ok("report", out)
+    return out
+
+
+def section(report: str, title: str) -> str:
+    """The text under the heading that starts with ``title``, up to the next heading of any level."""
+    match = re.search(rf"^#+ {re.escape(title)}.*?$(.*?)(?=^#|\Z)", report, re.S | re.M)
+    assert match, f"no section {title!r} in the report"
+    return match.group(1)
+
+
+def table_rows(text: str) -> list[list[str]]:
+    """The body rows of the first markdown table in ``text``, as lists of cells."""
+    lines = []
+    for line in text.splitlines():
+        if line.startswith("|"):
+            lines.append(line)
+        elif lines:
+            break
+    assert len(lines) >= 3, f"no table in {text[:200]!r}"
+    return [[c.strip() for c in l.strip("|").split("|")] for l in lines[2:]]
+
+
+def check_figures(directory: Path, report: str) -> list[str]:
+    names = sorted(p.name for p in (directory / "figures").iterdir())
+    for name in names:
+        path = directory / "figures" / name
+        assert path.read_bytes()[:8] == PNG_SIGNATURE
+        with Image.open(path) as image:
+            image.verify()
+        with Image.open(path) as image:
+            assert min(image.size) > 300, (name, image.size)
+        assert f"](figures/{name})" in report
+    return names
+
+
+# ------------------------------------------------------------------------------ paper grid
+def test_paper_grid_runs_every_configuration(paper_grid):
+    manifest = json.loads((paper_grid / MANIFEST).read_text())
+    assert manifest["arguments"]["grid"] == "paper" and manifest["arguments"]["seeds"] == 2
+    assert manifest["arguments"]["episode_end"] == "both" and manifest["arguments"]["adversaries"] == ["greedy"]
+    assert manifest["configurations"] == paper_names()
+    assert sorted(p.name for p in (paper_grid / "runs").iterdir()) == sorted(paper_names())
+    for name in paper_names():
+        run = paper_grid / "runs" / name
+        cfg = RunConfig.model_validate(load_config_file(run / "config.yaml"))
+        reward, mode, end, _ = name.split("__")
+        assert (cfg.reward, cfg.episode_end, cfg.agents) == (reward, end, 5)
+        assert cfg.malicious == ([] if mode == "cooperative" else ["0:greedy"])
+        assert cfg.topology.name == "complete-5" and (run / "consensus.csv").exists()
+
+
+def test_paper_report_states_every_comparison_with_its_interval(paper_grid):
+    report = (paper_grid / "report.md").read_text()
+    findings = section(report, "Findings")
+    assert "within noise" in findings and "counted once" in findings
+    rows = table_rows(section(report, "The greedy malicious agent"))
+    assert [r[0] for r in rows] == ["Manhattan", "Chebyshev", "Combined"]
+    for row in rows:
+        assert re.fullmatch(INTERVAL, row[3]), row
+        assert row[4] in ("within noise", "higher", "lower")
+        assert re.fullmatch(INTERVAL, row[5]) and re.fullmatch(INTERVAL, row[6]), row
+    ends = table_rows(section(report, "4. What ending episodes at consensus does"))
+    assert len(ends) == 3 * 2
+    measures = table_rows(section(report, "1. Behaviour"))
+    assert len(measures) == 3 * 2 * 2 and {r[2] for r in measures} == {"fixed (paper)", "ends at consensus"}
+    consensus = table_rows(section(report, "2. Consensus"))
+    assert all(r[3].startswith("0.0000") for r in consensus)  # complete graph: cooperative agents agree exactly
+    assert all(r[5] == "—" for r in consensus if r[1] == "none") and all(r[5] != "—" for r in consensus if r[1] == "greedy")
+    table = table_rows(section(report, "average cumulative reward, no malicious agent"))
+    assert [r[1] for r in table][:2] == ["ours (2 seeds)", "paper (Table I)"]
+    why = section(report, "8. Where we agree")
+    assert "-min(|dx|, |dy|)" in why and "identical, episode by episode, in 4 of 4 configurations" in why
+    names = check_figures(paper_grid, report)
+    for key in ("manhattan", "chebyshev", "combined"):
+        for kind in ("positions", "rewards", "rewards_normalised", "consensus"):
+            assert f"{kind}_{key}.png" in names
+    assert {"reward_independent_cooperative.png", "reward_independent_greedy.png"} <= set(names)
+
+
+def test_rerun_skips_completed_configurations(paper_grid):
+    stamps = {n: (paper_grid / "runs" / n / "summary.json").stat().st_mtime_ns for n in paper_names()}
+    result = Swarm().ok("reproduce", *PAPER, "--out", paper_grid)
+    assert f"skip  {len(stamps)} of {len(stamps)} configurations already complete" in result.stderr
+    assert {n: (paper_grid / "runs" / n / "summary.json").stat().st_mtime_ns for n in paper_names()} == stamps
+
+
+def test_incomplete_configuration_is_deleted_and_rerun(paper_grid, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(paper_grid, copy)
+    victim = copy / "runs" / "chebyshev__greedy__fixed__seed0"
+    summary = json.loads((victim / "summary.json").read_text())
+    (victim / "summary.json").write_text(json.dumps({**summary, "episodes": 1}))  # as an interrupted run leaves it
+    (victim / "stale-marker").write_text("from the interrupted run")
+    result = Swarm().ok("reproduce", *PAPER, "--out", copy)
+    assert f"skip  {len(paper_names()) - 1} of {len(paper_names())}" in result.stderr and f"rerun {victim.name}" in result.stderr
+    assert not (victim / "stale-marker").exists()
+    # the same seed on the same code gives the same numbers again
+    assert (victim / "episodes.csv").read_bytes() == (paper_grid / "runs" / victim.name / "episodes.csv").read_bytes()
+
+
+@pytest.mark.parametrize("change", [["--episodes", "3"], ["--transport", "zenoh"], ["--seeds", "3"], ["--episode-end", "fixed"]])
+def test_different_arguments_are_refused_with_one_line(paper_grid, change):
+    result = Swarm()("reproduce", *PAPER, *change, "--out", paper_grid)  # typer takes the last of a repeated option
+    assert_one_line_error(result, MANIFEST, "--episodes 2 --steps 10", "--out", "--seeds 2")
+
+
+# ---------------------------------------------------------------------------- attacks grid
+def test_attack_grid_and_its_report(attack_grid):
+    manifest = json.loads((attack_grid / MANIFEST).read_text())
+    assert manifest["arguments"]["grid"] == "attacks"
+    names = manifest["configurations"]
+    assert len(names) == 3 * 2 * 2 * 2 and "byzantine__step__ring-5__seed1" in names
+    cfg = RunConfig.model_validate(load_config_file(attack_grid / "runs" / "faulty__step__ring-5__seed0" / "config.yaml"))
+    assert (cfg.learning.schedule, cfg.topology.name, cfg.episodes, cfg.steps) == ("step", "ring-5", 2, 10)
+    assert cfg.malicious == ["0:faulty"]
+    report = (attack_grid / "report.md").read_text()
+    assert "What each adversary kind does" in report
+    for schedule in ("Episode schedule", "Step schedule"):
+        rows = table_rows(section(report, schedule))
+        assert {(r[0], r[1]) for r in rows} == {(k, g) for k in ("cooperative", "faulty", "byzantine") for g in ("complete-5", "ring-5")}
+        for row in rows:
+            if row[0] != "cooperative":
+                assert re.fullmatch(INTERVAL, row[5]) and row[6] in ("hurts", "helps", "within noise"), row
+    assert "**faulty**" in section(report, "Findings") and "**byzantine**" in section(report, "Findings")
+    assert {"attacks_episode.png", "attacks_step.png"} <= set(check_figures(attack_grid, report))
+
+
+# ----------------------------------------------------------------------- refused and failed
+def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkeypatch):
+    """One configuration fails; the others (stand-ins that write a summary) complete."""
+    failing = "manhattan__greedy__fixed__seed0"
+
+    def fake(config_path: Path, run_dir: Path) -> list[str]:
+        if run_dir.name == failing:
+            return [sys.executable, "-c", "import sys; print('error: boom: the hub went away', file=sys.stderr); sys.exit(1)"]
+        script = "import json, pathlib, sys; d = pathlib.Path(sys.argv[1]); d.mkdir(parents=True); (d / 'summary.json').write_text(json.dumps({'episodes': 2}))"
+        return [sys.executable, "-c", script, str(run_dir)]
+
+    monkeypatch.setattr(runner, "run_command", fake)
+    out = tmp_path / "failing"
+    result = Swarm()("reproduce", *BUDGET, "--reward", "manhattan", "--jobs", "3", "--out", out)
+    assert result.exit_code == 1
+    errors = [l for l in result.stderr.splitlines() if l.startswith("error:")]
+    assert errors == [
+        f"error: configuration {failing} failed: boom: the hub went away "
+        f"(run dir {out / 'runs' / failing}, log {out / 'logs' / (failing + '.log')})"
+    ]
+    assert result.stderr.count("done  ") == 2 * 3 - 1
+
+
+BAD_ARGUMENTS = {
+    "transport": (["--transport", "carrier-pigeon"], "--transport"),
+    "jobs": (["--jobs", "0"], "--jobs"),
+    "seeds": (["--seeds", "0"], "--seeds"),
+    "grid": (["--grid", "everything"], "--grid"),
+    "adversary": (["--adversary", "sneaky"], "--adversary"),
+    "adversary cooperative": (["--adversary", "cooperative"], "--adversary"),
+    "reward": (["--reward", "hamming"], "--reward"),
+    "episode end": (["--episode-end", "sometimes"], "--episode-end"),
+    "reward on attacks": (["--grid", "attacks", "--reward", "manhattan"], "--reward"),
+    "step steps": (["--step-steps", "0"], "--step-steps"),
+}
+
+
+@pytest.mark.parametrize("args,flag", BAD_ARGUMENTS.values(), ids=BAD_ARGUMENTS.keys())
+def test_bad_reproduce_arguments_are_one_line_errors(tmp_path, args, flag):
+    result = Swarm()("reproduce", "--quick", *args, "--out", tmp_path / "a")
+    assert_one_line_error(result, flag)
+    assert result.exit_code == 2
+
+
+def test_a_directory_of_other_runs_or_another_manifest_is_refused(tmp_path):
+    (tmp_path / "d" / "runs").mkdir(parents=True)
+    assert_one_line_error(Swarm()("reproduce", "--quick", "--out", tmp_path / "d"), MANIFEST)
+    (tmp_path / "e").mkdir()
+    (tmp_path / "e" / MANIFEST).write_text(json.dumps({"version": 1, "arguments": {"seeds": 3}}))
+    assert_one_line_error(Swarm()("reproduce", "--quick", "--out", tmp_path / "e"), "another version")
+
+
+def test_report_refuses_a_directory_without_runs(tmp_path):
+    swarm = Swarm()
+    assert_one_line_error(swarm("report", tmp_path), str(tmp_path), "no complete runs")
+    assert swarm("report", tmp_path).exit_code == 2
+    assert_one_line_error(swarm("report", tmp_path / "missing"), "no such directory")
+
+
+def test_presets_and_explicit_flags():
+    paper = GridArguments.resolve(transport="zenoh")
+    assert (paper.seeds, paper.episodes, paper.steps, paper.episode_end) == (5, 200, 1000, "fixed")
+    assert paper.adversaries == ("greedy", "adversarial") and len(paper.configurations()) == 6 * 3 * 5
+    quick = GridArguments.resolve(transport="inproc", quick=True, seeds=3)
+    assert (quick.seeds, quick.episodes, quick.steps) == (3, 6, 60)
+    both = GridArguments.resolve(episode_end="both", rewards=["euclidean"], adversaries=["malicious"])
+    assert both.adversaries == ("greedy",) and len(both.configurations()) == 2 * 2 * 5
+    attacks = GridArguments.resolve(grid="attacks")
+    assert attacks.seeds == 3 and len(attacks.configurations()) == 6 * 2 * 2 * 3
+    step = [c for c in attacks.configurations() if c.schedule == "step"][0]
+    assert (step.episodes, step.steps) == (30, 200)
+    assert GridArguments.from_json(json.loads(json.dumps(attacks.to_json()))) == attacks
+    with pytest.raises(ReproduceError, match="--steps"):
+        GridArguments.resolve(steps=0, quick=True)
+
+
+# ------------------------------------------------------------------------------ statistics
+def test_confidence_interval_by_hand():
+    """Values 1, 2, 3: mean 2, s = 1, t(0.975, 2) = 4.302653, half-width 4.302653 / sqrt(3) = 2.484138."""
+    s = Stat.of([1.0, 2.0, 3.0])
+    assert (s.mean, s.std, s.n) == (2.0, 1.0, 3)
+    assert s.half_width == pytest.approx(2.484138, abs=1e-6)
+    assert s.text(2) == "2.00 ± 2.48"
+    one = Stat.of([5.0])
+    assert one.half_width is None and one.text(1) == "5.0"
+    assert Stat.of([]) is None and Stat.of([float("nan")]) is None
+
+
+def test_paired_difference_by_hand_and_when_it_is_called():
+    """Paired by seed: differences (2, 3, 4): mean 3, s = 1, half-width 2.484138: [0.52, 5.48], called."""
+    a = {0: 10.0, 1: 20.0, 2: 30.0}
+    b = {0: 12.0, 1: 23.0, 2: 34.0}
+    d = difference(a, b)
+    assert d.paired and d.n == 3 and d.mean == pytest.approx(3.0)
+    assert d.low == pytest.approx(3 - 2.484138, abs=1e-6) and d.high == pytest.approx(3 + 2.484138, abs=1e-6)
+    assert d.called and d.sign == 1 and d.text(1) == "+3.0 [+0.5, +5.5]"
+    # the same means, unpaired and noisy: differences (-8, 3, 14) straddle 0
+    noisy = difference(a, {0: 2.0, 1: 23.0, 2: 44.0})
+    assert noisy.mean == pytest.approx(3.0) and not noisy.called and noisy.sign == 0 and "within noise" in noisy.text(1)
+    # identical runs (chebyshev and combined): difference exactly 0, not called
+    same = difference(a, dict(a))
+    assert (same.mean, same.low, same.high, same.called) == (0.0, 0.0, 0.0, False)
+    # no common seeds: Welch's interval; x = (1, 3): var 2; y = (5, 7): var 2; se = sqrt(2/2 + 2/2) = sqrt 2, df = 2
+    welch = difference({0: 1.0, 1: 3.0}, {5: 5.0, 6: 7.0})
+    assert not welch.paired and welch.mean == 4.0
+    assert welch.high - welch.mean == pytest.approx(4.302653 * np.sqrt(2), abs=1e-5)
+    assert difference({0: 1.0}, {0: 2.0}).low is None  # one seed: no interval, nothing called
+
+
+# ------------------------------------------------------------------------------ arithmetic
+def test_normalisation_and_percent_increase_by_hand():
+    np.testing.assert_allclose(normalise(np.array([-10.0, -5.0, 0.0])), [-1.0, -0.5, 0.0])
+    np.testing.assert_allclose(normalise(np.array([-30.0, -10.0, -20.0])), [-1.0, 0.0, -0.5])
+    np.testing.assert_array_equal(normalise(np.array([-20.0, -20.0])), [0.0, 0.0])
+    assert percent_increase(-12.5, -10.0) == pytest.approx(20.0)
+    # The paper: Euclidean vs Manhattan, team, Table I: 100 (-849.07 + 1641.68) / 1641.68 = +48.28 %
+    assert percent_increase(-1641.68, -849.07) == pytest.approx(48.28, abs=0.005)
+
+
+def test_paper_data_is_cited_and_its_percentages_follow_from_its_tables():
+    paper = load_paper_results()
+    cell = paper.cell(malicious=True, normalized=False, reward="manhattan", column="agent1")
+    assert cell.value == -273.01 and cell.source == "Table II, row 'Manhattan Reward', column 'Agent 1'"
+    assert paper.cell(malicious=False, normalized=True, reward="combined", column="team").value == -0.0409
+    assert paper.timings["combined", False].value == 98.67 and paper.timings["combined", False].spread == 0.45
+    assert len(paper.tables) == 4 * 5 * 6 and len(paper.percent_increase) == 16
+    for (key, normalized, malicious), value in paper.percent_increase.items():
+        base = paper.cell(malicious=malicious, normalized=normalized, reward="manhattan", column="team").value
+        this = paper.cell(malicious=malicious, normalized=normalized, reward=key, column="team").value
+        assert percent_increase(base, this) == pytest.approx(value.value, abs=0.01), (key, normalized, malicious)
+    assert set(PAPER_REWARDS) == {k for k, _, _ in paper.percent_increase} | {"manhattan"}
+
+
+def _hand_made_run(path: Path, reward: str, seed: int, rewards: list[list[float]], malicious: list[str] = ()) -> None:
+    """A two-agent run directory with the given per-episode cumulative rewards (rows: episodes)."""
+    episodes = len(rewards)
+    cfg = RunConfig(agents=2, episodes=episodes, steps=10, reward=reward, seed=seed, malicious=list(malicious)).resolved()
+    kinds = cfg.behaviours()
+    with RunWriter(path, cfg.to_yaml(), n_agents=2, max_steps=10, save_trajectories=False) as writer:
+        for e, row in enumerate(rewards):
+            writer.episode(EpisodeResult([
+                {"episode": e, "agent": i, "behaviour": kinds[i], "topology": "complete-2", "reward": r,
+                 "steps": 10, "terminated": False, "final_distance": 2 - e, "time_on_target": 0.1 * e,
+                 "all_on_target_step": 10 if e == episodes - 1 else None, "objective": r}
+                for i, r in enumerate(row)
+            ], {}, [{"episode": e, "agent": i, "behaviour": kinds[i], "net": net, "disagreement": 0.0,
+                     "distance_to_malicious": None} for i in range(2) for net in ("critic", "reward")]))
+        writer.finish(wall_time=4.0 + seed)
+
+
+def test_tables_from_hand_made_runs(tmp_path):
+    """Manhattan over two seeds and Euclidean over one, without a malicious agent; Manhattan with one.
+
+    Manhattan seed 0: agent 1 (-10, -5, 0): mean -5, eq. (35) (-1, -0.5, 0): mean -0.5;
+                      agent 2 (-20, -20, -20): mean -20, constant: 0.   Team -12.5, normalised -0.25.
+    Manhattan seed 1: agent 1 (-6, -6, -3): mean -5, normalised (-1, -1, 0): -2/3;
+                      agent 2 (-30, -10, -20): mean -20, normalised -0.5. Team -12.5, normalised -7/12.
+    Over the two seeds (t(0.975, 1) = 12.7062): agent 1 normalised -7/12 = -0.5833, s = (1/6)/sqrt(2),
+    half-width 12.7062 * s / sqrt(2) = 1.0589; team -12.5 ± 0 (no spread).
+    Euclidean seed 0: team -10, normalised -0.25. Percent increase over Manhattan: 100 (-10 + 12.5) / 12.5 = +20 %.
+    With the greedy agent 0, seeds 0, 1: team -10 and -11: differences +2.5, +1.5: mean +2, s = 0.7071,
+    half-width 12.7062 * 0.7071 / sqrt(2) = 6.3531: [-4.35, +8.35], within noise.
+    """
+    runs = tmp_path / "runs"
+    _hand_made_run(runs / "m0", "manhattan", 0, [[-10, -20], [-5, -20], [0, -20]])
+    _hand_made_run(runs / "m1", "manhattan", 1, [[-6, -30], [-6, -10], [-3, -20]])
+    _hand_made_run(runs / "e0", "euclidean", 0, [[-10, -15], [-10, -5], [-10, -10]])
+    _hand_made_run(runs / "g0", "manhattan", 0, [[-10, -10], [-10, -10], [-10, -10]], ["0:greedy"])
+    _hand_made_run(runs / "g1", "manhattan", 1, [[-11, -11], [-11, -11], [-11, -11]], ["0:greedy"])
+    view = PaperView(load_results(tmp_path))
+    paper = load_paper_results()
+    _, rows = paper_table(view, paper, mode="cooperative", normalized=False)
+    assert rows[0] == ["Manhattan", "ours (2 seeds)", "-5.00 ± 0.00", "-20.00 ± 0.00", "-12.50 ± 0.00"]
+    assert rows[1] == ["", "paper (Table I)", "-1566.21", "-2011.39", "-1641.68"]
+    assert rows[2] == ["Euclidean", "ours (1 seeds)", "-10.00", "-10.00", "-10.00"]
+    _, rows = paper_table(view, paper, mode="cooperative", normalized=True)
+    assert rows[0][2] == "-0.5833 ± 1.0589"
+    _, rows = with_without_table(view, paper, "greedy")
+    assert rows[0][:5] == ["Manhattan", "-12.5 ± 0.0", "-10.5 ± 6.4", "+2.0 [-4.4, +8.4], within noise", "within noise"]
+    assert rows[0][7] == "-1641.68 → -2291.05"
+    _, rows = percent_table(view, paper, "greedy")
+    assert rows[0][0] == "Euclidean" and rows[0][1:3] == ["+20.00%", "+48.28%"]
+    path = write_report(tmp_path)  # missing configurations and trajectories: n/a, no crash
+    assert "n/a (no data)" in path.read_text()
+    assert (tmp_path / "figures" / "rewards_manhattan.png").read_bytes()[:8] == PNG_SIGNATURE
+    assert not (tmp_path / "figures" / "positions_manhattan.png").exists()
+
+
+def test_report_of_a_single_run(swarm, tmp_path):
+    out = tmp_path / "one"
+    swarm.ok("run", "--transport", "inproc", "--agents", "3", "--episodes", "3", "--steps", "10", "--malicious", "0:adversarial",
+             "--no-progress", "--out", out)
+    swarm.ok("report", out)
+    text = (out / "report.md").read_text()
+    assert "1 runs of 1 configurations" in text and "adversarial" in text
