@@ -21,6 +21,7 @@ COPY environment ./environment
 COPY coordinator ./coordinator
 COPY topologies ./topologies
 COPY protocol ./protocol
+COPY experiments ./experiments
 RUN pip install . && rm -rf /src
 
 # An unprivileged user; /etc/swarm is the working directory, against which the relative

@@ -7,7 +7,12 @@ from pathlib import Path
 
 from experiments import paper_findings as f
 from experiments.data import Results
-from experiments.figures import agent_colour, figure_curves, figure_positions, mode_colour
+import numpy as np
+from matplotlib.figure import Figure
+
+from experiments import measures as m
+from experiments.figures import agent_colour, figure_curves, figure_positions, mode_colour, save
+from experiments.markdown import stat
 from experiments.markdown import HOW_TO_READ, NA, NO_PAPER, figure, markdown_table
 from experiments.paper import PaperResults
 from experiments.paper_tables import (
@@ -24,9 +29,46 @@ def _mode_name(mode: str) -> str:
     return "no malicious agent" if mode == "cooperative" else f"{mode} malicious agent"
 
 
-def write_figures(view: PaperView, out: Path) -> dict[str, Path | None]:
+def figure_normalised_averages(view: PaperView, paper: PaperResults, out: Path) -> Path | None:
+    """Fig. 15: bars of Tables III/IV, ours (error bars: the 95% interval over seeds) with the paper's as markers."""
+    keys = [k for k in view.keys if any(view.group(k, x) for x in view.modes)]
+    if not keys:
+        return None
+    n = view.results.agents
+    columns = [f"Agent {i + 1}" for i in range(n)] + ["Team"]
+    width = 0.8 / len(columns)
+    fig = Figure(figsize=(max(10.0, 2.0 * len(keys)), 4.2 * len(view.modes)), layout="constrained")
+    axes = fig.subplots(len(view.modes), 1, sharey=True, squeeze=False)[:, 0]
+    for ax, mode in zip(axes, view.modes, strict=True):
+        malicious = mode != "cooperative"
+        x = np.arange(len(keys))
+        for c, column in enumerate(columns):
+            measure = m.normalised_reward(None if column == "Team" else [c])
+            stats = [stat(view.group(k, mode), measure) for k in keys]
+            means = [s.mean if s else np.nan for s in stats]
+            errs = [s.half_width or 0.0 if s else 0.0 for s in stats]
+            offset = (c - (len(columns) - 1) / 2) * width
+            ax.bar(x + offset, means, width, yerr=errs if any(errs) else None, color="black" if column == "Team" else agent_colour(c),
+                   alpha=0.75, label=column, capsize=2)
+            theirs = [cell.value if (cell := paper.cell(malicious=malicious, normalized=True, reward=k,
+                                                        column="team" if column == "Team" else f"agent{c + 1}")) else np.nan
+                      for k in keys]
+            ax.scatter(x + offset, theirs, marker="x", color="black", s=25, zorder=3,
+                       label=f"paper (Table {'IV' if malicious else 'III'})" if c == 0 else None)
+        ax.set_xticks(x, [reward_label(k) for k in keys])
+        ax.set_title(_mode_name(mode), fontsize=10)
+        ax.set_ylabel("normalised average (eq. 35)")
+        ax.axhline(0, color="black", lw=0.6)
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.suptitle("Normalised average cumulative reward of each agent and the team (cf. paper Fig. 15); "
+                 "bars: ours, error bars: 95% interval over seeds; x: the paper's")
+    return save(fig, out / "normalised_averages.png")
+
+
+def write_figures(view: PaperView, paper: PaperResults, out: Path) -> dict[str, Path | None]:
     others = view.others()
-    figures: dict[str, Path | None] = {}
+    figures: dict[str, Path | None] = {"normalised_averages": figure_normalised_averages(view, paper, out)}
     for key in view.keys:
         label = reward_label(key)
         rows = [(_mode_name(mode), view.group(key, mode)) for mode in view.modes]
@@ -53,9 +95,9 @@ def write_figures(view: PaperView, out: Path) -> dict[str, Path | None]:
                                           columns=min(len(panels), 4))
         panels = []
         for net in ("critic", "reward"):
-            panels.append((f"Agents 2-5: distance from the cooperative mean, {net}", "L2 distance", [
-                (_mode_name(mode), view.group(key, mode), {"field": "disagreement", "agents": others, "net": net,
-                                                            "colour": mode_colour(mode)}) for mode in view.modes]))
+            panels.append((f"Agent 1: distance of its {net} from the cooperative agents' mean", "L2 distance", [
+                (_mode_name(mode), view.group(key, mode), {"field": "disagreement", "agents": view.malicious_agents() or [0],
+                                                            "net": net, "colour": mode_colour(mode)}) for mode in view.modes]))
             panels.append((f"Agents 2-5: distance to Agent 1's published {net}", "L2 distance", [
                 (_mode_name(mode), view.group(key, mode), {"field": "to_malicious", "agents": others, "net": net,
                                                             "colour": mode_colour(mode)}) for mode in view.kinds]))
@@ -171,7 +213,8 @@ def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]
                   figure(figures, f"rewards_{key}", f"Cumulative reward per episode{f' (cf. paper Fig. {paper_fig[0]})' if paper_fig else ''}", d),
                   figure(figures, f"rewards_normalised_{key}", "Normalised cumulative reward per episode", d),
                   figure(figures, f"consensus_{key}", "Consensus measures per episode", d)]
-    parts += ["### Reward-independent measures", ""]
+    parts += ["### All rewards", "",
+              figure(figures, "normalised_averages", "Normalised average cumulative rewards (cf. paper Fig. 15)", d)]
     parts += [figure(figures, f"reward_independent_{mode}", f"Final distance and time on target, {_mode_name(mode)}", d)
               for mode in view.modes]
     parts += [

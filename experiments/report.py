@@ -26,7 +26,7 @@ def write_report(directory: Path) -> Path:
         text = attacks_report.build(results, attacks_report.write_figures(attacks_report.AttackView(results), out))
     else:
         paper = load_paper_results()
-        text = paper_report.build(results, paper, paper_report.write_figures(PaperView(results), out))
+        text = paper_report.build(results, paper, paper_report.write_figures(PaperView(results), paper, out))
     path = directory / "report.md"
     atomic_write(path, text)
     return path

@@ -38,7 +38,9 @@ def _cli() -> dict[str, tuple[set[str], set[str]]]:
     """{subcommand: (every option spelling, the options it requires)} of the real `swarm` CLI."""
     group = typer.main.get_command(app)
     out = {}
-    for name, cmd in group.commands.items():
+    commands = [(name, cmd) for name, cmd in group.commands.items() if not hasattr(cmd, "commands")]
+    commands += [(f"{name} {sub}", c) for name, cmd in group.commands.items() for sub, c in getattr(cmd, "commands", {}).items()]
+    for name, cmd in commands:
         opts = {o for p in cmd.params for o in (*p.opts, *getattr(p, "secondary_opts", ())) if o.startswith("-")}
         required = {p.opts[0] for p in cmd.params if p.required and p.opts[0].startswith("-")}
         out[name] = (opts, required)
@@ -48,12 +50,14 @@ def _cli() -> dict[str, tuple[set[str], set[str]]]:
 CLI = _cli()
 
 
-def check_swarm_command(argv: list[str], where: str) -> dict[str, str]:
-    """``argv`` = [subcommand, args...] of `swarm`: a deployment subcommand, its real flags, its required
-    ones; returns {flag: value} (flags followed by a value)."""
+def check_swarm_command(argv: list[str], where: str, allowed: set[str] | None = SUBCOMMANDS) -> dict[str, str]:
+    """``argv`` = [subcommand, args...] of `swarm`: a subcommand (of ``allowed``, None: any), its real
+    flags, its required ones; returns {flag: value} (flags followed by a value)."""
     assert argv, where
+    if argv[0] == "topology" and len(argv) > 1:
+        argv = [f"topology {argv[1]}", *argv[2:]]
     sub = argv[0]
-    assert sub in SUBCOMMANDS, f"{where}: `swarm {sub}` is not a subcommand a deployment uses"
+    assert allowed is None or sub in allowed, f"{where}: `swarm {sub}` is not a subcommand a deployment uses"
     assert sub in CLI, f"{where}: the CLI has no `swarm {sub}`"
     opts, required = CLI[sub]
     values: dict[str, str] = {}
@@ -404,3 +408,23 @@ def test_readme_commands_use_the_real_cli():
                     seen.add(words[1])
     assert {"router", "secret", "agent", "run", "status"} <= seen, seen
     assert "zenohd -c $REPO/deploy/zenoh/zenohd.json5" in text
+
+
+DOCS = [DEPLOY.parent / "README.md", *sorted((DEPLOY.parent / "docs").glob("*.md"))]
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.name)
+def test_every_documented_command_uses_the_real_cli(path):
+    """Every `swarm ...` line in the code blocks of the README and of docs/ is a real subcommand with real flags."""
+    text = path.read_text()
+    for block in re.findall(r"```bash\n(.*?)```", text, re.DOTALL):
+        for line in block.replace("\\\n", " ").splitlines():
+            for words in shell_commands(line.split("#")[0]):
+                if words and words[0] == "swarm":
+                    check_swarm_command(words[1:], f"{path.name}: {' '.join(words)}", allowed=None)
+
+
+def test_the_cli_reference_is_current():
+    from coordinator import clidoc
+
+    assert (DEPLOY.parent / "docs" / "cli.md").read_text() == clidoc.render(), "run python -m coordinator.clidoc"
