@@ -54,3 +54,60 @@ def test_fixed_seed_runs_keep_their_golden_numbers(swarm, tmp_path, name):
     with np.load(out / "trajectories.npz") as z:
         got = {k: hashlib.sha256(np.ascontiguousarray(z[k]).tobytes()).hexdigest() for k in sorted(z.files)}
     assert got == digests
+
+
+# Golden numbers of the adversary kinds and fixed episodes (recorded before the restructuring of
+# the episode driver and the configuration: commit "Golden files of the adversary kinds").
+KINDS_GOLDEN = GOLDEN / "kinds"
+KIND_CASES = {
+    f"{kind}-{schedule}": ["--agents", "3", "--grid-size", "4", "--episodes", "3" if schedule == "episode" else "2",
+                           "--steps", "25", "--seed", "6", "--schedule", schedule, "--malicious", f"1:{kind}",
+                           *(["--topology", "RING4"] if schedule == "step" else [])]
+    for kind in ("greedy", "adversarial", "strategic", "faulty", "byzantine") for schedule in ("episode", "step")
+}
+KIND_CASES["cooperative-episode"] = ["--episodes", "4", "--steps", "200", "--seed", "3"]
+
+
+def _kind_run(swarm, tmp_path: Path, name: str) -> Path:
+    ring = tmp_path / "ring-4.yaml"
+    ring.write_text(RING4.replace("agents: 4", "agents: 3").replace(", [2, 3], [3, 0]", ", [2, 0]"))
+    args = [str(ring) if a == "RING4" else a for a in KIND_CASES[name]]
+    out = tmp_path / "run"
+    swarm.ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--out", out, *args)
+    return out
+
+
+def _digests(out: Path) -> dict:
+    with np.load(out / "trajectories.npz") as z:
+        return {k: hashlib.sha256(np.ascontiguousarray(z[k]).tobytes()).hexdigest() for k in sorted(z.files)}
+
+
+@pytest.mark.parametrize("name", KIND_CASES)
+def test_adversary_kinds_keep_their_golden_numbers(swarm, tmp_path, name):
+    out = _kind_run(swarm, tmp_path, name)
+    for file in ("episodes.csv", "consensus.csv"):  # every recorded column, value for value (new columns may come)
+        with open(KINDS_GOLDEN / f"{name}.{file}", newline="") as f:
+            recorded = list(csv.DictReader(f))
+        with open(out / file, newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert [{k: r[k] for k in want} for r, want in zip(rows, recorded)] == recorded and len(rows) == len(recorded), file
+    assert _digests(out) == json.loads((KINDS_GOLDEN / "trajectories.json").read_text())[name]
+
+
+if __name__ == "__main__":  # python tests/test_golden.py record: (re)write the kinds' golden files
+    import sys
+
+    from conftest import Swarm
+
+    assert sys.argv[1:] == ["record"], "usage: python tests/test_golden.py record"
+    import tempfile
+
+    KINDS_GOLDEN.mkdir(exist_ok=True)
+    digests = {}
+    for case in KIND_CASES:
+        with tempfile.TemporaryDirectory() as tmp:
+            run = _kind_run(Swarm(), Path(tmp), case)
+            for file in ("episodes.csv", "consensus.csv"):
+                (KINDS_GOLDEN / f"{case}.{file}").write_text((run / file).read_text())
+            digests[case] = _digests(run)
+    (KINDS_GOLDEN / "trajectories.json").write_text(json.dumps(digests, indent=2) + "\n")
