@@ -1,4 +1,4 @@
-"""One agent's actor-critic learner with consensus (the paper's section III, REFERENCE.md).
+"""One agent's actor-critic learner with consensus (the paper's section III; docs/algorithm.md).
 
 The learner does no I/O. Its updates are generators: at every consensus round they *yield* the
 parameters the agent publishes (eq. 4's theta~_i) and are *sent back* the parameters received
@@ -26,11 +26,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from protocol.config import LearningConfig
 from agent.behaviours import KINDS, adversarial_reward, applies_consensus, default_targets, team_reward_of
 from agent.consensus import Params, consensus_average, consensus_row
 from agent.networks import forward_numpy, get_params, mlp, set_params
 from agent.optim import Adam
+from agent.settings import LearningConfig
 from environment.grid import N_ACTIONS
 
 ConsensusRound = Generator[Params, dict[int, Params], None]
@@ -131,6 +131,7 @@ class Learner:
         self.update_counts = {"reward": 0, "critic": 0, "actor": 0}
         self._policy: list[tuple[np.ndarray, np.ndarray]] | None = None
         self.published: Params = {}  # what this agent sent in its last round, per tensor
+        self.start_episode()
         behaviours = ["cooperative"] * n_agents
         behaviours[agent_id] = behaviour
         self.configure(behaviours, weights)
@@ -230,20 +231,39 @@ class Learner:
         return {k: (v.astype(np.float64) * self.adversary.byzantine_scale).astype(np.float32) for k, v in own.items()}
 
     # -------------------------------------------------------- episode schedule
-    def _fit(self, opt: Adam, loss_fn, steps: int, counter: str) -> float:
-        loss = torch.zeros(())
+    def _fit(self, opt: Adam, loss_fn, steps: int, counter: str) -> None:
+        """``steps`` Adam steps on ``loss_fn``; each step's loss goes to the episode's diagnostics."""
+        losses = self.losses[counter]
         for _ in range(steps):
             opt.zero_grad()
             loss = loss_fn()
             loss.backward()
             opt.step()
             self.update_counts[counter] += 1
-        return float(loss.detach())
+            losses.append(float(loss.detach()))
+
+    # ------------------------------------------------------------ diagnostics
+    def start_episode(self) -> None:
+        """Forget the last episode's training diagnostics."""
+        self.losses: dict[str, list[float]] = {"reward": [], "critic": [], "actor": []}
+        self.entropies: list[float] = []
+
+    def note_entropy(self, obs: np.ndarray) -> None:
+        """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
+        pi = self.policy(obs)
+        self.entropies.append(float(-(pi * np.log(np.clip(pi, 1e-300, None))).sum()))
+
+    def diagnostics(self) -> dict[str, float | None]:
+        """The episode's mean loss of every network's updates and mean policy entropy over the
+        visited states (None where there was no update: a faulty agent's critic)."""
+        mean = lambda xs: float(np.mean(xs)) if xs else None  # noqa: E731
+        return {"reward_loss": mean(self.losses["reward"]), "critic_loss": mean(self.losses["critic"]),
+                "actor_loss": mean(self.losses["actor"]), "entropy": mean(self.entropies)}
 
     def episode_update(
         self, episode: int, states: np.ndarray, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray
     ) -> ConsensusRound:
-        """The reference code's per-episode update (REFERENCE.md, schedule "episode", steps 1-7).
+        """The reference code's per-episode update (docs/algorithm.md, schedule "episode", steps 1-7).
 
         ``states``: observations s_0..s_T, shape (T+1, N); ``positions``: the cells s_0..s_T;
         ``actions``: this agent's a_0..a_{T-1}; ``rewards``: every agent's r_1..r_T, (T, N).
@@ -359,6 +379,7 @@ class Learner:
             "objective": float(self.objective(next_positions, rewards).sum()),
             "params": self.shared_params(),
             "published": dict(self.published),
+            "training": self.diagnostics(),
         }
 
     # ------------------------------------------------------------ checkpoints

@@ -1,4 +1,4 @@
-"""The three networks of every agent (REFERENCE.md): actor, critic and reward network.
+"""The three networks of every agent (docs/algorithm.md, "Learner"): actor, critic and reward network.
 
 All are Dense(30, ReLU, He-normal) -> Dense(30, ReLU, He-normal) -> output, like the Keras
 reference code: He-normal is Keras' truncated normal with std sqrt(2 / fan_in) (corrected for

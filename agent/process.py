@@ -1,8 +1,10 @@
 """The agent process: one agent's learner behind its own Zenoh session (``swarm agent --id I``).
 
-A thin shell: it turns states from the environment into actions, and consensus rounds of the
-learner's updates into messages to and from its neighbours. All the learning is in
-:mod:`agent.learner`, the very code the in-process runner calls.
+A thin shell around the agent's episode generator (:func:`agent.driver.play`): it turns each of
+the generator's actions into an ``Action`` message and each consensus round into its
+``Parameters`` to and from its neighbours, and hands the generator the environment's states and
+the neighbours' parameters. All the learning is in :mod:`agent.learner`, the very code the
+in-process runner calls.
 """
 
 from __future__ import annotations
@@ -11,25 +13,31 @@ import logging
 import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 import torch
 
-from agent.consensus import metropolis_weights, neighbours
-from agent.learner import ConsensusRound, Learner, make_learner
+from agent.behaviours import KINDS
+from agent.consensus import Params
+from agent.driver import Act, play
+from agent.learner import Learner, make_learner
 from agent.networks import get_params
-from environment.grid import observe
-from protocol import checkpoint
-from protocol.bus import Bus, BusAccess, episode_loop, join_run, take_part
-from protocol.config import RunConfig
-from protocol.messages import Action, AgentReport, Control, Hello, Message, Parameters, ProtocolError, Release, State
-from protocol.stats import latency_summary, write_stats
+from environment.driver import Observation
+from protocol.bus import Bus, BusAccess
+from protocol.membership import episode_loop, join_run, take_part
+from protocol.messages import Action, AgentReport, Hello, Message, Parameters, ProtocolError, Release, State
+from runtime import checkpoint, roles
+from runtime.stats import latency_summary, write_stats
+from topologies.weights import metropolis_weights, neighbours
+
+if TYPE_CHECKING:
+    from config import RunConfig
 
 log = logging.getLogger("swarm.agent")
 
 
 class AgentShell:
-    def __init__(self, bus: Bus, cfg: RunConfig, agent_id: int, run_dir: Path, first_episode: int = 0) -> None:
+    def __init__(self, bus: Bus, cfg: "RunConfig", agent_id: int, run_dir: Path, first_episode: int = 0) -> None:
         self.bus, self.cfg, self.id, self.run_dir = bus, cfg, agent_id, run_dir
         self.round_seconds: list[float] = []
         weights = cfg.resolve_topology().weights
@@ -39,16 +47,17 @@ class AgentShell:
         self.first_episode = first_episode
         self.timeout = cfg.timeout
         keys = bus.keys
-        bus.subscribe(keys.control, Control, Release)
-        bus.subscribe(keys.state, State)
+        bus.subscribe(keys.control, check=self.check_release)
+        bus.subscribe(keys.state, check=self.check_state)
         # Every agent's parameters, filtered on arrival: the graph may change while the run goes on.
         self.spec = parameter_spec(self.learner, cfg.learning.schedule)
-        bus.subscribe(keys.params("*"), Parameters, accept=lambda m: m.agent in self.neighbours, check=self.check_params)
+        bus.subscribe(keys.params("*"), accept=lambda m: m.agent in self.neighbours, check=self.check_params)
         if first_episode == 0:
             self.save(0)
         else:
             self.restore(first_episode)
 
+    # ------------------------------------------------------------ checks
     def check_params(self, message: Message) -> None:
         """Refuse parameters that would not fit this agent's networks (names, shapes, dtypes)."""
         assert isinstance(message, Parameters)
@@ -60,6 +69,31 @@ class AgentShell:
             if value.shape != shape or value.dtype != dtype:
                 raise ProtocolError(f"parameters of agent {message.agent}: {name} is {value.dtype}{list(value.shape)}, "
                                     f"expected {dtype}{list(shape)}")
+
+    def check_release(self, message: Message) -> None:
+        """Refuse a release whose behaviours or graph are not of this run's agents."""
+        if not isinstance(message, Release):
+            return
+        n = self.cfg.agents
+        if len(message.behaviours) != n or any(b not in KINDS for b in message.behaviours):
+            raise ProtocolError(f"release of episode {message.episode}: behaviours {message.behaviours[:n + 1]} are not "
+                                f"{n} of {', '.join(KINDS)}")
+        if any(not (0 <= i < n and 0 <= j < n) or i == j for i, j in message.edges):
+            raise ProtocolError(f"release of episode {message.episode}: edges outside agents 0..{n - 1}")
+
+    def check_state(self, message: Message) -> None:
+        """Refuse states whose arrays are not one value per agent."""
+        assert isinstance(message, State)
+        n = self.cfg.agents
+        arrays = {"positions": message.positions, "observation": message.observation}
+        if message.rewards is not None:
+            arrays["rewards"] = message.rewards
+        for name, a in arrays.items():
+            if a.shape != (n,):
+                raise ProtocolError(f"state of episode {message.episode} step {message.t}: {name} has shape "
+                                    f"{list(a.shape)}, expected [{n}]")
+        if message.t > 0 and message.rewards is None:
+            raise ProtocolError(f"state of episode {message.episode} step {message.t}: no rewards")
 
     # ----------------------------------------------------------- checkpoints
     def save(self, episode: int) -> None:
@@ -75,84 +109,50 @@ class AgentShell:
         return Hello(role="agent", agent=self.id, pid=os.getpid(), epoch=self.bus.epoch)
 
     # ------------------------------------------------------------- messages
-    def consensus(self, update: ConsensusRound, episode: int) -> int:
-        """Drive one learner update over the bus: publish, gather the neighbours', hand them back."""
-        bus, rounds = self.bus, 0
-        try:
-            own = next(update)
-            while True:
-                sent = time.perf_counter()
-                r = self.round
-                bus.send(bus.keys.params(self.id), Parameters(agent=self.id, episode=episode, round=r, params=own, epoch=bus.epoch))
-                got = bus.gather(
-                    lambda m, r=r: isinstance(m, Parameters) and m.round == r,
-                    lambda m: m.agent,
-                    self.neighbours,
-                    self.timeout,
-                    f"parameters of consensus round {r} (episode {episode})",
-                )
-                self.round_seconds.append(time.perf_counter() - sent)
-                self.round += 1
-                rounds += 1
-                own = update.send({j: got[j].params for j in sorted(got)})
-        except StopIteration:
-            return rounds
+    def exchange(self, own: Params, episode: int) -> dict[int, Params]:
+        """One consensus round over the bus: publish, gather the neighbours' of the same round."""
+        bus, r = self.bus, self.round
+        sent = time.perf_counter()
+        bus.send(bus.keys.params(self.id), Parameters(agent=self.id, episode=episode, round=r, params=own, epoch=bus.epoch))
+        got = bus.gather(lambda m: isinstance(m, Parameters) and m.round == r, lambda m: m.agent, self.neighbours,
+                         self.timeout, f"parameters of consensus round {r} (episode {episode})")
+        self.round_seconds.append(time.perf_counter() - sent)
+        self.round += 1
+        return {j: got[j].params for j in sorted(got)}
 
-    def state(self, episode: int, t: int) -> State:
-        return self.bus.take(
-            lambda m: isinstance(m, State) and m.episode == episode and m.t == t,
-            self.timeout,
-            f"the environment's state of episode {episode} step {t}",
-        )
+    def state(self, episode: int, t: int) -> Observation:
+        m = self.bus.take(lambda m: isinstance(m, State) and m.episode == episode and m.t == t, self.timeout,
+                          f"the environment's state of episode {episode} step {t}")
+        return Observation(m.t, m.observation, m.positions, m.rewards, m.terminated, m.truncated)
 
     # -------------------------------------------------------------- episodes
     def play(self, release: Release) -> None:
         """One episode: act in lockstep, learn (with consensus rounds), checkpoint, report."""
-        cfg, learner, bus = self.cfg, self.learner, self.bus
-        e = release.episode
-        weights = metropolis_weights(cfg.agents, release.edges)
+        learner, bus, e = self.learner, self.bus, release.episode
+        weights = metropolis_weights(self.cfg.agents, release.edges)
         learner.configure(release.behaviours, weights)
         self.neighbours = frozenset(neighbours(weights, self.id))
-        step_schedule = cfg.learning.schedule == "step"
-        state = self.state(e, 0)
-        positions, actions, rewards, predicted = [state.positions], [], [], []
-        obs = observe(state.positions, cfg.grid_size)
-        rounds = t = 0
-        while True:
-            a = learner.act(obs, e)
-            bus.send(bus.keys.action(self.id), Action(agent=self.id, episode=e, t=t, action=a, epoch=bus.epoch))
-            nxt = self.state(e, t + 1)
-            next_obs = observe(nxt.positions, cfg.grid_size)
-            if step_schedule:
-                rounds += self.consensus(
-                    learner.step_update(obs, a, nxt.rewards, nxt.positions, next_obs, nxt.terminated), e)
-                predicted.append(learner.predicted_reward)
-            positions.append(nxt.positions)
-            actions.append(a)
-            rewards.append(nxt.rewards)
-            obs = next_obs
-            t += 1
-            if nxt.terminated or nxt.truncated:
-                break
-        positions_arr, rewards_arr = np.stack(positions), np.stack(rewards).astype(np.float64)
-        if not step_schedule:
-            states = observe(positions_arr, cfg.grid_size)
-            rounds += self.consensus(
-                learner.episode_update(e, states, positions_arr, np.array(actions, dtype=np.int64), rewards_arr), e)
-            predicted = learner.predicted_rewards
+        episode = play(learner, e, self.state(e, 0))
+        step = next(episode)
+        try:
+            while True:
+                if isinstance(step, Act):
+                    bus.send(bus.keys.action(self.id), Action(agent=self.id, episode=e, t=step.t, action=step.action,
+                                                             epoch=bus.epoch))
+                    step = episode.send(self.state(e, step.t + 1))
+                else:
+                    step = episode.send(self.exchange(step.params, e))
+        except StopIteration as done:
+            outcome = done.value
         self.save(e + 1)
-        outcome = learner.outcome(positions_arr[1:], rewards_arr)
-        bus.send(
-            bus.keys.report(self.id),
-            AgentReport(agent=self.id, episode=e, epoch=bus.epoch, predicted_rewards=np.asarray(predicted, dtype=np.float64),
-                        consensus_rounds=rounds, rejected=dict(bus.rejected), **outcome),
-        )
-        log.info("episode %d: %d steps, reward %.2f, objective %.2f, %s, %d consensus rounds",
-                 e, t, float(rewards_arr[:, self.id].sum()), outcome["objective"], learner.behaviour, rounds)
+        bus.send(bus.keys.report(self.id), AgentReport(agent=self.id, episode=e, epoch=bus.epoch,
+                                                       rejected=dict(bus.rejected), **outcome))
+        log.info("episode %d: %d steps, objective %.2f, %s, %d consensus rounds", e, len(outcome["predicted_rewards"]),
+                 outcome["objective"], learner.behaviour, outcome["consensus_rounds"])
 
     def run(self) -> None:
         cfg, bus = self.cfg, self.bus
-        peers = {"env", *(f"agent/{j}" for j in range(cfg.agents) if j != self.id)}
+        peers = {roles.ENV, *(roles.agent(j) for j in range(cfg.agents) if j != self.id)}
         join_run(bus, peers, self.hello, self.timeout)
         episode_loop(bus, self.first_episode, cfg.episodes, self.play, self.restore, self.hello, self.timeout)
         write_stats(self.run_dir, bus.role, {"consensus_round": latency_summary(self.round_seconds),
@@ -169,7 +169,8 @@ def parameter_spec(learner: Learner, schedule: str) -> dict:
     return {"arrays": arrays, "rounds": rounds}
 
 
-def serve(access: BusAccess, agent_id: int, state_dir: Path, join_timeout: float) -> None:
-    """Join the run as agent ``agent_id`` and play it to the end (``swarm agent``)."""
-    take_part(access, f"agent/{agent_id}", join_timeout,
+def serve(access: BusAccess, agent_id: int, state_dir: Path, join_timeout: float, parse) -> None:
+    """Join the run as agent ``agent_id`` and play it to the end (``swarm agent``); ``parse`` reads
+    the run's configuration from the coordinator's admission."""
+    take_part(access, roles.agent(agent_id), join_timeout, parse,
               lambda bus, cfg, first: AgentShell(bus, cfg, agent_id, state_dir, first).run())

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
+from config import RunConfig
 from coordinator.inproc import InProcessRunner
-from protocol.config import RunConfig
 
 
 def bench(schedule: str, episodes: int, steps: int, agents: int) -> None:
@@ -24,7 +24,7 @@ def bench(schedule: str, episodes: int, steps: int, agents: int) -> None:
     start = time.perf_counter()
     for e in range(episodes):
         t0 = time.perf_counter()
-        episode_rows, _ = runner.run_episode(e)
+        episode_rows = runner.run_episode(e).rows
         rows.append((e, episode_rows[0]["steps"], time.perf_counter() - t0, runner.last_timing["rollout"], runner.last_timing["training"]))
     total = time.perf_counter() - start
     arr = np.array(rows)

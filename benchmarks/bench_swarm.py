@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+from config import RunConfig
 from coordinator.inproc import InProcessRunner
 from coordinator.outputs import RunWriter
 from coordinator.swarm import SwarmRunner
 from protocol.bus import free_port, zenoh_config
-from protocol.config import RunConfig
-from protocol.stats import memory_usage
+from runtime.stats import memory_usage
 
 
 def timed_run(cfg: RunConfig, out: Path) -> dict:
@@ -62,7 +62,7 @@ def ping_pong(n: int = 2000, via_router: bool = False) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = None
     if via_router:
-        router = subprocess.Popen([sys.executable, "-m", "coordinator", "router", "--listen", endpoint],
+        router = subprocess.Popen([sys.executable, "-m", "swarm", "router", "--listen", endpoint],
                                   stdout=subprocess.DEVNULL)
         time.sleep(2.0)
     mode = "client" if via_router else "peer"
@@ -112,7 +112,7 @@ def frame_costs(n: int = 5000) -> dict:
     env, agent, receiver = (Sealer(secret, "bench", role) for role in ("env", "agent/1", "agent/0"))
     out = {}
     for name, sealer, key, message in (
-        ("state", env, keys.state, State(epoch=0, episode=0, t=1, positions=np.zeros((5, 2), dtype=np.int64), rewards=np.zeros(5))),
+        ("state", env, keys.state, State(epoch=0, episode=0, t=1, positions=np.zeros(5, dtype=np.int64), observation=np.zeros(5, dtype=np.float32), rewards=np.zeros(5))),
         ("action", agent, keys.action(1), Action(epoch=0, agent=1, episode=0, t=1, action=2)),
     ):
         out[f"seal_{name}_us"] = timeit.timeit(lambda: sealer.seal(message), number=n) / n * 1e6

@@ -13,26 +13,44 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.auth import SecretError, Sealer, load_secret
+from protocol.auth import Sealer, SecretError, load_secret
 from protocol.bus import BusAccess, ask
 from protocol.keys import Keys
 from protocol.messages import Command
+from runtime.lifecycle import start_ticks
+from runtime.waits import wait_until
 
 
 class ControlError(RuntimeError):
     """A command that cannot reach or be carried out by the run; the message is one line."""
 
 
-def coordinator_alive(pid: int) -> bool:
-    """Whether ``pid`` is a live process that looks like a swarm coordinator."""
+def coordinator_alive(info: dict) -> bool:
+    """Whether the coordinator ``run.json`` names is still running: its pid is alive and started
+    when the run's did (a pid reused by any other process does not count)."""
+    pid = info.get("coordinator_pid")
+    if not isinstance(pid, int) or pid <= 0:
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
-    cmdline = Path(f"/proc/{pid}/cmdline")
-    return not cmdline.exists() or b"swarm" in cmdline.read_bytes() or b"coordinator" in cmdline.read_bytes()
+        pass
+    started = info.get("coordinator_started")
+    return started is None or start_ticks(pid) in (None, started)
+
+
+ENDINGS = ("finish", "failed", "interrupted")
+
+
+def last_event(run_dir: Path) -> str | None:
+    """The kind of the last event in the run's ``events.jsonl`` (None if none can be read)."""
+    try:
+        lines = (Path(run_dir) / "events.jsonl").read_text().strip().splitlines()
+        return json.loads(lines[-1]).get("event") if lines else None
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def run_info(run_dir: Path) -> dict:
@@ -52,13 +70,12 @@ def run_info(run_dir: Path) -> dict:
 def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
     """Send ``command`` to the coordinator of the run in ``run_dir``; return its reply's data."""
     info = run_info(run_dir)
-    pid = int(info["coordinator_pid"])
 
     def ended() -> ControlError:
         how = "has finished" if (Path(run_dir) / "summary.json").exists() else "is not running (its coordinator is gone; see `swarm resume`)"
         return ControlError(f"--run {run_dir}: the run {how}")
 
-    if not coordinator_alive(pid):
+    if not coordinator_alive(info):
         raise ended()
     keys = Keys(info["run_id"])
     try:
@@ -76,7 +93,8 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
         finally:
             os.chdir(here)
     except zenoh.ZError as exc:
-        if not coordinator_alive(pid):  # it ended while we connected
+        # it may be ending while we connect: its bus closes after it has logged the end of the run
+        if last_event(run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(info), 2.0):
             raise ended() from None
         raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})") from None
     with session:
@@ -85,6 +103,6 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
             if not answer.ok:
                 raise ControlError(answer.error)
             return answer.data
-    if not coordinator_alive(pid):
+    if not coordinator_alive(info):
         raise ended()
     raise ControlError(f"--run {run_dir}: the coordinator did not answer within {timeout:g} s")

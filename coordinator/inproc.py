@@ -1,7 +1,8 @@
 """The in-process runner: the environment and every agent in one process.
 
-It runs the very learner and consensus code of the swarm; only the message passing differs
-(here a function call, there Zenoh), which is why both give identical numbers.
+It drives the very episode generators the swarm's processes drive (:mod:`environment.driver`,
+:mod:`agent.driver`); only the message passing differs (here a function call, there Zenoh),
+which is why both give identical numbers.
 """
 
 from __future__ import annotations
@@ -11,37 +12,49 @@ from collections.abc import Callable
 
 import numpy as np
 
-from agent.consensus import neighbours
-from agent.learner import ConsensusRound, make_learner
+from agent.driver import Act, AgentEpisode, Publish, play
+from agent.learner import make_learner
+from config import RunConfig
+from config.plan import Plan
 from coordinator.results import EpisodeResult, episode_result
-from environment.grid import make_world, observe
-from environment.metrics import EpisodeRecord
-from protocol.config import RunConfig
+from environment.driver import finish, serve
+from environment.grid import make_world
 from protocol.messages import AgentReport
-from protocol.plan import Plan
-
-_DONE = object()
+from topologies.weights import neighbours
 
 
-def _advance(update: ConsensusRound, message):
+def _advance(episode: AgentEpisode, message) -> object:
+    """The agent's next step, or its report (a dict) once its episode is over."""
     try:
-        return next(update) if message is None else update.send(message)
-    except StopIteration:
-        return _DONE
+        return next(episode) if message is None else episode.send(message)
+    except StopIteration as done:
+        return done.value
 
 
-def drive_lockstep(updates: list[ConsensusRound], weights: np.ndarray) -> int:
-    """Run every agent's update, handing each its neighbours' parameters at every consensus round."""
-    published = [_advance(u, None) for u in updates]
-    rounds = 0
-    while not all(p is _DONE for p in published):
-        if any(p is _DONE for p in published):
-            raise RuntimeError("agents disagree on the number of consensus rounds")
-        rounds += 1
-        published = [
-            _advance(u, {j: published[j] for j in neighbours(weights, i)}) for i, u in enumerate(updates)
-        ]
-    return rounds
+def drive_lockstep(episodes: list[AgentEpisode], weights: np.ndarray, on_act: Callable[[np.ndarray], object],
+                   timing: dict[str, float] | None = None) -> list[dict]:
+    """Drive every agent's episode in lockstep: the joint action of every :class:`Act` step goes
+    to ``on_act``, whose answer (the next observation) goes to every agent; at every consensus
+    round each agent gets its neighbours' published parameters. Returns the agents' reports.
+    ``timing`` adds up the seconds of the moves that led to actions (``rollout``) and of those
+    that led to consensus rounds or the end (``training``)."""
+    timing = {"rollout": 0.0, "training": 0.0} if timing is None else timing
+    t0 = time.perf_counter()
+    steps = [_advance(e, None) for e in episodes]
+    while True:
+        t1 = time.perf_counter()
+        timing["rollout" if all(isinstance(s, Act) for s in steps) else "training"] += t1 - t0
+        t0 = t1
+        if all(isinstance(s, dict) for s in steps):
+            return steps
+        kinds = {type(s) for s in steps}
+        if kinds == {Act}:
+            answer = on_act(np.array([s.action for s in steps], dtype=np.int64))
+            steps = [_advance(e, answer) for e in episodes]
+        elif kinds == {Publish}:
+            steps = [_advance(e, {j: steps[j].params for j in neighbours(weights, i)}) for i, e in enumerate(episodes)]
+        else:
+            raise RuntimeError(f"agents out of step: {sorted(k.__name__ for k in kinds)}")
 
 
 class InProcessRunner:
@@ -58,60 +71,19 @@ class InProcessRunner:
 
     def run_episode(self, e: int) -> EpisodeResult:
         """One episode and its learning updates."""
-        cfg, world, learners = self.cfg, self.world, self.learners
+        cfg, learners = self.cfg, self.learners
         if self.plan.advance(e):  # changes take effect at the episode's first consensus round
             self.weights = self.plan.topology.weights
         for learner in learners:
             learner.configure(self.plan.behaviours, self.weights)
-        step_schedule = cfg.learning.schedule == "step"
-        record = EpisodeRecord(e)
-        record.positions.append(world.reset())
-        obs = observe(record.positions[-1], cfg.grid_size)
-        predicted: list[list[float]] = []
-        start = time.perf_counter()
-        training = 0.0
-        rounds = 0
-        while True:
-            actions = np.array([l.act(obs, e) for l in learners], dtype=np.int64)
-            res = world.step(actions)
-            next_obs = observe(res.positions, cfg.grid_size)
-            record.actions.append(actions)
-            record.rewards.append(res.rewards)
-            record.positions.append(res.positions)
-            if step_schedule:
-                t0 = time.perf_counter()
-                rounds += drive_lockstep(
-                    [
-                        l.step_update(obs, int(actions[i]), res.rewards, res.positions, next_obs, res.terminated)
-                        for i, l in enumerate(learners)
-                    ],
-                    self.weights,
-                )
-                predicted.append([l.predicted_reward for l in learners])
-                training += time.perf_counter() - t0
-            obs = next_obs
-            if res.terminated or res.truncated:
-                record.terminated = res.terminated
-                break
-        positions, actions_arr, rewards = record.arrays()
-        t0 = time.perf_counter()
-        if not step_schedule:
-            states = observe(positions, cfg.grid_size)
-            rounds += drive_lockstep(
-                [l.episode_update(e, states, positions, actions_arr[:, i], rewards) for i, l in enumerate(learners)],
-                self.weights,
-            )
-            predicted_arr = np.stack([l.predicted_rewards for l in learners], axis=1)
-        else:
-            predicted_arr = np.asarray(predicted, dtype=np.float64)
-        training += time.perf_counter() - t0
-        self.last_timing = {"rollout": time.perf_counter() - start - training, "training": training}
-        reports = [
-            AgentReport(agent=i, episode=e, epoch=0, predicted_rewards=predicted_arr[:, i], consensus_rounds=rounds,
-                        **l.outcome(positions[1:], rewards))
-            for i, l in enumerate(learners)
-        ]
-        return episode_result(cfg, e, positions, actions_arr, rewards, record.terminated, self.plan.topology.name, reports)
+        world = serve(self.world, e)
+        first = next(world)
+        self.last_timing = {"rollout": 0.0, "training": 0.0}
+        outcomes = drive_lockstep([play(l, e, first) for l in learners], self.weights, world.send, self.last_timing)
+        record = finish(world)
+        positions, actions, rewards = record.arrays()
+        reports = [AgentReport(agent=i, episode=e, epoch=0, **outcome) for i, outcome in enumerate(outcomes)]
+        return episode_result(cfg, e, positions, actions, rewards, record.terminated, self.plan.topology.name, reports)
 
     def elapsed(self) -> float:
         return time.monotonic() - self.started

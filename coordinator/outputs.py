@@ -1,7 +1,7 @@
 """Everything a run writes into its directory: config.yaml, episodes.csv, consensus.csv,
-summary.json, trajectories.
+training.csv, summary.json, trajectories.
 
-``episodes.csv`` and ``consensus.csv`` are appended and flushed after every episode, so an
+The CSV files are appended and flushed (fsynced) after every episode, episodes.csv last, so an
 interrupted run keeps every episode it finished. Floats are written with ``repr`` (shortest exact round trip), so two runs
 with equal numbers have byte-identical files.
 """
@@ -15,6 +15,8 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+
+from runtime.files import atomic_write
 
 EPISODE_COLUMNS = [
     "episode",
@@ -30,6 +32,7 @@ EPISODE_COLUMNS = [
     "objective",
 ]
 CONSENSUS_COLUMNS = ["episode", "agent", "behaviour", "net", "disagreement", "distance_to_malicious"]
+TRAINING_COLUMNS = ["episode", "agent", "behaviour", "reward_loss", "critic_loss", "actor_loss", "entropy"]
 
 
 def normalise(r: np.ndarray) -> np.ndarray:
@@ -83,13 +86,12 @@ def summarise(rows: list[dict], n_agents: int, wall_time: float) -> dict:
     }
 
 
-def atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 TRAJECTORY_KEYS = ("positions", "actions", "rewards", "predicted_rewards")
+
+
+def _savez(path: Path, arrays: dict[str, np.ndarray], compressed: bool) -> None:
+    with open(path, "wb") as f:  # a file object: numpy would add ".npz" to a temporary file's name
+        (np.savez_compressed if compressed else np.savez)(f, **arrays)
 
 
 def _optional(text: str | None, kind=float):
@@ -121,6 +123,12 @@ def parse_consensus_row(row: dict) -> dict:
         "disagreement": _optional(row["disagreement"]),
         "distance_to_malicious": _optional(row["distance_to_malicious"]),
     }
+
+
+def parse_training_row(row: dict) -> dict:
+    """A row of training.csv read back with its types (empty cells as None)."""
+    return {**row, "episode": int(row["episode"]), "agent": int(row["agent"]),
+            **{k: _optional(row[k]) for k in TRAINING_COLUMNS[3:]}}
 
 
 class CsvLog:
@@ -181,6 +189,7 @@ class RunWriter:
                     chunk.unlink()
         self._episodes = CsvLog(self.out / "episodes.csv", EPISODE_COLUMNS, parse_episode_row, resume_at)
         self._consensus = CsvLog(self.out / "consensus.csv", CONSENSUS_COLUMNS, parse_consensus_row, resume_at)
+        self._training = CsvLog(self.out / "training.csv", TRAINING_COLUMNS, parse_training_row, resume_at)
 
     @property
     def rows(self) -> list[dict]:
@@ -198,8 +207,10 @@ class RunWriter:
         episodes.csv and consensus.csv and, when saving trajectories, its arrays."""
         if self.save_trajectories:
             self._chunks.mkdir(exist_ok=True)
-            np.savez(self._chunks / f"e{result.episode:06d}.npz", **{k: result.trajectory[k] for k in TRAJECTORY_KEYS})
+            arrays = {k: result.trajectory[k] for k in TRAJECTORY_KEYS}
+            atomic_write(self._chunks / f"e{result.episode:06d}.npz", lambda p: _savez(p, arrays, compressed=False))
         self._consensus.append(result.consensus)
+        self._training.append(result.training)
         self._episodes.append(result.rows)
 
     def _assemble_trajectories(self) -> dict[str, np.ndarray]:
@@ -231,10 +242,10 @@ class RunWriter:
         atomic_write(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
         if self.save_trajectories and self.rows:
             arrays = self._assemble_trajectories()
-            np.savez_compressed(self.out / "trajectories.npz", **arrays)
+            atomic_write(self.out / "trajectories.npz", lambda p: _savez(p, arrays, compressed=True))
             from scipy.io import savemat
 
-            savemat(self.out / "trajectories.mat", arrays, do_compression=True)
+            atomic_write(self.out / "trajectories.mat", lambda p: savemat(p, arrays, do_compression=True))
             if complete:
                 shutil.rmtree(self._chunks)
         return summary
@@ -242,3 +253,4 @@ class RunWriter:
     def close(self) -> None:
         self._episodes.close()
         self._consensus.close()
+        self._training.close()

@@ -8,7 +8,7 @@ rows of ``consensus.csv``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,11 +17,15 @@ from environment.metrics import episode_rows
 from protocol.messages import AgentReport
 
 
+TRAINING_MEASURES = ("reward_loss", "critic_loss", "actor_loss", "entropy")
+
+
 @dataclass
 class EpisodeResult:
     rows: list[dict]  # episodes.csv, one per agent
     trajectory: dict[str, np.ndarray]  # positions, actions, rewards, predicted_rewards
     consensus: list[dict]  # consensus.csv, one per agent and shared network
+    training: list[dict] = field(default_factory=list)  # training.csv, one per agent
 
     @property
     def episode(self) -> int:
@@ -39,4 +43,6 @@ def episode_result(
     consensus = consensus_measures(behaviours, {r.agent: r.params for r in reports}, {r.agent: r.published for r in reports})
     for row in consensus:
         row["episode"] = episode
-    return EpisodeResult(rows, trajectory, consensus)
+    training = [{"episode": episode, "agent": r.agent, "behaviour": r.behaviour,
+                 **{k: r.training.get(k) for k in TRAINING_MEASURES}} for r in reports]
+    return EpisodeResult(rows, trajectory, consensus, training)

@@ -7,20 +7,16 @@ of this process) unless they run elsewhere (``--spawn``), admits each of them th
 collects each over the bus.
 
 Between episodes it applies the changes in force (scheduled in the config, or injected at
-runtime through its ``command`` queryable), checkpoints its own progress, and, when a child dies
-or freezes, kills it, rewinds every other process to the checkpoint at the start of the
-interrupted episode, restarts the child from its checkpoint and replays the episode.
+runtime through its ``command`` queryable, :mod:`coordinator.commands`), checkpoints its own
+progress, and, when a child dies or freezes, kills it, rewinds every other process to the
+checkpoint at the start of the interrupted episode, restarts the child from its checkpoint and
+replays the episode.
 """
 
 from __future__ import annotations
 
-import getpass
 import json
 import os
-import re
-import shutil
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -34,108 +30,23 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from coordinator.lifecycle import die_with_parent
-from coordinator.outputs import atomic_write
+from agent.behaviours import KINDS, shared_shapes
+from config import RunConfig
+from config.deployment import Deployment
+from config.plan import Plan
+from coordinator.children import Child, ChildLost, SwarmError, launch, stop, swarm_command
+from coordinator.commands import CommandHandling, describe, requester
 from coordinator.results import EpisodeResult, episode_result
-from protocol import checkpoint
 from protocol.auth import SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
-from protocol.config import ENDPOINT, Change, InlineTopology, RunConfig
-from protocol.messages import AgentReport, Command, Control, EpisodeData, Failure, Hello, Join, Message, Release, Reply
-from protocol.plan import Plan
-from protocol.stats import write_stats
-from topologies import TopologyError
+from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, ProtocolError, Release
+from runtime import checkpoint, roles
+from runtime.files import atomic_write
+from runtime.lifecycle import start_ticks
+from runtime.stats import write_stats
+from runtime.waits import Deadline
 
 MAX_RECOVERIES = 10
-COMMAND_WINDOW_NS = 60 * 10**9  # commands older (or newer) than this are replays (or forgeries)
-RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
-
-
-@dataclass(frozen=True)
-class Deployment:
-    """Where the run's processes are and how they meet (none of it changes the numbers).
-
-    ``connect``: a router endpoint (None: the coordinator hosts the hub itself); ``spawn``: which
-    processes the coordinator starts (``all``, ``env``, ``none``), the others join from elsewhere
-    within ``join_timeout`` seconds; ``run_id``: the run's name on the bus (default: random);
-    ``secret_file``: the per-run secret (default: RUN_DIR/secret, made if missing);
-    ``zenoh_config``: a Zenoh config file for every session (TLS, user/password)."""
-
-    connect: str | None = None
-    spawn: str = "all"
-    run_id: str | None = None
-    secret_file: Path | None = None
-    zenoh_config: Path | None = None
-    join_timeout: float = 120.0
-
-    def check(self) -> None:
-        if self.spawn not in ("all", "env", "none"):
-            raise SwarmError(f"--spawn: {self.spawn!r} is not one of all, env, none")
-        if self.spawn != "all" and self.connect is None:
-            raise SwarmError(f"--spawn {self.spawn}: processes on other hosts join through a router; "
-                             "start `swarm router` and pass --connect ENDPOINT")
-        check_meeting(self.connect, self.run_id, "--run-id", self.zenoh_config, self.join_timeout)
-
-
-def check_meeting(connect: str | None, run_id: str | None, run_flag: str, zenoh_config: Path | None,
-                  join_timeout: float) -> None:
-    """The options by which a process finds its run's bus, for ``swarm run`` and the processes
-    that join it; raises :class:`SwarmError` naming the flag (``run_flag`` for the run id)."""
-    if run_id is not None and not RUN_ID.fullmatch(run_id):
-        raise SwarmError(f"{run_flag}: {run_id!r} must be 1-64 letters, digits, '-' or '_'")
-    if connect is not None and not ENDPOINT.fullmatch(connect):
-        raise SwarmError(f"--connect: {connect!r} is not a Zenoh endpoint; write it like tcp/10.0.0.1:7447")
-    if zenoh_config is not None and not Path(zenoh_config).is_file():
-        raise SwarmError(f"--zenoh-config: {zenoh_config}: no such file")
-    if join_timeout <= 0:
-        raise SwarmError(f"--join-timeout: {join_timeout:g} must be > 0 seconds")
-
-
-class SwarmError(RuntimeError):
-    """The swarm cannot go on; the message names the process at fault."""
-
-
-class ChildLost(Exception):
-    """A child died or froze; the run can recover by restarting it."""
-
-    def __init__(self, role: str, why: str) -> None:
-        super().__init__(why)
-        self.role = role
-
-
-def swarm_command() -> list[str]:
-    """How to start this program again: the ``swarm`` script beside the interpreter, else ``-m``."""
-    script = Path(sys.executable).with_name("swarm")
-    if script.exists():
-        return [sys.executable, str(script)]
-    found = shutil.which("swarm")
-    return [sys.executable, found] if found else [sys.executable, "-m", "coordinator"]
-
-
-def requester() -> str:
-    """Who is asking, for the event log."""
-    try:
-        user = getpass.getuser()
-    except (KeyError, OSError):
-        user = str(os.getuid())
-    return f"{user}@{socket.gethostname()} pid {os.getpid()}"
-
-
-def role_name(role: str) -> str:
-    return "environment" if role == "env" else role.replace("/", " ")
-
-
-@dataclass
-class Child:
-    role: str  # "env" or "agent/<i>"
-    proc: subprocess.Popen
-    log_path: Path
-    restarts: int = 0
-
-    def describe_exit(self) -> str:
-        code = self.proc.returncode
-        how = f"was killed by signal {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-        return f"{role_name(self.role)} (pid {self.proc.pid}) {how}; see {self.log_path}"
 
 
 class EventLog:
@@ -162,12 +73,12 @@ class Progress:
     last_team_reward: float | None = None
 
 
-class SwarmRunner:
+
+class SwarmRunner(CommandHandling):
     def __init__(self, cfg: RunConfig, out: Path, *, resume: bool = False, deployment: Deployment | None = None) -> None:
         self.cfg = cfg
         self.out = Path(out)
         self.deploy = d = deployment or Deployment()
-        d.check()
         if d.connect is not None and cfg.listen is not None:
             raise SwarmError("--listen and --connect exclude each other: the hub is either this process or a router")
         self.run_id = d.run_id or uuid.uuid4().hex[:12]
@@ -181,8 +92,8 @@ class SwarmRunner:
         self.access = BusAccess(self.run_id, secret, self.hub, embedded=d.connect is None,
                                 base=Path(d.zenoh_config).absolute() if d.zenoh_config else None)
         self.children: dict[str, Child] = {}
-        self.roles = ["env", *(f"agent/{i}" for i in range(cfg.agents))]
-        self.local_roles = {"all": self.roles, "env": ["env"], "none": []}[d.spawn]
+        self.roles = roles.roles_of_run(cfg.agents)
+        self.local_roles = {"all": self.roles, "env": [roles.ENV], "none": []}[d.spawn]
         self.members: dict[str, dict] = {}  # role -> pid and host of the process admitted last, and its joins
         self.expecting: set[str] = set(self.roles)  # roles the join queryable admits now
         self.config_data = cfg.resolved().model_dump(mode="json")
@@ -201,6 +112,7 @@ class SwarmRunner:
         self.join_episode = self.first_episode  # where a process admitted now starts
         self.released = self.first_episode - 1  # the last episode released
         self.bus: Bus | None = None
+        self.shapes = shared_shapes(cfg.agents, cfg.learning.hidden)
 
     # ----------------------------------------------------------- checkpoint
     def _checkpoint_text(self) -> str:
@@ -213,25 +125,43 @@ class SwarmRunner:
     def save_checkpoint(self) -> None:
         """The coordinator's state at the start of ``next_episode`` (after its changes applied)."""
         text = self._checkpoint_text()
-        checkpoint.save(self.out, "coordinator", self.progress.next_episode, "json", lambda p: p.write_text(text))
+        checkpoint.save(self.out, roles.COORDINATOR, self.progress.next_episode, "json", lambda p: p.write_text(text))
 
     def _load_checkpoint(self) -> tuple[Progress, Plan]:
-        episodes = checkpoint.episodes(self.out, "coordinator", "json")
+        episodes = checkpoint.episodes(self.out, roles.COORDINATOR, "json")
         if not episodes:
             raise SwarmError(f"{self.out}: no coordinator checkpoint to resume from")
-        state = json.loads(checkpoint.path_for(self.out, "coordinator", episodes[-1], "json").read_text())
+        state = json.loads(checkpoint.path_for(self.out, roles.COORDINATOR, episodes[-1], "json").read_text())
         progress = Progress(state["next_episode"], state["rounds_before"], state["wall_time"])
         return progress, Plan.from_dict(state["plan"])
+
+    # ------------------------------------------------------------- checks
+    def _check_episode(self, m: Message) -> None:
+        """Refuse episode data that is not one episode of this run's agents (on Zenoh's thread)."""
+        assert isinstance(m, EpisodeData)
+        n, steps = self.cfg.agents, len(m.actions)
+        if not (1 <= steps <= self.cfg.steps and m.positions.shape == (steps + 1, n)
+                and m.actions.shape == (steps, n) and m.rewards.shape == (steps, n)):
+            raise ProtocolError(f"episode {m.episode}: arrays of shapes {list(m.positions.shape)}, {list(m.actions.shape)}, "
+                                f"{list(m.rewards.shape)} are not one episode of {n} agents")
+
+    def _check_report(self, m: Message) -> None:
+        """Refuse a report with an unknown behaviour or parameters that are not the shared networks."""
+        assert isinstance(m, AgentReport)
+        if m.behaviour not in KINDS or m.predicted_rewards.ndim != 1 or len(m.predicted_rewards) > self.cfg.steps:
+            raise ProtocolError(f"report of agent {m.agent}: behaviour {m.behaviour!r} or predictions of shape "
+                                f"{list(m.predicted_rewards.shape)}")
+        for name, params in (("params", m.params), ("published", m.published)):
+            if {k: v.shape for k, v in params.items()} != self.shapes:
+                raise ProtocolError(f"report of agent {m.agent}: {name} are not the shared networks of this run")
 
     def elapsed(self) -> float:
         return self.progress.wall_time + (time.monotonic() - self.started)
 
     # ------------------------------------------------------------- children
     def _spawn(self, role: str) -> None:
-        logs = self.out / "logs"
-        logs.mkdir(parents=True, exist_ok=True)
-        log_path = logs / f"{role.replace('/', '-')}.log"
-        args = ["env"] if role == "env" else ["agent", "--id", role.split("/")[1]]
+        log_path = self.out / "logs" / f"{roles.file_name(role)}.log"
+        args = ["env"] if role == roles.ENV else ["agent", "--id", str(roles.agent_id(role))]
         # The secret travels as the path of a file only its owner may read; never on the command line.
         cmd = swarm_command() + args + [
             "--connect", self.hub, "--run", self.run_id, "--secret-file", str(self.secret_file),
@@ -241,12 +171,7 @@ class SwarmRunner:
             cmd.append("--embedded-hub")
         if self.access.base is not None:
             cmd += ["--zenoh-config", str(self.access.base)]
-        with open(log_path, "ab") as log:
-            proc = subprocess.Popen(
-                cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=die_with_parent(signal.SIGKILL),
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
-            )
+        proc = launch(cmd, log_path)
         old = self.children.get(role)
         self.children[role] = Child(role, proc, log_path, old.restarts + 1 if old else 0)
 
@@ -262,20 +187,11 @@ class SwarmRunner:
 
     def stop_children(self, grace: float = 5.0) -> None:
         """Terminate every child still running; kill what does not go within ``grace`` seconds."""
-        for child in self.children.values():
-            if child.proc.poll() is None:
-                child.proc.terminate()
-        deadline = time.monotonic() + grace
-        for child in self.children.values():
-            try:
-                child.proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                child.proc.kill()
-                child.proc.wait()
+        stop([c.proc for c in self.children.values()], grace)
 
     def write_run_info(self) -> None:
         """``run.json``: where this run's bus listens and who coordinates it, for tools that join it."""
-        info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "key_prefix": f"swarm/{self.run_id}",
+        info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "coordinator_started": start_ticks(), "key_prefix": f"swarm/{self.run_id}",
                 "embedded_hub": self.access.embedded, "secret_file": str(self.secret_file),
                 "zenoh_config": str(self.access.base) if self.access.base else None, "spawn": self.deploy.spawn,
                 "join_timeout": self.deploy.join_timeout,
@@ -311,29 +227,29 @@ class SwarmRunner:
         finally:
             self.bus = None
             self.stop_children()
-            write_stats(self.out, "coordinator", {"recoveries": self.recoveries, "epoch": self.epoch})
+            write_stats(self.out, roles.COORDINATOR, {"recoveries": self.recoveries, "epoch": self.epoch})
 
     def _open_bus(self) -> Bus:
         """The coordinator's bus: it hosts the hub, or waits (up to the join timeout) for the router."""
-        deadline = time.monotonic() + self.deploy.join_timeout
+        deadline = Deadline(self.deploy.join_timeout)
         while True:
             try:
-                return self.access.bus("coordinator", lease=self.cfg.liveness, hub=self.access.embedded)
+                return self.access.bus(roles.COORDINATOR, lease=self.cfg.liveness, hub=self.access.embedded)
             except zenoh.ZError as exc:
                 if self.access.embedded:
                     raise SwarmError(f"cannot open the hub at {self.hub} ({str(exc).splitlines()[0]})") from None
-                if time.monotonic() > deadline:
+                if deadline.expired:
                     raise SwarmError(f"--connect {self.hub}: no router answered within {self.deploy.join_timeout:g} s; "
                                      "start one with `swarm router`") from None
                 self.check_children()
-                time.sleep(0.5)
+                deadline.sleep(0.5)
 
     def _run(self, bus: Bus, on_episode) -> None:
         cfg, keys = self.cfg, bus.keys
-        bus.subscribe(keys.hello, Hello)
-        bus.subscribe(keys.episode, EpisodeData)
-        bus.subscribe(keys.report("*"), AgentReport)
-        bus.subscribe(keys.failure, Failure)
+        bus.subscribe(keys.hello)
+        bus.subscribe(keys.episode, check=self._check_episode)
+        bus.subscribe(keys.report("*"), check=self._check_report)
+        bus.subscribe(keys.failure)
         bus.serve(keys.command, (Command,), self._on_command)
         bus.serve(keys.join, (Join,), self._on_join)
         bus.announce()
@@ -372,13 +288,13 @@ class SwarmRunner:
         """Why ``role`` left the bus: its exit if it has died (given a moment), else a freeze."""
         if role not in self.children:
             who = self.members.get(role, {})
-            return ChildLost(role, f"{role_name(role)} (pid {who.get('pid')} on {who.get('host')}) left the bus")
+            return ChildLost(role, f"{roles.describe(role)} (pid {who.get('pid')} on {who.get('host')}) left the bus")
         child = self.children[role]
         try:
             child.proc.wait(timeout=0.5)
             return ChildLost(role, child.describe_exit())
         except subprocess.TimeoutExpired:
-            return ChildLost(role, f"{role_name(role)} (pid {child.proc.pid}) stopped answering "
+            return ChildLost(role, f"{roles.describe(role)} (pid {child.proc.pid}) stopped answering "
                                    f"(no liveliness for {self.cfg.liveness:g} s); killed it")
 
     def _raise_if_child_lost(self) -> None:
@@ -427,7 +343,7 @@ class SwarmRunner:
                 return None
             if e > self.first_episode or self.first_episode == 0:
                 for change in self.plan.advance(e):
-                    self.events("applied", episode=e, round=self.progress.rounds_before, change=_describe(change))
+                    self.events("applied", episode=e, round=self.progress.rounds_before, change=describe(change))
             self.save_checkpoint()
             self.released = e
             topo = self.plan.topology
@@ -486,123 +402,19 @@ class SwarmRunner:
                     pid=self._process_status(lost.role)["pid"], epoch=self.epoch, replayed_episode=e)
 
     def _await_exit(self, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
+        deadline = Deadline(timeout)
         for child in self.children.values():
             try:
-                child.proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+                child.proc.wait(timeout=max(deadline.remaining, 0.1))
             except subprocess.TimeoutExpired:
-                raise SwarmError(f"{role_name(child.role)} (pid {child.proc.pid}) did not exit after the last episode") from None
+                raise SwarmError(f"{roles.describe(child.role)} (pid {child.proc.pid}) did not exit after the last episode") from None
             if child.proc.returncode != 0:  # all results are in: record it, the run stands
                 self.events("fault", episode=self.cfg.episodes, round=self.progress.rounds_before,
                             process=child.role, reason=f"after the last episode: {child.describe_exit()}")
         # Processes elsewhere: stay on the bus until they have left it, so they all get the finish.
         for role in (r for r in self.roles if r not in self.children and self.bus is not None):
             try:
-                self.bus.wait_gone(role, max(deadline - time.monotonic(), 0.1))
+                self.bus.wait_gone(role, max(deadline.remaining, 0.1))
             except BusTimeout:
                 self.events("fault", episode=self.cfg.episodes, round=self.progress.rounds_before,
                             process=role, reason="still on the bus after the last episode")
-
-    # ------------------------------------------------------------- commands
-    def _on_command(self, command: Message, envelope: dict) -> Reply | None:
-        """Answer ``swarm status`` / ``inject`` / ``topology apply`` (runs on Zenoh's thread).
-
-        A command's sequence number is its sender's clock: one outside the window is a replay."""
-        assert isinstance(command, Command) and self.bus is not None
-        if abs(time.time_ns() - envelope["seq"]) > COMMAND_WINDOW_NS:
-            self.bus.rejected["replay"] += 1
-            return None
-        try:
-            data = self._status() if command.op == "status" else self._schedule(command)
-            return Reply(ok=True, data=data)
-        except (ValueError, TopologyError) as exc:
-            return Reply(ok=False, error=str(exc))
-
-    def _on_join(self, join: Message, envelope: dict) -> Reply:
-        """Admit a process that asks for a place in the run (runs on Zenoh's thread)."""
-        assert isinstance(join, Join) and self.bus is not None
-        role = envelope["from"]
-        if role not in self.roles:
-            return Reply(ok=False, error=f"{role}: this run has env and agent/0..agent/{self.cfg.agents - 1}",
-                         data={"retry": False})
-        with self.lock:
-            if role not in self.expecting or self.bus.is_alive(role):
-                where = self.members.get(role)
-                taken = f" (pid {where['pid']} on {where['host']} has it)" if where and self.bus.is_alive(role) else ""
-                return Reply(ok=False, error=f"{role} is not awaited now{taken}", data={"retry": True})
-            joins = self.members.get(role, {}).get("joins", 0) + 1
-            self.members[role] = {"pid": join.pid, "host": join.host, "joins": joins}
-            data = {"config": self.config_data, "epoch": self.epoch, "first_episode": self.join_episode}
-        self.events("join", episode=self.join_episode, round=self.progress.rounds_before, process=role,
-                    pid=join.pid, host=join.host, epoch=data["epoch"])
-        return Reply(ok=True, data=data)
-
-    def _note_rejections(self, e: int, counts: dict[str, dict]) -> None:
-        """Log, once per change, the frames each process has dropped (forged, malformed, replayed)."""
-        for role, now in counts.items():
-            now = {k: v for k, v in now.items() if v}
-            if now and now != self.reported.get(role):
-                self.reported[role] = now
-                self.events("rejected", episode=e, round=self.progress.rounds_before, process=role, frames=now)
-
-    def _status(self) -> dict:
-        with self.lock:
-            p = self.progress
-            return {
-                "run_id": self.run_id,
-                "episode": self.released,
-                "completed": p.next_episode,
-                "episodes": self.cfg.episodes,
-                "round": p.rounds_before,
-                "team_reward": p.last_team_reward,
-                "epoch": self.epoch,
-                "elapsed_seconds": self.elapsed(),
-                "behaviours": list(self.plan.behaviours),
-                "topology": {**self.plan.topology.to_dict(), "version": self.plan.version},
-                "pending": [_describe(c) for c in self.plan.pending],
-                "processes": {role: self._process_status(role) for role in self.roles},
-                "rejected": {role: counts for role, counts in
-                             {**self.reported, "coordinator": dict(self.bus.rejected) if self.bus else {}}.items() if counts},
-            }
-
-    def _process_status(self, role: str) -> dict:
-        alive = self.bus.is_alive(role) if self.bus else False
-        child = self.children.get(role)
-        if child is not None:
-            return {"pid": child.proc.pid, "host": socket.gethostname(), "local": True,
-                    "running": child.proc.poll() is None, "restarts": child.restarts, "alive_on_bus": alive}
-        member = self.members.get(role, {})
-        return {"pid": member.get("pid"), "host": member.get("host"), "local": False, "running": alive,
-                "restarts": max(member.get("joins", 1) - 1, 0), "alive_on_bus": alive}
-
-    def _schedule(self, command: Command) -> dict:
-        cfg = self.cfg
-        with self.lock:
-            earliest = self.released + 1  # changes never reach into an episode already released
-            at = earliest if command.at_episode is None else command.at_episode
-            if at < earliest:
-                raise ValueError(f"--at-episode {at}: episode {at} has already started; the earliest is {earliest}")
-            if at >= cfg.episodes:
-                raise ValueError(f"--at-episode {at}: the run has episodes 0..{cfg.episodes - 1}")
-            if command.op == "inject":
-                if command.agent is None or not 0 <= command.agent < cfg.agents:
-                    raise ValueError(f"--agent {command.agent}: ids are 0..{cfg.agents - 1}")
-                change = Change(episode=at, agent=command.agent, behaviour=command.behaviour)
-            else:
-                change = Change(episode=at, topology=InlineTopology(
-                    name=command.topology_name or "applied", agents=cfg.agents, edges=[list(e) for e in command.edges]))
-            change = self.plan.schedule(change, cfg.agents)
-            self.save_checkpoint()
-            # The episode's first consensus round: two rounds per episode on the episode schedule;
-            # on the step schedule it depends on episode lengths to come (the event log has it).
-            round_ = 2 * at if cfg.learning.schedule == "episode" else None
-            self.events(command.op, episode=at, round=round_, change=_describe(change), who=command.requester)
-            return {"episode": at, "round": round_, "change": _describe(change)}
-
-
-def _describe(change: Change) -> dict:
-    if change.topology is None:
-        return {"agent": change.agent, "behaviour": change.behaviour}
-    topo = change.topology
-    assert isinstance(topo, InlineTopology)
-    return {"topology": topo.name, "edges": topo.edges}

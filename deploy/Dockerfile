@@ -22,6 +22,9 @@ COPY coordinator ./coordinator
 COPY topologies ./topologies
 COPY protocol ./protocol
 COPY experiments ./experiments
+COPY config ./config
+COPY runtime ./runtime
+COPY swarm ./swarm
 RUN pip install . && rm -rf /src
 
 # An unprivileged user; /etc/swarm is the working directory, against which the relative

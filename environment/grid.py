@@ -1,4 +1,4 @@
-"""The grid world of the paper (REFERENCE.md, "Environment").
+"""The grid world of the paper (docs/algorithm.md, "Environment").
 
 ``GridWorld`` is the simulation itself: pure numpy, owned by whichever process serves the
 environment. ``GridWorldParallelEnv`` wraps it as a PettingZoo ``ParallelEnv`` so that any other

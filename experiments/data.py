@@ -16,8 +16,9 @@ import numpy as np
 
 from agent.behaviours import BEHAVIOURS
 from agent.consensus import SHARED_NETS
-from coordinator.outputs import normalise, parse_consensus_row, parse_episode_row
-from protocol.config import ConfigError, RunConfig, load_config_file
+from config import ConfigError, RunConfig, load_config_file
+from coordinator.outputs import normalise, parse_consensus_row, parse_episode_row, parse_training_row
+from coordinator.results import TRAINING_MEASURES
 
 
 class ReportError(ValueError):
@@ -71,6 +72,7 @@ class RunData:
     behaviours: np.ndarray  # (E, N) behaviour names
     disagreement: np.ndarray  # (E, N, nets) L2 distance from the cooperative mean (NaN: none)
     to_malicious: np.ndarray  # (E, N, nets) L2 distance to the nearest malicious agent's published (NaN: none)
+    training: np.ndarray  # (E, N, measures) mean losses and policy entropy (NaN: none, or no training.csv)
 
     @property
     def setting(self) -> Setting:
@@ -122,6 +124,7 @@ def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
         "steps": np.zeros(E, dtype=np.int64), "terminated": np.zeros(E, dtype=bool), "together": np.full(E, np.nan),
         "disagreement": np.full((E, agents, len(SHARED_NETS)), np.nan),
         "to_malicious": np.full((E, agents, len(SHARED_NETS)), np.nan),
+        "training": np.full((E, agents, len(TRAINING_MEASURES)), np.nan),
     }
     for r in rows:
         k, i = index[r["episode"]], r["agent"]
@@ -142,6 +145,12 @@ def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
             out["disagreement"][k, i, n] = r["disagreement"]
         if r["distance_to_malicious"] is not None:
             out["to_malicious"][k, i, n] = r["distance_to_malicious"]
+    if (run_dir / "training.csv").exists():  # runs made before it existed have none
+        for r in _read_csv(run_dir / "training.csv", parse_training_row):
+            if r["episode"] in index:
+                for m, name in enumerate(TRAINING_MEASURES):
+                    if r[name] is not None:
+                        out["training"][index[r["episode"]], r["agent"], m] = r[name]
     return out
 
 

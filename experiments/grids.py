@@ -18,7 +18,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 from agent.behaviours import ADVERSARIES, canonical
-from protocol.config import LearningConfig, RunConfig
+from agent.settings import LearningConfig
+from config import RunConfig
 
 PAPER_GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
 N_NORM = 5.0  # the paper's n of eq. (10)

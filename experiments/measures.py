@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from agent.consensus import SHARED_NETS
+from coordinator.results import TRAINING_MEASURES
 from experiments.data import RunData
 
 Measure = Callable[[RunData], float]
@@ -99,9 +100,11 @@ def wall_time(run: RunData) -> float:
 
 
 def per_episode(run: RunData, field: str, agents: Sequence[int] | None = None, net: str | None = None) -> np.ndarray:
-    """A per-episode curve (E,) of one field, averaged over ``agents`` (and for consensus fields, one net)."""
-    if field in ("disagreement", "to_malicious"):
-        values = getattr(run, field)[:, _cols(run, agents), SHARED_NETS.index(net or "critic")]
+    """A per-episode curve (E,) of one field, averaged over ``agents`` (for consensus fields, of one
+    net; for ``training``, of the measure named by ``net``)."""
+    if field in ("disagreement", "to_malicious", "training"):
+        index = TRAINING_MEASURES.index(net) if field == "training" else SHARED_NETS.index(net or "critic")
+        values = getattr(run, field)[:, _cols(run, agents), index]
         out = np.full(len(values), np.nan)
         known = np.isfinite(values).any(axis=1)
         out[known] = np.nanmean(values[known], axis=1)

@@ -12,6 +12,7 @@ from experiments.markdown import NA, diff, fmt_diff, stat
 from experiments.paper import PAPER_REWARDS, PaperResults
 from experiments.paper_tables import PaperView, paper_agents_direction, reward_label
 
+
 def _count(signs: list[int]) -> str:
     lower, higher, noise = signs.count(-1), signs.count(1), signs.count(0)
     return f"lower under {lower}, higher under {higher}, within noise under {noise}"

@@ -5,19 +5,27 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from experiments import paper_findings as f
-from experiments.data import Results
 import numpy as np
 from matplotlib.figure import Figure
 
 from experiments import measures as m
+from experiments import paper_findings as f
+from experiments.data import Results
 from experiments.figures import agent_colour, figure_curves, figure_positions, mode_colour, save
-from experiments.markdown import stat
-from experiments.markdown import HOW_TO_READ, NA, NO_PAPER, figure, markdown_table
+from experiments.markdown import HOW_TO_READ, NA, NO_PAPER, figure, markdown_table, stat
 from experiments.paper import PaperResults
 from experiments.paper_tables import (
-    END_LABELS, PaperView, behaviour_with_without_table, consensus_table, episode_end_table, measures_table,
-    paper_table, percent_table, reward_label, timing_table, with_without_table,
+    END_LABELS,
+    PaperView,
+    behaviour_with_without_table,
+    consensus_table,
+    episode_end_table,
+    measures_table,
+    paper_table,
+    percent_table,
+    reward_label,
+    timing_table,
+    with_without_table,
 )
 
 PAPER_FIGURES: dict[str, tuple[int, int]] = {
@@ -103,6 +111,14 @@ def write_figures(view: PaperView, paper: PaperResults, out: Path) -> dict[str, 
                                                             "colour": mode_colour(mode)}) for mode in view.kinds]))
         figures[f"consensus_{key}"] = figure_curves(panels, f"{label} reward: consensus measures per episode",
                                                     out / f"consensus_{key}.png", columns=2)
+        if any(np.isfinite(r.training).any() for mode in view.modes if (g := view.group(key, mode)) for r in g.runs):
+            panels = [(f"Agents 2-5: {what}", what, [
+                (_mode_name(mode), view.group(key, mode), {"field": "training", "agents": others, "net": measure,
+                                                            "colour": mode_colour(mode)}) for mode in view.modes])
+                for measure, what in (("reward_loss", "reward-network loss"), ("critic_loss", "critic loss"),
+                                      ("actor_loss", "actor loss"), ("entropy", "policy entropy"))]
+            figures[f"training_{key}"] = figure_curves(panels, f"{label} reward: training diagnostics per episode (training.csv)",
+                                                       out / f"training_{key}.png", columns=4)
     for mode in view.modes:
         panels = []
         for field, what in (("final_distance", "final distance to the consensus cell (cells)"),
@@ -213,6 +229,8 @@ def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]
                   figure(figures, f"rewards_{key}", f"Cumulative reward per episode{f' (cf. paper Fig. {paper_fig[0]})' if paper_fig else ''}", d),
                   figure(figures, f"rewards_normalised_{key}", "Normalised cumulative reward per episode", d),
                   figure(figures, f"consensus_{key}", "Consensus measures per episode", d)]
+        if figures.get(f"training_{key}"):
+            parts.append(figure(figures, f"training_{key}", "Training diagnostics per episode", d))
     parts += ["### All rewards", "",
               figure(figures, "normalised_averages", "Normalised average cumulative rewards (cf. paper Fig. 15)", d)]
     parts += [figure(figures, f"reward_independent_{mode}", f"Final distance and time on target, {_mode_name(mode)}", d)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from experiments import measures as m
 from experiments.data import Group, Results
-from experiments.markdown import NA, NO_PAPER, Table, cell, diff, fmt, fmt_diff, fmt_value, seeds_text, stat, verdict
+from experiments.markdown import NO_PAPER, Table, cell, diff, fmt, fmt_diff, fmt_value, seeds_text, stat, verdict
 from experiments.paper import PAPER_AGENTS, PAPER_REWARDS, REWARD_LABELS, TABLES, PaperResults
 from experiments.stats import Stat
 

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from coordinator.outputs import atomic_write
 from experiments import attacks_report, paper_report
 from experiments.data import ReportError, load_results
 from experiments.paper import load_paper_results
 from experiments.paper_tables import PaperView
+from runtime.files import atomic_write
 
 __all__ = ["ReportError", "write_report"]
 

@@ -27,9 +27,9 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from coordinator.lifecycle import die_with_parent
-from coordinator.outputs import atomic_write
 from experiments.grids import AGENTS, Configuration, GridArguments, ReproduceError
+from runtime.files import atomic_write
+from runtime.lifecycle import die_with_parent
 
 MANIFEST = "reproduce.json"
 MANIFEST_VERSION = 2
@@ -47,7 +47,7 @@ def completed_episodes(run_dir: Path) -> int | None:
 
 def run_command(config_path: Path, run_dir: Path) -> list[str]:
     """How one configuration runs: ``swarm run`` as a fresh program (see ``coordinator/__main__.py``)."""
-    return [sys.executable, "-m", "coordinator", "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
+    return [sys.executable, "-m", "swarm", "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
 
 
 

@@ -26,7 +26,6 @@ import hashlib
 import hmac
 import itertools
 import os
-import re
 import secrets
 import stat
 import time
@@ -35,14 +34,14 @@ from typing import Any
 
 import msgpack
 
+from protocol.keys import Keys
 from protocol.messages import KINDS, SCHEMA_VERSION, Message, ProtocolError, validate_body
+from runtime.roles import is_role
 
 SECRET_BYTES = 32
 TAG_BYTES = 32
 MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at; ours are far smaller
 REASONS = ("size", "auth", "run", "sender", "replay", "schema")
-
-_ROLE = re.compile(r"coordinator|env|agent/\d+|tool")
 
 
 class SecretError(ValueError):
@@ -104,25 +103,6 @@ def bus_credentials(secret: bytes) -> tuple[str, str]:
 
 
 # ------------------------------------------------------------------ frames
-def allowed_senders(root: str, key: str) -> str | None:
-    """The sender a key expression belongs to: a role, ``*`` (any role of the run) or None (no such key)."""
-    if not key.startswith(root + "/"):
-        return None
-    rel = key[len(root) + 1:]
-    if rel in ("control",):
-        return "coordinator"
-    if rel in ("env/state", "env/episode"):
-        return "env"
-    if rel in ("hello", "failure"):
-        return "*"
-    if rel == "command":
-        return "tool"
-    if rel == "join":
-        return "*"
-    m = re.fullmatch(r"agent/(\d+)/(action|params|report)", rel)
-    return f"agent/{int(m.group(1))}" if m else None
-
-
 def _speaker(body: Any, kind: str) -> str | None:
     """The role a message body says it comes from, if it says so."""
     if not isinstance(body, dict):
@@ -140,10 +120,10 @@ class Sealer:
     """Seals the frames one process sends and opens the ones it receives, for one run."""
 
     def __init__(self, secret: bytes, run_id: str, sender: str, incarnation: int = 0) -> None:
-        if not _ROLE.fullmatch(sender):
+        if not is_role(sender):
             raise ValueError(f"sender {sender!r} is not a role of a run")
         self.run_id, self.sender, self.incarnation = run_id, sender, incarnation
-        self.root = f"swarm/{run_id}"
+        self.keys = Keys(run_id)
         self._key = _derive(secret, "message-hmac")
         # Above every number an earlier incarnation on this host used; next() is atomic, so
         # threads that seal at once (replies on Zenoh's thread) never share a number.
@@ -188,8 +168,8 @@ class Sealer:
         if env["run"] != self.run_id:
             raise Rejected("run", f"a message of run {env['run']!r}")
         sender, kind = env["from"], env["kind"]
-        owner = owner or allowed_senders(self.root, key)
-        if not isinstance(sender, str) or not _ROLE.fullmatch(sender) or owner is None:
+        owner = owner or self.keys.owner(key)
+        if not isinstance(sender, str) or not is_role(sender) or owner is None:
             raise Rejected("sender", f"{sender!r} on {key}")
         if owner not in ("*", sender) or (owner == "*" and sender == "tool"):
             raise Rejected("sender", f"{sender} may not publish on {key}")

@@ -16,7 +16,6 @@ import os
 import queue
 import socket
 import tempfile
-import time
 from collections import Counter
 from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass
@@ -26,7 +25,8 @@ import zenoh
 
 from protocol.auth import MAX_FRAME, Rejected, Sealer, bus_credentials
 from protocol.keys import Keys
-from protocol.messages import Control, Failure, Hello, Join, Message, ProtocolError, Release, Reply
+from protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
+from runtime.waits import Deadline, wait_until
 
 log = logging.getLogger("swarm.bus")
 
@@ -255,14 +255,17 @@ class Bus:
 
     # ------------------------------------------------------------------ api
     def subscribe(
-        self, key_expr: str, *kinds: type[Message], accept: Callable[[Message], bool] | None = None,
+        self, key_expr: str, accept: Callable[[Message], bool] | None = None,
         check: Callable[[Message], None] | None = None,
     ) -> None:
-        """Deliver messages of ``kinds`` published on ``key_expr`` by other processes to :meth:`take`.
+        """Deliver the messages other processes publish on ``key_expr`` (of the kinds its channel
+        carries, :data:`protocol.keys.CHANNELS`) to :meth:`take`.
 
         Run on Zenoh's thread: ``check`` raises :class:`ProtocolError` for a message that is
-        authentic but invalid here (wrong shapes, say), which is then counted and dropped;
-        ``accept`` drops unwanted ones (not for us) silently."""
+        authentic but invalid here (an action outside the action space, parameters that do not
+        fit this agent's networks), which is then counted and dropped; ``accept`` drops unwanted
+        ones (not for us) silently."""
+        kinds = tuple(KINDS[k] for k in self.keys.kinds(key_expr))
         self._subscribers.append(
             self.session.declare_subscriber(
                 key_expr, lambda s: self._on_sample(s, kinds, accept, check), allowed_origin=zenoh.Locality.REMOTE
@@ -318,21 +321,16 @@ class Bus:
     def wait_alive(self, roles: Iterable[str], timeout: float, incarnation: int | None = None) -> None:
         """Wait until every role in ``roles`` has a liveliness token (of ``incarnation``, if given)."""
         roles = set(roles)
-        deadline = time.monotonic() + timeout
-        while True:
-            missing = sorted(r for r in roles if not self.is_alive(r, incarnation))
-            if not missing:
-                return
-            if time.monotonic() > deadline:
-                raise BusTimeout(f"{self.role}: no sign of {missing} within {timeout:g} s")
-            time.sleep(0.01)
+
+        def missing() -> list[str]:
+            return sorted(r for r in roles if not self.is_alive(r, incarnation))
+
+        wait_until(lambda: not missing(), timeout,
+                   on_timeout=lambda: BusTimeout(f"{self.role}: no sign of {missing()} within {timeout:g} s"))
 
     def wait_gone(self, role: str, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while self.is_alive(role):
-            if time.monotonic() > deadline:
-                raise BusTimeout(f"{self.role}: {role} still visible after {timeout:g} s")
-            time.sleep(0.01)
+        wait_until(lambda: not self.is_alive(role), timeout,
+                   on_timeout=lambda: BusTimeout(f"{self.role}: {role} still visible after {timeout:g} s"))
 
     def take(
         self,
@@ -352,13 +350,12 @@ class Bus:
         for k, m in enumerate(self._stash):
             if match(m):
                 return self._stash.pop(k)
-        deadline = time.monotonic() + timeout
+        deadline = Deadline(timeout)
         while True:
-            remaining = deadline - time.monotonic()
             try:
-                item = self._queue.get(timeout=max(0.0, min(remaining, 0.5)))
+                item = self._queue.get(timeout=min(deadline.remaining, 0.5))
             except queue.Empty:
-                if time.monotonic() >= deadline:
+                if deadline.expired:
                     raise BusTimeout(f"{self.role}: waited {timeout:g} s for {what() if callable(what) else what}") from None
                 if on_idle is not None:
                     on_idle()
@@ -392,15 +389,13 @@ class Bus:
         """One message per key in ``expected``; on timeout, the error names the missing keys."""
         missing = set(expected)
         got: dict = {}
-        deadline = time.monotonic() + timeout
+        deadline = Deadline(timeout)
 
         def want(m: Message) -> bool:
             return match(m) and key(m) in missing
 
         while missing:
-            m = self.take(
-                want, max(deadline - time.monotonic(), 0.0), lambda: f"{what} from {sorted(missing)}", on_idle
-            )
+            m = self.take(want, deadline.remaining, lambda: f"{what} from {sorted(missing)}", on_idle)
             got[key(m)] = m
             missing.discard(key(m))
         return got
@@ -422,113 +417,3 @@ def ask(session: zenoh.Session, sealer: Sealer, key_expr: str, message: Message,
         if answer.answer_to == seq:
             return answer
     return None
-
-
-# ------------------------------------------------------------ child life cycle
-class JoinRefused(RuntimeError):
-    """The coordinator will not have this process in the run (the reason is one line)."""
-
-
-@dataclass(frozen=True)
-class Admission:
-    """The coordinator's answer to a process that joins: the run's configuration (a mapping),
-    the epoch to start in and the episode whose checkpoint to start from."""
-
-    config: dict
-    epoch: int
-    first_episode: int
-
-
-def request_join(access: BusAccess, role: str, timeout: float, interval: float = 0.5) -> Admission:
-    """Ask the run's coordinator for a place as ``role``; wait for it (and for the router or
-    hub) up to ``timeout`` seconds, so processes may start in any order."""
-    sealer = Sealer(access.secret, access.run_id, role, incarnation=os.getpid())
-    keys, deadline = Keys(access.run_id), time.monotonic() + timeout
-    why, told = f"no router or hub answers at {access.endpoint}", 0.0
-    while time.monotonic() < deadline:
-        try:
-            session = access.client()
-        except zenoh.ZError as exc:
-            why = f"cannot reach {access.endpoint} ({str(exc).splitlines()[0]})"
-            time.sleep(interval)
-            continue
-        with session:
-            why = (f"no coordinator of run {access.run_id} answers at {access.endpoint} "
-                   "(is it started, with this --run and a copy of this secret file?)")
-            while time.monotonic() < deadline:
-                reply = ask(session, sealer, keys.join, Join(role=role, pid=os.getpid(), host=socket.gethostname()),
-                            min(2.0, max(deadline - time.monotonic(), 0.1)))
-                if reply is not None and reply.ok:
-                    d = reply.data
-                    return Admission(d["config"], int(d["epoch"]), int(d["first_episode"]))
-                if reply is not None:
-                    if not reply.data.get("retry"):
-                        raise JoinRefused(reply.error)
-                    why = reply.error
-                if time.monotonic() - told > 10:
-                    log.info("%s: waiting to join run %s: %s", role, access.run_id, why)
-                    told = time.monotonic()
-                time.sleep(interval)
-    raise BusTimeout(f"{role}: could not join run {access.run_id} within {timeout:g} s: {why}")
-
-
-def take_part(access: BusAccess, role: str, join_timeout: float, play: Callable[[Bus, object, int], None]) -> None:
-    """A child's whole life: join the run, open its bus with the run's settings, play its part.
-
-    ``play(bus, cfg, first_episode)`` builds the role's shell and runs it."""
-    from protocol.config import RunConfig
-
-    admission = request_join(access, role, join_timeout)
-    cfg = RunConfig.model_validate(admission.config)
-    with access.bus(role, lease=cfg.liveness, epoch=admission.epoch) as bus:
-        play(bus, cfg, admission.first_episode)
-
-
-def join_run(bus: Bus, peers: Iterable[str], hello: Callable[[], Hello], timeout: float) -> None:
-    """A child's start-up handshake, after it has subscribed to everything it needs.
-
-    Announce liveliness, wait until every peer it publishes to is visible (so its messages have a
-    route), and say hello to the coordinator. From then on the coordinator's disappearance stops
-    the process.
-    """
-    bus.announce()
-    bus.wait_alive({"coordinator", *peers}, timeout)
-    bus.watch("coordinator")
-    bus.send(bus.keys.hello, hello())
-    log.info("%s: joined run %s in epoch %d", bus.role, bus.keys.run_id, bus.epoch)
-
-
-def episode_loop(
-    bus: Bus,
-    first: int,
-    episodes: int,
-    play: Callable[[Release], None],
-    restore: Callable[[int], None],
-    hello: Callable[[], Hello],
-    timeout: float,
-) -> None:
-    """Play episodes ``first``..``episodes-1``, each once the coordinator releases it.
-
-    On a rewind the process restores its checkpoint of the episode named, waits until the
-    restarted peer is visible, says hello in the new epoch and goes on from there.
-    """
-    e = first
-    while True:
-        try:
-            if e >= episodes:
-                bus.take(lambda m: isinstance(m, Control) and m.command == "finish", timeout, "the coordinator's finish")
-                log.info("%s: finished", bus.role)
-                return
-            release = bus.take(
-                lambda m: isinstance(m, Release) and m.episode == e, timeout, f"the coordinator's release of episode {e}"
-            )
-            play(release)
-            e += 1
-        except Rewind as r:
-            log.info("%s: %s", bus.role, r)
-            bus.epoch = r.epoch
-            restore(r.episode)
-            if r.restarted and r.restarted != bus.role:
-                bus.wait_alive([r.restarted], timeout, incarnation=r.epoch)
-            bus.send(bus.keys.hello, hello())
-            e = r.episode

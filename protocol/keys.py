@@ -1,11 +1,17 @@
-"""Every Zenoh key expression of the swarm, namespaced by run id: ``swarm/<run>/...``.
+"""Every Zenoh key expression of the swarm, namespaced by run id (``swarm/<run>/...``), in one table.
+
+Each :class:`Channel` names its key (``{i}`` an agent id), the role that may publish on it and the
+kinds of message it carries; the keys a process subscribes to, the sender check of
+:mod:`protocol.auth` and the kinds a subscription accepts all derive from :data:`CHANNELS`.
+``alive/<role>/<n>`` carries the liveliness tokens of ``coordinator``, ``env`` and ``agent/<i>``
+(``n``: the epoch the process started in).
 
 =================================  =====================  ==========================
 key expression                     publisher              subscribers
 =================================  =====================  ==========================
 ``swarm/<run>/control``            coordinator            environment, agents
-``swarm/<run>/command``            queryable of the coordinator (status, inject, topology)
-``swarm/<run>/join``               queryable of the coordinator (processes asking to join)
+``swarm/<run>/command``            ``swarm status``, ``inject``, ``topology apply`` (queries)
+``swarm/<run>/join``               processes asking to join (queries to the coordinator)
 ``swarm/<run>/hello``              environment, agents    coordinator
 ``swarm/<run>/env/state``          environment            agents
 ``swarm/<run>/env/episode``        environment            coordinator
@@ -13,14 +19,39 @@ key expression                     publisher              subscribers
 ``swarm/<run>/agent/<i>/params``   agent i                agent i's neighbours
 ``swarm/<run>/agent/<i>/report``   agent i                coordinator
 ``swarm/<run>/failure``            any process            coordinator
-``swarm/<run>/alive/<role>/<n>``   liveliness token of coordinator, ``env``, ``agent/<i>``;
-                                   ``n``: the epoch the process started in
 =================================  =====================  ==========================
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
+
+AGENT_ID = r"(0|[1-9]\d*)"  # canonical spelling only: agent/01 is no alias of agent/1
+
+
+@dataclass(frozen=True)
+class Channel:
+    pattern: str  # relative to swarm/<run>/; {i} stands for an agent id
+    publisher: str  # coordinator, env, agent (agent {i} itself), tool, or * (any process of the run)
+    kinds: tuple[str, ...]  # the message kinds it carries (protocol.messages.KINDS)
+    queryable: bool = False
+
+
+CHANNELS: dict[str, Channel] = {
+    "control": Channel("control", "coordinator", ("control", "release")),
+    "command": Channel("command", "tool", ("command",), queryable=True),
+    "join": Channel("join", "*", ("join",), queryable=True),
+    "hello": Channel("hello", "*", ("hello",)),
+    "state": Channel("env/state", "env", ("state",)),
+    "episode": Channel("env/episode", "env", ("episode",)),
+    "failure": Channel("failure", "*", ("failure",)),
+    "action": Channel("agent/{i}/action", "agent", ("action",)),
+    "params": Channel("agent/{i}/params", "agent", ("params",)),
+    "report": Channel("agent/{i}/report", "agent", ("report",)),
+}
+
+_MATCHERS = [(name, re.compile(re.escape(c.pattern).replace(re.escape("{i}"), AGENT_ID))) for name, c in CHANNELS.items()]
 
 
 @dataclass(frozen=True)
@@ -31,42 +62,76 @@ class Keys:
     def root(self) -> str:
         return f"swarm/{self.run_id}"
 
+    def key(self, channel: str, agent: int | str | None = None) -> str:
+        """The key of ``channel`` (for an agent's channel, of agent ``agent``, or ``*`` for all)."""
+        pattern = CHANNELS[channel].pattern
+        return f"{self.root}/{pattern.format(i=agent) if '{i}' in pattern else pattern}"
+
     @property
     def control(self) -> str:
-        return f"{self.root}/control"
+        return self.key("control")
 
     @property
     def command(self) -> str:
-        return f"{self.root}/command"
+        return self.key("command")
 
     @property
     def join(self) -> str:
-        return f"{self.root}/join"
+        return self.key("join")
 
     @property
     def hello(self) -> str:
-        return f"{self.root}/hello"
+        return self.key("hello")
 
     @property
     def state(self) -> str:
-        return f"{self.root}/env/state"
+        return self.key("state")
 
     @property
     def episode(self) -> str:
-        return f"{self.root}/env/episode"
+        return self.key("episode")
 
     @property
     def failure(self) -> str:
-        return f"{self.root}/failure"
+        return self.key("failure")
 
     def action(self, agent: int | str) -> str:
-        return f"{self.root}/agent/{agent}/action"
+        return self.key("action", agent)
 
     def params(self, agent: int | str) -> str:
-        return f"{self.root}/agent/{agent}/params"
+        return self.key("params", agent)
 
     def report(self, agent: int | str) -> str:
-        return f"{self.root}/agent/{agent}/report"
+        return self.key("report", agent)
 
     def alive(self, role: str, incarnation: int | str) -> str:
         return f"{self.root}/alive/{role}/{incarnation}"
+
+    def channel(self, key: str) -> tuple[str, int | None] | None:
+        """The channel a concrete key belongs to and, for an agent's channel, the agent id; None if
+        the key is none of this run's."""
+        if not key.startswith(self.root + "/"):
+            return None
+        rel = key[len(self.root) + 1:]
+        for name, matcher in _MATCHERS:
+            m = matcher.fullmatch(rel)
+            if m:
+                return name, int(m.group(1)) if m.groups() else None
+        return None
+
+    def owner(self, key: str) -> str | None:
+        """The role that may publish on ``key``: a role, ``*`` (any process of the run) or None
+        (no such key)."""
+        found = self.channel(key)
+        if found is None:
+            return None
+        name, agent = found
+        publisher = CHANNELS[name].publisher
+        return f"agent/{agent}" if publisher == "agent" else publisher
+
+    def kinds(self, key_expr: str) -> tuple[str, ...]:
+        """The message kinds carried on ``key_expr`` (a key, or an agent channel's ``*`` wildcard)."""
+        found = self.channel(key_expr.replace("/*/", "/0/"))
+        if found is None:
+            raise KeyError(f"{key_expr} is not a key of run {self.run_id}")
+        return CHANNELS[found[0]].kinds

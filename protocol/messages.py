@@ -1,7 +1,9 @@
 """Every message of the swarm: pydantic models at the boundary, msgpack on the wire.
 
 A message's body is its pydantic model dumped to a map; :mod:`protocol.auth` wraps it in the
-sealed envelope that travels. numpy arrays travel as ``{"dtype", "shape", "data"}`` with the raw
+sealed envelope that travels. The wire knows nothing of the grid or the learner: what only the
+receiving role can judge (an action inside the action space, a known behaviour, parameters that
+fit its networks) is checked by that role's ``check`` on subscribing (:meth:`protocol.bus.Bus.subscribe`). numpy arrays travel as ``{"dtype", "shape", "data"}`` with the raw
 bytes, so floats arrive bit for bit; arrays of NaN or infinite floats are refused.
 :func:`validate_body` turns a body into a message or raises :class:`ProtocolError`: a message of
 an unexpected kind, or with a bad field, is rejected, never half-read.
@@ -12,13 +14,9 @@ from __future__ import annotations
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from agent.behaviours import ALIASES, BEHAVIOURS
-from environment.grid import N_ACTIONS
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError
 
 SCHEMA_VERSION = 3
-
-Behaviour = Literal[BEHAVIOURS]  # type: ignore[valid-type]
 
 
 class ProtocolError(ValueError):
@@ -85,20 +83,22 @@ class Release(Message):
     kind: ClassVar[str] = "release"
     episode: int
     epoch: int
-    behaviours: list[Behaviour]
+    behaviours: list[str]
     topology_name: str
     edges: list[tuple[int, int]]
 
 
 class State(Message):
-    """Environment to agents: the positions after step ``t`` of ``episode`` (t = 0: the start),
-    with the rewards r_t of that step (none at t = 0) and whether the episode is over."""
+    """Environment to agents: the positions after step ``t`` of ``episode`` (t = 0: the start) and
+    the observation every agent acts on, with the rewards r_t of that step (none at t = 0) and
+    whether the episode is over."""
 
     kind: ClassVar[str] = "state"
     epoch: int
     episode: int
     t: int
     positions: Array
+    observation: Array
     rewards: Array | None = None
     terminated: bool = False
     truncated: bool = False
@@ -112,7 +112,7 @@ class Action(Message):
     agent: int
     episode: int
     t: int
-    action: int = Field(ge=0, lt=N_ACTIONS)
+    action: int = Field(ge=0)
 
 
 class Parameters(Message):
@@ -148,11 +148,12 @@ class AgentReport(Message):
     epoch: int
     agent: int
     episode: int
-    behaviour: Behaviour
+    behaviour: str
     predicted_rewards: Array
     objective: float
     params: dict[str, Array]
     published: dict[str, Array]
+    training: dict[str, float | None] = {}  # the episode's mean losses and policy entropy
     consensus_rounds: int
     rejected: dict[str, int] = {}  # frames this agent dropped so far, by reason (protocol.auth.REASONS)
 
@@ -163,7 +164,7 @@ class Command(Message):
     kind: ClassVar[str] = "command"
     op: Literal["status", "inject", "topology"]
     agent: int | None = None
-    behaviour: Literal[BEHAVIOURS + tuple(ALIASES)] | None = None  # type: ignore[valid-type]
+    behaviour: str | None = None
     at_episode: int | None = None
     topology_name: str = ""
     edges: list[tuple[int, int]] = []

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from coordinator.cli import app
+from swarm.cli import app
 
 # Tiny budgets every CLI run of the suite uses unless a test says otherwise.
 TINY = ["--transport", "inproc", "--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]

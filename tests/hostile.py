@@ -26,7 +26,17 @@ from protocol.bus import zenoh_config
 from protocol.keys import Keys
 from protocol.messages import (
     SCHEMA_VERSION,
-    Action, AgentReport, Command, Control, EpisodeData, Failure, Hello, Join, Parameters, Release, State,
+    Action,
+    AgentReport,
+    Command,
+    Control,
+    EpisodeData,
+    Failure,
+    Hello,
+    Join,
+    Parameters,
+    Release,
+    State,
 )
 
 
@@ -42,7 +52,7 @@ def main() -> None:
                        forger["coordinator"].seal(Release(episode=1, epoch=0, behaviours=["greedy"] * n,
                                                           topology_name="forged", edges=[]))],
         keys.hello: [forger["env"].seal(Hello(role="env", pid=1, epoch=0))],
-        keys.state: [forger["env"].seal(State(epoch=0, episode=e, t=t, positions=np.zeros((n, 2), dtype=np.int64),
+        keys.state: [forger["env"].seal(State(epoch=0, episode=e, t=t, positions=np.zeros((n, 2), dtype=np.int64), observation=np.zeros(n, dtype=np.float32),
                                               rewards=np.full(n, 100.0))) for e in range(4) for t in range(3)],
         keys.episode: [forger["env"].seal(EpisodeData(epoch=0, episode=0, positions=np.zeros((2, n, 2), dtype=np.int64),
                                                       actions=np.zeros((1, n), dtype=np.int64), rewards=np.zeros((1, n)),

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-SWARM = [sys.executable, "-m", "coordinator"]
+SWARM = [sys.executable, "-m", "swarm"]
 
 
 def processes_mentioning(text: str) -> list[int]:

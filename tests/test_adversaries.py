@@ -12,15 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import TINY, assert_one_line_error
 
 from agent.behaviours import ADVERSARIES, adversarial_reward, canonical, default_targets, parse_malicious, shared_shapes
 from agent.consensus import consensus_measures
 from agent.learner import AdversarySettings, Learner
 from agent.networks import get_params
-from conftest import TINY, assert_one_line_error
-from coordinator.inproc import InProcessRunner, drive_lockstep
+from agent.settings import LearningConfig
+from config import RunConfig
+from coordinator.inproc import InProcessRunner
 from environment.grid import observe
-from protocol.config import LearningConfig, RunConfig
 from topologies import complete
 
 N = 3

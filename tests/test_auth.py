@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 from protocol.auth import (
-    MAX_FRAME, TAG_BYTES, Rejected, SecretError, Sealer, allowed_senders, bus_credentials, load_secret, new_secret,
+    MAX_FRAME,
+    TAG_BYTES,
+    Rejected,
+    Sealer,
+    SecretError,
+    bus_credentials,
+    load_secret,
+    new_secret,
 )
 from protocol.keys import Keys
 from protocol.messages import Action, Command, Control, Hello, Parameters, State
@@ -70,7 +77,7 @@ def test_senders_may_speak_only_on_their_own_keys_as_themselves():
     receiver = Sealer(SECRET, RUN, "agent/2")
     # agent 1 on agent 2's key, or on the environment's or the coordinator's
     assert reason(lambda: receiver.open(agent1.seal(params(1)), K.params(2))) == "sender"
-    state = State(epoch=0, episode=0, t=0, positions=np.zeros((3, 2), dtype=np.int64))
+    state = State(epoch=0, episode=0, t=0, positions=np.zeros((3, 2), dtype=np.int64), observation=np.zeros(3, dtype=np.float32))
     assert reason(lambda: receiver.open(agent1.seal(state), K.state)) == "sender"
     assert reason(lambda: receiver.open(agent1.seal(Control(command="stop")), K.control)) == "sender"
     # on its own key but in agent 3's name
@@ -88,12 +95,16 @@ def test_senders_may_speak_only_on_their_own_keys_as_themselves():
 
 def test_key_ownership_table():
     root = K.root
-    assert allowed_senders(root, K.control) == "coordinator"
-    assert allowed_senders(root, K.state) == "env" == allowed_senders(root, K.episode)
-    assert allowed_senders(root, K.action(7)) == "agent/7" == allowed_senders(root, K.report(7))
-    assert allowed_senders(root, K.hello) == "*" and allowed_senders(root, K.command) == "tool"
-    assert allowed_senders(root, "swarm/other/control") is None
-    assert allowed_senders(root, f"{root}/agent/x/params") is None
+    assert K.owner(K.control) == "coordinator"
+    assert K.owner(K.state) == "env" == K.owner(K.episode)
+    assert K.owner(K.action(7)) == "agent/7" == K.owner(K.report(7))
+    assert K.owner(K.hello) == "*" and K.owner(K.command) == "tool"
+    assert K.owner("swarm/other/control") is None
+    assert K.owner(f"{root}/agent/x/params") is None
+    # one spelling per agent: aliases of agent 1's key belong to nobody
+    for alias in ("agent/01/params", "agent/+1/params", "agent/1 /params", "agent/1/params/x"):
+        assert K.owner(f"{root}/{alias}") is None, alias
+    assert K.kinds(K.control) == ("control", "release") and K.kinds(K.params("*")) == ("params",)
 
 
 def test_replays_are_dropped_but_new_frames_and_new_incarnations_pass():
@@ -115,7 +126,38 @@ def test_oversized_and_invalid_bodies():
         assert reason(lambda: receiver.open(agent1.seal(params(value=bad)), K.params(1))) == "schema"
     assert reason(lambda: receiver.open(agent1.seal(Action(epoch=0, agent=1, episode=0, t=0, action=4)), K.params(1), (Parameters,))) == "schema"
     with pytest.raises(ValueError):
-        Action(epoch=0, agent=1, episode=0, t=0, action=5)
+        Action(epoch=0, agent=1, episode=0, t=0, action=-1)
+
+
+def test_what_only_the_receiver_can_judge_is_its_check():
+    """The wire knows no action space or agent count: the environment refuses an action outside
+    0..4 or of an agent the run does not have; the agent a release or a state that is not of its run."""
+    from types import SimpleNamespace
+
+    from agent.process import AgentShell
+    from environment.process import EnvironmentShell
+    from protocol.messages import ProtocolError, Release
+
+    env = SimpleNamespace(cfg=SimpleNamespace(agents=3))
+    EnvironmentShell.check_action(env, Action(epoch=0, agent=2, episode=0, t=0, action=4))
+    for bad in (Action(epoch=0, agent=1, episode=0, t=0, action=5), Action(epoch=0, agent=3, episode=0, t=0, action=0)):
+        with pytest.raises(ProtocolError):
+            EnvironmentShell.check_action(env, bad)
+    agent = SimpleNamespace(cfg=SimpleNamespace(agents=3))
+    good = Release(episode=0, epoch=0, behaviours=["cooperative", "greedy", "cooperative"], topology_name="t", edges=[(0, 1), (1, 2)])
+    AgentShell.check_release(agent, good)
+    for bad in (good.model_copy(update={"behaviours": ["cooperative"] * 2}),
+                good.model_copy(update={"behaviours": ["cooperative", "sneaky", "cooperative"]}),
+                good.model_copy(update={"edges": [(0, 3)]}), good.model_copy(update={"edges": [(1, 1)]})):
+        with pytest.raises(ProtocolError):
+            AgentShell.check_release(agent, bad)
+    state = State(epoch=0, episode=0, t=1, positions=np.zeros(3, dtype=np.int64), observation=np.zeros(3, dtype=np.float32),
+                  rewards=np.zeros(3))
+    AgentShell.check_state(agent, state)
+    for bad in (state.model_copy(update={"positions": np.zeros(4, dtype=np.int64)}), state.model_copy(update={"rewards": None}),
+                state.model_copy(update={"observation": np.zeros((3, 1), dtype=np.float32)})):
+        with pytest.raises(ProtocolError):
+            AgentShell.check_state(agent, bad)
 
 
 def test_secret_files(tmp_path):
@@ -143,12 +185,12 @@ def test_secret_files(tmp_path):
 def test_neighbours_parameters_must_fit_the_agents_networks():
     from types import SimpleNamespace
 
-    from agent.consensus import metropolis_weights
     from agent.learner import make_learner
     from agent.networks import get_params
     from agent.process import AgentShell, parameter_spec
-    from protocol.config import RunConfig
+    from config import RunConfig
     from protocol.messages import ProtocolError
+    from topologies.weights import metropolis_weights
 
     for schedule in ("episode", "step"):
         cfg = RunConfig(agents=3, learning={"schedule": schedule})

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 import yaml
+from conftest import TINY, assert_one_line_error
 from scipy.io import loadmat
 
-from conftest import TINY, assert_one_line_error
 from coordinator.outputs import normalise, percent_increase
 from environment.rewards import make_reward
 
@@ -322,7 +322,7 @@ def test_an_empty_out_directory_is_used(swarm, tmp_path):
 )
 def test_usage_errors_of_the_swarm_script_are_one_line(monkeypatch, capsys, argv, needle):
     """Errors the command-line parser itself catches (types, unknown flags) go through ``main``."""
-    from coordinator.cli import main
+    from swarm.cli import main
 
     monkeypatch.setattr("sys.argv", ["swarm", *argv])
     with pytest.raises(SystemExit) as info:

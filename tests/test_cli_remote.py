@@ -7,7 +7,6 @@ import sys
 import time
 
 import pytest
-
 from conftest import assert_one_line_error
 
 SMALL = ["--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]
@@ -23,15 +22,17 @@ def key(tmp_path, swarm):
 @pytest.mark.parametrize(
     "args, needles",
     [
-        (["--spawn", "some", "--connect", "tcp/127.0.0.1:1"], ["--spawn", "all, env, none"]),
+        (["--spawn", "some", "--connect", "tcp/127.0.0.1:1"], ["--spawn", "'all', 'env' or 'none'"]),
         (["--spawn", "none"], ["--spawn none", "--connect", "swarm router"]),
         (["--spawn", "env"], ["--spawn env", "--connect"]),
         (["--run-id", "a/b"], ["--run-id", "letters"]),
         (["--connect", "localhost"], ["--connect", "tcp/"]),
         (["--join-timeout", "0", "--connect", "tcp/127.0.0.1:1"], ["--join-timeout"]),
         (["--zenoh-config", "/no/such.json5"], ["--zenoh-config", "no such file"]),
-        (["--transport", "inproc", "--connect", "tcp/127.0.0.1:1"], ["--transport zenoh"]),
+        (["--transport", "inproc", "--connect", "tcp/127.0.0.1:1"], ["--connect", "--transport zenoh"]),
         (["--listen", "tcp/127.0.0.1:7000", "--connect", "tcp/127.0.0.1:1"], ["--listen and --connect"]),
+        (["--listen", "tcp/127.0.0.1:99999"], ["--listen", "1..65535"]),
+        (["--connect", "tcp/127.0.0.1:0"], ["--connect", "1..65535"]),
     ],
 )
 def test_bad_run_options(swarm, tmp_path, args, needles):
@@ -55,12 +56,13 @@ def test_bad_child_options(swarm, key):
     assert_one_line_error(swarm("agent", "--id", "0", "--run", "x/y", *base), "--run")
     assert_one_line_error(swarm("env", "--run", "x", "--join-timeout", "-2", *base), "--join-timeout")
     assert_one_line_error(swarm("router", "--listen", "nowhere"), "--listen")
+    assert_one_line_error(swarm("router", "--listen", "tcp/0.0.0.0:70000"), "--listen", "1..65535")
 
 
 def test_an_agent_with_no_run_to_join_says_so(tmp_path, key):
     started = time.monotonic()
     r = subprocess.run(
-        [sys.executable, "-m", "coordinator", "agent", "--id", "0", "--connect", "tcp/127.0.0.1:9", "--run", "ghost",
+        [sys.executable, "-m", "swarm", "agent", "--id", "0", "--connect", "tcp/127.0.0.1:9", "--run", "ghost",
          "--secret-file", str(key), "--state-dir", str(tmp_path / "state"), "--join-timeout", "2"],
         capture_output=True, text=True, timeout=60,
     )
@@ -74,11 +76,11 @@ def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
     from protocol.bus import free_port
 
     hub = f"tcp/127.0.0.1:{free_port()}"
-    router = subprocess.Popen([sys.executable, "-m", "coordinator", "router", "--listen", hub],
+    router = subprocess.Popen([sys.executable, "-m", "swarm", "router", "--listen", hub],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         r = subprocess.run(
-            [sys.executable, "-m", "coordinator", "run", "--out", str(tmp_path / "r"), *SMALL, "--connect", hub,
+            [sys.executable, "-m", "swarm", "run", "--out", str(tmp_path / "r"), *SMALL, "--connect", hub,
              "--spawn", "none", "--run-id", "lonely", "--secret-file", str(key), "--join-timeout", "3", "--timeout", "3"],
             capture_output=True, text=True, timeout=120,
         )
@@ -92,7 +94,7 @@ def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
     assert f"--connect {hub} --run lonely" in lines[1]
     # and without a router at all
     r = subprocess.run(
-        [sys.executable, "-m", "coordinator", "run", "--out", str(tmp_path / "r2"), *SMALL, "--connect", hub,
+        [sys.executable, "-m", "swarm", "run", "--out", str(tmp_path / "r2"), *SMALL, "--connect", hub,
          "--spawn", "none", "--run-id", "lonely", "--secret-file", str(key), "--join-timeout", "1"],
         capture_output=True, text=True, timeout=120,
     )

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import yaml
-
 from swarmtools import assert_nothing_left
 
 SCRIPT = Path(__file__).resolve().parents[1] / "deploy" / "run-or-resume.sh"

@@ -19,7 +19,7 @@ import typer.main
 import yaml
 import zenoh
 
-from coordinator.cli import app
+from swarm.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"
@@ -425,6 +425,6 @@ def test_every_documented_command_uses_the_real_cli(path):
 
 
 def test_the_cli_reference_is_current():
-    from coordinator import clidoc
+    from swarm import clidoc
 
-    assert (DEPLOY.parent / "docs" / "cli.md").read_text() == clidoc.render(), "run python -m coordinator.clidoc"
+    assert (DEPLOY.parent / "docs" / "cli.md").read_text() == clidoc.render(), "run python -m swarm.clidoc"

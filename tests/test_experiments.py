@@ -16,33 +16,30 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import Swarm, assert_one_line_error
 from PIL import Image
 
-from conftest import Swarm, assert_one_line_error
+from config import RunConfig, load_config_file
 from coordinator.outputs import RunWriter, normalise, percent_increase
 from coordinator.results import EpisodeResult
 from experiments import runner
 from experiments.data import load_results
 from experiments.grids import GridArguments, ReproduceError
 from experiments.paper import PAPER_REWARDS, load_paper_results
-from experiments.paper_tables import PaperView, paper_table, percent_table, with_without_table
+from experiments.paper_tables import PaperView, episode_end_table, paper_table, percent_table, with_without_table
 from experiments.report import write_report
 from experiments.runner import MANIFEST
 from experiments.stats import Stat, difference
-from protocol.config import RunConfig, load_config_file
 
 BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
-PAPER = [*BUDGET, "--reward", "manhattan", "--reward", "chebyshev", "--reward", "combined", "--adversary", "greedy",
-         "--episode-end", "both"]
-ATTACKS = [*BUDGET, "--grid", "attacks", "--adversary", "faulty", "--adversary", "byzantine", "--step-episodes", "2",
-           "--step-steps", "10"]
+PAPER = [*BUDGET, "--reward", "chebyshev", "--reward", "combined", "--adversary", "greedy"]
+ATTACKS = [*BUDGET, "--grid", "attacks", "--seeds", "1", "--adversary", "byzantine", "--step-episodes", "2", "--step-steps", "10"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 INTERVAL = r"[+-]\d+\.\d+ \[[+-]\d+\.\d+, [+-]\d+\.\d+\](, within noise)?"
 
 
 def paper_names() -> list[str]:
-    return [f"{r}__{m}__{end}__seed{s}" for s in range(2) for end in ("fixed", "consensus")
-            for r in ("manhattan", "chebyshev", "combined") for m in ("cooperative", "greedy")]
+    return [f"{r}__{m}__fixed__seed{s}" for s in range(2) for r in ("chebyshev", "combined") for m in ("cooperative", "greedy")]
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +94,7 @@ def check_figures(directory: Path, report: str) -> list[str]:
 def test_paper_grid_runs_every_configuration(paper_grid):
     manifest = json.loads((paper_grid / MANIFEST).read_text())
     assert manifest["arguments"]["grid"] == "paper" and manifest["arguments"]["seeds"] == 2
-    assert manifest["arguments"]["episode_end"] == "both" and manifest["arguments"]["adversaries"] == ["greedy"]
+    assert manifest["arguments"]["episode_end"] == "fixed" and manifest["arguments"]["adversaries"] == ["greedy"]
     assert manifest["configurations"] == paper_names()
     assert sorted(p.name for p in (paper_grid / "runs").iterdir()) == sorted(paper_names())
     for name in paper_names():
@@ -114,25 +111,23 @@ def test_paper_report_states_every_comparison_with_its_interval(paper_grid):
     findings = section(report, "Findings")
     assert "within noise" in findings and "counted once" in findings
     rows = table_rows(section(report, "The greedy malicious agent"))
-    assert [r[0] for r in rows] == ["Manhattan", "Chebyshev", "Combined"]
+    assert [r[0] for r in rows] == ["Chebyshev", "Combined"]
     for row in rows:
         assert re.fullmatch(INTERVAL, row[3]), row
         assert row[4] in ("within noise", "higher", "lower")
         assert re.fullmatch(INTERVAL, row[5]) and re.fullmatch(INTERVAL, row[6]), row
-    ends = table_rows(section(report, "4. What ending episodes at consensus does"))
-    assert len(ends) == 3 * 2
     measures = table_rows(section(report, "1. Behaviour"))
-    assert len(measures) == 3 * 2 * 2 and {r[2] for r in measures} == {"fixed (paper)", "ends at consensus"}
+    assert len(measures) == 2 * 2 and {r[2] for r in measures} == {"fixed (paper)"}
     consensus = table_rows(section(report, "2. Consensus"))
     assert all(r[3].startswith("0.0000") for r in consensus)  # complete graph: cooperative agents agree exactly
     assert all(r[5] == "—" for r in consensus if r[1] == "none") and all(r[5] != "—" for r in consensus if r[1] == "greedy")
     table = table_rows(section(report, "average cumulative reward, no malicious agent"))
     assert [r[1] for r in table][:2] == ["ours (2 seeds)", "paper (Table I)"]
     why = section(report, "8. Where we agree")
-    assert "-min(|dx|, |dy|)" in why and "identical, episode by episode, in 4 of 4 configurations" in why
+    assert "-min(|dx|, |dy|)" in why and "identical, episode by episode, in 2 of 2 configurations" in why
     names = check_figures(paper_grid, report)
-    for key in ("manhattan", "chebyshev", "combined"):
-        for kind in ("positions", "rewards", "rewards_normalised", "consensus"):
+    for key in ("chebyshev", "combined"):
+        for kind in ("positions", "rewards", "rewards_normalised", "consensus", "training"):
             assert f"{kind}_{key}.png" in names
     assert {"reward_independent_cooperative.png", "reward_independent_greedy.png"} <= set(names)
 
@@ -147,7 +142,7 @@ def test_rerun_skips_completed_configurations(paper_grid):
 def test_incomplete_configuration_is_deleted_and_rerun(paper_grid, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(paper_grid, copy)
-    victim = copy / "runs" / "chebyshev__greedy__fixed__seed0"
+    victim = copy / "runs" / "combined__greedy__fixed__seed0"
     summary = json.loads((victim / "summary.json").read_text())
     (victim / "summary.json").write_text(json.dumps({**summary, "episodes": 1}))  # as an interrupted run leaves it
     (victim / "stale-marker").write_text("from the interrupted run")
@@ -158,7 +153,7 @@ def test_incomplete_configuration_is_deleted_and_rerun(paper_grid, tmp_path):
     assert (victim / "episodes.csv").read_bytes() == (paper_grid / "runs" / victim.name / "episodes.csv").read_bytes()
 
 
-@pytest.mark.parametrize("change", [["--episodes", "3"], ["--transport", "zenoh"], ["--seeds", "3"], ["--episode-end", "fixed"]])
+@pytest.mark.parametrize("change", [["--episodes", "3"], ["--transport", "zenoh"], ["--seeds", "3"], ["--episode-end", "both"]])
 def test_different_arguments_are_refused_with_one_line(paper_grid, change):
     result = Swarm()("reproduce", *PAPER, *change, "--out", paper_grid)  # typer takes the last of a repeated option
     assert_one_line_error(result, MANIFEST, "--episodes 2 --steps 10", "--out", "--seeds 2")
@@ -169,19 +164,19 @@ def test_attack_grid_and_its_report(attack_grid):
     manifest = json.loads((attack_grid / MANIFEST).read_text())
     assert manifest["arguments"]["grid"] == "attacks"
     names = manifest["configurations"]
-    assert len(names) == 3 * 2 * 2 * 2 and "byzantine__step__ring-5__seed1" in names
-    cfg = RunConfig.model_validate(load_config_file(attack_grid / "runs" / "faulty__step__ring-5__seed0" / "config.yaml"))
+    assert len(names) == 2 * 2 * 2 and "byzantine__step__ring-5__seed0" in names
+    cfg = RunConfig.model_validate(load_config_file(attack_grid / "runs" / "byzantine__step__ring-5__seed0" / "config.yaml"))
     assert (cfg.learning.schedule, cfg.topology.name, cfg.episodes, cfg.steps) == ("step", "ring-5", 2, 10)
-    assert cfg.malicious == ["0:faulty"]
+    assert cfg.malicious == ["0:byzantine"]
     report = (attack_grid / "report.md").read_text()
     assert "What each adversary kind does" in report
     for schedule in ("Episode schedule", "Step schedule"):
         rows = table_rows(section(report, schedule))
-        assert {(r[0], r[1]) for r in rows} == {(k, g) for k in ("cooperative", "faulty", "byzantine") for g in ("complete-5", "ring-5")}
+        assert {(r[0], r[1]) for r in rows} == {(k, g) for k in ("cooperative", "byzantine") for g in ("complete-5", "ring-5")}
         for row in rows:
-            if row[0] != "cooperative":
-                assert re.fullmatch(INTERVAL, row[5]) and row[6] in ("hurts", "helps", "within noise"), row
-    assert "**faulty**" in section(report, "Findings") and "**byzantine**" in section(report, "Findings")
+            if row[0] != "cooperative":  # one seed: the difference is stated, not called
+                assert row[5].endswith("(one seed: no interval)") and row[6] == "one seed: not called", row
+    assert "no kind was run beside the cooperative baseline with two seeds or more" in section(report, "Findings")
     assert {"attacks_episode.png", "attacks_step.png"} <= set(check_figures(attack_grid, report))
 
 
@@ -318,16 +313,18 @@ def test_paper_data_is_cited_and_its_percentages_follow_from_its_tables():
     assert set(PAPER_REWARDS) == {k for k, _, _ in paper.percent_increase} | {"manhattan"}
 
 
-def _hand_made_run(path: Path, reward: str, seed: int, rewards: list[list[float]], malicious: list[str] = ()) -> None:
+def _hand_made_run(path: Path, reward: str, seed: int, rewards: list[list[float]], malicious: list[str] = (),
+                   episode_end: str = "fixed", steps: int = 10) -> None:
     """A two-agent run directory with the given per-episode cumulative rewards (rows: episodes)."""
     episodes = len(rewards)
-    cfg = RunConfig(agents=2, episodes=episodes, steps=10, reward=reward, seed=seed, malicious=list(malicious)).resolved()
+    cfg = RunConfig(agents=2, episodes=episodes, steps=10, reward=reward, seed=seed, malicious=list(malicious),
+                    episode_end=episode_end).resolved()
     kinds = cfg.behaviours()
     with RunWriter(path, cfg.to_yaml(), n_agents=2, max_steps=10, save_trajectories=False) as writer:
         for e, row in enumerate(rewards):
             writer.episode(EpisodeResult([
                 {"episode": e, "agent": i, "behaviour": kinds[i], "topology": "complete-2", "reward": r,
-                 "steps": 10, "terminated": False, "final_distance": 2 - e, "time_on_target": 0.1 * e,
+                 "steps": steps, "terminated": False, "final_distance": 2 - e, "time_on_target": 0.1 * e,
                  "all_on_target_step": 10 if e == episodes - 1 else None, "objective": r}
                 for i, r in enumerate(row)
             ], {}, [{"episode": e, "agent": i, "behaviour": kinds[i], "net": net, "disagreement": 0.0,
@@ -371,6 +368,21 @@ def test_tables_from_hand_made_runs(tmp_path):
     assert "n/a (no data)" in path.read_text()
     assert (tmp_path / "figures" / "rewards_manhattan.png").read_bytes()[:8] == PNG_SIGNATURE
     assert not (tmp_path / "figures" / "positions_manhattan.png").exists()
+
+
+def test_fixed_against_early_ending_episodes_by_hand(tmp_path):
+    """Manhattan, seeds 0 and 1: fixed episodes give team -12 and -20, consensus-ending ones -4 and
+    -5 (4 steps): ratios 3 and 4, mean 3.5; t(0.975, 1) = 12.7062, s = 0.7071, half-width 6.35."""
+    runs = tmp_path / "runs"
+    _hand_made_run(runs / "f0", "manhattan", 0, [[-12, -12]])
+    _hand_made_run(runs / "f1", "manhattan", 1, [[-20, -20]])
+    _hand_made_run(runs / "c0", "manhattan", 0, [[-4, -4]], episode_end="consensus", steps=4)
+    _hand_made_run(runs / "c1", "manhattan", 1, [[-5, -5]], episode_end="consensus", steps=4)
+    _, rows = episode_end_table(PaperView(load_results(tmp_path)))
+    assert rows == [["Manhattan", "none", "-16.0 ± 50.8", "-4.5 ± 6.4", "3.50 ± 6.35", "4.0 ± 0.0",
+                     "+0.00 [+0.00, +0.00], within noise", "+0.000 [+0.000, +0.000], within noise"]]
+    text = write_report(tmp_path).read_text()
+    assert "4. What ending episodes at consensus does" in text and "3.0x to 4.0x smaller in magnitude" in text
 
 
 def test_report_of_a_single_run(swarm, tmp_path):

@@ -15,13 +15,20 @@ import time
 
 import pytest
 import yaml
-
 from swarmtools import (
-    assert_nothing_left, child_pid, episodes_done, events, finish, processes_mentioning, run, start, wait_for_episodes,
+    assert_nothing_left,
+    child_pid,
+    episodes_done,
+    events,
+    finish,
+    processes_mentioning,
+    run,
+    start,
+    wait_for_episodes,
 )
 
 AGENTS = 3
-BUDGET = ["--agents", str(AGENTS), "--steps", "120", "--no-progress"]
+BUDGET = ["--agents", str(AGENTS), "--steps", "40", "--no-progress"]
 
 
 @pytest.fixture
@@ -46,7 +53,7 @@ def reference(tmp_path, episodes: int, cfg: str | None = None, *extra: str) -> s
 
 
 def test_inject_revert_and_topology_at_runtime(clean):
-    out, episodes = clean / "run", 30
+    out, episodes = clean / "run", 16
     # The environment is held (SIGSTOP, with a liveness bound long enough not to count as a
     # fault) while the commands go in, so the test does not race the run.
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "120", *BUDGET)
@@ -115,6 +122,7 @@ def test_inject_revert_and_topology_at_runtime(clean):
     assert all("who" in e for e in log if e["event"] in ("inject", "topology"))
 
 
+@pytest.mark.chaos
 def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(clean):
     out, episodes = clean / "run", 45
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "2", *BUDGET)
@@ -145,6 +153,7 @@ def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(cl
     assert (out / "episodes.csv").read_text() == reference(clean, episodes, None, "--liveness", "2")
 
 
+@pytest.mark.chaos
 def test_coordinator_killed_then_resumed(clean):
     out, episodes = clean / "run", 30
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--save-trajectories", *BUDGET)

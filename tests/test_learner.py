@@ -9,11 +9,10 @@ import torch
 from agent.consensus import consensus_average, consensus_row
 from agent.learner import Learner, actor_steps, critic_steps, discounted_returns, epsilon, standardise, td_error
 from agent.networks import get_params
-from coordinator.inproc import drive_lockstep
+from agent.settings import LearningConfig
 from environment.grid import observe
 from topologies import complete, ring
-
-from protocol.config import LearningConfig
+from topologies.weights import neighbours
 
 N = 3
 T = 6
@@ -52,6 +51,26 @@ def step_updates(learners, traj, t):
         l.step_update(states[t], int(actions[t, i]), rewards[t], positions[t + 1], states[t + 1], t == T - 1)
         for i, l in enumerate(learners)
     ]
+
+
+def drive_lockstep(updates, weights) -> int:
+    """Run every agent's learner update, handing each its neighbours' parameters at every round."""
+    done = object()
+
+    def advance(update, message):
+        try:
+            return next(update) if message is None else update.send(message)
+        except StopIteration:
+            return done
+
+    published = [advance(u, None) for u in updates]
+    rounds = 0
+    while not all(p is done for p in published):
+        if any(p is done for p in published):
+            raise RuntimeError("agents disagree on the number of consensus rounds")
+        rounds += 1
+        published = [advance(u, {j: published[j] for j in neighbours(weights, i)}) for i, u in enumerate(updates)]
+    return rounds
 
 
 def params_of(net):

@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from swarmtools import assert_nothing_left, run
 
 ARGS = ["--agents", "3", "--episodes", "4", "--steps", "30", "--seed", "7", "--no-progress"]
@@ -78,10 +77,11 @@ class Network:
 
     def start(self, ns: str, log: Path, *args: str) -> subprocess.Popen:
         with open(log, "w") as f:
-            return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "coordinator", *args],
+            return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "swarm", *args],
                                     stdout=f, stderr=subprocess.STDOUT, text=True)
 
 
+@pytest.mark.chaos
 def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
     key = tmp_path / "run.key"
     assert run("secret", str(key)).returncode == 0

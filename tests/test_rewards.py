@@ -1,7 +1,7 @@
 """The immediate rewards (8)-(12) of the paper and the true Chebyshev reward, against their equations.
 
 The reference values are written here independently of ``environment.rewards``: scalar Python
-math, one point at a time, from the equations as printed in the paper (REFERENCE.md,
+math, one point at a time, from the equations as printed in the paper (docs/algorithm.md,
 "Immediate rewards").
 """
 
@@ -182,7 +182,7 @@ def test_theorem_3_combined_dominates_and_equals_chebyshev_as_printed(points, n)
     c = combined(dx, dy, n)
     for r in (manhattan(dx, dy), euclidean(dx, dy), n_norm(dx, dy, n), chebyshev(dx, dy)):
         assert np.all(c >= r)
-    # (11) as printed is the largest of the four, so (12) is (11) at every point (REFERENCE.md)
+    # (11) as printed is the largest of the four, so (12) is (11) at every point (docs/algorithm.md)
     np.testing.assert_array_equal(c, chebyshev(dx, dy))
 
 

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from swarmtools import assert_nothing_left, child_pid, events, finish, run, start, wait_for_episodes
 
 from protocol.auth import bus_credentials, load_secret
 from protocol.bus import zenoh_config
-from swarmtools import assert_nothing_left, child_pid, events, finish, run, start, wait_for_episodes
 
 HERE = Path(__file__).parent
 ARGS = ["--agents", "3", "--episodes", "8", "--steps", "40", "--no-progress"]
@@ -67,6 +67,7 @@ def test_an_outsider_cannot_connect_to_the_hub(clean):
     assert proc.returncode == 130, err
 
 
+@pytest.mark.chaos
 def test_a_hostile_process_on_the_bus_changes_nothing(clean):
     out = clean / "run"
     proc = start("run", "--out", str(out), *ARGS, "--liveness", "20")

@@ -12,9 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from swarmtools import (
-    assert_nothing_left, child_pid, episodes_done, finish, run, start, wait_for_episodes,
+    assert_nothing_left,
+    child_pid,
+    episodes_done,
+    finish,
+    run,
+    start,
+    wait_for_episodes,
 )
 
 SMALL = ["--agents", "4", "--episodes", "2", "--steps", "15", "--no-progress"]
@@ -31,34 +36,33 @@ def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     return run("run", "--out", str(out), *SMALL, *args, timeout=timeout)
 
 
-KINDS = ["cooperative", "greedy", "adversarial", "strategic", "faulty", "byzantine"]
+# One agent of every kind, and cooperative ones around them: each kind's messages cross the bus.
+KINDS = ["greedy", "adversarial", "strategic", "faulty", "byzantine"]
 
 
 @pytest.mark.parametrize("schedule", ["episode", "step"])
-@pytest.mark.parametrize("kind", KINDS)
-def test_swarm_equals_inproc(clean, schedule, kind):
+def test_swarm_equals_inproc_for_every_kind(clean, schedule):
     """For the same config and seed both transports write byte-identical episodes.csv,
-    consensus.csv and trajectories, for every adversary kind (agent 0), on the complete graph
-    (episode schedule) and on a ring (step schedule)."""
-    ring = clean / "ring-4.yaml"
-    ring.write_text("agents: 4\nedges: [[0, 1], [1, 2], [2, 3], [3, 0]]\n")
-    args = ["--schedule", schedule, "--seed", "3", "--save-trajectories"]
+    consensus.csv, training.csv and trajectories, with an agent of every adversary kind, on the
+    complete graph (episode schedule) and on a ring (step schedule)."""
+    n = len(KINDS) + 2
+    ring = clean / "ring.yaml"
+    ring.write_text(f"agents: {n}\nedges: {[[i, (i + 1) % n] for i in range(n)]}\n")
+    args = ["--agents", str(n), "--episodes", "2", "--steps", "12", "--no-progress", "--schedule", schedule, "--seed", "3",
+            "--save-trajectories", *[a for i, kind in enumerate(KINDS, 1) for a in ("--malicious", f"{i}:{kind}")]]
     if schedule == "step":
         args += ["--topology", str(ring)]
-    if kind != "cooperative":
-        args += ["--malicious", f"0:{kind}"]
-    zen = swarm_run(clean / "zenoh", *args, "--transport", "zenoh")
+    zen = run("run", "--out", str(clean / "zenoh"), *args, "--transport", "zenoh", timeout=240)
     assert zen.returncode == 0, zen.stderr
-    inp = swarm_run(clean / "inproc", *args, "--transport", "inproc")
+    inp = run("run", "--out", str(clean / "inproc"), *args, "--transport", "inproc", timeout=240)
     assert inp.returncode == 0, inp.stderr
-    for name in ("episodes.csv", "consensus.csv"):
+    for name in ("episodes.csv", "consensus.csv", "training.csv"):
         assert (clean / "zenoh" / name).read_text() == (clean / "inproc" / name).read_text(), name
-    a = (clean / "zenoh" / "episodes.csv").read_text()
-    assert len(a.splitlines()) == 1 + 2 * 4
-    behaviours = {line.split(",")[2] for line in a.splitlines()[1:] if line.split(",")[1] == "0"}
-    assert behaviours == {kind}
+    rows = [line.split(",") for line in (clean / "zenoh" / "episodes.csv").read_text().splitlines()[1:]]
+    assert len(rows) == 2 * n
+    assert [r[2] for r in rows[:n]] == ["cooperative", *KINDS, "cooperative"]
     logs = sorted(p.name for p in (clean / "zenoh" / "logs").glob("*.log"))
-    assert logs == ["agent-0.log", "agent-1.log", "agent-2.log", "agent-3.log", "env.log"]
+    assert logs == sorted([f"agent-{i}.log" for i in range(n)] + ["env.log"])
     with np.load(clean / "zenoh" / "trajectories.npz") as z, np.load(clean / "inproc" / "trajectories.npz") as i:
         for key in ("positions", "actions", "rewards", "predicted_rewards", "lengths"):
             np.testing.assert_array_equal(z[key], i[key])
@@ -105,6 +109,7 @@ def test_ctrl_c_stops_everything_and_keeps_results(clean):
     assert summary["episodes"] >= 2
 
 
+@pytest.mark.chaos
 def test_two_concurrent_runs_do_not_interfere(clean):
     procs = {seed: start("run", "--out", str(clean / f"z{seed}"), *SMALL, "--seed", str(seed)) for seed in (1, 2)}
     for seed, proc in procs.items():

@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
-from agent.consensus import metropolis_weights
 from conftest import assert_one_line_error
+
 from topologies import (
     GENERATORS,
     SHIPPED,
@@ -24,6 +23,7 @@ from topologies import (
     shipped_names,
     star,
 )
+from topologies.weights import metropolis_weights
 
 GOOD = "agents: 4\nedges:\n  - [0, 1]\n  - [1, 2]\n  - [2, 3]\n"
 

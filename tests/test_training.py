@@ -31,10 +31,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agent.settings import LearningConfig
+from config import RunConfig
 from coordinator.inproc import InProcessRunner
 from environment.grid import observe
-
-from protocol.config import LearningConfig, RunConfig
 
 SEEDS = (0, 1, 2)
 AGENTS = 2

@@ -362,10 +362,12 @@ def test_peers_link_with_mutual_tls_and_passwords(site):
 
 
 
+@pytest.mark.chaos
 def test_a_whole_run_over_mutual_tls(site, tls_router, tmp_path):
     """The swarm itself over the shipped TLS configs: every process a TLS client of the router,
     started in the site directory; `swarm status` works from elsewhere; same numbers as in one process."""
-    from swarmtools import SWARM as SWARM_MODULE, assert_nothing_left, run, wait_for_episodes
+    from swarmtools import SWARM as SWARM_MODULE
+    from swarmtools import assert_nothing_left, run, wait_for_episodes
 
     out = tmp_path / "run"
     args = ["--agents", "3", "--episodes", "20", "--steps", "40", "--no-progress"]

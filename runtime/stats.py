@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.files import atomic_write
+from runtime.roles import file_name
+
 
 def memory_usage() -> dict:
     """Peak RSS and current PSS (where ``/proc`` gives it) of this process, in MiB."""
@@ -30,6 +33,6 @@ def latency_summary(seconds: list[float]) -> dict:
 
 
 def write_stats(run_dir: Path, role: str, data: dict) -> None:
-    path = Path(run_dir) / "logs" / f"{role.replace('/', '-')}.stats.json"
+    path = Path(run_dir) / "logs" / f"{file_name(role)}.stats.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"role": role, **data, "memory": memory_usage()}, indent=2) + "\n")
+    atomic_write(path, json.dumps({"role": role, **data, "memory": memory_usage()}, indent=2) + "\n")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from protocol.config import Change, InlineTopology, RunConfig, inline, topology_spec
+from config import Change, InlineTopology, RunConfig, inline, topology_spec
 from topologies import Topology
 
 

@@ -7,16 +7,18 @@ boundary every process has reached.
 
 from __future__ import annotations
 
-import os
 import re
 from collections.abc import Callable
 from pathlib import Path
+
+from runtime.files import atomic_write
+from runtime.roles import file_name
 
 KEEP = 2
 
 
 def role_dir(run_dir: Path, role: str) -> Path:
-    return Path(run_dir) / "checkpoints" / role.replace("/", "-")
+    return Path(run_dir) / "checkpoints" / file_name(role)
 
 
 def path_for(run_dir: Path, role: str, episode: int, ext: str) -> Path:
@@ -24,14 +26,10 @@ def path_for(run_dir: Path, role: str, episode: int, ext: str) -> Path:
 
 
 def save(run_dir: Path, role: str, episode: int, ext: str, write: Callable[[Path], None]) -> Path:
-    """Write a checkpoint with ``write(tmp_path)``, fsync it, move it in place, prune old ones."""
+    """Write a checkpoint with ``write(tmp_path)``, atomically (fsynced, renamed), prune old ones."""
     final = path_for(run_dir, role, episode, ext)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.with_name(final.name + ".tmp")
-    write(tmp)
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, final)
+    atomic_write(final, write)
     for old in episodes(run_dir, role, ext)[:-KEEP]:
         path_for(run_dir, role, old, ext).unlink(missing_ok=True)
     return final

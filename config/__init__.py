@@ -1,7 +1,10 @@
-"""The run configuration shared by every role: validated pydantic models, loadable from YAML.
+"""The run configuration: validated pydantic models, loadable from YAML.
 
 The coordinator builds it from a file and CLI flags and writes it, resolved, into the run
-directory; every process of the swarm reads it back from there."""
+directory; every process of the swarm receives it when it joins the run. It is made of the
+packages' own settings (the learner's :class:`agent.settings.LearningConfig`, the reward names of
+:mod:`environment.rewards`, the adversary kinds of :mod:`agent.behaviours`, the graphs of
+:mod:`topologies`)."""
 
 from __future__ import annotations
 
@@ -14,34 +17,14 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
+from agent.settings import LearningConfig
 from environment.rewards import REWARDS
 from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
 
-Schedule = Literal["episode", "step"]
 Behaviour = Literal[BEHAVIOURS]  # type: ignore[valid-type]  # agent.behaviours.KINDS
 EpisodeEnd = Literal["fixed", "consensus"]
-RewardName = Literal["manhattan", "euclidean", "n-norm", "chebyshev", "chebyshev-true", "combined"]
-assert set(RewardName.__args__) == set(REWARDS)  # type: ignore[attr-defined]
+RewardName = Literal[tuple(REWARDS)]  # type: ignore[valid-type]  # environment.rewards.REWARDS
 Transport = Literal["zenoh", "inproc"]
-
-
-class LearningConfig(BaseModel):
-    """Everything an agent's learner needs besides its id and seed. Defaults are the paper's."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    schedule: Schedule = Field("episode", description="episode: reference code's batch scheme; step: eqs. (1)-(6)")
-    hidden: int = Field(30, ge=1, description="width of both hidden layers of every network")
-    actor_lr: float = Field(0.001, gt=0, description="Adam learning rate of the actor")
-    critic_lr: float = Field(0.01, gt=0, description="Adam learning rate of the critic")
-    reward_lr: float = Field(0.01, gt=0, description="Adam learning rate of the reward network")
-    gamma: float = Field(0.95, ge=0, lt=1, description="discount factor")
-    reward_steps: int = Field(100, ge=1, description="episode schedule: full-batch reward-net steps per episode")
-    critic_steps: int = Field(100, ge=1, description="episode schedule: critic steps max(critic_steps - e, 1)")
-    actor_steps: int = Field(10, ge=1, description="episode schedule: actor steps max(actor_steps - e // 10, 1)")
-    epsilon_start: float = Field(0.5, ge=0, le=1, description="exploration: epsilon = epsilon_start / (e + 1) ...")
-    epsilon_episodes: int = Field(10, ge=0, description="... for episodes e < epsilon_episodes ...")
-    epsilon_final: float = Field(0.01, ge=0, le=1, description="... then epsilon_final")
 
 
 class _FlowPairsDumper(yaml.SafeDumper):
@@ -56,7 +39,15 @@ _FlowPairsDumper.add_representer(
 )
 
 
-ENDPOINT = re.compile(r"(tcp|udp|tls|quic|ws)/[^\s/]+:\d{1,5}")  # a Zenoh endpoint, e.g. tcp/127.0.0.1:7447
+ENDPOINT = re.compile(r"(tcp|udp|tls|quic|ws)/([^\s/]+):(\d{1,5})")  # a Zenoh endpoint, e.g. tcp/127.0.0.1:7447
+
+
+def check_endpoint(value: str, name: str) -> str:
+    """``value`` if it is a Zenoh endpoint with a port in 1..65535; else ValueError naming ``name``."""
+    m = ENDPOINT.fullmatch(value)
+    if not m or not 1 <= int(m.group(3)) <= 65535:
+        raise ValueError(f"{name}: {value!r} is not a Zenoh endpoint with a port in 1..65535; write it like tcp/127.0.0.1:7447")
+    return value
 
 
 class ConfigError(ValueError):
@@ -119,27 +110,27 @@ class RunConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     agents: int = Field(5, ge=2, description="number of agents N")
-    grid_size: int = Field(6, ge=2, description="side of the square grid")
+    grid_size: int = Field(6, ge=2, description="side of the square grid; the consensus cell is the last cell")
     episodes: int = Field(200, ge=1, description="episodes per run")
     steps: int = Field(1000, ge=1, description="steps per episode (the most, with episode_end consensus)")
     episode_end: EpisodeEnd = Field("fixed", description="fixed: every episode runs all its steps, as the paper's; consensus: it ends once every agent is on the consensus cell")
-    reward: RewardName = Field("manhattan", description="immediate reward function")
+    reward: RewardName = Field("manhattan", description="immediate reward: (8) manhattan, (9) euclidean, (10) n-norm, (11) chebyshev as printed, chebyshev-true, (12) combined")
     n_norm: float = Field(5.0, ge=3, description="n of the n-norm reward (eq. 10), n >= 3")
     topology: str | InlineTopology | None = Field(
-        None, description="graph file or shipped graph name; an inline graph in a resolved config; None: complete graph"
+        None, description="graph file, or a shipped graph name such as ring-5 (an inline graph in a resolved config); none: the complete graph"
     )
-    malicious: list[str] = Field(default_factory=list, description="malicious agents as ID or ID:KIND (0-based ids; KIND an adversary kind, default greedy)")
-    adversary_targets: list[int] | None = Field(None, description="adversarial kind: the cell it pulls each agent to (one per agent); None: itself to the consensus cell, every other agent to cell 0")
-    adversary_consensus: Literal["skip", "join"] = Field("skip", description="adversarial kind: skip eq. (4) (default) or join the averaging as the reference code's adversary did")
+    malicious: list[str] = Field(default_factory=list, description="a malicious agent as ID or ID:KIND (0-based id; KIND greedy (the default), adversarial, strategic, faulty or byzantine)")
+    adversary_targets: list[int] | None = Field(None, description="adversarial kind: the cell it pulls each agent to, one per agent in id order; none: itself to the consensus cell, every other agent to cell 0")
+    adversary_consensus: Literal["skip", "join"] = Field("skip", description="adversarial kind: skip eq. (4), or join the averaging as the reference code's adversary did")
     byzantine_scale: float = Field(-10.0, description="byzantine kind: it publishes its parameters times this factor")
     byzantine_noise: float | None = Field(None, gt=0, le=1e3, description="byzantine kind: publish Gaussian noise of this standard deviation instead of scaled parameters")
-    faulty_params: str | None = Field(None, description="faulty kind: a .npz of the critic and reward-network tensors it publishes (names as in its Parameters messages); None: the ones it holds when it turns faulty")
-    seed: int = Field(0, ge=0, description="seed of every random number in the run")
-    save_trajectories: bool = Field(False, description="write trajectories.npz and trajectories.mat")
-    transport: Transport = Field("zenoh", description="zenoh: one OS process per agent and one for the environment; inproc: all in one process")
-    listen: str | None = Field(None, description="zenoh hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447; None: a free loopback port")
-    timeout: float = Field(120.0, gt=0, description="seconds any process waits for a message before it names who is late and stops the run")
-    liveness: float = Field(5.0, gt=0, description="seconds after which a silent (frozen) swarm process is declared dead")
+    faulty_params: str | None = Field(None, description="faulty kind: a .npz of the critic and reward-network tensors it publishes (named as in its Parameters messages); none: those it holds when it turns faulty")
+    seed: int = Field(0, ge=0, description="seed of every random number in the run: same seed, same numbers, on either transport")
+    save_trajectories: bool = Field(False, description="also write trajectories.npz and trajectories.mat")
+    transport: Transport = Field("zenoh", description="zenoh: an OS process per agent and one for the environment; inproc: all in one process, same numbers")
+    listen: str | None = Field(None, description="zenoh: the hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447; none: a free loopback port")
+    timeout: float = Field(120.0, gt=0, description="seconds a swarm process waits for a message before the run stops, naming who is late")
+    liveness: float = Field(5.0, gt=0, description="seconds of silence after which a (frozen) swarm process is declared dead and restarted")
     learning: LearningConfig = Field(default_factory=LearningConfig)
     changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
@@ -153,8 +144,8 @@ class RunConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "RunConfig":
-        if self.listen is not None and not ENDPOINT.fullmatch(self.listen):
-            raise ValueError(f"listen: {self.listen!r} is not a Zenoh endpoint; write it like tcp/127.0.0.1:7447")
+        if self.listen is not None:
+            check_endpoint(self.listen, "listen")
         if self.agents > self.grid_size**2:
             raise ValueError(f"agents: {self.agents} agents do not fit on {self.grid_size**2} distinct cells")
         ids = list(self.malicious_kinds())

@@ -1,0 +1,81 @@
+"""Child processes: starting them as fresh programs, describing how they ended, stopping them.
+
+The swarm runner supervises its environment and agent processes with these; ``swarm reproduce``
+its ``swarm run`` children.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from runtime import roles
+from runtime.lifecycle import die_with_parent
+from runtime.waits import Deadline
+
+
+class SwarmError(RuntimeError):
+    """The swarm cannot go on; the message names the process at fault."""
+
+
+class ChildLost(Exception):
+    """A child died or froze; the run can recover by restarting it."""
+
+    def __init__(self, role: str, why: str) -> None:
+        super().__init__(why)
+        self.role = role
+
+
+def swarm_command() -> list[str]:
+    """How to start this program again: the ``swarm`` script beside the interpreter, else ``-m``."""
+    script = Path(sys.executable).with_name("swarm")
+    if script.exists():
+        return [sys.executable, str(script)]
+    found = shutil.which("swarm")
+    return [sys.executable, found] if found else [sys.executable, "-m", "swarm"]
+
+
+def launch(cmd: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL) -> subprocess.Popen:
+    """Start ``cmd`` as a fresh program (never a fork of this process) in a session of its own, its
+    output appended to ``log_path``; it gets ``parent_death`` when this process dies."""
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "ab") as log:
+        return subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+            preexec_fn=die_with_parent(parent_death), env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+
+
+def describe_exit(returncode: int) -> str:
+    """``was killed by signal SIGKILL``, ``exited with code 1``."""
+    return f"was killed by signal {signal.Signals(-returncode).name}" if returncode < 0 else f"exited with code {returncode}"
+
+
+def stop(procs: list[subprocess.Popen], grace: float, sig: signal.Signals = signal.SIGTERM) -> None:
+    """Send ``sig`` to every process still running; kill what has not gone within ``grace`` seconds."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(sig)
+    deadline = Deadline(grace)
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(deadline.remaining, 0.1))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@dataclass
+class Child:
+    role: str  # "env" or "agent/<i>"
+    proc: subprocess.Popen
+    log_path: Path
+    restarts: int = 0
+
+    def describe_exit(self) -> str:
+        return f"{roles.describe(self.role)} (pid {self.proc.pid}) {describe_exit(self.proc.returncode)}; see {self.log_path}"

@@ -1,0 +1,1 @@
+"""The ``swarm`` command line: every command, and the options made from the configuration models."""

@@ -1,0 +1,16 @@
+"""The typer application the command modules register on, and the one-line error of every command."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Consensus of networked actor-critic agents, with and without malicious agents.")
+topology_app = typer.Typer(no_args_is_help=True, help="Inspect, generate and apply communication graphs.")
+app.add_typer(topology_app, name="topology")
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Print ``error: message`` on standard error and exit with ``code``."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)

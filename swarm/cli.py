@@ -1,0 +1,38 @@
+"""The ``swarm`` entry point: every command module registered on one application."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from swarm import control, nodes, running, studies  # noqa: F401, I001  (each registers its commands, in this order)
+from swarm.app import app
+
+
+def _is_usage_error(exc: BaseException) -> bool:
+    # click's UsageError family, whether click is its own package or vendored inside typer
+    return any(cls.__name__ == "UsageError" for cls in type(exc).__mro__)
+
+
+def main() -> None:
+    """Entry point of the ``swarm`` script: usage errors become one ``error:`` line too."""
+    try:
+        code = app(standalone_mode=False, prog_name="swarm")
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        sys.exit(130)
+    except Exception as exc:
+        if not _is_usage_error(exc):
+            raise
+        if not exc.format_message():  # no arguments: the help was shown
+            sys.exit(0)
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see 'swarm {ctx.command_path.split(' ', 1)[-1]} --help')" if ctx is not None and " " in ctx.command_path else ""
+        typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+        sys.exit(2)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

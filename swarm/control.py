@@ -1,0 +1,179 @@
+"""Commands that act on a running swarm (``status``, ``inject``, ``topology apply``) and on graph
+files (``topology show``, ``topology generate``)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from config import ConfigError
+from swarm.app import app, fail, topology_app
+from topologies import GENERATORS, TopologyError, dump, load_topology
+
+
+def _control(run_dir: Path, command) -> dict:
+    from coordinator.control import ControlError, send
+
+    try:
+        return send(run_dir, command)
+    except ControlError as exc:
+        fail(str(exc))
+
+
+@app.command()
+def inject(
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    agent_id: int = typer.Option(..., "--agent", help="0-based id of the agent"),
+    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
+) -> None:
+    """Switch an agent of a running swarm to an adversary kind (or back) at an episode boundary."""
+    from agent.behaviours import canonical
+    from coordinator.commands import requester
+    from protocol.messages import Command
+
+    try:
+        behaviour = canonical(behaviour)
+    except ValueError as exc:
+        fail(f"--behaviour: {exc}")
+    data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()))
+    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
+    typer.echo(f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({round_})")
+
+
+@app.command()
+def status(
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    as_json: bool = typer.Option(False, "--json", help="print the status as JSON"),
+    watch: Optional[float] = typer.Option(None, "--watch", min=0.2, help="refresh every SECONDS until the run ends"),
+) -> None:
+    """A live view of a running swarm: episode, team reward, each agent's behaviour and health, the graph."""
+    from protocol.messages import Command
+
+    if watch is None:
+        data = _control(run, Command(op="status"))
+        typer.echo(json.dumps(data, indent=2) if as_json else status_text(data))
+        return
+    from rich.console import Console
+    from rich.live import Live
+    from rich.text import Text
+
+    from coordinator.control import ControlError, send
+
+    console = Console()
+    text = status_text(_control(run, Command(op="status")))
+    if not console.is_terminal:  # a log or a pipe: one block per refresh
+        while True:
+            typer.echo(text + "\n")
+            time.sleep(watch)
+            try:
+                text = status_text(send(run, Command(op="status")))
+            except ControlError as exc:  # the run ended (or went away) while we watched
+                typer.echo(str(exc))
+                return
+    with Live(Text(text), console=console, auto_refresh=False) as live:
+        while True:
+            time.sleep(watch)
+            try:
+                data = send(run, Command(op="status"))
+            except ControlError as exc:
+                live.update(Text(str(exc)), refresh=True)
+                return
+            live.update(Text(status_text(data)), refresh=True)
+
+
+def status_text(data: dict) -> str:
+    """``swarm status`` as lines of text."""
+    team = "-" if data["team_reward"] is None else f"{data['team_reward']:.2f}"
+    topo = data["topology"]
+    lines = [
+        f"run {data['run_id']}: playing episode {data['episode']} ({data['completed']}/{data['episodes']} done), "
+        f"consensus round {data['round']}, last team reward {team}, {data['elapsed_seconds']:.0f} s, epoch {data['epoch']}",
+        f"topology {topo['name']} (version {topo['version']}): " + " ".join(f"{i}-{j}" for i, j in topo["edges"]),
+    ]
+    for role, proc in data["processes"].items():
+        health = "ok" if proc["running"] and proc["alive_on_bus"] else ("starting" if proc["running"] else "down")
+        what = data["behaviours"][int(role.split("/")[1])] if role.startswith("agent/") else ""
+        where = "" if proc.get("local", True) else f"  on {proc.get('host') or '?'}"
+        lines.append(f"  {role:10s} pid {proc['pid'] if proc['pid'] is not None else '-':>7}  {health:8s} {what:12s} "
+                     f"restarts {proc['restarts']}{where}")
+    lines += [f"  pending: {change}" for change in data["pending"]]
+    for role, counts in data.get("rejected", {}).items():
+        lines.append(f"  rejected by {role}: " + ", ".join(f"{n} {reason}" for reason, n in sorted(counts.items())))
+    return "\n".join(lines)
+
+
+@topology_app.command("show")
+def topology_show(
+    file: str = typer.Argument(..., help="graph file, or a shipped graph name such as ring-5"),
+    as_json: bool = typer.Option(False, "--json", help="print a JSON object (weights as a list of rows)"),
+) -> None:
+    """Print a graph: its edges, each agent's degree and the Metropolis weight matrix (eq. 7)."""
+    try:
+        topo = load_topology(file)
+    except TopologyError as exc:
+        fail(str(exc))
+    w = topo.weights
+    if as_json:
+        typer.echo(json.dumps({
+            "name": topo.name, "source": topo.source, "agents": topo.n_agents,
+            "edges": [list(e) for e in topo.edges], "degrees": topo.degrees.tolist(), "weights": w.tolist(),
+        }, indent=2))
+        return
+    typer.echo(f"{topo.name}: {topo.n_agents} agents, {len(topo.edges)} edges ({topo.source})")
+    typer.echo("edges: " + " ".join(f"{i}-{j}" for i, j in topo.edges))
+    typer.echo("degree: " + " ".join(f"{i}:{d}" for i, d in enumerate(topo.degrees)))
+    typer.echo("Metropolis weights (row i: the weights agent i applies):")
+    width = max(len(f"{x:.4f}") for x in w.flat)
+    typer.echo("      " + " ".join(f"{j:>{width}}" for j in range(topo.n_agents)))
+    for i, row in enumerate(w):
+        typer.echo(f"{i:>5} " + " ".join(f"{x:>{width}.4f}" for x in row))
+
+
+@topology_app.command("apply")
+def topology_apply(
+    file: str = typer.Argument(..., help="graph file, or a shipped graph name"),
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph (default: the next one)"),
+) -> None:
+    """Switch a running swarm to another graph; every agent changes weights at the same round."""
+    from config import load_config_file
+    from coordinator.commands import requester
+    from coordinator.control import ControlError, run_info
+    from protocol.messages import Command
+
+    try:
+        run_info(run)
+        n_agents = int(load_config_file(run / "config.yaml")["agents"])
+        topo = load_topology(file, n_agents)
+    except (ControlError, TopologyError, ConfigError, KeyError) as exc:
+        fail(str(exc))
+    data = _control(run, Command(op="topology", topology_name=topo.name, edges=list(topo.edges),
+                                 at_episode=at_episode, requester=requester()))
+    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
+    typer.echo(f"topology {topo.name} takes effect at episode {data['episode']} ({round_})")
+
+
+@topology_app.command("generate")
+def topology_generate(
+    kind: str = typer.Argument(..., help=f"one of {', '.join(GENERATORS)}"),
+    agents: int = typer.Option(..., "--agents", min=2, help="number of agents"),
+    p: float = typer.Option(0.3, "--p", min=0.0, max=1.0, help="random: probability of each extra edge"),
+    seed: int = typer.Option(0, "--seed", help="random: seed"),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="write here instead of standard output"),
+) -> None:
+    """Write a graph file: complete, ring, star, line or random (spanning tree plus random edges)."""
+    if kind not in GENERATORS:
+        fail(f"KIND: unknown graph kind {kind!r}; choose one of {', '.join(GENERATORS)}")
+    gen = GENERATORS[kind]
+    topo = gen(agents, p=p, seed=seed) if kind == "random" else gen(agents)
+    text = dump(topo, f"{kind} graph of {agents} agents" + (f" (p={p}, seed={seed})" if kind == "random" else ""))
+    if output:
+        output.write_text(text)
+    else:
+        sys.stdout.write(text)

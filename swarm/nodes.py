@@ -1,0 +1,157 @@
+"""The processes of a run that are not its coordinator: ``swarm agent``, ``swarm env``, and the
+``swarm router`` and ``swarm secret`` that runs across hosts need."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from config import ConfigError, RunConfig, check_endpoint
+from config.deployment import Meeting, build
+from swarm.app import app, fail
+
+
+def _child_main(role: str, body) -> None:
+    """Run a child's body; log a failure in its log file and exit non-zero. A process that cannot
+    join its run (no router, no coordinator, refused) says why in one ``error:`` line."""
+    import logging
+
+    from protocol.bus import BusTimeout, RunStopped
+    from protocol.membership import JoinRefused
+
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {role} %(levelname)s %(message)s")
+    try:
+        body()
+    except KeyboardInterrupt:
+        raise typer.Exit(130)
+    except (JoinRefused, BusTimeout) as exc:
+        fail(str(exc), code=1)
+    except RunStopped as exc:
+        logging.getLogger("swarm").info("%s", exc)
+        raise typer.Exit(3)
+    except Exception:
+        logging.getLogger("swarm").exception("%s failed", role)
+        raise typer.Exit(1)
+
+
+CHILD_OPTIONS = dict(
+    connect=typer.Option(..., "--connect", help="the run's router (or the coordinator's hub), e.g. tcp/10.0.0.1:7447"),
+    run_id=typer.Option(..., "--run", help="the run id to join (swarm run --run-id, or run.json)"),
+    secret_file=typer.Option(..., "--secret-file", help="the run's secret (a copy of the coordinator's, mode 0600)"),
+    state_dir=typer.Option(None, "--state-dir", help="where this process keeps its checkpoints, stats and log (default: ./swarm-state/RUN)"),
+    zenoh_config=typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file for the session (TLS, user/password)"),
+    join_timeout=typer.Option(300.0, "--join-timeout", help="seconds to wait for the router and the coordinator"),
+    embedded_hub=typer.Option(False, "--embedded-hub", hidden=True, help="--connect is the coordinator's own hub (a local run)"),
+)
+
+
+def _child(role: str, connect: str, run_id: str, secret_file: Path, state_dir: Optional[Path], zenoh_config: Optional[Path],
+           embedded_hub: bool, join_timeout: float, serve) -> None:
+    """Check a child's options, then run it: ``serve(access, state_dir, join_timeout, parse)``."""
+    from protocol.auth import SecretError, load_secret
+    from protocol.bus import BusAccess
+
+    try:
+        build(Meeting, {"connect": connect, "run_id": run_id, "zenoh_config": zenoh_config, "join_timeout": join_timeout},
+              {"connect": "--connect", "run_id": "--run", "zenoh_config": "--zenoh-config", "join_timeout": "--join-timeout"})
+        secret = load_secret(secret_file)
+    except (ConfigError, SecretError) as exc:
+        fail(str(exc))
+    state_dir = Path(state_dir or Path("swarm-state") / run_id)
+    state_dir.mkdir(parents=True, exist_ok=True)
+    access = BusAccess(run_id, secret, connect, embedded=embedded_hub, base=zenoh_config.absolute() if zenoh_config else None)
+    _child_main(role, lambda: serve(access, state_dir, join_timeout, RunConfig.model_validate))
+
+
+@app.command("agent")
+def agent_cmd(
+    agent_id: int = typer.Option(..., "--id", help="0-based agent id"),
+    connect: str = CHILD_OPTIONS["connect"],
+    run_id: str = CHILD_OPTIONS["run_id"],
+    secret_file: Path = CHILD_OPTIONS["secret_file"],
+    state_dir: Optional[Path] = CHILD_OPTIONS["state_dir"],
+    zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
+    join_timeout: float = CHILD_OPTIONS["join_timeout"],
+    embedded_hub: bool = CHILD_OPTIONS["embedded_hub"],
+) -> None:
+    """One agent of a swarm run: joins the run (from any host) and learns until it ends."""
+    from agent.process import serve
+
+    if agent_id < 0:
+        fail(f"--id: {agent_id} is not an agent id (ids are 0-based)")
+    _child(f"agent/{agent_id}", connect, run_id, secret_file, state_dir, zenoh_config, embedded_hub, join_timeout,
+           lambda access, d, t, parse: serve(access, agent_id, d, t, parse))
+
+
+@app.command("env")
+def env_cmd(
+    connect: str = CHILD_OPTIONS["connect"],
+    run_id: str = CHILD_OPTIONS["run_id"],
+    secret_file: Path = CHILD_OPTIONS["secret_file"],
+    state_dir: Optional[Path] = CHILD_OPTIONS["state_dir"],
+    zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
+    join_timeout: float = CHILD_OPTIONS["join_timeout"],
+    embedded_hub: bool = CHILD_OPTIONS["embedded_hub"],
+) -> None:
+    """The environment of a swarm run: joins the run (from any host) and serves the grid world until it ends."""
+    from environment.process import serve
+
+    _child("env", connect, run_id, secret_file, state_dir, zenoh_config, embedded_hub, join_timeout, serve)
+
+
+@app.command()
+def router(
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint to listen on; repeatable (default: those of --zenoh-config, else tcp/0.0.0.0:7447)"),
+    zenoh_config: Optional[Path] = typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file (TLS, user/password, access control; see deploy/zenoh)"),
+) -> None:
+    """A Zenoh router for runs across hosts (interchangeable with zenohd); runs until Ctrl-C or SIGTERM."""
+    import signal
+    import threading
+
+    from protocol.bus import zenoh_config as make_config
+
+    endpoints = listen or (None if zenoh_config is not None else ["tcp/0.0.0.0:7447"])
+    for ep in endpoints or []:
+        try:
+            check_endpoint(ep, "--listen")
+        except ValueError as exc:
+            fail(str(exc))
+    if zenoh_config is not None and not zenoh_config.is_file():
+        fail(f"--zenoh-config: {zenoh_config}: no such file")
+    import zenoh
+
+    try:
+        cfg = make_config(listen=endpoints, connect=[], mode="router", base=zenoh_config)
+        if endpoints is None:
+            endpoints = json.loads(cfg.get_json("listen/endpoints")) or ["tcp/0.0.0.0:7447"]
+            if isinstance(endpoints, dict):  # per-mode endpoints
+                endpoints = endpoints.get("router", [])
+            cfg.insert_json5("listen/endpoints", json.dumps(endpoints))
+        session = zenoh.open(cfg)
+    except (ValueError, zenoh.ZError) as exc:
+        fail(f"router: {str(exc).splitlines()[0]}")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with session:
+        typer.echo(f"router listening on {' '.join(endpoints)} (zid {session.info.zid()})", err=False)
+        sys.stdout.flush()
+        while not stop.wait(1.0):
+            pass
+    typer.echo("router stopped")
+
+
+@app.command()
+def secret(file: Path = typer.Argument(..., help="where to write the new secret (mode 0600; never overwritten)")) -> None:
+    """Make a new per-run secret: give it to `swarm run --secret-file` and copy it to every host that joins."""
+    from protocol.auth import SecretError, new_secret
+
+    try:
+        new_secret(file)
+    except SecretError as exc:
+        fail(str(exc))
+    typer.echo(f"new secret in {file} (mode 0600): copy it to each host of the run, never paste it on a command line")

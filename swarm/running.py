@@ -1,0 +1,169 @@
+"""``swarm run`` and ``swarm resume``: a run on either transport, into its run directory."""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+
+from config import ConfigError, RunConfig, build_config, load_config_file
+from config.deployment import Deployment, build
+from swarm.app import app, fail
+from swarm.options import command, flag_names, model_flags
+from topologies import TopologyError
+
+RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule"}, exclude={"changes"})
+DEPLOY_FLAGS = model_flags(Deployment)
+METAVARS = {"malicious": "ID[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
+            "secret_file": "FILE", "zenoh_config": "FILE", "listen": "ENDPOINT", "connect": "ENDPOINT"}
+
+
+def default_out(cfg: RunConfig) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    mode = "-".join(dict.fromkeys(cfg.malicious_kinds().values())) or "cooperative"
+    return Path("runs") / f"{cfg.reward}__{mode}__{cfg.learning.schedule}__seed{cfg.seed}__{stamp}"
+
+
+@app.command()
+@command(RUN_FLAGS + DEPLOY_FLAGS, METAVARS)
+def run(
+    given: dict,
+    config: Optional[Path] = typer.Option(None, "--config", help="YAML run configuration (fields as in config.yaml); the options given here override it"),
+    out: Optional[Path] = typer.Option(None, "--out", help="run directory, refused if it holds a run (default: runs/REWARD__MODE__SCHEDULE__seedS__TIME)"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
+    tensorboard: Optional[Path] = typer.Option(None, "--tensorboard", metavar="DIR", help="also write TensorBoard event files into DIR/<run directory name> (needs the tensorboard extra)"),
+) -> None:
+    """Train N agents on the grid world and write the run directory."""
+    deploy_fields = {f.path for f in DEPLOY_FLAGS}
+    overrides = {k: v for k, v in given.items() if k not in deploy_fields}
+    try:
+        cfg = build_config(config, overrides, flag_names(RUN_FLAGS))
+        resolved = cfg.resolved()
+    except (ConfigError, TopologyError) as exc:
+        fail(str(exc))
+    if out is not None and not str(out).strip():
+        fail("--out: an empty path; name a directory")
+    out = out or default_out(cfg)
+    if out.exists() and not out.is_dir():
+        fail(f"--out: {out} exists and is not a directory; choose another path")
+    if (out / "episodes.csv").exists():
+        fail(f"--out: {out} already holds a run (episodes.csv); choose a new directory so no results are overwritten")
+    deploying = {k: v for k, v in given.items() if k in deploy_fields}
+    deployment = None
+    if resolved.transport == "zenoh":
+        try:
+            deployment = build(Deployment, deploying, flag_names(DEPLOY_FLAGS))
+        except ConfigError as exc:
+            fail(str(exc))
+        if deployment.connect is not None and resolved.listen is not None:
+            fail("--listen and --connect exclude each other: the hub is either this process or a router")
+    elif deploying:
+        fail(f"{', '.join(flag_names(DEPLOY_FLAGS)[k] for k in deploying)}: only for --transport zenoh")
+    raise typer.Exit(execute(resolved, out, progress, deployment=deployment, tensorboard=tensorboard))
+
+
+def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = False, deployment=None,
+            tensorboard: Path | None = None) -> int:
+    """Run ``cfg`` on its transport, writing ``out``; returns the exit code (130 when interrupted).
+
+    With ``resume`` a swarm run interrupted by the loss of its coordinator goes on from its last
+    checkpoint."""
+    from coordinator.children import SwarmError
+    from coordinator.outputs import RunWriter
+    from coordinator.progress import episode_progress
+    from coordinator.tensorboard import TensorBoardError, TensorBoardLog
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        fail(f"--out: cannot create {out} ({exc.strerror})")
+    try:
+        board = TensorBoardLog(tensorboard, out.resolve().name) if tensorboard is not None else None
+    except TensorBoardError as exc:
+        fail(str(exc))
+    try:
+        if cfg.transport == "inproc":
+            from coordinator.inproc import InProcessRunner
+
+            runner = InProcessRunner(cfg)
+        else:
+            from coordinator.swarm import SwarmRunner
+
+            runner = SwarmRunner(cfg, out, resume=resume, deployment=deployment)
+    except SwarmError as exc:
+        fail(str(exc))
+    first = runner.first_episode
+    with RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps, save_trajectories=cfg.save_trajectories,
+                   resume_at=first if resume else None) as writer, episode_progress(show_progress) as bar:
+        task = bar.add_task("training", total=cfg.episodes, completed=first, team="-")
+
+        def on_episode(result):
+            writer.episode(result)
+            if board is not None:
+                board.episode(result)
+            team = float(np.mean([r["reward"] for r in result.rows]))
+            bar.update(task, advance=1, team=f"{team:.2f}")
+
+        try:
+            runner.run(on_episode)
+        except KeyboardInterrupt:
+            summary = writer.finish(runner.elapsed(), complete=False)
+            typer.echo(f"interrupted after {summary['episodes']} episodes; results so far in {out}", err=True)
+            return 130
+        except SwarmError as exc:
+            if writer.rows:
+                writer.finish(runner.elapsed(), complete=False)
+            typer.echo(f"error: {exc}", err=True)
+            return 1
+        finally:
+            if board is not None:
+                board.close()
+        summary = writer.finish(runner.elapsed())
+    typer.echo(
+        f"team reward {summary['team']['mean_reward']:.2f} (normalised {summary['team']['mean_normalized_reward']:.4f}) "
+        f"over {summary['episodes']} episodes in {summary['wall_time_seconds']:.1f} s -> {out}"
+    )
+    return 0
+
+
+def run_config(run_dir: Path) -> RunConfig:
+    """The resolved configuration a run directory holds."""
+    return RunConfig.model_validate(load_config_file(run_dir / "config.yaml"))
+
+
+@app.command()
+def resume(
+    run_dir: Path = typer.Argument(..., help="directory of a swarm run whose coordinator was killed"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
+) -> None:
+    """Continue a swarm run from its last completed episode (after its coordinator died)."""
+    from coordinator.control import ControlError, coordinator_alive, run_info
+
+    try:
+        info = run_info(run_dir)
+    except ControlError as exc:
+        fail(str(exc).replace("--run ", ""))
+    if coordinator_alive(info):
+        fail(f"{run_dir}: the run is still going (coordinator pid {info['coordinator_pid']}); nothing to resume")
+    try:
+        cfg = run_config(run_dir)
+    except (ConfigError, ValueError) as exc:
+        fail(f"{run_dir / 'config.yaml'}: {exc}")
+    if (run_dir / "summary.json").exists():
+        summary = json.loads((run_dir / "summary.json").read_text())
+        if summary.get("episodes") == cfg.episodes:
+            fail(f"{run_dir}: the run is complete ({cfg.episodes} episodes); nothing to resume")
+    remote = not info.get("embedded_hub", True)
+    try:
+        deployment = build(Deployment, {
+            "connect": info["hub"] if remote else None, "spawn": info.get("spawn", "all"),
+            "run_id": info["run_id"] if remote else None, "secret_file": info.get("secret_file"),
+            "zenoh_config": info.get("zenoh_config"), "join_timeout": info.get("join_timeout", 120.0),
+        }, {})
+    except (ConfigError, KeyError) as exc:
+        fail(f"{run_dir / 'run.json'}: {exc}")
+    raise typer.Exit(execute(cfg, run_dir, progress, resume=True, deployment=deployment))

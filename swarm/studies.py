@@ -1,0 +1,55 @@
+"""``swarm reproduce`` and ``swarm report``: the studies (logic in the experiments package)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from swarm.app import app, fail
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(..., "--out", help="directory of the study: runs/, configs/, logs/, reproduce.json"),
+    grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs"),
+    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default paper 5, attacks 3; --quick: 2)"),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200; --quick: 6)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="steps per episode (default 1000; --quick: 60)"),
+    adversary: Optional[list[str]] = typer.Option(None, "--adversary", metavar="KIND", help="kind of the malicious agent; repeatable (default paper: greedy and adversarial; attacks: every kind)"),
+    reward: Optional[list[str]] = typer.Option(None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"),
+    episode_end: Optional[str] = typer.Option(None, "--episode-end", help="paper grid: fixed (the paper's, default) | consensus | both (the same runs with each rule, to measure early ending)"),
+    step_episodes: Optional[int] = typer.Option(None, "--step-episodes", help="attacks grid: episodes of the step-schedule runs (default 30; --quick: 2)"),
+    step_steps: Optional[int] = typer.Option(None, "--step-steps", help="attacks grid: steps per episode of the step-schedule runs (default 200; --quick: 30)"),
+    transport: str = typer.Option("zenoh", "--transport", help="zenoh: every run a swarm of processes | inproc: every run one process (same numbers)"),
+    jobs: int = typer.Option(1, "--jobs", help="configurations run side by side (a swarm run alone keeps 2 cores busy; use > 1 with inproc)"),
+    quick: bool = typer.Option(False, "--quick", help="a quick preset to try it out: 2 seeds of 6 episodes x 60 steps (flags given override it)"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress view"),
+) -> None:
+    """Run a study's grid of configurations, each an ordinary run directory; rerun to continue."""
+    from experiments.grids import GridArguments, ReproduceError
+    from experiments.runner import Reproduction
+
+    try:
+        args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
+                                     quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
+                                     step_episodes=step_episodes, step_steps=step_steps)
+        code = Reproduction(out, args).run(jobs=jobs, show_progress=progress)
+    except ReproduceError as exc:
+        fail(str(exc))
+    raise typer.Exit(code)
+
+
+@app.command()
+def report(
+    directory: Path = typer.Argument(..., help="the --out directory of swarm reproduce, a run directory, or any directory of runs"),
+) -> None:
+    """Write DIR/report.md and DIR/figures/*.png: the findings with their intervals over seeds, the paper's tables beside ours."""
+    from experiments.report import ReportError, write_report
+
+    try:
+        path = write_report(directory)
+    except ReportError as exc:
+        fail(str(exc))
+    typer.echo(f"report -> {path}")

@@ -1,0 +1,74 @@
+"""The package structure: imports go down the layers only (no package cycle), no product file is
+longer than 500 lines, and nothing points outside the repository (docs/architecture.md)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Each package and the packages it may import (docs/architecture.md draws the same picture).
+LAYERS: dict[str, set[str]] = {
+    "runtime": set(),
+    "protocol": {"runtime"},
+    "topologies": set(),
+    "environment": {"runtime", "protocol"},
+    "agent": {"runtime", "protocol", "topologies", "environment"},
+    "config": {"runtime", "topologies", "environment", "agent"},
+    "coordinator": {"runtime", "protocol", "topologies", "environment", "agent", "config"},
+    "experiments": {"runtime", "topologies", "environment", "agent", "config", "coordinator"},
+    "swarm": {"runtime", "protocol", "topologies", "environment", "agent", "config", "coordinator", "experiments"},
+}
+PRODUCT_FILES = sorted(p for package in LAYERS for p in (ROOT / package).rglob("*.py"))
+
+
+def imported_packages(path: Path) -> set[str]:
+    """The project packages ``path`` imports (``if TYPE_CHECKING:`` blocks, type hints only, aside)."""
+    tree = ast.parse(path.read_text(), str(path))
+    skip = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If) and getattr(node.test, "id", "") == "TYPE_CHECKING"
+            for n in ast.walk(node)}
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            found |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found.add(node.module.split(".")[0])
+    return found & set(LAYERS)
+
+
+@pytest.mark.parametrize("path", PRODUCT_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_imports_go_down_the_layers_only(path):
+    package = path.relative_to(ROOT).parts[0]
+    wrong = imported_packages(path) - LAYERS[package] - {package}
+    assert not wrong, f"{path.relative_to(ROOT)} ({package}) imports {sorted(wrong)}, which are not below it"
+
+
+def test_the_layers_have_no_cycle():
+    seen: set[str] = set()
+    order = []
+    while len(order) < len(LAYERS):
+        ready = [p for p in LAYERS if p not in seen and LAYERS[p] <= seen]
+        assert ready, f"a cycle among {sorted(set(LAYERS) - seen)}"
+        seen |= set(ready)
+        order += ready
+
+
+@pytest.mark.parametrize("path", PRODUCT_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_product_file_is_over_500_lines(path):
+    assert len(path.read_text().splitlines()) <= 500
+
+
+def test_nothing_points_outside_the_repository():
+    texts = [*PRODUCT_FILES, *(ROOT / "tests").glob("*.py"), ROOT / "README.md", *(ROOT / "docs").glob("*.md"),
+             *(ROOT / "deploy").rglob("*.md")]
+    for path in texts:
+        if path == Path(__file__):
+            continue
+        text = path.read_text()
+        for needle in ("../shared", "REFERENCE.md", "/work/"):
+            assert needle not in text, f"{path.relative_to(ROOT)} points outside the repository ({needle})"
