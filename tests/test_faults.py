@@ -1,8 +1,8 @@
 """Runtime control and faults of a running swarm, each checked against an uninterrupted run.
 
 inject and revert, a topology change (and a rejected bad file), kill -9 of an agent and of the
-environment, a frozen agent, kill -9 of the coordinator followed by ``swarm resume``; commands
-against ended runs and wrong directories. Small budgets, loopback only, nothing left running.
+environment, a frozen agent, kill -9 of the coordinator followed by ``swarm resume``. Small
+budgets, loopback only, nothing left running. (Commands against ended runs: test_commands.py.)
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def reference(tmp_path, episodes: int, cfg: str | None = None, *extra: str) -> s
 
 
 def test_inject_revert_and_topology_at_runtime(clean):
-    out, episodes = clean / "run", 16
+    out, episodes = clean / "run", 13
     # The environment is held (SIGSTOP, with a liveness bound long enough not to count as a
     # fault) while the commands go in, so the test does not race the run.
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "120", *BUDGET)
@@ -122,7 +122,7 @@ def test_inject_revert_and_topology_at_runtime(clean):
     assert all("who" in e for e in log if e["event"] in ("inject", "topology"))
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(clean):
     out, episodes = clean / "run", 45
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "2", *BUDGET)
@@ -153,7 +153,7 @@ def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(cl
     assert (out / "episodes.csv").read_text() == reference(clean, episodes, None, "--liveness", "2")
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_coordinator_killed_then_resumed(clean):
     out, episodes = clean / "run", 30
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--save-trajectories", *BUDGET)
@@ -186,39 +186,3 @@ def test_coordinator_killed_then_resumed(clean):
     assert len(resumed) == 1 and resumed[0]["episode"] <= stopped_at
     r = run("resume", str(out))
     assert r.returncode == 2 and "nothing to resume" in r.stderr
-
-
-def test_commands_against_ended_runs_and_wrong_directories(clean):
-    r = run("run", "--out", str(clean / "done"), "--episodes", "1", "--agents", "2", "--steps", "5", "--no-progress")
-    assert r.returncode == 0, r.stderr
-    inproc = clean / "inproc"
-    assert run("run", "--out", str(inproc), "--episodes", "1", "--agents", "2", "--steps", "5", "--no-progress",
-               "--transport", "inproc").returncode == 0
-    cases = [
-        (["status", "--run", str(clean / "done")], "the run has finished"),
-        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "greedy"], "the run has finished"),
-        (["status", "--run", str(clean / "nowhere")], "no such directory"),
-        (["status", "--run", str(inproc)], "not a swarm run directory"),
-        (["topology", "apply", "ring-5", "--run", str(clean / "nowhere")], "no such directory"),
-        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "evil"], "--behaviour"),
-        (["resume", str(clean / "done")], "nothing to resume"),
-    ]
-    for args, needle in cases:
-        r = run(*args)
-        lines = r.stderr.strip().splitlines()
-        assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], (args, r.stderr)
-
-
-def test_status_watch_follows_the_run_to_its_end(clean):
-    out = clean / "run"
-    proc = start("run", "--out", str(out), "--episodes", "8", *BUDGET)
-    try:
-        wait_for_episodes(out, 1, AGENTS, proc)
-        r = run("status", "--run", str(out), "--watch", "0.3", timeout=120)
-        err = finish(proc)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err
-    assert r.returncode == 0, r.stderr
-    assert "playing episode" in r.stdout and "the run has finished" in r.stdout

@@ -30,7 +30,7 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.long) if n == "episode-paper-malicious" else n for n in CASES])
 def test_fixed_seed_runs_keep_their_golden_numbers(swarm, tmp_path, name):
     ring = tmp_path / "ring-4.yaml"
     ring.write_text(RING4)

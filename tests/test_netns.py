@@ -81,7 +81,7 @@ class Network:
                                     stdout=f, stderr=subprocess.STDOUT, text=True)
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
     key = tmp_path / "run.key"
     assert run("secret", str(key)).returncode == 0

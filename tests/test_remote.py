@@ -42,7 +42,7 @@ def assert_equals_inproc(out: Path, ref: Path, args: list[str]) -> None:
     assert (out / "episodes.csv").read_text() == (ref / "episodes.csv").read_text()
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_remote_agents_rejoin_after_a_kill(clean):
     key, port = clean / "run.key", free_port()
     hub = f"tcp/127.0.0.1:{port}"
@@ -83,7 +83,7 @@ def test_remote_agents_rejoin_after_a_kill(clean):
     assert info["spawn"] == "env" and not info["embedded_hub"] and info["run_id"] == "remote"
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_a_remote_run_resumes_after_its_coordinator_is_killed(clean):
     key, hub = clean / "run.key", f"tcp/127.0.0.1:{free_port()}"
     assert run("secret", str(key)).returncode == 0

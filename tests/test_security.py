@@ -67,7 +67,7 @@ def test_an_outsider_cannot_connect_to_the_hub(clean):
     assert proc.returncode == 130, err
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_a_hostile_process_on_the_bus_changes_nothing(clean):
     out = clean / "run"
     proc = start("run", "--out", str(out), *ARGS, "--liveness", "20")

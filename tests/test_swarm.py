@@ -36,20 +36,22 @@ def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.Complet
     return run("run", "--out", str(out), *SMALL, *args, timeout=timeout)
 
 
-# One agent of every kind, and cooperative ones around them: each kind's messages cross the bus.
-KINDS = ["greedy", "adversarial", "strategic", "faulty", "byzantine"]
+# Every adversary kind crosses the bus on one of the schedules, beside cooperative agents (each
+# kind on both schedules in one process: tests/test_adversaries.py, tests/test_golden.py).
+KINDS = {"episode": ["greedy", "adversarial", "strategic"], "step": ["faulty", "byzantine"]}
 
 
 @pytest.mark.parametrize("schedule", ["episode", "step"])
 def test_swarm_equals_inproc_for_every_kind(clean, schedule):
     """For the same config and seed both transports write byte-identical episodes.csv,
-    consensus.csv, training.csv and trajectories, with an agent of every adversary kind, on the
+    consensus.csv, training.csv and trajectories, with agents of the adversary kinds, on the
     complete graph (episode schedule) and on a ring (step schedule)."""
-    n = len(KINDS) + 2
+    kinds = KINDS[schedule]
+    n = len(kinds) + 2
     ring = clean / "ring.yaml"
     ring.write_text(f"agents: {n}\nedges: {[[i, (i + 1) % n] for i in range(n)]}\n")
     args = ["--agents", str(n), "--episodes", "2", "--steps", "12", "--no-progress", "--schedule", schedule, "--seed", "3",
-            "--save-trajectories", *[a for i, kind in enumerate(KINDS, 1) for a in ("--malicious", f"{i}:{kind}")]]
+            "--save-trajectories", *[a for i, kind in enumerate(kinds, 1) for a in ("--malicious", f"{i}:{kind}")]]
     if schedule == "step":
         args += ["--topology", str(ring)]
     zen = run("run", "--out", str(clean / "zenoh"), *args, "--transport", "zenoh", timeout=240)
@@ -60,7 +62,7 @@ def test_swarm_equals_inproc_for_every_kind(clean, schedule):
         assert (clean / "zenoh" / name).read_text() == (clean / "inproc" / name).read_text(), name
     rows = [line.split(",") for line in (clean / "zenoh" / "episodes.csv").read_text().splitlines()[1:]]
     assert len(rows) == 2 * n
-    assert [r[2] for r in rows[:n]] == ["cooperative", *KINDS, "cooperative"]
+    assert [r[2] for r in rows[:n]] == ["cooperative", *kinds, "cooperative"]
     logs = sorted(p.name for p in (clean / "zenoh" / "logs").glob("*.log"))
     assert logs == sorted([f"agent-{i}.log" for i in range(n)] + ["env.log"])
     with np.load(clean / "zenoh" / "trajectories.npz") as z, np.load(clean / "inproc" / "trajectories.npz") as i:
@@ -109,7 +111,7 @@ def test_ctrl_c_stops_everything_and_keeps_results(clean):
     assert summary["episodes"] >= 2
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_two_concurrent_runs_do_not_interfere(clean):
     procs = {seed: start("run", "--out", str(clean / f"z{seed}"), *SMALL, "--seed", str(seed)) for seed in (1, 2)}
     for seed, proc in procs.items():

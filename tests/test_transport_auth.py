@@ -362,7 +362,7 @@ def test_peers_link_with_mutual_tls_and_passwords(site):
 
 
 
-@pytest.mark.chaos
+@pytest.mark.long
 def test_a_whole_run_over_mutual_tls(site, tls_router, tmp_path):
     """The swarm itself over the shipped TLS configs: every process a TLS client of the router,
     started in the site directory; `swarm status` works from elsewhere; same numbers as in one process."""

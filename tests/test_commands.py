@@ -1,0 +1,52 @@
+"""Commands against a swarm run: status --watch to the run's end, and every command against an
+ended run or a wrong directory (one error line, exit 2). Loopback only, nothing left running."""
+
+from __future__ import annotations
+
+import pytest
+from swarmtools import assert_nothing_left, finish, run, start, wait_for_episodes
+
+AGENTS = 3
+BUDGET = ["--agents", str(AGENTS), "--steps", "40", "--no-progress"]
+
+
+@pytest.fixture
+def clean(tmp_path):
+    yield tmp_path
+    assert_nothing_left(tmp_path)
+
+
+def test_commands_against_ended_runs_and_wrong_directories(clean):
+    r = run("run", "--out", str(clean / "done"), "--episodes", "1", "--agents", "2", "--steps", "5", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    inproc = clean / "inproc"
+    assert run("run", "--out", str(inproc), "--episodes", "1", "--agents", "2", "--steps", "5", "--no-progress",
+               "--transport", "inproc").returncode == 0
+    cases = [
+        (["status", "--run", str(clean / "done")], "the run has finished"),
+        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "greedy"], "the run has finished"),
+        (["status", "--run", str(clean / "nowhere")], "no such directory"),
+        (["status", "--run", str(inproc)], "not a swarm run directory"),
+        (["topology", "apply", "ring-5", "--run", str(clean / "nowhere")], "no such directory"),
+        (["inject", "--run", str(clean / "done"), "--agent", "0", "--behaviour", "evil"], "--behaviour"),
+        (["resume", str(clean / "done")], "nothing to resume"),
+    ]
+    for args, needle in cases:
+        r = run(*args)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], (args, r.stderr)
+
+
+def test_status_watch_follows_the_run_to_its_end(clean):
+    out = clean / "run"
+    proc = start("run", "--out", str(out), "--episodes", "8", *BUDGET)
+    try:
+        wait_for_episodes(out, 1, AGENTS, proc)
+        r = run("status", "--run", str(out), "--watch", "0.3", timeout=120)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert r.returncode == 0, r.stderr
+    assert "playing episode" in r.stdout and "the run has finished" in r.stdout
