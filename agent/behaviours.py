@@ -9,7 +9,8 @@ learner all take their names from :data:`KINDS`. A kind fixes four things:
   privately, the negated team reward publicly);
 * ``averages``: whether it applies the consensus step (4) to its own networks;
 * ``trains_shared``: whether it trains the critic and reward network it publishes;
-* ``publishes``: ``held`` (the networks it holds) or ``corrupted`` (altered, see byzantine).
+* ``publishes``: ``held`` (the networks it holds), ``corrupted`` (altered, see byzantine) or
+  ``nothing`` (after its first round as that kind: silent).
 
 Pure data and numpy: no torch, so the configuration can import it cheaply.
 """
@@ -32,7 +33,7 @@ class Kind:
     objective: Objective
     averages: bool
     trains_shared: bool
-    publishes: Literal["held", "corrupted"]
+    publishes: Literal["held", "corrupted", "nothing"]
     summary: str
     source: str
 
@@ -59,6 +60,10 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
          "learns as greedy, publishes its parameters scaled by byzantine_scale, or Gaussian noise of std "
          "byzantine_noise (finite values that pass every message check)",
          "Byzantine insiders of the resilient-consensus literature (LeBlanc et al. 2013)"),
+    Kind("silent", "own", False, True, "nothing",
+         "learns as greedy and never publishes after its first round as silent: its neighbours' rounds go on "
+         "without it only with round_timeout",
+         "a crash (omission) fault: a process that stops sending (Lynch, Distributed Algorithms, 1996)"),
 )}
 
 BEHAVIOURS: tuple[str, ...] = tuple(KINDS)

@@ -62,7 +62,7 @@ def consensus_measures(behaviours: list[str], held: Mapping[int, Params], publis
     ``disagreement``: the L2 distance of the agent's parameters (``held``) from the mean of the
     cooperative agents' parameters (None when no agent is cooperative). ``distance_to_malicious``:
     the L2 distance to the nearest other malicious agent's *published* parameters, what its
-    neighbours actually received (None without one). Sums run in float64 in increasing agent id,
+    neighbours actually received (None without one, or when none has published that network). Sums run in float64 in increasing agent id,
     so the numbers do not depend on which transport carried the parameters.
     """
     cooperative = [i for i, b in enumerate(behaviours) if b == "cooperative"]
@@ -77,7 +77,8 @@ def consensus_measures(behaviours: list[str], held: Mapping[int, Params], publis
                 for j in cooperative:
                     mean += _flat(held[j], net)
                 mean /= len(cooperative)
-            others = [float(np.linalg.norm(mine - _flat(published[j], net))) for j in malicious if j != i]
+            others = [float(np.linalg.norm(mine - _flat(published[j], net))) for j in malicious
+                      if j != i and any(k.startswith(net + "/") for k in published[j])]  # a silent one may never have
             rows.append({
                 "agent": i, "behaviour": behaviours[i], "net": net,
                 "disagreement": None if mean is None else float(np.linalg.norm(mine - mean)),

@@ -26,12 +26,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from agent.aggregators import Aggregator, aggregate
 from agent.behaviours import KINDS, adversarial_reward, applies_consensus, default_targets, team_reward_of
-from agent.consensus import Params, consensus_average, consensus_row
+from agent.consensus import Params
+from agent.detection import Detection, Suspicion, scores
 from agent.networks import forward_numpy, get_params, mlp, set_params
 from agent.optim import Adam
 from agent.settings import LearningConfig
 from environment.grid import N_ACTIONS
+from topologies.weights import neighbours
 
 ConsensusRound = Generator[Params, dict[int, Params], None]
 
@@ -107,6 +110,7 @@ class Learner:
         weights: np.ndarray,
         behaviour: str = "cooperative",
         adversary: AdversarySettings = AdversarySettings(),
+        detection: Detection = Detection(),
     ) -> None:
         self.id = agent_id
         self.n_agents = n_agents
@@ -131,15 +135,19 @@ class Learner:
         self.update_counts = {"reward": 0, "critic": 0, "actor": 0}
         self._policy: list[tuple[np.ndarray, np.ndarray]] | None = None
         self.published: Params = {}  # what this agent sent in its last round, per tensor
+        self.aggregator = Aggregator()
+        self.suspicion = Suspicion(detection)
+        self.rounds_as_kind = 0  # consensus rounds since its behaviour last changed (silent publishes one)
         self.start_episode()
         behaviours = ["cooperative"] * n_agents
         behaviours[agent_id] = behaviour
         self.configure(behaviours, weights)
 
-    def configure(self, behaviours: list[str], weights: np.ndarray) -> None:
-        """Set every agent's behaviour and the Metropolis weights in force from the next consensus
-        round on. An agent turning ``strategic`` gets its private critic (a copy of its critic);
-        one turning ``faulty`` with ``faulty_params`` loads them."""
+    def configure(self, behaviours: list[str], weights: np.ndarray, aggregator: Aggregator | None = None) -> None:
+        """Set every agent's behaviour, the Metropolis weights and the aggregator in force from the
+        next consensus round on. An agent turning ``strategic`` gets its private critic (a copy of
+        its critic); one turning ``faulty`` with ``faulty_params`` loads them; one turning
+        ``silent`` publishes once more, then never."""
         kind = behaviours[self.id]
         if kind != self.behaviour:
             if kind == "strategic" and self.private_critic is None:
@@ -147,9 +155,12 @@ class Learner:
                 self.private_opt = Adam(self.private_critic.parameters(), lr=self.cfg.critic_lr)
             if kind == "faulty" and self.adversary.faulty_params is not None:
                 self._load_shared(self.adversary.faulty_params)
+            self.rounds_as_kind = 0
         self.behaviours = list(behaviours)
         self.behaviour = kind
         self.weights = np.asarray(weights, dtype=np.float64)
+        if aggregator is not None:
+            self.aggregator = aggregator
 
     # -------------------------------------------------------------- objectives
     def objective(self, next_positions: np.ndarray, rewards: np.ndarray) -> np.ndarray:
@@ -197,18 +208,23 @@ class Learner:
             return self.reward_net(torch.from_numpy(states)).squeeze(-1).numpy().astype(np.float64)
 
     # --------------------------------------------------------------- consensus
-    def _consensus(self, nets: dict[str, torch.nn.Module]) -> ConsensusRound:
-        """One round of eq. (4) over the given networks: publish, receive, average (unless this
-        agent's kind skips the averaging, keeping its own)."""
+    def _consensus(self, nets: dict[str, torch.nn.Module], states: np.ndarray) -> ConsensusRound:
+        """One consensus round over the given networks: publish (``None``: nothing, for a silent
+        agent), receive what the neighbours sent (a silent or late one is absent), score them
+        (cooperative agents), and aggregate (unless this agent's kind skips consensus, keeping its
+        own). ``states``: the agent's states of the update (the projection aggregator's)."""
         own = self.shared_params(nets)
         published = self._publish(own)
-        self.published.update(published)
+        self.rounds_as_kind += 1
+        if published is not None:
+            self.published.update(published)
         received = yield published
-        applies = applies_consensus(self.behaviour, self.adversary.consensus)
-        if not applies:
-            return
-        averaged = consensus_average(consensus_row(self.weights, self.id, applies), {**received, self.id: own})
-        self._load_shared(averaged, nets)
+        if self.behaviour == "cooperative" and self.suspicion.detection.enabled:
+            self.suspicion.observe(scores(own, received))
+        if not applies_consensus(self.behaviour, self.adversary.consensus):
+            return  # (what it went without does not matter to an agent that keeps its own)
+        self.missing += sum(1 for j in neighbours(self.weights, self.id) if j not in received)
+        self._load_shared(aggregate(self.aggregator, self.weights[self.id], self.id, own, received, states), nets)
 
     def shared_params(self, nets: dict[str, torch.nn.Module] | None = None) -> Params:
         """The parameters this agent holds of the shared networks, named ``reward/...``, ``critic/...``."""
@@ -220,11 +236,15 @@ class Learner:
         for prefix, net in nets.items():
             set_params(net, {k.split("/", 1)[1]: v for k, v in params.items() if k.startswith(prefix + "/")})
 
-    def _publish(self, own: Params) -> Params:
-        """What goes on the wire: the held parameters, or for the ``byzantine`` kind their image
-        under ``byzantine_scale`` (or fresh Gaussian noise of std ``byzantine_noise``)."""
-        if KINDS[self.behaviour].publishes == "held":
+    def _publish(self, own: Params) -> Params | None:
+        """What goes on the wire: the held parameters; for the ``byzantine`` kind their image under
+        ``byzantine_scale`` (or fresh Gaussian noise of std ``byzantine_noise``); for the ``silent``
+        kind nothing (None) after its first round as silent."""
+        publishes = KINDS[self.behaviour].publishes
+        if publishes == "held" or (publishes == "nothing" and self.rounds_as_kind == 0):
             return own
+        if publishes == "nothing":
+            return None
         noise = self.adversary.byzantine_noise
         if noise is not None:
             return {k: self.noise_rng.normal(0.0, noise, v.shape).astype(np.float32) for k, v in own.items()}
@@ -244,9 +264,11 @@ class Learner:
 
     # ------------------------------------------------------------ diagnostics
     def start_episode(self) -> None:
-        """Forget the last episode's training diagnostics."""
+        """Forget the last episode's training diagnostics, scores and missing parameters."""
         self.losses: dict[str, list[float]] = {"reward": [], "critic": [], "actor": []}
         self.entropies: list[float] = []
+        self.missing = 0
+        self.suspicion.start_episode()
 
     def note_entropy(self, obs: np.ndarray) -> None:
         """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
@@ -282,7 +304,7 @@ class Learner:
             r = torch.from_numpy(np.asarray(public, dtype=np.float32)).unsqueeze(-1)
             self._fit(self.reward_opt, lambda: F.mse_loss(self.reward_net(s), r), cfg.reward_steps, "reward")
         # 2. Consensus on lambda (eq. 4).
-        yield from self._consensus({"reward": self.reward_net})
+        yield from self._consensus({"reward": self.reward_net}, states[:T])
         # 3. Returns of the estimated team reward, standardised; an adversary uses its own objective.
         self.predicted_rewards = self.predict_rewards(s.numpy())
         basis = self.predicted_rewards if kind.objective == "team-estimate" else own
@@ -304,7 +326,7 @@ class Learner:
             y_public, _ = self._critic_targets(self.critic, s, s_final, public)
             self._fit(self.critic_opt, lambda: F.mse_loss(self.critic(s), y_public), critic_steps(cfg, episode), "critic")
         # 7. Consensus on v (eq. 4). The actor is never shared.
-        yield from self._consensus({"critic": self.critic})
+        yield from self._consensus({"critic": self.critic}, states[:T])
 
     def _critic_targets(
         self, critic: torch.nn.Module, s: torch.Tensor, s_final: torch.Tensor, basis: np.ndarray
@@ -369,7 +391,7 @@ class Learner:
         )
         self._policy = None
         # Eq. (4) on lambda~ and v~ together.
-        yield from self._consensus({"reward": self.reward_net, "critic": self.critic})
+        yield from self._consensus({"reward": self.reward_net, "critic": self.critic}, np.asarray(obs)[None])
 
     def outcome(self, next_positions: np.ndarray, rewards: np.ndarray) -> dict:
         """What this agent reports of the episode just learned from: its behaviour, the cumulative
@@ -380,6 +402,9 @@ class Learner:
             "params": self.shared_params(),
             "published": dict(self.published),
             "training": self.diagnostics(),
+            "suspicion": self.suspicion.report(),
+            "suspects": list(self.suspicion.newly),
+            "missing": self.missing,
         }
 
     # ------------------------------------------------------------ checkpoints
@@ -397,6 +422,8 @@ class Learner:
             "update_counts": dict(self.update_counts),
             "private_critic": None if self.private_critic is None else self.private_critic.state_dict(),
             "private_opt": None if self.private_opt is None else self.private_opt.state_dict(),
+            "suspicion": self.suspicion.state(),
+            "rounds_as_kind": self.rounds_as_kind,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -411,6 +438,8 @@ class Learner:
         self.behaviours = list(state["behaviours"])
         self.behaviour = self.behaviours[self.id]
         self.update_counts = dict(state["update_counts"])
+        self.suspicion.load(state.get("suspicion", {"streak": {}, "suspected": []}))  # (checkpoints before detection)
+        self.rounds_as_kind = int(state.get("rounds_as_kind", 0))
         if state["private_critic"] is None:
             self.private_critic = self.private_opt = None
         else:
@@ -442,5 +471,5 @@ def make_learner(cfg, weights: np.ndarray, agent_id: int) -> Learner:
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
     return Learner(
         agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id],
-        adversary=adversary_settings(cfg),
+        adversary=adversary_settings(cfg), detection=Detection(cfg.detect_threshold, cfg.detect_rounds, cfg.detect),
     )

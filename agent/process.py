@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from agent.aggregators import Aggregator
 from agent.behaviours import KINDS
 from agent.consensus import Params
 from agent.driver import Act, play
@@ -40,6 +41,7 @@ class AgentShell:
     def __init__(self, bus: Bus, cfg: "RunConfig", agent_id: int, run_dir: Path, first_episode: int = 0) -> None:
         self.bus, self.cfg, self.id, self.run_dir = bus, cfg, agent_id, run_dir
         self.round_seconds: list[float] = []
+        self.missing = 0  # neighbours' parameter sets that did not come within round_timeout
         weights = cfg.resolve_topology().weights
         self.learner: Learner = make_learner(cfg, weights, agent_id)
         self.neighbours = frozenset(neighbours(weights, agent_id))
@@ -109,14 +111,21 @@ class AgentShell:
         return Hello(role="agent", agent=self.id, pid=os.getpid(), epoch=self.bus.epoch)
 
     # ------------------------------------------------------------- messages
-    def exchange(self, own: Params, episode: int) -> dict[int, Params]:
-        """One consensus round over the bus: publish, gather the neighbours' of the same round."""
-        bus, r = self.bus, self.round
+    def exchange(self, own: Params | None, episode: int) -> dict[int, Params]:
+        """One consensus round over the bus: publish (unless ``own`` is None: a silent agent),
+        gather the neighbours' of the same round; with ``round_timeout``, go on with those that
+        came within it."""
+        bus, r, patience = self.bus, self.round, self.cfg.round_timeout
         sent = time.perf_counter()
-        bus.send(bus.keys.params(self.id), Parameters(agent=self.id, episode=episode, round=r, params=own, epoch=bus.epoch))
+        if own is not None:
+            bus.send(bus.keys.params(self.id), Parameters(agent=self.id, episode=episode, round=r, params=own, epoch=bus.epoch))
         got = bus.gather(lambda m: isinstance(m, Parameters) and m.round == r, lambda m: m.agent, self.neighbours,
-                         self.timeout, f"parameters of consensus round {r} (episode {episode})")
+                         patience or self.timeout, f"parameters of consensus round {r} (episode {episode})",
+                         partial=patience is not None)
         self.round_seconds.append(time.perf_counter() - sent)
+        self.missing += len(self.neighbours) - len(got)
+        if patience is not None:  # what comes after its round is over is of no use
+            bus.discard(lambda m: isinstance(m, Parameters) and m.round <= r)
         self.round += 1
         return {j: got[j].params for j in sorted(got)}
 
@@ -130,7 +139,7 @@ class AgentShell:
         """One episode: act in lockstep, learn (with consensus rounds), checkpoint, report."""
         learner, bus, e = self.learner, self.bus, release.episode
         weights = metropolis_weights(self.cfg.agents, release.edges)
-        learner.configure(release.behaviours, weights)
+        learner.configure(release.behaviours, weights, Aggregator(**release.aggregator) if release.aggregator else None)
         self.neighbours = frozenset(neighbours(weights, self.id))
         episode = play(learner, e, self.state(e, 0))
         step = next(episode)
@@ -155,7 +164,7 @@ class AgentShell:
         peers = {roles.ENV, *(roles.agent(j) for j in range(cfg.agents) if j != self.id)}
         join_run(bus, peers, self.hello, self.timeout)
         episode_loop(bus, self.first_episode, cfg.episodes, self.play, self.restore, self.hello, self.timeout)
-        write_stats(self.run_dir, bus.role, {"consensus_round": latency_summary(self.round_seconds),
+        write_stats(self.run_dir, bus.role, {"consensus_round": latency_summary(self.round_seconds), "missing": self.missing,
                                              "garbage_dropped": bus.garbage, "rejected": dict(bus.rejected)})
 
 

@@ -16,15 +16,19 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from agent.aggregators import AGGREGATORS, TRIMMING, Aggregator
 from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
 from agent.settings import LearningConfig
 from environment.rewards import REWARDS
 from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
+from topologies.robustness import max_trim
+from topologies.weights import neighbours
 
 Behaviour = Literal[BEHAVIOURS]  # type: ignore[valid-type]  # agent.behaviours.KINDS
 EpisodeEnd = Literal["fixed", "consensus"]
 RewardName = Literal[tuple(REWARDS)]  # type: ignore[valid-type]  # environment.rewards.REWARDS
 Transport = Literal["zenoh", "inproc"]
+AggregatorName = Literal[AGGREGATORS]  # type: ignore[valid-type]  # agent.aggregators.AGGREGATORS
 
 
 class _FlowPairsDumper(yaml.SafeDumper):
@@ -48,6 +52,19 @@ def check_endpoint(value: str, name: str) -> str:
     if not m or not 1 <= int(m.group(3)) <= 65535:
         raise ValueError(f"{name}: {value!r} is not a Zenoh endpoint with a port in 1..65535; write it like tcp/127.0.0.1:7447")
     return value
+
+
+def check_aggregator(aggregator: Aggregator, topo: Topology, name: str) -> None:
+    """A trimming aggregator needs every agent to have at least 2H+1 neighbours (else it may drop
+    them all); TopologyError naming ``name`` otherwise."""
+    if aggregator.name not in TRIMMING or aggregator.trim == 0:
+        return
+    degree = int(topo.degrees.min())
+    if degree < 2 * aggregator.trim + 1:
+        largest = max((degree - 1) // 2, 0)
+        raise TopologyError(f"{name}: {aggregator.name} with H={aggregator.trim} needs every agent to have at least "
+                            f"{2 * aggregator.trim + 1} neighbours, but {topo.name} has an agent with {degree}; "
+                            f"the largest H for it is {largest}")
 
 
 class ConfigError(ValueError):
@@ -90,6 +107,10 @@ class Change(BaseModel):
     agent: int | None = Field(None, ge=0, description="the agent whose behaviour changes")
     behaviour: Behaviour | None = Field(None, description="its new behaviour: cooperative or an adversary kind")
     topology: str | InlineTopology | None = Field(None, description="the new graph (file, shipped name or inline)")
+    aggregator: AggregatorName | None = Field(None, description="the new aggregator of every agent")
+    trim: int | None = Field(None, ge=0, description="its H (trimmed-mean, projection)")
+    clip: float | None = Field(None, gt=0, description="its tau (clipped)")
+    isolate: int | None = Field(None, ge=0, description="an agent whose every link is dropped (a suspect, with isolate)")
 
     @field_validator("behaviour", mode="before")
     @classmethod
@@ -99,8 +120,11 @@ class Change(BaseModel):
     @model_validator(mode="after")
     def _one_kind(self) -> "Change":
         is_behaviour = self.agent is not None and self.behaviour is not None
-        if is_behaviour == (self.topology is not None) or (self.agent is None) != (self.behaviour is None):
-            raise ValueError("a change sets either both 'agent' and 'behaviour', or 'topology'")
+        kinds = sum((is_behaviour, self.topology is not None, self.aggregator is not None, self.isolate is not None))
+        if kinds != 1 or (self.agent is None) != (self.behaviour is None) or (
+                self.aggregator is None and (self.trim is not None or self.clip is not None)):
+            raise ValueError("a change sets either both 'agent' and 'behaviour', or 'topology', or 'aggregator' "
+                             "(with its 'trim' or 'clip'), or 'isolate'")
         return self
 
 
@@ -131,6 +155,14 @@ class RunConfig(BaseModel):
     listen: str | None = Field(None, description="zenoh: the hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447; none: a free loopback port")
     timeout: float = Field(120.0, gt=0, description="seconds a swarm process waits for a message before the run stops, naming who is late")
     liveness: float = Field(5.0, gt=0, description="seconds of silence after which a (frozen) swarm process is declared dead and restarted")
+    aggregator: AggregatorName = Field("metropolis", description="how an agent combines its parameters with its neighbours': metropolis (eq. 4), trimmed-mean (W-MSR), median, clipped (centered clipping) or projection (RPBCAC)")
+    trim: int = Field(1, ge=0, description="trimmed-mean and projection: H, how many neighbour values above and below the agent's own it drops (or clips) per coordinate")
+    clip: float = Field(1.0, gt=0, description="clipped: tau, the L2 distance (per network) by which a neighbour can pull the agent at most")
+    detect: bool = Field(True, description="every cooperative agent scores each neighbour at every consensus round (suspicion.csv); off saves its cost, about half a millisecond per round")
+    detect_threshold: float = Field(3.0, gt=1, description="detection: a neighbour whose score (its distance from the others' median over the typical one) exceeds this is suspicious")
+    detect_rounds: int = Field(5, ge=1, description="detection: ... for this many consecutive consensus rounds: suspected")
+    isolate: bool = Field(False, description="drop every link of a suspected agent at the next episode boundary (a logged topology change)")
+    round_timeout: float | None = Field(None, gt=0, description="seconds a consensus round waits for its neighbours before it goes on with those that arrived (their missing weights go to the agent's own); none: wait up to --timeout, then stop")
     learning: LearningConfig = Field(default_factory=LearningConfig)
     changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
@@ -171,9 +203,18 @@ class RunConfig(BaseModel):
             except ValueError as exc:
                 raise ValueError(f"faulty_params: {exc}") from None
         for c in self.changes:
-            if c.agent is not None and c.agent >= self.agents:
-                raise ValueError(f"changes: agent {c.agent} outside 0..{self.agents - 1} (ids are 0-based)")
+            for who in (c.agent, c.isolate):
+                if who is not None and who >= self.agents:
+                    raise ValueError(f"changes: agent {who} outside 0..{self.agents - 1} (ids are 0-based)")
+        kinds = set(self.malicious_kinds().values()) | {c.behaviour for c in self.changes if c.behaviour}
+        if "silent" in kinds and self.round_timeout is None:
+            raise ValueError("round_timeout: a silent agent never publishes, so its neighbours' rounds need a "
+                             "round_timeout (e.g. --round-timeout 1) to go on without it")
         return self
+
+    def defence(self) -> Aggregator:
+        """The aggregator the run starts with."""
+        return Aggregator(self.aggregator, self.trim, self.clip)
 
     def malicious_kinds(self) -> dict[int, str]:
         """The malicious agents and their kinds, by id."""
@@ -186,6 +227,29 @@ class RunConfig(BaseModel):
     def resolve_topology(self) -> Topology:
         """The communication graph at the start of the run, checked against ``agents``."""
         return topology_spec(self.topology, self.agents, "config 'topology'")
+
+    def check_defence(self) -> None:
+        """The aggregator against the graph it starts on, and isolation against what can be detected."""
+        topo = self.resolve_topology()
+        check_aggregator(self.defence(), topo, "trim")
+        if self.isolate and not self.detect:
+            raise TopologyError("isolate: detection is off (--no-detect), so there is nothing to detect; drop one of them")
+        if self.isolate and not any(len(neighbours(topo.weights, i)) >= 2 for i in range(topo.n_agents)):
+            raise TopologyError("isolate: no agent has two neighbours to compare, so nothing can be detected; "
+                                "drop --isolate or use a denser graph")
+
+    def trim_warning(self) -> str | None:
+        """A warning when the trim exceeds what the graph guarantees: (2H+1)-robustness (exact up to
+        ``topologies.robustness.EXACT_UP_TO`` agents, the degree bound above)."""
+        if self.aggregator not in TRIMMING or self.trim == 0:
+            return None
+        topo = self.resolve_topology()
+        h, bound = max_trim(topo.n_agents, topo.edges)
+        largest, how = (h, "is") if h is not None else (bound, "is at most")
+        if self.trim <= largest:
+            return None
+        return (f"trim: H={self.trim} exceeds the graph's max_trim, which {how} {largest} ({topo.name} is not "
+                f"{2 * self.trim + 1}-robust): W-MSR's guarantee against {self.trim} adversaries per neighbourhood does not hold")
 
     def resolved(self) -> "RunConfig":
         """This config with every topology inlined, so the written config.yaml alone reproduces the run."""
@@ -256,4 +320,11 @@ def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | Non
         cfg.resolved()
     except TopologyError as exc:
         raise ConfigError(str(exc) if "topology" in given or not file or str(file) in str(exc) else f"{file}: {exc}") from None
+    try:
+        cfg.check_defence()
+    except TopologyError as exc:
+        field, _, rest = str(exc).partition(": ")
+        relevant = {field, "aggregator", "topology"} & given
+        name = (flags or {}).get(field, field) if relevant else field
+        raise ConfigError(f"{name}: {rest}" if relevant or not file else f"{file}: {exc}") from None
     return cfg

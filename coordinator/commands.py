@@ -30,7 +30,7 @@ def requester() -> str:
 
 class CommandHandling:
     def _on_command(self, command: Message, envelope: dict) -> Reply | None:
-        """Answer ``swarm status`` / ``inject`` / ``topology apply`` (runs on Zenoh's thread).
+        """Answer ``swarm status`` / ``inject`` / ``topology apply`` / ``defend`` (runs on Zenoh's thread).
 
         A command's sequence number is its sender's clock: one outside the window is a replay."""
         assert isinstance(command, Command) and self.bus is not None
@@ -83,7 +83,11 @@ class CommandHandling:
                 "epoch": self.epoch,
                 "elapsed_seconds": self.elapsed(),
                 "behaviours": list(self.plan.behaviours),
-                "topology": {**self.plan.topology.to_dict(), "version": self.plan.version},
+                "topology": {"name": self.plan.topology_name, "agents": self.cfg.agents,
+                             "edges": [list(e) for e in self.plan.edges], "version": self.plan.version},
+                "aggregator": self.plan.aggregator.label,
+                "suspected": sorted(self.suspected),
+                "isolated": list(self.plan.isolated),
                 "pending": [describe(c) for c in self.plan.pending],
                 "processes": {role: self._process_status(role) for role in self.roles},
                 "rejected": {role: counts for role, counts in
@@ -113,6 +117,11 @@ class CommandHandling:
                 if command.agent is None or not 0 <= command.agent < cfg.agents:
                     raise ValueError(f"--agent {command.agent}: ids are 0..{cfg.agents - 1}")
                 change = Change(episode=at, agent=command.agent, behaviour=command.behaviour)
+                if change.behaviour == "silent" and cfg.round_timeout is None:
+                    raise ValueError("--behaviour silent: this run has no round_timeout, so the silent agent's "
+                                     "neighbours would wait for it until --timeout and stop the run")
+            elif command.op == "defend":
+                change = Change(episode=at, aggregator=command.aggregator, trim=command.trim, clip=command.clip)
             else:
                 change = Change(episode=at, topology=InlineTopology(
                     name=command.topology_name or "applied", agents=cfg.agents, edges=[list(e) for e in command.edges]))
@@ -126,6 +135,11 @@ class CommandHandling:
 
 
 def describe(change: Change) -> dict:
+    """A change as the event log and ``swarm status`` show it."""
+    if change.aggregator is not None:
+        return {k: v for k, v in (("aggregator", change.aggregator), ("trim", change.trim), ("clip", change.clip)) if v is not None}
+    if change.isolate is not None:
+        return {"isolate": change.isolate}
     if change.topology is None:
         return {"agent": change.agent, "behaviour": change.behaviour}
     topo = change.topology

@@ -16,7 +16,7 @@ from agent.driver import Act, AgentEpisode, Publish, play
 from agent.learner import make_learner
 from config import RunConfig
 from config.plan import Plan
-from coordinator.results import EpisodeResult, episode_result
+from coordinator.results import EpisodeResult, after_episode, episode_result
 from environment.driver import finish, serve
 from environment.grid import make_world
 from protocol.messages import AgentReport
@@ -35,7 +35,8 @@ def drive_lockstep(episodes: list[AgentEpisode], weights: np.ndarray, on_act: Ca
                    timing: dict[str, float] | None = None) -> list[dict]:
     """Drive every agent's episode in lockstep: the joint action of every :class:`Act` step goes
     to ``on_act``, whose answer (the next observation) goes to every agent; at every consensus
-    round each agent gets its neighbours' published parameters. Returns the agents' reports.
+    round each agent gets its neighbours' published parameters (a silent one's are absent, as on
+    the swarm with ``round_timeout``). Returns the agents' reports.
     ``timing`` adds up the seconds of the moves that led to actions (``rollout``) and of those
     that led to consensus rounds or the end (``training``)."""
     timing = {"rollout": 0.0, "training": 0.0} if timing is None else timing
@@ -52,7 +53,8 @@ def drive_lockstep(episodes: list[AgentEpisode], weights: np.ndarray, on_act: Ca
             answer = on_act(np.array([s.action for s in steps], dtype=np.int64))
             steps = [_advance(e, answer) for e in episodes]
         elif kinds == {Publish}:
-            steps = [_advance(e, {j: steps[j].params for j in neighbours(weights, i)}) for i, e in enumerate(episodes)]
+            steps = [_advance(e, {j: steps[j].params for j in neighbours(weights, i) if steps[j].params is not None})
+                     for i, e in enumerate(episodes)]
         else:
             raise RuntimeError(f"agents out of step: {sorted(k.__name__ for k in kinds)}")
 
@@ -61,7 +63,7 @@ class InProcessRunner:
     def __init__(self, cfg: RunConfig) -> None:
         self.cfg = cfg
         self.plan = Plan.from_config(cfg)
-        self.weights = self.plan.topology.weights
+        self.weights = self.plan.weights
         self.world = make_world(cfg)
         self.learners = [make_learner(cfg, self.weights, i) for i in range(cfg.agents)]
         self.first_episode = 0
@@ -72,10 +74,10 @@ class InProcessRunner:
     def run_episode(self, e: int) -> EpisodeResult:
         """One episode and its learning updates."""
         cfg, learners = self.cfg, self.learners
-        if self.plan.advance(e):  # changes take effect at the episode's first consensus round
-            self.weights = self.plan.topology.weights
+        self.plan.advance(e)  # changes take effect at the episode's first consensus round
+        self.weights = self.plan.weights
         for learner in learners:
-            learner.configure(self.plan.behaviours, self.weights)
+            learner.configure(self.plan.behaviours, self.weights, self.plan.aggregator)
         world = serve(self.world, e)
         first = next(world)
         self.last_timing = {"rollout": 0.0, "training": 0.0}
@@ -83,7 +85,10 @@ class InProcessRunner:
         record = finish(world)
         positions, actions, rewards = record.arrays()
         reports = [AgentReport(agent=i, episode=e, epoch=0, **outcome) for i, outcome in enumerate(outcomes)]
-        return episode_result(cfg, e, positions, actions, rewards, record.terminated, self.plan.topology.name, reports)
+        result = episode_result(cfg, e, positions, actions, rewards, record.terminated, self.plan.topology_name,
+                                self.plan.aggregator.label, reports)
+        after_episode(cfg, self.plan, result, reports)
+        return result
 
     def elapsed(self) -> float:
         return time.monotonic() - self.started

@@ -30,8 +30,10 @@ EPISODE_COLUMNS = [
     "time_on_target",
     "all_on_target_step",
     "objective",
+    "aggregator",
 ]
-CONSENSUS_COLUMNS = ["episode", "agent", "behaviour", "net", "disagreement", "distance_to_malicious"]
+CONSENSUS_COLUMNS = ["episode", "agent", "behaviour", "net", "disagreement", "distance_to_malicious", "missing"]
+SUSPICION_COLUMNS = ["episode", "agent", "neighbour", "suspicion", "max_suspicion", "rounds_over", "streak", "suspected"]
 TRAINING_COLUMNS = ["episode", "agent", "behaviour", "reward_loss", "critic_loss", "actor_loss", "entropy"]
 
 
@@ -111,6 +113,7 @@ def parse_episode_row(row: dict) -> dict:
         "time_on_target": float(row["time_on_target"]),
         "all_on_target_step": _optional(row.get("all_on_target_step"), int),
         "objective": float(row["objective"]),
+        "aggregator": row.get("aggregator", "metropolis"),
     }
 
 
@@ -122,7 +125,15 @@ def parse_consensus_row(row: dict) -> dict:
         "agent": int(row["agent"]),
         "disagreement": _optional(row["disagreement"]),
         "distance_to_malicious": _optional(row["distance_to_malicious"]),
+        "missing": int(row.get("missing") or 0),
     }
+
+
+def parse_suspicion_row(row: dict) -> dict:
+    """A row of suspicion.csv read back with its types."""
+    return {**row, "episode": int(row["episode"]), "agent": int(row["agent"]), "neighbour": int(row["neighbour"]),
+            "suspicion": float(row["suspicion"]), "max_suspicion": float(row["max_suspicion"]),
+            "rounds_over": int(row["rounds_over"]), "streak": int(row["streak"]), "suspected": row["suspected"] == "True"}
 
 
 def parse_training_row(row: dict) -> dict:
@@ -190,6 +201,7 @@ class RunWriter:
         self._episodes = CsvLog(self.out / "episodes.csv", EPISODE_COLUMNS, parse_episode_row, resume_at)
         self._consensus = CsvLog(self.out / "consensus.csv", CONSENSUS_COLUMNS, parse_consensus_row, resume_at)
         self._training = CsvLog(self.out / "training.csv", TRAINING_COLUMNS, parse_training_row, resume_at)
+        self._suspicion = CsvLog(self.out / "suspicion.csv", SUSPICION_COLUMNS, parse_suspicion_row, resume_at)
 
     @property
     def rows(self) -> list[dict]:
@@ -211,6 +223,7 @@ class RunWriter:
             atomic_write(self._chunks / f"e{result.episode:06d}.npz", lambda p: _savez(p, arrays, compressed=False))
         self._consensus.append(result.consensus)
         self._training.append(result.training)
+        self._suspicion.append(result.suspicion)
         self._episodes.append(result.rows)
 
     def _assemble_trajectories(self) -> dict[str, np.ndarray]:
@@ -239,6 +252,7 @@ class RunWriter:
         The per-episode trajectory files are removed only once the run is ``complete``: an
         interrupted run keeps them for ``swarm resume``."""
         summary = summarise(self.rows, self.n_agents, wall_time)
+        summary["suspected"] = sorted({r["neighbour"] for r in self._suspicion.rows if r["suspected"]})
         atomic_write(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
         if self.save_trajectories and self.rows:
             arrays = self._assemble_trajectories()
@@ -254,3 +268,4 @@ class RunWriter:
         self._episodes.close()
         self._consensus.close()
         self._training.close()
+        self._suspicion.close()

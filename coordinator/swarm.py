@@ -30,13 +30,14 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from agent.aggregators import Aggregator
 from agent.behaviours import KINDS, shared_shapes
 from config import RunConfig
 from config.deployment import Deployment
 from config.plan import Plan
 from coordinator.children import Child, ChildLost, SwarmError, launch, stop, swarm_command
 from coordinator.commands import CommandHandling, describe, requester
-from coordinator.results import EpisodeResult, episode_result
+from coordinator.results import EpisodeResult, after_episode, episode_result
 from protocol.auth import SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, ProtocolError, Release
@@ -104,6 +105,7 @@ class SwarmRunner(CommandHandling):
         self.recoveries = 0
         self.started = time.monotonic()
         self.resumed = resume
+        self.suspected: set[int] = set()  # agents a cooperative agent has suspected (swarm status shows them)
         if resume:
             self.progress, self.plan = self._load_checkpoint()
         else:
@@ -120,6 +122,7 @@ class SwarmRunner(CommandHandling):
         return json.dumps({
             "next_episode": p.next_episode, "rounds_before": p.rounds_before,
             "wall_time": p.wall_time + (time.monotonic() - self.started), "plan": self.plan.to_dict(),
+            "suspected": sorted(self.suspected),
         })
 
     def save_checkpoint(self) -> None:
@@ -133,6 +136,7 @@ class SwarmRunner(CommandHandling):
             raise SwarmError(f"{self.out}: no coordinator checkpoint to resume from")
         state = json.loads(checkpoint.path_for(self.out, roles.COORDINATOR, episodes[-1], "json").read_text())
         progress = Progress(state["next_episode"], state["rounds_before"], state["wall_time"])
+        self.suspected = set(state.get("suspected", []))
         return progress, Plan.from_dict(state["plan"])
 
     # ------------------------------------------------------------- checks
@@ -151,9 +155,9 @@ class SwarmRunner(CommandHandling):
         if m.behaviour not in KINDS or m.predicted_rewards.ndim != 1 or len(m.predicted_rewards) > self.cfg.steps:
             raise ProtocolError(f"report of agent {m.agent}: behaviour {m.behaviour!r} or predictions of shape "
                                 f"{list(m.predicted_rewards.shape)}")
-        for name, params in (("params", m.params), ("published", m.published)):
-            if {k: v.shape for k, v in params.items()} != self.shapes:
-                raise ProtocolError(f"report of agent {m.agent}: {name} are not the shared networks of this run")
+        shapes = {k: v.shape for k, v in m.published.items()}
+        if {k: v.shape for k, v in m.params.items()} != self.shapes or any(self.shapes.get(k) != v for k, v in shapes.items()):
+            raise ProtocolError(f"report of agent {m.agent}: parameters that are not the shared networks of this run")
 
     def elapsed(self) -> float:
         return self.progress.wall_time + (time.monotonic() - self.started)
@@ -204,6 +208,8 @@ class SwarmRunner(CommandHandling):
         if not self.resumed:
             self.save_checkpoint()
             self.events("launch", episode=0, round=0, run_id=self.run_id, hub=self.hub, who=requester())
+            if (warning := self.cfg.trim_warning()) is not None:
+                self.events("warning", episode=0, round=0, reason=warning)
         else:
             self.events("resume", episode=self.first_episode, round=self.progress.rounds_before,
                         run_id=self.run_id, hub=self.hub, who=requester())
@@ -346,9 +352,9 @@ class SwarmRunner(CommandHandling):
                     self.events("applied", episode=e, round=self.progress.rounds_before, change=describe(change))
             self.save_checkpoint()
             self.released = e
-            topo = self.plan.topology
             return Release(episode=e, epoch=self.epoch, behaviours=list(self.plan.behaviours),
-                           topology_name=topo.name, edges=list(topo.edges))
+                           topology_name=self.plan.topology_name, edges=list(self.plan.edges),
+                           aggregator=vars(self.plan.aggregator))
 
     def _collect(self, bus: Bus, release: Release, on_episode) -> None:
         cfg, e = self.cfg, release.episode
@@ -360,9 +366,15 @@ class SwarmRunner(CommandHandling):
         )
         self._note_rejections(e, {"coordinator": dict(bus.rejected), "env": data.rejected,
                                   **{f"agent/{i}": reports[i].rejected for i in range(cfg.agents)}})
+        ordered = [reports[i] for i in range(cfg.agents)]
         result = episode_result(cfg, e, data.positions, data.actions, data.rewards, data.terminated,
-                                release.topology_name, [reports[i] for i in range(cfg.agents)])
+                                release.topology_name, Aggregator(**release.aggregator).label, ordered)
         on_episode(result)
+        with self.lock:
+            for event in after_episode(cfg, self.plan, result, ordered):
+                self.events(event.pop("event"), round=self.progress.rounds_before, **event)
+                if event.get("observer") is not None:
+                    self.suspected.add(int(event["process"].split("/")[1]))
         with self.lock:
             self.progress.next_episode = e + 1
             self.progress.rounds_before += reports[0].consensus_rounds

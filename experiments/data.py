@@ -17,7 +17,7 @@ import numpy as np
 from agent.behaviours import BEHAVIOURS
 from agent.consensus import SHARED_NETS
 from config import ConfigError, RunConfig, load_config_file
-from coordinator.outputs import normalise, parse_consensus_row, parse_episode_row, parse_training_row
+from coordinator.outputs import normalise, parse_consensus_row, parse_episode_row, parse_suspicion_row, parse_training_row
 from coordinator.results import TRAINING_MEASURES
 
 
@@ -48,6 +48,7 @@ class Setting:
     episodes: int
     steps: int
     agents: int
+    aggregator: str = "metropolis"
 
 
 def _read_csv(path: Path, parse) -> list[dict]:
@@ -73,12 +74,14 @@ class RunData:
     disagreement: np.ndarray  # (E, N, nets) L2 distance from the cooperative mean (NaN: none)
     to_malicious: np.ndarray  # (E, N, nets) L2 distance to the nearest malicious agent's published (NaN: none)
     training: np.ndarray  # (E, N, measures) mean losses and policy entropy (NaN: none, or no training.csv)
+    first_suspected: dict  # agent -> the first episode (0-based) in which a cooperative agent suspected it
 
     @property
     def setting(self) -> Setting:
         c = self.config
         topo = c.topology.name if c.topology is not None and not isinstance(c.topology, str) else str(c.topology)
-        return Setting(reward_key(c), mode_of(c), c.episode_end, c.learning.schedule, topo, c.episodes, c.steps, c.agents)
+        return Setting(reward_key(c), mode_of(c), c.episode_end, c.learning.schedule, topo, c.episodes, c.steps, c.agents,
+                       c.defence().label)
 
     @property
     def seed(self) -> int:
@@ -145,6 +148,12 @@ def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
             out["disagreement"][k, i, n] = r["disagreement"]
         if r["distance_to_malicious"] is not None:
             out["to_malicious"][k, i, n] = r["distance_to_malicious"]
+    out["first_suspected"] = {}
+    if (run_dir / "suspicion.csv").exists():  # runs made before it existed have none
+        for r in _read_csv(run_dir / "suspicion.csv", parse_suspicion_row):
+            if r["suspected"] and r["episode"] in index:
+                j = r["neighbour"]
+                out["first_suspected"][j] = min(out["first_suspected"].get(j, r["episode"]), r["episode"])
     if (run_dir / "training.csv").exists():  # runs made before it existed have none
         for r in _read_csv(run_dir / "training.csv", parse_training_row):
             if r["episode"] in index:

@@ -9,6 +9,10 @@
 * ``attacks``: every adversary kind (and the cooperative baseline) x both training schedules x
   the complete graph of 5 and the ring of 5, Manhattan reward, fixed episodes; the step schedule
   with its own, shorter budget. Runs are ``MODE__SCHEDULE__GRAPH__seedS``.
+* ``resilience``: every adversary kind (and the cooperative baseline) x every aggregator (H = 1
+  for trimmed-mean and projection) x the complete graph of 5 and the circulant graph of 10
+  (max_trim 1), episode schedule, Manhattan reward, fixed episodes, detection on, a round timeout
+  for the silent kind. Runs are ``MODE__AGGREGATOR__GRAPH__seedS``.
 
 Every run is an ordinary ``swarm run`` configuration; the grid only names and lists them.
 """
@@ -17,9 +21,11 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
+from agent.aggregators import AGGREGATORS
 from agent.behaviours import ADVERSARIES, canonical
 from agent.settings import LearningConfig
 from config import RunConfig
+from topologies import load_topology
 
 PAPER_GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
 N_NORM = 5.0  # the paper's n of eq. (10)
@@ -29,6 +35,9 @@ TRANSPORTS = ("zenoh", "inproc")
 EPISODE_ENDS = {"fixed": ("fixed",), "consensus": ("consensus",), "both": ("fixed", "consensus")}
 ATTACK_TOPOLOGIES = ("complete-5", "ring-5")
 ATTACK_SCHEDULES = ("episode", "step")
+RESILIENCE_TOPOLOGIES = ("complete-5", "circulant-10")
+RESILIENCE_TRIM = 1
+ROUND_TIMEOUT = 1.0  # only a silent agent's neighbours wait it out (in one process nobody waits)
 
 
 class ReproduceError(ValueError):
@@ -48,21 +57,29 @@ class Configuration:
     seed: int
     episodes: int
     steps: int
+    aggregator: str = "metropolis"
+
+    @property
+    def agents(self) -> int:
+        return load_topology(self.topology).n_agents
 
     @property
     def name(self) -> str:
         if self.grid == "attacks":
             return f"{self.mode}__{self.schedule}__{self.topology}__seed{self.seed}"
+        if self.grid == "resilience":
+            return f"{self.mode}__{self.aggregator}__{self.topology}__seed{self.seed}"
         return f"{self.reward}__{self.mode}__{self.episode_end}__seed{self.seed}"
 
     def run_config(self, transport: str) -> RunConfig:
         """The ``swarm run`` configuration, trajectories saved (Fig. 3 needs them)."""
         return RunConfig(
-            agents=AGENTS, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
+            agents=self.agents, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
             reward=self.reward, n_norm=N_NORM, topology=self.topology,
             malicious=[] if self.mode == "cooperative" else [f"{MALICIOUS_AGENT}:{self.mode}"],
             seed=self.seed, save_trajectories=True, transport=transport,
-            learning=LearningConfig(schedule=self.schedule),
+            learning=LearningConfig(schedule=self.schedule), aggregator=self.aggregator, trim=RESILIENCE_TRIM,
+            round_timeout=ROUND_TIMEOUT if self.grid == "resilience" else None,
         ).resolved()
 
 
@@ -77,6 +94,7 @@ class GridArguments:
     transport: str
     adversaries: tuple[str, ...]
     rewards: tuple[str, ...] = PAPER_GRID_REWARDS
+    aggregators: tuple[str, ...] = ("metropolis",)
     episode_end: str = "fixed"
     step_episodes: int = 30
     step_steps: int = 200
@@ -86,7 +104,7 @@ class GridArguments:
                 steps: int | None = None, transport: str = "zenoh", quick: bool = False,
                 adversaries: list[str] | None = None, rewards: list[str] | None = None,
                 episode_end: str | None = None, step_episodes: int | None = None,
-                step_steps: int | None = None) -> "GridArguments":
+                step_steps: int | None = None, aggregators: list[str] | None = None) -> "GridArguments":
         """The grid's defaults, or with ``quick`` its quick preset; flags given explicitly win."""
         if grid not in DEFAULTS:
             raise ReproduceError(f"--grid: unknown grid {grid!r}; choose one of {', '.join(DEFAULTS)}")
@@ -110,9 +128,16 @@ class GridArguments:
         end = episode_end or base["episode_end"]
         if end not in EPISODE_ENDS:
             raise ReproduceError(f"--episode-end: {end!r} is not one of {', '.join(EPISODE_ENDS)}")
-        if grid == "attacks" and (rewards or episode_end):
-            raise ReproduceError("--reward and --episode-end belong to --grid paper; the attacks grid runs Manhattan, fixed episodes")
-        return cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end, **values)
+        if grid != "paper" and (rewards or episode_end):
+            raise ReproduceError(f"--reward and --episode-end belong to --grid paper; the {grid} grid runs Manhattan, fixed episodes")
+        if aggregators and grid != "resilience":
+            raise ReproduceError("--aggregator belongs to --grid resilience")
+        unknown = [a for a in aggregators or [] if a not in AGGREGATORS]
+        if unknown:
+            raise ReproduceError(f"--aggregator: unknown aggregator {unknown[0]!r}; choose from {', '.join(AGGREGATORS)}")
+        chosen_aggregators = tuple(a for a in AGGREGATORS if a in aggregators) if aggregators else base["aggregators"]
+        return cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
+                   aggregators=chosen_aggregators, **values)
 
     def flags(self) -> str:
         """The command-line flags that give these arguments."""
@@ -120,8 +145,10 @@ class GridArguments:
         text += "".join(f" --adversary {k}" for k in self.adversaries)
         if self.grid == "paper":
             text += "".join(f" --reward {r}" for r in self.rewards) + f" --episode-end {self.episode_end}"
-        else:
+        elif self.grid == "attacks":
             text += f" --step-episodes {self.step_episodes} --step-steps {self.step_steps}"
+        else:
+            text += "".join(f" --aggregator {a}" for a in self.aggregators)
         return text + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
@@ -146,6 +173,12 @@ class GridArguments:
                         for mode in modes:
                             out.append(Configuration("paper", reward, mode, end, "episode", "complete-5", seed,
                                                      self.episodes, self.steps))
+            elif self.grid == "resilience":
+                for topology in RESILIENCE_TOPOLOGIES:
+                    for aggregator in self.aggregators:
+                        for mode in modes:
+                            out.append(Configuration("resilience", "manhattan", mode, "fixed", "episode", topology, seed,
+                                                     self.episodes, self.steps, aggregator))
             else:
                 for schedule in ATTACK_SCHEDULES:
                     episodes, steps = (self.episodes, self.steps) if schedule == "episode" else (self.step_episodes, self.step_steps)
@@ -162,6 +195,10 @@ class GridArguments:
         if self.grid == "paper":
             return {**common, "rewards": list(self.rewards), "topology": "complete-5", "schedule": "episode",
                     "episode_ends": list(EPISODE_ENDS[self.episode_end])}
+        if self.grid == "resilience":
+            return {**common, "agents": {t: load_topology(t).n_agents for t in RESILIENCE_TOPOLOGIES},
+                    "rewards": ["manhattan"], "topologies": list(RESILIENCE_TOPOLOGIES), "schedules": ["episode"],
+                    "aggregators": list(self.aggregators), "trim": RESILIENCE_TRIM, "round_timeout": ROUND_TIMEOUT}
         return {**common, "rewards": ["manhattan"], "topologies": list(ATTACK_TOPOLOGIES),
                 "schedules": list(ATTACK_SCHEDULES), "episode_ends": ["fixed"]}
 
@@ -179,12 +216,17 @@ def _kind(name: str) -> str:
 # The paper's 200 episodes of 1000 steps; 5 seeds so that every comparison has a spread.
 DEFAULTS: dict[str, dict] = {
     "paper": {"seeds": 5, "episodes": 200, "steps": 1000, "adversaries": ("greedy", "adversarial"),
-              "rewards": PAPER_GRID_REWARDS, "episode_end": "fixed", "step_episodes": 30, "step_steps": 200},
-    "attacks": {"seeds": 3, "episodes": 200, "steps": 1000, "adversaries": ADVERSARIES,
-                "rewards": ("manhattan",), "episode_end": "fixed", "step_episodes": 30, "step_steps": 200},
+              "rewards": PAPER_GRID_REWARDS, "episode_end": "fixed", "step_episodes": 30, "step_steps": 200,
+              "aggregators": ("metropolis",)},
+    "attacks": {"seeds": 3, "episodes": 200, "steps": 1000, "adversaries": tuple(k for k in ADVERSARIES if k != "silent"),
+                "rewards": ("manhattan",), "episode_end": "fixed", "step_episodes": 30, "step_steps": 200,
+                "aggregators": ("metropolis",)},
+    "resilience": {"seeds": 3, "episodes": 100, "steps": 200, "adversaries": ADVERSARIES, "rewards": ("manhattan",),
+                   "episode_end": "fixed", "step_episodes": 30, "step_steps": 200, "aggregators": AGGREGATORS},
 }
 # --quick: minutes become seconds; two seeds, so that the intervals are there to read.
 QUICK: dict[str, dict] = {
     "paper": {"seeds": 2, "episodes": 6, "steps": 60},
     "attacks": {"seeds": 2, "episodes": 6, "steps": 60, "step_episodes": 2, "step_steps": 30},
+    "resilience": {"seeds": 2, "episodes": 6, "steps": 60},
 }

@@ -95,6 +95,17 @@ def distance_to_malicious(net: str, agents: Sequence[int]) -> Measure:
     return measure
 
 
+def detection_delay(run: RunData) -> float:
+    """1-based episode in which a cooperative agent first suspected a malicious agent (NaN: never)."""
+    times = [e for j, e in run.first_suspected.items() if j in run.malicious]
+    return float(min(times) + 1) if times else float("nan")
+
+
+def false_positives(run: RunData) -> float:
+    """How many agents that were never malicious a cooperative agent suspected."""
+    return float(sum(1 for j in run.first_suspected if j not in run.malicious))
+
+
 def wall_time(run: RunData) -> float:
     return float(run.summary.get("wall_time_seconds", float("nan")))
 

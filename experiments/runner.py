@@ -27,7 +27,7 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from experiments.grids import AGENTS, Configuration, GridArguments, ReproduceError
+from experiments.grids import Configuration, GridArguments, ReproduceError
 from runtime.files import atomic_write
 from runtime.lifecycle import die_with_parent
 
@@ -185,13 +185,14 @@ class _GridRun:
         try:
             header, *lines = (self.grid.run_dir(r.config) / "episodes.csv").read_text().splitlines()
             column = header.split(",").index("reward")
-            last = [line.split(",") for line in lines[-AGENTS:]] if len(lines) >= AGENTS else []
-            return f", team {sum(float(f[column]) for f in last) / AGENTS:.1f}" if last else ""
+            n = r.config.agents
+            last = [line.split(",") for line in lines[-n:]] if len(lines) >= n else []
+            return f", team {sum(float(f[column]) for f in last) / n:.1f}" if last else ""
         except (OSError, ValueError, IndexError):
             return ""
 
     def _episodes_now(self) -> dict[str, int]:
-        return {r.config.name: _episodes_written(self.grid.run_dir(r.config) / "episodes.csv", AGENTS) for r in self.running}
+        return {r.config.name: _episodes_written(self.grid.run_dir(r.config) / "episodes.csv", r.config.agents) for r in self.running}
 
     def render(self) -> Group:
         now = self._episodes_now()

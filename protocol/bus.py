@@ -377,6 +377,10 @@ class Bus:
                 return item
             self._stash.append(item)
 
+    def discard(self, stale: Callable[[Message], bool]) -> None:
+        """Forget the kept messages that ``stale`` says no wait will ask for again (late ones)."""
+        self._stash = [m for m in self._stash if not stale(m)]
+
     def gather(
         self,
         match: Callable[[Message], bool],
@@ -385,8 +389,10 @@ class Bus:
         timeout: float,
         what: str,
         on_idle: Callable[[], None] | None = None,
+        partial: bool = False,
     ) -> dict:
-        """One message per key in ``expected``; on timeout, the error names the missing keys."""
+        """One message per key in ``expected``; on timeout, the error names the missing keys (with
+        ``partial``, the messages that came are returned instead)."""
         missing = set(expected)
         got: dict = {}
         deadline = Deadline(timeout)
@@ -395,7 +401,12 @@ class Bus:
             return match(m) and key(m) in missing
 
         while missing:
-            m = self.take(want, deadline.remaining, lambda: f"{what} from {sorted(missing)}", on_idle)
+            try:
+                m = self.take(want, deadline.remaining, lambda: f"{what} from {sorted(missing)}", on_idle)
+            except BusTimeout:
+                if partial:
+                    return got
+                raise
             got[key(m)] = m
             missing.discard(key(m))
         return got

@@ -86,6 +86,7 @@ class Release(Message):
     behaviours: list[str]
     topology_name: str
     edges: list[tuple[int, int]]
+    aggregator: dict = {}  # name, trim, clip of the aggregator in force (agent.aggregators.Aggregator)
 
 
 class State(Message):
@@ -154,6 +155,9 @@ class AgentReport(Message):
     params: dict[str, Array]
     published: dict[str, Array]
     training: dict[str, float | None] = {}  # the episode's mean losses and policy entropy
+    suspicion: list[dict] = []  # per neighbour scored: agent.detection.Suspicion.report()
+    suspects: list[int] = []  # neighbours it began to suspect in this episode
+    missing: int = 0  # neighbours' parameter sets that had not come within round_timeout, over the episode
     consensus_rounds: int
     rejected: dict[str, int] = {}  # frames this agent dropped so far, by reason (protocol.auth.REASONS)
 
@@ -162,9 +166,12 @@ class Command(Message):
     """A request to a running coordinator (``swarm status``, ``swarm inject``, ``swarm topology apply``)."""
 
     kind: ClassVar[str] = "command"
-    op: Literal["status", "inject", "topology"]
+    op: Literal["status", "inject", "topology", "defend"]
     agent: int | None = None
     behaviour: str | None = None
+    aggregator: str | None = None
+    trim: int | None = None
+    clip: float | None = None
     at_episode: int | None = None
     topology_name: str = ""
     edges: list[tuple[int, int]] = []

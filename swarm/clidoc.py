@@ -31,6 +31,8 @@ def _default(param) -> str:
     if param.required:
         return "required"
     default = param.default
+    if default is None:  # (run options from the configuration model: the help names the default)
+        return ""
     if getattr(param, "is_flag", False) and getattr(param, "secondary_opts", None):
         return param.opts[0] if default else param.secondary_opts[0]
     if default is None or default == [] or default == ():

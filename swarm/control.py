@@ -14,6 +14,7 @@ import typer
 from config import ConfigError
 from swarm.app import app, fail, topology_app
 from topologies import GENERATORS, TopologyError, dump, load_topology
+from topologies.robustness import EXACT_UP_TO, max_trim
 
 
 def _control(run_dir: Path, command) -> dict:
@@ -29,7 +30,7 @@ def _control(run_dir: Path, command) -> dict:
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     agent_id: int = typer.Option(..., "--agent", help="0-based id of the agent"),
-    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine"),
+    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine, silent"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
     """Switch an agent of a running swarm to an adversary kind (or back) at an episode boundary."""
@@ -44,6 +45,31 @@ def inject(
     data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()))
     round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
     typer.echo(f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({round_})")
+
+
+@app.command()
+def defend(
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    aggregator: str = typer.Option(..., "--aggregator", help="metropolis | trimmed-mean | median | clipped | projection"),
+    trim: Optional[int] = typer.Option(None, "--trim", help="trimmed-mean, projection: H (default: the run's)"),
+    clip: Optional[float] = typer.Option(None, "--clip", help="clipped: tau (default: the run's)"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
+) -> None:
+    """Switch every agent of a running swarm to another aggregator at an episode boundary."""
+    from agent.aggregators import AGGREGATORS
+    from coordinator.commands import requester
+    from protocol.messages import Command
+
+    if aggregator not in AGGREGATORS:
+        fail(f"--aggregator: unknown aggregator {aggregator!r}; choose one of {', '.join(AGGREGATORS)}")
+    if trim is not None and trim < 0:
+        fail(f"--trim: H={trim} must be 0 or more")
+    if clip is not None and not clip > 0:
+        fail(f"--clip: tau={clip} must be more than 0")
+    data = _control(run, Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
+                                 requester=requester()))
+    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
+    typer.echo(f"aggregator {aggregator} takes effect at episode {data['episode']} ({round_})")
 
 
 @app.command()
@@ -102,6 +128,9 @@ def status_text(data: dict) -> str:
         where = "" if proc.get("local", True) else f"  on {proc.get('host') or '?'}"
         lines.append(f"  {role:10s} pid {proc['pid'] if proc['pid'] is not None else '-':>7}  {health:8s} {what:12s} "
                      f"restarts {proc['restarts']}{where}")
+    lines.insert(2, f"aggregator {data.get('aggregator', 'metropolis')}; suspected: "
+                    f"{', '.join(f'agent/{i}' for i in data.get('suspected', [])) or 'none'}; isolated: "
+                    f"{', '.join(f'agent/{i}' for i in data.get('isolated', [])) or 'none'}")
     lines += [f"  pending: {change}" for change in data["pending"]]
     for role, counts in data.get("rejected", {}).items():
         lines.append(f"  rejected by {role}: " + ", ".join(f"{n} {reason}" for reason, n in sorted(counts.items())))
@@ -119,10 +148,12 @@ def topology_show(
     except TopologyError as exc:
         fail(str(exc))
     w = topo.weights
+    h, bound = max_trim(topo.n_agents, topo.edges)
     if as_json:
         typer.echo(json.dumps({
             "name": topo.name, "source": topo.source, "agents": topo.n_agents,
             "edges": [list(e) for e in topo.edges], "degrees": topo.degrees.tolist(), "weights": w.tolist(),
+            "max_trim": h, "max_trim_upper_bound": bound,
         }, indent=2))
         return
     typer.echo(f"{topo.name}: {topo.n_agents} agents, {len(topo.edges)} edges ({topo.source})")
@@ -133,6 +164,9 @@ def topology_show(
     typer.echo("      " + " ".join(f"{j:>{width}}" for j in range(topo.n_agents)))
     for i, row in enumerate(w):
         typer.echo(f"{i:>5} " + " ".join(f"{x:>{width}.4f}" for x in row))
+    typer.echo(f"max_trim: {h} (the largest H for which the graph is (2H+1)-robust: W-MSR's condition for H adversaries "
+               f"per neighbourhood)" if h is not None else
+               f"max_trim: not computed above {EXACT_UP_TO} agents; at most {bound} (from the minimum degree)")
 
 
 @topology_app.command("apply")
@@ -165,14 +199,17 @@ def topology_generate(
     agents: int = typer.Option(..., "--agents", min=2, help="number of agents"),
     p: float = typer.Option(0.3, "--p", min=0.0, max=1.0, help="random: probability of each extra edge"),
     seed: int = typer.Option(0, "--seed", help="random: seed"),
+    k: int = typer.Option(3, "--k", min=1, help="circulant: links to the k nearest agents on either side"),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="write here instead of standard output"),
 ) -> None:
-    """Write a graph file: complete, ring, star, line or random (spanning tree plus random edges)."""
+    """Write a graph file: complete, ring, star, line, circulant or random (spanning tree plus random edges)."""
     if kind not in GENERATORS:
         fail(f"KIND: unknown graph kind {kind!r}; choose one of {', '.join(GENERATORS)}")
     gen = GENERATORS[kind]
-    topo = gen(agents, p=p, seed=seed) if kind == "random" else gen(agents)
-    text = dump(topo, f"{kind} graph of {agents} agents" + (f" (p={p}, seed={seed})" if kind == "random" else ""))
+    extra = {"random": dict(p=p, seed=seed), "circulant": dict(k=k)}.get(kind, {})
+    topo = gen(agents, **extra)
+    detail = {"random": f" (p={p}, seed={seed})", "circulant": f" (k={k})"}.get(kind, "")
+    text = dump(topo, f"{kind} graph of {agents} agents{detail}")
     if output:
         output.write_text(text)
     else:

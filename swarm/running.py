@@ -45,6 +45,8 @@ def run(
         resolved = cfg.resolved()
     except (ConfigError, TopologyError) as exc:
         fail(str(exc))
+    if (warning := resolved.trim_warning()) is not None:
+        typer.echo(f"warning: {warning}", err=True)
     if out is not None and not str(out).strip():
         fail("--out: an empty path; name a directory")
     out = out or default_out(cfg)

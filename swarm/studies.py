@@ -13,11 +13,12 @@ from swarm.app import app, fail
 @app.command()
 def reproduce(
     out: Path = typer.Option(..., "--out", help="directory of the study: runs/, configs/, logs/, reproduce.json"),
-    grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs"),
-    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default paper 5, attacks 3; --quick: 2)"),
-    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200; --quick: 6)"),
-    steps: Optional[int] = typer.Option(None, "--steps", help="steps per episode (default 1000; --quick: 60)"),
-    adversary: Optional[list[str]] = typer.Option(None, "--adversary", metavar="KIND", help="kind of the malicious agent; repeatable (default paper: greedy and adversarial; attacks: every kind)"),
+    grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs | resilience: every adversary kind x every aggregator x complete-5 and circulant-10"),
+    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default paper 5, attacks and resilience 3; --quick: 2)"),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200, resilience 100; --quick: 6)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="steps per episode (default 1000, resilience 200; --quick: 60)"),
+    adversary: Optional[list[str]] = typer.Option(None, "--adversary", metavar="KIND", help="kind of the malicious agent; repeatable (default paper: greedy and adversarial; attacks: every kind but silent; resilience: every kind)"),
+    aggregator: Optional[list[str]] = typer.Option(None, "--aggregator", metavar="NAME", help="resilience grid: only these aggregators; repeatable (default: all five)"),
     reward: Optional[list[str]] = typer.Option(None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"),
     episode_end: Optional[str] = typer.Option(None, "--episode-end", help="paper grid: fixed (the paper's, default) | consensus | both (the same runs with each rule, to measure early ending)"),
     step_episodes: Optional[int] = typer.Option(None, "--step-episodes", help="attacks grid: episodes of the step-schedule runs (default 30; --quick: 2)"),
@@ -34,7 +35,7 @@ def reproduce(
     try:
         args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
-                                     step_episodes=step_episodes, step_steps=step_steps)
+                                     step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator)
         code = Reproduction(out, args).run(jobs=jobs, show_progress=progress)
     except ReproduceError as exc:
         fail(str(exc))

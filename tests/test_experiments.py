@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Swarm, assert_one_line_error
-from PIL import Image
+from reports import INTERVAL, check_figures, section, table_rows
 
 from config import RunConfig, load_config_file
 from coordinator.outputs import RunWriter, normalise, percent_increase
@@ -35,7 +35,6 @@ BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10"
 PAPER = [*BUDGET, "--reward", "chebyshev", "--reward", "combined", "--adversary", "greedy"]
 ATTACKS = [*BUDGET, "--grid", "attacks", "--seeds", "1", "--adversary", "byzantine", "--step-episodes", "2", "--step-steps", "10"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-INTERVAL = r"[+-]\d+\.\d+ \[[+-]\d+\.\d+, [+-]\d+\.\d+\](, within noise)?"
 
 
 def paper_names() -> list[str]:
@@ -56,38 +55,6 @@ def attack_grid(tmp_path_factory) -> Path:
     Swarm().ok("reproduce", *ATTACKS, "--jobs", "2", "--out", out)
     Swarm().ok("report", out)
     return out
-
-
-def section(report: str, title: str) -> str:
-    """The text under the heading that starts with ``title``, up to the next heading of any level."""
-    match = re.search(rf"^#+ {re.escape(title)}.*?$(.*?)(?=^#|\Z)", report, re.S | re.M)
-    assert match, f"no section {title!r} in the report"
-    return match.group(1)
-
-
-def table_rows(text: str) -> list[list[str]]:
-    """The body rows of the first markdown table in ``text``, as lists of cells."""
-    lines = []
-    for line in text.splitlines():
-        if line.startswith("|"):
-            lines.append(line)
-        elif lines:
-            break
-    assert len(lines) >= 3, f"no table in {text[:200]!r}"
-    return [[c.strip() for c in l.strip("|").split("|")] for l in lines[2:]]
-
-
-def check_figures(directory: Path, report: str) -> list[str]:
-    names = sorted(p.name for p in (directory / "figures").iterdir())
-    for name in names:
-        path = directory / "figures" / name
-        assert path.read_bytes()[:8] == PNG_SIGNATURE
-        with Image.open(path) as image:
-            image.verify()
-        with Image.open(path) as image:
-            assert min(image.size) > 300, (name, image.size)
-        assert f"](figures/{name})" in report
-    return names
 
 
 # ------------------------------------------------------------------------------ paper grid
@@ -325,10 +292,10 @@ def _hand_made_run(path: Path, reward: str, seed: int, rewards: list[list[float]
             writer.episode(EpisodeResult([
                 {"episode": e, "agent": i, "behaviour": kinds[i], "topology": "complete-2", "reward": r,
                  "steps": steps, "terminated": False, "final_distance": 2 - e, "time_on_target": 0.1 * e,
-                 "all_on_target_step": 10 if e == episodes - 1 else None, "objective": r}
+                 "all_on_target_step": 10 if e == episodes - 1 else None, "objective": r, "aggregator": "metropolis"}
                 for i, r in enumerate(row)
             ], {}, [{"episode": e, "agent": i, "behaviour": kinds[i], "net": net, "disagreement": 0.0,
-                     "distance_to_malicious": None} for i in range(2) for net in ("critic", "reward")]))
+                     "distance_to_malicious": None, "missing": 0} for i in range(2) for net in ("critic", "reward")]))
         writer.finish(wall_time=4.0 + seed)
 
 
@@ -392,3 +359,4 @@ def test_report_of_a_single_run(swarm, tmp_path):
     swarm.ok("report", out)
     text = (out / "report.md").read_text()
     assert "1 runs of 1 configurations" in text and "adversarial" in text
+

@@ -124,3 +124,28 @@ def test_two_concurrent_runs_do_not_interfere(clean):
     assert (clean / "z1" / "episodes.csv").read_text() != (clean / "z2" / "episodes.csv").read_text()
     hubs = {json.loads((clean / f"z{s}" / "run.json").read_text())["hub"] for s in (1, 2)}
     assert len(hubs) == 2
+
+
+@pytest.mark.long
+def test_a_silent_agent_and_an_isolated_one_give_the_in_process_numbers(clean):
+    """Agent 1 silent (its neighbours' rounds go on after --round-timeout without it), agent 3
+    byzantine, suspected and isolated from the next episode on, the median aggregator: the swarm
+    writes what the in-process runner does, and logs the suspicion and the isolation."""
+    args = ["--agents", "5", "--episodes", "4", "--steps", "10", "--no-progress", "--seed", "2",
+            "--malicious", "1:silent", "--malicious", "3:byzantine", "--round-timeout", "2", "--isolate",
+            "--aggregator", "median"]
+    zen = run("run", "--out", str(clean / "zenoh"), *args, timeout=240)
+    assert zen.returncode == 0, zen.stderr
+    inp = run("run", "--out", str(clean / "inproc"), *args, "--transport", "inproc", timeout=240)
+    assert inp.returncode == 0, inp.stderr
+    for name in ("episodes.csv", "consensus.csv", "suspicion.csv", "training.csv"):
+        assert (clean / "zenoh" / name).read_text() == (clean / "inproc" / name).read_text(), name
+    log = [json.loads(line) for line in (clean / "zenoh" / "events.jsonl").read_text().splitlines()]
+    assert {e["process"] for e in log if e["event"] == "suspect"} >= {"agent/3"}
+    assert [e["process"] for e in log if e["event"] == "isolate"][:1] == ["agent/3"]
+    topologies = [line.split(",")[3] for line in (clean / "zenoh" / "episodes.csv").read_text().splitlines()[1:]]
+    assert topologies[-1] == "complete-5-without-3"
+    summary = json.loads((clean / "zenoh" / "summary.json").read_text())
+    assert 3 in summary["suspected"]
+    missing = [int(line.split(",")[6]) for line in (clean / "zenoh" / "consensus.csv").read_text().splitlines()[1:]]
+    assert max(missing) > 0  # the silent agent's parameters were waited for and went without

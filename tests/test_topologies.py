@@ -157,8 +157,9 @@ def test_topology_show_text(swarm):
     assert "star-5: 5 agents, 4 edges" in out
     assert "edges: 0-1 0-2 0-3 0-4" in out
     assert "degree: 0:4 1:1 2:1 3:1 4:1" in out
-    rows = [line.split() for line in out.splitlines()[-5:]]
+    rows = [line.split() for line in out.splitlines()[-6:-1]]
     assert [r[0] for r in rows] == ["0", "1", "2", "3", "4"]
+    assert out.splitlines()[-1].startswith("max_trim: 0 ")  # a star is only 1-robust
     np.testing.assert_allclose(np.array([[float(x) for x in r[1:]] for r in rows]), load_topology("star-5").weights, atol=5e-5)
 
 

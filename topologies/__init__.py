@@ -79,16 +79,16 @@ def validate(name: str, n_agents: int, edges, where: str) -> Topology:
             raise TopologyError(f"{where}: edge #{k} {[i, j]} duplicates an earlier edge; list each pair once")
         seen.add(key)
         clean.append(key)
-    component = _component(n_agents, clean)
-    if len(component) != n_agents:
-        cut = sorted(set(range(n_agents)) - component)
+    reached = component(n_agents, clean)
+    if len(reached) != n_agents:
+        cut = sorted(set(range(n_agents)) - reached)
         raise TopologyError(
             f"{where}: graph is disconnected (agents {cut} unreachable from agent 0); consensus needs a connected graph"
         )
     return Topology(name=name, n_agents=n_agents, edges=tuple(sorted(clean)), source=where)
 
 
-def _component(n: int, edges: list[tuple[int, int]]) -> set[int]:
+def component(n: int, edges: list[tuple[int, int]]) -> set[int]:
     adj: dict[int, list[int]] = {v: [] for v in range(n)}
     for i, j in edges:
         adj[i].append(j)
@@ -170,6 +170,12 @@ def line(n: int) -> Topology:
     return validate(f"line-{n}", n, [[i, i + 1] for i in range(n - 1)], "generated")
 
 
+def circulant(n: int, k: int = 3) -> Topology:
+    """Each agent linked to the ``k`` nearest on either side around a circle (complete once ``2k + 1 >= n``)."""
+    edges = {tuple(sorted((i, (i + d) % n))) for i in range(n) for d in range(1, k + 1) if (i + d) % n != i}
+    return validate(f"circulant-{n}", n, [list(e) for e in sorted(edges)], "generated")
+
+
 def random_connected(n: int, p: float = 0.3, seed: int = 0) -> Topology:
     """A random spanning tree (connectivity) plus every other edge with probability ``p``."""
     rng = np.random.default_rng(seed)
@@ -182,7 +188,8 @@ def random_connected(n: int, p: float = 0.3, seed: int = 0) -> Topology:
     return validate(f"random-{n}", n, [list(e) for e in sorted(edges)], "generated")
 
 
-GENERATORS = {"complete": complete, "ring": ring, "star": star, "line": line, "random": random_connected}
+GENERATORS = {"complete": complete, "ring": ring, "star": star, "line": line, "circulant": circulant,
+              "random": random_connected}
 
 
 def _yaml_scalar(text: str) -> str:
