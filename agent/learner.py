@@ -111,8 +111,10 @@ class Learner:
         behaviour: str = "cooperative",
         adversary: AdversarySettings = AdversarySettings(),
         detection: Detection = Detection(),
+        param_limit: float = 1e6,
     ) -> None:
         self.id = agent_id
+        self.param_limit = param_limit
         self.n_agents = n_agents
         self.cfg = cfg
         self.adversary = adversary
@@ -219,6 +221,7 @@ class Learner:
         if published is not None:
             self.published.update(published)
         received = yield published
+        received = {j: p for j, p in received.items() if within_limit(p, self.param_limit)}
         if self.behaviour == "cooperative" and self.suspicion.detection.enabled:
             self.suspicion.observe(scores(own, received))
         if not applies_consensus(self.behaviour, self.adversary.consensus):
@@ -466,10 +469,18 @@ def adversary_settings(cfg) -> AdversarySettings:
     )
 
 
+def within_limit(params: Params, limit: float) -> bool:
+    """Whether every value of a received parameter set lies within ``limit`` in magnitude. A set
+    beyond it (an insider's 3e38: finite, so it passes every message check, yet enough to make a
+    network's outputs inf) is dropped like a missing neighbour's, on both transports."""
+    return all(float(np.max(np.abs(v), initial=0.0)) <= limit for v in params.values())
+
+
 def make_learner(cfg, weights: np.ndarray, agent_id: int) -> Learner:
     """Agent ``agent_id`` of the run configured by ``cfg`` (a ``protocol.config.RunConfig``)."""
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
     return Learner(
         agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id],
         adversary=adversary_settings(cfg), detection=Detection(cfg.detect_threshold, cfg.detect_rounds, cfg.detect),
+        param_limit=cfg.param_limit,
     )

@@ -103,7 +103,7 @@ class AgentShell:
         checkpoint.save(self.run_dir, self.bus.role, episode, "pt", lambda p: torch.save(state, p))
 
     def restore(self, episode: int) -> None:
-        state = torch.load(checkpoint.require(self.run_dir, self.bus.role, episode, "pt"), weights_only=False)
+        state = load_checkpoint(checkpoint.require(self.run_dir, self.bus.role, episode, "pt"))
         self.learner.load_state_dict(state["learner"])
         self.round = state["round"]
 
@@ -176,6 +176,16 @@ def parameter_spec(learner: Learner, schedule: str) -> dict:
     by_net = {p: frozenset(k for k in arrays if k.startswith(p + "/")) for p in nets}
     rounds = {by_net["reward"], by_net["critic"]} if schedule == "episode" else {by_net["reward"] | by_net["critic"]}
     return {"arrays": arrays, "rounds": rounds}
+
+
+def load_checkpoint(path: Path) -> dict:
+    """An agent checkpoint, read as tensors, numbers and containers only (``weights_only``): a
+    checkpoint file cannot run code when it is loaded, whoever wrote it."""
+    try:
+        return torch.load(path, weights_only=True)
+    except Exception as exc:  # torch raises pickle.UnpicklingError, RuntimeError, EOFError, ...
+        first = (str(exc).splitlines() or [""])[0][:200]
+        raise checkpoint.CheckpointError(f"{path}: not a readable agent checkpoint ({type(exc).__name__}: {first})") from None
 
 
 def serve(access: BusAccess, agent_id: int, state_dir: Path, join_timeout: float, parse) -> None:

@@ -12,7 +12,7 @@ Schedule = Literal["episode", "step"]
 class LearningConfig(BaseModel):
     """Everything an agent's learner needs besides its id and seed. Defaults are the paper's."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     schedule: Schedule = Field("episode", description="training schedule: episode, the reference code's batch updates after each episode; step, the paper's eqs. (1)-(6), a consensus round per step")
     hidden: int = Field(30, ge=1, description="width of both hidden layers of every network")

@@ -72,7 +72,7 @@ class ConfigError(ValueError):
 
 
 class InlineTopology(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = "inline"
     agents: int
     edges: list[list[int]]
@@ -101,7 +101,7 @@ class Change(BaseModel):
     ``swarm topology apply``); both take effect at the same boundary, the episode's first
     consensus round, in every process."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     episode: int = Field(ge=0, description="first episode under the change")
     agent: int | None = Field(None, ge=0, description="the agent whose behaviour changes")
@@ -131,7 +131,7 @@ class Change(BaseModel):
 class RunConfig(BaseModel):
     """Everything that determines a run's numbers (and where it writes them)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     agents: int = Field(5, ge=2, description="number of agents N")
     grid_size: int = Field(6, ge=2, description="side of the square grid; the consensus cell is the last cell")
@@ -163,6 +163,7 @@ class RunConfig(BaseModel):
     detect_rounds: int = Field(5, ge=1, description="detection: ... for this many consecutive consensus rounds: suspected")
     isolate: bool = Field(False, description="drop every link of a suspected agent at the next episode boundary (a logged topology change)")
     round_timeout: float | None = Field(None, gt=0, description="seconds a consensus round waits for its neighbours before it goes on with those that arrived (their missing weights go to the agent's own); none: wait up to --timeout, then stop")
+    param_limit: float = Field(1e6, gt=0, description="a neighbour's parameter set with any |value| above this is dropped like a missing one (consensus.csv's missing counts it): finite values too large for any network to use")
     learning: LearningConfig = Field(default_factory=LearningConfig)
     changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
@@ -300,6 +301,10 @@ def load_config_file(path: Path) -> dict:
 def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | None = None) -> RunConfig:
     """Config file values, then every CLI override that was given, validated together."""
     data = load_config_file(file) if file else {}
+    if not isinstance(data.get("learning") or {}, dict):
+        where = f"{file}: " if file else ""
+        raise ConfigError(f"{where}learning: must be a mapping of learning fields (got {data['learning']!r}); "
+                          "write them indented under learning:")
     learning = dict(data.get("learning") or {})
     for key, value in overrides.items():
         if value is None:

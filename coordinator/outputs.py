@@ -142,6 +142,30 @@ def parse_training_row(row: dict) -> dict:
             **{k: _optional(row[k]) for k in TRAINING_COLUMNS[3:]}}
 
 
+class TornFile(ValueError):
+    """A results file that cannot be read back, beyond a torn last row."""
+
+
+def read_rows(path: Path, parse) -> list[dict]:
+    """The rows of a CSV log read back with ``parse``. A last row cut short (a kill or a full disk
+    in the middle of writing it) is dropped: its episode is played again on resume. Any other row
+    that does not parse is an error naming the file and the line."""
+    with open(path, newline="") as f:
+        raw = list(csv.DictReader(f))
+    rows = []
+    for number, row in enumerate(raw, start=2):
+        try:
+            if None in row or any(v is None for v in row.values()):
+                raise ValueError("too few or too many cells")
+            rows.append(parse(row))
+        except (TypeError, ValueError, KeyError) as exc:
+            if number == len(raw) + 1:
+                break  # the torn last row
+            raise TornFile(f"{path}: line {number} is not a row of this file ({exc}); "
+                           "restore the file from a backup or start a new run") from None
+    return rows
+
+
 class CsvLog:
     """A CSV file appended one episode at a time, each flush made durable (fsync).
 
@@ -152,12 +176,17 @@ class CsvLog:
         self.columns = columns
         self.rows: list[dict] = []
         if resume_at is not None and path.exists():
-            with open(path, newline="") as f:
-                self.rows = [r for r in map(parse, csv.DictReader(f)) if r["episode"] < resume_at]
-        self._file = open(path, "w", newline="")
+            self.rows = [r for r in read_rows(path, parse) if r["episode"] < resume_at]
+        # The kept rows go to a new file renamed in place, so a crash now loses nothing.
+        atomic_write(path, lambda tmp: self._rewrite(tmp, self.rows))
+        self._file = open(path, "a", newline="")
         self._csv = csv.DictWriter(self._file, fieldnames=columns)
-        self._csv.writeheader()
-        self._write(self.rows)
+
+    def _rewrite(self, tmp: Path, rows: list[dict]) -> None:
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.columns)
+            writer.writeheader()
+            writer.writerows({k: "" if row[k] is None else row[k] for k in self.columns} for row in rows)
 
     def _write(self, rows: list[dict]) -> None:
         for row in rows:

@@ -134,10 +134,15 @@ class SwarmRunner(CommandHandling):
         episodes = checkpoint.episodes(self.out, roles.COORDINATOR, "json")
         if not episodes:
             raise SwarmError(f"{self.out}: no coordinator checkpoint to resume from")
-        state = json.loads(checkpoint.path_for(self.out, roles.COORDINATOR, episodes[-1], "json").read_text())
-        progress = Progress(state["next_episode"], state["rounds_before"], state["wall_time"])
-        self.suspected = set(state.get("suspected", []))
-        return progress, Plan.from_dict(state["plan"])
+        path = checkpoint.path_for(self.out, roles.COORDINATOR, episodes[-1], "json")
+        try:
+            state = json.loads(path.read_text())
+            progress = Progress(int(state["next_episode"]), int(state["rounds_before"]), float(state["wall_time"]))
+            self.suspected = {int(i) for i in state.get("suspected", [])}
+            return progress, Plan.from_dict(state["plan"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise SwarmError(f"{path}: not a readable coordinator checkpoint ({type(exc).__name__}: {exc}); "
+                             "the run cannot be resumed from it") from None
 
     # ------------------------------------------------------------- checks
     def _check_episode(self, m: Message) -> None:

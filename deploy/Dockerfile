@@ -15,7 +15,7 @@ ENV PIP_NO_CACHE_DIR=1 \
 RUN pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
 
 WORKDIR /src
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md deploy/constraints.txt ./
 COPY agent ./agent
 COPY environment ./environment
 COPY coordinator ./coordinator
@@ -25,7 +25,8 @@ COPY experiments ./experiments
 COPY config ./config
 COPY runtime ./runtime
 COPY swarm ./swarm
-RUN pip install . && rm -rf /src
+# Every dependency at the version the tests passed with (deploy/constraints.txt), not the newest.
+RUN pip install -c constraints.txt . && rm -rf /src
 
 # An unprivileged user; /etc/swarm is the working directory, against which the relative
 # certificate and dictionary paths of deploy/zenoh/*.json5 resolve (mount certs/ and the

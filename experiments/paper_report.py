@@ -133,14 +133,24 @@ def write_figures(view: PaperView, paper: PaperResults, out: Path) -> dict[str, 
 
 
 def _manifest_line(directory: Path) -> str:
-    try:
-        manifest = json.loads((directory / "reproduce.json").read_text())
-        from experiments.grids import GridArguments
+    """How the runs were made: the reproduce command of DIR, or of each study directory below it."""
+    from experiments.grids import GridArguments
 
-        args = GridArguments.from_json(manifest["arguments"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return "Runs found under this directory (no `reproduce.json`: not made by `swarm reproduce`)."
-    return f"Made by `swarm reproduce --out {directory} {args.flags()}`."
+    def command(manifest_dir: Path) -> str | None:
+        try:
+            manifest = json.loads((manifest_dir / "reproduce.json").read_text())
+            args = GridArguments.from_json(manifest["arguments"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        return f"`swarm reproduce --out {manifest_dir} {args.flags()}`"
+
+    own = command(directory)
+    if own:
+        return f"Made by {own}."
+    below = [c for c in (command(p.parent) for p in sorted(directory.glob("*/reproduce.json"))) if c]
+    if below:
+        return "Made by " + "; ".join(below) + "."
+    return "Runs found under this directory (no `reproduce.json`: not made by `swarm reproduce`)."
 
 
 def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]) -> str:

@@ -59,6 +59,31 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
+PLACEHOLDER = "CHANGE-ME"
+
+
+def refuse_placeholder_passwords(cfg: zenoh.Config, base: Path) -> None:
+    """The shipped configs (deploy/zenoh) hold placeholder passwords: a deployment that forgot to
+    set its own would accept anyone who read this repository. Refuse it before any session opens."""
+    try:
+        usrpwd = json.loads(cfg.get_json("transport/auth/usrpwd")) or {}
+    except (zenoh.ZError, ValueError):
+        return
+    if PLACEHOLDER in str(usrpwd.get("password") or ""):
+        raise ValueError(f"--zenoh-config {base}: transport/auth/usrpwd/password is the shipped placeholder "
+                         f"({PLACEHOLDER}...); set a password of your own (deploy/README.md)")
+    dictionary = usrpwd.get("dictionary_file")
+    if dictionary:
+        path = Path(dictionary) if Path(dictionary).is_absolute() else Path.cwd() / dictionary
+        try:
+            text = path.read_text()
+        except OSError:
+            return  # Zenoh names a missing dictionary itself
+        if PLACEHOLDER in text:
+            raise ValueError(f"--zenoh-config {base}: the password dictionary {dictionary} holds the shipped "
+                             f"placeholder ({PLACEHOLDER}...); set passwords of your own (deploy/README.md)")
+
+
 def zenoh_config(
     *, listen: Iterable[str] | None, connect: Iterable[str], lease: float | None = None, mode: str = "peer",
     base: Path | None = None, credentials: tuple[str, str] | None = None, dictionary: Path | None = None,
@@ -76,6 +101,8 @@ def zenoh_config(
         cfg = zenoh.Config.from_file(str(base)) if base is not None else zenoh.Config()
     except zenoh.ZError as exc:
         raise ValueError(f"--zenoh-config {base}: {str(exc).splitlines()[0]}") from None
+    if base is not None:
+        refuse_placeholder_passwords(cfg, base)
     cfg.insert_json5("mode", json.dumps(mode))
     if mode == "client":
         cfg.insert_json5("connect/timeout_ms", "5000")
@@ -86,6 +113,8 @@ def zenoh_config(
     # Shared memory would map a 16 MiB segment of every peer into every process (N^2 memory);
     # the swarm's messages are small, loopback TCP carries them well.
     cfg.insert_json5("transport/shared_memory/enabled", "false")
+    # Zenoh would reassemble a fragmented message of up to 1 GiB before our size check saw it.
+    cfg.insert_json5("transport/link/rx/max_message_size", str(MAX_FRAME + 64 * 1024))
     if lease is not None:
         cfg.insert_json5("transport/link/tx/lease", str(int(lease * 1000)))
         cfg.insert_json5("transport/link/tx/keep_alive", "4")
@@ -240,6 +269,12 @@ class Bus:
 
     def _on_sample(self, sample: zenoh.Sample, kinds: tuple[type[Message], ...], accept, check) -> None:
         key = str(sample.key_expr)
+        try:
+            self._deliver(sample, key, kinds, accept, check)
+        except Exception as exc:  # a frame no check foresaw: counted and dropped, never a traceback in Zenoh's thread
+            self._reject(key, Rejected("schema", f"unexpected {type(exc).__name__}: {str(exc)[:200]}"))
+
+    def _deliver(self, sample: zenoh.Sample, key: str, kinds: tuple[type[Message], ...], accept, check) -> None:
         opened = self._open(sample.payload, key, kinds)
         if opened is None:
             return

@@ -33,10 +33,17 @@ def decode_array(value: Any) -> np.ndarray:
         return value
     if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
         raise ValueError("an array must be a map with dtype, shape and data")
-    dtype = np.dtype(value["dtype"])
-    if dtype.kind not in "biuf":
-        raise ValueError(f"array dtype {dtype} is not numeric")
-    shape = tuple(int(s) for s in value["shape"])
+    try:  # a peer's garbage must fail as a ValueError (a counted rejection), never as a TypeError
+        dtype = np.dtype(value["dtype"]) if isinstance(value["dtype"], str) else None
+    except (TypeError, ValueError):
+        dtype = None
+    if dtype is None or dtype.kind not in "biuf":
+        raise ValueError(f"array dtype {str(value['dtype'])[:40]!r} is not a numeric dtype")
+    raw_shape = value["shape"]
+    if (not isinstance(raw_shape, (list, tuple)) or len(raw_shape) > 8
+            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**31 for s in raw_shape)):
+        raise ValueError(f"array shape {str(raw_shape)[:40]} is not a list of at most 8 non-negative sizes")
+    shape = tuple(raw_shape)
     data = value["data"]
     if not isinstance(data, bytes) or len(data) != dtype.itemsize * int(np.prod(shape, dtype=np.int64)):
         raise ValueError(f"array data does not hold {shape} values of {dtype}")

@@ -17,6 +17,10 @@ from runtime.roles import file_name
 KEEP = 2
 
 
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be read back."""
+
+
 def role_dir(run_dir: Path, role: str) -> Path:
     return Path(run_dir) / "checkpoints" / file_name(role)
 

@@ -43,3 +43,28 @@ def atomic_write(path: Path, data: str | bytes | Callable[[Path], None]) -> Path
         raise
     fsync_directory(path.parent)
     return path
+
+
+LOCK_FILE = "run.lock"
+
+
+class DirectoryLocked(RuntimeError):
+    """Another process holds the directory's lock."""
+
+
+def lock_directory(directory: Path) -> int:
+    """Take ``directory/run.lock`` for as long as this process lives (an advisory ``flock``, released
+    by the kernel when the process ends, however it ends); refused while another process holds it."""
+    import fcntl
+
+    path = Path(directory) / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise DirectoryLocked(f"{directory}: another coordinator is writing this run ({path} is locked); "
+                              "wait for it to end or stop it first") from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return fd

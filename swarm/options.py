@@ -14,6 +14,7 @@ import types
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal, Optional
 
 import typer
@@ -120,3 +121,9 @@ def flag_names(flags: list[Flag]) -> dict[str, str]:
     """field path -> option, for error messages that name the option."""
     return {f.path: f.flag for f in flags}
 
+
+
+def out_path(value: str | Path) -> Path | str:
+    """An ``--out`` value as a Path, but an empty one stays ``""`` (as a Path it would be the current
+    directory), for the command to refuse with its one-line error."""
+    return value if isinstance(value, Path) or not str(value).strip() else Path(value)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from datetime import datetime
 from pathlib import Path
 from typing import Optional
@@ -12,8 +13,9 @@ import typer
 
 from config import ConfigError, RunConfig, build_config, load_config_file
 from config.deployment import Deployment, build
+from runtime.files import DirectoryLocked, lock_directory
 from swarm.app import app, fail
-from swarm.options import command, flag_names, model_flags
+from swarm.options import command, flag_names, model_flags, out_path
 from topologies import TopologyError
 
 RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule"}, exclude={"changes"})
@@ -33,7 +35,7 @@ def default_out(cfg: RunConfig) -> Path:
 def run(
     given: dict,
     config: Optional[Path] = typer.Option(None, "--config", help="YAML run configuration (fields as in config.yaml); the options given here override it"),
-    out: Optional[Path] = typer.Option(None, "--out", help="run directory, refused if it holds a run (default: runs/REWARD__MODE__SCHEDULE__seedS__TIME)"),
+    out: Optional[Path] = typer.Option(None, "--out", parser=out_path, help="run directory, refused if it holds a run (default: runs/REWARD__MODE__SCHEDULE__seedS__TIME)"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
     tensorboard: Optional[Path] = typer.Option(None, "--tensorboard", metavar="DIR", help="also write TensorBoard event files into DIR/<run directory name> (needs the tensorboard extra)"),
 ) -> None:
@@ -74,15 +76,29 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = Fa
 
     With ``resume`` a swarm run interrupted by the loss of its coordinator goes on from its last
     checkpoint."""
-    from coordinator.children import SwarmError
-    from coordinator.outputs import RunWriter
-    from coordinator.progress import episode_progress
-    from coordinator.tensorboard import TensorBoardError, TensorBoardLog
-
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         fail(f"--out: cannot create {out} ({exc.strerror})")
+    try:
+        lock = lock_directory(out)  # a second coordinator on the run is refused while this one runs
+    except DirectoryLocked as exc:
+        fail(str(exc))
+    except OSError as exc:
+        fail(f"--out: cannot write {out} ({exc.strerror})")
+    try:
+        return _execute_locked(cfg, out, show_progress, resume=resume, deployment=deployment, tensorboard=tensorboard)
+    finally:
+        os.close(lock)
+
+
+def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool, deployment,
+                    tensorboard: Path | None) -> int:
+    from coordinator.children import SwarmError
+    from coordinator.outputs import RunWriter, TornFile
+    from coordinator.progress import episode_progress
+    from coordinator.tensorboard import TensorBoardError, TensorBoardLog
+
     try:
         board = TensorBoardLog(tensorboard, out.resolve().name) if tensorboard is not None else None
     except TensorBoardError as exc:
@@ -99,8 +115,12 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = Fa
     except SwarmError as exc:
         fail(str(exc))
     first = runner.first_episode
-    with RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps, save_trajectories=cfg.save_trajectories,
-                   resume_at=first if resume else None) as writer, episode_progress(show_progress) as bar:
+    try:
+        writer = RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps,
+                           save_trajectories=cfg.save_trajectories, resume_at=first if resume else None)
+    except TornFile as exc:
+        fail(str(exc))
+    with writer, episode_progress(show_progress) as bar:
         task = bar.add_task("training", total=cfg.episodes, completed=first, team="-")
 
         def on_episode(result):
@@ -154,7 +174,8 @@ def resume(
     try:
         cfg = run_config(run_dir)
     except (ConfigError, ValueError) as exc:
-        fail(f"{run_dir / 'config.yaml'}: {exc}")
+        where = str(run_dir / "config.yaml")
+        fail(str(exc) if str(exc).startswith(where) else f"{where}: {exc}")
     if (run_dir / "summary.json").exists():
         summary = json.loads((run_dir / "summary.json").read_text())
         if summary.get("episodes") == cfg.episodes:

@@ -8,11 +8,12 @@ from typing import Optional
 import typer
 
 from swarm.app import app, fail
+from swarm.options import out_path
 
 
 @app.command()
 def reproduce(
-    out: Path = typer.Option(..., "--out", help="directory of the study: runs/, configs/, logs/, reproduce.json"),
+    out: Path = typer.Option(..., "--out", parser=out_path, help="directory of the study: runs/, configs/, logs/, reproduce.json"),
     grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs | resilience: every adversary kind x every aggregator x complete-5 and circulant-10"),
     seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default paper 5, attacks and resilience 3; --quick: 2)"),
     episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200, resilience 100; --quick: 6)"),
@@ -32,6 +33,8 @@ def reproduce(
     from experiments.grids import GridArguments, ReproduceError
     from experiments.runner import Reproduction
 
+    if not str(out).strip():
+        fail("--out: an empty path; name a directory")
     try:
         args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,

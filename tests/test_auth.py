@@ -224,3 +224,38 @@ def test_a_join_in_another_roles_name_is_refused():
     assert reason(lambda: Sealer(SECRET, RUN, "coordinator").open(frame, K.join, (Join,))) == "sender"
     ok = Sealer(SECRET, RUN, "agent/2").seal(Join(role="agent/2", pid=1))
     assert Sealer(SECRET, RUN, "coordinator").open(ok, K.join, (Join,))[1]["from"] == "agent/2"
+
+
+def sealed_body(sender: Sealer, kind: str, body: dict) -> bytes:
+    """A frame sealed with the run's key around a body no honest sender would make."""
+    from protocol.auth import SCHEMA_VERSION
+
+    payload = msgpack.packb({"v": SCHEMA_VERSION, "kind": kind, "run": RUN, "from": sender.sender, "inc": 0,
+                             "seq": 10**6, "body": body}, use_bin_type=True)
+    return payload + hmac.new(sender._key, payload, hashlib.sha256).digest()
+
+
+@pytest.mark.parametrize("array", [
+    {"dtype": "<f4", "shape": [{}], "data": b""},          # used to raise TypeError in Zenoh's thread
+    {"dtype": {}, "shape": [1], "data": b"\x00" * 4},
+    {"dtype": "<f4", "shape": [True], "data": b"\x00" * 4},
+    {"dtype": "<f4", "shape": [-1], "data": b""},
+    {"dtype": "<f4", "shape": [2**40, 2**40], "data": b""},
+    {"dtype": "no-such-dtype", "shape": [1], "data": b"\x00" * 4},
+    {"dtype": "<f4", "shape": [1] * 9, "data": b"\x00" * 4},
+    {"dtype": "<f4", "shape": "1", "data": b"\x00" * 4},
+])
+def test_garbage_arrays_in_an_authentic_frame_are_schema_rejections(array):
+    receiver = Sealer(SECRET, RUN, "agent/2")
+    agent1 = Sealer(SECRET, RUN, "agent/1")
+    body = params().model_dump()
+    body["params"] = {"critic/0.weight": array}
+    assert reason(lambda: receiver.open(sealed_body(agent1, "params", body), K.params(1))) == "schema"
+
+
+def test_the_forged_frame_helper_opens_when_its_body_is_valid():
+    """(So that the schema rejections above are the arrays' doing, not the helper's.)"""
+    receiver = Sealer(SECRET, RUN, "agent/2")
+    message, _ = receiver.open(sealed_body(Sealer(SECRET, RUN, "agent/1"), "params", params().model_dump()), K.params(1))
+    assert isinstance(message, Parameters) and message.agent == 1
+    np.testing.assert_array_equal(message.params["critic/0.weight"], params().params["critic/0.weight"])

@@ -238,6 +238,9 @@ BAD_FLAGS = {
     "transport bogus": (["--transport", "carrier-pigeon"], "--transport"),
     "grid too small": (["--agents", "5", "--grid-size", "2"], "agents"),
     "unknown topology": (["--topology", "no-such-graph"], "no-such-graph"),
+    "n-norm inf": (["--reward", "n-norm", "--n-norm", "inf"], "--n-norm"),
+    "liveness inf": (["--liveness", "inf"], "--liveness"),
+    "timeout nan": (["--timeout", "nan"], "--timeout"),
 }
 
 
@@ -247,6 +250,15 @@ def test_bad_flags_are_refused_with_one_line(swarm, tmp_path, args, field):
     result = swarm(*base, *args, *out_args(tmp_path))
     assert_one_line_error(result, field)
     assert not (tmp_path / "never").exists()
+
+
+def test_an_empty_out_path_is_refused(swarm, tmp_path, monkeypatch):
+    """``--out ''`` would otherwise write the run into the current directory."""
+    monkeypatch.chdir(tmp_path)
+    for command in (["run", "--transport", "inproc", "--no-progress", "--episodes", "1", "--steps", "5"],
+                    ["reproduce", "--quick", "--transport", "inproc"]):
+        assert_one_line_error(swarm(*command, "--out", ""), "--out", "empty path")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_topology_with_the_wrong_agent_count(swarm, tmp_path):
@@ -265,6 +277,8 @@ BAD_CONFIGS = {
     "unknown learning key": ("learning:\n  critic_lr: 0.01\n  momentum: 0.9\n", "momentum"),
     "bad value": ("agents: 3\nepisodes: -1\n", "episodes"),
     "not a mapping": ("- agents\n- 3\n", "mapping"),
+    "learning a word": ("learning: abc\n", "learning: must be a mapping"),
+    "learning a list": ("learning: [1, 2]\n", "learning: must be a mapping"),
     "inline graph of wrong size": ("agents: 3\ntopology:\n  agents: 4\n  edges: [[0, 1], [1, 2], [2, 3]]\n", "4 agents"),
 }
 

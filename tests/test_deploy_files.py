@@ -222,7 +222,7 @@ def test_dockerfile():
     text = (DEPLOY / "Dockerfile").read_text()
     assert re.search(r"^FROM python:3\.11-slim\b", text, re.MULTILINE)
     torch = re.search(r"^RUN pip install torch==2\.13\.0 --index-url https://download\.pytorch\.org/whl/cpu$", text, re.MULTILINE)
-    project = re.search(r"^RUN pip install \.(\s|$)", text, re.MULTILINE)
+    project = re.search(r"^RUN pip install -c constraints\.txt \.(\s|$)", text, re.MULTILINE)
     assert torch and project and torch.start() < project.start(), "CPU torch first, then the project"
     assert re.search(r'^ENTRYPOINT \["swarm"\]', text, re.MULTILINE)
     # every package of the project is copied into the build
@@ -231,6 +231,27 @@ def test_dockerfile():
     packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
     for package in packages:
         assert re.search(rf"^COPY {package} ", text, re.MULTILINE), f"Dockerfile does not copy {package}/"
+    assert re.search(r"^COPY .*deploy/constraints\.txt \./$", text, re.MULTILINE)
+
+
+def test_the_image_installs_pinned_dependencies():
+    """deploy/constraints.txt pins every dependency the project declares, each to one version."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+
+    pins = {}
+    for line in (DEPLOY / "constraints.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            assert version and not any(c in version for c in "<>=,*"), f"not a pin: {line!r}"
+            pins[name.lower().replace("_", "-")] = version
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    for dependency in project["dependencies"] + project["optional-dependencies"]["tensorboard"]:
+        requirement = Requirement(dependency)
+        name = requirement.name.lower().replace("_", "-")
+        assert name in pins, f"{name} is not pinned in deploy/constraints.txt"
+        assert requirement.specifier.contains(pins[name].split("+")[0]), f"{name}=={pins[name]} breaks {dependency}"
 
 
 def test_compose_file():
@@ -328,6 +349,16 @@ def test_systemd_unit(path):
         assert values["--id"] == "%i"
     if sub in {"env", "run"}:
         assert values.get("--run", values.get("--run-id")) == "%i", "instance = run id"
+
+
+def test_the_run_unit_is_hardened_and_stops_restarting():
+    """swarm-run@ used to run as root without hardening and restart forever."""
+    unit = parse_unit(DEPLOY / "swarm-run@.service")
+    svc = unit["Service"]
+    for key, value in {"User": "swarm", "NoNewPrivileges": "yes", "ProtectSystem": "strict", "ProtectHome": "yes",
+                       "PrivateTmp": "yes", "ReadWritePaths": "/var/lib/swarm", "Restart": "on-failure"}.items():
+        assert svc.get(key) == [value], f"swarm-run@.service: {key}={value}"
+    assert int(unit["Unit"]["StartLimitBurst"][0]) <= 10 and int(unit["Unit"]["StartLimitIntervalSec"][0]) > 0
 
 
 def test_systemd_units_verify(tmp_path):

@@ -360,3 +360,20 @@ def test_report_of_a_single_run(swarm, tmp_path):
     text = (out / "report.md").read_text()
     assert "1 runs of 1 configurations" in text and "adversarial" in text
 
+
+
+def test_report_names_the_reproduce_command_of_every_study_below_it(tmp_path):
+    """A directory holding several studies (the paper's fixed and early-ending runs) names each command."""
+    from experiments.paper_report import _manifest_line
+
+    made = {}
+    for name, end in (("fixed", "fixed"), ("early", "consensus")):
+        args = GridArguments.resolve(grid="paper", seeds=3, episode_end=end, transport="inproc")
+        (tmp_path / name).mkdir()
+        (tmp_path / name / MANIFEST).write_text(json.dumps({"arguments": args.to_json()}))
+        made[name] = f"`swarm reproduce --out {tmp_path / name} {args.flags()}`"
+    line = _manifest_line(tmp_path)
+    assert line == f"Made by {made['early']}; {made['fixed']}."
+    assert "--episode-end consensus" in made["early"] and "--episode-end fixed" in made["fixed"]
+    assert _manifest_line(tmp_path / "fixed") == f"Made by {made['fixed']}."
+    assert "not made by" in _manifest_line(tmp_path / "nothing-here")

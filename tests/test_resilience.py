@@ -3,6 +3,7 @@ graphs, detection, isolation, silent neighbours, and every bad input."""
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -244,3 +245,25 @@ def test_resilience_grid_and_its_report(tmp_path):
     assert {(r[0], r[1]) for r in rows} == {(k, a) for k in ("cooperative", "byzantine") for a in ("metropolis", "trimmed-mean:1")}
     assert all(r[10] != "—" for r in rows if r[0] == "byzantine")  # its detection is stated
     assert {"resilience_complete-5.png", "resilience_circulant-10.png"} <= set(check_figures(out, report))
+
+
+def test_a_parameter_set_beyond_the_limit_is_dropped_like_a_missing_one(swarm, tmp_path):
+    """Finite values pass every message check; 3e38 would still make an honest network's outputs
+    inf. A set with any value beyond --param-limit is dropped and counted as missing."""
+    from agent.learner import within_limit
+
+    small = {"critic/w": np.ones((2, 2), np.float32)}
+    assert within_limit(small, 1.0) and not within_limit(small, 0.5)
+    assert not within_limit({"critic/w": np.array([3e38], np.float32)}, 1e6)
+    assert within_limit({"critic/w": np.zeros((0,), np.float32)}, 1e6)
+    runs = {}
+    for name, extra in (("default", []), ("limited", ["--param-limit", "100"])):
+        out = tmp_path / name
+        swarm.ok("run", "--transport", "inproc", "--agents", "3", "--episodes", "3", "--steps", "15", "--no-progress",
+                 "--malicious", "0:byzantine", "--byzantine-scale", "1000", *extra, "--out", str(out))
+        with open(out / "consensus.csv", newline="") as f:
+            runs[name] = [r for r in csv.DictReader(f) if r["behaviour"] == "cooperative"]
+    assert {int(r["missing"]) for r in runs["default"]} == {0}
+    # the cooperative agents went without the byzantine agent's set in both rounds (reward net,
+    # critic) of every episode
+    assert {int(r["missing"]) for r in runs["limited"]} == {2}

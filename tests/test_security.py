@@ -116,3 +116,35 @@ def test_a_hostile_process_on_the_bus_changes_nothing(clean):
     print("\nflood:", flood, "rejected:", {role: st["rejected"] for role, st in stats.items()})
     rejected = [e for e in events(out) if e["event"] == "rejected"]
     assert {e["process"] for e in rejected} >= {"coordinator", "env", "agent/0", "agent/1", "agent/2"}
+
+
+def test_zenoh_reassembles_no_message_larger_than_a_frame():
+    """Zenoh's own limit (1 GiB by default) would let a peer make every receiver buffer a huge
+    message before the frame check; every session the bus opens is capped near the frame limit."""
+    from protocol.auth import MAX_FRAME
+    from protocol.bus import zenoh_config
+
+    for mode in ("peer", "client"):
+        cfg = zenoh_config(listen=[], connect=["tcp/127.0.0.1:7447"], mode=mode)
+        assert json.loads(cfg.get_json("transport/link/rx/max_message_size")) == MAX_FRAME + 64 * 1024
+
+
+def test_the_shipped_placeholder_passwords_are_refused(tmp_path):
+    """deploy/zenoh's configs ship CHANGE-ME passwords; a deployment that kept them is refused
+    before a session opens (the password, or a dictionary file that still holds one)."""
+    from protocol.bus import zenoh_config
+
+    shipped = Path(__file__).resolve().parents[1] / "deploy" / "zenoh"
+    with pytest.raises(ValueError, match="usrpwd/password is the shipped placeholder"):
+        zenoh_config(listen=[], connect=["tcp/127.0.0.1:7447"], mode="client", base=shipped / "client.json5")
+    mine = tmp_path / "client.json5"
+    mine.write_text((shipped / "client.json5").read_text().replace("CHANGE-ME-swarm-password", "s3cret-of-ours"))
+    zenoh_config(listen=[], connect=["tcp/127.0.0.1:7447"], mode="client", base=mine)  # accepted
+    users = tmp_path / "users.txt"
+    users.write_text((shipped / "users.txt").read_text())
+    router = tmp_path / "router.json5"
+    router.write_text('{ transport: { auth: { usrpwd: { dictionary_file: "%s" } } } }' % users)
+    with pytest.raises(ValueError, match="dictionary .* holds the shipped placeholder"):
+        zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[], base=router)
+    users.write_text("swarm:s3cret-of-ours\n")
+    zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[], base=router)
