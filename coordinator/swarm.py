@@ -97,6 +97,7 @@ class SwarmRunner(CommandHandling):
         self.local_roles = {"all": self.roles, "env": [roles.ENV], "none": []}[d.spawn]
         self.members: dict[str, dict] = {}  # role -> pid and host of the process admitted last, and its joins
         self.expecting: set[str] = set(self.roles)  # roles the join queryable admits now
+        self.greeted: set[str] = set()  # roles whose hello of the current epoch has come
         self.config_data = cfg.resolved().model_dump(mode="json")
         self.reported: dict[str, dict] = {}  # role -> frames it dropped, by reason, as last reported
         self.events = EventLog(self.out / "events.jsonl")
@@ -264,10 +265,16 @@ class SwarmRunner(CommandHandling):
         bus.serve(keys.command, (Command,), self._on_command)
         bus.serve(keys.join, (Join,), self._on_join)
         bus.announce()
-        try:
-            self._await_hellos(bus, self.roles)
-        except (ChildLost, BusTimeout) as exc:
-            raise SwarmError(str(exc)) from None
+        waiting = list(self.roles)
+        while waiting:
+            try:
+                self._await_hellos(bus, waiting)
+                waiting = []
+            except ChildLost as lost:  # killed while the run gathers its processes: started again
+                self._restart_before_start(bus, lost)
+                waiting = [r for r in waiting if r not in self.greeted or r == lost.role]
+            except BusTimeout as exc:
+                raise SwarmError(str(exc)) from None
         bus.watch(*self.roles)
         release = self._next_release()
         while release is not None:
@@ -325,6 +332,7 @@ class SwarmRunner(CommandHandling):
         def key(m: Message) -> str:
             role = "env" if m.role == "env" else f"agent/{m.agent}"
             got.add(role)
+            self.greeted.add(role)
             with self.lock:
                 self.expecting.discard(role)
             return role
@@ -386,6 +394,19 @@ class SwarmRunner(CommandHandling):
             self.progress.last_team_reward = float(np.mean([r["reward"] for r in result.rows]))
 
     # ------------------------------------------------------------- recovery
+    def _restart_before_start(self, bus: Bus, lost: ChildLost) -> None:
+        """A child killed before the first episode is released: nothing to rewind, start it again."""
+        e = self.first_episode
+        self.recoveries += 1
+        self.events("fault", episode=e, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
+        if self.recoveries > MAX_RECOVERIES:
+            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries")
+        self.children[lost.role].proc.wait()
+        bus.wait_gone(lost.role, self.cfg.liveness * 3 + 5)
+        self._spawn(lost.role)
+        self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
+                    pid=self.children[lost.role].proc.pid, epoch=self.epoch, replayed_episode=None)
+
     def _recover(self, bus: Bus, lost: ChildLost, release: Release) -> None:
         """Kill the lost child, rewind everyone to the start of the episode, restart it, rejoin."""
         e = release.episode

@@ -153,6 +153,34 @@ def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(cl
     assert (out / "episodes.csv").read_text() == reference(clean, episodes, None, "--liveness", "2")
 
 
+def test_a_child_killed_while_the_run_gathers_its_processes_is_started_again(clean):
+    """Killed before it said hello (importing torch, joining): restarted like any other, and the
+    run's numbers are those of an undisturbed one."""
+    out, episodes = clean / "run", 3
+    proc = start("run", "--out", str(out), "--episodes", str(episodes), *BUDGET)
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            assert time.monotonic() < deadline, "agent 1 never started"
+            try:
+                pid = child_pid(out, "agent --id 1")
+                break
+            except (AssertionError, OSError):
+                time.sleep(0.02)
+        assert not (out / "episodes.csv").exists() or episodes_done(out, AGENTS) == 0
+        os.kill(pid, signal.SIGKILL)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    faults = [e for e in events(out) if e["event"] == "fault"]
+    recoveries = [e for e in events(out) if e["event"] == "recovery"]
+    assert [(f["process"], f["episode"]) for f in faults] == [("agent/1", 0)] and "SIGKILL" in faults[0]["reason"]
+    assert [r["process"] for r in recoveries] == ["agent/1"] and recoveries[0]["replayed_episode"] is None
+    assert (out / "episodes.csv").read_text() == reference(clean, episodes)
+
+
 @pytest.mark.long
 def test_coordinator_killed_then_resumed(clean):
     out, episodes = clean / "run", 30
