@@ -130,8 +130,10 @@ class AgentShell:
         return {j: got[j].params for j in sorted(got)}
 
     def state(self, episode: int, t: int) -> Observation:
+        start = time.perf_counter()
         m = self.bus.take(lambda m: isinstance(m, State) and m.episode == episode and m.t == t, self.timeout,
                           f"the environment's state of episode {episode} step {t}")
+        self.bus.times.add("wait_state", time.perf_counter() - start)
         return Observation(m.t, m.observation, m.positions, m.rewards, m.terminated, m.truncated)
 
     # -------------------------------------------------------------- episodes
@@ -148,9 +150,16 @@ class AgentShell:
                 if isinstance(step, Act):
                     bus.send(bus.keys.action(self.id), Action(agent=self.id, episode=e, t=step.t, action=step.action,
                                                              epoch=bus.epoch))
-                    step = episode.send(self.state(e, step.t + 1))
+                    observed = self.state(e, step.t + 1)
+                    start = time.perf_counter()
+                    step = episode.send(observed)
+                    # choosing the next action, or (at a consensus round or the episode's end) learning
+                    bus.times.add("act" if isinstance(step, Act) else "learn", time.perf_counter() - start)
                 else:
-                    step = episode.send(self.exchange(step.params, e))
+                    received = self.exchange(step.params, e)
+                    start = time.perf_counter()
+                    step = episode.send(received)
+                    bus.times.add("learn", time.perf_counter() - start)
         except StopIteration as done:
             outcome = done.value
         self.save(e + 1)
@@ -165,6 +174,7 @@ class AgentShell:
         join_run(bus, peers, self.hello, self.timeout)
         episode_loop(bus, self.first_episode, cfg.episodes, self.play, self.restore, self.hello, self.timeout)
         write_stats(self.run_dir, bus.role, {"consensus_round": latency_summary(self.round_seconds), "missing": self.missing,
+                                             "step_breakdown": bus.times.summary(),
                                              "garbage_dropped": bus.garbage, "rejected": dict(bus.rejected)})
 
 

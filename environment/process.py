@@ -75,9 +75,12 @@ class EnvironmentShell:
             sent = time.perf_counter()
             got = bus.gather(lambda m, t=obs.t: isinstance(m, Action) and m.episode == e and m.t == t, lambda m: m.agent,
                              agents, cfg.timeout, f"actions of episode {e} step {obs.t}")
+            arrived = time.perf_counter()
             if obs.t > 0:  # the first wait of an episode includes the agents' training
-                self.step_latency.append(time.perf_counter() - sent)
+                self.step_latency.append(arrived - sent)
+                bus.times.add("wait_actions", arrived - sent)
             obs = episode.send(np.array([got[i].action for i in agents], dtype=np.int64))
+            bus.times.add("world_step", time.perf_counter() - arrived)
         record = finish(episode)
         self.save(e + 1)
         positions, actions, rewards = record.arrays()
@@ -90,6 +93,7 @@ class EnvironmentShell:
         join_run(bus, roles.roles_of_run(cfg.agents)[1:], self.hello, cfg.timeout)
         episode_loop(bus, self.first_episode, cfg.episodes, self.play, self.restore, self.hello, cfg.timeout)
         write_stats(self.run_dir, roles.ENV, {"lockstep_step": latency_summary(self.step_latency),
+                                              "step_breakdown": bus.times.summary(),
                                               "garbage_dropped": bus.garbage, "rejected": dict(bus.rejected)})
 
 

@@ -16,6 +16,7 @@ import os
 import queue
 import socket
 import tempfile
+import time
 from collections import Counter
 from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ import zenoh
 from protocol.auth import MAX_FRAME, Rejected, Sealer, bus_credentials
 from protocol.keys import Keys
 from protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
+from runtime.stats import PhaseTimes
 from runtime.waits import Deadline, wait_until
 
 log = logging.getLogger("swarm.bus")
@@ -209,6 +211,7 @@ class Bus:
         self.incarnation = epoch
         self.sealer = Sealer(secret, run_id, role, epoch)
         self.rejected: Counter[str] = Counter()
+        self.times = PhaseTimes()  # seal, put and open of every frame (the stats' step breakdown)
         self.session = open_session(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=credentials)
         self._queue: queue.Queue = queue.Queue()
         self._stash: list[Message] = []
@@ -261,11 +264,14 @@ class Bus:
         if len(payload) > MAX_FRAME:  # do not even copy it
             self._reject(key, Rejected("size", f"{len(payload)} bytes, more than {MAX_FRAME}"))
             return None
+        start = time.perf_counter()
         try:
             return self.sealer.open(payload.to_bytes(), key, kinds, **kw)
         except ProtocolError as exc:
             self._reject(key, exc)
             return None
+        finally:
+            self.times.add("open", time.perf_counter() - start)
 
     def _on_sample(self, sample: zenoh.Sample, kinds: tuple[type[Message], ...], accept, check) -> None:
         key = str(sample.key_expr)
@@ -351,7 +357,12 @@ class Bus:
                 key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
                 express=True,
             )
-        pub.put(self.sealer.seal(message))
+        start = time.perf_counter()
+        frame = self.sealer.seal(message)
+        sealed = time.perf_counter()
+        pub.put(frame)
+        self.times.add("seal", sealed - start)
+        self.times.add("put", time.perf_counter() - sealed)
 
     def wait_alive(self, roles: Iterable[str], timeout: float, incarnation: int | None = None) -> None:
         """Wait until every role in ``roles`` has a liveliness token (of ``incarnation``, if given)."""

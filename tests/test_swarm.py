@@ -68,6 +68,20 @@ def test_swarm_equals_inproc_for_every_kind(clean, schedule):
     with np.load(clean / "zenoh" / "trajectories.npz") as z, np.load(clean / "inproc" / "trajectories.npz") as i:
         for key in ("positions", "actions", "rewards", "predicted_rewards", "lengths"):
             np.testing.assert_array_equal(z[key], i[key])
+    # the stats explain a step: where each process's time went, phase by phase
+    stats = {r: json.loads((clean / "zenoh" / "logs" / f"{r}.stats.json").read_text())["step_breakdown"]
+             for r in ("env", "agent-0")}
+    steps, episodes = 12, 2
+    assert stats["env"]["world_step"]["count"] == episodes * steps
+    assert stats["env"]["wait_actions"]["count"] == episodes * (steps - 1)
+    assert stats["agent-0"]["wait_state"]["count"] == episodes * (steps + 1)
+    # (on the step schedule every step learns before it acts again: no separate act phase)
+    acted = sum(stats["agent-0"].get(phase, {}).get("count", 0) for phase in ("act", "learn"))
+    assert acted >= episodes * (steps - 1)
+    for phases in stats.values():
+        assert {"seal", "put", "open"} <= set(phases)
+        for figures in phases.values():
+            assert figures["count"] > 0 and 0 <= figures["median_us"] <= figures["max_us"]
 
 
 def start_long_run(out: Path, *extra: str) -> subprocess.Popen:
