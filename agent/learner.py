@@ -34,6 +34,7 @@ from agent.networks import forward_numpy, get_params, mlp, set_params
 from agent.optim import Adam
 from agent.settings import LearningConfig
 from environment.grid import N_ACTIONS
+from runtime import watchdog
 from topologies.weights import neighbours
 
 ConsensusRound = Generator[Params, dict[int, Params], None]
@@ -258,6 +259,7 @@ class Learner:
         """``steps`` Adam steps on ``loss_fn``; each step's loss goes to the episode's diagnostics."""
         losses = self.losses[counter]
         for _ in range(steps):
+            watchdog.tick()  # (a swarm child's heartbeat: runtime/watchdog.py)
             opt.zero_grad()
             loss = loss_fn()
             loss.backward()

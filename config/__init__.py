@@ -155,6 +155,7 @@ class RunConfig(BaseModel):
     listen: str | None = Field(None, description="zenoh: the hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447; none: a free loopback port")
     timeout: float = Field(120.0, gt=0, description="seconds a swarm process waits for a message before the run stops, naming who is late")
     liveness: float = Field(5.0, gt=0, description="seconds of silence after which a (frozen) swarm process is declared dead and restarted")
+    hang_timeout: float = Field(60.0, gt=0, description="seconds without progress of a swarm process's Python main loop (a deadlock, a wait outside the bus) after which it kills itself and is recovered like a killed one")
     aggregator: AggregatorName = Field("metropolis", description="how an agent combines its parameters with its neighbours': metropolis (eq. 4), trimmed-mean (W-MSR), median, clipped (centered clipping) or projection (RPBCAC)")
     trim: int = Field(1, ge=0, description="trimmed-mean and projection: H, how many neighbour values above and below the agent's own it drops (or clips) per coordinate")
     clip: float = Field(1.0, gt=0, description="clipped: tau, the L2 distance (per network) by which a neighbour can pull the agent at most")

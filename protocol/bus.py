@@ -27,6 +27,7 @@ import zenoh
 from protocol.auth import MAX_FRAME, Rejected, Sealer, bus_credentials
 from protocol.keys import Keys
 from protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
+from runtime import watchdog
 from runtime.stats import PhaseTimes
 from runtime.waits import Deadline, wait_until
 
@@ -398,6 +399,7 @@ class Bus:
                 return self._stash.pop(k)
         deadline = Deadline(timeout)
         while True:
+            watchdog.tick()
             try:
                 item = self._queue.get(timeout=min(deadline.remaining, 0.5))
             except queue.Empty:

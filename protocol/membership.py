@@ -20,6 +20,7 @@ from protocol.auth import Sealer
 from protocol.bus import Bus, BusAccess, BusTimeout, Rewind, ask
 from protocol.keys import Keys
 from protocol.messages import Control, Hello, Join, Release
+from runtime import watchdog
 from runtime.waits import Deadline
 
 log = logging.getLogger("swarm.bus")
@@ -81,6 +82,8 @@ def take_part(access: BusAccess, role: str, join_timeout: float, parse: Callable
     shell and runs it."""
     admission = request_join(access, role, join_timeout)
     cfg = parse(admission.config)
+    watchdog.install_test_hang()
+    watchdog.start(getattr(cfg, "hang_timeout", 60.0), role)
     with access.bus(role, lease=cfg.liveness, epoch=admission.epoch) as bus:
         play(bus, cfg, admission.first_episode)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from runtime import watchdog
+
 
 class Deadline:
     """``timeout`` seconds from now: ``remaining``, ``expired``, and sleeping towards it."""
@@ -22,6 +24,7 @@ class Deadline:
         return time.monotonic() >= self.end
 
     def sleep(self, seconds: float) -> None:
+        watchdog.tick()  # a bounded wait is progress
         time.sleep(min(seconds, self.remaining))
 
 

@@ -182,6 +182,32 @@ def test_a_child_killed_while_the_run_gathers_its_processes_is_started_again(cle
 
 
 @pytest.mark.long
+def test_a_hung_python_main_thread_is_recovered_like_a_killed_process(clean, monkeypatch):
+    """Zenoh's threads keep a hung process's liveliness token alive; its own watchdog ends it
+    after --hang-timeout without progress, and the run recovers it and finishes unchanged."""
+    monkeypatch.setenv("SWARM_FAULT_INJECTION", "1")  # SIGUSR1 blocks a child's main thread for ever
+    out, episodes = clean / "run", 8
+    proc = start("run", "--out", str(out), "--episodes", str(episodes), "--hang-timeout", "3", *BUDGET)
+    try:
+        wait_for_episodes(out, 2, AGENTS, proc)
+        pid = child_pid(out, "agent --id 1")
+        os.kill(pid, signal.SIGUSR1)
+        deadline = time.monotonic() + 60
+        while not any(e["event"] == "recovery" for e in events(out)):
+            assert time.monotonic() < deadline, events(out)
+            time.sleep(0.2)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    (fault,) = [e for e in events(out) if e["event"] == "fault"]
+    assert fault["process"] == "agent/1" and "SIGKILL" in fault["reason"]
+    assert "hung" in (out / "logs" / "agent-1.log").read_text()
+    assert (out / "episodes.csv").read_text() == reference(clean, episodes)
+
+
+@pytest.mark.long
 def test_coordinator_killed_then_resumed(clean):
     out, episodes = clean / "run", 30
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--save-trajectories", *BUDGET)
