@@ -158,6 +158,8 @@ class GridArguments:
     @classmethod
     def from_json(cls, data: dict) -> "GridArguments":
         names = {f.name for f in fields(cls)}
+        # Manifests written before the resilience grid have no aggregators: they ran metropolis.
+        data = {"aggregators": ["metropolis"], **data}
         if set(data) != names:
             raise ValueError(f"fields {sorted(data)} are not {sorted(names)}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})

@@ -377,3 +377,11 @@ def test_report_names_the_reproduce_command_of_every_study_below_it(tmp_path):
     assert "--episode-end consensus" in made["early"] and "--episode-end fixed" in made["fixed"]
     assert _manifest_line(tmp_path / "fixed") == f"Made by {made['fixed']}."
     assert "not made by" in _manifest_line(tmp_path / "nothing-here")
+
+
+def test_a_manifest_from_before_the_aggregators_reads_as_metropolis():
+    args = GridArguments.resolve(grid="attacks", quick=True, transport="inproc")
+    old = {k: v for k, v in args.to_json().items() if k != "aggregators"}
+    assert GridArguments.from_json(old) == args
+    with pytest.raises(ValueError, match="fields"):
+        GridArguments.from_json({**old, "bogus": 1})
