@@ -41,7 +41,7 @@ from runtime.roles import is_role
 SECRET_BYTES = 32
 TAG_BYTES = 32
 MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at; ours are far smaller
-REASONS = ("size", "auth", "run", "sender", "replay", "schema")
+REASONS = ("size", "auth", "run", "sender", "replay", "schema", "overflow")
 
 
 class SecretError(ValueError):

@@ -62,6 +62,7 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
+MAX_QUEUED = 16384  # messages a process holds unread (queue) and unasked-for (stash), each
 PLACEHOLDER = "CHANGE-ME"
 
 
@@ -214,8 +215,11 @@ class Bus:
         self.rejected: Counter[str] = Counter()
         self.times = PhaseTimes()  # seal, put and open of every frame (the stats' step breakdown)
         self.session = open_session(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=credentials)
-        self._queue: queue.Queue = queue.Queue()
+        # Bounded: an insider that floods authentic frames (no run sends a process more than a
+        # few hundred at a time) makes the bus drop them, counted as "overflow", not grow.
+        self._queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED)
         self._stash: list[Message] = []
+        self._gone: list[str] = []  # watched roles whose loss did not fit in the full queue
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list = []
         self._alive: dict[str, set[str]] = {}
@@ -247,7 +251,10 @@ class Bus:
         else:
             live.discard(incarnation)
             if role in self._watch_roles:
-                self._queue.put((_GONE, role))
+                try:
+                    self._queue.put_nowait((_GONE, role))
+                except queue.Full:  # under a flood: take() still sees it, in _gone
+                    self._gone.append(role)
 
     @property
     def garbage(self) -> int:
@@ -293,7 +300,10 @@ class Bus:
                 self._reject(key, exc)
                 return
         if accept is None or accept(message):
-            self._queue.put(message)
+            try:
+                self._queue.put_nowait(message)
+            except queue.Full:
+                self._reject(key, Rejected("overflow", f"more than {MAX_QUEUED} messages waiting"))
 
     # ------------------------------------------------------------------ api
     def subscribe(
@@ -401,7 +411,7 @@ class Bus:
         while True:
             watchdog.tick()
             try:
-                item = self._queue.get(timeout=min(deadline.remaining, 0.5))
+                item = (_GONE, self._gone.pop(0)) if self._gone else self._queue.get(timeout=min(deadline.remaining, 0.5))
             except queue.Empty:
                 if deadline.expired:
                     raise BusTimeout(f"{self.role}: waited {timeout:g} s for {what() if callable(what) else what}") from None
@@ -424,6 +434,9 @@ class Bus:
             if match(item):
                 return item
             self._stash.append(item)
+            if len(self._stash) > MAX_QUEUED:  # the oldest message that nothing has asked for goes
+                self._stash.pop(0)
+                self.rejected["overflow"] += 1
 
     def discard(self, stale: Callable[[Message], bool]) -> None:
         """Forget the kept messages that ``stale`` says no wait will ask for again (late ones)."""

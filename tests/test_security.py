@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 from swarmtools import assert_nothing_left, child_pid, events, finish, run, start, wait_for_episodes
@@ -148,3 +149,46 @@ def test_the_shipped_placeholder_passwords_are_refused(tmp_path):
         zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[], base=router)
     users.write_text("swarm:s3cret-of-ours\n")
     zenoh_config(listen=["tcp/127.0.0.1:0"], connect=[], base=router)
+
+
+def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
+    """An insider can seal as many valid frames as it likes; the receiver holds at most MAX_QUEUED
+    unread and MAX_QUEUED unasked-for, drops the rest as "overflow", and still delivers what it is
+    asked for."""
+    import protocol.bus as busmod
+    from protocol.auth import Sealer
+    from protocol.bus import Bus, free_port
+    from protocol.messages import Parameters
+
+    monkeypatch.setattr(busmod, "MAX_QUEUED", 8)
+    secret, run = bytes(range(32)), "flood"
+    port = free_port()
+    bus = Bus(run, "agent/2", secret=secret, listen=[f"tcp/127.0.0.1:{port}"], connect=[])
+    try:
+        bus._queue.maxsize = 8
+        agent1 = Sealer(secret, run, "agent/1")
+        key = bus.keys.params(1)
+
+        class Sample:
+            def __init__(self, frame):
+                self.key_expr, self.payload = key, zenoh.ZBytes(frame)
+
+        def frame(r):
+            return Parameters(epoch=0, agent=1, episode=0, round=r, params={"critic/0.weight": np.zeros((2, 2), np.float32)})
+
+        kinds = (Parameters,)
+        for r in range(100):
+            bus._on_sample(Sample(agent1.seal(frame(r))), kinds, None, None)
+        assert bus._queue.qsize() == 8 and bus.rejected["overflow"] == 92
+        # asking for the newest queued round stashes the others, within the bound
+        got = bus.take(lambda m: m.round == 7, 1.0, "round 7")
+        assert got.round == 7 and len(bus._stash) == 7
+        for r in range(100, 120):
+            bus._on_sample(Sample(agent1.seal(frame(r))), kinds, None, None)
+        try:
+            bus.take(lambda m: m.round == 10**6, 1.0, "nothing")
+        except busmod.BusTimeout:
+            pass
+        assert len(bus._stash) <= 8 and bus.rejected["overflow"] > 92
+    finally:
+        bus.close()
