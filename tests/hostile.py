@@ -74,7 +74,9 @@ def main() -> None:
                            "params": {"reward/0.weight": {"dtype": "<f8", "shape": [1], "data": np.array([np.nan]).tobytes()}}}}
     junk = [b"\x00garbage", b"\x93\x01\x02\x03", unsigned, unsigned + secrets.token_bytes(32),
             msgpack.packb(nan_params) + secrets.token_bytes(32)]
-    oversized = b"\x00" * (MAX_FRAME + 1024 * 1024)
+    # just over the frame limit (our size check drops it) and far over it (Zenoh itself drops it:
+    # every session caps its receive max_message_size near the frame limit)
+    oversized = [b"\x00" * (MAX_FRAME + 1024), b"\x00" * (MAX_FRAME + 1024 * 1024)]
 
     cfg = zenoh_config(listen=[], connect=[hub], mode="client", credentials=credentials)
     stats = {"sent": 0, "replayed": 0, "oversized": 0, "queries": 0, "replies": 0}
@@ -105,8 +107,9 @@ def main() -> None:
                 stats["replayed"] += 2
             if round_ % 10 == 0:
                 for key in (keys.state, keys.params(0), keys.control):
-                    session.put(key, oversized)
-                    stats["oversized"] += 1
+                    for frame in oversized:
+                        session.put(key, frame)
+                        stats["oversized"] += 1
                 for qkey, msg, role in ((keys.command, Command(op="inject", agent=0, behaviour="greedy"), "tool"),
                                         (keys.join, Join(role="agent/0", pid=1), "agent/0")):
                     for payload in (forger[role].seal(msg), b"\x00junk"):
