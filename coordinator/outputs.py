@@ -186,11 +186,14 @@ class CsvLog:
         with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=self.columns)
             writer.writeheader()
-            writer.writerows({k: "" if row[k] is None else row[k] for k in self.columns} for row in rows)
+            writer.writerows(map(self._cells, rows))
+
+    def _cells(self, row: dict) -> dict:
+        return {k: "" if row[k] is None else row[k] for k in self.columns}
 
     def _write(self, rows: list[dict]) -> None:
         for row in rows:
-            self._csv.writerow({k: "" if row[k] is None else row[k] for k in self.columns})
+            self._csv.writerow(self._cells(row))
         self._file.flush()
         os.fsync(self._file.fileno())
 

@@ -394,13 +394,17 @@ class SwarmRunner(CommandHandling):
             self.progress.last_team_reward = float(np.mean([r["reward"] for r in result.rows]))
 
     # ------------------------------------------------------------- recovery
+    def _count_fault(self, lost: ChildLost, episode: int) -> None:
+        """Log the fault and count it as a recovery; give up past MAX_RECOVERIES."""
+        self.recoveries += 1
+        self.events("fault", episode=episode, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
+        if self.recoveries > MAX_RECOVERIES:
+            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries")
+
     def _restart_before_start(self, bus: Bus, lost: ChildLost) -> None:
         """A child killed before the first episode is released: nothing to rewind, start it again."""
         e = self.first_episode
-        self.recoveries += 1
-        self.events("fault", episode=e, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
-        if self.recoveries > MAX_RECOVERIES:
-            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries")
+        self._count_fault(lost, e)
         self.children[lost.role].proc.wait()
         bus.wait_gone(lost.role, self.cfg.liveness * 3 + 5)
         self._spawn(lost.role)
@@ -410,10 +414,7 @@ class SwarmRunner(CommandHandling):
     def _recover(self, bus: Bus, lost: ChildLost, release: Release) -> None:
         """Kill the lost child, rewind everyone to the start of the episode, restart it, rejoin."""
         e = release.episode
-        self.recoveries += 1
-        self.events("fault", episode=e, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
-        if self.recoveries > MAX_RECOVERIES:
-            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries")
+        self._count_fault(lost, e)
         child = self.children.get(lost.role)
         if child is not None:
             if child.proc.poll() is None:
