@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from swarmtools import assert_nothing_left
 from typer.testing import CliRunner
 
 from swarm.cli import app
@@ -50,3 +51,10 @@ def _one_torch_thread():
     import torch
 
     torch.set_num_threads(1)
+
+
+@pytest.fixture
+def clean(tmp_path):
+    """Fail the test if any process started for it outlives it (and kill such processes)."""
+    yield tmp_path
+    assert_nothing_left(tmp_path)

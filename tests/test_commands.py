@@ -3,17 +3,10 @@ ended run or a wrong directory (one error line, exit 2). Loopback only, nothing 
 
 from __future__ import annotations
 
-import pytest
-from swarmtools import assert_nothing_left, finish, run, start, wait_for_episodes
+from swarmtools import finish, run, start, wait_for_episodes
 
 AGENTS = 3
 BUDGET = ["--agents", str(AGENTS), "--steps", "40", "--no-progress"]
-
-
-@pytest.fixture
-def clean(tmp_path):
-    yield tmp_path
-    assert_nothing_left(tmp_path)
 
 
 def test_commands_against_ended_runs_and_wrong_directories(clean):

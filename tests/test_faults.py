@@ -16,7 +16,6 @@ import time
 import pytest
 import yaml
 from swarmtools import (
-    assert_nothing_left,
     child_pid,
     episodes_done,
     events,
@@ -29,12 +28,6 @@ from swarmtools import (
 
 AGENTS = 3
 BUDGET = ["--agents", str(AGENTS), "--steps", "40", "--no-progress"]
-
-
-@pytest.fixture
-def clean(tmp_path):
-    yield tmp_path
-    assert_nothing_left(tmp_path)
 
 
 def config(tmp_path, name: str, changes: list[dict] | None = None) -> str:

@@ -11,17 +11,11 @@ import time
 from pathlib import Path
 
 import pytest
-from swarmtools import SWARM, assert_nothing_left, events, run, wait_for_episodes
+from swarmtools import SWARM, events, run, wait_for_episodes
 
 from protocol.bus import free_port
 
 ARGS = ["--agents", "3", "--episodes", "60", "--steps", "40", "--seed", "3", "--no-progress", "--liveness", "2"]
-
-
-@pytest.fixture
-def clean(tmp_path):
-    yield tmp_path
-    assert_nothing_left(tmp_path)
 
 
 def start(log: Path, *args: str) -> subprocess.Popen:

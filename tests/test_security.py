@@ -19,19 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from swarmtools import assert_nothing_left, child_pid, events, finish, run, start, wait_for_episodes
+from swarmtools import child_pid, events, finish, run, start, wait_for_episodes
 
 from protocol.auth import bus_credentials, load_secret
 from protocol.bus import zenoh_config
 
 HERE = Path(__file__).parent
 ARGS = ["--agents", "3", "--episodes", "8", "--steps", "40", "--no-progress"]
-
-
-@pytest.fixture
-def clean(tmp_path):
-    yield tmp_path
-    assert_nothing_left(tmp_path)
 
 
 def wait_for_run_info(out: Path, proc: subprocess.Popen, timeout: float = 60) -> dict:

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from swarmtools import (
-    assert_nothing_left,
     child_pid,
     episodes_done,
     finish,
@@ -23,13 +22,6 @@ from swarmtools import (
 )
 
 SMALL = ["--agents", "4", "--episodes", "2", "--steps", "15", "--no-progress"]
-
-
-@pytest.fixture
-def clean(tmp_path):
-    """Fail the test if any process started for it outlives it (and kill such processes)."""
-    yield tmp_path
-    assert_nothing_left(tmp_path)
 
 
 def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
