@@ -99,24 +99,26 @@ def ping_pong(n: int = 2000, via_router: bool = False) -> dict:
             router.wait(timeout=10)
 
 
-def frame_costs(n: int = 5000) -> dict:
-    """Microseconds to seal and to open (authenticate, check, validate) one State and one Action."""
+def frame_costs(n: int = 5000, agents: int = 5) -> dict:
+    """Microseconds to seal and to open (authenticate, check, validate) one State (sealed for every
+    agent) and one Action (sealed for the environment), in a run of ``agents`` agents."""
     import os
     import timeit
 
-    from protocol.auth import Sealer
+    from protocol.auth import Credentials, Sealer
     from protocol.keys import Keys
     from protocol.messages import Action, State
 
     secret, keys = os.urandom(32), Keys("bench")
-    env, agent, receiver = (Sealer(secret, "bench", role) for role in ("env", "agent/1", "agent/0"))
+    env, agent, other = (Sealer(Credentials.issue(secret, "bench", role, agents)) for role in ("env", "agent/1", "agent/0"))
     out = {}
-    for name, sealer, key, message in (
-        ("state", env, keys.state, State(epoch=0, episode=0, t=1, positions=np.zeros(5, dtype=np.int64), observation=np.zeros(5, dtype=np.float32), rewards=np.zeros(5))),
-        ("action", agent, keys.action(1), Action(epoch=0, agent=1, episode=0, t=1, action=2)),
+    for name, sealer, receiver, key, message in (
+        ("state", env, other, keys.state, State(epoch=0, episode=0, t=1, positions=np.zeros(agents, dtype=np.int64),
+                                                observation=np.zeros(agents, dtype=np.float32), rewards=np.zeros(agents))),
+        ("action", agent, env, keys.action(1), Action(epoch=0, agent=1, episode=0, t=1, action=2)),
     ):
-        out[f"seal_{name}_us"] = timeit.timeit(lambda: sealer.seal(message), number=n) / n * 1e6
-        frames = iter([sealer.seal(message) for _ in range(n)])
+        out[f"seal_{name}_us"] = timeit.timeit(lambda: sealer.seal(message, key), number=n) / n * 1e6
+        frames = iter([sealer.seal(message, key) for _ in range(n)])
         out[f"open_{name}_us"] = timeit.timeit(lambda: receiver.open(next(frames), key, (type(message),)), number=n) / n * 1e6
     return {k: round(v, 1) for k, v in out.items()}
 
@@ -134,7 +136,8 @@ def main() -> None:
     if args.echo:
         echo_server(args.echo, args.echo_mode)
         return
-    print(f"sealed frames, 5 agents: {frame_costs()}")
+    for n in (5, 50):
+        print(f"sealed frames, {n} agents: {frame_costs(agents=n)}")
     print(f"bare Zenoh ping-pong, 64 B, peer to peer: {ping_pong()}")
     print(f"bare Zenoh ping-pong, 64 B, client -> router -> client (the swarm's path): {ping_pong(via_router=True)}")
     plans = [("episode", args.episodes, args.steps), ("step", args.step_episodes, args.step_steps)]

@@ -2,7 +2,7 @@
 
 :class:`Meeting` is what every process needs to find its run's bus (``swarm run`` and the
 ``swarm agent`` / ``swarm env`` that join it); :class:`Deployment` adds what only the coordinator
-decides: which processes it starts itself and where the secret is.
+decides: which processes it starts itself and where the master secret is.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class Meeting(BaseModel):
 
 class Deployment(Meeting):
     spawn: Literal["all", "env", "none"] = Field("all", description="which processes this command starts: all | env | none; the others join from other hosts (needs --connect)")
-    secret_file: Path | None = Field(None, description="the run's secret, mode 0600; made if missing (default: OUT/secret); copy it to every host that joins")
+    secret_file: Path | None = Field(None, description="the run's master secret, mode 0600; made if missing (default: OUT/secret); it stays with the coordinator: other hosts get their role's credentials (swarm credentials issue)")
 
     @model_validator(mode="after")
     def _spawn_needs_router(self) -> "Deployment":

@@ -1,7 +1,7 @@
 """Talking to a running coordinator: ``swarm status``, ``swarm inject``, ``swarm topology apply``.
 
-The run directory's ``run.json`` says where the run's bus listens and where its secret is; the
-command travels, sealed with the secret, as a Zenoh query to the coordinator's
+The run directory's ``run.json`` says where the run's bus listens and where the operator's
+credentials are (``credentials/operator.cred``); the command travels, sealed with them, as a Zenoh query to the coordinator's
 ``swarm/<run>/command`` queryable and comes back as a sealed reply.
 """
 
@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import zenoh
 
-from protocol.auth import Sealer, SecretError, load_secret
+from protocol.auth import Credentials, Sealer, SecretError
 from protocol.bus import BusAccess, ask
 from protocol.keys import Keys
 from protocol.messages import Command
@@ -67,8 +68,22 @@ def run_info(run_dir: Path) -> dict:
         raise ControlError(f"--run {run_dir}: unreadable run.json ({exc})") from None
 
 
-def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
-    """Send ``command`` to the coordinator of the run in ``run_dir``; return its reply's data."""
+def operator_credentials(run_dir: Path, info: dict, path: Path | None = None) -> Credentials:
+    """The operator's credentials for the run in ``run_dir``: ``path``, else those its coordinator wrote."""
+    path = Path(path or info.get("operator_credentials") or Path(run_dir) / "credentials" / "operator.cred")
+    try:
+        creds = Credentials.load(path)
+    except SecretError as exc:
+        raise ControlError(f"--run {run_dir}: {exc}") from None
+    if creds.role != "operator" or creds.run_id != info.get("run_id"):
+        raise ControlError(f"--run {run_dir}: {path} holds the credentials of {creds.role} in run {creds.run_id}, "
+                           f"not of the operator of run {info.get('run_id')}; issue them with `swarm credentials issue --role operator`")
+    return creds
+
+
+def send(run_dir: Path, command: Command, timeout: float = 10.0, credentials: Path | None = None) -> dict:
+    """Send ``command`` to the coordinator of the run in ``run_dir`` as its operator (with the
+    credentials in ``credentials``, else the run's ``credentials/operator.cred``); return its reply's data."""
     info = run_info(run_dir)
 
     def ended() -> ControlError:
@@ -78,12 +93,9 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
     if not coordinator_alive(info):
         raise ended()
     keys = Keys(info["run_id"])
-    try:
-        secret = load_secret(Path(info.get("secret_file") or Path(run_dir) / "secret"))
-    except SecretError as exc:
-        raise ControlError(f"--run {run_dir}: {exc}") from None
+    creds = operator_credentials(run_dir, info, credentials)
     base = info.get("zenoh_config")
-    access = BusAccess(info["run_id"], secret, info["hub"], embedded=info.get("embedded_hub", True),
+    access = BusAccess(creds, info["hub"], embedded=info.get("embedded_hub", True),
                        base=Path(base) if base else None)
     try:
         here = os.getcwd()
@@ -98,7 +110,7 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0) -> dict:
             raise ended() from None
         raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})") from None
     with session:
-        answer = ask(session, Sealer(secret, info["run_id"], "tool", incarnation=os.getpid()), keys.command, command, timeout)
+        answer = ask(session, Sealer(creds, incarnation=time.time_ns()), keys.command, command, timeout)
         if answer is not None:
             if not answer.ok:
                 raise ControlError(answer.error)

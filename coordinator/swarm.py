@@ -38,7 +38,7 @@ from config.plan import Plan
 from coordinator.children import Child, ChildLost, SwarmError, launch, stop, swarm_command
 from coordinator.commands import CommandHandling, describe, requester
 from coordinator.results import EpisodeResult, after_episode, episode_result
-from protocol.auth import SecretError, load_secret, new_secret
+from protocol.auth import Credentials, SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, ProtocolError, Release
 from runtime import checkpoint, roles
@@ -90,8 +90,10 @@ class SwarmRunner(CommandHandling):
             secret = load_secret(self.secret_file) if self.secret_file.exists() else new_secret(self.secret_file)
         except SecretError as exc:
             raise SwarmError(str(exc)) from None
-        self.access = BusAccess(self.run_id, secret, self.hub, embedded=d.connect is None,
+        self.master = secret  # only this process holds it; every other gets its own role's credentials
+        self.access = BusAccess(self.credentials(roles.COORDINATOR), self.hub, embedded=d.connect is None,
                                 base=Path(d.zenoh_config).absolute() if d.zenoh_config else None)
+        self.credentials_dir = (self.out / "credentials").absolute()
         self.children: dict[str, Child] = {}
         self.roles = roles.roles_of_run(cfg.agents)
         self.local_roles = {"all": self.roles, "env": [roles.ENV], "none": []}[d.spawn]
@@ -116,6 +118,25 @@ class SwarmRunner(CommandHandling):
         self.released = self.first_episode - 1  # the last episode released
         self.bus: Bus | None = None
         self.shapes = shared_shapes(cfg.agents, cfg.learning.hidden)
+
+    # ---------------------------------------------------------- credentials
+    def credentials(self, role: str) -> Credentials:
+        return Credentials.issue(self.master, self.run_id, role, self.cfg.agents)
+
+    def credentials_file(self, role: str) -> Path:
+        return self.credentials_dir / f"{roles.file_name(role)}.cred"
+
+    def write_credentials(self) -> None:
+        """``OUT/credentials/<role>.cred`` (mode 0600, in a directory of mode 0700) for every role
+        of the run and for the operator: local children are started with theirs, remote ones get a
+        copy of theirs, ``swarm status`` and the other operator commands use ``operator.cred``."""
+        self.credentials_dir.mkdir(mode=0o700, exist_ok=True)
+        os.chmod(self.credentials_dir, 0o700)
+        for role in [*self.roles, roles.OPERATOR]:
+            try:
+                self.credentials(role).write(self.credentials_file(role), overwrite=True)
+            except SecretError as exc:
+                raise SwarmError(str(exc)) from None
 
     # ----------------------------------------------------------- checkpoint
     def _checkpoint_text(self) -> str:
@@ -172,9 +193,9 @@ class SwarmRunner(CommandHandling):
     def _spawn(self, role: str) -> None:
         log_path = self.out / "logs" / f"{roles.file_name(role)}.log"
         args = ["env"] if role == roles.ENV else ["agent", "--id", str(roles.agent_id(role))]
-        # The secret travels as the path of a file only its owner may read; never on the command line.
+        # Its credentials travel as the path of a file only their owner may read, never on the command line.
         cmd = swarm_command() + args + [
-            "--connect", self.hub, "--run", self.run_id, "--secret-file", str(self.secret_file),
+            "--connect", self.hub, "--run", self.run_id, "--credentials", str(self.credentials_file(role)),
             "--state-dir", str(self.out.absolute()), "--join-timeout", str(max(self.cfg.timeout, 60.0)),
         ]
         if self.access.embedded:
@@ -203,6 +224,7 @@ class SwarmRunner(CommandHandling):
         """``run.json``: where this run's bus listens and who coordinates it, for tools that join it."""
         info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "coordinator_started": start_ticks(), "key_prefix": f"swarm/{self.run_id}",
                 "embedded_hub": self.access.embedded, "secret_file": str(self.secret_file),
+                "operator_credentials": str(self.credentials_file(roles.OPERATOR)),
                 "zenoh_config": str(self.access.base) if self.access.base else None, "spawn": self.deploy.spawn,
                 "join_timeout": self.deploy.join_timeout,
                 "cwd": os.getcwd()}  # where relative paths in the Zenoh config (certificates) resolve
@@ -210,6 +232,7 @@ class SwarmRunner(CommandHandling):
 
     # ------------------------------------------------------------------ run
     def run(self, on_episode: Callable[[EpisodeResult], None]) -> None:
+        self.write_credentials()
         self.write_run_info()
         if not self.resumed:
             self.save_checkpoint()
@@ -225,7 +248,7 @@ class SwarmRunner(CommandHandling):
         far = [r for r in self.roles if r not in self.local_roles]
         if far:
             print(f"run {self.run_id} waits for {', '.join(far)} (up to {self.deploy.join_timeout:g} s); on their hosts: "
-                  f"{self._join_command(far, f'COPY-OF-{self.secret_file.name}')}", file=sys.stderr, flush=True)
+                  f"{self._join_command(far)}", file=sys.stderr, flush=True)
         try:
             with self._open_bus() as bus:
                 self.bus = bus
@@ -246,7 +269,7 @@ class SwarmRunner(CommandHandling):
         deadline = Deadline(self.deploy.join_timeout)
         while True:
             try:
-                return self.access.bus(roles.COORDINATOR, lease=self.cfg.liveness, hub=self.access.embedded)
+                return self.access.bus(lease=self.cfg.liveness, hub=self.access.embedded)
             except zenoh.ZError as exc:
                 if self.access.embedded:
                     raise SwarmError(f"cannot open the hub at {self.hub} ({str(exc).splitlines()[0]})") from None
@@ -343,16 +366,17 @@ class SwarmRunner(CommandHandling):
         except BusTimeout:
             missing = [r for r in waiting if r not in got]
             far = [r for r in missing if r not in self.children]
-            hint = f"; start each on its host: {self._join_command(far, 'FILE')}" if far else ""
+            hint = f"; start each on its host: {self._join_command(far)}" if far else ""
             raise BusTimeout(f"no hello from {', '.join(missing)} within {timeout:g} s{hint}") from None
         finally:
             with self.lock:
                 self.expecting = set()
 
-    def _join_command(self, roles: list[str], secret_file: str) -> str:
-        """The command that starts ``roles`` on another host, for messages."""
-        what = "env" if roles == ["env"] else "agent --id I"
-        return f"swarm {what} --connect {self.hub} --run {self.run_id} --secret-file {secret_file}"
+    def _join_command(self, far: list[str]) -> str:
+        """The command that starts ``far`` roles on other hosts, for messages."""
+        what, cred = ("env", "env") if far == [roles.ENV] else ("agent --id I", "agent-I")
+        return (f"swarm {what} --connect {self.hub} --run {self.run_id} --credentials COPY-OF-{cred}.cred "
+                f"(each role's credentials are in {self.credentials_dir})")
 
     def _next_release(self) -> Release | None:
         """Apply the changes due at the next episode, checkpoint, and build its release."""

@@ -1,23 +1,34 @@
-"""Who may speak on a run's bus: the per-run secret, sealed frames, and bus credentials.
+"""Who may speak on a run's bus: the run's master secret, per-role credentials, sealed frames.
 
-Every frame on the bus is ``msgpack(envelope) || HMAC-SHA256(key, msgpack(envelope))`` where the
-envelope ``{v, kind, run, from, inc, seq, body}`` names the run, the sender's role (``coordinator``,
-``env``, ``agent/<i>``, ``tool``), the epoch it started in (``inc``) and a sequence number that
-grows with every frame it sends. A receiver, in this order:
+**Identity.** Only the coordinator holds the run's master secret (32 random bytes, hex in a file
+of mode 0600: ``swarm secret``). Every other process holds the credentials of its own role alone
+(:class:`Credentials`, ``swarm credentials issue``): the role's *receive key*
+``R_b = HMAC(master, "swarm/receive/<run>/<b>")`` and, for each role ``b`` it sends to, the
+directed key ``K_{a->b} = HMAC(R_b, "swarm/from/<a>")``. A receiver ``b`` derives the key of any
+sender from its own receive key; nobody can compute ``K_{a->b}`` without ``R_b`` or the master, so
+a process holding agent 1's credentials can seal frames that others accept as agent 1's and no
+one else's. (Pairwise keys rather than signatures: an Ed25519 verification costs about 170 us
+here, and the environment verifies N actions per step; an HMAC costs about 2 us.)
+
+**Frames.** ``msgpack([from, payload, {recipient: tag}])`` where ``payload`` is
+``msgpack({v, kind, run, from, key, inc, seq, body})`` (the key it is published on is under the
+tag) and ``tag = HMAC-SHA256(K_{from->recipient}, SHA-256(payload))[:16]``, one per role that
+reads the channel (:data:`protocol.keys.CHANNELS`). A receiver, in this order:
 
 1. drops frames larger than :data:`MAX_FRAME` (``size``);
-2. checks the tag under the run's secret before parsing anything (``auth``);
-3. checks the run id (``run``) and that the sender may publish on that key, as itself (``sender``);
-4. drops a frame whose sequence number is not above the last one seen from that sender
-   incarnation on that key: a replay (``replay``);
+2. finds the tag sealed for it and checks it under the key of the sender the frame names, before
+   parsing the payload (``auth``);
+3. checks the run id (``run``), that the payload's sender is the authenticated one and may publish
+   on that key, in its own name (``sender``);
+4. drops a frame sealed for another key, or whose sequence number is not above the last one seen
+   from that sender incarnation on that key (``replay``); this state is per authenticated sender,
+   bounded (:data:`INCARNATIONS_KEPT` incarnations per sender and key);
 5. validates the body against the schema (``schema``): kinds, fields, array shapes, dtypes, and
    finite floats.
 
-The secret is 32 random bytes, written hex-encoded to a file of mode 0600 (``swarm secret``).
-The coordinator hands it to the processes it starts through that file's path, never on a command
-line; processes on other hosts get a copy of the file. Local runs also derive the Zenoh
-user/password of their bus from it (:func:`bus_credentials`), so a process without the secret
-cannot even connect to the hub.
+Local runs also derive the Zenoh user/password of their bus from the master (:func:`bus_credentials`)
+and hand it to every process in its credentials: a process without credentials cannot even
+connect to the embedded hub.
 """
 
 from __future__ import annotations
@@ -25,10 +36,12 @@ from __future__ import annotations
 import hashlib
 import hmac
 import itertools
+import json
 import os
 import secrets
 import stat
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,16 +49,19 @@ import msgpack
 
 from protocol.keys import Keys
 from protocol.messages import KINDS, SCHEMA_VERSION, Message, ProtocolError, validate_body
-from runtime.roles import is_role
+from runtime.files import fsync_directory
+from runtime.roles import COORDINATOR, ENV, OPERATOR, agent, agent_id, is_role
 
 SECRET_BYTES = 32
-TAG_BYTES = 32
+TAG_BYTES = 16  # HMAC-SHA256 truncated to 128 bits
 MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at; ours are far smaller
+INCARNATIONS_KEPT = 8  # per sender and key, the incarnations whose last sequence number is kept
 REASONS = ("size", "auth", "run", "sender", "replay", "schema", "overflow")
+CREDENTIALS_FORMAT = "swarm-credentials/1"
 
 
 class SecretError(ValueError):
-    """A secret file that cannot be used; the message is one line naming the file and the fix."""
+    """A secret or credentials file that cannot be used; the message is one line naming the file and the fix."""
 
 
 class Rejected(ProtocolError):
@@ -56,34 +72,59 @@ class Rejected(ProtocolError):
         self.reason = reason
 
 
-# ------------------------------------------------------------------ secrets
-def new_secret(path: Path) -> bytes:
-    """Write a new secret to ``path`` (mode 0600, never overwriting) and return it."""
+# ------------------------------------------------------------------ files
+def _write_private(path: Path, text: str, *, overwrite: bool) -> None:
+    """Write ``text`` to ``path`` with mode 0600 from its first byte; durable (fsync of the file
+    and its directory); never overwriting unless ``overwrite`` (then through a rename)."""
     path = Path(path)
-    secret = secrets.token_bytes(SECRET_BYTES)
+    target = path.with_name(path.name + ".tmp") if overwrite else path
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:
+        if overwrite:  # a temporary file a crash left behind
+            target.unlink()
+            return _write_private(path, text, overwrite=overwrite)
         raise SecretError(f"{path}: exists already; remove it or choose another file") from None
     except OSError as exc:
-        raise SecretError(f"{path}: cannot create the secret file ({exc.strerror})") from None
-    with os.fdopen(fd, "w") as f:
-        f.write(secret.hex() + "\n")
+        raise SecretError(f"{path}: cannot create the file ({exc.strerror})") from None
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        if overwrite:
+            os.replace(target, path)
+    except OSError as exc:
+        target.unlink(missing_ok=True)
+        raise SecretError(f"{path}: cannot write the file ({exc.strerror})") from None
+    fsync_directory(path.parent)
+
+
+def _read_private(path: Path, option: str, make: str) -> str:
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+        text = path.read_text()
+    except FileNotFoundError:
+        raise SecretError(f"{option} {path}: no such file; {make}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SecretError(f"{option} {path}: unreadable ({getattr(exc, 'strerror', None) or exc})") from None
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise SecretError(f"{option} {path}: readable by others (mode {stat.filemode(mode)}); run `chmod 600 {path}`")
+    return text
+
+
+# ------------------------------------------------------------------ secrets
+def new_secret(path: Path) -> bytes:
+    """Write a new master secret to ``path`` (mode 0600, never overwriting) and return it."""
+    secret = secrets.token_bytes(SECRET_BYTES)
+    _write_private(Path(path), secret.hex() + "\n", overwrite=False)
     return secret
 
 
 def load_secret(path: Path) -> bytes:
-    """The secret in ``path``; refuses files that others may read."""
-    path = Path(path)
-    try:
-        mode = path.stat().st_mode
-        text = path.read_text().strip()
-    except FileNotFoundError:
-        raise SecretError(f"--secret-file {path}: no such file; make one with `swarm secret {path}`") from None
-    except OSError as exc:
-        raise SecretError(f"--secret-file {path}: unreadable ({exc.strerror})") from None
-    if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise SecretError(f"--secret-file {path}: readable by others (mode {stat.filemode(mode)}); run `chmod 600 {path}`")
+    """The master secret in ``path``; refuses files that others may read."""
+    text = _read_private(path, "--secret-file", f"make one with `swarm secret {path}`").strip()
     try:
         secret = bytes.fromhex(text)
     except ValueError:
@@ -93,13 +134,97 @@ def load_secret(path: Path) -> bytes:
     return secret
 
 
-def _derive(secret: bytes, purpose: str) -> bytes:
-    return hmac.new(secret, b"swarm/" + purpose.encode(), hashlib.sha256).digest()
+def _mac(key: bytes, data: bytes) -> bytes:
+    return hmac.digest(key, data, "sha256")
 
 
-def bus_credentials(secret: bytes) -> tuple[str, str]:
-    """The Zenoh usrpwd user and password of a run's embedded hub, derived from its secret."""
-    return "swarm", _derive(secret, "zenoh-usrpwd").hex()
+def bus_credentials(password: str) -> tuple[str, str]:
+    """The Zenoh usrpwd user and password of a run's embedded hub."""
+    return "swarm", password
+
+
+def _bus_password(master: bytes) -> str:
+    return _mac(master, b"swarm/zenoh-usrpwd").hex()
+
+
+def receive_key(master: bytes, run_id: str, role: str) -> bytes:
+    """``R_role``: what ``role`` derives the key of every sender to it from."""
+    return _mac(master, f"swarm/receive/{run_id}/{role}".encode())
+
+
+def directed_key(receive: bytes, sender: str) -> bytes:
+    """``K_{sender->b}`` from ``R_b``."""
+    return _mac(receive, f"swarm/from/{sender}".encode())
+
+
+def recipients_of(role: str, agents: int) -> list[str]:
+    """The roles ``role`` may send frames to: what its credentials hold keys for."""
+    everyone = [agent(i) for i in range(agents)]
+    if role == COORDINATOR:
+        return [ENV, OPERATOR, *everyone]
+    if role == OPERATOR:
+        return [COORDINATOR]
+    return [r for r in (COORDINATOR, ENV, *everyone) if r != role]
+
+
+# ------------------------------------------------------------------ credentials
+@dataclass(frozen=True)
+class Credentials:
+    """What one process of run ``run_id`` holds to speak as ``role``, and nothing more."""
+
+    run_id: str
+    role: str
+    agents: int  # the run's agent count (the roles it holds sending keys for)
+    bus_password: str  # the embedded hub's Zenoh password (admits to the bus; authenticates nothing)
+    receive: bytes = field(repr=False)
+    send: dict[str, bytes] = field(repr=False)
+
+    @classmethod
+    def issue(cls, master: bytes, run_id: str, role: str, agents: int) -> "Credentials":
+        """The credentials of ``role`` in run ``run_id`` (of ``agents`` agents), from the master."""
+        if not is_role(role):
+            raise ValueError(f"--role {role!r}: not a role (coordinator, env, operator or agent/<i>)")
+        i = agent_id(role)
+        if i is not None and i >= agents:
+            raise ValueError(f"--role {role}: the run has agents 0..{agents - 1}")
+        send = {b: directed_key(receive_key(master, run_id, b), role) for b in recipients_of(role, agents)}
+        return cls(run_id, role, agents, _bus_password(master), receive_key(master, run_id, role), send)
+
+    def to_json(self) -> str:
+        return json.dumps({
+            "format": CREDENTIALS_FORMAT, "run": self.run_id, "role": self.role, "agents": self.agents,
+            "bus_password": self.bus_password, "receive": self.receive.hex(),
+            "send": {b: k.hex() for b, k in self.send.items()},
+        }, indent=1) + "\n"
+
+    def write(self, path: Path, *, overwrite: bool = False) -> Path:
+        """Write these credentials to ``path`` (mode 0600)."""
+        _write_private(Path(path), self.to_json(), overwrite=overwrite)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: Path, option: str = "--credentials") -> "Credentials":
+        """The credentials in ``path``; one-line errors for a file that is missing, readable by
+        others, or not credentials."""
+        make = "make one with `swarm credentials issue`"
+        text = _read_private(path, option, make)
+        bad = f"{option} {path}: not a swarm credentials file"
+        try:
+            d = json.loads(text)
+        except ValueError:
+            raise SecretError(f"{bad} (not JSON); {make}") from None
+        if not isinstance(d, dict) or d.get("format") != CREDENTIALS_FORMAT:
+            raise SecretError(f"{bad} (format is not {CREDENTIALS_FORMAT}); {make}")
+        try:
+            role, agents = d["role"], d["agents"]
+            if not isinstance(role, str) or not is_role(role) or not isinstance(agents, int) or agents < 1:
+                raise ValueError("role or agents")
+            send = {str(b): bytes.fromhex(k) for b, k in d["send"].items()}
+            if set(send) != set(recipients_of(role, agents)):
+                raise ValueError("send keys")
+            return cls(str(d["run"]), role, agents, str(d["bus_password"]), bytes.fromhex(d["receive"]), send)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise SecretError(f"{bad} (field {exc.args[0] if exc.args else '?'}); {make}") from None
 
 
 # ------------------------------------------------------------------ frames
@@ -116,32 +241,75 @@ def _speaker(body: Any, kind: str) -> str | None:
     return None
 
 
-class Sealer:
-    """Seals the frames one process sends and opens the ones it receives, for one run."""
+_ENVELOPE = {"v", "kind", "run", "from", "key", "inc", "seq", "body"}
 
-    def __init__(self, secret: bytes, run_id: str, sender: str, incarnation: int = 0) -> None:
-        if not is_role(sender):
-            raise ValueError(f"sender {sender!r} is not a role of a run")
-        self.run_id, self.sender, self.incarnation = run_id, sender, incarnation
-        self.keys = Keys(run_id)
-        self._key = _derive(secret, "message-hmac")
+
+class Sealer:
+    """Seals the frames one process sends and opens the ones it receives, for one run, as the role
+    its credentials name."""
+
+    def __init__(self, credentials: Credentials, incarnation: int = 0) -> None:
+        self.credentials = c = credentials
+        self.run_id, self.sender, self.incarnation = c.run_id, c.role, incarnation
+        self.keys = Keys(c.run_id)
+        self._agents = [r for r in c.send if agent_id(r) is not None]
+        self._from: dict[str, bytes] = {}  # sender -> K_{sender->me}; senders are roles of the run
         # Above every number an earlier incarnation on this host used; next() is atomic, so
         # threads that seal at once (replies on Zenoh's thread) never share a number.
         self._seq = itertools.count(time.time_ns() + 1)
-        self._last: dict[tuple[str, int, str], int] = {}
+        self._last: dict[tuple[str, str], dict[int, int]] = {}
 
-    def seal(self, message: Message) -> bytes:
-        return self.seal_numbered(message)[0]
+    def readers(self, key: str) -> list[str]:
+        """The roles that read ``key``, of those this process may send to."""
+        readers: list[str] = []
+        for r in self.keys.readers(key):
+            readers += self._agents if r == "agents" else [r]
+        return [r for r in readers if r != self.sender and r in self.credentials.send]
 
-    def seal_numbered(self, message: Message) -> tuple[bytes, int]:
-        """The sealed frame of ``message`` and its sequence number."""
+    def seal(self, message: Message, key: str, to: list[str] | None = None) -> bytes:
+        return self.seal_numbered(message, key, to)[0]
+
+    def seal_numbered(self, message: Message, key: str, to: list[str] | None = None) -> tuple[bytes, int]:
+        """The sealed frame of ``message`` published on ``key`` for ``to`` (default: the roles that
+        read ``key``), and its sequence number."""
         seq = next(self._seq)
         payload = msgpack.packb(
-            {"v": SCHEMA_VERSION, "kind": message.kind, "run": self.run_id, "from": self.sender,
+            {"v": SCHEMA_VERSION, "kind": message.kind, "run": self.run_id, "from": self.sender, "key": key,
              "inc": self.incarnation, "seq": seq, "body": message.model_dump()},
             use_bin_type=True,
         )
-        return payload + hmac.new(self._key, payload, hashlib.sha256).digest(), seq
+        digest = hashlib.sha256(payload).digest()
+        send = self.credentials.send
+        tags = {r: _mac(send[r], digest)[:TAG_BYTES] for r in (self.readers(key) if to is None else to)}
+        return msgpack.packb([self.sender, payload, tags], use_bin_type=True), seq
+
+    def _key_from(self, sender: str) -> bytes:
+        k = self._from.get(sender)
+        if k is None:
+            k = directed_key(self.credentials.receive, sender)
+            if len(self._from) < 4096:
+                self._from[sender] = k
+        return k
+
+    def _authenticate(self, frame: bytes) -> tuple[str, bytes]:
+        try:
+            outer = msgpack.unpackb(frame, raw=False, strict_map_key=True, max_array_len=3, max_map_len=1 << 16,
+                                    max_str_len=256, max_bin_len=MAX_FRAME, use_list=True)
+        except Exception:  # noqa: BLE001 - anything that is not our outer shape
+            raise Rejected("auth", "not a sealed frame") from None
+        if not (isinstance(outer, list) and len(outer) == 3 and isinstance(outer[0], str)
+                and isinstance(outer[1], bytes) and isinstance(outer[2], dict)):
+            raise Rejected("auth", "not a sealed frame")
+        sender, payload, tags = outer
+        tag = tags.get(self.sender)
+        if not isinstance(tag, bytes):
+            raise Rejected("auth", f"not sealed for {self.sender}")
+        if not is_role(sender):
+            raise Rejected("auth", f"sealed by {sender[:40]!r}, no role of a run")
+        expected = _mac(self._key_from(sender), hashlib.sha256(payload).digest())[:TAG_BYTES]
+        if not hmac.compare_digest(tag, expected):
+            raise Rejected("auth", f"bad authentication tag (not sealed by {sender} of this run)")
+        return sender, payload
 
     def open(
         self, frame: bytes, key: str, expected: tuple[type[Message], ...] | None = None, *,
@@ -152,36 +320,37 @@ class Sealer:
         ``owner`` overrides who may send on ``key`` (the coordinator, for replies to queries)."""
         if len(frame) > MAX_FRAME:
             raise Rejected("size", f"{len(frame)} bytes, more than {MAX_FRAME}")
-        if len(frame) <= TAG_BYTES:
-            raise Rejected("auth", "no authentication tag")
-        payload, tag = frame[:-TAG_BYTES], frame[-TAG_BYTES:]
-        if not hmac.compare_digest(tag, hmac.new(self._key, payload, hashlib.sha256).digest()):
-            raise Rejected("auth", "bad authentication tag (not sealed with this run's secret)")
+        sender, payload = self._authenticate(frame)
         try:
             env = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-        except Exception as exc:  # noqa: BLE001 - only a sealer with the secret can get here
+        except Exception as exc:  # noqa: BLE001 - only a holder of credentials of the run gets here
             raise Rejected("schema", f"not msgpack ({exc.__class__.__name__})") from None
-        if not isinstance(env, dict) or set(env) != {"v", "kind", "run", "from", "inc", "seq", "body"}:
+        if not isinstance(env, dict) or set(env) != _ENVELOPE:
             raise Rejected("schema", "not a message envelope")
         if env["v"] != SCHEMA_VERSION:
             raise Rejected("schema", f"schema version {env['v']!r}, this build speaks {SCHEMA_VERSION}")
         if env["run"] != self.run_id:
             raise Rejected("run", f"a message of run {env['run']!r}")
-        sender, kind = env["from"], env["kind"]
+        if env["from"] != sender:
+            raise Rejected("sender", f"sealed by {sender}, in the name of {env['from']!r}")
+        if env["key"] != key:
+            raise Rejected("replay", f"sealed for {env['key']!r}, received on {key}")
+        kind = env["kind"]
         owner = owner or self.keys.owner(key)
-        if not isinstance(sender, str) or not is_role(sender) or owner is None:
-            raise Rejected("sender", f"{sender!r} on {key}")
-        if owner not in ("*", sender) or (owner == "*" and sender == "tool"):
+        if owner is None or owner not in ("*", sender) or (owner == "*" and sender == OPERATOR):
             raise Rejected("sender", f"{sender} may not publish on {key}")
         speaker = _speaker(env["body"], kind)
         if speaker is not None and speaker != sender:
             raise Rejected("sender", f"{sender} sent a {kind} message in the name of {speaker}")
-        if not isinstance(env["inc"], int) or not isinstance(env["seq"], int):
+        inc, seq = env["inc"], env["seq"]
+        if not isinstance(inc, int) or not isinstance(seq, int):
             raise Rejected("schema", "incarnation and sequence number must be integers")
-        if replay_check:
-            slot = (sender, env["inc"], key)
-            if env["seq"] <= self._last.get(slot, -1):
-                raise Rejected("replay", f"{kind} #{env['seq']} from {sender} seen already")
+        seen = self._last.get((sender, key)) if replay_check else None
+        if seen is not None:
+            if seq <= seen.get(inc, -1):
+                raise Rejected("replay", f"{kind} #{seq} from {sender} seen already")
+            if inc not in seen and len(seen) >= INCARNATIONS_KEPT and inc < min(seen):
+                raise Rejected("replay", f"{kind} of {sender}'s incarnation {inc}, older than the {INCARNATIONS_KEPT} kept")
         cls = KINDS.get(kind) if isinstance(kind, str) else None
         if cls is None or (expected and cls not in expected):
             raise Rejected("schema", f"unexpected message kind {kind!r} on {key}")
@@ -190,5 +359,11 @@ class Sealer:
         except ProtocolError as exc:
             raise Rejected("schema", str(exc)) from None
         if replay_check:
-            self._last[(sender, env["inc"], key)] = env["seq"]
+            self._note(sender, key, inc, seq)
         return message, env
+
+    def _note(self, sender: str, key: str, inc: int, seq: int) -> None:
+        seen = self._last.setdefault((sender, key), {})
+        seen[inc] = seq
+        if len(seen) > INCARNATIONS_KEPT:  # incarnations grow (epochs, start times): the oldest goes
+            del seen[min(seen)]

@@ -2,8 +2,8 @@
 
 Incoming samples are decoded on Zenoh's callback thread and queued; the process's main thread
 takes the messages it waits for with :meth:`Bus.take` / :meth:`Bus.gather`, which never wait
-longer than their timeout and then name who is late. Every frame is sealed with the run's
-secret (:mod:`protocol.auth`); frames that fail authentication or validation are counted by
+longer than their timeout and then name who is late. Every frame is sealed with this process's
+credentials (:mod:`protocol.auth`), for the roles that read its key; frames that fail authentication or validation are counted by
 reason and logged, never delivered; messages of an abandoned epoch (after a rewind) are
 dropped. Everything that must arrive is published reliable, with congestion control BLOCK.
 """
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.auth import MAX_FRAME, Rejected, Sealer, bus_credentials
+from protocol.auth import MAX_FRAME, Credentials, Rejected, Sealer, bus_credentials
 from protocol.keys import Keys
 from protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
 from runtime import watchdog
@@ -157,64 +157,72 @@ def open_session(
 
 @dataclass(frozen=True)
 class BusAccess:
-    """How a process reaches the bus of run ``run_id`` at ``endpoint``.
+    """How a process holding ``credentials`` (its role's, in one run) reaches that run's bus at ``endpoint``.
 
     ``embedded``: the endpoint is the coordinator's own hub; every process joins it as a peer
     listening on loopback, gossip links every pair directly, and the Zenoh user/password of every
-    link are derived from the run's secret. Otherwise the endpoint is a router (``swarm router``
+    link are those of the credentials (derived from the run's master secret). Otherwise the endpoint is a router (``swarm router``
     or ``zenohd``) and every process is its client, authenticated as ``base`` (a Zenoh config
     file: TLS, user/password) says; the router relays between hosts.
     """
 
-    run_id: str
-    secret: bytes
+    credentials: Credentials
     endpoint: str
     embedded: bool = True
     base: Path | None = None
 
     @property
-    def credentials(self) -> tuple[str, str] | None:
-        return bus_credentials(self.secret) if self.embedded else None
+    def run_id(self) -> str:
+        return self.credentials.run_id
 
-    def bus(self, role: str, *, lease: float | None, epoch: int = 0, hub: bool = False) -> "Bus":
-        """The bus of one process of the run; ``hub``: this process hosts the embedded hub."""
+    @property
+    def role(self) -> str:
+        return self.credentials.role
+
+    @property
+    def login(self) -> tuple[str, str] | None:
+        """The Zenoh user/password of the embedded hub (a router's are in ``base``)."""
+        return bus_credentials(self.credentials.bus_password) if self.embedded else None
+
+    def bus(self, *, lease: float | None, epoch: int = 0, hub: bool = False) -> "Bus":
+        """The bus of this process; ``hub``: this process hosts the embedded hub."""
         if hub:
             listen, connect, mode = [self.endpoint], [], "peer"
         elif self.embedded:
             listen, connect, mode = ["tcp/127.0.0.1:0"], [self.endpoint], "peer"
         else:
             listen, connect, mode = [], [self.endpoint], "client"
-        return Bus(self.run_id, role, secret=self.secret, listen=listen, connect=connect, lease=lease, epoch=epoch,
-                   mode=mode, base=self.base, credentials=self.credentials)
+        return Bus(self.credentials, listen=listen, connect=connect, lease=lease, epoch=epoch,
+                   mode=mode, base=self.base, login=self.login)
 
     def client(self) -> zenoh.Session:
         """A short-lived client session through the hub or router (for joining, and for tools)."""
-        return open_session(listen=[], connect=[self.endpoint], mode="client", base=self.base, credentials=self.credentials)
+        return open_session(listen=[], connect=[self.endpoint], mode="client", base=self.base, credentials=self.login)
 
 
 _GONE = "gone"
 
 
 class Bus:
-    """One process's Zenoh session for run ``run_id``, in role ``role`` (``coordinator``, ``env``, ``agent/<i>``).
+    """One process's Zenoh session in the run and role of its ``credentials`` (``coordinator``, ``env``, ``agent/<i>``).
 
     ``epoch`` counts the run's recoveries: it starts at 0 and every rewind raises it; messages
     carrying another epoch are dropped.
     """
 
     def __init__(
-        self, run_id: str, role: str, *, secret: bytes, listen: Iterable[str], connect: Iterable[str],
+        self, credentials: Credentials, *, listen: Iterable[str], connect: Iterable[str],
         lease: float | None = None, epoch: int = 0, mode: str = "peer", base: Path | None = None,
-        credentials: tuple[str, str] | None = None,
+        login: tuple[str, str] | None = None,
     ) -> None:
-        self.keys = Keys(run_id)
-        self.role = role
+        self.keys = Keys(credentials.run_id)
+        self.role = credentials.role
         self.epoch = epoch
         self.incarnation = epoch
-        self.sealer = Sealer(secret, run_id, role, epoch)
+        self.sealer = Sealer(credentials, epoch)
         self.rejected: Counter[str] = Counter()
         self.times = PhaseTimes()  # seal, put and open of every frame (the stats' step breakdown)
-        self.session = open_session(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=credentials)
+        self.session = open_session(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=login)
         # Bounded: an insider that floods authentic frames (no run sends a process more than a
         # few hundred at a time) makes the bus drop them, counted as "overflow", not grow.
         self._queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED)
@@ -337,7 +345,8 @@ class Bus:
                 return
             reply = handler(*opened)
             if reply is not None:
-                query.reply(key_expr, self.sealer.seal(reply.model_copy(update={"answer_to": opened[1]["seq"]})))
+                answer = reply.model_copy(update={"answer_to": opened[1]["seq"]})
+                query.reply(key_expr, self.sealer.seal(answer, key_expr, to=[opened[1]["from"]]))
 
         self._subscribers.append(self.session.declare_queryable(key_expr, on_query))
 
@@ -369,7 +378,7 @@ class Bus:
                 express=True,
             )
         start = time.perf_counter()
-        frame = self.sealer.seal(message)
+        frame = self.sealer.seal(message, key)
         sealed = time.perf_counter()
         pub.put(frame)
         self.times.add("seal", sealed - start)
@@ -475,8 +484,8 @@ class Bus:
 
 def ask(session: zenoh.Session, sealer: Sealer, key_expr: str, message: Message, timeout: float) -> Reply | None:
     """Send one sealed query; return the first authentic reply of the coordinator to it. Replies
-    that are not sealed with the run's secret, or answer another query, are skipped."""
-    frame, seq = sealer.seal_numbered(message)
+    that are not the coordinator's, sealed for this process, or answer another query, are skipped."""
+    frame, seq = sealer.seal_numbered(message, key_expr)
     for reply in session.get(key_expr, payload=frame, timeout=timeout):
         if reply.ok is None:
             continue

@@ -1,16 +1,18 @@
 """Every Zenoh key expression of the swarm, namespaced by run id (``swarm/<run>/...``), in one table.
 
-Each :class:`Channel` names its key (``{i}`` an agent id), the role that may publish on it and the
-kinds of message it carries; the keys a process subscribes to, the sender check of
+Each :class:`Channel` names its key (``{i}`` an agent id), the role that may publish on it, the
+roles that read it (a frame carries an authentication tag for each of them) and the kinds of
+message it carries; the keys a process subscribes to, the sender check of
 :mod:`protocol.auth` and the kinds a subscription accepts all derive from :data:`CHANNELS`.
 ``alive/<role>/<n>`` carries the liveliness tokens of ``coordinator``, ``env`` and ``agent/<i>``
 (``n``: the epoch the process started in).
 
 =================================  =====================  ==========================
-key expression                     publisher              subscribers
+key expression                     publisher              readers
 =================================  =====================  ==========================
 ``swarm/<run>/control``            coordinator            environment, agents
-``swarm/<run>/command``            ``swarm status``, ``inject``, ``topology apply`` (queries)
+``swarm/<run>/command``            operator (``swarm status``, ``inject``, ``defend``,
+                                   ``topology apply``: queries to the coordinator)
 ``swarm/<run>/join``               processes asking to join (queries to the coordinator)
 ``swarm/<run>/hello``              environment, agents    coordinator
 ``swarm/<run>/env/state``          environment            agents
@@ -33,22 +35,23 @@ AGENT_ID = r"(0|[1-9]\d*)"  # canonical spelling only: agent/01 is no alias of a
 @dataclass(frozen=True)
 class Channel:
     pattern: str  # relative to swarm/<run>/; {i} stands for an agent id
-    publisher: str  # coordinator, env, agent (agent {i} itself), tool, or * (any process of the run)
+    publisher: str  # coordinator, env, agent (agent {i} itself), operator, or * (any process of the run)
+    readers: tuple[str, ...]  # coordinator, env, agents (every agent); replies go to the asker alone
     kinds: tuple[str, ...]  # the message kinds it carries (protocol.messages.KINDS)
     queryable: bool = False
 
 
 CHANNELS: dict[str, Channel] = {
-    "control": Channel("control", "coordinator", ("control", "release")),
-    "command": Channel("command", "tool", ("command",), queryable=True),
-    "join": Channel("join", "*", ("join",), queryable=True),
-    "hello": Channel("hello", "*", ("hello",)),
-    "state": Channel("env/state", "env", ("state",)),
-    "episode": Channel("env/episode", "env", ("episode",)),
-    "failure": Channel("failure", "*", ("failure",)),
-    "action": Channel("agent/{i}/action", "agent", ("action",)),
-    "params": Channel("agent/{i}/params", "agent", ("params",)),
-    "report": Channel("agent/{i}/report", "agent", ("report",)),
+    "control": Channel("control", "coordinator", ("env", "agents"), ("control", "release")),
+    "command": Channel("command", "operator", ("coordinator",), ("command",), queryable=True),
+    "join": Channel("join", "*", ("coordinator",), ("join",), queryable=True),
+    "hello": Channel("hello", "*", ("coordinator",), ("hello",)),
+    "state": Channel("env/state", "env", ("agents",), ("state",)),
+    "episode": Channel("env/episode", "env", ("coordinator",), ("episode",)),
+    "failure": Channel("failure", "*", ("coordinator",), ("failure",)),
+    "action": Channel("agent/{i}/action", "agent", ("env",), ("action",)),
+    "params": Channel("agent/{i}/params", "agent", ("agents",), ("params",)),
+    "report": Channel("agent/{i}/report", "agent", ("coordinator",), ("report",)),
 }
 
 _MATCHERS = [(name, re.compile(re.escape(c.pattern).replace(re.escape("{i}"), AGENT_ID))) for name, c in CHANNELS.items()]
@@ -128,6 +131,11 @@ class Keys:
         name, agent = found
         publisher = CHANNELS[name].publisher
         return f"agent/{agent}" if publisher == "agent" else publisher
+
+    def readers(self, key: str) -> tuple[str, ...]:
+        """The roles that read ``key`` (``agents``: every agent); none for a key of no channel."""
+        found = self.channel(key)
+        return CHANNELS[found[0]].readers if found is not None else ()
 
     def kinds(self, key_expr: str) -> tuple[str, ...]:
         """The message kinds carried on ``key_expr`` (a key, or an agent channel's ``*`` wildcard)."""

@@ -43,7 +43,7 @@ class Admission:
 def request_join(access: BusAccess, role: str, timeout: float, interval: float = 0.5) -> Admission:
     """Ask the run's coordinator for a place as ``role``; wait for it (and for the router or
     hub) up to ``timeout`` seconds, so processes may start in any order."""
-    sealer = Sealer(access.secret, access.run_id, role, incarnation=os.getpid())
+    sealer = Sealer(access.credentials, incarnation=time.time_ns())
     keys, deadline = Keys(access.run_id), Deadline(timeout)
     why, told = f"no router or hub answers at {access.endpoint}", 0.0
     while not deadline.expired:
@@ -55,7 +55,7 @@ def request_join(access: BusAccess, role: str, timeout: float, interval: float =
             continue
         with session:
             why = (f"no coordinator of run {access.run_id} answers at {access.endpoint} "
-                   "(is it started, with this --run and a copy of this secret file?)")
+                   "(is it started, with this --run, and were these credentials issued for it?)")
             while not deadline.expired:
                 reply = ask(session, sealer, keys.join, Join(role=role, pid=os.getpid(), host=socket.gethostname()),
                             min(2.0, max(deadline.remaining, 0.1)))
@@ -82,9 +82,12 @@ def take_part(access: BusAccess, role: str, join_timeout: float, parse: Callable
     shell and runs it."""
     admission = request_join(access, role, join_timeout)
     cfg = parse(admission.config)
+    if getattr(cfg, "agents", access.credentials.agents) != access.credentials.agents:
+        raise JoinRefused(f"{role}: the credentials were issued for a run of {access.credentials.agents} agents, "
+                          f"run {access.run_id} has {cfg.agents}; issue them again (swarm credentials issue --agents {cfg.agents})")
     watchdog.install_test_hang()
     watchdog.start(getattr(cfg, "hang_timeout", 60.0), role)
-    with access.bus(role, lease=cfg.liveness, epoch=admission.epoch) as bus:
+    with access.bus(lease=cfg.liveness, epoch=admission.epoch) as bus:
         play(bus, cfg, admission.first_episode)
 
 

@@ -1,10 +1,11 @@
-"""The roles of a run's processes, by name: ``coordinator``, ``env``, ``agent/<i>``, ``tool``."""
+"""The roles of a run's processes, by name: ``coordinator``, ``env``, ``agent/<i>``, ``operator``
+(the commands that talk to a running coordinator: ``swarm status``, ``inject``, ``defend``, ``topology apply``)."""
 
 from __future__ import annotations
 
 import re
 
-COORDINATOR, ENV, TOOL = "coordinator", "env", "tool"
+COORDINATOR, ENV, OPERATOR = "coordinator", "env", "operator"
 _AGENT = re.compile(r"agent/(0|[1-9]\d*)")
 
 
@@ -20,7 +21,7 @@ def agent_id(role: str) -> int | None:
 
 
 def is_role(role: str) -> bool:
-    return role in (COORDINATOR, ENV, TOOL) or agent_id(role) is not None
+    return role in (COORDINATOR, ENV, OPERATOR) or agent_id(role) is not None
 
 
 def roles_of_run(n_agents: int) -> list[str]:

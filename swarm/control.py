@@ -16,12 +16,15 @@ from swarm.app import app, fail, topology_app
 from topologies import GENERATORS, TopologyError, dump, load_topology
 from topologies.robustness import EXACT_UP_TO, max_trim
 
+OPERATOR_CREDENTIALS = typer.Option(
+    None, "--credentials", help="the operator's credentials (default: RUN/credentials/operator.cred; see `swarm credentials issue`)")
 
-def _control(run_dir: Path, command) -> dict:
+
+def _control(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
     from coordinator.control import ControlError, send
 
     try:
-        return send(run_dir, command)
+        return send(run_dir, command, credentials=credentials)
     except ControlError as exc:
         fail(str(exc))
 
@@ -29,6 +32,7 @@ def _control(run_dir: Path, command) -> dict:
 @app.command()
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    credentials: Optional[Path] = OPERATOR_CREDENTIALS,
     agent_id: int = typer.Option(..., "--agent", help="0-based id of the agent"),
     behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine, silent"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
@@ -42,7 +46,7 @@ def inject(
         behaviour = canonical(behaviour)
     except ValueError as exc:
         fail(f"--behaviour: {exc}")
-    data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()))
+    data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()), credentials)
     round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
     typer.echo(f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({round_})")
 
@@ -50,6 +54,7 @@ def inject(
 @app.command()
 def defend(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    credentials: Optional[Path] = OPERATOR_CREDENTIALS,
     aggregator: str = typer.Option(..., "--aggregator", help="metropolis | trimmed-mean | median | clipped | projection"),
     trim: Optional[int] = typer.Option(None, "--trim", help="trimmed-mean, projection: H (default: the run's)"),
     clip: Optional[float] = typer.Option(None, "--clip", help="clipped: tau (default: the run's)"),
@@ -67,7 +72,7 @@ def defend(
     if clip is not None and not clip > 0:
         fail(f"--clip: tau={clip} must be more than 0")
     data = _control(run, Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
-                                 requester=requester()))
+                                 requester=requester()), credentials)
     round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
     typer.echo(f"aggregator {aggregator} takes effect at episode {data['episode']} ({round_})")
 
@@ -75,6 +80,7 @@ def defend(
 @app.command()
 def status(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    credentials: Optional[Path] = OPERATOR_CREDENTIALS,
     as_json: bool = typer.Option(False, "--json", help="print the status as JSON"),
     watch: Optional[float] = typer.Option(None, "--watch", min=0.2, help="refresh every SECONDS until the run ends"),
 ) -> None:
@@ -82,7 +88,7 @@ def status(
     from protocol.messages import Command
 
     if watch is None:
-        data = _control(run, Command(op="status"))
+        data = _control(run, Command(op="status"), credentials)
         typer.echo(json.dumps(data, indent=2) if as_json else status_text(data))
         return
     from rich.console import Console
@@ -92,13 +98,13 @@ def status(
     from coordinator.control import ControlError, send
 
     console = Console()
-    text = status_text(_control(run, Command(op="status")))
+    text = status_text(_control(run, Command(op="status"), credentials))
     if not console.is_terminal:  # a log or a pipe: one block per refresh
         while True:
             typer.echo(text + "\n")
             time.sleep(watch)
             try:
-                text = status_text(send(run, Command(op="status")))
+                text = status_text(send(run, Command(op="status"), credentials=credentials))
             except ControlError as exc:  # the run ended (or went away) while we watched
                 typer.echo(str(exc))
                 return
@@ -106,7 +112,7 @@ def status(
         while True:
             time.sleep(watch)
             try:
-                data = send(run, Command(op="status"))
+                data = send(run, Command(op="status"), credentials=credentials)
             except ControlError as exc:
                 live.update(Text(str(exc)), refresh=True)
                 return
@@ -173,6 +179,7 @@ def topology_show(
 def topology_apply(
     file: str = typer.Argument(..., help="graph file, or a shipped graph name"),
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    credentials: Optional[Path] = OPERATOR_CREDENTIALS,
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph (default: the next one)"),
 ) -> None:
     """Switch a running swarm to another graph; every agent changes weights at the same round."""
@@ -188,7 +195,7 @@ def topology_apply(
     except (ControlError, TopologyError, ConfigError, KeyError) as exc:
         fail(str(exc))
     data = _control(run, Command(op="topology", topology_name=topo.name, edges=list(topo.edges),
-                                 at_episode=at_episode, requester=requester()))
+                                 at_episode=at_episode, requester=requester()), credentials)
     round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
     typer.echo(f"topology {topo.name} takes effect at episode {data['episode']} ({round_})")
 

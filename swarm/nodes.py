@@ -1,5 +1,5 @@
 """The processes of a run that are not its coordinator: ``swarm agent``, ``swarm env``, and the
-``swarm router`` and ``swarm secret`` that runs across hosts need."""
+``swarm router``, ``swarm secret`` and ``swarm credentials issue`` that runs across hosts need."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import typer
 
 from config import ConfigError, RunConfig, check_endpoint
 from config.deployment import Meeting, build
-from swarm.app import app, fail
+from swarm.app import app, credentials_app, fail
 
 
 def _child_main(role: str, body) -> None:
@@ -41,7 +41,7 @@ def _child_main(role: str, body) -> None:
 CHILD_OPTIONS = dict(
     connect=typer.Option(..., "--connect", help="the run's router (or the coordinator's hub), e.g. tcp/10.0.0.1:7447"),
     run_id=typer.Option(..., "--run", help="the run id to join (swarm run --run-id, or run.json)"),
-    secret_file=typer.Option(..., "--secret-file", help="the run's secret (a copy of the coordinator's, mode 0600)"),
+    credentials=typer.Option(..., "--credentials", help="this role's credentials in the run (mode 0600; `swarm credentials issue`, or the coordinator's OUT/credentials/ROLE.cred)"),
     state_dir=typer.Option(None, "--state-dir", help="where this process keeps its checkpoints, stats and log (default: ./swarm-state/RUN)"),
     zenoh_config=typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file for the session (TLS, user/password)"),
     join_timeout=typer.Option(300.0, "--join-timeout", help="seconds to wait for the router and the coordinator"),
@@ -49,21 +49,24 @@ CHILD_OPTIONS = dict(
 )
 
 
-def _child(role: str, connect: str, run_id: str, secret_file: Path, state_dir: Optional[Path], zenoh_config: Optional[Path],
+def _child(role: str, connect: str, run_id: str, credentials: Path, state_dir: Optional[Path], zenoh_config: Optional[Path],
            embedded_hub: bool, join_timeout: float, serve) -> None:
     """Check a child's options, then run it: ``serve(access, state_dir, join_timeout, parse)``."""
-    from protocol.auth import SecretError, load_secret
+    from protocol.auth import Credentials, SecretError
     from protocol.bus import BusAccess
 
     try:
         build(Meeting, {"connect": connect, "run_id": run_id, "zenoh_config": zenoh_config, "join_timeout": join_timeout},
               {"connect": "--connect", "run_id": "--run", "zenoh_config": "--zenoh-config", "join_timeout": "--join-timeout"})
-        secret = load_secret(secret_file)
+        creds = Credentials.load(credentials)
     except (ConfigError, SecretError) as exc:
         fail(str(exc))
+    if creds.role != role or creds.run_id != run_id:
+        fail(f"--credentials {credentials}: the credentials of {creds.role} in run {creds.run_id}, not of {role} in run {run_id}; "
+             f"issue them with `swarm credentials issue --run {run_id} --role {role}`")
     state_dir = Path(state_dir or Path("swarm-state") / run_id)
     state_dir.mkdir(parents=True, exist_ok=True)
-    access = BusAccess(run_id, secret, connect, embedded=embedded_hub, base=zenoh_config.absolute() if zenoh_config else None)
+    access = BusAccess(creds, connect, embedded=embedded_hub, base=zenoh_config.absolute() if zenoh_config else None)
     _child_main(role, lambda: serve(access, state_dir, join_timeout, RunConfig.model_validate))
 
 
@@ -72,7 +75,7 @@ def agent_cmd(
     agent_id: int = typer.Option(..., "--id", help="0-based agent id"),
     connect: str = CHILD_OPTIONS["connect"],
     run_id: str = CHILD_OPTIONS["run_id"],
-    secret_file: Path = CHILD_OPTIONS["secret_file"],
+    credentials: Path = CHILD_OPTIONS["credentials"],
     state_dir: Optional[Path] = CHILD_OPTIONS["state_dir"],
     zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
     join_timeout: float = CHILD_OPTIONS["join_timeout"],
@@ -83,7 +86,7 @@ def agent_cmd(
 
     if agent_id < 0:
         fail(f"--id: {agent_id} is not an agent id (ids are 0-based)")
-    _child(f"agent/{agent_id}", connect, run_id, secret_file, state_dir, zenoh_config, embedded_hub, join_timeout,
+    _child(f"agent/{agent_id}", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, join_timeout,
            lambda access, d, t, parse: serve(access, agent_id, d, t, parse))
 
 
@@ -91,7 +94,7 @@ def agent_cmd(
 def env_cmd(
     connect: str = CHILD_OPTIONS["connect"],
     run_id: str = CHILD_OPTIONS["run_id"],
-    secret_file: Path = CHILD_OPTIONS["secret_file"],
+    credentials: Path = CHILD_OPTIONS["credentials"],
     state_dir: Optional[Path] = CHILD_OPTIONS["state_dir"],
     zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
     join_timeout: float = CHILD_OPTIONS["join_timeout"],
@@ -100,7 +103,7 @@ def env_cmd(
     """The environment of a swarm run: joins the run (from any host) and serves the grid world until it ends."""
     from environment.process import serve
 
-    _child("env", connect, run_id, secret_file, state_dir, zenoh_config, embedded_hub, join_timeout, serve)
+    _child("env", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, join_timeout, serve)
 
 
 @app.command()
@@ -147,11 +150,34 @@ def router(
 
 @app.command()
 def secret(file: Path = typer.Argument(..., help="where to write the new secret (mode 0600; never overwritten)")) -> None:
-    """Make a new per-run secret: give it to `swarm run --secret-file` and copy it to every host that joins."""
+    """Make a new master secret for a run: give it to `swarm run --secret-file` alone (other hosts get credentials)."""
     from protocol.auth import SecretError, new_secret
 
     try:
         new_secret(file)
     except SecretError as exc:
         fail(str(exc))
-    typer.echo(f"new secret in {file} (mode 0600): copy it to each host of the run, never paste it on a command line")
+    typer.echo(f"new secret in {file} (mode 0600): keep it on the coordinator's host; give every other host the "
+               "credentials of its own role (swarm credentials issue)")
+
+
+@credentials_app.command("issue")
+def credentials_issue(
+    secret_file: Path = typer.Option(..., "--secret-file", help="the run's master secret (the coordinator's --secret-file)"),
+    run_id: str = typer.Option(..., "--run", help="the run id (swarm run --run-id)"),
+    agents: int = typer.Option(..., "--agents", help="the run's number of agents"),
+    role: str = typer.Option(..., "--role", help="env, agent/I (0-based), or operator (status, inject, defend, topology apply)"),
+    output: Path = typer.Option(..., "-o", "--output", help="the credentials file to write (mode 0600; never overwritten)"),
+) -> None:
+    """Credentials of one role of a run, from its master secret: give each to its host alone."""
+    from protocol.auth import Credentials, SecretError, load_secret
+
+    if agents < 1:
+        fail(f"--agents: {agents} must be 1 or more")
+    try:
+        build(Meeting, {"run_id": run_id}, {"run_id": "--run"})
+        creds = Credentials.issue(load_secret(secret_file), run_id, role, agents)
+        creds.write(output)
+    except (ConfigError, SecretError, ValueError) as exc:
+        fail(str(exc))
+    typer.echo(f"credentials of {role} in run {run_id} ({agents} agents) in {output} (mode 0600): copy it to that role's host alone")

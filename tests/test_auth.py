@@ -1,4 +1,4 @@
-"""Sealed frames (protocol.auth): who may speak, and what a receiver drops, reason by reason."""
+"""Sealed frames (protocol.auth): who may speak, in whose name, and what a receiver drops, reason by reason."""
 
 from __future__ import annotations
 
@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from protocol.auth import (
+    INCARNATIONS_KEPT,
     MAX_FRAME,
     TAG_BYTES,
+    Credentials,
     Rejected,
     Sealer,
     SecretError,
@@ -25,7 +27,13 @@ from protocol.messages import Action, Command, Control, Hello, Parameters, State
 
 SECRET = bytes(range(32))
 RUN = "r1"
+N = 4
 K = Keys(RUN)
+
+
+def sealer(role: str, inc: int = 0, *, run: str = RUN, secret: bytes = SECRET) -> Sealer:
+    """The sealer of a process holding ``role``'s credentials (and nothing else)."""
+    return Sealer(Credentials.issue(secret, run, role, N), inc)
 
 
 def params(agent: int = 1, value: float = 0.5) -> Parameters:
@@ -39,58 +47,134 @@ def reason(fn) -> str:
 
 
 def test_a_sealed_frame_opens_bit_for_bit():
-    sender, receiver = Sealer(SECRET, RUN, "agent/1", 3), Sealer(SECRET, RUN, "agent/2")
-    frame, seq = sender.seal_numbered(params(value=0.1))
+    sender, receiver = sealer("agent/1", 3), sealer("agent/2")
+    frame, seq = sender.seal_numbered(params(value=0.1), K.params(1))
     message, env = receiver.open(frame, K.params(1))
     assert isinstance(message, Parameters) and message.agent == 1
     assert message.params["critic/0.weight"].tobytes() == np.full((2, 3), 0.1).tobytes()
-    assert (env["from"], env["run"], env["inc"], env["seq"]) == ("agent/1", RUN, 3, seq)
-    assert sender.seal_numbered(params())[1] == seq + 1
-    # the tag is HMAC-SHA256 over the envelope, under a key derived from the secret
-    key = hmac.new(SECRET, b"swarm/message-hmac", hashlib.sha256).digest()
-    assert frame[-TAG_BYTES:] == hmac.new(key, frame[:-TAG_BYTES], hashlib.sha256).digest()
+    assert (env["from"], env["run"], env["key"], env["inc"], env["seq"]) == ("agent/1", RUN, K.params(1), 3, seq)
+    assert sender.seal_numbered(params(), K.params(1))[1] == seq + 1
+
+
+def mac(key: bytes, data: bytes) -> bytes:
+    return hmac.new(key, data, hashlib.sha256).digest()
+
+
+def test_the_frame_carries_one_tag_per_reader_under_the_directed_keys():
+    """frame = msgpack([from, payload, {reader: tag}]), tag = HMAC(K_{from->reader}, SHA-256(payload))[:16],
+    K_{a->b} = HMAC(R_b, "swarm/from/a"), R_b = HMAC(master, "swarm/receive/<run>/b")."""
+    frame = sealer("agent/1").seal(params(), K.params(1))
+    sender, payload, tags = msgpack.unpackb(frame, raw=False)
+    assert sender == "agent/1" and set(tags) == {"agent/0", "agent/2", "agent/3"}  # the readers of params: the other agents
+    for reader, tag in tags.items():
+        receive = mac(SECRET, f"swarm/receive/{RUN}/{reader}".encode())
+        assert tag == mac(mac(receive, b"swarm/from/agent/1"), hashlib.sha256(payload).digest())[:TAG_BYTES]
+    assert msgpack.unpackb(payload, raw=False)["from"] == "agent/1"
+    # an action is read by the environment alone; a state by every agent; a hello by the coordinator
+    assert set(msgpack.unpackb(sealer("agent/1").seal(Action(epoch=0, agent=1, episode=0, t=0, action=1), K.action(1)))[2]) == {"env"}
+    state = State(epoch=0, episode=0, t=0, positions=np.zeros(N, dtype=np.int64), observation=np.zeros(N, dtype=np.float32))
+    assert set(msgpack.unpackb(sealer("env").seal(state, K.state))[2]) == {f"agent/{i}" for i in range(N)}
+    assert set(msgpack.unpackb(sealer("env").seal(Hello(role="env", pid=1, epoch=0), K.hello))[2]) == {"coordinator"}
 
 
 def test_tampering_or_another_secret_fails_authentication():
-    frame = bytearray(Sealer(SECRET, RUN, "agent/1").seal(params()))
-    receiver = Sealer(SECRET, RUN, "env")
-    for i in (0, len(frame) // 2, len(frame) - 1):
-        bad = bytearray(frame)
+    frame = sealer("agent/1").seal(params(), K.params(1))
+    receiver = sealer("agent/2")
+    _, payload, tags = msgpack.unpackb(frame, raw=False)
+    for i in (0, len(payload) // 2, len(payload) - 1):
+        bad = bytearray(payload)
         bad[i] ^= 1
-        assert reason(lambda: receiver.open(bytes(bad), K.params(1))) == "auth"
-    forged = Sealer(os.urandom(32), RUN, "agent/1").seal(params())
+        assert reason(lambda: receiver.open(msgpack.packb(["agent/1", bytes(bad), tags]), K.params(1))) == "auth"
+    forged = sealer("agent/1", secret=os.urandom(32)).seal(params(), K.params(1))
     assert reason(lambda: receiver.open(forged, K.params(1))) == "auth"
     assert reason(lambda: receiver.open(b"", K.params(1))) == "auth"
     assert reason(lambda: receiver.open(b"\x00garbage", K.params(1))) == "auth"
     unsigned = msgpack.packb({"v": 2, "kind": "control", "body": {"command": "stop"}})
     assert reason(lambda: receiver.open(unsigned + bytes(32), K.control)) == "auth"
+    # a frame sealed for others only
+    action = sealer("agent/1").seal(Action(epoch=0, agent=1, episode=0, t=0, action=1), K.action(1))
+    assert reason(lambda: receiver.open(action, K.action(1))) == "auth"
 
 
 def test_the_same_secret_in_another_run_is_refused():
-    frame = Sealer(SECRET, "other-run", "coordinator").seal(Control(command="stop"))
-    assert reason(lambda: Sealer(SECRET, RUN, "env").open(frame, K.control)) == "run"
+    frame = sealer("coordinator", run="other-run").seal(Control(command="stop"), K.control)
+    assert reason(lambda: sealer("env").open(frame, K.control)) == "auth"  # the keys are the run's own
+
+
+def test_nobody_can_seal_in_another_roles_name_with_its_own_credentials():
+    """What the malicious agent holds (its own credentials) makes no frame that another process
+    accepts as the coordinator's, the environment's or another agent's."""
+    agent1 = Credentials.issue(SECRET, RUN, "agent/1", N)
+    env = sealer("env")
+    stop = Control(command="stop", reason="forged")
+    for victim, key, message, reader in (
+        ("coordinator", K.control, stop, env),
+        ("env", K.state, State(epoch=0, episode=0, t=0, positions=np.zeros(N, dtype=np.int64),
+                               observation=np.zeros(N, dtype=np.float32)), sealer("agent/2")),
+        ("agent/2", K.params(2), params(2), sealer("agent/3")),
+        ("agent/2", K.action(2), Action(epoch=0, agent=2, episode=0, t=0, action=0), env),
+    ):
+        # 1. a frame that names the victim, sealed with every key agent 1 holds
+        forger = Sealer(Credentials(RUN, victim, N, agent1.bus_password, agent1.receive, {
+            r: agent1.send.get(r, agent1.receive) for r in Credentials.issue(SECRET, RUN, victim, N).send}))
+        assert reason(lambda: reader.open(forger.seal(message, key), key)) == "auth", victim
+        # 2. a payload in the victim's name that agent 1 seals, correctly, as its own
+        payload = msgpack.unpackb(forger.seal(message, key), raw=False)[1]
+        tag = mac(agent1.send[reader.sender], hashlib.sha256(payload).digest())[:TAG_BYTES]
+        frame = msgpack.packb(["agent/1", payload, {reader.sender: tag}])
+        assert reason(lambda: reader.open(frame, key)) == "sender", victim
+    # 3. agent 1 in its own name, on keys that are not its own
+    mine = Sealer(agent1)
+    assert reason(lambda: sealer("agent/2").open(mine.seal(params(1), K.params(2)), K.params(2))) == "sender"
+    assert reason(lambda: env.open(mine.seal(stop, K.control, to=["env"]), K.control)) == "sender"
+
+
+def test_a_forged_high_sequence_number_cannot_silence_another_sender():
+    """The probe of the review: a frame in agent 1's name with sequence number 2**64-1 made every
+    receiver drop agent 1's later frames as replays. Now only agent 1 can seal as agent 1."""
+    receiver, insider = sealer("agent/2"), Credentials.issue(SECRET, RUN, "agent/3", N)
+    impostor = Sealer(Credentials(RUN, "agent/1", N, insider.bus_password, insider.receive, {
+        r: insider.send.get(r, insider.receive) for r in insider.send}))
+    impostor._seq = iter([2**64 - 1])
+    assert reason(lambda: receiver.open(impostor.seal(params(1), K.params(1)), K.params(1))) == "auth"
+    honest = sealer("agent/1")
+    for _ in range(3):
+        assert receiver.open(honest.seal(params(1), K.params(1)), K.params(1))[0].agent == 1
+
+
+def test_a_frame_taken_from_one_key_is_refused_on_another():
+    agent1, receiver = sealer("agent/1"), sealer("agent/2")
+    frame = agent1.seal(params(1), K.params(1))
+    assert reason(lambda: receiver.open(frame, K.report(1))) == "replay"
+    assert receiver.open(frame, K.params(1))[0].agent == 1
 
 
 def test_senders_may_speak_only_on_their_own_keys_as_themselves():
-    env = Sealer(SECRET, RUN, "env")
-    agent1 = Sealer(SECRET, RUN, "agent/1")
-    receiver = Sealer(SECRET, RUN, "agent/2")
+    env, agent1, receiver = sealer("env"), sealer("agent/1"), sealer("agent/2")
+    everyone = [f"agent/{i}" for i in range(N)] + ["env", "coordinator"]
+
+    def seal(s: Sealer, m, key):
+        return s.seal(m, key, to=[r for r in everyone if r in s.credentials.send])
+
     # agent 1 on agent 2's key, or on the environment's or the coordinator's
-    assert reason(lambda: receiver.open(agent1.seal(params(1)), K.params(2))) == "sender"
+    assert reason(lambda: receiver.open(seal(agent1, params(1), K.params(2)), K.params(2))) == "sender"
     state = State(epoch=0, episode=0, t=0, positions=np.zeros((3, 2), dtype=np.int64), observation=np.zeros(3, dtype=np.float32))
-    assert reason(lambda: receiver.open(agent1.seal(state), K.state)) == "sender"
-    assert reason(lambda: receiver.open(agent1.seal(Control(command="stop")), K.control)) == "sender"
+    assert reason(lambda: receiver.open(seal(agent1, state, K.state), K.state)) == "sender"
+    assert reason(lambda: receiver.open(seal(agent1, Control(command="stop"), K.control), K.control)) == "sender"
     # on its own key but in agent 3's name
-    assert reason(lambda: receiver.open(agent1.seal(params(3)), K.params(1))) == "sender"
-    assert reason(lambda: receiver.open(agent1.seal(Hello(role="env", pid=1, epoch=0)), K.hello)) == "sender"
-    # tools send commands only; nobody else does
-    assert reason(lambda: receiver.open(env.seal(Command(op="status")), K.command)) == "sender"
-    tool = Sealer(SECRET, RUN, "tool")
-    assert receiver.open(tool.seal(Command(op="status")), K.command)[0] == Command(op="status")
-    assert reason(lambda: receiver.open(tool.seal(Hello(role="env", pid=1, epoch=0)), K.hello)) == "sender"
-    assert receiver.open(env.seal(state), K.state)[0].t == 0
+    assert reason(lambda: receiver.open(seal(agent1, params(3), K.params(1)), K.params(1))) == "sender"
+    coordinator = sealer("coordinator")
+    assert reason(lambda: coordinator.open(agent1.seal(Hello(role="env", pid=1, epoch=0), K.hello), K.hello)) == "sender"
+    # operators send commands only; nobody else does
+    assert reason(lambda: coordinator.open(env.seal(Command(op="status"), K.command, to=["coordinator"]), K.command)) == "sender"
+    operator = sealer("operator")
+    assert coordinator.open(operator.seal(Command(op="status"), K.command), K.command)[0] == Command(op="status")
+    assert reason(lambda: coordinator.open(operator.seal(Hello(role="env", pid=1, epoch=0), K.hello), K.hello)) == "sender"
+    assert receiver.open(env.seal(state, K.state), K.state)[0].t == 0
     with pytest.raises(ValueError):
-        Sealer(SECRET, RUN, "intruder")
+        Credentials.issue(SECRET, RUN, "intruder", N)
+    with pytest.raises(ValueError, match="agents 0..3"):
+        Credentials.issue(SECRET, RUN, "agent/4", N)
 
 
 def test_key_ownership_table():
@@ -98,33 +182,46 @@ def test_key_ownership_table():
     assert K.owner(K.control) == "coordinator"
     assert K.owner(K.state) == "env" == K.owner(K.episode)
     assert K.owner(K.action(7)) == "agent/7" == K.owner(K.report(7))
-    assert K.owner(K.hello) == "*" and K.owner(K.command) == "tool"
+    assert K.owner(K.hello) == "*" and K.owner(K.command) == "operator"
     assert K.owner("swarm/other/control") is None
     assert K.owner(f"{root}/agent/x/params") is None
     # one spelling per agent: aliases of agent 1's key belong to nobody
     for alias in ("agent/01/params", "agent/+1/params", "agent/1 /params", "agent/1/params/x"):
         assert K.owner(f"{root}/{alias}") is None, alias
     assert K.kinds(K.control) == ("control", "release") and K.kinds(K.params("*")) == ("params",)
+    assert K.readers(K.action(3)) == ("env",) and K.readers(K.state) == ("agents",) and K.readers(K.command) == ("coordinator",)
 
 
 def test_replays_are_dropped_but_new_frames_and_new_incarnations_pass():
-    sender, receiver = Sealer(SECRET, RUN, "agent/1"), Sealer(SECRET, RUN, "agent/2")
-    first, second = sender.seal(params()), sender.seal(params())
+    sender, receiver = sealer("agent/1"), sealer("agent/2")
+    first, second = sender.seal(params(), K.params(1)), sender.seal(params(), K.params(1))
     receiver.open(first, K.params(1))
     assert reason(lambda: receiver.open(first, K.params(1))) == "replay"
     receiver.open(second, K.params(1))
     assert reason(lambda: receiver.open(first, K.params(1))) == "replay"
-    restarted = Sealer(SECRET, RUN, "agent/1", incarnation=1)
-    receiver.open(restarted.seal(params()), K.params(1))
+    restarted = sealer("agent/1", 1)
+    receiver.open(restarted.seal(params(), K.params(1)), K.params(1))
+
+
+def test_the_replay_state_is_bounded_per_sender():
+    """An insider that seals its own frames under ever new incarnation numbers makes its receivers
+    keep no more than INCARNATIONS_KEPT of them; an incarnation older than those kept is refused."""
+    receiver = sealer("agent/2")
+    for inc in range(1, 200):
+        receiver.open(sealer("agent/1", inc).seal(params(), K.params(1)), K.params(1))
+    assert sum(len(v) for v in receiver._last.values()) == INCARNATIONS_KEPT
+    assert reason(lambda: receiver.open(sealer("agent/1", 5).seal(params(), K.params(1)), K.params(1))) == "replay"
+    receiver.open(sealer("agent/1", 500).seal(params(), K.params(1)), K.params(1))
 
 
 def test_oversized_and_invalid_bodies():
-    receiver = Sealer(SECRET, RUN, "agent/2")
+    receiver = sealer("agent/2")
     assert reason(lambda: receiver.open(b"\x00" * (MAX_FRAME + 1), K.params(1))) == "size"
-    agent1 = Sealer(SECRET, RUN, "agent/1")
+    agent1 = sealer("agent/1")
     for bad in (np.nan, np.inf, -np.inf):
-        assert reason(lambda: receiver.open(agent1.seal(params(value=bad)), K.params(1))) == "schema"
-    assert reason(lambda: receiver.open(agent1.seal(Action(epoch=0, agent=1, episode=0, t=0, action=4)), K.params(1), (Parameters,))) == "schema"
+        assert reason(lambda: receiver.open(agent1.seal(params(value=bad), K.params(1)), K.params(1))) == "schema"
+    action = agent1.seal(Action(epoch=0, agent=1, episode=0, t=0, action=4), K.params(1))
+    assert reason(lambda: receiver.open(action, K.params(1), (Parameters,))) == "schema"
     with pytest.raises(ValueError):
         Action(epoch=0, agent=1, episode=0, t=0, action=-1)
 
@@ -177,9 +274,36 @@ def test_secret_files(tmp_path):
     short.chmod(0o600)
     with pytest.raises(SecretError, match="too short"):
         load_secret(short)
-    user, password = bus_credentials(secret)
-    assert (user, password) == bus_credentials(secret) and password != secret.hex()
-    assert bus_credentials(os.urandom(32))[1] != password
+    password = Credentials.issue(secret, RUN, "env", N).bus_password
+    assert bus_credentials(password) == ("swarm", password) and password != secret.hex()
+    assert Credentials.issue(secret, RUN, "agent/1", N).bus_password == password  # every process of the run may connect
+    assert Credentials.issue(os.urandom(32), RUN, "env", N).bus_password != password
+
+
+def test_credentials_files(tmp_path):
+    creds = Credentials.issue(SECRET, RUN, "agent/2", N)
+    path = creds.write(tmp_path / "agent-2.cred")
+    assert oct(path.stat().st_mode & 0o777) == "0o600" and Credentials.load(path) == creds
+    text = path.read_text()
+    assert SECRET.hex() not in text  # the master never leaves the coordinator
+    for other in ("env", "agent/1", "coordinator"):  # nor any other role's receive key
+        assert Credentials.issue(SECRET, RUN, other, N).receive.hex() not in text
+    with pytest.raises(SecretError, match="exists already"):
+        creds.write(path)
+    creds.write(path, overwrite=True)
+    path.chmod(0o644)
+    with pytest.raises(SecretError, match="chmod 600"):
+        Credentials.load(path)
+    with pytest.raises(SecretError, match="no such file"):
+        Credentials.load(tmp_path / "missing")
+    for bad in ("not json", "[]", '{"format": "swarm-credentials/1", "role": "agent/2"}',
+                text.replace('"agents": 4', '"agents": 9')):
+        p = tmp_path / "bad.cred"
+        p.unlink(missing_ok=True)
+        p.write_text(bad)
+        p.chmod(0o600)
+        with pytest.raises(SecretError, match="not a swarm credentials file"):
+            Credentials.load(p)
 
 
 def test_neighbours_parameters_must_fit_the_agents_networks():
@@ -220,19 +344,20 @@ def test_neighbours_parameters_must_fit_the_agents_networks():
 def test_a_join_in_another_roles_name_is_refused():
     from protocol.messages import Join
 
-    frame = Sealer(SECRET, RUN, "agent/1").seal(Join(role="agent/2", pid=1))
-    assert reason(lambda: Sealer(SECRET, RUN, "coordinator").open(frame, K.join, (Join,))) == "sender"
-    ok = Sealer(SECRET, RUN, "agent/2").seal(Join(role="agent/2", pid=1))
-    assert Sealer(SECRET, RUN, "coordinator").open(ok, K.join, (Join,))[1]["from"] == "agent/2"
+    frame = sealer("agent/1").seal(Join(role="agent/2", pid=1), K.join)
+    assert reason(lambda: sealer("coordinator").open(frame, K.join, (Join,))) == "sender"
+    ok = sealer("agent/2").seal(Join(role="agent/2", pid=1), K.join)
+    assert sealer("coordinator").open(ok, K.join, (Join,))[1]["from"] == "agent/2"
 
 
-def sealed_body(sender: Sealer, kind: str, body: dict) -> bytes:
-    """A frame sealed with the run's key around a body no honest sender would make."""
+def sealed_body(sender: Sealer, kind: str, key: str, body: dict, reader: str) -> bytes:
+    """A frame sealed with the sender's credentials around a body no honest sender would make."""
     from protocol.auth import SCHEMA_VERSION
 
-    payload = msgpack.packb({"v": SCHEMA_VERSION, "kind": kind, "run": RUN, "from": sender.sender, "inc": 0,
+    payload = msgpack.packb({"v": SCHEMA_VERSION, "kind": kind, "run": RUN, "from": sender.sender, "key": key, "inc": 0,
                              "seq": 10**6, "body": body}, use_bin_type=True)
-    return payload + hmac.new(sender._key, payload, hashlib.sha256).digest()
+    tag = mac(sender.credentials.send[reader], hashlib.sha256(payload).digest())[:TAG_BYTES]
+    return msgpack.packb([sender.sender, payload, {reader: tag}])
 
 
 @pytest.mark.parametrize("array", [
@@ -246,16 +371,15 @@ def sealed_body(sender: Sealer, kind: str, body: dict) -> bytes:
     {"dtype": "<f4", "shape": "1", "data": b"\x00" * 4},
 ])
 def test_garbage_arrays_in_an_authentic_frame_are_schema_rejections(array):
-    receiver = Sealer(SECRET, RUN, "agent/2")
-    agent1 = Sealer(SECRET, RUN, "agent/1")
+    receiver, agent1 = sealer("agent/2"), sealer("agent/1")
     body = params().model_dump()
     body["params"] = {"critic/0.weight": array}
-    assert reason(lambda: receiver.open(sealed_body(agent1, "params", body), K.params(1))) == "schema"
+    assert reason(lambda: receiver.open(sealed_body(agent1, "params", K.params(1), body, "agent/2"), K.params(1))) == "schema"
 
 
 def test_the_forged_frame_helper_opens_when_its_body_is_valid():
     """(So that the schema rejections above are the arrays' doing, not the helper's.)"""
-    receiver = Sealer(SECRET, RUN, "agent/2")
-    message, _ = receiver.open(sealed_body(Sealer(SECRET, RUN, "agent/1"), "params", params().model_dump()), K.params(1))
+    receiver = sealer("agent/2")
+    message, _ = receiver.open(sealed_body(sealer("agent/1"), "params", K.params(1), params().model_dump(), "agent/2"), K.params(1))
     assert isinstance(message, Parameters) and message.agent == 1
     np.testing.assert_array_equal(message.params["critic/0.weight"], params().params["critic/0.weight"])

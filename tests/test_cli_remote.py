@@ -19,6 +19,13 @@ def key(tmp_path, swarm):
     return path
 
 
+@pytest.fixture
+def cred(tmp_path, swarm, key):
+    path = tmp_path / "agent-0.cred"
+    swarm.ok("credentials", "issue", "--secret-file", key, "--run", "x", "--agents", "3", "--role", "agent/0", "-o", path)
+    return path
+
+
 @pytest.mark.parametrize(
     "args, needles",
     [
@@ -44,14 +51,34 @@ def test_secret_files_on_the_command_line(swarm, tmp_path, key):
     assert_one_line_error(swarm("secret", key), str(key), "exists already")
     key.chmod(0o644)
     assert_one_line_error(swarm("run", "--out", tmp_path / "r", *SMALL, "--secret-file", key), "--secret-file", "chmod 600")
-    assert_one_line_error(
-        swarm("agent", "--id", "0", "--connect", "tcp/127.0.0.1:1", "--run", "x", "--secret-file", key), "chmod 600")
-    assert_one_line_error(
-        swarm("env", "--connect", "tcp/127.0.0.1:1", "--run", "x", "--secret-file", tmp_path / "nope"), "--secret-file", "swarm secret")
+    assert_one_line_error(swarm("credentials", "issue", "--secret-file", key, "--run", "x", "--agents", "3", "--role", "env",
+                                "-o", tmp_path / "env.cred"), "--secret-file", "chmod 600")
 
 
-def test_bad_child_options(swarm, key):
-    base = ["--connect", "tcp/127.0.0.1:1", "--secret-file", str(key)]
+def test_credentials_on_the_command_line(swarm, tmp_path, key, cred):
+    issue = ["credentials", "issue", "--secret-file", key, "--run", "x", "--agents", "3"]
+    assert oct(cred.stat().st_mode & 0o777) == "0o600"
+    assert_one_line_error(swarm(*issue, "--role", "agent/0", "-o", cred), str(cred), "exists already")
+    assert_one_line_error(swarm(*issue, "--role", "agent/3", "-o", tmp_path / "a3"), "--role agent/3", "agents 0..2")
+    assert_one_line_error(swarm(*issue, "--role", "tool", "-o", tmp_path / "t"), "--role", "not a role")
+    assert_one_line_error(swarm(*issue[:-1], "0", "--role", "env", "-o", tmp_path / "t"), "--agents")
+    assert_one_line_error(swarm(*issue[:4], "--run", "x/y", "--agents", "3", "--role", "env", "-o", tmp_path / "t"), "--run")
+    base = ["--connect", "tcp/127.0.0.1:1", "--run", "x"]
+    # another role's credentials, another run's, a missing file, a file others may read
+    assert_one_line_error(swarm("agent", "--id", "1", *base, "--credentials", cred), "credentials of agent/0", "not of agent/1")
+    assert_one_line_error(swarm("agent", "--id", "0", "--connect", "tcp/127.0.0.1:1", "--run", "y", "--credentials", cred),
+                          "in run x, not of agent/0 in run y")
+    assert_one_line_error(swarm("env", *base, "--credentials", tmp_path / "nope"), "--credentials", "swarm credentials issue")
+    cred.chmod(0o644)
+    assert_one_line_error(swarm("agent", "--id", "0", *base, "--credentials", cred), "chmod 600")
+    bad = tmp_path / "bad.cred"
+    bad.write_text('{"format": "swarm-credentials/1"}')
+    bad.chmod(0o600)
+    assert_one_line_error(swarm("agent", "--id", "0", *base, "--credentials", bad), "not a swarm credentials file")
+
+
+def test_bad_child_options(swarm, cred):
+    base = ["--connect", "tcp/127.0.0.1:1", "--credentials", str(cred)]
     assert_one_line_error(swarm("agent", "--id", "-1", "--run", "x", *base), "--id")
     assert_one_line_error(swarm("agent", "--id", "0", "--run", "x/y", *base), "--run")
     assert_one_line_error(swarm("env", "--run", "x", "--join-timeout", "-2", *base), "--join-timeout")
@@ -59,16 +86,16 @@ def test_bad_child_options(swarm, key):
     assert_one_line_error(swarm("router", "--listen", "tcp/0.0.0.0:70000"), "--listen", "1..65535")
 
 
-def test_an_agent_with_no_run_to_join_says_so(tmp_path, key):
+def test_an_agent_with_no_run_to_join_says_so(tmp_path, cred):
     started = time.monotonic()
     r = subprocess.run(
-        [sys.executable, "-m", "swarm", "agent", "--id", "0", "--connect", "tcp/127.0.0.1:9", "--run", "ghost",
-         "--secret-file", str(key), "--state-dir", str(tmp_path / "state"), "--join-timeout", "2"],
+        [sys.executable, "-m", "swarm", "agent", "--id", "0", "--connect", "tcp/127.0.0.1:9", "--run", "x",
+         "--credentials", str(cred), "--state-dir", str(tmp_path / "state"), "--join-timeout", "2"],
         capture_output=True, text=True, timeout=60,
     )
     assert r.returncode == 1
     last = r.stderr.strip().splitlines()[-1]
-    assert last.startswith("error: agent/0: could not join run ghost within 2 s") and "tcp/127.0.0.1:9" in last, r.stderr
+    assert last.startswith("error: agent/0: could not join run x within 2 s") and "tcp/127.0.0.1:9" in last, r.stderr
     assert time.monotonic() - started < 30
 
 

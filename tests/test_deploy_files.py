@@ -29,7 +29,7 @@ JSON5 = sorted(ZENOH_DIR.glob("*.json5"))
 UNITS = sorted((DEPLOY / "systemd").glob("*.service"))
 PLACEHOLDER = "CHANGE-ME-swarm-password"
 # The subcommands a deployment may use, and the site-directory files the configs may name.
-SUBCOMMANDS = {"router", "secret", "run", "agent", "env", "status"}
+SUBCOMMANDS = {"router", "secret", "credentials issue", "run", "agent", "env", "status"}
 CERT_FILES = {"ca.pem", "router.pem", "router-key.pem", "client.pem", "client-key.pem"}
 SITE_FILES = {f"certs/{name}" for name in CERT_FILES} | {"users.txt"}
 
@@ -54,15 +54,15 @@ def check_swarm_command(argv: list[str], where: str, allowed: set[str] | None = 
     """``argv`` = [subcommand, args...] of `swarm`: a subcommand (of ``allowed``, None: any), its real
     flags, its required ones; returns {flag: value} (flags followed by a value)."""
     assert argv, where
-    if argv[0] == "topology" and len(argv) > 1:
-        argv = [f"topology {argv[1]}", *argv[2:]]
+    if argv[0] in ("topology", "credentials") and len(argv) > 1:
+        argv = [f"{argv[0]} {argv[1]}", *argv[2:]]
     sub = argv[0]
     assert allowed is None or sub in allowed, f"{where}: `swarm {sub}` is not a subcommand a deployment uses"
     assert sub in CLI, f"{where}: the CLI has no `swarm {sub}`"
     opts, required = CLI[sub]
     values: dict[str, str] = {}
     for i, tok in enumerate(argv[1:], 1):
-        if tok.startswith("--"):
+        if tok.startswith("--") or (len(tok) == 2 and tok[0] == "-" and tok[1].isalpha()):
             flag = tok.split("=", 1)[0]
             assert flag in opts, f"{where}: `swarm {sub}` has no option {flag}"
             nxt = argv[i + 1] if i + 1 < len(argv) else ""
@@ -281,8 +281,15 @@ def test_compose_file():
             assert values["--listen"].startswith("tls/") and values["--zenoh-config"].endswith("router-tls.json5")
             assert not mounted, "the router needs no run secret"
             continue
-        # clients: the run secret and the client config are compose secrets
-        assert mounted.get(values["--secret-file"]) == "run_secret", name
+        # clients: the client config and the master secret (the coordinator) or the role's own
+        # credentials (everyone else) are compose secrets; no other container holds the master
+        if argv[0] == "run":
+            assert mounted.get(values["--secret-file"]) == "run_secret", name
+        else:
+            role = "env" if argv[0] == "env" else f"agent_{values['--id']}"
+            assert mounted.get(values["--credentials"]) == f"{role}_credentials", name
+            assert "run_secret" not in mounted.values(), name
+            assert secrets[f"{role}_credentials"]["file"] == f"./site/credentials/{role.replace('_', '-')}.cred"
         assert values["--zenoh-config"] in mounted, name
         assert values["--connect"] == "tls/router:7447", name
         runs.add(values.get("--run") or values.get("--run-id"))
@@ -335,11 +342,15 @@ def test_systemd_unit(path):
     if sub == "router":
         assert "LoadCredential" not in svc
         return
-    # the secret comes as a systemd credential
+    # the master secret (the coordinator) or the role's own credentials come as a systemd credential
     (cred,) = svc["LoadCredential"]
     cred_id, _, cred_path = cred.partition(":")
-    assert cred_path.startswith("/etc/swarm/secrets/")
-    assert values["--secret-file"] == f"${{CREDENTIALS_DIRECTORY}}/{cred_id}"
+    if sub == "run":
+        assert cred_path.startswith("/etc/swarm/secrets/")
+        assert values["--secret-file"] == f"${{CREDENTIALS_DIRECTORY}}/{cred_id}"
+    else:
+        assert cred_path == {"agent": "/etc/swarm/credentials/agent-%i.cred", "env": "/etc/swarm/credentials/%i/env.cred"}[sub]
+        assert values["--credentials"] == f"${{CREDENTIALS_DIRECTORY}}/{cred_id}"
     (state,) = svc["StateDirectory"]
     written = values.get("--state-dir") or values["--out"]
     assert written.startswith((f"%S/{state}/", f"%S/{state.split('/')[0]}/")), written
@@ -414,10 +425,16 @@ def test_kubernetes_manifests():
             argv = container["args"]
         values = check_swarm_command(argv, f"{d['kind']} {d['metadata']['name']}")
         commands[d["kind"], argv[0]] = (values, d)
-        if argv[0] != "router":
+        if argv[0] == "run":
             assert values["--secret-file"] == "/run/swarm/run.secret"
             assert "cp /etc/swarm/run-secret/run.secret /run/swarm/run.secret" in container["args"][0]
+        elif argv[0] != "router":  # the env and the agents: their role's credentials, never the master
+            assert values["--credentials"] == "/run/swarm/credentials"
+            assert "swarm-run-secret" not in {(v.get("secret") or {}).get("secretName") for v in volumes.values()}
+        if argv[0] != "router":
             assert values["--connect"] == "tls/swarm-router:7447"
+        if argv[0] == "env":  # its checkpoints survive a rescheduled pod
+            assert "claimName" in (volumes["state"].get("persistentVolumeClaim") or {}), "the env's state is on a claim"
     agents_values, agents = commands["StatefulSet", "agent"]
     assert agents_values["--id"] == "${HOSTNAME##*-}"
     run_values, _ = commands["Job", "run"]

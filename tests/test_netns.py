@@ -85,6 +85,11 @@ class Network:
 def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
     key = tmp_path / "run.key"
     assert run("secret", str(key)).returncode == 0
+    cred: dict[str, Path] = {}
+    for role in ("env", "agent/0", "agent/1", "agent/2"):
+        cred[role] = tmp_path / f"{role.replace('/', '-')}.cred"
+        r = run("credentials", "issue", "--secret-file", str(key), "--run", "nstest", "--agents", "3", "--role", role, "-o", str(cred[role]))
+        assert r.returncode == 0, r.stderr
     procs: list[subprocess.Popen] = []
     try:
         with Network(["env", "a", "b"]) as net:
@@ -92,7 +97,7 @@ def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
             def agent(i: int, leaf: str) -> subprocess.Popen:
                 return net.start(net.names[leaf], tmp_path / f"agent-{i}.log", "agent", "--id", str(i),
                                  "--connect", f"tcp/{net.hub_address[leaf]}:7447", "--run", "nstest",
-                                 "--secret-file", str(key), "--state-dir", str(tmp_path / f"host-{leaf}" / f"agent-{i}"))
+                                 "--credentials", str(cred[f"agent/{i}"]), "--state-dir", str(tmp_path / f"host-{leaf}" / f"agent-{i}"))
 
             procs += [agent(0, "a"), agent(1, "a"), agent(2, "b")]
             coordinator = net.start(net.hub, tmp_path / "coordinator.log", "run", "--out", str(tmp_path / "run"), *ARGS,
@@ -102,7 +107,7 @@ def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
             time.sleep(1.0)
             procs.append(net.start(net.hub, tmp_path / "router.log", "router", "--listen", "tcp/0.0.0.0:7447"))
             procs.append(net.start(net.names["env"], tmp_path / "env.log", "env", "--connect",
-                                   f"tcp/{net.hub_address['env']}:7447", "--run", "nstest", "--secret-file", str(key),
+                                   f"tcp/{net.hub_address['env']}:7447", "--run", "nstest", "--credentials", str(cred["env"]),
                                    "--state-dir", str(tmp_path / "host-env")))
             try:
                 coordinator.wait(timeout=240)

@@ -30,6 +30,13 @@ def reap(procs: dict[str, subprocess.Popen]) -> None:
             p.wait()
 
 
+def issue(key: Path, run_id: str, agents: int, role: str, out: Path) -> Path:
+    """``swarm credentials issue``: what an operator runs for each host."""
+    r = run("credentials", "issue", "--secret-file", str(key), "--run", run_id, "--agents", str(agents), "--role", role, "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
 def assert_equals_inproc(out: Path, ref: Path, args: list[str]) -> None:
     r = run("run", "--out", str(ref), *args, "--transport", "inproc")
     assert r.returncode == 0, r.stderr
@@ -43,9 +50,11 @@ def test_remote_agents_rejoin_after_a_kill(clean):
     assert run("secret", str(key)).returncode == 0
     procs: dict[str, subprocess.Popen] = {}
 
+    creds = {i: issue(key, "remote", 3, f"agent/{i}", clean / f"agent-{i}.cred") for i in range(3)}
+
     def agent(i: int) -> subprocess.Popen:
         return start(clean / f"agent-{i}.log", "agent", "--id", str(i), "--connect", hub, "--run", "remote",
-                     "--secret-file", str(key), "--state-dir", str(clean / f"host-{i}"))
+                     "--credentials", str(creds[i]), "--state-dir", str(clean / f"host-{i}"))
 
     try:
         procs["router"] = start(clean / "router.log", "router", "--listen", hub)
@@ -55,7 +64,7 @@ def test_remote_agents_rejoin_after_a_kill(clean):
                                              "--spawn", "env", "--run-id", "remote", "--secret-file", str(key))
         wait_for_episodes(out, 3, 3, coord)
         # an impostor with the same id is turned away while agent 1 is in the run
-        impostor = subprocess.run([*SWARM, "agent", "--id", "1", "--connect", hub, "--run", "remote", "--secret-file", str(key),
+        impostor = subprocess.run([*SWARM, "agent", "--id", "1", "--connect", hub, "--run", "remote", "--credentials", str(creds[1]),
                                    "--state-dir", str(clean / "impostor"), "--join-timeout", "3"],
                                   capture_output=True, text=True, timeout=60)
         assert impostor.returncode == 1 and "agent/1 is not awaited now" in impostor.stderr, impostor.stderr
@@ -84,9 +93,11 @@ def test_a_remote_run_resumes_after_its_coordinator_is_killed(clean):
     args = ["--agents", "2", "--episodes", "40", "--steps", "40", "--seed", "5", "--no-progress"]
     procs: dict[str, subprocess.Popen] = {}
 
+    creds = {i: issue(key, "again", 2, f"agent/{i}", clean / f"agent-{i}.cred") for i in range(2)}
+
     def agent(i: int) -> subprocess.Popen:
         return start(clean / f"agent-{i}.log", "agent", "--id", str(i), "--connect", hub, "--run", "again",
-                     "--secret-file", str(key), "--state-dir", str(clean / f"host-{i}"))
+                     "--credentials", str(creds[i]), "--state-dir", str(clean / f"host-{i}"))
 
     out = clean / "run"
     try:

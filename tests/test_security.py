@@ -1,9 +1,9 @@
 """Who may speak on a run's bus, end to end on loopback.
 
-An outsider without the run's secret cannot even connect to the coordinator's hub; a hostile
-process that is on the bus (it has the hub's password, not the run's secret) and floods every
-key with garbage, forged, oversized and replayed frames changes no number of the run, and what
-it sent shows up as rejected frames in the stats, the event log and ``swarm status``.
+An outsider without credentials of the run cannot even connect to the coordinator's hub; a
+hostile insider that holds one agent's credentials and floods every key with garbage, frames in
+every other role's name, oversized and replayed frames changes no number of the run, and what it
+sent shows up as rejected frames in the stats, the event log and ``swarm status``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import pytest
 import zenoh
 from swarmtools import child_pid, events, finish, run, start, wait_for_episodes
 
-from protocol.auth import bus_credentials, load_secret
+from protocol.auth import Credentials, bus_credentials
 from protocol.bus import zenoh_config
 
 HERE = Path(__file__).parent
@@ -48,7 +48,7 @@ def test_an_outsider_cannot_connect_to_the_hub(clean):
     try:
         info = wait_for_run_info(out, proc)
         wait_for_episodes(out, 1, 2, proc)
-        right = bus_credentials(load_secret(out / "secret"))
+        right = bus_credentials(Credentials.load(out / "credentials" / "env.cred").bus_password)
         client(info["hub"], right).close()  # with the run's credentials the hub lets a session in
         for credentials in (None, ("swarm", "guess"), ("intruder", right[1])):
             with pytest.raises(zenoh.ZError):
@@ -69,10 +69,10 @@ def test_a_hostile_process_on_the_bus_changes_nothing(clean):
     hostile = None
     try:
         info = wait_for_run_info(out, proc)
-        user, password = bus_credentials(load_secret(out / "secret"))
-        env = {**os.environ, "SWARM_TEST_BUS_USER": user, "SWARM_TEST_BUS_PASSWORD": password,
-               "PYTHONPATH": os.pathsep.join([str(HERE.parent), str(HERE)])}
-        hostile = subprocess.Popen([sys.executable, str(HERE / "hostile.py"), info["hub"], info["run_id"], "3", "300", str(clean / "stop")],
+        # the insider holds agent 1's credentials (as agent 1's own process does)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), str(HERE)])}
+        hostile = subprocess.Popen([sys.executable, str(HERE / "hostile.py"), info["hub"], info["run_id"], "3", "300", str(clean / "stop"),
+                                    str(out / "credentials" / "agent-1.cred")],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         wait_for_episodes(out, 2, 3, proc)
         # hold the environment (the run waits for it) and look at the run while the flood goes on
@@ -150,17 +150,17 @@ def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
     unread and MAX_QUEUED unasked-for, drops the rest as "overflow", and still delivers what it is
     asked for."""
     import protocol.bus as busmod
-    from protocol.auth import Sealer
+    from protocol.auth import Credentials, Sealer
     from protocol.bus import Bus, free_port
     from protocol.messages import Parameters
 
     monkeypatch.setattr(busmod, "MAX_QUEUED", 8)
     secret, run = bytes(range(32)), "flood"
     port = free_port()
-    bus = Bus(run, "agent/2", secret=secret, listen=[f"tcp/127.0.0.1:{port}"], connect=[])
+    bus = Bus(Credentials.issue(secret, run, "agent/2", 3), listen=[f"tcp/127.0.0.1:{port}"], connect=[])
     try:
         bus._queue.maxsize = 8
-        agent1 = Sealer(secret, run, "agent/1")
+        agent1 = Sealer(Credentials.issue(secret, run, "agent/1", 3))
         key = bus.keys.params(1)
 
         class Sample:
@@ -172,13 +172,13 @@ def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
 
         kinds = (Parameters,)
         for r in range(100):
-            bus._on_sample(Sample(agent1.seal(frame(r))), kinds, None, None)
+            bus._on_sample(Sample(agent1.seal(frame(r), key)), kinds, None, None)
         assert bus._queue.qsize() == 8 and bus.rejected["overflow"] == 92
         # asking for the newest queued round stashes the others, within the bound
         got = bus.take(lambda m: m.round == 7, 1.0, "round 7")
         assert got.round == 7 and len(bus._stash) == 7
         for r in range(100, 120):
-            bus._on_sample(Sample(agent1.seal(frame(r))), kinds, None, None)
+            bus._on_sample(Sample(agent1.seal(frame(r), key)), kinds, None, None)
         try:
             bus.take(lambda m: m.round == 10**6, 1.0, "nothing")
         except busmod.BusTimeout:

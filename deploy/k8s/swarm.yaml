@@ -1,11 +1,17 @@
 # A swarm run on Kubernetes: a Zenoh router (mutual TLS + user/password) behind a Service, the
 # environment (Deployment), N agents (StatefulSet: agent id = pod ordinal) and the coordinator
-# (Job). Every message is also authenticated with the run's secret. Make the material as in
+# (Job). Every message is also authenticated: the coordinator alone holds the run's master
+# secret, the env and the agents their roles' credentials. Make the material as in
 # deploy/README.md (router certificate for the Service's names), then, in the namespace:
 #
 #   deploy/certs/make-certs.sh site/certs swarm-router swarm-router.NAMESPACE.svc swarm-router.NAMESPACE.svc.cluster.local
 #   swarm secret site/run.secret
 #   kubectl create secret generic swarm-run-secret --from-file=run.secret=site/run.secret
+#   for role in env agent/0 agent/1 agent/2 agent/3 agent/4; do
+#     swarm credentials issue --secret-file site/run.secret --run demo --agents 5 --role $role -o site/$(echo $role | tr / -).cred
+#   done
+#   kubectl create secret generic swarm-env-credentials --from-file=env.cred=site/env.cred
+#   kubectl create secret generic swarm-agent-credentials --from-file=site/agent-0.cred --from-file=site/agent-1.cred --from-file=site/agent-2.cred --from-file=site/agent-3.cred --from-file=site/agent-4.cred
 #   kubectl create secret generic swarm-tls-router --from-file=site/certs/ca.pem --from-file=site/certs/router.pem --from-file=site/certs/router-key.pem
 #   kubectl create secret generic swarm-tls-client --from-file=site/certs/ca.pem --from-file=site/certs/client.pem --from-file=site/certs/client-key.pem
 #   kubectl create secret generic swarm-zenoh-users --from-file=users.txt=site/users.txt
@@ -16,8 +22,13 @@
 #
 # The image is deploy/Dockerfile's (push it where the cluster can pull it, set `image:`).
 # RUN_ID and the agent count appear twice: the agents' `replicas` and the coordinator's --agents.
-# Secrets are mounted group-readable for fsGroup 10001; the wrappers copy the run secret to a
-# memory volume as mode 0400, since `swarm` refuses a secret file others may read.
+# Secrets are mounted group-readable for fsGroup 10001; the wrappers copy the secret or the
+# credentials to a memory volume as mode 0400, since `swarm` refuses a file others may read.
+# One StatefulSet cannot mount a different Secret in each pod: every agent pod mounts the
+# credentials of all agents and its wrapper uses its own. For strict role separation (a
+# compromised agent pod holding no other agent's credentials) run one Deployment per agent,
+# each with a Secret of its own agent-I.cred. The env's state (its checkpoints, which a
+# recovery restores) lives on a PersistentVolumeClaim, so a rescheduled env pod resumes.
 # After the run the agents exit 0 and Kubernetes restarts them (StatefulSets always restart):
 # delete the workloads when the Job is complete (kubectl delete -f deploy/k8s/swarm.yaml).
 apiVersion: apps/v1
@@ -101,8 +112,8 @@ spec:
           command: ["/bin/sh", "-c"]
           args:
             - |
-              umask 077 && cp /etc/swarm/run-secret/run.secret /run/swarm/run.secret &&
-              exec swarm env --connect tls/swarm-router:7447 --run "$RUN_ID" --secret-file /run/swarm/run.secret --zenoh-config /etc/swarm/client/client-tls.json5 --state-dir /var/lib/swarm/state --join-timeout 600
+              umask 077 && cp /etc/swarm/credentials/env.cred /run/swarm/credentials &&
+              exec swarm env --connect tls/swarm-router:7447 --run "$RUN_ID" --credentials /run/swarm/credentials --zenoh-config /etc/swarm/client/client-tls.json5 --state-dir /var/lib/swarm/state --join-timeout 600
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
@@ -110,7 +121,7 @@ spec:
           volumeMounts:
             - {name: certs, mountPath: /etc/swarm/certs, readOnly: true}
             - {name: zenoh-client, mountPath: /etc/swarm/client, readOnly: true}
-            - {name: run-secret, mountPath: /etc/swarm/run-secret, readOnly: true}
+            - {name: credentials, mountPath: /etc/swarm/credentials, readOnly: true}
             - {name: secret-copy, mountPath: /run/swarm}
             - {name: state, mountPath: /var/lib/swarm/state}
             - {name: tmp, mountPath: /tmp}
@@ -119,14 +130,24 @@ spec:
           secret: {secretName: swarm-tls-client, defaultMode: 0440}
         - name: zenoh-client
           secret: {secretName: swarm-zenoh-client, defaultMode: 0440}
-        - name: run-secret
-          secret: {secretName: swarm-run-secret, defaultMode: 0440}
+        - name: credentials
+          secret: {secretName: swarm-env-credentials, defaultMode: 0440}
         - name: secret-copy
           emptyDir: {medium: Memory, sizeLimit: 1Mi}
         - name: tmp
           emptyDir: {}
         - name: state
-          emptyDir: {}
+          persistentVolumeClaim: {claimName: swarm-env-state}
+---
+apiVersion: v1
+kind: PersistentVolumeClaim
+metadata:
+  name: swarm-env-state
+  labels: {app.kubernetes.io/name: consensus-swarm, app.kubernetes.io/component: env}
+spec:
+  accessModes: [ReadWriteOnce]
+  resources:
+    requests: {storage: 1Gi}
 ---
 # Headless Service: the StatefulSet's required governing service (the agents listen on nothing).
 apiVersion: v1
@@ -170,8 +191,8 @@ spec:
           command: ["/bin/sh", "-c"]
           args:
             - |
-              umask 077 && cp /etc/swarm/run-secret/run.secret /run/swarm/run.secret &&
-              exec swarm agent --id "${HOSTNAME##*-}" --connect tls/swarm-router:7447 --run "$RUN_ID" --secret-file /run/swarm/run.secret --zenoh-config /etc/swarm/client/client-tls.json5 --state-dir /var/lib/swarm/state --join-timeout 600
+              umask 077 && cp "/etc/swarm/credentials/agent-${HOSTNAME##*-}.cred" /run/swarm/credentials &&
+              exec swarm agent --id "${HOSTNAME##*-}" --connect tls/swarm-router:7447 --run "$RUN_ID" --credentials /run/swarm/credentials --zenoh-config /etc/swarm/client/client-tls.json5 --state-dir /var/lib/swarm/state --join-timeout 600
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
@@ -179,7 +200,7 @@ spec:
           volumeMounts:
             - {name: certs, mountPath: /etc/swarm/certs, readOnly: true}
             - {name: zenoh-client, mountPath: /etc/swarm/client, readOnly: true}
-            - {name: run-secret, mountPath: /etc/swarm/run-secret, readOnly: true}
+            - {name: credentials, mountPath: /etc/swarm/credentials, readOnly: true}
             - {name: secret-copy, mountPath: /run/swarm}
             - {name: state, mountPath: /var/lib/swarm/state}
             - {name: tmp, mountPath: /tmp}
@@ -188,8 +209,8 @@ spec:
           secret: {secretName: swarm-tls-client, defaultMode: 0440}
         - name: zenoh-client
           secret: {secretName: swarm-zenoh-client, defaultMode: 0440}
-        - name: run-secret
-          secret: {secretName: swarm-run-secret, defaultMode: 0440}
+        - name: credentials
+          secret: {secretName: swarm-agent-credentials, defaultMode: 0440}
         - name: secret-copy
           emptyDir: {medium: Memory, sizeLimit: 1Mi}
         - name: tmp
