@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from runtime import roles
-from runtime.lifecycle import die_with_parent
+from runtime.lifecycle import parent_death_env
 from runtime.waits import Deadline
 
 
@@ -40,14 +40,18 @@ def swarm_command() -> list[str]:
     return [sys.executable, found] if found else [sys.executable, "-m", "swarm"]
 
 
-def launch(cmd: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL) -> subprocess.Popen:
-    """Start ``cmd`` as a fresh program (never a fork of this process) in a session of its own, its
-    output appended to ``log_path``; it gets ``parent_death`` when this process dies."""
+def launch(cmd: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL, append: bool = True) -> subprocess.Popen:
+    """Start ``cmd`` (a ``swarm`` command) as a fresh program in a session of its own, its output
+    appended to ``log_path`` (or replacing it); it gets ``parent_death`` when this process dies.
+
+    No ``preexec_fn``: Python then forks with vfork/posix_spawn and runs no Python code before
+    the exec, which is safe while this process holds a Zenoh session (its threads). The child
+    sets its parent-death signal itself (:func:`runtime.lifecycle.adopt_parent_death`)."""
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(log_path, "ab") as log:
+    with open(log_path, "ab" if append else "wb") as log:
         return subprocess.Popen(
             cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-            preexec_fn=die_with_parent(parent_death), env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **parent_death_env(parent_death)},
         )
 
 

@@ -47,7 +47,7 @@ from runtime.lifecycle import start_ticks
 from runtime.stats import write_stats
 from runtime.waits import Deadline
 
-MAX_RECOVERIES = 10
+MAX_RECOVERIES = 10  # faults at one episode (a crash loop) before the run gives up; faults spread over a run are not limited
 
 
 class EventLog:
@@ -106,6 +106,7 @@ class SwarmRunner(CommandHandling):
         self.lock = threading.Lock()
         self.epoch = 0
         self.recoveries = 0
+        self.faults_at: dict[int, int] = {}  # episode -> faults while it was played
         self.started = time.monotonic()
         self.resumed = resume
         self.suspected: set[int] = set()  # agents a cooperative agent has suspected (swarm status shows them)
@@ -242,7 +243,8 @@ class SwarmRunner(CommandHandling):
         else:
             self.events("resume", episode=self.first_episode, round=self.progress.rounds_before,
                         run_id=self.run_id, hub=self.hub, who=requester())
-        # Children first: this process must not fork once its Zenoh session is open.
+        # Children first (they start while the bus opens). Restarts later run no Python code between
+        # fork and exec (coordinator.children.launch), so they are safe with the session open.
         for role in self.local_roles:
             self._spawn(role)
         far = [r for r in self.roles if r not in self.local_roles]
@@ -419,11 +421,13 @@ class SwarmRunner(CommandHandling):
 
     # ------------------------------------------------------------- recovery
     def _count_fault(self, lost: ChildLost, episode: int) -> None:
-        """Log the fault and count it as a recovery; give up past MAX_RECOVERIES."""
+        """Log the fault and count it as a recovery; give up past MAX_RECOVERIES faults at one
+        episode (a process that fails every time it replays it)."""
         self.recoveries += 1
+        self.faults_at[episode] = self.faults_at.get(episode, 0) + 1
         self.events("fault", episode=episode, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
-        if self.recoveries > MAX_RECOVERIES:
-            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries")
+        if self.faults_at[episode] > MAX_RECOVERIES:
+            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries at episode {episode}")
 
     def _restart_before_start(self, bus: Bus, lost: ChildLost) -> None:
         """A child killed before the first episode is released: nothing to rewind, start it again."""
@@ -436,33 +440,53 @@ class SwarmRunner(CommandHandling):
                     pid=self.children[lost.role].proc.pid, epoch=self.epoch, replayed_episode=None)
 
     def _recover(self, bus: Bus, lost: ChildLost, release: Release) -> None:
-        """Kill the lost child, rewind everyone to the start of the episode, restart it, rejoin."""
+        """Kill the lost child, rewind everyone to the start of the episode, restart it, rejoin.
+
+        A process lost while this goes on (the restarted one again, or another) is recovered in the
+        same way, within the same replay: every local child restarted so far is started again after
+        the newest rewind, so that each joins in the epoch the others are in."""
         e = release.episode
-        self._count_fault(lost, e)
-        child = self.children.get(lost.role)
-        if child is not None:
-            if child.proc.poll() is None:
-                child.proc.kill()
-            child.proc.wait()
-        bus.unwatch(lost.role)
-        bus.wait_gone(lost.role, self.cfg.liveness * 3 + 5)
-        with self.lock:
-            self.epoch += 1
-            bus.epoch = self.epoch
-            self.join_episode = e
-        bus.send(bus.keys.control, Control(command="rewind", episode=e, epoch=self.epoch, restarted=lost.role))
-        if lost.role in self.children:
-            self._spawn(lost.role)
-        try:
-            self._await_hellos(bus, [lost.role])
-        except (ChildLost, RunStopped, BusTimeout, SwarmError) as again:
-            hint = ""
-            if isinstance(again, RunStopped) and again.role in self.roles and not self.access.embedded:
-                hint = f" (two processes left the bus together: is the router at {self.hub} still up?)"
-            raise SwarmError(f"recovery from '{lost}' failed: {again}{hint}") from None
-        bus.watch(lost.role)
-        self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
-                    pid=self._process_status(lost.role)["pid"], epoch=self.epoch, replayed_episode=e)
+        restarted: list[str] = []
+        while True:
+            self._count_fault(lost, e)
+            if lost.role not in restarted:
+                restarted.append(lost.role)
+            for role in restarted:
+                child = self.children.get(role)
+                if child is not None:
+                    if child.proc.poll() is None:
+                        child.proc.kill()
+                    child.proc.wait()
+                bus.unwatch(role)
+                if child is not None or role == lost.role:
+                    bus.wait_gone(role, self.cfg.liveness * 3 + 5)
+            with self.lock:
+                self.epoch += 1
+                bus.epoch = self.epoch
+                self.join_episode = e
+            bus.send(bus.keys.control, Control(command="rewind", episode=e, epoch=self.epoch, restarted=lost.role))
+            for role in restarted:
+                if role in self.children:
+                    self._spawn(role)
+            try:
+                self._await_hellos(bus, restarted)
+                break
+            except ChildLost as again:  # lost again, or another one, while it recovered: once more
+                lost = again
+            except RunStopped as again:
+                if again.role in self.roles and not again.failed and self.access.embedded:
+                    lost = self._lost(again.role)
+                    continue
+                hint = ""
+                if again.role in self.roles and not self.access.embedded:
+                    hint = f" (two processes left the bus together: is the router at {self.hub} still up?)"
+                raise SwarmError(f"recovery from '{lost}' failed: {again}{hint}") from None
+            except (BusTimeout, SwarmError) as again:
+                raise SwarmError(f"recovery from '{lost}' failed: {again}") from None
+        for role in restarted:
+            bus.watch(role)
+            self.events("recovery", episode=e, round=self.progress.rounds_before, process=role,
+                        pid=self._process_status(role)["pid"], epoch=self.epoch, replayed_episode=e)
 
     def _await_exit(self, timeout: float = 30.0) -> None:
         deadline = Deadline(timeout)

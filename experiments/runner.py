@@ -11,7 +11,6 @@ incomplete ones, and refuses a directory made with different arguments.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -19,7 +18,6 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
 
 from rich.console import Console, Group
 from rich.live import Live
@@ -27,9 +25,9 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from coordinator.children import launch
 from experiments.grids import Configuration, GridArguments, ReproduceError
 from runtime.files import atomic_write
-from runtime.lifecycle import die_with_parent
 
 MANIFEST = "reproduce.json"
 MANIFEST_VERSION = 2
@@ -82,7 +80,6 @@ def _clock(seconds: float) -> str:
 class _Running:
     config: Configuration
     proc: subprocess.Popen
-    log: IO[bytes]
     started: float
 
 
@@ -232,18 +229,13 @@ class _GridRun:
             shutil.rmtree(run_dir)
         config_path = grid.config_path(c)
         atomic_write(config_path, c.run_config(grid.args.transport).to_yaml())
-        log = open(grid.log_path(c), "wb")
-        proc = subprocess.Popen(
-            run_command(config_path, run_dir), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True, preexec_fn=die_with_parent(signal.SIGTERM),  # SIGTERM: `swarm run` then stops its own children
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        self.running.append(_Running(c, proc, log, time.monotonic()))
+        # SIGTERM: `swarm run` then stops its own children
+        proc = launch(run_command(config_path, run_dir), grid.log_path(c), signal.SIGTERM, append=False)
+        self.running.append(_Running(c, proc, time.monotonic()))
 
     def _reap(self) -> None:
         for r in [r for r in self.running if r.proc.poll() is not None]:
             self.running.remove(r)
-            r.log.close()
             c, run_dir = r.config, self.grid.run_dir(r.config)
             seconds = time.monotonic() - r.started
             got = completed_episodes(run_dir)
@@ -270,7 +262,6 @@ class _GridRun:
             except subprocess.TimeoutExpired:
                 r.proc.kill()
                 r.proc.wait()
-            r.log.close()
         self.running.clear()
 
     def run(self) -> int:

@@ -384,15 +384,31 @@ class Bus:
         self.times.add("seal", sealed - start)
         self.times.add("put", time.perf_counter() - sealed)
 
-    def wait_alive(self, roles: Iterable[str], timeout: float, incarnation: int | None = None) -> None:
-        """Wait until every role in ``roles`` has a liveliness token (of ``incarnation``, if given)."""
+    def wait_alive(self, roles: Iterable[str], timeout: float, incarnation: int | None = None,
+                   interruptible: bool = False) -> None:
+        """Wait until every role in ``roles`` has a liveliness token (of ``incarnation``, if given).
+
+        ``interruptible``: meanwhile take the messages that arrive, as :meth:`take` does, so that a
+        stop or a rewind of the coordinator raises (:class:`RunStopped`, :class:`Rewind`)."""
         roles = set(roles)
 
         def missing() -> list[str]:
             return sorted(r for r in roles if not self.is_alive(r, incarnation))
 
-        wait_until(lambda: not missing(), timeout,
-                   on_timeout=lambda: BusTimeout(f"{self.role}: no sign of {missing()} within {timeout:g} s"))
+        def timed_out() -> BusTimeout:
+            return BusTimeout(f"{self.role}: no sign of {missing()} within {timeout:g} s")
+
+        if not interruptible:
+            wait_until(lambda: not missing(), timeout, on_timeout=timed_out)
+            return
+        deadline = Deadline(timeout)
+        while missing():
+            if deadline.expired:
+                raise timed_out()
+            try:
+                self.take(lambda m: False, min(0.05, max(deadline.remaining, 0.001)), "liveliness")
+            except BusTimeout:
+                pass
 
     def wait_gone(self, role: str, timeout: float) -> None:
         wait_until(lambda: not self.is_alive(role), timeout,

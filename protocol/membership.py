@@ -117,11 +117,23 @@ def episode_loop(
     """Play episodes ``first``..``episodes-1``, each once the coordinator releases it.
 
     On a rewind the process restores its checkpoint of the episode named, waits until the
-    restarted peer is visible, says hello in the new epoch and goes on from there.
+    restarted peer is visible, says hello in the new epoch and goes on from there; a newer rewind
+    while it waits (the restarted peer lost again) takes its place.
     """
     e = first
+    rewind: Rewind | None = None
     while True:
         try:
+            if rewind is not None:  # (a newer rewind while this one waits replaces it)
+                r, rewind = rewind, None
+                log.info("%s: %s", bus.role, r)
+                bus.epoch = r.epoch
+                restore(r.episode)
+                if r.restarted and r.restarted != bus.role:
+                    bus.wait_alive([r.restarted], timeout, incarnation=r.epoch, interruptible=True)
+                bus.send(bus.keys.hello, hello())
+                e = r.episode
+                continue
             if e >= episodes:
                 bus.take(lambda m: isinstance(m, Control) and m.command == "finish", timeout, "the coordinator's finish")
                 log.info("%s: finished", bus.role)
@@ -132,10 +144,4 @@ def episode_loop(
             play(release)
             e += 1
         except Rewind as r:
-            log.info("%s: %s", bus.role, r)
-            bus.epoch = r.epoch
-            restore(r.episode)
-            if r.restarted and r.restarted != bus.role:
-                bus.wait_alive([r.restarted], timeout, incarnation=r.epoch)
-            bus.send(bus.keys.hello, hello())
-            e = r.episode
+            rewind = r

@@ -1,24 +1,43 @@
-"""Children that do not outlive the process that started them."""
+"""Children that do not outlive the process that started them.
+
+A child is started as a fresh program with no Python code run between fork and exec (so the
+parent's threads, Zenoh's among them, cannot leave a lock held in it): the parent names the
+signal and its own pid in the child's environment (:func:`parent_death_env`), and the child asks
+the kernel for that signal as its first act (:func:`adopt_parent_death`, from the ``swarm`` entry
+point).
+"""
 
 from __future__ import annotations
 
 import ctypes
-import functools
+import os
 import signal
 
 _PR_SET_PDEATHSIG = 1
+PARENT_DEATH_ENV = "SWARM_PARENT_DEATH"
 
 
-def _set_parent_death_signal(sig: int) -> None:  # runs in the child between fork and exec
+def parent_death_env(sig: signal.Signals = signal.SIGKILL) -> dict[str, str]:
+    """The environment entry that makes a child started from this process get ``sig`` when it dies."""
+    return {PARENT_DEATH_ENV: f"{int(sig)}:{os.getpid()}"}
+
+
+def adopt_parent_death() -> None:
+    """In a child: get the signal its parent asked for (:func:`parent_death_env`) when the parent
+    dies (Linux ``PR_SET_PDEATHSIG``); if the parent died before this ran, take the signal now."""
+    value = os.environ.pop(PARENT_DEATH_ENV, None)
+    if not value:
+        return
+    try:
+        sig, parent = (int(v) for v in value.split(":"))
+    except ValueError:
+        return
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, sig)
     except OSError:  # not Linux: the children's own watch of the coordinator still applies
-        pass
-
-
-def die_with_parent(sig: signal.Signals = signal.SIGKILL):
-    """A ``preexec_fn`` for ``subprocess.Popen``: the child gets ``sig`` when its parent dies."""
-    return functools.partial(_set_parent_death_signal, int(sig))
+        return
+    if os.getppid() != parent:  # orphaned already, between exec and the prctl
+        os.kill(os.getpid(), sig)
 
 
 def start_ticks(pid: int | None = None) -> int | None:

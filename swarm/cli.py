@@ -6,6 +6,7 @@ import sys
 
 import typer
 
+from runtime.lifecycle import adopt_parent_death
 from swarm import control, nodes, running, studies  # noqa: F401, I001  (each registers its commands, in this order)
 from swarm.app import app
 
@@ -17,6 +18,7 @@ def _is_usage_error(exc: BaseException) -> bool:
 
 def main() -> None:
     """Entry point of the ``swarm`` script: usage errors become one ``error:`` line too."""
+    adopt_parent_death()  # first: a child of a coordinator dies with it (runtime.lifecycle)
     try:
         code = app(standalone_mode=False, prog_name="swarm")
     except typer.Abort:
