@@ -37,6 +37,7 @@ from config.deployment import Deployment
 from config.plan import Plan
 from coordinator.children import Child, ChildLost, SwarmError, launch, stop, swarm_command
 from coordinator.commands import CommandHandling, describe, requester
+from coordinator.recovery import Recovery
 from coordinator.results import EpisodeResult, after_episode, episode_result
 from protocol.auth import Credentials, SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
@@ -46,8 +47,6 @@ from runtime.files import atomic_write
 from runtime.lifecycle import start_ticks
 from runtime.stats import write_stats
 from runtime.waits import Deadline
-
-MAX_RECOVERIES = 10  # faults at one episode (a crash loop) before the run gives up; faults spread over a run are not limited
 
 
 class EventLog:
@@ -75,7 +74,7 @@ class Progress:
 
 
 
-class SwarmRunner(CommandHandling):
+class SwarmRunner(CommandHandling, Recovery):
     def __init__(self, cfg: RunConfig, out: Path, *, resume: bool = False, deployment: Deployment | None = None) -> None:
         self.cfg = cfg
         self.out = Path(out)
@@ -327,25 +326,6 @@ class SwarmRunner(CommandHandling):
         self._await_exit()
         self.events("finish", episode=cfg.episodes, round=self.progress.rounds_before)
 
-    def _lost(self, role: str) -> ChildLost:
-        """Why ``role`` left the bus: its exit if it has died (given a moment), else a freeze."""
-        if role not in self.children:
-            who = self.members.get(role, {})
-            return ChildLost(role, f"{roles.describe(role)} (pid {who.get('pid')} on {who.get('host')}) left the bus")
-        child = self.children[role]
-        try:
-            child.proc.wait(timeout=0.5)
-            return ChildLost(role, child.describe_exit())
-        except subprocess.TimeoutExpired:
-            return ChildLost(role, f"{roles.describe(role)} (pid {child.proc.pid}) stopped answering "
-                                   f"(no liveliness for {self.cfg.liveness:g} s); killed it")
-
-    def _raise_if_child_lost(self) -> None:
-        try:
-            self.check_children()
-        except ChildLost as lost:
-            raise SwarmError(str(lost)) from None
-
     def _await_hellos(self, bus: Bus, waiting: list[str]) -> None:
         """Wait for the hello of every role in ``waiting``, admitting them through ``join`` meanwhile."""
         with self.lock:
@@ -420,74 +400,6 @@ class SwarmRunner(CommandHandling):
             self.progress.last_team_reward = float(np.mean([r["reward"] for r in result.rows]))
 
     # ------------------------------------------------------------- recovery
-    def _count_fault(self, lost: ChildLost, episode: int) -> None:
-        """Log the fault and count it as a recovery; give up past MAX_RECOVERIES faults at one
-        episode (a process that fails every time it replays it)."""
-        self.recoveries += 1
-        self.faults_at[episode] = self.faults_at.get(episode, 0) + 1
-        self.events("fault", episode=episode, round=self.progress.rounds_before, process=lost.role, reason=str(lost))
-        if self.faults_at[episode] > MAX_RECOVERIES:
-            raise SwarmError(f"{lost} — giving up after {MAX_RECOVERIES} recoveries at episode {episode}")
-
-    def _restart_before_start(self, bus: Bus, lost: ChildLost) -> None:
-        """A child killed before the first episode is released: nothing to rewind, start it again."""
-        e = self.first_episode
-        self._count_fault(lost, e)
-        self.children[lost.role].proc.wait()
-        bus.wait_gone(lost.role, self.cfg.liveness * 3 + 5)
-        self._spawn(lost.role)
-        self.events("recovery", episode=e, round=self.progress.rounds_before, process=lost.role,
-                    pid=self.children[lost.role].proc.pid, epoch=self.epoch, replayed_episode=None)
-
-    def _recover(self, bus: Bus, lost: ChildLost, release: Release) -> None:
-        """Kill the lost child, rewind everyone to the start of the episode, restart it, rejoin.
-
-        A process lost while this goes on (the restarted one again, or another) is recovered in the
-        same way, within the same replay: every local child restarted so far is started again after
-        the newest rewind, so that each joins in the epoch the others are in."""
-        e = release.episode
-        restarted: list[str] = []
-        while True:
-            self._count_fault(lost, e)
-            if lost.role not in restarted:
-                restarted.append(lost.role)
-            for role in restarted:
-                child = self.children.get(role)
-                if child is not None:
-                    if child.proc.poll() is None:
-                        child.proc.kill()
-                    child.proc.wait()
-                bus.unwatch(role)
-                if child is not None or role == lost.role:
-                    bus.wait_gone(role, self.cfg.liveness * 3 + 5)
-            with self.lock:
-                self.epoch += 1
-                bus.epoch = self.epoch
-                self.join_episode = e
-            bus.send(bus.keys.control, Control(command="rewind", episode=e, epoch=self.epoch, restarted=lost.role))
-            for role in restarted:
-                if role in self.children:
-                    self._spawn(role)
-            try:
-                self._await_hellos(bus, restarted)
-                break
-            except ChildLost as again:  # lost again, or another one, while it recovered: once more
-                lost = again
-            except RunStopped as again:
-                if again.role in self.roles and not again.failed and self.access.embedded:
-                    lost = self._lost(again.role)
-                    continue
-                hint = ""
-                if again.role in self.roles and not self.access.embedded:
-                    hint = f" (two processes left the bus together: is the router at {self.hub} still up?)"
-                raise SwarmError(f"recovery from '{lost}' failed: {again}{hint}") from None
-            except (BusTimeout, SwarmError) as again:
-                raise SwarmError(f"recovery from '{lost}' failed: {again}") from None
-        for role in restarted:
-            bus.watch(role)
-            self.events("recovery", episode=e, round=self.progress.rounds_before, process=role,
-                        pid=self._process_status(role)["pid"], epoch=self.epoch, replayed_episode=e)
-
     def _await_exit(self, timeout: float = 30.0) -> None:
         deadline = Deadline(timeout)
         for child in self.children.values():

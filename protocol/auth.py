@@ -47,6 +47,7 @@ from typing import Any
 
 import msgpack
 
+from protocol.acl import role_login
 from protocol.keys import Keys
 from protocol.messages import KINDS, SCHEMA_VERSION, Message, ProtocolError, validate_body
 from runtime.files import fsync_directory
@@ -73,7 +74,7 @@ class Rejected(ProtocolError):
 
 
 # ------------------------------------------------------------------ files
-def _write_private(path: Path, text: str, *, overwrite: bool) -> None:
+def write_private(path: Path, text: str, *, overwrite: bool) -> None:
     """Write ``text`` to ``path`` with mode 0600 from its first byte; durable (fsync of the file
     and its directory); never overwriting unless ``overwrite`` (then through a rename)."""
     path = Path(path)
@@ -83,7 +84,7 @@ def _write_private(path: Path, text: str, *, overwrite: bool) -> None:
     except FileExistsError:
         if overwrite:  # a temporary file a crash left behind
             target.unlink()
-            return _write_private(path, text, overwrite=overwrite)
+            return write_private(path, text, overwrite=overwrite)
         raise SecretError(f"{path}: exists already; remove it or choose another file") from None
     except OSError as exc:
         raise SecretError(f"{path}: cannot create the file ({exc.strerror})") from None
@@ -118,7 +119,7 @@ def _read_private(path: Path, option: str, make: str) -> str:
 def new_secret(path: Path) -> bytes:
     """Write a new master secret to ``path`` (mode 0600, never overwriting) and return it."""
     secret = secrets.token_bytes(SECRET_BYTES)
-    _write_private(Path(path), secret.hex() + "\n", overwrite=False)
+    write_private(Path(path), secret.hex() + "\n", overwrite=False)
     return secret
 
 
@@ -178,6 +179,7 @@ class Credentials:
     bus_password: str  # the embedded hub's Zenoh password (admits to the bus; authenticates nothing)
     receive: bytes = field(repr=False)
     send: dict[str, bytes] = field(repr=False)
+    router_login: tuple[str, str] = field(default=("", ""), repr=False)  # this role's Zenoh user at a router (protocol.acl)
 
     @classmethod
     def issue(cls, master: bytes, run_id: str, role: str, agents: int) -> "Credentials":
@@ -188,18 +190,20 @@ class Credentials:
         if i is not None and i >= agents:
             raise ValueError(f"--role {role}: the run has agents 0..{agents - 1}")
         send = {b: directed_key(receive_key(master, run_id, b), role) for b in recipients_of(role, agents)}
-        return cls(run_id, role, agents, _bus_password(master), receive_key(master, run_id, role), send)
+        return cls(run_id, role, agents, _bus_password(master), receive_key(master, run_id, role), send,
+                   role_login(master, run_id, role))
 
     def to_json(self) -> str:
         return json.dumps({
             "format": CREDENTIALS_FORMAT, "run": self.run_id, "role": self.role, "agents": self.agents,
             "bus_password": self.bus_password, "receive": self.receive.hex(),
             "send": {b: k.hex() for b, k in self.send.items()},
+            "router_user": self.router_login[0], "router_password": self.router_login[1],
         }, indent=1) + "\n"
 
     def write(self, path: Path, *, overwrite: bool = False) -> Path:
         """Write these credentials to ``path`` (mode 0600)."""
-        _write_private(Path(path), self.to_json(), overwrite=overwrite)
+        write_private(Path(path), self.to_json(), overwrite=overwrite)
         return Path(path)
 
     @classmethod
@@ -222,7 +226,10 @@ class Credentials:
             send = {str(b): bytes.fromhex(k) for b, k in d["send"].items()}
             if set(send) != set(recipients_of(role, agents)):
                 raise ValueError("send keys")
-            return cls(str(d["run"]), role, agents, str(d["bus_password"]), bytes.fromhex(d["receive"]), send)
+            login = (d["router_user"], d["router_password"])
+            if not all(isinstance(v, str) and v for v in login):
+                raise ValueError("router_user")
+            return cls(str(d["run"]), role, agents, str(d["bus_password"]), bytes.fromhex(d["receive"]), send, login)
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise SecretError(f"{bad} (field {exc.args[0] if exc.args else '?'}); {make}") from None
 

@@ -10,12 +10,8 @@ dropped. Everything that must arrive is published reliable, with congestion cont
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import queue
-import socket
-import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable, Hashable, Iterable
@@ -24,9 +20,10 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.auth import MAX_FRAME, Credentials, Rejected, Sealer, bus_credentials
+from protocol.auth import MAX_FRAME, Credentials, Rejected, Sealer, bus_credentials  # noqa: F401 (bus_credentials: re-exported)
 from protocol.keys import Keys
 from protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
+from protocol.session import PLACEHOLDER, free_port, open_session, refuse_placeholder_passwords, zenoh_config  # noqa: F401 (re-exported)
 from runtime import watchdog
 from runtime.stats import PhaseTimes
 from runtime.waits import Deadline, wait_until
@@ -56,103 +53,7 @@ class Rewind(Exception):
         self.episode, self.epoch, self.restarted = control.episode, control.epoch, control.restarted
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
 MAX_QUEUED = 16384  # messages a process holds unread (queue) and unasked-for (stash), each
-PLACEHOLDER = "CHANGE-ME"
-
-
-def refuse_placeholder_passwords(cfg: zenoh.Config, base: Path) -> None:
-    """The shipped configs (deploy/zenoh) hold placeholder passwords: a deployment that forgot to
-    set its own would accept anyone who read this repository. Refuse it before any session opens."""
-    try:
-        usrpwd = json.loads(cfg.get_json("transport/auth/usrpwd")) or {}
-    except (zenoh.ZError, ValueError):
-        return
-    if PLACEHOLDER in str(usrpwd.get("password") or ""):
-        raise ValueError(f"--zenoh-config {base}: transport/auth/usrpwd/password is the shipped placeholder "
-                         f"({PLACEHOLDER}...); set a password of your own (deploy/README.md)")
-    dictionary = usrpwd.get("dictionary_file")
-    if dictionary:
-        path = Path(dictionary) if Path(dictionary).is_absolute() else Path.cwd() / dictionary
-        try:
-            text = path.read_text()
-        except OSError:
-            return  # Zenoh names a missing dictionary itself
-        if PLACEHOLDER in text:
-            raise ValueError(f"--zenoh-config {base}: the password dictionary {dictionary} holds the shipped "
-                             f"placeholder ({PLACEHOLDER}...); set passwords of your own (deploy/README.md)")
-
-
-def zenoh_config(
-    *, listen: Iterable[str] | None, connect: Iterable[str], lease: float | None = None, mode: str = "peer",
-    base: Path | None = None, credentials: tuple[str, str] | None = None, dictionary: Path | None = None,
-) -> zenoh.Config:
-    """A session with explicit endpoints and multicast scouting off, so runs never see each other.
-
-    ``lease`` (seconds) bounds how long a frozen peer keeps its links, and so its liveliness token.
-    ``mode="client"`` makes a session that talks through the hub or router alone (no mesh links).
-    ``base`` is a Zenoh JSON5 config file to start from (TLS certificates, user/password: see
-    ``deploy/zenoh``); mode, endpoints, scouting and shared memory are set on top of it.
-    ``credentials`` (user, password) authenticate this session to its peers; with ``dictionary``,
-    a file of ``user:password`` lines, it also refuses peers that do not present them.
-    """
-    try:
-        cfg = zenoh.Config.from_file(str(base)) if base is not None else zenoh.Config()
-    except zenoh.ZError as exc:
-        raise ValueError(f"--zenoh-config {base}: {str(exc).splitlines()[0]}") from None
-    if base is not None:
-        refuse_placeholder_passwords(cfg, base)
-    cfg.insert_json5("mode", json.dumps(mode))
-    if mode == "client":
-        cfg.insert_json5("connect/timeout_ms", "5000")
-    if listen is not None:  # None: the endpoints of ``base``
-        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    # Shared memory would map a 16 MiB segment of every peer into every process (N^2 memory);
-    # the swarm's messages are small, loopback TCP carries them well.
-    cfg.insert_json5("transport/shared_memory/enabled", "false")
-    # Zenoh would reassemble a fragmented message of up to 1 GiB before our size check saw it.
-    cfg.insert_json5("transport/link/rx/max_message_size", str(MAX_FRAME + 64 * 1024))
-    if lease is not None:
-        cfg.insert_json5("transport/link/tx/lease", str(int(lease * 1000)))
-        cfg.insert_json5("transport/link/tx/keep_alive", "4")
-    if mode == "peer":
-        # Only one of two peers that gossip tells about each other opens their link: peers with
-        # user/password that connect to each other at once can fail to link at all (zenoh #2577).
-        cfg.insert_json5("scouting/gossip/autoconnect_strategy",
-                         json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
-    if credentials is not None:
-        cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(credentials[0]))
-        cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(credentials[1]))
-    if dictionary is not None:
-        cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(dictionary)))
-    return cfg
-
-
-def open_session(
-    *, listen: Iterable[str], connect: Iterable[str], lease: float | None = None, mode: str = "peer",
-    base: Path | None = None, credentials: tuple[str, str] | None = None,
-) -> zenoh.Session:
-    """Open a session (see :func:`zenoh_config`). A session that listens and has ``credentials``
-    also demands them of whoever connects to it: Zenoh reads them from a dictionary file, which
-    lives (mode 0600) only while the session opens."""
-    listen = list(listen)
-    if credentials is None or not listen:
-        return zenoh.open(zenoh_config(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=credentials))
-    fd, name = tempfile.mkstemp(prefix="swarm-bus-", suffix=".users")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(f"{credentials[0]}:{credentials[1]}\n")
-        return zenoh.open(zenoh_config(listen=listen, connect=connect, lease=lease, mode=mode, base=base,
-                                       credentials=credentials, dictionary=Path(name)))
-    finally:
-        os.unlink(name)
 
 
 @dataclass(frozen=True)
@@ -180,6 +81,12 @@ class BusAccess:
         return self.credentials.role
 
     @property
+    def role_login(self) -> tuple[str, str] | None:
+        """This role's own Zenoh user at a router: used when a ``base`` config is given that names
+        no usrpwd user of its own (per-role access control, :mod:`protocol.acl`)."""
+        return None if self.embedded or self.base is None else self.credentials.router_login
+
+    @property
     def login(self) -> tuple[str, str] | None:
         """The Zenoh user/password of the embedded hub (a router's are in ``base``)."""
         return bus_credentials(self.credentials.bus_password) if self.embedded else None
@@ -193,11 +100,12 @@ class BusAccess:
         else:
             listen, connect, mode = [], [self.endpoint], "client"
         return Bus(self.credentials, listen=listen, connect=connect, lease=lease, epoch=epoch,
-                   mode=mode, base=self.base, login=self.login)
+                   mode=mode, base=self.base, login=self.login, role_login=self.role_login)
 
     def client(self) -> zenoh.Session:
         """A short-lived client session through the hub or router (for joining, and for tools)."""
-        return open_session(listen=[], connect=[self.endpoint], mode="client", base=self.base, credentials=self.login)
+        return open_session(listen=[], connect=[self.endpoint], mode="client", base=self.base, credentials=self.login,
+                            role_login=self.role_login)
 
 
 _GONE = "gone"
@@ -213,7 +121,7 @@ class Bus:
     def __init__(
         self, credentials: Credentials, *, listen: Iterable[str], connect: Iterable[str],
         lease: float | None = None, epoch: int = 0, mode: str = "peer", base: Path | None = None,
-        login: tuple[str, str] | None = None,
+        login: tuple[str, str] | None = None, role_login: tuple[str, str] | None = None,
     ) -> None:
         self.keys = Keys(credentials.run_id)
         self.role = credentials.role
@@ -222,7 +130,8 @@ class Bus:
         self.sealer = Sealer(credentials, epoch)
         self.rejected: Counter[str] = Counter()
         self.times = PhaseTimes()  # seal, put and open of every frame (the stats' step breakdown)
-        self.session = open_session(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=login)
+        self.session = open_session(listen=listen, connect=connect, lease=lease, mode=mode, base=base, credentials=login,
+                                    role_login=role_login)
         # Bounded: an insider that floods authentic frames (no run sends a process more than a
         # few hundred at a time) makes the bus drop them, counted as "overflow", not grow.
         self._queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED)

@@ -110,6 +110,8 @@ def env_cmd(
 def router(
     listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint to listen on; repeatable (default: those of --zenoh-config, else tcp/0.0.0.0:7447)"),
     zenoh_config: Optional[Path] = typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file (TLS, user/password, access control; see deploy/zenoh)"),
+    users: Optional[Path] = typer.Option(None, "--users", help="the usrpwd dictionary (user:password lines) to admit, e.g. the --users file of `swarm credentials acl`; replaces the config's"),
+    acl: Optional[list[Path]] = typer.Option(None, "--acl", help="per-role access control of one run (`swarm credentials acl`); repeatable, one file per run; replaces the config's access_control"),
 ) -> None:
     """A Zenoh router for runs across hosts (interchangeable with zenohd); runs until Ctrl-C or SIGTERM."""
     import signal
@@ -125,7 +127,22 @@ def router(
             fail(str(exc))
     if zenoh_config is not None and not zenoh_config.is_file():
         fail(f"--zenoh-config: {zenoh_config}: no such file")
+    if users is not None and not users.is_file():
+        fail(f"--users: {users}: no such file")
+    if acl and users is None and zenoh_config is None:
+        fail("--acl: the router must authenticate the roles it names: give --users (the file of `swarm credentials acl`)")
+    sections = []
+    for path in acl or []:
+        try:
+            section = json.loads(path.read_text())
+            if not isinstance(section, dict) or not {"rules", "subjects", "policies"} <= set(section):
+                raise ValueError("not an access control section")
+        except (OSError, ValueError) as exc:
+            fail(f"--acl {path}: not a file of `swarm credentials acl` ({getattr(exc, 'strerror', None) or exc})")
+        sections.append(section)
     import zenoh
+
+    from protocol.acl import merged
 
     try:
         cfg = make_config(listen=endpoints, connect=[], mode="router", base=zenoh_config)
@@ -134,6 +151,10 @@ def router(
             if isinstance(endpoints, dict):  # per-mode endpoints
                 endpoints = endpoints.get("router", [])
             cfg.insert_json5("listen/endpoints", json.dumps(endpoints))
+        if users is not None:
+            cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users.absolute())))
+        if sections:
+            cfg.insert_json5("access_control", json.dumps(merged(sections)))
         session = zenoh.open(cfg)
     except (ValueError, zenoh.ZError) as exc:
         fail(f"router: {str(exc).splitlines()[0]}")
@@ -181,3 +202,30 @@ def credentials_issue(
     except (ConfigError, SecretError, ValueError) as exc:
         fail(str(exc))
     typer.echo(f"credentials of {role} in run {run_id} ({agents} agents) in {output} (mode 0600): copy it to that role's host alone")
+
+
+@credentials_app.command("acl")
+def credentials_acl(
+    secret_file: Path = typer.Option(..., "--secret-file", help="the run's master secret (the coordinator's --secret-file)"),
+    run_id: str = typer.Option(..., "--run", help="the run id (swarm run --run-id)"),
+    agents: int = typer.Option(..., "--agents", help="the run's number of agents"),
+    users: Path = typer.Option(..., "--users", help="where to write the router's user:password lines of the run's roles (mode 0600; never overwritten)"),
+    output: Path = typer.Option(..., "-o", "--output", help="where to write the run's access control (JSON, for `swarm router --acl`; never overwritten)"),
+) -> None:
+    """A router's per-role access control for one run: each role logs in as its own user and may send on its own keys only."""
+    import json as _json
+
+    from protocol.acl import access_control, users_lines
+    from protocol.auth import SecretError, load_secret, write_private
+
+    if agents < 1:
+        fail(f"--agents: {agents} must be 1 or more")
+    try:
+        build(Meeting, {"run_id": run_id}, {"run_id": "--run"})
+        master = load_secret(secret_file)
+        write_private(users, "\n".join(users_lines(master, run_id, agents)) + "\n", overwrite=False)
+        write_private(output, _json.dumps(access_control(run_id, agents), indent=1) + "\n", overwrite=False)
+    except (ConfigError, SecretError) as exc:
+        fail(str(exc))
+    typer.echo(f"router users of run {run_id} in {users} (add them to the router's usrpwd dictionary), "
+               f"its access control in {output} (swarm router --acl {output})")

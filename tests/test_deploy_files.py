@@ -29,7 +29,7 @@ JSON5 = sorted(ZENOH_DIR.glob("*.json5"))
 UNITS = sorted((DEPLOY / "systemd").glob("*.service"))
 PLACEHOLDER = "CHANGE-ME-swarm-password"
 # The subcommands a deployment may use, and the site-directory files the configs may name.
-SUBCOMMANDS = {"router", "secret", "credentials issue", "run", "agent", "env", "status"}
+SUBCOMMANDS = {"router", "secret", "credentials issue", "credentials acl", "run", "agent", "env", "status"}
 CERT_FILES = {"ca.pem", "router.pem", "router-key.pem", "client.pem", "client-key.pem"}
 SITE_FILES = {f"certs/{name}" for name in CERT_FILES} | {"users.txt"}
 
@@ -134,7 +134,9 @@ def test_zenoh_config_loads(path, tmp_path, monkeypatch):
         assert not os.path.isabs(p) and p in SITE_FILES, f"{path.name}: {p} is not a site-directory file"
     if mode in {"router", "peer"}:
         assert usrpwd["dictionary_file"] == "users.txt", f"{path.name}: a listener must demand user/password"
-    if mode in {"client", "peer"}:
+    if path.name.endswith("-roles.json5"):  # every process logs in as its own role (protocol.acl)
+        assert not usrpwd.get("user") and not usrpwd.get("password"), f"{path.name}: names a user of its own"
+    elif mode in {"client", "peer"}:
         assert usrpwd["user"] in users() and usrpwd["password"] == PLACEHOLDER == users()[usrpwd["user"]]
     if "tls" in path.name or path.name in {"zenohd.json5", "peer.json5"}:
         assert tls["enable_mtls"] is True and tls["root_ca_certificate"] == "certs/ca.pem"

@@ -1,4 +1,5 @@
-"""Processes that the coordinator did not start (``--spawn env``), through a router, on loopback:
+"""Processes that the coordinator did not start (``--spawn env``), through a router (with per-role
+access control in the first test), on loopback:
 a remote agent that is killed and started again by hand rejoins, the episode is replayed, and
 the numbers are those of the local run; a second process claiming the same agent id is refused."""
 
@@ -51,20 +52,30 @@ def test_remote_agents_rejoin_after_a_kill(clean):
     procs: dict[str, subprocess.Popen] = {}
 
     creds = {i: issue(key, "remote", 3, f"agent/{i}", clean / f"agent-{i}.cred") for i in range(3)}
+    # the router admits each role as its own user and lets it send on its own keys only: a Zenoh
+    # config that names no user makes every process log in as its role
+    acl = run("credentials", "acl", "--secret-file", str(key), "--run", "remote", "--agents", "3",
+              "--users", str(clean / "users.txt"), "-o", str(clean / "acl.json"))
+    assert acl.returncode == 0, acl.stderr
+    roles_config = clean / "client-roles.json5"
+    roles_config.write_text('{ mode: "client" }\n')
 
     def agent(i: int) -> subprocess.Popen:
         return start(clean / f"agent-{i}.log", "agent", "--id", str(i), "--connect", hub, "--run", "remote",
-                     "--credentials", str(creds[i]), "--state-dir", str(clean / f"host-{i}"))
+                     "--credentials", str(creds[i]), "--state-dir", str(clean / f"host-{i}"), "--zenoh-config", str(roles_config))
 
     try:
-        procs["router"] = start(clean / "router.log", "router", "--listen", hub)
+        procs["router"] = start(clean / "router.log", "router", "--listen", hub, "--users", str(clean / "users.txt"),
+                                "--acl", str(clean / "acl.json"))
         procs.update({f"agent/{i}": agent(i) for i in range(3)})
         out = clean / "run"
         procs["coordinator"] = coord = start(clean / "coordinator.log", "run", "--out", str(out), *ARGS, "--connect", hub,
-                                             "--spawn", "env", "--run-id", "remote", "--secret-file", str(key))
+                                             "--spawn", "env", "--run-id", "remote", "--secret-file", str(key),
+                                             "--zenoh-config", str(roles_config))
         wait_for_episodes(out, 3, 3, coord)
         # an impostor with the same id is turned away while agent 1 is in the run
         impostor = subprocess.run([*SWARM, "agent", "--id", "1", "--connect", hub, "--run", "remote", "--credentials", str(creds[1]),
+                                   "--zenoh-config", str(roles_config),
                                    "--state-dir", str(clean / "impostor"), "--join-timeout", "3"],
                                   capture_output=True, text=True, timeout=60)
         assert impostor.returncode == 1 and "agent/1 is not awaited now" in impostor.stderr, impostor.stderr
