@@ -203,7 +203,10 @@ class CsvLog:
 
     def close(self) -> None:
         if not self._file.closed:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:  # what is left in the buffer is a row whose append failed (a full disk): it was never recorded
+                pass
 
 
 class RunWriter:

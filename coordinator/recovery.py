@@ -24,17 +24,22 @@ class Recovery:
     children, bus, epoch, events and hello handshake)."""
 
     def _lost(self, role: str) -> ChildLost:
-        """Why ``role`` left the bus: its exit if it has died (given a moment), else a freeze."""
+        """Why ``role`` left the bus: its exit if it has died (given a moment), else a freeze.
+        Raises :class:`SwarmError` for a child that exited with an error of its own."""
         if role not in self.children:
             who = self.members.get(role, {})
             return ChildLost(role, f"{roles.describe(role)} (pid {who.get('pid')} on {who.get('host')}) left the bus")
         child = self.children[role]
         try:
-            child.proc.wait(timeout=0.5)
-            return ChildLost(role, child.describe_exit())
+            code = child.proc.wait(timeout=0.5)
         except subprocess.TimeoutExpired:
-            return ChildLost(role, f"{roles.describe(role)} (pid {child.proc.pid}) stopped answering "
-                                   f"(no liveliness for {self.cfg.liveness:g} s); killed it")
+            code = None
+        if code is not None and code > 0:  # it failed on its own (see its log): a restart would too
+            raise SwarmError(child.describe_exit())
+        if code is not None:
+            return ChildLost(role, child.describe_exit())
+        return ChildLost(role, f"{roles.describe(role)} (pid {child.proc.pid}) stopped answering "
+                               f"(no liveliness for {self.cfg.liveness:g} s); killed it")
 
     def _raise_if_child_lost(self) -> None:
         try:
@@ -99,8 +104,8 @@ class Recovery:
                 if again.role in self.roles and not again.failed and self.access.embedded:
                     lost = self._lost(again.role)
                     continue
-                hint = ""
-                if again.role in self.roles and not self.access.embedded:
+                hint = f"; see {self.out / 'logs'}" if again.failed else ""
+                if again.role in self.roles and not again.failed and not self.access.embedded:
                     hint = f" (two processes left the bus together: is the router at {self.hub} still up?)"
                 raise SwarmError(f"recovery from '{lost}' failed: {again}{hint}") from None
             except (BusTimeout, SwarmError) as again:

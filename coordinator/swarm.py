@@ -258,12 +258,22 @@ class SwarmRunner(CommandHandling, Recovery):
             self.events("interrupted", episode=self.progress.next_episode, round=self.progress.rounds_before)
             raise
         except SwarmError as exc:
-            self.events("failed", episode=self.progress.next_episode, round=self.progress.rounds_before, reason=str(exc))
+            self._failed(str(exc))
             raise
+        except OSError as exc:  # the run's own files: a full disk, a directory gone
+            why = f"cannot write {exc.filename or self.out}: {exc.strerror or exc}"
+            self._failed(why)
+            raise SwarmError(why) from None
         finally:
             self.bus = None
             self.stop_children()
             write_stats(self.out, roles.COORDINATOR, {"recoveries": self.recoveries, "epoch": self.epoch})
+
+    def _failed(self, reason: str) -> None:
+        try:
+            self.events("failed", episode=self.progress.next_episode, round=self.progress.rounds_before, reason=reason)
+        except OSError:  # the disk that stopped the run may not take the line either
+            pass
 
     def _open_bus(self) -> Bus:
         """The coordinator's bus: it hosts the hub, or waits (up to the join timeout) for the router."""

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import zenoh
 
 from protocol.auth import Sealer
-from protocol.bus import Bus, BusAccess, BusTimeout, Rewind, ask
+from protocol.bus import Bus, BusAccess, BusTimeout, Rewind, RunStopped, ask
 from protocol.keys import Keys
-from protocol.messages import Control, Hello, Join, Release
+from protocol.messages import Control, Failure, Hello, Join, Release
 from runtime import watchdog
 from runtime.waits import Deadline
 
@@ -38,6 +38,12 @@ class Admission:
     config: dict
     epoch: int
     first_episode: int
+
+
+def one_line(exc: BaseException, limit: int = 300) -> str:
+    """``TypeName: first line of the message``, at most ``limit`` characters."""
+    first = (str(exc).splitlines() or [""])[0]
+    return f"{type(exc).__name__}: {first}"[:limit]
 
 
 def request_join(access: BusAccess, role: str, timeout: float, interval: float = 0.5) -> Admission:
@@ -88,7 +94,16 @@ def take_part(access: BusAccess, role: str, join_timeout: float, parse: Callable
     watchdog.install_test_hang()
     watchdog.start(getattr(cfg, "hang_timeout", 60.0), role)
     with access.bus(lease=cfg.liveness, epoch=admission.epoch) as bus:
-        play(bus, cfg, admission.first_episode)
+        try:
+            play(bus, cfg, admission.first_episode)
+        except (RunStopped, Rewind, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # tell the coordinator why, in one line, before the log's traceback
+            try:
+                bus.send(bus.keys.failure, Failure(role=role, error=one_line(exc)))
+            except Exception:  # noqa: BLE001 - the bus itself may be what failed
+                pass
+            raise
 
 
 def join_run(bus: Bus, peers: Iterable[str], hello: Callable[[], Hello], timeout: float) -> None:

@@ -21,6 +21,10 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be read back."""
 
 
+class CheckpointWriteError(OSError):
+    """A checkpoint that cannot be written (a full disk, a directory gone); the message is one line."""
+
+
 def role_dir(run_dir: Path, role: str) -> Path:
     return Path(run_dir) / "checkpoints" / file_name(role)
 
@@ -32,8 +36,12 @@ def path_for(run_dir: Path, role: str, episode: int, ext: str) -> Path:
 def save(run_dir: Path, role: str, episode: int, ext: str, write: Callable[[Path], None]) -> Path:
     """Write a checkpoint with ``write(tmp_path)``, atomically (fsynced, renamed), prune old ones."""
     final = path_for(run_dir, role, episode, ext)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(final, write)
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(final, write)
+    except (OSError, RuntimeError) as exc:  # torch.save reports a full disk as a RuntimeError
+        why = getattr(exc, "strerror", None) or (str(exc).splitlines() or [type(exc).__name__])[0][:120]
+        raise CheckpointWriteError(f"{final}: cannot write the checkpoint ({why}); is the disk full?") from None
     for old in episodes(run_dir, role, ext)[:-KEEP]:
         path_for(run_dir, role, old, ext).unlink(missing_ok=True)
     return final

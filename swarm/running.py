@@ -136,15 +136,24 @@ def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: b
             summary = writer.finish(runner.elapsed(), complete=False)
             typer.echo(f"interrupted after {summary['episodes']} episodes; results so far in {out}", err=True)
             return 130
-        except SwarmError as exc:
-            if writer.rows:
-                writer.finish(runner.elapsed(), complete=False)
+        except (SwarmError, OSError) as exc:
+            if isinstance(exc, OSError):  # the in-process runner writing on a full disk
+                exc = f"cannot write {exc.filename or out}: {exc.strerror or exc}"
+            try:
+                if writer.rows:
+                    writer.finish(runner.elapsed(), complete=False)
+            except OSError:
+                pass
             typer.echo(f"error: {exc}", err=True)
             return 1
         finally:
             if board is not None:
                 board.close()
-        summary = writer.finish(runner.elapsed())
+        try:
+            summary = writer.finish(runner.elapsed())
+        except OSError as exc:
+            typer.echo(f"error: cannot write {exc.filename or out}: {exc.strerror or exc}", err=True)
+            return 1
     typer.echo(
         f"team reward {summary['team']['mean_reward']:.2f} (normalised {summary['team']['mean_normalized_reward']:.4f}) "
         f"over {summary['episodes']} episodes in {summary['wall_time_seconds']:.1f} s -> {out}"

@@ -97,7 +97,9 @@ def test_unrecoverable_child_stops_the_run_naming_it(clean):
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
     assert lines[0].startswith(f"error: recovery from 'agent 1 (pid {pid}) was killed by signal SIGKILL"), err
-    assert "agent 1" in lines[0].split("failed:")[1] and "exited with code 1" in lines[0], err
+    # the restarted agent says why it cannot go on, and the line points at the logs
+    assert "agent/1 failed: FileNotFoundError: agent/1: no checkpoint for episode" in lines[0].split("failed:", 1)[1], err
+    assert lines[0].endswith(f"see {out / 'logs'}"), err
     assert episodes_done(out, 3) >= 2  # what was collected is kept
 
 
