@@ -182,50 +182,62 @@ def secret(file: Path = typer.Argument(..., help="where to write the new secret 
                "credentials of its own role (swarm credentials issue)")
 
 
-@credentials_app.command("issue")
-def credentials_issue(
-    secret_file: Path = typer.Option(..., "--secret-file", help="the run's master secret (the coordinator's --secret-file)"),
-    run_id: str = typer.Option(..., "--run", help="the run id (swarm run --run-id)"),
-    agents: int = typer.Option(..., "--agents", help="the run's number of agents"),
-    role: str = typer.Option(..., "--role", help="env, agent/I (0-based), or operator (status, inject, defend, topology apply)"),
-    output: Path = typer.Option(..., "-o", "--output", help="the credentials file to write (mode 0600; never overwritten)"),
-) -> None:
-    """Credentials of one role of a run, from its master secret: give each to its host alone."""
-    from protocol.auth import Credentials, SecretError, load_secret
+RUN_MATERIAL = dict(
+    secret_file=typer.Option(..., "--secret-file", help="the run's master secret (the coordinator's --secret-file)"),
+    run_id=typer.Option(..., "--run", help="the run id (swarm run --run-id)"),
+    agents=typer.Option(..., "--agents", help="the run's number of agents"),
+)
+
+
+def _master(secret_file: Path, run_id: str, agents: int) -> bytes:
+    """The master secret of run ``run_id`` of ``agents`` agents, with its options checked (one-line errors)."""
+    from protocol.auth import SecretError, load_secret
 
     if agents < 1:
         fail(f"--agents: {agents} must be 1 or more")
     try:
         build(Meeting, {"run_id": run_id}, {"run_id": "--run"})
-        creds = Credentials.issue(load_secret(secret_file), run_id, role, agents)
-        creds.write(output)
-    except (ConfigError, SecretError, ValueError) as exc:
+        return load_secret(secret_file)
+    except (ConfigError, SecretError) as exc:
+        fail(str(exc))
+
+
+@credentials_app.command("issue")
+def credentials_issue(
+    secret_file: Path = RUN_MATERIAL["secret_file"],
+    run_id: str = RUN_MATERIAL["run_id"],
+    agents: int = RUN_MATERIAL["agents"],
+    role: str = typer.Option(..., "--role", help="env, agent/I (0-based), or operator (status, inject, defend, topology apply)"),
+    output: Path = typer.Option(..., "-o", "--output", help="the credentials file to write (mode 0600; never overwritten)"),
+) -> None:
+    """Credentials of one role of a run, from its master secret: give each to its host alone."""
+    from protocol.auth import Credentials, SecretError
+
+    master = _master(secret_file, run_id, agents)
+    try:
+        Credentials.issue(master, run_id, role, agents).write(output)
+    except (SecretError, ValueError) as exc:
         fail(str(exc))
     typer.echo(f"credentials of {role} in run {run_id} ({agents} agents) in {output} (mode 0600): copy it to that role's host alone")
 
 
 @credentials_app.command("acl")
 def credentials_acl(
-    secret_file: Path = typer.Option(..., "--secret-file", help="the run's master secret (the coordinator's --secret-file)"),
-    run_id: str = typer.Option(..., "--run", help="the run id (swarm run --run-id)"),
-    agents: int = typer.Option(..., "--agents", help="the run's number of agents"),
+    secret_file: Path = RUN_MATERIAL["secret_file"],
+    run_id: str = RUN_MATERIAL["run_id"],
+    agents: int = RUN_MATERIAL["agents"],
     users: Path = typer.Option(..., "--users", help="where to write the router's user:password lines of the run's roles (mode 0600; never overwritten)"),
     output: Path = typer.Option(..., "-o", "--output", help="where to write the run's access control (JSON, for `swarm router --acl`; never overwritten)"),
 ) -> None:
     """A router's per-role access control for one run: each role logs in as its own user and may send on its own keys only."""
-    import json as _json
-
     from protocol.acl import access_control, users_lines
-    from protocol.auth import SecretError, load_secret, write_private
+    from protocol.auth import SecretError, write_private
 
-    if agents < 1:
-        fail(f"--agents: {agents} must be 1 or more")
+    master = _master(secret_file, run_id, agents)
     try:
-        build(Meeting, {"run_id": run_id}, {"run_id": "--run"})
-        master = load_secret(secret_file)
         write_private(users, "\n".join(users_lines(master, run_id, agents)) + "\n", overwrite=False)
-        write_private(output, _json.dumps(access_control(run_id, agents), indent=1) + "\n", overwrite=False)
-    except (ConfigError, SecretError) as exc:
+        write_private(output, json.dumps(access_control(run_id, agents), indent=1) + "\n", overwrite=False)
+    except SecretError as exc:
         fail(str(exc))
     typer.echo(f"router users of run {run_id} in {users} (add them to the router's usrpwd dictionary), "
                f"its access control in {output} (swarm router --acl {output})")
