@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Hashable, Iterable
@@ -54,6 +55,7 @@ class Rewind(Exception):
 
 
 MAX_QUEUED = 16384  # messages a process holds unread (queue) and unasked-for (stash), each
+MAX_QUEUED_BYTES = 256 * 1024 * 1024  # and the frame bytes of all of them together
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,9 @@ class Bus:
         # few hundred at a time) makes the bus drop them, counted as "overflow", not grow.
         self._queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED)
         self._stash: list[Message] = []
+        self._sizes: dict[int, int] = {}  # id of a held message (queue or stash) -> its frame's bytes
+        self._held = 0
+        self._held_lock = threading.Lock()
         self._gone: list[str] = []  # watched roles whose loss did not fit in the full queue
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list = []
@@ -217,10 +222,36 @@ class Bus:
                 self._reject(key, exc)
                 return
         if accept is None or accept(message):
+            if not self._hold(message, len(sample.payload)):
+                self._reject(key, Rejected("overflow", f"more than {MAX_QUEUED_BYTES >> 20} MiB of messages waiting"))
+                return
             try:
                 self._queue.put_nowait(message)
             except queue.Full:
+                self._release(message)
                 self._reject(key, Rejected("overflow", f"more than {MAX_QUEUED} messages waiting"))
+
+    def _hold(self, message: Message, size: int) -> bool:
+        """Count ``message`` (its frame of ``size`` bytes) as held, if the byte budget allows."""
+        with self._held_lock:
+            if self._held + size > MAX_QUEUED_BYTES:
+                return False
+            self._held += size
+            self._sizes[id(message)] = size
+            return True
+
+    def _release(self, message):
+        """``message`` leaves the queue or the stash (taken, dropped or replaced)."""
+        with self._held_lock:
+            self._held -= self._sizes.pop(id(message), 0)
+        return message
+
+    def _keep(self, keep: Callable[[Message], bool]) -> None:
+        """Keep in the stash only what ``keep`` says; release the rest."""
+        kept = []
+        for m in self._stash:
+            (kept.append if keep(m) else self._release)(m)
+        self._stash = kept
 
     # ------------------------------------------------------------------ api
     def subscribe(
@@ -337,10 +368,10 @@ class Bus:
         peer; :class:`Rewind` when the coordinator rewinds the run. ``on_idle`` runs about every
         half second while waiting (a watchdog hook).
         """
-        self._stash = [m for m in self._stash if isinstance(m, Control) or getattr(m, "epoch", self.epoch) == self.epoch]
+        self._keep(lambda m: isinstance(m, Control) or getattr(m, "epoch", self.epoch) == self.epoch)
         for k, m in enumerate(self._stash):
             if match(m):
-                return self._stash.pop(k)
+                return self._release(self._stash.pop(k))
         deadline = Deadline(timeout)
         while True:
             watchdog.tick()
@@ -356,6 +387,8 @@ class Bus:
                 if item[1] in self._watch_roles and not self.is_alive(item[1]):
                     raise RunStopped(f"{self.role}: {item[1]} vanished", item[1])
                 continue
+            size = self._sizes.get(id(item), 0)
+            self._release(item)
             if isinstance(item, Failure):
                 raise RunStopped(f"{item.role} failed: {item.error}", item.role, failed=True)
             if isinstance(item, Control):
@@ -367,14 +400,17 @@ class Bus:
                 continue
             if match(item):
                 return item
+            if not self._hold(item, size):  # kept for a later wait: held again, in the stash
+                self.rejected["overflow"] += 1
+                continue
             self._stash.append(item)
             if len(self._stash) > MAX_QUEUED:  # the oldest message that nothing has asked for goes
-                self._stash.pop(0)
+                self._release(self._stash.pop(0))
                 self.rejected["overflow"] += 1
 
     def discard(self, stale: Callable[[Message], bool]) -> None:
         """Forget the kept messages that ``stale`` says no wait will ask for again (late ones)."""
-        self._stash = [m for m in self._stash if not stale(m)]
+        self._keep(lambda m: not stale(m))
 
     def gather(
         self,

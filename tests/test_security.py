@@ -186,3 +186,42 @@ def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
         assert len(bus._stash) <= 8 and bus.rejected["overflow"] > 92
     finally:
         bus.close()
+
+
+def test_the_messages_a_receiver_holds_are_bounded_in_bytes_too(monkeypatch):
+    """Besides the count, the frame bytes of every message held (queue and stash) are bounded:
+    beyond MAX_QUEUED_BYTES a new one is dropped as "overflow"; taking messages frees their bytes."""
+    import protocol.bus as busmod
+    from protocol.auth import Credentials, Sealer
+    from protocol.bus import Bus, free_port
+    from protocol.messages import Parameters
+
+    secret, run = bytes(range(32)), "bytes"
+    bus = Bus(Credentials.issue(secret, run, "agent/2", 3), listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[])
+    try:
+        agent1 = Sealer(Credentials.issue(secret, run, "agent/1", 3))
+        key = bus.keys.params(1)
+
+        def frame(r):
+            return agent1.seal(Parameters(epoch=0, agent=1, episode=0, round=r,
+                                          params={"critic/0.weight": np.zeros((64, 64), np.float32)}), key)
+
+        size = len(frame(0))
+        monkeypatch.setattr(busmod, "MAX_QUEUED_BYTES", 5 * size + size // 2)
+
+        class Sample:
+            def __init__(self, f):
+                self.key_expr, self.payload = key, zenoh.ZBytes(f)
+
+        for r in range(20):
+            bus._on_sample(Sample(frame(r)), (Parameters,), None, None)
+        assert bus._queue.qsize() == 5 and bus.rejected["overflow"] == 15 and bus._held == 5 * size
+        got = bus.take(lambda m: m.round == 4, 1.0, "round 4")  # the other four go to the stash, still held
+        assert got.round == 4 and len(bus._stash) == 4 and bus._held == 4 * size
+        bus.discard(lambda m: m.round < 2)
+        assert len(bus._stash) == 2 and bus._held == 2 * size
+        for r in range(20, 30):
+            bus._on_sample(Sample(frame(r)), (Parameters,), None, None)
+        assert bus._held <= 5 * size
+    finally:
+        bus.close()
