@@ -261,17 +261,23 @@ class Sealer:
         self.keys = Keys(c.run_id)
         self._agents = [r for r in c.send if agent_id(r) is not None]
         self._from: dict[str, bytes] = {}  # sender -> K_{sender->me}; senders are roles of the run
+        self._readers: dict[str, list[str]] = {}  # key -> the roles its frames are sealed for
         # Above every number an earlier incarnation on this host used; next() is atomic, so
         # threads that seal at once (replies on Zenoh's thread) never share a number.
         self._seq = itertools.count(time.time_ns() + 1)
         self._last: dict[tuple[str, str], dict[int, int]] = {}
 
     def readers(self, key: str) -> list[str]:
-        """The roles that read ``key``, of those this process may send to."""
-        readers: list[str] = []
-        for r in self.keys.readers(key):
-            readers += self._agents if r == "agents" else [r]
-        return [r for r in readers if r != self.sender and r in self.credentials.send]
+        """The roles that read ``key``, of those this process may send to (worked out once per key)."""
+        found = self._readers.get(key)
+        if found is None:
+            found = []
+            for r in self.keys.readers(key):
+                found += self._agents if r == "agents" else [r]
+            found = [r for r in found if r != self.sender and r in self.credentials.send]
+            if len(self._readers) < 4096:  # the keys a process sends on are few; a bound all the same
+                self._readers[key] = found
+        return found
 
     def seal(self, message: Message, key: str, to: list[str] | None = None) -> bytes:
         return self.seal_numbered(message, key, to)[0]
