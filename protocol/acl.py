@@ -34,10 +34,15 @@ RECEIVE = ["put", "query", "reply", "liveliness_token", "declare_subscriber", "d
            "declare_liveliness_subscriber", "liveliness_query"]
 
 
+def role_user(run_id: str, role: str) -> str:
+    """The Zenoh user of ``role`` in run ``run_id`` at a router."""
+    return f"{run_id}.{file_name(role)}"
+
+
 def role_login(master: bytes, run_id: str, role: str) -> tuple[str, str]:
     """The Zenoh user and password of ``role`` in run ``run_id`` at a router."""
     password = hmac.digest(master, f"swarm/zenoh-login/{run_id}/{role}".encode(), "sha256").hex()
-    return f"{run_id}.{file_name(role)}", password
+    return role_user(run_id, role), password
 
 
 def roles_with_logins(agents: int) -> list[str]:
@@ -68,7 +73,7 @@ def _sends(run_id: str, role: str) -> list[tuple[str, list[str], list[str]]]:
 def access_control(run_id: str, agents: int) -> dict:
     """The ``access_control`` rules, subjects and policies of one run (see the module docstring)."""
     root = f"swarm/{run_id}"
-    members = [role_login(b"", run_id, role)[0] for role in roles_with_logins(agents)]
+    members = [role_user(run_id, role) for role in roles_with_logins(agents)]
     rules = [
         {"id": f"{run_id}.receive", "permission": "allow", "flows": ["egress"], "messages": RECEIVE, "key_exprs": [f"{root}/**"]},
         {"id": f"{run_id}.listen", "permission": "allow", "flows": ["ingress"],
@@ -77,7 +82,7 @@ def access_control(run_id: str, agents: int) -> dict:
     subjects = [{"id": f"{run_id}.members", "usernames": members}]
     policies = [{"id": f"{run_id}.members", "rules": [f"{run_id}.receive", f"{run_id}.listen"], "subjects": [f"{run_id}.members"]}]
     for role in roles_with_logins(agents):
-        user = role_login(b"", run_id, role)[0]
+        user = role_user(run_id, role)
         ids = []
         for name, messages, keys in _sends(run_id, role):
             ids.append(f"{user}.{name}")
