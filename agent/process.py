@@ -28,6 +28,7 @@ from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
 from protocol.messages import Action, AgentReport, Hello, Message, Parameters, ProtocolError, Release, State
 from runtime import checkpoint, roles
+from runtime.errors import first_line
 from runtime.stats import latency_summary, write_stats
 from topologies.weights import metropolis_weights, neighbours
 
@@ -194,7 +195,7 @@ def load_checkpoint(path: Path) -> dict:
     try:
         return torch.load(path, weights_only=True)
     except Exception as exc:  # torch raises pickle.UnpicklingError, RuntimeError, EOFError, ...
-        first = (str(exc).splitlines() or [""])[0][:200]
+        first = first_line(exc)
         raise checkpoint.CheckpointError(f"{path}: not a readable agent checkpoint ({type(exc).__name__}: {first})") from None
 
 

@@ -21,6 +21,7 @@ from protocol.bus import Bus, BusAccess, BusTimeout, Rewind, RunStopped, ask
 from protocol.keys import Keys
 from protocol.messages import Control, Failure, Hello, Join, Release
 from runtime import watchdog
+from runtime.errors import first_line
 from runtime.waits import Deadline
 
 log = logging.getLogger("swarm.bus")
@@ -42,8 +43,7 @@ class Admission:
 
 def one_line(exc: BaseException, limit: int = 300) -> str:
     """``TypeName: first line of the message``, at most ``limit`` characters."""
-    first = (str(exc).splitlines() or [""])[0]
-    return f"{type(exc).__name__}: {first}"[:limit]
+    return f"{type(exc).__name__}: {first_line(exc, limit)}"[:limit]
 
 
 def request_join(access: BusAccess, role: str, timeout: float, interval: float = 0.5) -> Admission:

@@ -11,6 +11,7 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
+from runtime.errors import first_line
 from runtime.files import atomic_write
 from runtime.roles import file_name
 
@@ -40,7 +41,7 @@ def save(run_dir: Path, role: str, episode: int, ext: str, write: Callable[[Path
         final.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(final, write)
     except (OSError, RuntimeError) as exc:  # torch.save reports a full disk as a RuntimeError
-        why = getattr(exc, "strerror", None) or (str(exc).splitlines() or [type(exc).__name__])[0][:120]
+        why = getattr(exc, "strerror", None) or first_line(exc, 120, type(exc).__name__)
         raise CheckpointWriteError(f"{final}: cannot write the checkpoint ({why}); is the disk full?") from None
     for old in episodes(run_dir, role, ext)[:-KEEP]:
         path_for(run_dir, role, old, ext).unlink(missing_ok=True)
