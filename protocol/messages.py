@@ -11,6 +11,7 @@ an unexpected kind, or with a bad field, is rejected, never half-read.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
@@ -28,24 +29,40 @@ def encode_array(a: np.ndarray) -> dict:
     return {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
 
 
+_DTYPES: dict[str, np.dtype] = {}  # dtype strings seen already -> their numeric dtype (bounded)
+_ARRAY_FIELDS = {"dtype", "shape", "data"}
+
+
+def _numeric_dtype(name: Any) -> np.dtype | None:
+    dtype = _DTYPES.get(name) if isinstance(name, str) else None
+    if dtype is not None:
+        return dtype
+    try:  # a peer's garbage must fail as a ValueError (a counted rejection), never as a TypeError
+        dtype = np.dtype(name) if isinstance(name, str) else None
+    except (TypeError, ValueError):
+        return None
+    if dtype is None or dtype.kind not in "biuf":
+        return None
+    if len(_DTYPES) < 64:
+        _DTYPES[name] = dtype
+    return dtype
+
+
 def decode_array(value: Any) -> np.ndarray:
     if isinstance(value, np.ndarray):
         return value
-    if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
+    if not isinstance(value, dict) or value.keys() != _ARRAY_FIELDS:
         raise ValueError("an array must be a map with dtype, shape and data")
-    try:  # a peer's garbage must fail as a ValueError (a counted rejection), never as a TypeError
-        dtype = np.dtype(value["dtype"]) if isinstance(value["dtype"], str) else None
-    except (TypeError, ValueError):
-        dtype = None
-    if dtype is None or dtype.kind not in "biuf":
+    dtype = _numeric_dtype(value["dtype"])
+    if dtype is None:
         raise ValueError(f"array dtype {str(value['dtype'])[:40]!r} is not a numeric dtype")
     raw_shape = value["shape"]
     if (not isinstance(raw_shape, (list, tuple)) or len(raw_shape) > 8
-            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**31 for s in raw_shape)):
+            or not all(type(s) is int and 0 <= s < 2**31 for s in raw_shape)):
         raise ValueError(f"array shape {str(raw_shape)[:40]} is not a list of at most 8 non-negative sizes")
     shape = tuple(raw_shape)
     data = value["data"]
-    if not isinstance(data, bytes) or len(data) != dtype.itemsize * int(np.prod(shape, dtype=np.int64)):
+    if type(data) is not bytes or len(data) != dtype.itemsize * math.prod(shape):
         raise ValueError(f"array data does not hold {shape} values of {dtype}")
     array = np.frombuffer(data, dtype=dtype).reshape(shape).copy()
     if dtype.kind == "f" and not np.isfinite(array).all():
