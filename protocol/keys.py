@@ -26,6 +26,7 @@ key expression                     publisher              readers
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -55,6 +56,18 @@ CHANNELS: dict[str, Channel] = {
 }
 
 _MATCHERS = [(name, re.compile(re.escape(c.pattern).replace(re.escape("{i}"), AGENT_ID))) for name, c in CHANNELS.items()]
+
+
+@functools.lru_cache(maxsize=4096)  # every frame asks; the keys of a run are few (a bound all the same)
+def _channel(root: str, key: str) -> tuple[str, int | None] | None:
+    if not key.startswith(root + "/"):
+        return None
+    rel = key[len(root) + 1:]
+    for name, matcher in _MATCHERS:
+        m = matcher.fullmatch(rel)
+        if m:
+            return name, int(m.group(1)) if m.groups() else None
+    return None
 
 
 @dataclass(frozen=True)
@@ -113,14 +126,7 @@ class Keys:
     def channel(self, key: str) -> tuple[str, int | None] | None:
         """The channel a concrete key belongs to and, for an agent's channel, the agent id; None if
         the key is none of this run's."""
-        if not key.startswith(self.root + "/"):
-            return None
-        rel = key[len(self.root) + 1:]
-        for name, matcher in _MATCHERS:
-            m = matcher.fullmatch(rel)
-            if m:
-                return name, int(m.group(1)) if m.groups() else None
-        return None
+        return _channel(self.root, key)
 
     def owner(self, key: str) -> str | None:
         """The role that may publish on ``key``: a role, ``*`` (any process of the run) or None
