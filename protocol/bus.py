@@ -1,8 +1,11 @@
 """The message bus every process of the swarm uses: one Zenoh session, typed messages, bounded waits.
 
-Incoming samples are decoded on Zenoh's callback thread and queued; the process's main thread
-takes the messages it waits for with :meth:`Bus.take` / :meth:`Bus.gather`, which never wait
-longer than their timeout and then name who is late. Every frame is sealed with this process's
+Zenoh's callback thread only queues the frames that arrive (one C-level queue for every
+subscription and the liveliness of watched peers, bounded in count and bytes); the process's main
+thread opens them when it takes the messages it waits for with :meth:`Bus.take` /
+:meth:`Bus.gather`, which never wait longer than their timeout and then name who is late. (The
+callback thread holds the interpreter's lock for a few microseconds per frame, so it never
+competes with the main thread for it on the lockstep path: docs/benchmarks.md.) Every frame is sealed with this process's
 credentials (:mod:`protocol.auth`), for the roles that read its key; frames that fail authentication or validation are counted by
 reason and logged, never delivered; messages of an abandoned epoch (after a rewind) are
 dropped. Everything that must arrive is published reliable, with congestion control BLOCK.
@@ -110,7 +113,7 @@ class BusAccess:
                             role_login=self.role_login)
 
 
-_GONE = "gone"
+_GONE = object()  # marks a watched role's loss of liveliness in the inbox
 
 
 class Bus:
@@ -136,12 +139,13 @@ class Bus:
                                     role_login=role_login)
         # Bounded: an insider that floods authentic frames (no run sends a process more than a
         # few hundred at a time) makes the bus drop them, counted as "overflow", not grow.
-        self._queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED)
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()  # (sample, route) not opened yet, or (_GONE, role)
+        self._pending = 0  # frames in the inbox
         self._stash: list[Message] = []
-        self._sizes: dict[int, int] = {}  # id of a held message (queue or stash) -> its frame's bytes
-        self._held = 0
+        self._sizes: dict[int, int] = {}  # id of a stashed message -> its frame's bytes
+        self._held = 0  # frame bytes of the inbox and the stash
         self._held_lock = threading.Lock()
-        self._gone: list[str] = []  # watched roles whose loss did not fit in the full queue
+        self._gone: list[str] = []  # watched roles whose loss did not fit in the full inbox
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list = []
         self._alive: dict[str, set[str]] = {}
@@ -173,9 +177,9 @@ class Bus:
         else:
             live.discard(incarnation)
             if role in self._watch_roles:
-                try:
-                    self._queue.put_nowait((_GONE, role))
-                except queue.Full:  # under a flood: take() still sees it, in _gone
+                if self._pending < MAX_QUEUED:
+                    self._inbox.put((_GONE, role))
+                elif role not in self._gone:  # under a flood: take() still sees it, in _gone
                     self._gone.append(role)
 
     @property
@@ -183,9 +187,15 @@ class Bus:
         """Frames dropped so far, of every reason."""
         return sum(self.rejected.values())
 
+    @property
+    def pending(self) -> int:
+        """Frames arrived and not opened yet."""
+        return self._pending
+
     def _reject(self, key: str, exc: ProtocolError) -> None:
         reason = exc.reason if isinstance(exc, Rejected) else "schema"
-        self.rejected[reason] += 1
+        with self._held_lock:  # the callback thread counts overflow too
+            self.rejected[reason] += 1
         n = self.garbage
         if n <= 10 or n % 1000 == 0:
             log.warning("%s: dropped a frame on %s (%s); %d dropped so far", self.role, key, exc, n)
@@ -204,35 +214,43 @@ class Bus:
             self.times.add("open", time.perf_counter() - start)
 
     def _on_sample(self, sample: zenoh.Sample, kinds: tuple[type[Message], ...], accept, check) -> None:
-        key = str(sample.key_expr)
-        try:
-            self._deliver(sample, key, kinds, accept, check)
-        except Exception as exc:  # a frame no check foresaw: counted and dropped, never a traceback in Zenoh's thread
-            self._reject(key, Rejected("schema", f"unexpected {type(exc).__name__}: {str(exc)[:200]}"))
+        """Zenoh's thread: queue the frame as it is, if the bounds allow; :meth:`take` opens it."""
+        size = len(sample.payload)
+        with self._held_lock:
+            full = self._pending >= MAX_QUEUED
+            if not full and self._held + size <= MAX_QUEUED_BYTES:
+                self._pending += 1
+                self._held += size
+                self._inbox.put((sample, (kinds, accept, check)))
+                return
+        self._reject(str(sample.key_expr), Rejected("overflow", f"more than {MAX_QUEUED} messages waiting" if full else
+                                                    f"more than {MAX_QUEUED_BYTES >> 20} MiB of messages waiting"))
 
-    def _deliver(self, sample: zenoh.Sample, key: str, kinds: tuple[type[Message], ...], accept, check) -> None:
-        opened = self._open(sample.payload, key, kinds)
-        if opened is None:
-            return
-        message = opened[0]
-        if check is not None:
-            try:
+    def _admit(self, sample: zenoh.Sample, route) -> tuple[Message | None, int]:
+        """Open a queued frame: the message (None if it is dropped) and its frame's size."""
+        size = len(sample.payload)
+        with self._held_lock:
+            self._pending -= 1
+            self._held -= size
+        key = str(sample.key_expr)
+        kinds, accept, check = route
+        try:
+            opened = self._open(sample.payload, key, kinds)
+            if opened is None:
+                return None, size
+            message = opened[0]
+            if check is not None:
                 check(message)
-            except ProtocolError as exc:
-                self._reject(key, exc)
-                return
-        if accept is None or accept(message):
-            if not self._hold(message, len(sample.payload)):
-                self._reject(key, Rejected("overflow", f"more than {MAX_QUEUED_BYTES >> 20} MiB of messages waiting"))
-                return
-            try:
-                self._queue.put_nowait(message)
-            except queue.Full:
-                self._release(message)
-                self._reject(key, Rejected("overflow", f"more than {MAX_QUEUED} messages waiting"))
+        except ProtocolError as exc:
+            self._reject(key, exc)
+            return None, size
+        except Exception as exc:  # a frame no check foresaw: counted and dropped, never a crash
+            self._reject(key, Rejected("schema", f"unexpected {type(exc).__name__}: {str(exc)[:200]}"))
+            return None, size
+        return (message if accept is None or accept(message) else None), size
 
     def _hold(self, message: Message, size: int) -> bool:
-        """Count ``message`` (its frame of ``size`` bytes) as held, if the byte budget allows."""
+        """Count ``message`` (its frame of ``size`` bytes) as held in the stash, if the byte budget allows."""
         with self._held_lock:
             if self._held + size > MAX_QUEUED_BYTES:
                 return False
@@ -241,7 +259,7 @@ class Bus:
             return True
 
     def _release(self, message):
-        """``message`` leaves the queue or the stash (taken, dropped or replaced)."""
+        """``message`` leaves the stash (taken, dropped or replaced)."""
         with self._held_lock:
             self._held -= self._sizes.pop(id(message), 0)
         return message
@@ -261,7 +279,7 @@ class Bus:
         """Deliver the messages other processes publish on ``key_expr`` (of the kinds its channel
         carries, :data:`protocol.keys.CHANNELS`) to :meth:`take`.
 
-        Run on Zenoh's thread: ``check`` raises :class:`ProtocolError` for a message that is
+        Run by :meth:`take` on each opened message: ``check`` raises :class:`ProtocolError` for a message that is
         authentic but invalid here (an action outside the action space, parameters that do not
         fit this agent's networks), which is then counted and dropped; ``accept`` drops unwanted
         ones (not for us) silently."""
@@ -368,27 +386,29 @@ class Bus:
         peer; :class:`Rewind` when the coordinator rewinds the run. ``on_idle`` runs about every
         half second while waiting (a watchdog hook).
         """
-        self._keep(lambda m: isinstance(m, Control) or getattr(m, "epoch", self.epoch) == self.epoch)
-        for k, m in enumerate(self._stash):
-            if match(m):
-                return self._release(self._stash.pop(k))
+        if self._stash:
+            self._keep(lambda m: isinstance(m, Control) or getattr(m, "epoch", self.epoch) == self.epoch)
+            for k, m in enumerate(self._stash):
+                if match(m):
+                    return self._release(self._stash.pop(k))
         deadline = Deadline(timeout)
         while True:
             watchdog.tick()
             try:
-                item = (_GONE, self._gone.pop(0)) if self._gone else self._queue.get(timeout=min(deadline.remaining, 0.5))
+                got = (_GONE, self._gone.pop(0)) if self._gone else self._inbox.get(timeout=min(deadline.remaining, 0.5))
             except queue.Empty:
                 if deadline.expired:
                     raise BusTimeout(f"{self.role}: waited {timeout:g} s for {what() if callable(what) else what}") from None
                 if on_idle is not None:
                     on_idle()
                 continue
-            if isinstance(item, tuple) and item[0] == _GONE:
-                if item[1] in self._watch_roles and not self.is_alive(item[1]):
-                    raise RunStopped(f"{self.role}: {item[1]} vanished", item[1])
+            if got[0] is _GONE:
+                if got[1] in self._watch_roles and not self.is_alive(got[1]):
+                    raise RunStopped(f"{self.role}: {got[1]} vanished", got[1])
                 continue
-            size = self._sizes.get(id(item), 0)
-            self._release(item)
+            item, size = self._admit(*got)
+            if item is None:
+                continue
             if isinstance(item, Failure):
                 raise RunStopped(f"{item.role} failed: {item.error}", item.role, failed=True)
             if isinstance(item, Control):

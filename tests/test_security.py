@@ -159,7 +159,6 @@ def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
     port = free_port()
     bus = Bus(Credentials.issue(secret, run, "agent/2", 3), listen=[f"tcp/127.0.0.1:{port}"], connect=[])
     try:
-        bus._queue.maxsize = 8
         agent1 = Sealer(Credentials.issue(secret, run, "agent/1", 3))
         key = bus.keys.params(1)
 
@@ -173,7 +172,7 @@ def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
         kinds = (Parameters,)
         for r in range(100):
             bus._on_sample(Sample(agent1.seal(frame(r), key)), kinds, None, None)
-        assert bus._queue.qsize() == 8 and bus.rejected["overflow"] == 92
+        assert bus.pending == 8 and bus.rejected["overflow"] == 92
         # asking for the newest queued round stashes the others, within the bound
         got = bus.take(lambda m: m.round == 7, 1.0, "round 7")
         assert got.round == 7 and len(bus._stash) == 7
@@ -215,7 +214,7 @@ def test_the_messages_a_receiver_holds_are_bounded_in_bytes_too(monkeypatch):
 
         for r in range(20):
             bus._on_sample(Sample(frame(r)), (Parameters,), None, None)
-        assert bus._queue.qsize() == 5 and bus.rejected["overflow"] == 15 and bus._held == 5 * size
+        assert bus.pending == 5 and bus.rejected["overflow"] == 15 and bus._held == 5 * size
         got = bus.take(lambda m: m.round == 4, 1.0, "round 4")  # the other four go to the stash, still held
         assert got.round == 4 and len(bus._stash) == 4 and bus._held == 4 * size
         bus.discard(lambda m: m.round < 2)
