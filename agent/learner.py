@@ -137,6 +137,7 @@ class Learner:
         self.private_opt: Adam | None = None
         self.update_counts = {"reward": 0, "critic": 0, "actor": 0}
         self._policy: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._last_pi: tuple[tuple, np.ndarray] | None = None  # (the state, pi of it) of the last call
         self.published: Params = {}  # what this agent sent in its last round, per tensor
         self.aggregator = Aggregator()
         self.suspicion = Suspicion(detection)
@@ -194,9 +195,16 @@ class Learner:
                 (l.weight.detach().numpy().astype(np.float64), l.bias.detach().numpy().astype(np.float64))
                 for l in layers
             ]
+            self._last_pi = None
+        state = (obs.dtype.str, obs.shape, obs.tobytes())
+        if self._last_pi is not None and self._last_pi[0] == state:  # note_entropy, then act, on the same state
+            return self._last_pi[1]
         logits = forward_numpy(self._policy, obs)
         z = np.exp(logits - logits.max())
-        return z / z.sum()
+        pi = z / z.sum()
+        pi.flags.writeable = False
+        self._last_pi = (state, pi)
+        return pi
 
     def act(self, obs: np.ndarray, episode: int) -> int:
         """Epsilon-greedy over the actor: a uniform action with probability epsilon, else a sample of pi."""
