@@ -8,11 +8,13 @@ directed key ``K_{a->b} = HMAC(R_b, "swarm/from/<a>")``. A receiver ``b`` derive
 sender from its own receive key; nobody can compute ``K_{a->b}`` without ``R_b`` or the master, so
 a process holding agent 1's credentials can seal frames that others accept as agent 1's and no
 one else's. (Pairwise keys rather than signatures: an Ed25519 verification costs about 170 us
-here, and the environment verifies N actions per step; an HMAC costs about 2 us.)
+here, and the environment verifies N actions per step; a keyed BLAKE2b tag costs about 0.5 us.)
 
 **Frames.** ``msgpack([from, payload, {recipient: tag}])`` where ``payload`` is
 ``msgpack({v, kind, run, from, key, inc, seq, body})`` (the key it is published on is under the
-tag) and ``tag = HMAC-SHA256(K_{from->recipient}, SHA-256(payload))[:16]``, one per role that
+tag) and ``tag = BLAKE2b-128(SHA-256(payload), key=K_{from->recipient})`` (BLAKE2b in its keyed
+mode, RFC 7693, a MAC by design: a quarter of the cost of an HMAC-SHA256 through OpenSSL here,
+which counted, as the environment seals every state with one tag per agent), one per role that
 reads the channel (:data:`protocol.keys.CHANNELS`). A receiver, in this order:
 
 1. drops frames larger than :data:`MAX_FRAME` (``size``);
@@ -54,7 +56,7 @@ from runtime.files import fsync_directory
 from runtime.roles import COORDINATOR, ENV, OPERATOR, agent, agent_id, is_role
 
 SECRET_BYTES = 32
-TAG_BYTES = 16  # HMAC-SHA256 truncated to 128 bits
+TAG_BYTES = 16  # keyed BLAKE2b, 128 bits
 MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at; ours are far smaller
 INCARNATIONS_KEPT = 8  # per sender and key, the incarnations whose last sequence number is kept
 REASONS = ("size", "auth", "run", "sender", "replay", "schema", "overflow")
@@ -136,7 +138,13 @@ def load_secret(path: Path) -> bytes:
 
 
 def _mac(key: bytes, data: bytes) -> bytes:
+    """HMAC-SHA256: the derivation of keys (once per key)."""
     return hmac.digest(key, data, "sha256")
+
+
+def frame_tag(key: bytes, digest: bytes) -> bytes:
+    """The tag of a frame whose payload has SHA-256 ``digest``, under the directed key ``key``."""
+    return hashlib.blake2b(digest, key=key, digest_size=TAG_BYTES).digest()
 
 
 def bus_credentials(password: str) -> tuple[str, str]:
@@ -293,7 +301,7 @@ class Sealer:
         )
         digest = hashlib.sha256(payload).digest()
         send = self.credentials.send
-        tags = {r: _mac(send[r], digest)[:TAG_BYTES] for r in (self.readers(key) if to is None else to)}
+        tags = {r: frame_tag(send[r], digest) for r in (self.readers(key) if to is None else to)}
         return msgpack.packb([self.sender, payload, tags], use_bin_type=True), seq
 
     def _key_from(self, sender: str) -> bytes:
@@ -319,7 +327,7 @@ class Sealer:
             raise Rejected("auth", f"not sealed for {self.sender}")
         if not is_role(sender):
             raise Rejected("auth", f"sealed by {sender[:40]!r}, no role of a run")
-        expected = _mac(self._key_from(sender), hashlib.sha256(payload).digest())[:TAG_BYTES]
+        expected = frame_tag(self._key_from(sender), hashlib.sha256(payload).digest())
         if not hmac.compare_digest(tag, expected):
             raise Rejected("auth", f"bad authentication tag (not sealed by {sender} of this run)")
         return sender, payload

@@ -60,15 +60,20 @@ def mac(key: bytes, data: bytes) -> bytes:
     return hmac.new(key, data, hashlib.sha256).digest()
 
 
+def tag_of(key: bytes, payload: bytes) -> bytes:
+    """The frame tag, written out from its definition: keyed BLAKE2b-128 of SHA-256(payload)."""
+    return hashlib.blake2b(hashlib.sha256(payload).digest(), key=key, digest_size=TAG_BYTES).digest()
+
+
 def test_the_frame_carries_one_tag_per_reader_under_the_directed_keys():
-    """frame = msgpack([from, payload, {reader: tag}]), tag = HMAC(K_{from->reader}, SHA-256(payload))[:16],
+    """frame = msgpack([from, payload, {reader: tag}]), tag = BLAKE2b-128(SHA-256(payload), key=K_{from->reader}),
     K_{a->b} = HMAC(R_b, "swarm/from/a"), R_b = HMAC(master, "swarm/receive/<run>/b")."""
     frame = sealer("agent/1").seal(params(), K.params(1))
     sender, payload, tags = msgpack.unpackb(frame, raw=False)
     assert sender == "agent/1" and set(tags) == {"agent/0", "agent/2", "agent/3"}  # the readers of params: the other agents
     for reader, tag in tags.items():
         receive = mac(SECRET, f"swarm/receive/{RUN}/{reader}".encode())
-        assert tag == mac(mac(receive, b"swarm/from/agent/1"), hashlib.sha256(payload).digest())[:TAG_BYTES]
+        assert tag == tag_of(mac(receive, b"swarm/from/agent/1"), payload)
     assert msgpack.unpackb(payload, raw=False)["from"] == "agent/1"
     # an action is read by the environment alone; a state by every agent; a hello by the coordinator
     assert set(msgpack.unpackb(sealer("agent/1").seal(Action(epoch=0, agent=1, episode=0, t=0, action=1), K.action(1)))[2]) == {"env"}
@@ -120,7 +125,7 @@ def test_nobody_can_seal_in_another_roles_name_with_its_own_credentials():
         assert reason(lambda: reader.open(forger.seal(message, key), key)) == "auth", victim
         # 2. a payload in the victim's name that agent 1 seals, correctly, as its own
         payload = msgpack.unpackb(forger.seal(message, key), raw=False)[1]
-        tag = mac(agent1.send[reader.sender], hashlib.sha256(payload).digest())[:TAG_BYTES]
+        tag = tag_of(agent1.send[reader.sender], payload)
         frame = msgpack.packb(["agent/1", payload, {reader.sender: tag}])
         assert reason(lambda: reader.open(frame, key)) == "sender", victim
     # 3. agent 1 in its own name, on keys that are not its own
@@ -356,7 +361,7 @@ def sealed_body(sender: Sealer, kind: str, key: str, body: dict, reader: str) ->
 
     payload = msgpack.packb({"v": SCHEMA_VERSION, "kind": kind, "run": RUN, "from": sender.sender, "key": key, "inc": 0,
                              "seq": 10**6, "body": body}, use_bin_type=True)
-    tag = mac(sender.credentials.send[reader], hashlib.sha256(payload).digest())[:TAG_BYTES]
+    tag = tag_of(sender.credentials.send[reader], payload)
     return msgpack.packb([sender.sender, payload, {reader: tag}])
 
 
