@@ -286,7 +286,7 @@ class Learner:
     def note_entropy(self, obs: np.ndarray) -> None:
         """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
         pi = self.policy(obs)
-        self.entropies.append(float(-(pi * np.log(np.clip(pi, 1e-300, None))).sum()))
+        self.entropies.append(float(-(pi * np.log(np.maximum(pi, 1e-300))).sum()))  # (np.clip: 7 us a call)
 
     def diagnostics(self) -> dict[str, float | None]:
         """The episode's mean loss of every network's updates and mean policy entropy over the

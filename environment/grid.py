@@ -52,8 +52,9 @@ def move(positions: np.ndarray, actions: np.ndarray, grid_size: int) -> np.ndarr
     """Apply one action per agent, clipped at the borders; agents may share a cell."""
     rows, cols = np.divmod(positions, grid_size)
     delta = MOVES[actions]
-    rows = np.clip(rows + delta[:, 0], 0, grid_size - 1)
-    cols = np.clip(cols + delta[:, 1], 0, grid_size - 1)
+    last = grid_size - 1  # (np.minimum/np.maximum: np.clip costs 7 us a call on arrays this small)
+    rows = np.minimum(np.maximum(rows + delta[:, 0], 0), last)
+    cols = np.minimum(np.maximum(cols + delta[:, 1], 0), last)
     return rows * grid_size + cols
 
 
@@ -123,7 +124,7 @@ class GridWorld:
             raise ValueError(f"need one action in 0..{N_ACTIONS - 1} per agent, got {actions.tolist()}")
         self.positions = move(self.positions, actions, self.grid_size)
         self.t += 1
-        all_on_target = bool(np.all(self.positions == self.target))
+        all_on_target = bool((self.positions == self.target).all())
         terminated = all_on_target and self.episode_end == "consensus"
         return StepResult(
             positions=self.positions.copy(),
