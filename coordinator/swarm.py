@@ -44,7 +44,8 @@ from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, ProtocolError, Release
 from runtime import checkpoint, roles
 from runtime.files import atomic_write
-from runtime.lifecycle import start_ticks
+from runtime.forkserver import ForkServer, ForkServerGone, become_subreaper
+from runtime.lifecycle import parent_death_env, start_ticks
 from runtime.stats import write_stats
 from runtime.waits import Deadline
 
@@ -94,6 +95,7 @@ class SwarmRunner(CommandHandling, Recovery):
                                 base=Path(d.zenoh_config).absolute() if d.zenoh_config else None)
         self.credentials_dir = (self.out / "credentials").absolute()
         self.children: dict[str, Child] = {}
+        self.fork_server: ForkServer | None = None
         self.roles = roles.roles_of_run(cfg.agents)
         self.local_roles = {"all": self.roles, "env": [roles.ENV], "none": []}[d.spawn]
         self.members: dict[str, dict] = {}  # role -> pid and host of the process admitted last, and its joins
@@ -202,9 +204,21 @@ class SwarmRunner(CommandHandling, Recovery):
             cmd.append("--embedded-hub")
         if self.access.base is not None:
             cmd += ["--zenoh-config", str(self.access.base)]
-        proc = launch(cmd, log_path)
+        proc = self._start(cmd[len(swarm_command()):], log_path)
         old = self.children.get(role)
         self.children[role] = Child(role, proc, log_path, old.restarts + 1 if old else 0)
+
+    def _start(self, argv: list[str], log_path: Path):
+        """Start ``swarm ARGV``: forked by the fork server if there is one, else as a fresh program."""
+        if self.fork_server is not None:
+            try:
+                return self.fork_server.start(argv, log_path)
+            except ForkServerGone as exc:
+                print(f"warning: {exc}; starting the run's processes as fresh programs from now on", file=sys.stderr, flush=True)
+                self.events("warning", episode=self.progress.next_episode, round=self.progress.rounds_before,
+                            reason=f"fork server: {exc}")
+                self.fork_server = None
+        return launch(swarm_command() + argv, log_path)
 
     def check_children(self) -> None:
         """Raise if any child has exited before the run is over: :class:`ChildLost` if it was
@@ -226,6 +240,7 @@ class SwarmRunner(CommandHandling, Recovery):
                 "embedded_hub": self.access.embedded, "secret_file": str(self.secret_file),
                 "operator_credentials": str(self.credentials_file(roles.OPERATOR)),
                 "zenoh_config": str(self.access.base) if self.access.base else None, "spawn": self.deploy.spawn,
+                "fork_server": self.deploy.fork_server,
                 "join_timeout": self.deploy.join_timeout,
                 "cwd": os.getcwd()}  # where relative paths in the Zenoh config (certificates) resolve
         atomic_write(self.out / "run.json", json.dumps(info, indent=2) + "\n")
@@ -242,8 +257,12 @@ class SwarmRunner(CommandHandling, Recovery):
         else:
             self.events("resume", episode=self.first_episode, round=self.progress.rounds_before,
                         run_id=self.run_id, hub=self.hub, who=requester())
-        # Children first (they start while the bus opens). Restarts later run no Python code between
-        # fork and exec (coordinator.children.launch), so they are safe with the session open.
+        # Children first (they start while the bus opens), from the fork server: it is a fresh
+        # program that opens no Zenoh session, so forking it is safe while this process holds one.
+        if self.deploy.fork_server and self.local_roles and become_subreaper():
+            self.fork_server = ForkServer(swarm_command() + ["fork-server", "--state-dir", str(self.out.absolute())],
+                                          self.out / "logs" / "fork-server.log",
+                                          {**os.environ, "PYTHONUNBUFFERED": "1", **parent_death_env()})
         for role in self.local_roles:
             self._spawn(role)
         far = [r for r in self.roles if r not in self.local_roles]
@@ -267,6 +286,8 @@ class SwarmRunner(CommandHandling, Recovery):
         finally:
             self.bus = None
             self.stop_children()
+            if self.fork_server is not None:
+                self.fork_server.close()
             write_stats(self.out, roles.COORDINATOR, {"recoveries": self.recoveries, "epoch": self.epoch})
 
     def _failed(self, reason: str) -> None:

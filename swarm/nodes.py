@@ -106,6 +106,18 @@ def env_cmd(
     _child("env", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, join_timeout, serve)
 
 
+@app.command("fork-server", hidden=True)
+def fork_server_cmd(
+    state_dir: Path = typer.Option(..., "--state-dir", help="the run directory it serves (names the run in ps)"),
+) -> None:
+    """The fork server a coordinator starts its local processes from (runtime/forkserver.py): JSON lines on stdin and stdout."""
+    from runtime.forkserver import serve
+    from swarm.cli import main
+
+    preload = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "agent.process", "environment.process")
+    raise typer.Exit(serve(preload, main))
+
+
 @app.command()
 def router(
     listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint to listen on; repeatable (default: those of --zenoh-config, else tcp/0.0.0.0:7447)"),

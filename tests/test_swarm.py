@@ -56,7 +56,7 @@ def test_swarm_equals_inproc_for_every_kind(clean, schedule):
     assert len(rows) == 2 * n
     assert [r[2] for r in rows[:n]] == ["cooperative", *kinds, "cooperative"]
     logs = sorted(p.name for p in (clean / "zenoh" / "logs").glob("*.log"))
-    assert logs == sorted([f"agent-{i}.log" for i in range(n)] + ["env.log"])
+    assert logs == sorted([f"agent-{i}.log" for i in range(n)] + ["env.log", "fork-server.log"])
     with np.load(clean / "zenoh" / "trajectories.npz") as z, np.load(clean / "inproc" / "trajectories.npz") as i:
         for key in ("positions", "actions", "rewards", "predicted_rewards", "lengths"):
             np.testing.assert_array_equal(z[key], i[key])

@@ -1,0 +1,269 @@
+"""A fork server for the processes a coordinator starts on its own host (``swarm fork-server``).
+
+Started as a fresh program, a fork server imports what the children need (numpy, torch, the Zenoh
+module, the agent and environment code) once, freezes those objects out of the garbage
+collector's reach, and then forks one child per request. A forked child shares every page it
+does not write with the server and its siblings (copy-on-write), where a fresh program holds its
+own copy of torch's Python heap, and it starts in milliseconds instead of the seconds that
+importing torch takes (docs/benchmarks.md). The server never opens a Zenoh session: a process
+must not fork after it has opened one (its threads and sockets do not survive a fork).
+
+A child is forked twice, so that it becomes the coordinator's own child, exactly as a fresh
+program started by :func:`coordinator.children.launch` is: the coordinator is a *subreaper*
+(Linux ``PR_SET_CHILD_SUBREAPER``), the intermediate process exits at once, and the child, once
+reparented, asks for its parent-death signal from the coordinator. So the coordinator waits for
+it, reads its exit status and signals it as it does any child, and the child outlives the fork
+server should that one die. It is set up as a fresh program is: a session of its own, stdin from
+``/dev/null``, stdout and stderr appended to its log, and its command line shown as the ``swarm``
+command it runs (``ps``, ``pgrep``); it then runs that command's code in-process.
+
+The protocol, one JSON object per line: the coordinator writes ``{"argv", "log", "append",
+"parent_death"}`` on the server's stdin; the server answers ``{"pid"}`` (or ``{"error"}``), in
+order. When its stdin closes, the server exits.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+import importlib
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from runtime.lifecycle import PARENT_DEATH_ENV
+
+ANSWER_TIMEOUT = 30.0  # seconds to wait for the server to say a child's pid
+ADOPTION_TIMEOUT = 10.0  # seconds a forked child waits to be the coordinator's
+_PR_SET_CHILD_SUBREAPER = 36
+
+
+def become_subreaper() -> bool:
+    """Make this process adopt its orphaned descendants (Linux); False where the kernel cannot."""
+    try:
+        return ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+# ------------------------------------------------------------------ server
+def _write(fd: int, message: dict) -> None:
+    try:
+        os.write(fd, (json.dumps(message) + "\n").encode())
+    except OSError:  # the coordinator has gone; the server goes with it (parent death)
+        pass
+
+
+def _child(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
+    """In the forked child: become the process ``request`` asks for, wait to be ``coordinator``'s
+    child, and run it (``entry``: the program's main, which reads ``sys.argv``); its exit code."""
+    os.setsid()
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if request.get("append", True) else os.O_TRUNC)
+    log = os.open(request["log"], flags, 0o644)
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.dup2(log, 1)
+    os.dup2(log, 2)
+    os.close(log)
+    os.close(null)
+    argv = [str(a) for a in request["argv"]]
+    deadline = time.monotonic() + ADOPTION_TIMEOUT
+    while os.getppid() != coordinator:  # the intermediate process exits at once
+        if time.monotonic() > deadline:
+            print(f"error: the fork server's child was not adopted by the coordinator (pid {coordinator})", file=sys.stderr)
+            return 1
+        time.sleep(0.001)
+    os.environ.update({"PYTHONUNBUFFERED": "1", PARENT_DEATH_ENV: f"{int(request.get('parent_death', 9))}:{coordinator}"})
+    try:
+        import setproctitle
+
+        setproctitle.setproctitle(" ".join([sys.executable, sys.argv[0], *argv]))
+    except Exception:  # noqa: BLE001 - a process title is a courtesy to ps, never a reason to fail
+        pass
+    sys.argv = [sys.argv[0], *argv]
+    try:
+        entry()
+    except SystemExit as done:
+        code = done.code
+        return code if isinstance(code, int) else (0 if code is None else 1)
+    return 0
+
+
+def _spawn(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
+    """Fork the child of ``request`` (twice, see the module's doc); its pid."""
+    read, write = os.pipe()
+    middle = os.fork()
+    if middle == 0:
+        code = 1
+        try:
+            os.close(read)
+            pid = os.fork()
+            if pid == 0:  # the child proper: it never returns into the server's loop
+                os.close(write)
+                try:
+                    code = _child(request, coordinator, entry)
+                except BaseException:  # noqa: BLE001 - whatever it was, it goes to the child's log
+                    traceback.print_exc()
+                finally:
+                    try:
+                        sys.stdout.flush()
+                        sys.stderr.flush()
+                    finally:
+                        os._exit(code)
+            os.write(write, str(pid).encode())
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(write)
+    try:
+        answer = os.read(read, 64)
+    finally:
+        os.close(read)
+        os.waitpid(middle, 0)
+    if not answer:
+        raise OSError("the intermediate process could not fork")
+    return int(answer)
+
+
+def serve(preload: Iterable[str], entry: Callable[[], None]) -> int:
+    """The fork server's loop (``swarm fork-server``) on stdin and stdout: import the modules of
+    ``preload``, then fork a child running ``entry`` per request, for the coordinator (the parent)."""
+    coordinator = os.getppid()
+    try:  # claims the environment's memory for process titles now, before any child changes its environment
+        import setproctitle
+
+        setproctitle.setproctitle(setproctitle.getproctitle())
+    except Exception:  # noqa: BLE001 - titles are a courtesy to ps
+        pass
+    for name in preload:
+        importlib.import_module(name)
+    gc.collect()
+    gc.freeze()  # the children's collections then never touch (and so never copy) the preloaded objects
+    buffer = b""
+    while True:
+        select.select([0], [], [])
+        chunk = os.read(0, 1 << 16)
+        if not chunk:  # stdin closed: the coordinator is done
+            return 0
+        buffer += chunk
+        while b"\n" in buffer:
+            line, buffer = buffer.split(b"\n", 1)
+            try:
+                _write(1, {"pid": _spawn(json.loads(line), coordinator, entry)})
+            except (ValueError, KeyError, TypeError, OSError) as exc:
+                _write(1, {"error": f"{type(exc).__name__}: {exc}"})
+
+
+# ------------------------------------------------------------------ client
+class ForkServerGone(RuntimeError):
+    """The fork server is not there (any more), or did not answer."""
+
+
+class ForkServer:
+    """The coordinator's side: one server process, started as a fresh program; the children it
+    forks are the coordinator's own (:class:`AdoptedChild`, which stands in for
+    :class:`subprocess.Popen`). Use it only in a process that is a subreaper (:func:`become_subreaper`)."""
+
+    def __init__(self, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(log_path, "ab") as log:
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
+                                         start_new_session=True, env=env)
+        self._lock = threading.Lock()
+
+    def start(self, argv: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL,
+              append: bool = True) -> "AdoptedChild":
+        """Fork the child that runs ``swarm ARGV``, its output going to ``log_path``."""
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        request = {"argv": argv, "log": str(log_path.absolute()), "append": append, "parent_death": int(parent_death)}
+        with self._lock:
+            if self.proc.poll() is not None:
+                raise ForkServerGone(f"the fork server has exited (code {self.proc.returncode})")
+            assert self.proc.stdin is not None and self.proc.stdout is not None
+            try:
+                self.proc.stdin.write((json.dumps(request) + "\n").encode())
+                self.proc.stdin.flush()
+                ready, _, _ = select.select([self.proc.stdout], [], [], ANSWER_TIMEOUT)
+                line = self.proc.stdout.readline() if ready else None
+            except OSError as exc:
+                raise ForkServerGone(f"the fork server does not listen ({exc})") from None
+        if line is None:
+            raise ForkServerGone(f"the fork server did not answer within {ANSWER_TIMEOUT:g} s")
+        try:
+            answer = json.loads(line)
+        except ValueError:
+            answer = {}
+        if "pid" not in answer:
+            why = answer.get("error") or ("it has exited" if not line else f"it said {line[:80]!r}")
+            raise ForkServerGone(f"the fork server could not start `swarm {' '.join(argv[:3])}`: {why}")
+        return AdoptedChild(int(answer["pid"]), argv)
+
+    def close(self, grace: float = 5.0) -> None:
+        """No more children: the server exits (it is killed after ``grace`` seconds)."""
+        try:
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+class AdoptedChild:
+    """A forked child that the coordinator adopted (a subreaper), with the part of
+    :class:`subprocess.Popen` the coordinator uses: it is this process's child, so its pid stays its
+    own until it is waited for, as with Popen."""
+
+    def __init__(self, pid: int, argv: list[str]) -> None:
+        self.pid, self.args = pid, argv
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # not (or no longer) ours to wait for: it is gone
+                self.returncode = -signal.SIGKILL
+                return self.returncode
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if timeout is None:
+            while self.poll() is None:
+                time.sleep(0.01)
+            return self.returncode
+        deadline = time.monotonic() + timeout
+        delay = 0.0005
+        while self.poll() is None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise subprocess.TimeoutExpired(self.args, timeout)
+            time.sleep(min(delay, remaining, 0.05))
+            delay *= 2
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
