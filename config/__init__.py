@@ -154,7 +154,7 @@ class RunConfig(BaseModel):
     transport: Transport = Field("zenoh", description="zenoh: an OS process per agent and one for the environment; inproc: all in one process, same numbers")
     listen: str | None = Field(None, description="zenoh: the hub endpoint the coordinator opens, e.g. tcp/127.0.0.1:7447; none: a free loopback port")
     timeout: float = Field(120.0, gt=0, description="seconds a swarm process waits for a message before the run stops, naming who is late")
-    liveness: float = Field(5.0, gt=0, description="seconds of silence after which a (frozen) swarm process is declared dead and restarted")
+    liveness: float = Field(5.0, gt=0, description="seconds of silence after which a (frozen) swarm process is declared dead and restarted (default 5, or N/4 for more than 20 agents: their processes share the cores, and a busy one stays silent longer)")
     hang_timeout: float = Field(60.0, gt=0, description="seconds without progress of a swarm process's Python main loop (a deadlock, a wait outside the bus) after which it kills itself and is recovered like a killed one")
     aggregator: AggregatorName = Field("metropolis", description="how an agent combines its parameters with its neighbours': metropolis (eq. 4), trimmed-mean (W-MSR), median, clipped (centered clipping) or projection (RPBCAC)")
     trim: int = Field(1, ge=0, description="trimmed-mean and projection: H, how many neighbour values above and below the agent's own it drops (or clips) per coordinate")
@@ -178,6 +178,8 @@ class RunConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "RunConfig":
+        if "liveness" not in self.model_fields_set and self.agents > 20:  # 100 agents on 2 cores: 5 s was too short
+            self.liveness = self.agents / 4
         if self.listen is not None:
             check_endpoint(self.listen, "listen")
         if self.agents > self.grid_size**2:

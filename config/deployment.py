@@ -48,6 +48,7 @@ class Meeting(BaseModel):
 
 class Deployment(Meeting):
     spawn: Literal["all", "env", "none"] = Field("all", description="which processes this command starts: all | env | none; the others join from other hosts (needs --connect)")
+    links: Literal["auto", "mesh", "star"] = Field("auto", description="a local run's Zenoh links: mesh (every process to every other: one hop, fastest for a few dozen processes), star (every process to the coordinator's hub, which routes: what a hundred need), auto (mesh up to 32 agents)")
     fork_server: bool = Field(True, description="start this host's processes of the run from a fork server that has imported torch and numpy once: they share those pages and start in milliseconds (--no-fork-server: each a fresh program)")
     secret_file: Path | None = Field(None, description="the run's master secret, mode 0600; made if missing (default: OUT/secret); it stays with the coordinator: other hosts get their role's credentials (swarm credentials issue)")
 

@@ -49,6 +49,8 @@ from runtime.lifecycle import parent_death_env, start_ticks
 from runtime.stats import write_stats
 from runtime.waits import Deadline
 
+STAR_ABOVE = 32  # agents: a local run of more links every process to the hub alone (--links)
+
 
 class EventLog:
     """``events.jsonl``: one JSON object per line (time, episode, round, event, details)."""
@@ -91,8 +93,9 @@ class SwarmRunner(CommandHandling, Recovery):
         except SecretError as exc:
             raise SwarmError(str(exc)) from None
         self.master = secret  # only this process holds it; every other gets its own role's credentials
+        star = d.links == "star" or (d.links == "auto" and cfg.agents > STAR_ABOVE)
         self.access = BusAccess(self.credentials(roles.COORDINATOR), self.hub, embedded=d.connect is None,
-                                base=Path(d.zenoh_config).absolute() if d.zenoh_config else None)
+                                base=Path(d.zenoh_config).absolute() if d.zenoh_config else None, star=star)
         self.credentials_dir = (self.out / "credentials").absolute()
         self.children: dict[str, Child] = {}
         self.fork_server: ForkServer | None = None
@@ -202,6 +205,8 @@ class SwarmRunner(CommandHandling, Recovery):
         ]
         if self.access.embedded:
             cmd.append("--embedded-hub")
+            if self.access.star:
+                cmd.append("--star")
         if self.access.base is not None:
             cmd += ["--zenoh-config", str(self.access.base)]
         proc = self._start(cmd[len(swarm_command()):], log_path)
@@ -237,7 +242,7 @@ class SwarmRunner(CommandHandling, Recovery):
     def write_run_info(self) -> None:
         """``run.json``: where this run's bus listens and who coordinates it, for tools that join it."""
         info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "coordinator_started": start_ticks(), "key_prefix": f"swarm/{self.run_id}",
-                "embedded_hub": self.access.embedded, "secret_file": str(self.secret_file),
+                "embedded_hub": self.access.embedded, "links": "star" if self.access.star else "mesh", "secret_file": str(self.secret_file),
                 "operator_credentials": str(self.credentials_file(roles.OPERATOR)),
                 "zenoh_config": str(self.access.base) if self.access.base else None, "spawn": self.deploy.spawn,
                 "fork_server": self.deploy.fork_server,

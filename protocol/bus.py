@@ -65,9 +65,12 @@ MAX_QUEUED_BYTES = 256 * 1024 * 1024  # and the frame bytes of all of them toget
 class BusAccess:
     """How a process holding ``credentials`` (its role's, in one run) reaches that run's bus at ``endpoint``.
 
-    ``embedded``: the endpoint is the coordinator's own hub; every process joins it as a peer
-    listening on loopback, gossip links every pair directly, and the Zenoh user/password of every
-    link are those of the credentials (derived from the run's master secret). Otherwise the endpoint is a router (``swarm router``
+    ``embedded``: the endpoint is the coordinator's own hub, and the Zenoh user/password of every
+    link are those of the credentials (derived from the run's master secret). With ``star``
+    False (a *mesh*) every process joins the hub as a peer listening on loopback and gossip links
+    every pair directly: one hop per message, N^2 links. With ``star`` the hub is a router and every
+    process its client: two hops per message, N links (what a run of a hundred processes on one
+    host needs: a mesh of that size spends the machine on its links). Otherwise the endpoint is a router (``swarm router``
     or ``zenohd``) and every process is its client, authenticated as ``base`` (a Zenoh config
     file: TLS, user/password) says; the router relays between hosts.
     """
@@ -76,6 +79,7 @@ class BusAccess:
     endpoint: str
     embedded: bool = True
     base: Path | None = None
+    star: bool = False
 
     @property
     def run_id(self) -> str:
@@ -99,8 +103,8 @@ class BusAccess:
     def bus(self, *, lease: float | None, epoch: int = 0, hub: bool = False) -> "Bus":
         """The bus of this process; ``hub``: this process hosts the embedded hub."""
         if hub:
-            listen, connect, mode = [self.endpoint], [], "peer"
-        elif self.embedded:
+            listen, connect, mode = [self.endpoint], [], "router" if self.star else "peer"
+        elif self.embedded and not self.star:
             listen, connect, mode = ["tcp/127.0.0.1:0"], [self.endpoint], "peer"
         else:
             listen, connect, mode = [], [self.endpoint], "client"

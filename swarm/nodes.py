@@ -46,11 +46,12 @@ CHILD_OPTIONS = dict(
     zenoh_config=typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file for the session (TLS, user/password)"),
     join_timeout=typer.Option(300.0, "--join-timeout", help="seconds to wait for the router and the coordinator"),
     embedded_hub=typer.Option(False, "--embedded-hub", hidden=True, help="--connect is the coordinator's own hub (a local run)"),
+    star=typer.Option(False, "--star", hidden=True, help="the embedded hub is a router and this process its client (swarm run --links)"),
 )
 
 
 def _child(role: str, connect: str, run_id: str, credentials: Path, state_dir: Optional[Path], zenoh_config: Optional[Path],
-           embedded_hub: bool, join_timeout: float, serve) -> None:
+           embedded_hub: bool, star: bool, join_timeout: float, serve) -> None:
     """Check a child's options, then run it: ``serve(access, state_dir, join_timeout, parse)``."""
     from protocol.auth import Credentials, SecretError
     from protocol.bus import BusAccess
@@ -66,7 +67,8 @@ def _child(role: str, connect: str, run_id: str, credentials: Path, state_dir: O
              f"issue them with `swarm credentials issue --run {run_id} --role {role}`")
     state_dir = Path(state_dir or Path("swarm-state") / run_id)
     state_dir.mkdir(parents=True, exist_ok=True)
-    access = BusAccess(creds, connect, embedded=embedded_hub, base=zenoh_config.absolute() if zenoh_config else None)
+    access = BusAccess(creds, connect, embedded=embedded_hub, base=zenoh_config.absolute() if zenoh_config else None,
+                       star=star)
     _child_main(role, lambda: serve(access, state_dir, join_timeout, RunConfig.model_validate))
 
 
@@ -80,13 +82,14 @@ def agent_cmd(
     zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
     join_timeout: float = CHILD_OPTIONS["join_timeout"],
     embedded_hub: bool = CHILD_OPTIONS["embedded_hub"],
+    star: bool = CHILD_OPTIONS["star"],
 ) -> None:
     """One agent of a swarm run: joins the run (from any host) and learns until it ends."""
     from agent.process import serve
 
     if agent_id < 0:
         fail(f"--id: {agent_id} is not an agent id (ids are 0-based)")
-    _child(f"agent/{agent_id}", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, join_timeout,
+    _child(f"agent/{agent_id}", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, star, join_timeout,
            lambda access, d, t, parse: serve(access, agent_id, d, t, parse))
 
 
@@ -99,11 +102,12 @@ def env_cmd(
     zenoh_config: Optional[Path] = CHILD_OPTIONS["zenoh_config"],
     join_timeout: float = CHILD_OPTIONS["join_timeout"],
     embedded_hub: bool = CHILD_OPTIONS["embedded_hub"],
+    star: bool = CHILD_OPTIONS["star"],
 ) -> None:
     """The environment of a swarm run: joins the run (from any host) and serves the grid world until it ends."""
     from environment.process import serve
 
-    _child("env", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, join_timeout, serve)
+    _child("env", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, star, join_timeout, serve)
 
 
 @app.command("fork-server", hidden=True)

@@ -195,7 +195,7 @@ def resume(
             "connect": info["hub"] if remote else None, "spawn": info.get("spawn", "all"),
             "run_id": info["run_id"] if remote else None, "secret_file": info.get("secret_file"),
             "zenoh_config": info.get("zenoh_config"), "join_timeout": info.get("join_timeout", 120.0),
-            "fork_server": info.get("fork_server", True),
+            "fork_server": info.get("fork_server", True), "links": info.get("links", "auto"),
         }, {})
     except (ConfigError, KeyError) as exc:
         fail(f"{run_dir / 'run.json'}: {exc}")

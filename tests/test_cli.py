@@ -344,3 +344,14 @@ def test_usage_errors_of_the_swarm_script_are_one_line(monkeypatch, capsys, argv
     assert info.value.code != 0
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
+
+
+def test_the_liveness_bound_grows_with_the_swarm_unless_given():
+    """5 s up to 20 agents; N/4 above (a hundred processes on two cores stay silent longer than 5 s
+    when they all train at once); a given bound is kept, and survives config.yaml."""
+    from config import RunConfig
+
+    assert RunConfig(agents=20).liveness == 5.0
+    big = RunConfig(agents=100, grid_size=15)
+    assert big.liveness == 25.0 and RunConfig.model_validate(big.model_dump()).liveness == 25.0
+    assert RunConfig(agents=100, grid_size=15, liveness=3).liveness == 3.0

@@ -157,3 +157,16 @@ def test_a_silent_agent_and_an_isolated_one_give_the_in_process_numbers(clean):
     assert 3 in summary["suspected"]
     missing = [int(line.split(",")[6]) for line in (clean / "zenoh" / "consensus.csv").read_text().splitlines()[1:]]
     assert max(missing) > 0  # the silent agent's parameters were waited for and went without
+
+
+def test_a_star_of_links_gives_the_same_numbers(clean):
+    """--links star (the hub a router, every process its client: what --links auto picks above 32
+    agents) carries the same run as the mesh, byte for byte, and says so in run.json."""
+    args = ["--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress", "--seed", "5"]
+    star = run("run", "--out", str(clean / "star"), *args, "--links", "star", timeout=240)
+    assert star.returncode == 0, star.stderr
+    inp = run("run", "--out", str(clean / "inproc"), *args, "--transport", "inproc", timeout=240)
+    assert inp.returncode == 0, inp.stderr
+    for name in ("episodes.csv", "consensus.csv"):
+        assert (clean / "star" / name).read_text() == (clean / "inproc" / name).read_text(), name
+    assert json.loads((clean / "star" / "run.json").read_text())["links"] == "star"
