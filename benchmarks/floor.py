@@ -1,6 +1,6 @@
 """The floor of the lockstep pattern: what one environment step costs with nothing but Zenoh and Python.
 
-    python benchmarks/floor.py --agents N [--steps 1000] [--json]
+    python benchmarks/floor.py --agents N [--steps 1000] [--sealed] [--json]
 
 One environment process (this one) and N agent processes on loopback, each with its own Zenoh
 peer session. Every step the environment publishes one state (the N positions) and waits for N
@@ -8,6 +8,12 @@ actions; each agent takes the state with ``recv()`` in its main thread, runs a 3
 (numpy) and publishes its action. No sealing, no validation, no learning: the swarm's lockstep
 step minus everything this project adds. Prints the median and p99 step time (one JSON object
 with ``--json``).
+
+``--sealed``: the same pattern with this project's messages: the environment seals a ``State``
+and opens N ``Action`` frames, each agent opens the state and seals its action
+(:class:`protocol.auth.Sealer`: msgpack, tags, pydantic validation), and nothing else of the
+swarm (no bus, no learner, no membership). The difference to the bare floor is what the message
+layer costs in a lockstep step; the difference to the swarm, everything else.
 """
 
 from __future__ import annotations
@@ -32,37 +38,63 @@ def _session(listen: list[str], connect: list[str]):
     return zenoh.open(zenoh_config(listen=listen, connect=connect, mode="peer"))
 
 
-def agent(i: int, n: int, endpoint: str) -> None:
+RUN = "floor"  # the run id of the sealed frames
+
+
+def _sealer(role: str, n: int):
+    from protocol.auth import Credentials, Sealer
+
+    return Sealer(Credentials.issue(bytes(32), RUN, role, n))
+
+
+def agent(i: int, n: int, endpoint: str, sealed: bool) -> None:
     import zenoh
 
+    from protocol.keys import Keys
+    from protocol.messages import Action, State
+
+    keys = Keys(RUN)
+    sealer = _sealer(f"agent/{i}", n) if sealed else None
     rng = np.random.default_rng(i)
     w1, w2, w3 = (rng.normal(size=s).astype(np.float32) for s in ((n, 30), (30, 30), (30, 5)))
     with _session(["tcp/127.0.0.1:0"], [endpoint]) as s:
-        pub = s.declare_publisher(f"floor/action/{i}", congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-        sub = s.declare_subscriber("floor/state", zenoh.handlers.FifoChannel(64))
+        pub = s.declare_publisher(keys.action(i), congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        sub = s.declare_subscriber(keys.state, zenoh.handlers.FifoChannel(64))
         s.liveliness().declare_token(f"floor/alive/{i}")
         while True:
             data = sub.recv().payload.to_bytes()
             if data == b"quit":
                 return
-            x = np.frombuffer(data, dtype=np.float32)
+            if sealer is None:
+                x = np.frombuffer(data, dtype=np.float32)
+            else:
+                state, _ = sealer.open(data, keys.state, (State,))
+                x = state.observation
             h = np.tanh(np.tanh(x @ w1) @ w2) @ w3
-            pub.put(bytes([i % 256, int(np.argmax(h))]))
+            if sealer is None:
+                pub.put(bytes([i % 256, int(np.argmax(h))]))
+            else:
+                pub.put(sealer.seal(Action(epoch=0, agent=i, episode=0, t=state.t, action=int(np.argmax(h))), keys.action(i)))
 
 
-def floor(n: int, steps: int = 1000, warmup: int = 50) -> dict:
-    """Median and p99 of one lockstep step (publish a state, receive N actions) with N agents."""
+def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False) -> dict:
+    """Median and p99 of one lockstep step (publish a state, receive N actions) with N agents;
+    ``sealed``: with this project's sealed, validated messages."""
     import zenoh
 
+    from protocol.keys import Keys
+    from protocol.messages import Action, State
     from protocol.session import free_port
 
+    keys = Keys(RUN)
+    sealer = _sealer("env", n) if sealed else None
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    procs = [subprocess.Popen([sys.executable, __file__, "--agent", str(i), "--agents", str(n), "--endpoint", endpoint])
-             for i in range(n)]
+    procs = [subprocess.Popen([sys.executable, __file__, "--agent", str(i), "--agents", str(n), "--endpoint", endpoint,
+                               *(["--sealed"] if sealed else [])]) for i in range(n)]
     try:
         with _session([endpoint], []) as s:
-            pub = s.declare_publisher("floor/state", congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-            sub = s.declare_subscriber("floor/action/*", zenoh.handlers.FifoChannel(4 * n + 64))
+            pub = s.declare_publisher(keys.state, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            sub = s.declare_subscriber(keys.action("*"), zenoh.handlers.FifoChannel(4 * n + 64))
             alive = s.liveliness().declare_subscriber("floor/alive/*", history=True)
             seen, deadline = set(), time.monotonic() + 600
             while len(seen) < n:  # every agent is up (and subscribed: it declares its token after)
@@ -74,17 +106,26 @@ def floor(n: int, steps: int = 1000, warmup: int = 50) -> dict:
                 else:
                     seen.add(str(sample.key_expr))
             state = np.zeros(n, dtype=np.float32)
+            positions = np.arange(n, dtype=np.int64)
             times = []
             for t in range(warmup + steps):
                 state[:] = t % 7
                 t0 = time.perf_counter()
-                pub.put(state.tobytes())
-                for _ in range(n):
-                    sub.recv()
+                if sealer is None:
+                    pub.put(state.tobytes())
+                    for _ in range(n):
+                        sub.recv()
+                else:
+                    pub.put(sealer.seal(State(epoch=0, episode=0, t=t, positions=positions, observation=state,
+                                              rewards=np.zeros(n)), keys.state))
+                    for _ in range(n):
+                        sample = sub.recv()
+                        sealer.open(sample.payload.to_bytes(), str(sample.key_expr), (Action,))
                 times.append(time.perf_counter() - t0)
             pub.put(b"quit")
         us = np.array(times[warmup:]) * 1e6
-        return {"agents": n, "steps": steps, "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99))}
+        return {"agents": n, "steps": steps, "sealed": sealed, "median_us": float(np.median(us)),
+                "p99_us": float(np.percentile(us, 99))}
     finally:
         deadline = time.monotonic() + 10
         for p in procs:
@@ -99,15 +140,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agents", type=int, default=5)
     ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--sealed", action="store_true", help="with this project's sealed, validated messages")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--agent", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--endpoint", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.agent is not None:
-        agent(a.agent, a.agents, a.endpoint)
+        agent(a.agent, a.agents, a.endpoint, a.sealed)
         return
-    result = floor(a.agents, a.steps)
-    print(json.dumps(result) if a.json else f"bare lockstep, {a.agents} agents: median {result['median_us']:.0f} us, "
+    result = floor(a.agents, a.steps, sealed=a.sealed)
+    what = "sealed lockstep" if a.sealed else "bare lockstep"
+    print(json.dumps(result) if a.json else f"{what}, {a.agents} agents: median {result['median_us']:.0f} us, "
           f"p99 {result['p99_us']:.0f} us per step")
 
 

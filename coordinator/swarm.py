@@ -336,6 +336,8 @@ class SwarmRunner(CommandHandling, Recovery):
             except BusTimeout as exc:
                 raise SwarmError(str(exc)) from None
         bus.watch(*self.roles)
+        self.events("ready", episode=self.first_episode, round=self.progress.rounds_before, processes=len(self.roles),
+                    seconds=round(time.monotonic() - self.started, 3))
         release = self._next_release()
         while release is not None:
             try:
