@@ -3,7 +3,8 @@
     python benchmarks/floor.py --agents N [--steps 1000] [--sealed] [--json]
 
 One environment process (this one) and N agent processes on loopback, each with its own Zenoh
-peer session. Every step the environment publishes one state (the N positions) and waits for N
+session, linked as the swarm links them (``swarm run --links auto``): peers in a mesh, or above
+32 agents clients of the environment as a router. Every step the environment publishes one state (the N positions) and waits for N
 actions; each agent takes the state with ``recv()`` in its main thread, runs a 30-30 MLP forward
 (numpy) and publishes its action. No sealing, no validation, no learning: the swarm's lockstep
 step minus everything this project adds. Prints the median and p99 step time (one JSON object
@@ -30,12 +31,20 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def _session(listen: list[str], connect: list[str]):
+def _session(listen: list[str], connect: list[str], mode: str = "peer"):
     import zenoh
 
     from protocol.session import zenoh_config
 
-    return zenoh.open(zenoh_config(listen=listen, connect=connect, mode="peer"))
+    return zenoh.open(zenoh_config(listen=listen, connect=connect, mode=mode))
+
+
+def star(n: int) -> bool:
+    """Link as the swarm does at this N (``swarm run --links auto``): a mesh of peers, or a star of
+    clients around the environment as a router."""
+    from config.deployment import STAR_ABOVE
+
+    return n > STAR_ABOVE
 
 
 RUN = "floor"  # the run id of the sealed frames
@@ -57,7 +66,7 @@ def agent(i: int, n: int, endpoint: str, sealed: bool) -> None:
     sealer = _sealer(f"agent/{i}", n) if sealed else None
     rng = np.random.default_rng(i)
     w1, w2, w3 = (rng.normal(size=s).astype(np.float32) for s in ((n, 30), (30, 30), (30, 5)))
-    with _session(["tcp/127.0.0.1:0"], [endpoint]) as s:
+    with (_session([], [endpoint], "client") if star(n) else _session(["tcp/127.0.0.1:0"], [endpoint])) as s:
         pub = s.declare_publisher(keys.action(i), congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         sub = s.declare_subscriber(keys.state, zenoh.handlers.FifoChannel(64))
         s.liveliness().declare_token(f"floor/alive/{i}")
@@ -92,7 +101,7 @@ def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False) -> 
     procs = [subprocess.Popen([sys.executable, __file__, "--agent", str(i), "--agents", str(n), "--endpoint", endpoint,
                                *(["--sealed"] if sealed else [])]) for i in range(n)]
     try:
-        with _session([endpoint], []) as s:
+        with _session([endpoint], [], "router" if star(n) else "peer") as s:
             pub = s.declare_publisher(keys.state, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             sub = s.declare_subscriber(keys.action("*"), zenoh.handlers.FifoChannel(4 * n + 64))
             alive = s.liveliness().declare_subscriber("floor/alive/*", history=True)
@@ -124,7 +133,7 @@ def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False) -> 
                 times.append(time.perf_counter() - t0)
             pub.put(b"quit")
         us = np.array(times[warmup:]) * 1e6
-        return {"agents": n, "steps": steps, "sealed": sealed, "median_us": float(np.median(us)),
+        return {"agents": n, "steps": steps, "sealed": sealed, "links": "star" if star(n) else "mesh", "median_us": float(np.median(us)),
                 "p99_us": float(np.percentile(us, 99))}
     finally:
         deadline = time.monotonic() + 10

@@ -17,6 +17,8 @@ from config import ConfigError, check_endpoint, describe_validation_error
 
 RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
+STAR_ABOVE = 32  # agents: a local run of more links every process to the hub alone (--links auto)
+
 
 class Meeting(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)

@@ -33,7 +33,7 @@ import zenoh
 from agent.aggregators import Aggregator
 from agent.behaviours import KINDS, shared_shapes
 from config import RunConfig
-from config.deployment import Deployment
+from config.deployment import STAR_ABOVE, Deployment
 from config.plan import Plan
 from coordinator.children import Child, ChildLost, SwarmError, launch, stop, swarm_command
 from coordinator.commands import CommandHandling, describe, requester
@@ -48,8 +48,6 @@ from runtime.forkserver import ForkServer, ForkServerGone, become_subreaper
 from runtime.lifecycle import parent_death_env, start_ticks
 from runtime.stats import write_stats
 from runtime.waits import Deadline
-
-STAR_ABOVE = 32  # agents: a local run of more links every process to the hub alone (--links)
 
 
 class EventLog:
@@ -415,7 +413,10 @@ class SwarmRunner(CommandHandling, Recovery):
 
     def _collect(self, bus: Bus, release: Release, on_episode) -> None:
         cfg, e = self.cfg, release.episode
-        data = bus.take(lambda m: isinstance(m, EpisodeData) and m.episode == e, cfg.timeout,
+        # An episode may last longer than any one wait (200 steps of 50 agents on the step schedule
+        # took over 120 s here): every step of it is bounded by the children's own waits (each
+        # fails the run after cfg.timeout), a frozen or hung child by liveliness and its watchdog.
+        data = bus.take(lambda m: isinstance(m, EpisodeData) and m.episode == e, cfg.timeout * (cfg.steps + 1),
                         f"episode {e} from the environment", self.check_children)
         reports = bus.gather(
             lambda m: isinstance(m, AgentReport) and m.episode == e, lambda m: m.agent,
