@@ -145,7 +145,9 @@ def chaos(out: Path, episodes: int = 40, faults: int = 10, agents: int = 3, step
             elif kind == "recovery":  # kill it, then kill its replacement while the run recovers
                 first = signal_child(role, signal.SIGKILL)
                 pid = child(out, role, not_pid=first)
-                time.sleep(fault["delay"])
+                # A replacement forked by the fork server rejoins within about 0.1 s (a fresh
+                # program took 1.4 s): a tenth of the delay keeps the kill inside the recovery.
+                time.sleep(fault["delay"] / 10)
                 os.kill(pid, signal.SIGKILL)
             elif kind == "coordinator":
                 pid = proc.pid

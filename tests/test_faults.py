@@ -207,7 +207,7 @@ def test_coordinator_killed_then_resumed(clean):
     try:
         wait_for_episodes(out, 8, AGENTS, proc)
         children = processes_mentioning(f"--state-dir {out} ")
-        assert len(children) == AGENTS + 1
+        assert len(children) == AGENTS + 2  # the environment, the agents and the fork server
         proc.kill()
         proc.communicate()
         deadline = time.monotonic() + 10
