@@ -87,7 +87,8 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0, credentials: Pa
     info = run_info(run_dir)
 
     def ended() -> ControlError:
-        how = "has finished" if (Path(run_dir) / "summary.json").exists() else "is not running (its coordinator is gone; see `swarm resume`)"
+        done = (Path(run_dir) / "summary.json").exists() or last_event(run_dir) == "finish"
+        how = "has finished" if done else "is not running (its coordinator is gone; see `swarm resume`)"
         return ControlError(f"--run {run_dir}: the run {how}")
 
     if not coordinator_alive(info):
@@ -115,6 +116,8 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0, credentials: Pa
             if not answer.ok:
                 raise ControlError(answer.error)
             return answer.data
-    if not coordinator_alive(info):
+    # It may have ended while we asked: it stops answering once it has logged the end of the run,
+    # and then takes a moment to see its processes out.
+    if last_event(run_dir) in ENDINGS or not coordinator_alive(info):
         raise ended()
     raise ControlError(f"--run {run_dir}: the coordinator did not answer within {timeout:g} s")
