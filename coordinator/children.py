@@ -40,6 +40,12 @@ def swarm_command() -> list[str]:
     return [sys.executable, found] if found else [sys.executable, "-m", "swarm"]
 
 
+def child_env(parent_death: signal.Signals = signal.SIGKILL) -> dict[str, str]:
+    """The environment of a process this one starts: its own, unbuffered output, and ``parent_death``
+    when this process dies."""
+    return {**os.environ, "PYTHONUNBUFFERED": "1", **parent_death_env(parent_death)}
+
+
 def launch(cmd: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL, append: bool = True) -> subprocess.Popen:
     """Start ``cmd`` (a ``swarm`` command) as a fresh program in a session of its own, its output
     appended to ``log_path`` (or replacing it); it gets ``parent_death`` when this process dies.
@@ -51,7 +57,7 @@ def launch(cmd: list[str], log_path: Path, parent_death: signal.Signals = signal
     with open(log_path, "ab" if append else "wb") as log:
         return subprocess.Popen(
             cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", **parent_death_env(parent_death)},
+            env=child_env(parent_death),
         )
 
 

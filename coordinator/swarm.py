@@ -35,7 +35,7 @@ from agent.behaviours import KINDS, shared_shapes
 from config import RunConfig
 from config.deployment import STAR_ABOVE, Deployment
 from config.plan import Plan
-from coordinator.children import Child, ChildLost, SwarmError, launch, stop, swarm_command
+from coordinator.children import Child, ChildLost, SwarmError, child_env, launch, stop, swarm_command
 from coordinator.commands import CommandHandling, describe, requester
 from coordinator.recovery import Recovery
 from coordinator.results import EpisodeResult, after_episode, episode_result
@@ -44,8 +44,8 @@ from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, ProtocolError, Release
 from runtime import checkpoint, roles
 from runtime.files import atomic_write
-from runtime.forkserver import ForkServer, ForkServerGone, become_subreaper
-from runtime.lifecycle import parent_death_env, start_ticks
+from runtime.forkserver import ForkServer, ForkServerGone
+from runtime.lifecycle import become_subreaper, start_ticks
 from runtime.stats import write_stats
 from runtime.waits import Deadline
 
@@ -197,17 +197,17 @@ class SwarmRunner(CommandHandling, Recovery):
         log_path = self.out / "logs" / f"{roles.file_name(role)}.log"
         args = ["env"] if role == roles.ENV else ["agent", "--id", str(roles.agent_id(role))]
         # Its credentials travel as the path of a file only their owner may read, never on the command line.
-        cmd = swarm_command() + args + [
+        argv = args + [
             "--connect", self.hub, "--run", self.run_id, "--credentials", str(self.credentials_file(role)),
             "--state-dir", str(self.out.absolute()), "--join-timeout", str(max(self.cfg.timeout, 60.0)),
         ]
         if self.access.embedded:
-            cmd.append("--embedded-hub")
+            argv.append("--embedded-hub")
             if self.access.star:
-                cmd.append("--star")
+                argv.append("--star")
         if self.access.base is not None:
-            cmd += ["--zenoh-config", str(self.access.base)]
-        proc = self._start(cmd[len(swarm_command()):], log_path)
+            argv += ["--zenoh-config", str(self.access.base)]
+        proc = self._start(argv, log_path)
         old = self.children.get(role)
         self.children[role] = Child(role, proc, log_path, old.restarts + 1 if old else 0)
 
@@ -264,8 +264,7 @@ class SwarmRunner(CommandHandling, Recovery):
         # program that opens no Zenoh session, so forking it is safe while this process holds one.
         if self.deploy.fork_server and self.local_roles and become_subreaper():
             self.fork_server = ForkServer(swarm_command() + ["fork-server", "--state-dir", str(self.out.absolute())],
-                                          self.out / "logs" / "fork-server.log",
-                                          {**os.environ, "PYTHONUNBUFFERED": "1", **parent_death_env()})
+                                          self.out / "logs" / "fork-server.log", child_env())
         for role in self.local_roles:
             self._spawn(role)
         far = [r for r in self.roles if r not in self.local_roles]

@@ -10,7 +10,7 @@ must not fork after it has opened one (its threads and sockets do not survive a 
 
 A child is forked twice, so that it becomes the coordinator's own child, exactly as a fresh
 program started by :func:`coordinator.children.launch` is: the coordinator is a *subreaper*
-(Linux ``PR_SET_CHILD_SUBREAPER``), the intermediate process exits at once, and the child, once
+(Linux ``PR_SET_CHILD_SUBREAPER``, :func:`runtime.lifecycle.become_subreaper`), the intermediate process exits at once, and the child, once
 reparented, asks for its parent-death signal from the coordinator. So the coordinator waits for
 it, reads its exit status and signals it as it does any child, and the child outlives the fork
 server should that one die. It is set up as a fresh program is: a session of its own, stdin from
@@ -24,7 +24,6 @@ order. When its stdin closes, the server exits.
 
 from __future__ import annotations
 
-import ctypes
 import gc
 import importlib
 import json
@@ -43,15 +42,6 @@ from runtime.lifecycle import PARENT_DEATH_ENV
 
 ANSWER_TIMEOUT = 30.0  # seconds to wait for the server to say a child's pid
 ADOPTION_TIMEOUT = 10.0  # seconds a forked child waits to be the coordinator's
-_PR_SET_CHILD_SUBREAPER = 36
-
-
-def become_subreaper() -> bool:
-    """Make this process adopt its orphaned descendants (Linux); False where the kernel cannot."""
-    try:
-        return ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
 
 
 # ------------------------------------------------------------------ server
@@ -170,7 +160,7 @@ class ForkServerGone(RuntimeError):
 class ForkServer:
     """The coordinator's side: one server process, started as a fresh program; the children it
     forks are the coordinator's own (:class:`AdoptedChild`, which stands in for
-    :class:`subprocess.Popen`). Use it only in a process that is a subreaper (:func:`become_subreaper`)."""
+    :class:`subprocess.Popen`). Use it only in a process that is a subreaper (:func:`runtime.lifecycle.become_subreaper`)."""
 
     def __init__(self, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
         log_path.parent.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,22 @@ import os
 import signal
 
 _PR_SET_PDEATHSIG = 1
+_PR_SET_CHILD_SUBREAPER = 36
 PARENT_DEATH_ENV = "SWARM_PARENT_DEATH"
+
+
+def _prctl(option: int, value: int) -> int:
+    """Linux ``prctl(option, value)``; raises OSError (or AttributeError) where there is none."""
+    return ctypes.CDLL("libc.so.6", use_errno=True).prctl(option, value, 0, 0, 0)
+
+
+def become_subreaper() -> bool:
+    """Make this process adopt its orphaned descendants (Linux ``PR_SET_CHILD_SUBREAPER``): the
+    fork server's children (:mod:`runtime.forkserver`); False where the kernel cannot."""
+    try:
+        return _prctl(_PR_SET_CHILD_SUBREAPER, 1) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 def parent_death_env(sig: signal.Signals = signal.SIGKILL) -> dict[str, str]:
@@ -33,8 +48,8 @@ def adopt_parent_death() -> None:
     except ValueError:
         return
     try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, sig)
-    except OSError:  # not Linux: the children's own watch of the coordinator still applies
+        _prctl(_PR_SET_PDEATHSIG, sig)
+    except (OSError, AttributeError):  # not Linux: the children's own watch of the coordinator still applies
         return
     if os.getppid() != parent:  # orphaned already, between exec and the prctl
         os.kill(os.getpid(), sig)

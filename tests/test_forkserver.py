@@ -21,7 +21,8 @@ SCRIPT = r"""
 import json, os, signal, subprocess, sys, time
 from pathlib import Path
 from coordinator.children import swarm_command
-from runtime.forkserver import AdoptedChild, ForkServer, ForkServerGone, become_subreaper
+from runtime.forkserver import ForkServer, ForkServerGone
+from runtime.lifecycle import become_subreaper
 
 tmp, port, port2 = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 assert become_subreaper()
