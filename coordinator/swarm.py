@@ -231,6 +231,11 @@ class SwarmRunner(CommandHandling, Recovery):
             if code is not None:
                 if code < 0:
                     raise ChildLost(child.role, child.describe_exit())
+                if self.bus is not None:  # a child that fails says why before it exits: let that report speak
+                    try:
+                        self.bus.take(lambda m: False, 1.0, f"the failure report of {roles.describe(child.role)}")
+                    except BusTimeout:
+                        pass
                 raise SwarmError(child.describe_exit())
 
     def stop_children(self, grace: float = 5.0) -> None:
