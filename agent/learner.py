@@ -30,8 +30,9 @@ from agent.aggregators import Aggregator, aggregate
 from agent.behaviours import KINDS, adversarial_reward, applies_consensus, default_targets, team_reward_of
 from agent.consensus import Params
 from agent.detection import Detection, Suspicion, scores
-from agent.networks import forward_numpy, get_params, mlp, set_params
+from agent.networks import get_params, mlp, set_params
 from agent.optim import Adam
+from agent.policy import Policy, entropy, layers_of
 from agent.settings import LearningConfig
 from environment.grid import N_ACTIONS
 from runtime import watchdog
@@ -136,8 +137,7 @@ class Learner:
         self.private_critic: torch.nn.Module | None = None
         self.private_opt: Adam | None = None
         self.update_counts = {"reward": 0, "critic": 0, "actor": 0}
-        self._policy: list[tuple[np.ndarray, np.ndarray]] | None = None
-        self._last_pi: tuple[tuple, np.ndarray] | None = None  # (the state, pi of it) of the last call
+        self._policy: Policy | None = None  # of the actor as it is now (None after every actor update)
         self.published: Params = {}  # what this agent sent in its last round, per tensor
         self.aggregator = Aggregator()
         self.suspicion = Suspicion(detection)
@@ -187,31 +187,19 @@ class Learner:
         return -team_reward_of(rewards, team or [j for j in range(self.n_agents) if j != self.id])
 
     # ------------------------------------------------------------------ acting
+    def current_policy(self) -> Policy:
+        """The actor as it is now, as the numpy policy it acts with (:mod:`agent.policy`)."""
+        if self._policy is None:
+            self._policy = Policy(layers_of(get_params(self.actor)))
+        return self._policy
+
     def policy(self, obs: np.ndarray) -> np.ndarray:
         """The actor's softmax ``pi_i(. | s)`` for one observation (float64)."""
-        if self._policy is None:
-            layers = [self.actor[k] for k in (0, 2, 4)]
-            self._policy = [
-                (l.weight.detach().numpy().astype(np.float64), l.bias.detach().numpy().astype(np.float64))
-                for l in layers
-            ]
-            self._last_pi = None
-        state = (obs.dtype.str, obs.shape, obs.tobytes())
-        if self._last_pi is not None and self._last_pi[0] == state:  # note_entropy, then act, on the same state
-            return self._last_pi[1]
-        logits = forward_numpy(self._policy, obs)
-        z = np.exp(logits - logits.max())
-        pi = z / z.sum()
-        pi.flags.writeable = False
-        self._last_pi = (state, pi)
-        return pi
+        return self.current_policy()(obs)
 
     def act(self, obs: np.ndarray, episode: int) -> int:
         """Epsilon-greedy over the actor: a uniform action with probability epsilon, else a sample of pi."""
-        if self.rng.random() < epsilon(self.cfg, episode):
-            return int(self.rng.integers(N_ACTIONS))
-        cdf = np.cumsum(self.policy(obs))
-        return int(min(np.searchsorted(cdf, self.rng.random() * cdf[-1], side="right"), N_ACTIONS - 1))
+        return self.current_policy().act(self.rng, epsilon(self.cfg, episode), obs)
 
     def predict_rewards(self, states: np.ndarray) -> np.ndarray:
         """The reward network's estimate ``r_hat(s)`` of the team-average reward, per state."""
@@ -285,8 +273,7 @@ class Learner:
 
     def note_entropy(self, obs: np.ndarray) -> None:
         """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
-        pi = self.policy(obs)
-        self.entropies.append(float(-(pi * np.log(np.maximum(pi, 1e-300))).sum()))  # (np.clip: 7 us a call)
+        self.entropies.append(entropy(self.policy(obs)))
 
     def diagnostics(self) -> dict[str, float | None]:
         """The episode's mean loss of every network's updates and mean policy entropy over the

@@ -54,13 +54,3 @@ def set_params(net: nn.Module, params: dict[str, np.ndarray]) -> None:
             if value.shape != tuple(t.shape):
                 raise ValueError(f"parameter {name}: shape {value.shape}, expected {tuple(t.shape)}")
             t.copy_(torch.from_numpy(np.ascontiguousarray(value, dtype=np.float32)))
-
-
-def forward_numpy(params: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray) -> np.ndarray:
-    """The same MLP in numpy (float64), for cheap per-step action selection during a rollout."""
-    h = x.astype(np.float64)
-    for k, (w, b) in enumerate(params):
-        h = h @ w.T + b
-        if k < len(params) - 1:
-            h = np.maximum(h, 0.0)
-    return h

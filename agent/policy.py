@@ -1,0 +1,110 @@
+"""An agent's policy: its actor's forward pass in numpy (float64) and its epsilon-greedy action choice.
+
+This is the only code that turns an actor and a random stream into actions. The agent's learner
+runs it when it acts step by step (lockstep rollouts, and the step schedule, whose actor changes
+every step); the environment runs it when it plays a whole episode for every agent (environment
+rollouts, :mod:`environment.rollout`), on the very float64 weights and random state the agent
+sent it. Both therefore draw the same actions. Numpy only: the environment process needs no torch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+Layers = list[tuple[np.ndarray, np.ndarray]]  # (weight (out, in), bias (out,)) per Dense layer, float64
+ACTOR_LAYERS = ("0", "2", "4")  # the Linear layers of agent.networks.mlp, by state_dict prefix
+
+
+def actor_shapes(in_dim: int, hidden: int, n_actions: int) -> dict[str, tuple[int, ...]]:
+    """Names and shapes of an actor's tensors (``agent.networks.mlp(in_dim, hidden, n_actions)``)."""
+    dims = [(hidden, in_dim), (hidden, hidden), (n_actions, hidden)]
+    return {name: shape for k, (out, inp) in zip(ACTOR_LAYERS, dims, strict=True)
+            for name, shape in ((f"{k}.weight", (out, inp)), (f"{k}.bias", (out,)))}
+
+
+def layers_of(params: Mapping[str, np.ndarray]) -> Layers:
+    """The float64 layers of an actor given as its ``state_dict`` arrays (``0.weight``, ``0.bias``, ...).
+    float32 to float64 is exact, so an actor sent as float32 acts as the agent's own does."""
+    return [(np.asarray(params[f"{k}.weight"]).astype(np.float64), np.asarray(params[f"{k}.bias"]).astype(np.float64))
+            for k in ACTOR_LAYERS]
+
+
+def forward(layers: Layers, x: np.ndarray) -> np.ndarray:
+    """The MLP in numpy (float64): Dense, ReLU, Dense, ReLU, Dense (linear output)."""
+    h = x.astype(np.float64)
+    for k, (w, b) in enumerate(layers):
+        h = h @ w.T + b
+        if k < len(layers) - 1:
+            h = np.maximum(h, 0.0)
+    return h
+
+
+def softmax(logits: np.ndarray) -> np.ndarray:
+    z = np.exp(logits - logits.max())
+    pi = z / z.sum()
+    pi.flags.writeable = False
+    return pi
+
+
+def entropy(pi: np.ndarray) -> float:
+    """``-sum_a pi(a) log pi(a)`` (``max(pi, 1e-300)`` inside the log: np.clip costs 7 us a call)."""
+    return float(-(pi * np.log(np.maximum(pi, 1e-300))).sum())
+
+
+class Policy:
+    """``pi_i(. | s)`` of one actor, remembering the last state asked for (an entropy and an
+    action on the same state compute it once)."""
+
+    def __init__(self, layers: Layers) -> None:
+        self.layers = layers
+        self.n_actions = int(layers[-1][1].shape[0])
+        self._last: tuple[tuple, np.ndarray] | None = None
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        state = (obs.dtype.str, obs.shape, obs.tobytes())
+        if self._last is not None and self._last[0] == state:
+            return self._last[1]
+        pi = softmax(forward(self.layers, obs))
+        self._last = (state, pi)
+        return pi
+
+    def act(self, rng: np.random.Generator, epsilon: float, obs: np.ndarray) -> int:
+        """Epsilon-greedy over the actor: with probability ``epsilon`` a uniform action, else a
+        sample of pi (the policy is computed only when it is sampled)."""
+        n = self.n_actions
+        if rng.random() < epsilon:
+            return int(rng.integers(n))
+        cdf = np.cumsum(self(obs))
+        return int(min(np.searchsorted(cdf, rng.random() * cdf[-1], side="right"), n - 1))
+
+
+# ------------------------------------------------------------ random state on the wire
+def rng_state(rng: np.random.Generator) -> dict:
+    """The state of a PCG64 generator as plain, msgpack-able data (128-bit words as 16 bytes)."""
+    s = rng.bit_generator.state
+    if s["bit_generator"] != "PCG64":
+        raise ValueError(f"only PCG64 generators travel, not {s['bit_generator']}")
+    return {"state": int(s["state"]["state"]).to_bytes(16, "big"), "inc": int(s["state"]["inc"]).to_bytes(16, "big"),
+            "has_uint32": int(s["has_uint32"]), "uinteger": int(s["uinteger"])}
+
+
+def set_rng_state(rng: np.random.Generator, data: Mapping) -> None:
+    """Give ``rng`` (PCG64) the state :func:`rng_state` wrote; ValueError for data that is none."""
+    try:
+        state, inc = (int.from_bytes(data[k], "big") for k in ("state", "inc"))
+        has, word = int(data["has_uint32"]), int(data["uinteger"])
+        if len(data["state"]) != 16 or len(data["inc"]) != 16 or has not in (0, 1) or not 0 <= word < 2**32:
+            raise ValueError
+    except (KeyError, TypeError, ValueError):
+        raise ValueError("not a PCG64 state (16-byte state and inc, has_uint32 0 or 1, a 32-bit uinteger)") from None
+    rng.bit_generator.state = {"bit_generator": "PCG64", "state": {"state": state, "inc": inc},
+                               "has_uint32": has, "uinteger": word}
+
+
+def generator_from(data: Mapping) -> np.random.Generator:
+    """A new PCG64 generator in the state :func:`rng_state` wrote."""
+    rng = np.random.Generator(np.random.PCG64(0))
+    set_rng_state(rng, data)
+    return rng
