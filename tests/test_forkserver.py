@@ -36,7 +36,13 @@ bad = server.start(["run", "--agents", "0"], tmp / "bad.log")
 out["bad"] = bad.wait(timeout=60)
 router = server.start(["router", "--listen", f"tcp/127.0.0.1:{port}"], tmp / "router.log")
 deadline = time.monotonic() + 60
-while "router listening" not in (tmp / "router.log").read_text(errors="replace") and time.monotonic() < deadline:
+
+
+def listening(log):  # (the forked child opens its log itself: it may not be there yet)
+    return log.exists() and "router listening" in log.read_text(errors="replace")
+
+
+while not listening(tmp / "router.log") and time.monotonic() < deadline:
     time.sleep(0.05)
 stat = Path(f"/proc/{router.pid}/stat").read_text().rsplit(")", 1)[1].split()
 out["router_parent"], out["me"] = int(stat[1]), os.getpid()
@@ -61,7 +67,7 @@ except subprocess.TimeoutExpired:
 server = ForkServer(swarm_command() + ["fork-server", "--state-dir", str(tmp)], tmp / "fork-server.log",
                     {**os.environ, "SWARM_PARENT_DEATH": f"9:{os.getpid()}"})
 orphan = server.start(["router", "--listen", f"tcp/127.0.0.1:{port2}"], tmp / "orphan.log")
-while "router listening" not in (tmp / "orphan.log").read_text(errors="replace") and time.monotonic() < deadline + 60:
+while not listening(tmp / "orphan.log") and time.monotonic() < deadline + 60:
     time.sleep(0.05)
 out["orphan"] = orphan.pid
 print(json.dumps(out), flush=True)
