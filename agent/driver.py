@@ -1,11 +1,18 @@
 """The agent's side of an episode, as one generator that every transport drives.
 
-:func:`play` yields :class:`Act` (this agent's action for step t; it is then sent the next
-:class:`~environment.driver.Observation`) or :class:`Publish` (the parameters it publishes in a
-consensus round; it is then sent its neighbours' parameters of that round, ``{j: Params}``), and
-returns the fields of its :class:`~protocol.messages.AgentReport`. The in-process runner hands the
-messages over directly; the agent process carries them over Zenoh. Both run exactly this code, so
-both give the same numbers, and the consensus rounds of every agent line up by construction.
+Two rollouts, one learning:
+
+* :func:`play` (lockstep) yields :class:`Act` (this agent's action for step t; it is then sent
+  the next :class:`~environment.driver.Observation`), then its consensus rounds;
+* :func:`learn` (environment rollout: the environment has played the episode with this agent's
+  actor, :mod:`environment.rollout`) starts from the agent's :class:`~environment.rollout.Trajectory`
+  and yields its consensus rounds only.
+
+A consensus round is a :class:`Publish` (the parameters it publishes; it is then sent its
+neighbours' parameters of that round, ``{j: Params}``). Both return the fields of the agent's
+:class:`~protocol.messages.AgentReport`. The in-process runner hands the messages over directly;
+the agent process carries them over Zenoh. Both run exactly this code, so both give the same
+numbers, and the consensus rounds of every agent line up by construction.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import numpy as np
 from agent.consensus import Params
 from agent.learner import ConsensusRound, Learner
 from environment.driver import Observation
+from environment.rollout import Trajectory
 
 
 @dataclass(frozen=True)
@@ -71,10 +79,30 @@ def play(learner: Learner, episode: int, first: Observation) -> AgentEpisode:
         obs = nxt
         if nxt.last:
             break
-    cells, all_rewards = np.stack(positions), np.stack(rewards).astype(np.float64)
-    if not step_schedule:
-        count += yield from rounds(learner.episode_update(episode, np.stack(states), cells,
-                                                          np.array(actions, dtype=np.int64), all_rewards))
-        predicted = learner.predicted_rewards
-    return {**learner.outcome(cells[1:], all_rewards), "predicted_rewards": np.asarray(predicted, dtype=np.float64),
-            "consensus_rounds": count}
+    trajectory = Trajectory(np.stack(states), np.stack(positions), np.array(actions, dtype=np.int64),
+                            np.stack(rewards).astype(np.float64), obs.terminated)
+    if step_schedule:
+        return report(learner, trajectory, np.asarray(predicted, dtype=np.float64), count)
+    return (yield from train(learner, episode, trajectory))
+
+
+def learn(learner: Learner, episode: int, trajectory: Trajectory) -> AgentEpisode:
+    """One episode of ``learner`` (episode schedule) that the environment has played with its actor:
+    the diagnostics of the states it visited, its update with its consensus rounds, its report."""
+    learner.start_episode()
+    for obs in trajectory.observations[:-1]:  # s_0..s_{T-1}: the states it acted on
+        learner.note_entropy(obs)
+    return (yield from train(learner, episode, trajectory))
+
+
+def train(learner: Learner, episode: int, trajectory: Trajectory) -> Generator[Publish, dict[int, Params], dict]:
+    """The episode schedule's update on ``trajectory`` (steps 1-7, two consensus rounds), then the report."""
+    t = trajectory
+    count = yield from rounds(learner.episode_update(episode, t.observations, t.positions, t.actions, t.rewards))
+    return report(learner, t, learner.predicted_rewards, count)
+
+
+def report(learner: Learner, trajectory: Trajectory, predicted: np.ndarray, rounds_played: int) -> dict:
+    """The fields of the agent's report of the episode."""
+    return {**learner.outcome(trajectory.positions[1:], trajectory.rewards),
+            "predicted_rewards": np.asarray(predicted, dtype=np.float64), "consensus_rounds": rounds_played}

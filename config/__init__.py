@@ -20,6 +20,7 @@ from agent.aggregators import AGGREGATORS, TRIMMING, Aggregator
 from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
 from agent.settings import LearningConfig
 from environment.rewards import REWARDS
+from protocol.messages import MAX_FRAME
 from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
 from topologies.robustness import max_trim
 from topologies.weights import neighbours
@@ -29,6 +30,12 @@ EpisodeEnd = Literal["fixed", "consensus"]
 RewardName = Literal[tuple(REWARDS)]  # type: ignore[valid-type]  # environment.rewards.REWARDS
 Transport = Literal["zenoh", "inproc"]
 AggregatorName = Literal[AGGREGATORS]  # type: ignore[valid-type]  # agent.aggregators.AGGREGATORS
+RolloutName = Literal["environment", "lockstep"]
+# The largest frame a process accepts bounds an episode's length: the environment's record of it
+# (positions, actions, rewards: 24 bytes per agent and step) and each agent's trajectory (20)
+# travel in one frame each.
+EPISODE_FRAME_BYTES_PER_AGENT_STEP = 24
+EPISODE_FRAME_OVERHEAD = 64 * 1024
 
 
 class _FlowPairsDumper(yaml.SafeDumper):
@@ -111,6 +118,7 @@ class Change(BaseModel):
     trim: int | None = Field(None, ge=0, description="its H (trimmed-mean, projection)")
     clip: float | None = Field(None, gt=0, description="its tau (clipped)")
     isolate: int | None = Field(None, ge=0, description="an agent whose every link is dropped (a suspect, with isolate)")
+    rollout: RolloutName | None = Field(None, description="how the episodes are played from then on: environment or lockstep (the same numbers)")
 
     @field_validator("behaviour", mode="before")
     @classmethod
@@ -120,11 +128,12 @@ class Change(BaseModel):
     @model_validator(mode="after")
     def _one_kind(self) -> "Change":
         is_behaviour = self.agent is not None and self.behaviour is not None
-        kinds = sum((is_behaviour, self.topology is not None, self.aggregator is not None, self.isolate is not None))
+        kinds = sum((is_behaviour, self.topology is not None, self.aggregator is not None, self.isolate is not None,
+                     self.rollout is not None))
         if kinds != 1 or (self.agent is None) != (self.behaviour is None) or (
                 self.aggregator is None and (self.trim is not None or self.clip is not None)):
             raise ValueError("a change sets either both 'agent' and 'behaviour', or 'topology', or 'aggregator' "
-                             "(with its 'trim' or 'clip'), or 'isolate'")
+                             "(with its 'trim' or 'clip'), or 'isolate', or 'rollout'")
         return self
 
 
@@ -165,6 +174,7 @@ class RunConfig(BaseModel):
     isolate: bool = Field(False, description="drop every link of a suspected agent at the next episode boundary (a logged topology change)")
     round_timeout: float | None = Field(None, gt=0, description="seconds a consensus round waits for its neighbours before it goes on with those that arrived (their missing weights go to the agent's own); none: wait up to --timeout, then stop")
     param_limit: float = Field(1e6, gt=0, description="a neighbour's parameter set with any |value| above this is dropped like a missing one (consensus.csv's missing counts it): finite values too large for any network to use")
+    rollout: Literal["auto", "environment", "lockstep"] = Field("auto", description="how an episode is played: environment (the environment plays it whole with every agent's actor and random state, one frame per agent and episode each way; episode schedule only), lockstep (the agents act step by step, a frame per agent and step each way; the step schedule, which learns at every step, needs it); auto: environment under the episode schedule, lockstep under the step schedule. The numbers are the same")
     learning: LearningConfig = Field(default_factory=LearningConfig)
     changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
@@ -210,11 +220,26 @@ class RunConfig(BaseModel):
             for who in (c.agent, c.isolate):
                 if who is not None and who >= self.agents:
                     raise ValueError(f"changes: agent {who} outside 0..{self.agents - 1} (ids are 0-based)")
+        frame = EPISODE_FRAME_BYTES_PER_AGENT_STEP * (self.steps + 1) * self.agents + EPISODE_FRAME_OVERHEAD
+        if frame > MAX_FRAME:
+            most = (MAX_FRAME - EPISODE_FRAME_OVERHEAD) // (EPISODE_FRAME_BYTES_PER_AGENT_STEP * self.agents) - 1
+            raise ValueError(f"steps: an episode of {self.steps} steps of {self.agents} agents travels in frames of "
+                             f"{frame / 2**20:.1f} MiB, more than the {MAX_FRAME >> 20} MiB a process accepts; "
+                             f"at most {most} steps for {self.agents} agents")
+        if self.learning.schedule == "step" and "environment" in (self.rollout, *(c.rollout for c in self.changes)):
+            raise ValueError("rollout: environment rollouts need the episode schedule (the actor is fixed during an "
+                             "episode); the step schedule updates it at every step: use --rollout lockstep or auto")
         kinds = set(self.malicious_kinds().values()) | {c.behaviour for c in self.changes if c.behaviour}
         if "silent" in kinds and self.round_timeout is None:
             raise ValueError("round_timeout: a silent agent never publishes, so its neighbours' rounds need a "
                              "round_timeout (e.g. --round-timeout 1) to go on without it")
         return self
+
+    def rollout_mode(self) -> str:
+        """The rollout the run starts with: ``auto`` resolved by the schedule."""
+        if self.rollout != "auto":
+            return self.rollout
+        return "lockstep" if self.learning.schedule == "step" else "environment"
 
     def defence(self) -> Aggregator:
         """The aggregator the run starts with."""

@@ -26,11 +26,12 @@ class Plan:
     pending: list[Change] = field(default_factory=list)
     aggregator: Aggregator = field(default_factory=Aggregator)
     isolated: list[int] = field(default_factory=list)  # agents whose every link is dropped
+    rollout: str = "lockstep"  # environment or lockstep: how the episodes are played (the same numbers)
 
     @classmethod
     def from_config(cls, cfg: RunConfig) -> "Plan":
         return cls(cfg.behaviours(), cfg.resolve_topology(), 0, sorted(cfg.changes, key=lambda c: c.episode),
-                   cfg.defence())
+                   cfg.defence(), rollout=cfg.rollout_mode())
 
     # ------------------------------------------------------------ the graph in force
     @property
@@ -97,6 +98,8 @@ class Plan:
             elif c.isolate is not None:
                 self.isolated = sorted({*self.isolated, c.isolate})
                 self.version += 1
+            elif c.rollout is not None:
+                self.rollout = c.rollout
             else:
                 self.behaviours[c.agent] = c.behaviour
         return applied
@@ -110,10 +113,11 @@ class Plan:
             "pending": [c.model_dump(mode="json") for c in self.pending],
             "aggregator": vars(self.aggregator),
             "isolated": list(self.isolated),
+            "rollout": self.rollout,
         }
 
     @classmethod
     def from_dict(cls, data: dict) -> "Plan":
         topo = topology_spec(InlineTopology.model_validate(data["topology"]), len(data["behaviours"]), "checkpoint")
         return cls(list(data["behaviours"]), topo, data["version"], [Change.model_validate(c) for c in data["pending"]],
-                   Aggregator(**data["aggregator"]), list(data["isolated"]))
+                   Aggregator(**data["aggregator"]), list(data["isolated"]), data.get("rollout", "lockstep"))

@@ -86,6 +86,7 @@ class CommandHandling:
                 "topology": {"name": self.plan.topology_name, "agents": self.cfg.agents,
                              "edges": [list(e) for e in self.plan.edges], "version": self.plan.version},
                 "aggregator": self.plan.aggregator.label,
+                "rollout": self.plan.rollout,
                 "suspected": sorted(self.suspected),
                 "isolated": list(self.plan.isolated),
                 "pending": [describe(c) for c in self.plan.pending],
@@ -98,11 +99,28 @@ class CommandHandling:
         alive = self.bus.is_alive(role) if self.bus else False
         child = self.children.get(role)
         if child is not None:
-            return {"pid": child.proc.pid, "host": socket.gethostname(), "local": True,
-                    "running": child.proc.poll() is None, "restarts": child.restarts, "alive_on_bus": alive}
-        member = self.members.get(role, {})
-        return {"pid": member.get("pid"), "host": member.get("host"), "local": False, "running": alive,
-                "restarts": max(member.get("joins", 1) - 1, 0), "alive_on_bus": alive}
+            out = {"pid": child.proc.pid, "host": socket.gethostname(), "local": True,
+                   "running": child.proc.poll() is None, "restarts": child.restarts, "alive_on_bus": alive}
+        else:
+            member = self.members.get(role, {})
+            out = {"pid": member.get("pid"), "host": member.get("host"), "local": False, "running": alive,
+                   "restarts": max(member.get("joins", 1) - 1, 0), "alive_on_bus": alive}
+        return {**out, "phase": self._phase_of(role)}
+
+    def _phase_of(self, role: str) -> str:
+        """What ``role`` is doing in the episode being played: ``rollout``, ``training``,
+        ``consensus round K`` (an agent's own word), or ``done`` once its part is in."""
+        e = self.released
+        if e < self.progress.next_episode:
+            return "between episodes"
+        if role == "env":
+            return "done" if self.env_done == e else ("rollout" if self.plan.rollout == "environment" else "lockstep")
+        phase = self.phases.get(int(role.split("/")[1]))
+        if phase is None or phase.episode != e or phase.epoch != self.epoch:
+            return "waiting"
+        if self.cfg.learning.schedule == "step":
+            return "lockstep (a consensus round per step)"
+        return f"consensus round {phase.round}" if phase.phase == "consensus" else phase.phase
 
     def _schedule(self, command: Command) -> dict:
         cfg = self.cfg
@@ -122,6 +140,11 @@ class CommandHandling:
                                      "neighbours would wait for it until --timeout and stop the run")
             elif command.op == "defend":
                 change = Change(episode=at, aggregator=command.aggregator, trim=command.trim, clip=command.clip)
+            elif command.op == "rollout":
+                if command.rollout == "environment" and cfg.learning.schedule == "step":
+                    raise ValueError("--mode environment: this run learns on the step schedule, whose actor changes at "
+                                     "every step; it needs lockstep rollouts")
+                change = Change(episode=at, rollout=command.rollout)
             else:
                 change = Change(episode=at, topology=InlineTopology(
                     name=command.topology_name or "applied", agents=cfg.agents, edges=[list(e) for e in command.edges]))
@@ -140,6 +163,8 @@ def describe(change: Change) -> dict:
         return {k: v for k, v in (("aggregator", change.aggregator), ("trim", change.trim), ("clip", change.clip)) if v is not None}
     if change.isolate is not None:
         return {"isolate": change.isolate}
+    if change.rollout is not None:
+        return {"rollout": change.rollout}
     if change.topology is None:
         return {"agent": change.agent, "behaviour": change.behaviour}
     topo = change.topology

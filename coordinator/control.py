@@ -15,9 +15,10 @@ from pathlib import Path
 import zenoh
 
 from protocol.auth import Credentials, Sealer, SecretError
-from protocol.bus import BusAccess, ask
+from protocol.bus import BusAccess
 from protocol.keys import Keys
 from protocol.messages import Command
+from protocol.session import ask
 from runtime.lifecycle import start_ticks
 from runtime.waits import wait_until
 

@@ -1,8 +1,11 @@
 """The in-process runner: the environment and every agent in one process.
 
-It drives the very episode generators the swarm's processes drive (:mod:`environment.driver`,
-:mod:`agent.driver`); only the message passing differs (here a function call, there Zenoh),
-which is why both give identical numbers.
+It runs the very code the swarm's processes run: an environment rollout plays the episode with
+:func:`environment.rollout.rollout` on the learners' own policies and random generators (one tight
+loop) and hands each agent's :func:`agent.driver.learn` its trajectory; a lockstep rollout drives
+the episode generators (:mod:`environment.driver`, :func:`agent.driver.play`) step by step. Only
+the message passing differs (here a function call, there Zenoh), which is why both give
+identical numbers.
 """
 
 from __future__ import annotations
@@ -12,13 +15,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from agent.driver import Act, AgentEpisode, Publish, play
-from agent.learner import make_learner
+from agent.driver import Act, AgentEpisode, Publish, learn, play
+from agent.learner import epsilon, make_learner
 from config import RunConfig
 from config.plan import Plan
 from coordinator.results import EpisodeResult, after_episode, episode_result
 from environment.driver import finish, serve
 from environment.grid import make_world
+from environment.rollout import RolloutActor, rollout
 from protocol.messages import AgentReport
 from topologies.weights import neighbours
 
@@ -31,7 +35,7 @@ def _advance(episode: AgentEpisode, message) -> object:
         return done.value
 
 
-def drive_lockstep(episodes: list[AgentEpisode], weights: np.ndarray, on_act: Callable[[np.ndarray], object],
+def drive_lockstep(episodes: list[AgentEpisode], weights: np.ndarray, on_act: Callable[[np.ndarray], object] | None,
                    timing: dict[str, float] | None = None) -> list[dict]:
     """Drive every agent's episode in lockstep: the joint action of every :class:`Act` step goes
     to ``on_act``, whose answer (the next observation) goes to every agent; at every consensus
@@ -49,7 +53,7 @@ def drive_lockstep(episodes: list[AgentEpisode], weights: np.ndarray, on_act: Ca
         if all(isinstance(s, dict) for s in steps):
             return steps
         kinds = {type(s) for s in steps}
-        if kinds == {Act}:
+        if kinds == {Act} and on_act is not None:
             answer = on_act(np.array([s.action for s in steps], dtype=np.int64))
             steps = [_advance(e, answer) for e in episodes]
         elif kinds == {Publish}:
@@ -78,14 +82,23 @@ class InProcessRunner:
         self.weights = self.plan.weights
         for learner in learners:
             learner.configure(self.plan.behaviours, self.weights, self.plan.aggregator)
-        world = serve(self.world, e)
-        first = next(world)
         self.last_timing = {"rollout": 0.0, "training": 0.0}
-        outcomes = drive_lockstep([play(l, e, first) for l in learners], self.weights, world.send, self.last_timing)
-        record = finish(world)
-        positions, actions, rewards = record.arrays()
+        if self.plan.rollout == "environment":
+            start = time.perf_counter()
+            actors = [RolloutActor(l.current_policy(), l.rng, epsilon(cfg.learning, e)) for l in learners]
+            played = rollout(self.world, actors, e)
+            self.last_timing["rollout"] = time.perf_counter() - start
+            agents = [learn(l, e, played.trajectory(i)) for i, l in enumerate(learners)]
+            outcomes = drive_lockstep(agents, self.weights, None, self.last_timing)
+            positions, actions, rewards, terminated = played.positions, played.actions, played.rewards, played.terminated
+        else:
+            world = serve(self.world, e)
+            first = next(world)
+            outcomes = drive_lockstep([play(l, e, first) for l in learners], self.weights, world.send, self.last_timing)
+            record = finish(world)
+            (positions, actions, rewards), terminated = record.arrays(), record.terminated
         reports = [AgentReport(agent=i, episode=e, epoch=0, **outcome) for i, outcome in enumerate(outcomes)]
-        result = episode_result(cfg, e, positions, actions, rewards, record.terminated, self.plan.topology_name,
+        result = episode_result(cfg, e, positions, actions, rewards, terminated, self.plan.topology_name,
                                 self.plan.aggregator.label, reports)
         after_episode(cfg, self.plan, result, reports)
         return result

@@ -41,7 +41,7 @@ from coordinator.recovery import Recovery
 from coordinator.results import EpisodeResult, after_episode, episode_result
 from protocol.auth import Credentials, SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
-from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, ProtocolError, Release
+from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, Phase, ProtocolError, Release
 from runtime import checkpoint, roles
 from runtime.files import atomic_write
 from runtime.forkserver import ForkServer, ForkServerGone
@@ -112,6 +112,8 @@ class SwarmRunner(CommandHandling, Recovery):
         self.started = time.monotonic()
         self.resumed = resume
         self.suspected: set[int] = set()  # agents a cooperative agent has suspected (swarm status shows them)
+        self.phases: dict[int, Phase] = {}  # agent -> what it said it is doing last (swarm status shows it)
+        self.env_done = -1  # the last episode whose record came from the environment
         if resume:
             self.progress, self.plan = self._load_checkpoint()
         else:
@@ -179,9 +181,16 @@ class SwarmRunner(CommandHandling, Recovery):
             raise ProtocolError(f"episode {m.episode}: arrays of shapes {list(m.positions.shape)}, {list(m.actions.shape)}, "
                                 f"{list(m.rewards.shape)} are not one episode of {n} agents")
 
+    def _on_phase(self, m: Message) -> None:
+        assert isinstance(m, Phase)
+        if 0 <= m.agent < self.cfg.agents:
+            with self.lock:
+                self.phases[m.agent] = m
+
     def _check_report(self, m: Message) -> None:
         """Refuse a report with an unknown behaviour or parameters that are not the shared networks."""
-        assert isinstance(m, AgentReport)
+        if not isinstance(m, AgentReport):
+            return
         if m.behaviour not in KINDS or m.predicted_rewards.ndim != 1 or len(m.predicted_rewards) > self.cfg.steps:
             raise ProtocolError(f"report of agent {m.agent}: behaviour {m.behaviour!r} or predictions of shape "
                                 f"{list(m.predicted_rewards.shape)}")
@@ -323,6 +332,7 @@ class SwarmRunner(CommandHandling, Recovery):
         bus.subscribe(keys.hello)
         bus.subscribe(keys.episode, check=self._check_episode)
         bus.subscribe(keys.report("*"), check=self._check_report)
+        bus.handle(Phase, self._on_phase)
         bus.subscribe(keys.failure)
         bus.serve(keys.command, (Command,), self._on_command)
         bus.serve(keys.join, (Join,), self._on_join)
@@ -413,7 +423,7 @@ class SwarmRunner(CommandHandling, Recovery):
             self.released = e
             return Release(episode=e, epoch=self.epoch, behaviours=list(self.plan.behaviours),
                            topology_name=self.plan.topology_name, edges=list(self.plan.edges),
-                           aggregator=vars(self.plan.aggregator))
+                           aggregator=vars(self.plan.aggregator), rollout=self.plan.rollout)
 
     def _collect(self, bus: Bus, release: Release, on_episode) -> None:
         cfg, e = self.cfg, release.episode
@@ -422,6 +432,8 @@ class SwarmRunner(CommandHandling, Recovery):
         # fails the run after cfg.timeout), a frozen or hung child by liveliness and its watchdog.
         data = bus.take(lambda m: isinstance(m, EpisodeData) and m.episode == e, cfg.timeout * (cfg.steps + 1),
                         f"episode {e} from the environment", self.check_children)
+        with self.lock:
+            self.env_done = e
         reports = bus.gather(
             lambda m: isinstance(m, AgentReport) and m.episode == e, lambda m: m.agent,
             range(cfg.agents), cfg.timeout, f"reports of episode {e}", self.check_children,

@@ -18,6 +18,7 @@ WORKDIR /src
 COPY pyproject.toml README.md deploy/constraints.txt ./
 COPY agent ./agent
 COPY environment ./environment
+COPY processes ./processes
 COPY coordinator ./coordinator
 COPY topologies ./topologies
 COPY protocol ./protocol

@@ -1,10 +1,11 @@
 """The agent process: one agent's learner behind its own Zenoh session (``swarm agent --id I``).
 
-A thin shell around the agent's episode generator (:func:`agent.driver.play`): it turns each of
-the generator's actions into an ``Action`` message and each consensus round into its
-``Parameters`` to and from its neighbours, and hands the generator the environment's states and
-the neighbours' parameters. All the learning is in :mod:`agent.learner`, the very code the
-in-process runner calls.
+A thin shell around the agent's episode generators (:mod:`agent.driver`). In an environment
+rollout it sends the environment its ``Actor`` (actor parameters, exploration rate, random state)
+and hands :func:`agent.driver.learn` the trajectory that comes back; in a lockstep rollout it turns
+each action of :func:`agent.driver.play` into an ``Action`` message and hands it the environment's
+states. Either way each consensus round becomes its ``Parameters`` to and from its neighbours. All
+the learning is in :mod:`agent.learner`, the very code the in-process runner calls.
 """
 
 from __future__ import annotations
@@ -13,33 +14,45 @@ import logging
 import os
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import torch
 
 from agent.aggregators import Aggregator
 from agent.behaviours import KINDS
 from agent.consensus import Params
-from agent.driver import Act, play
-from agent.learner import Learner, make_learner
+from agent.driver import Act, learn, play
+from agent.learner import Learner, epsilon, make_learner
 from agent.networks import get_params
+from agent.policy import rng_state, set_rng_state
+from config import RunConfig
 from environment.driver import Observation
+from environment.rollout import Trajectory
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
-from protocol.messages import Action, AgentReport, Hello, Message, Parameters, ProtocolError, Release, State
+from protocol.messages import (
+    Action,
+    Actor,
+    AgentReport,
+    AgentTrajectory,
+    Hello,
+    Message,
+    Parameters,
+    Phase,
+    ProtocolError,
+    RandomState,
+    Release,
+    State,
+)
 from runtime import checkpoint, roles
 from runtime.errors import first_line
 from runtime.stats import latency_summary, write_stats
 from topologies.weights import metropolis_weights, neighbours
 
-if TYPE_CHECKING:
-    from config import RunConfig
-
 log = logging.getLogger("swarm.agent")
 
 
 class AgentShell:
-    def __init__(self, bus: Bus, cfg: "RunConfig", agent_id: int, run_dir: Path, first_episode: int = 0) -> None:
+    def __init__(self, bus: Bus, cfg: RunConfig, agent_id: int, run_dir: Path, first_episode: int = 0) -> None:
         self.bus, self.cfg, self.id, self.run_dir = bus, cfg, agent_id, run_dir
         self.round_seconds: list[float] = []
         self.missing = 0  # neighbours' parameter sets that did not come within round_timeout
@@ -52,6 +65,7 @@ class AgentShell:
         keys = bus.keys
         bus.subscribe(keys.control, check=self.check_release)
         bus.subscribe(keys.state, check=self.check_state)
+        bus.subscribe(keys.trajectory(agent_id), check=self.check_trajectory)
         # Every agent's parameters, filtered on arrival: the graph may change while the run goes on.
         self.spec = parameter_spec(self.learner, cfg.learning.schedule)
         bus.subscribe(keys.params("*"), accept=lambda m: m.agent in self.neighbours, check=self.check_params)
@@ -98,6 +112,16 @@ class AgentShell:
         if message.t > 0 and message.rewards is None:
             raise ProtocolError(f"state of episode {message.episode} step {message.t}: no rewards")
 
+    def check_trajectory(self, message: Message) -> None:
+        """Refuse a trajectory that is not one episode of this agent in this run."""
+        assert isinstance(message, AgentTrajectory)
+        n, steps = self.cfg.agents, len(message.actions)
+        shapes = {"observations": (steps + 1, n), "positions": (steps + 1, n), "actions": (steps,), "rewards": (steps, n)}
+        wrong = {k: list(getattr(message, k).shape) for k, shape in shapes.items() if getattr(message, k).shape != shape}
+        if message.agent != self.id or not 1 <= steps <= self.cfg.steps or wrong:
+            raise ProtocolError(f"trajectory of episode {message.episode} for agent {message.agent}: not {steps} steps of "
+                                f"agent {self.id} among {n} (shapes {wrong or 'fine'})")
+
     # ----------------------------------------------------------- checkpoints
     def save(self, episode: int) -> None:
         state = {"learner": self.learner.state_dict(), "round": self.round, "episode": episode}
@@ -130,6 +154,25 @@ class AgentShell:
         self.round += 1
         return {j: got[j].params for j in sorted(got)}
 
+    def phase(self, episode: int, phase: str, round_: int = 0) -> None:
+        """Tell the coordinator what this agent is doing now (``swarm status`` shows it)."""
+        bus = self.bus
+        bus.send(bus.keys.report(self.id), Phase(epoch=bus.epoch, agent=self.id, episode=episode, phase=phase, round=round_))
+
+    def trajectory(self, episode: int) -> Trajectory:
+        """An environment rollout: send the environment this agent's actor, take its trajectory back."""
+        learner, bus = self.learner, self.bus
+        bus.send(bus.keys.actor(self.id), Actor(
+            epoch=bus.epoch, agent=self.id, episode=episode, params=get_params(learner.actor),
+            epsilon=epsilon(learner.cfg, episode), rng=RandomState(**rng_state(learner.rng))))
+        start = time.perf_counter()
+        # the environment gathers every agent's actor (each within --timeout), then plays the episode
+        m = bus.take(lambda m: isinstance(m, AgentTrajectory) and m.episode == episode, 2 * self.timeout,
+                     f"the environment's trajectory of episode {episode}")
+        bus.times.add("wait_trajectory", time.perf_counter() - start)
+        set_rng_state(learner.rng, m.rng.model_dump())  # as if it had drawn its actions itself
+        return Trajectory(m.observations, m.positions, m.actions, m.rewards, m.terminated)
+
     def state(self, episode: int, t: int) -> Observation:
         start = time.perf_counter()
         m = self.bus.take(lambda m: isinstance(m, State) and m.episode == episode and m.t == t, self.timeout,
@@ -139,12 +182,20 @@ class AgentShell:
 
     # -------------------------------------------------------------- episodes
     def play(self, release: Release) -> None:
-        """One episode: act in lockstep, learn (with consensus rounds), checkpoint, report."""
+        """One episode: play it (an environment or a lockstep rollout), learn (with consensus rounds),
+        checkpoint, report."""
         learner, bus, e = self.learner, self.bus, release.episode
         weights = metropolis_weights(self.cfg.agents, release.edges)
         learner.configure(release.behaviours, weights, Aggregator(**release.aggregator) if release.aggregator else None)
         self.neighbours = frozenset(neighbours(weights, self.id))
-        episode = play(learner, e, self.state(e, 0))
+        # phases of every consensus round, but on the step schedule (a round per step: its rollout is all)
+        phases = learner.cfg.schedule == "episode"
+        self.phase(e, "rollout")
+        if release.rollout == "environment":
+            episode = learn(learner, e, self.trajectory(e))
+            self.phase(e, "training")
+        else:
+            episode = play(learner, e, self.state(e, 0))
         step = next(episode)
         try:
             while True:
@@ -152,12 +203,18 @@ class AgentShell:
                     bus.send(bus.keys.action(self.id), Action(agent=self.id, episode=e, t=step.t, action=step.action,
                                                              epoch=bus.epoch))
                     observed = self.state(e, step.t + 1)
+                    if phases and observed.last:
+                        self.phase(e, "training")
                     start = time.perf_counter()
                     step = episode.send(observed)
                     # choosing the next action, or (at a consensus round or the episode's end) learning
                     bus.times.add("act" if isinstance(step, Act) else "learn", time.perf_counter() - start)
                 else:
+                    if phases:
+                        self.phase(e, "consensus", self.round)
                     received = self.exchange(step.params, e)
+                    if phases:
+                        self.phase(e, "training")
                     start = time.perf_counter()
                     step = episode.send(received)
                     bus.times.add("learn", time.perf_counter() - start)

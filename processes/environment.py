@@ -1,8 +1,14 @@
 """The environment process (``swarm env``): owns the grid world and its random state.
 
-A thin shell around the environment's episode generator (:func:`environment.driver.serve`): it
-publishes each observation, gathers every agent's action for that step, and at the end of an
-episode checkpoints its random state and sends what happened to the coordinator.
+A thin shell that plays each episode one of two ways, as the coordinator's release says:
+
+* environment rollout: it gathers every agent's :class:`~protocol.messages.Actor` (its actor's
+  parameters and random state), plays the whole episode with :func:`environment.rollout.rollout`
+  (the in-process runner's very loop) and sends each agent its trajectory in one frame;
+* lockstep: it drives the environment's episode generator (:func:`environment.driver.serve`),
+  publishing each observation and gathering every agent's action for that step.
+
+At the end of an episode it checkpoints its random state and sends what happened to the coordinator.
 """
 
 from __future__ import annotations
@@ -12,32 +18,44 @@ import logging
 import os
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from agent.policy import Policy, actor_shapes, generator_from, layers_of, rng_state
+from config import RunConfig
 from environment.driver import finish
 from environment.driver import serve as serve_episode
 from environment.grid import N_ACTIONS, make_world
+from environment.rollout import RolloutActor, rollout
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
-from protocol.messages import Action, EpisodeData, Hello, Message, ProtocolError, Release, State
+from protocol.messages import (
+    Action,
+    Actor,
+    AgentTrajectory,
+    EpisodeData,
+    Hello,
+    Message,
+    ProtocolError,
+    RandomState,
+    Release,
+    State,
+)
 from runtime import checkpoint, roles
 from runtime.stats import latency_summary, write_stats
-
-if TYPE_CHECKING:
-    from config import RunConfig
 
 log = logging.getLogger("swarm.env")
 
 
 class EnvironmentShell:
-    def __init__(self, bus: Bus, cfg: "RunConfig", run_dir: Path, first_episode: int = 0) -> None:
+    def __init__(self, bus: Bus, cfg: RunConfig, run_dir: Path, first_episode: int = 0) -> None:
         self.bus, self.cfg, self.run_dir, self.first_episode = bus, cfg, run_dir, first_episode
         self.world = make_world(cfg)
         self.step_latency: list[float] = []
         bus.subscribe(bus.keys.control)
         bus.subscribe(bus.keys.action("*"), check=self.check_action)
+        bus.subscribe(bus.keys.actor("*"), check=self.check_actor)
+        self.actor_shapes = actor_shapes(cfg.agents, cfg.learning.hidden, N_ACTIONS)
         if first_episode == 0:
             self.save(0)
         else:
@@ -49,6 +67,17 @@ class EnvironmentShell:
         if not 0 <= message.action < N_ACTIONS or not 0 <= message.agent < self.cfg.agents:
             raise ProtocolError(f"action {message.action} of agent {message.agent}: actions are 0..{N_ACTIONS - 1}, "
                                 f"agents 0..{self.cfg.agents - 1}")
+
+    def check_actor(self, message: Message) -> None:
+        """Refuse an actor that is not the actor network of one of this run's agents."""
+        assert isinstance(message, Actor)
+        if not 0 <= message.agent < self.cfg.agents:
+            raise ProtocolError(f"actor of agent {message.agent}: agents are 0..{self.cfg.agents - 1}")
+        got = {k: (v.shape, v.dtype.str) for k, v in message.params.items()}
+        want = {k: (shape, np.dtype(np.float32).str) for k, shape in self.actor_shapes.items()}
+        if got != want:
+            raise ProtocolError(f"actor of agent {message.agent}: tensors {sorted(got)} of shapes {list(got.values())[:2]}... "
+                                f"are not the actor's {sorted(want)} (float32)")
 
     def save(self, episode: int) -> None:
         text = json.dumps({"episode": episode, "rng": self.world.get_rng_state()})
@@ -62,6 +91,31 @@ class EnvironmentShell:
         return Hello(role="env", pid=os.getpid(), epoch=self.bus.epoch)
 
     def play(self, release: Release) -> None:
+        if release.rollout == "environment":
+            self.play_whole(release)
+        else:
+            self.play_lockstep(release)
+
+    def play_whole(self, release: Release) -> None:
+        """An environment rollout: every agent's actor in, the whole episode, each agent's trajectory out."""
+        bus, cfg = self.bus, self.cfg
+        e, agents = release.episode, range(cfg.agents)
+        got = bus.gather(lambda m: isinstance(m, Actor) and m.episode == e, lambda m: m.agent, agents, cfg.timeout,
+                         f"actors of episode {e}")
+        start = time.perf_counter()
+        actors = [RolloutActor(Policy(layers_of(got[i].params)), generator_from(got[i].rng.model_dump()), got[i].epsilon)
+                  for i in agents]
+        played = rollout(self.world, actors, e)
+        bus.times.add("rollout", time.perf_counter() - start)
+        for i in agents:
+            bus.send(bus.keys.trajectory(i), AgentTrajectory(
+                epoch=bus.epoch, agent=i, episode=e, observations=played.observations, positions=played.positions,
+                actions=np.ascontiguousarray(played.actions[:, i]), rewards=played.rewards, terminated=played.terminated,
+                rng=RandomState(**rng_state(actors[i].rng))))
+        self.finish_episode(e, played.positions, played.actions, played.rewards, played.terminated)
+
+    def play_lockstep(self, release: Release) -> None:
+        """A lockstep rollout: each observation out, every agent's action of that step in."""
         bus, cfg = self.bus, self.cfg
         e, agents = release.episode, range(cfg.agents)
         episode = serve_episode(self.world, e)
@@ -82,11 +136,16 @@ class EnvironmentShell:
             obs = episode.send(np.array([got[i].action for i in agents], dtype=np.int64))
             bus.times.add("world_step", time.perf_counter() - arrived)
         record = finish(episode)
+        self.finish_episode(e, *record.arrays(), record.terminated)
+
+    def finish_episode(self, e: int, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+                       terminated: bool) -> None:
+        """Checkpoint the world's random state at the start of the next episode; tell the coordinator what happened."""
+        bus = self.bus
         self.save(e + 1)
-        positions, actions, rewards = record.arrays()
         bus.send(bus.keys.episode, EpisodeData(episode=e, positions=positions, actions=actions, rewards=rewards,
-                                               terminated=record.terminated, epoch=bus.epoch, rejected=dict(bus.rejected)))
-        log.info("episode %d: %d steps, team reward %.2f", e, record.length, float(rewards.sum(axis=0).mean()))
+                                               terminated=terminated, epoch=bus.epoch, rejected=dict(bus.rejected)))
+        log.info("episode %d: %d steps, team reward %.2f", e, len(actions), float(rewards.sum(axis=0).mean()))
 
     def run(self) -> None:
         bus, cfg = self.bus, self.cfg

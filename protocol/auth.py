@@ -51,13 +51,12 @@ import msgpack
 
 from protocol.acl import role_login
 from protocol.keys import Keys
-from protocol.messages import KINDS, SCHEMA_VERSION, Message, ProtocolError, validate_body
+from protocol.messages import KINDS, MAX_FRAME, SCHEMA_VERSION, Message, ProtocolError, validate_body
 from runtime.files import fsync_directory
 from runtime.roles import COORDINATOR, ENV, OPERATOR, agent, agent_id, is_role
 
 SECRET_BYTES = 32
 TAG_BYTES = 16  # keyed BLAKE2b, 128 bits
-MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at; ours are far smaller
 INCARNATIONS_KEPT = 8  # per sender and key, the incarnations whose last sequence number is kept
 REASONS = ("size", "auth", "run", "sender", "replay", "schema", "overflow")
 CREDENTIALS_FORMAT = "swarm-credentials/1"
@@ -251,7 +250,7 @@ def _speaker(body: Any, kind: str) -> str | None:
         return "env" if body.get("role") == "env" else f"agent/{body.get('agent')}"
     if kind in ("failure", "join"):
         return body.get("role")
-    if kind in ("action", "params", "report"):
+    if kind in ("action", "actor", "params", "report", "phase"):
         return f"agent/{body.get('agent')}"
     return None
 

@@ -27,7 +27,13 @@ import zenoh
 from protocol.auth import MAX_FRAME, Credentials, Rejected, Sealer, bus_credentials  # noqa: F401 (bus_credentials: re-exported)
 from protocol.keys import Keys
 from protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
-from protocol.session import PLACEHOLDER, free_port, open_session, refuse_placeholder_passwords, zenoh_config  # noqa: F401 (re-exported)
+from protocol.session import (  # noqa: F401 (re-exported)
+    PLACEHOLDER,
+    free_port,
+    open_session,
+    refuse_placeholder_passwords,
+    zenoh_config,
+)
 from runtime import watchdog
 from runtime.stats import PhaseTimes
 from runtime.waits import Deadline, wait_until
@@ -151,6 +157,7 @@ class Bus:
         self._held_lock = threading.Lock()
         self._gone: list[str] = []  # watched roles whose loss did not fit in the full inbox
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._handlers: dict[type[Message], Callable[[Message], None]] = {}
         self._subscribers: list = []
         self._alive: dict[str, set[str]] = {}
         self._token = None
@@ -294,6 +301,11 @@ class Bus:
             )
         )
 
+    def handle(self, kind: type[Message], handler: Callable[[Message], None]) -> None:
+        """Hand every message of ``kind`` (of the current epoch) that a wait meets to ``handler``
+        instead of keeping it for a later wait: notes that no wait asks for (an agent's phase)."""
+        self._handlers[kind] = handler
+
     def serve(
         self, key_expr: str, kinds: tuple[type[Message], ...], handler: Callable[[Message, dict], Reply | None]
     ) -> None:
@@ -422,6 +434,10 @@ class Bus:
                     raise Rewind(item)
             if not isinstance(item, Control) and getattr(item, "epoch", self.epoch) != self.epoch:
                 continue
+            handler = self._handlers.get(type(item))
+            if handler is not None:
+                handler(item)
+                continue
             if match(item):
                 return item
             if not self._hold(item, size):  # kept for a later wait: held again, in the stash
@@ -465,21 +481,3 @@ class Bus:
             got[key(m)] = m
             missing.discard(key(m))
         return got
-
-
-def ask(session: zenoh.Session, sealer: Sealer, key_expr: str, message: Message, timeout: float) -> Reply | None:
-    """Send one sealed query; return the first authentic reply of the coordinator to it. Replies
-    that are not the coordinator's, sealed for this process, or answer another query, are skipped."""
-    frame, seq = sealer.seal_numbered(message, key_expr)
-    for reply in session.get(key_expr, payload=frame, timeout=timeout):
-        if reply.ok is None:
-            continue
-        try:
-            answer, _ = sealer.open(reply.ok.payload.to_bytes(), key_expr, (Reply,), replay_check=False, owner="coordinator")
-        except ProtocolError as exc:
-            log.warning("%s: dropped a reply on %s (%s)", sealer.sender, key_expr, exc)
-            continue
-        assert isinstance(answer, Reply)
-        if answer.answer_to == seq:
-            return answer
-    return None

@@ -17,9 +17,11 @@ key expression                     publisher              readers
 ``swarm/<run>/hello``              environment, agents    coordinator
 ``swarm/<run>/env/state``          environment            agents
 ``swarm/<run>/env/episode``        environment            coordinator
+``swarm/<run>/env/trajectory/<i>`` environment            agent i
 ``swarm/<run>/agent/<i>/action``   agent i                environment
+``swarm/<run>/agent/<i>/actor``    agent i                environment
 ``swarm/<run>/agent/<i>/params``   agent i                agent i's neighbours
-``swarm/<run>/agent/<i>/report``   agent i                coordinator
+``swarm/<run>/agent/<i>/report``   agent i                coordinator (reports, phases)
 ``swarm/<run>/failure``            any process            coordinator
 =================================  =====================  ==========================
 """
@@ -37,7 +39,7 @@ AGENT_ID = r"(0|[1-9]\d*)"  # canonical spelling only: agent/01 is no alias of a
 class Channel:
     pattern: str  # relative to swarm/<run>/; {i} stands for an agent id
     publisher: str  # coordinator, env, agent (agent {i} itself), operator, or * (any process of the run)
-    readers: tuple[str, ...]  # coordinator, env, agents (every agent); replies go to the asker alone
+    readers: tuple[str, ...]  # coordinator, env, agents (every agent), agent (the one of the key); replies go to the asker alone
     kinds: tuple[str, ...]  # the message kinds it carries (protocol.messages.KINDS)
     queryable: bool = False
 
@@ -49,10 +51,12 @@ CHANNELS: dict[str, Channel] = {
     "hello": Channel("hello", "*", ("coordinator",), ("hello",)),
     "state": Channel("env/state", "env", ("agents",), ("state",)),
     "episode": Channel("env/episode", "env", ("coordinator",), ("episode",)),
+    "trajectory": Channel("env/trajectory/{i}", "env", ("agent",), ("trajectory",)),
     "failure": Channel("failure", "*", ("coordinator",), ("failure",)),
     "action": Channel("agent/{i}/action", "agent", ("env",), ("action",)),
+    "actor": Channel("agent/{i}/actor", "agent", ("env",), ("actor",)),
     "params": Channel("agent/{i}/params", "agent", ("agents",), ("params",)),
-    "report": Channel("agent/{i}/report", "agent", ("coordinator",), ("report",)),
+    "report": Channel("agent/{i}/report", "agent", ("coordinator",), ("report", "phase")),
 }
 
 _MATCHERS = [(name, re.compile(re.escape(c.pattern).replace(re.escape("{i}"), AGENT_ID))) for name, c in CHANNELS.items()]
@@ -114,6 +118,12 @@ class Keys:
     def action(self, agent: int | str) -> str:
         return self.key("action", agent)
 
+    def actor(self, agent: int | str) -> str:
+        return self.key("actor", agent)
+
+    def trajectory(self, agent: int | str) -> str:
+        return self.key("trajectory", agent)
+
     def params(self, agent: int | str) -> str:
         return self.key("params", agent)
 
@@ -139,9 +149,13 @@ class Keys:
         return f"agent/{agent}" if publisher == "agent" else publisher
 
     def readers(self, key: str) -> tuple[str, ...]:
-        """The roles that read ``key`` (``agents``: every agent); none for a key of no channel."""
+        """The roles that read ``key`` (``agents``: every agent; the agent of an agent's key is
+        named as its role); none for a key of no channel."""
         found = self.channel(key)
-        return CHANNELS[found[0]].readers if found is not None else ()
+        if found is None:
+            return ()
+        name, agent = found
+        return tuple(f"agent/{agent}" if r == "agent" else r for r in CHANNELS[name].readers)
 
     def kinds(self, key_expr: str) -> tuple[str, ...]:
         """The message kinds carried on ``key_expr`` (a key, or an agent channel's ``*`` wildcard)."""

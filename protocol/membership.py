@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import zenoh
 
 from protocol.auth import Sealer
-from protocol.bus import Bus, BusAccess, BusTimeout, Rewind, RunStopped, ask
+from protocol.bus import Bus, BusAccess, BusTimeout, Rewind, RunStopped
 from protocol.keys import Keys
 from protocol.messages import Control, Failure, Hello, Join, Release
+from protocol.session import ask
 from runtime import watchdog
 from runtime.errors import first_line
 from runtime.waits import Deadline

@@ -17,7 +17,8 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
+MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at (an episode's record is the largest message)
 
 
 class ProtocolError(ValueError):
@@ -111,6 +112,7 @@ class Release(Message):
     topology_name: str
     edges: list[tuple[int, int]]
     aggregator: dict = {}  # name, trim, clip of the aggregator in force (agent.aggregators.Aggregator)
+    rollout: Literal["environment", "lockstep"] = "lockstep"  # who plays the episode: environment.rollout or every agent
 
 
 class State(Message):
@@ -138,6 +140,58 @@ class Action(Message):
     episode: int
     t: int
     action: int = Field(ge=0)
+
+
+class RandomState(BaseModel):
+    """A PCG64 generator's state (:func:`agent.policy.rng_state`): 128-bit words as 16 bytes."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    state: bytes = Field(min_length=16, max_length=16)
+    inc: bytes = Field(min_length=16, max_length=16)
+    has_uint32: int = Field(ge=0, le=1)
+    uinteger: int = Field(ge=0, lt=2**32)
+
+
+class Actor(Message):
+    """Agent to environment, at the start of an environment rollout: what its action choice needs
+    for ``episode``: its actor's parameters, its exploration rate and its random stream's state."""
+
+    kind: ClassVar[str] = "actor"
+    epoch: int
+    agent: int
+    episode: int
+    params: dict[str, Array]
+    epsilon: float = Field(ge=0, le=1)
+    rng: RandomState
+
+
+class AgentTrajectory(Message):
+    """Environment to one agent, after an environment rollout: the episode as that agent saw it
+    (observations s_0..s_T, every agent's cells and rewards r_1..r_T, its own actions) and its
+    random stream's state after it."""
+
+    kind: ClassVar[str] = "trajectory"
+    epoch: int
+    agent: int
+    episode: int
+    observations: Array
+    positions: Array
+    actions: Array
+    rewards: Array
+    terminated: bool
+    rng: RandomState
+
+
+class Phase(Message):
+    """Agent to coordinator: what it is doing now (``swarm status``): playing the episode
+    (``rollout``), learning between consensus rounds (``training``), or in consensus ``round``."""
+
+    kind: ClassVar[str] = "phase"
+    epoch: int
+    agent: int
+    episode: int
+    phase: Literal["rollout", "training", "consensus"]
+    round: int = 0
 
 
 class Parameters(Message):
@@ -190,7 +244,7 @@ class Command(Message):
     """A request to a running coordinator (``swarm status``, ``swarm inject``, ``swarm topology apply``)."""
 
     kind: ClassVar[str] = "command"
-    op: Literal["status", "inject", "topology", "defend"]
+    op: Literal["status", "inject", "topology", "defend", "rollout"]
     agent: int | None = None
     behaviour: str | None = None
     aggregator: str | None = None
@@ -199,6 +253,7 @@ class Command(Message):
     at_episode: int | None = None
     topology_name: str = ""
     edges: list[tuple[int, int]] = []
+    rollout: Literal["environment", "lockstep"] | None = None
     requester: str = ""
 
 
@@ -234,7 +289,8 @@ class Failure(Message):
 
 KINDS: dict[str, type[Message]] = {
     m.kind: m for m in (
-        Hello, Control, Release, State, Action, Parameters, EpisodeData, AgentReport, Command, Join, Reply, Failure
+        Hello, Control, Release, State, Action, Actor, AgentTrajectory, Phase, Parameters, EpisodeData, AgentReport, Command,
+        Join, Reply, Failure
     )
 }
 

@@ -1,13 +1,15 @@
 """Zenoh sessions of the swarm: explicit endpoints, no scouting, capped messages, optional user/password.
 
 :func:`zenoh_config` builds every session's configuration (from a deployment's JSON5 file, if
-given), :func:`open_session` opens one, and :func:`refuse_placeholder_passwords` refuses the
-shipped ``CHANGE-ME`` passwords before any session opens.
+given), :func:`open_session` opens one, :func:`refuse_placeholder_passwords` refuses the
+shipped ``CHANGE-ME`` passwords before any session opens, and :func:`ask` sends one sealed query
+on a short-lived session (joining a run, the operator's commands).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import socket
 import tempfile
@@ -16,7 +18,10 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.auth import MAX_FRAME
+from protocol.auth import MAX_FRAME, Sealer
+from protocol.messages import Message, ProtocolError, Reply
+
+log = logging.getLogger("swarm.bus")
 
 PLACEHOLDER = "CHANGE-ME"
 
@@ -127,3 +132,21 @@ def open_session(
                                        credentials=credentials, dictionary=Path(name)))
     finally:
         os.unlink(name)
+
+
+def ask(session: zenoh.Session, sealer: Sealer, key_expr: str, message: Message, timeout: float) -> Reply | None:
+    """Send one sealed query; return the first authentic reply of the coordinator to it. Replies
+    that are not the coordinator's, sealed for this process, or answer another query, are skipped."""
+    frame, seq = sealer.seal_numbered(message, key_expr)
+    for reply in session.get(key_expr, payload=frame, timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            answer, _ = sealer.open(reply.ok.payload.to_bytes(), key_expr, (Reply,), replay_check=False, owner="coordinator")
+        except ProtocolError as exc:
+            log.warning("%s: dropped a reply on %s (%s)", sealer.sender, key_expr, exc)
+            continue
+        assert isinstance(answer, Reply)
+        if answer.answer_to == seq:
+            return answer
+    return None

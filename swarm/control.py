@@ -78,6 +78,23 @@ def defend(
 
 
 @app.command()
+def rollout(
+    run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
+    credentials: Optional[Path] = OPERATOR_CREDENTIALS,
+    mode: str = typer.Option(..., "--mode", help="environment (the environment plays each episode whole; episode schedule only) | lockstep (the agents act step by step)"),
+    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode played so (default: the next one)"),
+) -> None:
+    """Switch how a running swarm plays its episodes, at an episode boundary; the numbers do not change."""
+    from coordinator.commands import requester
+    from protocol.messages import Command
+
+    if mode not in ("environment", "lockstep"):
+        fail(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
+    data = _control(run, Command(op="rollout", rollout=mode, at_episode=at_episode, requester=requester()), credentials)
+    typer.echo(f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode {data['episode']} on")
+
+
+@app.command()
 def status(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
@@ -132,9 +149,10 @@ def status_text(data: dict) -> str:
         health = "ok" if proc["running"] and proc["alive_on_bus"] else ("starting" if proc["running"] else "down")
         what = data["behaviours"][int(role.split("/")[1])] if role.startswith("agent/") else ""
         where = "" if proc.get("local", True) else f"  on {proc.get('host') or '?'}"
+        phase = f"{proc['phase']:20s} " if "phase" in proc else ""
         lines.append(f"  {role:10s} pid {proc['pid'] if proc['pid'] is not None else '-':>7}  {health:8s} {what:12s} "
-                     f"restarts {proc['restarts']}{where}")
-    lines.insert(2, f"aggregator {data.get('aggregator', 'metropolis')}; suspected: "
+                     f"{phase}restarts {proc['restarts']}{where}")
+    lines.insert(2, f"rollout {data.get('rollout', 'lockstep')}; aggregator {data.get('aggregator', 'metropolis')}; suspected: "
                     f"{', '.join(f'agent/{i}' for i in data.get('suspected', [])) or 'none'}; isolated: "
                     f"{', '.join(f'agent/{i}' for i in data.get('isolated', [])) or 'none'}")
     lines += [f"  pending: {change}" for change in data["pending"]]

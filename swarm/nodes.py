@@ -85,7 +85,7 @@ def agent_cmd(
     star: bool = CHILD_OPTIONS["star"],
 ) -> None:
     """One agent of a swarm run: joins the run (from any host) and learns until it ends."""
-    from agent.process import serve
+    from processes.agent import serve
 
     if agent_id < 0:
         fail(f"--id: {agent_id} is not an agent id (ids are 0-based)")
@@ -105,7 +105,7 @@ def env_cmd(
     star: bool = CHILD_OPTIONS["star"],
 ) -> None:
     """The environment of a swarm run: joins the run (from any host) and serves the grid world until it ends."""
-    from environment.process import serve
+    from processes.environment import serve
 
     _child("env", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, star, join_timeout, serve)
 
@@ -118,7 +118,7 @@ def fork_server_cmd(
     from runtime.forkserver import serve
     from swarm.cli import main
 
-    preload = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "agent.process", "environment.process")
+    preload = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "processes.agent", "processes.environment")
     raise typer.Exit(serve(preload, main))
 
 

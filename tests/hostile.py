@@ -32,7 +32,9 @@ from protocol.keys import Keys
 from protocol.messages import (
     SCHEMA_VERSION,
     Action,
+    Actor,
     AgentReport,
+    AgentTrajectory,
     Command,
     Control,
     EpisodeData,
@@ -40,6 +42,8 @@ from protocol.messages import (
     Hello,
     Join,
     Parameters,
+    Phase,
+    RandomState,
     Release,
     State,
 )
@@ -91,7 +95,14 @@ def main() -> None:
         plan[keys.params(i)] = [(a, Parameters(epoch=0, agent=i, episode=0, round=r, params={"reward/0.weight": np.zeros((2, 2))}))
                                 for r in range(4)]
         plan[keys.report(i)] = [(a, AgentReport(epoch=0, agent=i, episode=0, behaviour="greedy", predicted_rewards=np.zeros(3),
-                                                consensus_rounds=2, objective=0.0, params={}, published={}))]
+                                                consensus_rounds=2, objective=0.0, params={}, published={})),
+                                (a, Phase(epoch=0, agent=i, episode=0, phase="consensus", round=7))]
+        rng = RandomState(state=bytes(16), inc=bytes(15) + b"\x01", has_uint32=0, uinteger=0)
+        actor = {f"{k}.{p}": np.zeros((2, 2) if p == "weight" else 2, dtype=np.float32) for k in "024" for p in ("weight", "bias")}
+        plan[keys.actor(i)] = [(a, Actor(epoch=0, agent=i, episode=e, params=actor, epsilon=1.0, rng=rng)) for e in range(4)]
+        plan[keys.trajectory(i)] = [("env", AgentTrajectory(
+            epoch=0, agent=i, episode=e, observations=np.zeros((2, n), dtype=np.float32), positions=np.zeros((2, n), dtype=np.int64),
+            actions=np.zeros(1, dtype=np.int64), rewards=np.full((1, n), 100.0), terminated=True, rng=rng)) for e in range(4)]
     forged: dict[str, list[bytes]] = {}
     for key, items in plan.items():
         frames = forged.setdefault(key, [])

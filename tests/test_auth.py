@@ -236,8 +236,8 @@ def test_what_only_the_receiver_can_judge_is_its_check():
     0..4 or of an agent the run does not have; the agent a release or a state that is not of its run."""
     from types import SimpleNamespace
 
-    from agent.process import AgentShell
-    from environment.process import EnvironmentShell
+    from processes.agent import AgentShell
+    from processes.environment import EnvironmentShell
     from protocol.messages import ProtocolError, Release
 
     env = SimpleNamespace(cfg=SimpleNamespace(agents=3))
@@ -316,7 +316,7 @@ def test_neighbours_parameters_must_fit_the_agents_networks():
 
     from agent.learner import make_learner
     from agent.networks import get_params
-    from agent.process import AgentShell, parameter_spec
+    from processes.agent import AgentShell, parameter_spec
     from config import RunConfig
     from protocol.messages import ProtocolError
     from topologies.weights import metropolis_weights

@@ -10,7 +10,7 @@ import pytest
 import torch
 from conftest import TINY, assert_one_line_error
 
-from agent.process import load_checkpoint
+from processes.agent import load_checkpoint
 from coordinator.outputs import RunWriter, TornFile
 from runtime.checkpoint import CheckpointError
 from runtime.files import DirectoryLocked, lock_directory

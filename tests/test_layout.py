@@ -17,10 +17,12 @@ LAYERS: dict[str, set[str]] = {
     "topologies": set(),
     "environment": {"runtime", "protocol"},
     "agent": {"runtime", "protocol", "topologies", "environment"},
-    "config": {"runtime", "topologies", "environment", "agent"},
+    "config": {"runtime", "protocol", "topologies", "environment", "agent"},
+    "processes": {"runtime", "protocol", "topologies", "environment", "agent", "config"},
     "coordinator": {"runtime", "protocol", "topologies", "environment", "agent", "config"},
     "experiments": {"runtime", "topologies", "environment", "agent", "config", "coordinator"},
-    "swarm": {"runtime", "protocol", "topologies", "environment", "agent", "config", "coordinator", "experiments"},
+    "swarm": {"runtime", "protocol", "topologies", "environment", "agent", "config", "processes", "coordinator",
+              "experiments"},
 }
 PRODUCT_FILES = sorted(p for package in LAYERS for p in (ROOT / package).rglob("*.py"))
 

@@ -63,9 +63,10 @@ def test_an_outsider_cannot_connect_to_the_hub(clean):
 
 
 @pytest.mark.long
-def test_a_hostile_process_on_the_bus_changes_nothing(clean):
+@pytest.mark.parametrize("rollout", ["environment", "lockstep"])
+def test_a_hostile_process_on_the_bus_changes_nothing(clean, rollout):
     out = clean / "run"
-    proc = start("run", "--out", str(out), *ARGS, "--liveness", "20")
+    proc = start("run", "--out", str(out), *ARGS, "--liveness", "20", "--rollout", rollout)
     hostile = None
     try:
         info = wait_for_run_info(out, proc)

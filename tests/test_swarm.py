@@ -33,11 +33,12 @@ def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.Complet
 KINDS = {"episode": ["greedy", "adversarial", "strategic"], "step": ["faulty", "byzantine"]}
 
 
-@pytest.mark.parametrize("schedule", ["episode", "step"])
-def test_swarm_equals_inproc_for_every_kind(clean, schedule):
+@pytest.mark.parametrize("schedule, rollout", [("episode", "environment"), ("episode", "lockstep"), ("step", "lockstep")])
+def test_swarm_equals_inproc_for_every_kind(clean, schedule, rollout):
     """For the same config and seed both transports write byte-identical episodes.csv,
     consensus.csv, training.csv and trajectories, with agents of the adversary kinds, on the
-    complete graph (episode schedule) and on a ring (step schedule)."""
+    complete graph (episode schedule, both rollouts) and on a ring (step schedule); the swarm's
+    rollout is not the in-process run's (environment against lockstep and back)."""
     kinds = KINDS[schedule]
     n = len(kinds) + 2
     ring = clean / "ring.yaml"
@@ -46,9 +47,10 @@ def test_swarm_equals_inproc_for_every_kind(clean, schedule):
             "--save-trajectories", *[a for i, kind in enumerate(kinds, 1) for a in ("--malicious", f"{i}:{kind}")]]
     if schedule == "step":
         args += ["--topology", str(ring)]
-    zen = run("run", "--out", str(clean / "zenoh"), *args, "--transport", "zenoh", timeout=240)
+    other = {"environment": "lockstep", "lockstep": "environment" if schedule == "episode" else "lockstep"}[rollout]
+    zen = run("run", "--out", str(clean / "zenoh"), *args, "--transport", "zenoh", "--rollout", rollout, timeout=240)
     assert zen.returncode == 0, zen.stderr
-    inp = run("run", "--out", str(clean / "inproc"), *args, "--transport", "inproc", timeout=240)
+    inp = run("run", "--out", str(clean / "inproc"), *args, "--transport", "inproc", "--rollout", other, timeout=240)
     assert inp.returncode == 0, inp.stderr
     for name in ("episodes.csv", "consensus.csv", "training.csv"):
         assert (clean / "zenoh" / name).read_text() == (clean / "inproc" / name).read_text(), name
@@ -64,12 +66,16 @@ def test_swarm_equals_inproc_for_every_kind(clean, schedule):
     stats = {r: json.loads((clean / "zenoh" / "logs" / f"{r}.stats.json").read_text())["step_breakdown"]
              for r in ("env", "agent-0")}
     steps, episodes = 12, 2
-    assert stats["env"]["world_step"]["count"] == episodes * steps
-    assert stats["env"]["wait_actions"]["count"] == episodes * (steps - 1)
-    assert stats["agent-0"]["wait_state"]["count"] == episodes * (steps + 1)
-    # (on the step schedule every step learns before it acts again: no separate act phase)
-    acted = sum(stats["agent-0"].get(phase, {}).get("count", 0) for phase in ("act", "learn"))
-    assert acted >= episodes * (steps - 1)
+    if rollout == "environment":  # one frame each way per agent and episode
+        assert stats["env"]["rollout"]["count"] == episodes and "world_step" not in stats["env"]
+        assert stats["agent-0"]["wait_trajectory"]["count"] == episodes and "wait_state" not in stats["agent-0"]
+    else:
+        assert stats["env"]["world_step"]["count"] == episodes * steps
+        assert stats["env"]["wait_actions"]["count"] == episodes * (steps - 1)
+        assert stats["agent-0"]["wait_state"]["count"] == episodes * (steps + 1)
+        # (on the step schedule every step learns before it acts again: no separate act phase)
+        acted = sum(stats["agent-0"].get(phase, {}).get("count", 0) for phase in ("act", "learn"))
+        assert acted >= episodes * (steps - 1)
     for phases in stats.values():
         assert {"seal", "put", "open"} <= set(phases)
         for figures in phases.values():
