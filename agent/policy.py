@@ -9,6 +9,7 @@ sent it. Both therefore draw the same actions. Numpy only: the environment proce
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Mapping
 
 import numpy as np
@@ -54,30 +55,49 @@ def entropy(pi: np.ndarray) -> float:
 
 
 class Policy:
-    """``pi_i(. | s)`` of one actor, remembering the last state asked for (an entropy and an
-    action on the same state compute it once)."""
+    """``pi_i(. | s)`` of one actor, remembered per state: within an episode the agents come back
+    to the same states again and again (once they have learned, they stand on the consensus
+    cell), and the same weights give the same pi, so each state's forward pass runs once.
+
+    A policy is asked about the states of one agent: arrays of one dtype and shape (a state of
+    another kind is refused, so that equal bytes can never stand for different states)."""
+
+    MAX_STATES = 1 << 16  # remembered states (an episode visits at most steps + 1)
 
     def __init__(self, layers: Layers) -> None:
         self.layers = layers
         self.n_actions = int(layers[-1][1].shape[0])
-        self._last: tuple[tuple, np.ndarray] | None = None
+        self._known: dict[bytes, tuple[np.ndarray, list[float], float]] = {}  # state -> pi, its cdf, cdf[-1]
+        self._kind: tuple[np.dtype, tuple[int, ...]] | None = None
+
+    def _of(self, obs: np.ndarray, state: bytes | None) -> tuple[np.ndarray, list[float], float]:
+        if self._kind is None:
+            self._kind = (obs.dtype, obs.shape)
+        elif obs.dtype != self._kind[0] or obs.shape != self._kind[1]:
+            raise ValueError(f"a state of {obs.dtype}{list(obs.shape)}: this policy acts on {self._kind[0]}{list(self._kind[1])}")
+        key = obs.tobytes() if state is None else state
+        known = self._known.get(key)
+        if known is None:
+            pi = softmax(forward(self.layers, obs))
+            cdf = np.cumsum(pi).tolist()
+            known = (pi, cdf, cdf[-1])
+            if len(self._known) < self.MAX_STATES:
+                self._known[key] = known
+        return known
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        state = (obs.dtype.str, obs.shape, obs.tobytes())
-        if self._last is not None and self._last[0] == state:
-            return self._last[1]
-        pi = softmax(forward(self.layers, obs))
-        self._last = (state, pi)
-        return pi
+        return self._of(obs, None)[0]
 
-    def act(self, rng: np.random.Generator, epsilon: float, obs: np.ndarray) -> int:
+    def act(self, rng: np.random.Generator, epsilon: float, obs: np.ndarray, state: bytes | None = None) -> int:
         """Epsilon-greedy over the actor: with probability ``epsilon`` a uniform action, else a
-        sample of pi (the policy is computed only when it is sampled)."""
+        sample of pi: the first action whose cumulative probability exceeds a uniform draw times
+        the total (the policy is computed only when it is sampled). ``state``: ``obs.tobytes()``,
+        if the caller has it already (a rollout asks every agent about the same state)."""
         n = self.n_actions
         if rng.random() < epsilon:
             return int(rng.integers(n))
-        cdf = np.cumsum(self(obs))
-        return int(min(np.searchsorted(cdf, rng.random() * cdf[-1], side="right"), n - 1))
+        _, cdf, total = self._of(obs, state)
+        return min(bisect_right(cdf, rng.random() * total), n - 1)
 
 
 # ------------------------------------------------------------ random state on the wire

@@ -26,7 +26,7 @@ from runtime import watchdog
 class Policy(Protocol):
     """An agent's action choice (:class:`agent.policy.Policy`)."""
 
-    def act(self, rng: np.random.Generator, epsilon: float, obs: np.ndarray) -> int: ...
+    def act(self, rng: np.random.Generator, epsilon: float, obs: np.ndarray, state: bytes | None = None) -> int: ...
 
 
 @dataclass
@@ -76,7 +76,8 @@ def rollout(world: GridWorld, actors: list[RolloutActor], episode: int) -> Rollo
     while not obs.last:
         watchdog.tick()
         o = obs.observation
-        obs = steps.send(np.array([a.policy.act(a.rng, a.epsilon, o) for a in actors], dtype=np.int64))
+        state = o.tobytes()
+        obs = steps.send(np.array([a.policy.act(a.rng, a.epsilon, o, state) for a in actors], dtype=np.int64))
         observations.append(obs.observation)
     record = finish(steps)
     return Rollout(np.stack(observations), *record.arrays(), record.terminated)

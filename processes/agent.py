@@ -196,7 +196,9 @@ class AgentShell:
             self.phase(e, "training")
         else:
             episode = play(learner, e, self.state(e, 0))
+        start = time.perf_counter()
         step = next(episode)
+        bus.times.add("act" if isinstance(step, Act) else "learn", time.perf_counter() - start)
         try:
             while True:
                 if isinstance(step, Act):

@@ -241,6 +241,8 @@ BAD_FLAGS = {
     "n-norm inf": (["--reward", "n-norm", "--n-norm", "inf"], "--n-norm"),
     "liveness inf": (["--liveness", "inf"], "--liveness"),
     "timeout nan": (["--timeout", "nan"], "--timeout"),
+    "rollout bogus": (["--rollout", "sideways"], "--rollout"),
+    "environment rollout, step schedule": (["--schedule", "step", "--rollout", "environment"], "--rollout"),
 }
 
 

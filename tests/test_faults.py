@@ -55,12 +55,20 @@ def test_inject_revert_and_topology_at_runtime(clean):
         wait_for_episodes(out, 2, AGENTS, proc)
         env = child_pid(out, "env")
         os.kill(env, signal.SIGSTOP)
+        time.sleep(1.5)  # every agent has sent the environment its actor by now, and waits
         status = run("status", "--run", str(out), "--json")
         assert status.returncode == 0, status.stderr
         state = json.loads(status.stdout)
-        assert state["episodes"] == episodes and state["pending"] == []
+        assert state["episodes"] == episodes and state["pending"] == [] and state["rollout"] == "environment"
         assert set(state["processes"]) == {"env", "agent/0", "agent/1", "agent/2"}
+        assert {p["phase"] for p in state["processes"].values()} == {"rollout"}, state["processes"]
         at = state["episode"] + 2
+        r = run("rollout", "--run", str(out), "--mode", "lockstep", "--at-episode", str(at + 1))
+        assert r.returncode == 0 and r.stdout.strip() == f"episodes are played by lockstep from episode {at + 1} on", r.stderr
+        r = run("rollout", "--run", str(out), "--mode", "environment", "--at-episode", str(at + 4))
+        assert r.returncode == 0, r.stderr
+        r = run("rollout", "--run", str(out), "--mode", "sideways")
+        assert r.returncode == 2 and r.stderr.strip() == "error: --mode: unknown rollout 'sideways'; choose environment or lockstep"
         r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "adversarial", "--at-episode", str(at))
         assert r.returncode == 0, r.stderr
         assert r.stdout.strip() == f"agent 1 becomes adversarial at episode {at} (consensus round {2 * at})"
@@ -82,7 +90,9 @@ def test_inject_revert_and_topology_at_runtime(clean):
         state = json.loads(run("status", "--run", str(out), "--json").stdout)
         assert state["pending"] == [
             {"agent": 1, "behaviour": "adversarial"},
+            {"rollout": "lockstep"},
             {"topology": "line-3", "edges": [[0, 1], [1, 2]]},
+            {"rollout": "environment"},
             {"agent": 1, "behaviour": "cooperative"},
         ]
         text = run("status", "--run", str(out)).stdout
@@ -110,8 +120,10 @@ def test_inject_revert_and_topology_at_runtime(clean):
     log = events(out)
     kinds = [e["event"] for e in log]
     assert kinds.count("inject") == 2 and kinds.count("topology") == 1 and kinds.count("fault") == 0
+    assert kinds.count("rollout") == 2
     applied = [e for e in log if e["event"] == "applied"]
-    assert [(e["episode"], e["round"]) for e in applied] == [(at, 2 * at), (at + 3, 2 * at + 6), (at + 6, 2 * at + 12)]
+    assert [(e["episode"], e["round"]) for e in applied] == [(at, 2 * at), (at + 1, 2 * at + 2), (at + 3, 2 * at + 6),
+                                                             (at + 4, 2 * at + 8), (at + 6, 2 * at + 12)]
     assert all("who" in e for e in log if e["event"] in ("inject", "topology"))
 
 
