@@ -316,8 +316,8 @@ def test_neighbours_parameters_must_fit_the_agents_networks():
 
     from agent.learner import make_learner
     from agent.networks import get_params
-    from processes.agent import AgentShell, parameter_spec
     from config import RunConfig
+    from processes.agent import AgentShell, parameter_spec
     from protocol.messages import ProtocolError
     from topologies.weights import metropolis_weights
 

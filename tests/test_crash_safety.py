@@ -10,8 +10,8 @@ import pytest
 import torch
 from conftest import TINY, assert_one_line_error
 
-from processes.agent import load_checkpoint
 from coordinator.outputs import RunWriter, TornFile
+from processes.agent import load_checkpoint
 from runtime.checkpoint import CheckpointError
 from runtime.files import DirectoryLocked, lock_directory
 
