@@ -1,15 +1,20 @@
-"""The swarm against the in-process runner, wall time of whole runs, in the three settings of the
-speed targets, side by side in one run of this script.
+"""The swarm against the in-process runner: wall time of whole runs, side by side in one run of this script.
 
-    python benchmarks/bench_ratios.py [--agents 5] [--early-episodes 40] [--paper-episodes 10]
-        [--step-episodes 3] [--step-steps 200] [--repeats 2] [--json FILE]
+    python benchmarks/bench_ratios.py [--only NAME ...] [--repeats 1] [--baseline PYTHON] [--json FILE]
 
-Settings (each run as a fresh ``swarm run`` process, both transports alternating, ``--repeats``
-times): *early end* (``--episode-end consensus``: episodes end once every agent is on the
-consensus cell, so training weighs more), *paper* (fixed 1000-step episodes, the default; the
-paper runs 200 of them, this runs ``--paper-episodes``), and the *step* schedule (a consensus
-round every step). Prints the median wall time of each transport, the ratio swarm / in-process,
-and whether the two wrote the same ``episodes.csv`` (they must).
+Settings (each a fresh ``swarm run`` process, the two transports alternating, ``--repeats``
+times; the default rollout, ``auto``):
+
+* ``readme``: README command 1, 5 agents, 200 episodes of 1000 fixed steps (the paper's setting);
+* ``paper-20``, ``paper-50``: the paper's setting with 20 and 50 agents, 10 episodes of 1000 steps;
+* ``early``: 5 agents, 40 episodes that end once every agent is on the consensus cell;
+* ``step-5``, ``step-20``: the step schedule (lockstep rollouts, a consensus round per step), 3
+  episodes of 200 steps, 5 and 20 agents.
+
+``--baseline PYTHON``: also run ``readme`` on the swarm with the interpreter of another checkout
+(its own virtual environment, e.g. of commit 8067b5a), from that checkout's directory. Prints the
+median wall time of each, the ratio swarm / in-process (and swarm / baseline swarm), and whether
+the runs wrote the same ``episodes.csv`` (they must).
 """
 
 from __future__ import annotations
@@ -23,12 +28,20 @@ import tempfile
 import time
 from pathlib import Path
 
-SWARM = [sys.executable, "-m", "swarm"]
+SETTINGS: dict[str, list[str]] = {
+    "readme": ["--agents", "5"],
+    "paper-20": ["--agents", "20", "--episodes", "10"],
+    "paper-50": ["--agents", "50", "--episodes", "10", "--grid-size", "10"],
+    "early": ["--agents", "5", "--episodes", "40", "--episode-end", "consensus"],
+    "step-5": ["--agents", "5", "--episodes", "3", "--steps", "200", "--schedule", "step"],
+    "step-20": ["--agents", "20", "--episodes", "3", "--steps", "200", "--schedule", "step"],
+}
 
 
-def timed(args: list[str], out: Path) -> float:
+def timed(python: str, args: list[str], out: Path, cwd: Path | None = None) -> float:
     started = time.monotonic()
-    proc = subprocess.run([*SWARM, "run", "--out", str(out), "--no-progress", *args], capture_output=True, text=True)
+    proc = subprocess.run([python, "-m", "swarm", "run", "--out", str(out), "--no-progress", "--seed", "1", *args],
+                          capture_output=True, text=True, cwd=cwd)
     if proc.returncode != 0:
         raise SystemExit(f"swarm run {' '.join(args)} failed: {proc.stderr.strip()[-300:]}")
     return time.monotonic() - started
@@ -36,36 +49,37 @@ def timed(args: list[str], out: Path) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--agents", type=int, default=5)
-    ap.add_argument("--early-episodes", type=int, default=40)
-    ap.add_argument("--paper-episodes", type=int, default=10)
-    ap.add_argument("--step-episodes", type=int, default=3)
-    ap.add_argument("--step-steps", type=int, default=200)
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--only", nargs="*", choices=list(SETTINGS), help="run these settings only (default: all)")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--baseline", help="the python of another checkout: readme on its swarm too")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
-    common = ["--agents", str(a.agents), "--seed", "1"]
-    settings = {
-        "early end": [*common, "--episodes", str(a.early_episodes), "--episode-end", "consensus"],
-        "paper (fixed 1000 steps)": [*common, "--episodes", str(a.paper_episodes)],
-        "step schedule": [*common, "--episodes", str(a.step_episodes), "--steps", str(a.step_steps), "--schedule", "step"],
-    }
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, args in settings.items():
+        for name in a.only or SETTINGS:
+            args = SETTINGS[name]
             times: dict[str, list[float]] = {"inproc": [], "zenoh": []}
             same = True
             for r in range(a.repeats):
                 for transport in ("inproc", "zenoh"):
-                    out = Path(tmp) / f"{name[:5]}-{transport}-{r}"
-                    times[transport].append(timed([*args, "--transport", transport], out))
-                same &= (Path(tmp) / f"{name[:5]}-inproc-{r}" / "episodes.csv").read_text() == (
-                    Path(tmp) / f"{name[:5]}-zenoh-{r}" / "episodes.csv").read_text()
+                    times[transport].append(timed(sys.executable, [*args, "--transport", transport],
+                                                  Path(tmp) / f"{name}-{transport}-{r}"))
+                same &= (Path(tmp) / f"{name}-inproc-{r}" / "episodes.csv").read_text() == (
+                    Path(tmp) / f"{name}-zenoh-{r}" / "episodes.csv").read_text()
             med = {t: statistics.median(v) for t, v in times.items()}
             results[name] = {"args": args, "inproc_s": times["inproc"], "zenoh_s": times["zenoh"],
                              "ratio": round(med["zenoh"] / med["inproc"], 2), "identical": same}
-            print(f"{name:26s} in-process {med['inproc']:6.1f} s, swarm {med['zenoh']:6.1f} s: "
-                  f"{results[name]['ratio']:.2f}x; same episodes.csv: {same}", flush=True)
+            line = (f"{name:9s} in-process {med['inproc']:7.1f} s, swarm {med['zenoh']:7.1f} s: "
+                    f"{results[name]['ratio']:.2f}x; same episodes.csv: {same}")
+            if name == "readme" and a.baseline:
+                checkout = Path(a.baseline).resolve().parents[2]  # .../checkout/.venv/bin/python
+                base = timed(a.baseline, [*args, "--transport", "zenoh"], Path(tmp) / "readme-baseline", cwd=checkout)
+                results[name] |= {"baseline_swarm_s": base, "baseline": str(checkout),
+                                  "vs_baseline": round(med["zenoh"] / base, 3),
+                                  "baseline_identical": (Path(tmp) / "readme-baseline" / "episodes.csv").read_text()
+                                  == (Path(tmp) / "readme-zenoh-0" / "episodes.csv").read_text()}
+                line += f"; baseline swarm {base:.1f} s: {results[name]['vs_baseline']:.3f}x"
+            print(line, flush=True)
     if a.json:
         a.json.write_text(json.dumps(results, indent=1) + "\n")
 

@@ -1,12 +1,14 @@
 """How the swarm scales with the number of agents, beside the floor of its pattern, in one run.
 
     python benchmarks/bench_scale.py [--agents 5,10,20,50,100] [--episodes 3] [--steps 200]
-        [--schedules episode,step] [--transports inproc,zenoh] [--json FILE] [--png FILE]
+        [--schedules episode,step] [--transports inproc,zenoh] [--rollout lockstep] [--json FILE] [--png FILE]
 
 For every N: the bare-lockstep floor (benchmarks/floor.py: 1 env + N agent processes over Zenoh,
 no sealing, no validation, a 30-30 MLP forward per agent) and the same floor with this project's
 sealed messages (``--sealed``), then short runs of ``swarm run`` on a ring (and on the complete
-graph up to N = 20), for each schedule and transport, each a fresh ``swarm run`` process:
+graph up to N = 20), for each schedule and transport, each a fresh ``swarm run`` process (the
+episode schedule with ``--rollout``, by default ``lockstep``: this benchmark measures the lockstep
+step; ``benchmarks/bench_ratios.py`` the whole runs of the default rollouts):
 start-up (from the command to the ``ready`` event: every process has said hello and the first
 episode is released), time per episode after the first, the environment's lockstep step
 (median, p99), the agents' consensus round (median), every process's peak RSS and PSS (the fork
@@ -41,10 +43,11 @@ def grid_for(n: int) -> int:
     return max(6, math.ceil(math.sqrt(2 * n)))
 
 
-def one_run(n: int, graph: str, schedule: str, transport: str, episodes: int, steps: int, work: Path) -> dict:
+def one_run(n: int, graph: str, schedule: str, transport: str, episodes: int, steps: int, work: Path,
+            rollout: str = "lockstep") -> dict:
     out = work / f"n{n}-{graph}-{schedule}-{transport}"
     cfg = work / f"{schedule}.yaml"
-    cfg.write_text(f"learning: {{schedule: {schedule}}}\n")
+    cfg.write_text(f"learning: {{schedule: {schedule}}}\nrollout: {rollout if schedule == 'episode' else 'lockstep'}\n")
     args = ["run", "--out", str(out), "--agents", str(n), "--episodes", str(episodes), "--steps", str(steps),
             "--grid-size", str(grid_for(n)), "--config", str(cfg), "--transport", transport, "--no-progress", "--seed", "1"]
     if n >= 100:  # a bound for a machine slower than ours
@@ -161,6 +164,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--schedules", default="episode,step")
     ap.add_argument("--transports", default="inproc,zenoh")
+    ap.add_argument("--rollout", default="lockstep", choices=("lockstep", "environment"), help="of the episode schedule's runs")
     ap.add_argument("--floor-steps", type=int, default=500)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--png", type=Path)
@@ -191,11 +195,13 @@ def main() -> None:
                 for schedule in a.schedules.split(","):
                     for transport in a.transports.split(","):
                         key = f"{transport} {schedule} {graph}"
-                        row = one_run(n, graph, schedule, transport, a.episodes, a.steps, Path(tmp))
+                        row = one_run(n, graph, schedule, transport, a.episodes, a.steps, Path(tmp), a.rollout)
                         results["runs"].setdefault(key, {})[str(n)] = row
                         ratio = ""
-                        if "step_median_us" in row:
-                            ratio = f" ({row['step_median_us'] / f['median_us']:.2f}x the floor)"
+                        step = row.get("step_median_us")
+                        if step is not None and step == step:  # (not NaN: a lockstep step was played)
+                            ratio = (f" ({row['step_median_us'] / f['median_us']:.2f}x the floor, "
+                                     f"{row['step_median_us'] / results['ping_pong']['median_us']:.2f}x the ping-pong)")
                         print(f"  {key:28s} {json.dumps(row)}{ratio}", flush=True)
     if a.json:
         a.json.write_text(json.dumps(results, indent=1) + "\n")

@@ -1,6 +1,6 @@
 """The floor of the lockstep pattern: what one environment step costs with nothing but Zenoh and Python.
 
-    python benchmarks/floor.py --agents N [--steps 1000] [--sealed] [--json]
+    python benchmarks/floor.py --agents N [--steps 1000] [--sealed [--layout lockstep|msgpack|unsealed]] [--json]
 
 One environment process (this one) and N agent processes on loopback, each with its own Zenoh
 session, linked as the swarm links them (``swarm run --links auto``): peers in a mesh, or above
@@ -12,9 +12,13 @@ with ``--json``).
 
 ``--sealed``: the same pattern with this project's messages: the environment seals a ``State``
 and opens N ``Action`` frames, each agent opens the state and seals its action
-(:class:`protocol.auth.Sealer`: msgpack, tags, pydantic validation), and nothing else of the
-swarm (no bus, no learner, no membership). The difference to the bare floor is what the message
-layer costs in a lockstep step; the difference to the swarm, everything else.
+(:class:`protocol.auth.Sealer`), and nothing else of the swarm (no bus, no learner, no
+membership). The difference to the bare floor is what the message layer costs in a lockstep
+step; the difference to the swarm, everything else. ``--layout`` chooses the message layer:
+``lockstep`` (today's: the binary layout of protocol/lockstep.py, one keyed BLAKE2b of the frame
+per reader), ``msgpack`` (before it: msgpack and pydantic, SHA-256 then a BLAKE2b tag per reader),
+or ``unsealed`` (the binary layout with no tag and no check of one: what would be left in Python
+if the transport authenticated the roles, a router's per-role access control).
 """
 
 from __future__ import annotations
@@ -50,20 +54,39 @@ def star(n: int) -> bool:
 RUN = "floor"  # the run id of the sealed frames
 
 
-def _sealer(role: str, n: int):
+class _Unsealed:
+    """The lockstep layout without tags: packs and parses as the sealer does, checks no tag."""
+
+    def __init__(self, role: str) -> None:
+        from protocol import lockstep
+
+        self.lockstep, self.code = lockstep, lockstep.code(role)
+
+    def seal(self, message, key: str) -> bytes:
+        return self.lockstep.pack(message, self.code, key, 0, 0, [])
+
+    def open(self, frame: bytes, key: str, expected=None):
+        body = frame[:-2]
+        fields, env = self.lockstep.header(body, key)
+        return self.lockstep.parse(body, fields), env
+
+
+def _sealer(role: str, n: int, layout: str = "lockstep"):
     from protocol.auth import Credentials, Sealer
 
-    return Sealer(Credentials.issue(bytes(32), RUN, role, n))
+    if layout == "unsealed":
+        return _Unsealed(role)
+    return Sealer(Credentials.issue(bytes(32), RUN, role, n), lockstep_layout=layout == "lockstep")
 
 
-def agent(i: int, n: int, endpoint: str, sealed: bool) -> None:
+def agent(i: int, n: int, endpoint: str, sealed: bool, layout: str = "lockstep") -> None:
     import zenoh
 
     from protocol.keys import Keys
     from protocol.messages import Action, State
 
     keys = Keys(RUN)
-    sealer = _sealer(f"agent/{i}", n) if sealed else None
+    sealer = _sealer(f"agent/{i}", n, layout) if sealed else None
     rng = np.random.default_rng(i)
     w1, w2, w3 = (rng.normal(size=s).astype(np.float32) for s in ((n, 30), (30, 30), (30, 5)))
     with (_session([], [endpoint], "client") if star(n) else _session(["tcp/127.0.0.1:0"], [endpoint])) as s:
@@ -86,9 +109,9 @@ def agent(i: int, n: int, endpoint: str, sealed: bool) -> None:
                 pub.put(sealer.seal(Action(epoch=0, agent=i, episode=0, t=state.t, action=int(np.argmax(h))), keys.action(i)))
 
 
-def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False) -> dict:
+def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False, layout: str = "lockstep") -> dict:
     """Median and p99 of one lockstep step (publish a state, receive N actions) with N agents;
-    ``sealed``: with this project's sealed, validated messages."""
+    ``sealed``: with this project's sealed, validated messages (of ``layout``)."""
     import zenoh
 
     from protocol.keys import Keys
@@ -96,10 +119,10 @@ def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False) -> 
     from protocol.session import free_port
 
     keys = Keys(RUN)
-    sealer = _sealer("env", n) if sealed else None
+    sealer = _sealer("env", n, layout) if sealed else None
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs = [subprocess.Popen([sys.executable, __file__, "--agent", str(i), "--agents", str(n), "--endpoint", endpoint,
-                               *(["--sealed"] if sealed else [])]) for i in range(n)]
+                               *(["--sealed", "--layout", layout] if sealed else [])]) for i in range(n)]
     try:
         with _session([endpoint], [], "router" if star(n) else "peer") as s:
             pub = s.declare_publisher(keys.state, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
@@ -133,7 +156,8 @@ def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False) -> 
                 times.append(time.perf_counter() - t0)
             pub.put(b"quit")
         us = np.array(times[warmup:]) * 1e6
-        return {"agents": n, "steps": steps, "sealed": sealed, "links": "star" if star(n) else "mesh", "median_us": float(np.median(us)),
+        return {"agents": n, "steps": steps, "sealed": sealed, "layout": layout if sealed else None,
+                "links": "star" if star(n) else "mesh", "median_us": float(np.median(us)),
                 "p99_us": float(np.percentile(us, 99))}
     finally:
         deadline = time.monotonic() + 10
@@ -150,15 +174,17 @@ def main() -> None:
     ap.add_argument("--agents", type=int, default=5)
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--sealed", action="store_true", help="with this project's sealed, validated messages")
+    ap.add_argument("--layout", choices=("lockstep", "msgpack", "unsealed"), default="lockstep",
+                    help="the message layer of --sealed (see above)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--agent", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--endpoint", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.agent is not None:
-        agent(a.agent, a.agents, a.endpoint, a.sealed)
+        agent(a.agent, a.agents, a.endpoint, a.sealed, a.layout)
         return
-    result = floor(a.agents, a.steps, sealed=a.sealed)
-    what = "sealed lockstep" if a.sealed else "bare lockstep"
+    result = floor(a.agents, a.steps, sealed=a.sealed, layout=a.layout)
+    what = f"sealed ({a.layout}) lockstep" if a.sealed else "bare lockstep"
     print(json.dumps(result) if a.json else f"{what}, {a.agents} agents: median {result['median_us']:.0f} us, "
           f"p99 {result['p99_us']:.0f} us per step")
 

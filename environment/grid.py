@@ -7,6 +7,7 @@ algorithm can be plugged into the same world.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,24 @@ def move(positions: np.ndarray, actions: np.ndarray, grid_size: int) -> np.ndarr
     return rows * grid_size + cols
 
 
+@functools.lru_cache(maxsize=64)
+def transitions(grid_size: int) -> np.ndarray:
+    """``T[s, a]``: the cell that action ``a`` leads to from cell ``s`` (:func:`move` of every pair,
+    computed once per grid: a step is then one lookup)."""
+    cells = np.arange(grid_size * grid_size, dtype=np.int64)
+    table = np.stack([move(cells, np.full(len(cells), a), grid_size) for a in range(N_ACTIONS)], axis=1)
+    table.flags.writeable = False
+    return table
+
+
+@functools.lru_cache(maxsize=256)
+def offset_table(target: int, grid_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`offsets` of every cell to ``target`` (float64, exact: they are small integers)."""
+    dx, dy = offsets(np.arange(grid_size * grid_size, dtype=np.int64), target, grid_size)
+    dx.flags.writeable = dy.flags.writeable = False
+    return dx, dy
+
+
 @dataclass(frozen=True)
 class StepResult:
     positions: np.ndarray  # (N,) cell indices after the move
@@ -104,6 +123,8 @@ class GridWorld:
             raise ValueError(f"target must be a cell in 0..{cells - 1}, got {self.target}")
         self.reward_fn = make_reward(reward, n_norm) if isinstance(reward, str) else reward
         self.rng = np.random.default_rng(seed)
+        self._transitions = transitions(grid_size)
+        self._offsets = offset_table(self.target, grid_size)
         self.positions = np.zeros(n_agents, dtype=np.int64)
         self.t = 0
 
@@ -115,14 +136,14 @@ class GridWorld:
         return self.positions.copy()
 
     def rewards_at(self, positions: np.ndarray) -> np.ndarray:
-        dx, dy = offsets(positions, self.target, self.grid_size)
-        return np.asarray(self.reward_fn(dx, dy), dtype=np.float64)
+        dx, dy = self._offsets
+        return np.asarray(self.reward_fn(dx[positions], dy[positions]), dtype=np.float64)
 
     def step(self, actions: np.ndarray) -> StepResult:
         actions = np.asarray(actions, dtype=np.int64)
         if actions.shape != (self.n_agents,) or actions.min() < 0 or actions.max() >= N_ACTIONS:
             raise ValueError(f"need one action in 0..{N_ACTIONS - 1} per agent, got {actions.tolist()}")
-        self.positions = move(self.positions, actions, self.grid_size)
+        self.positions = self._transitions[self.positions, actions]
         self.t += 1
         all_on_target = bool((self.positions == self.target).all())
         terminated = all_on_target and self.episode_end == "consensus"

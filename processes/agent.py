@@ -202,8 +202,8 @@ class AgentShell:
         try:
             while True:
                 if isinstance(step, Act):
-                    bus.send(bus.keys.action(self.id), Action(agent=self.id, episode=e, t=step.t, action=step.action,
-                                                             epoch=bus.epoch))
+                    bus.send(bus.keys.action(self.id), Action.model_construct(  # (its own action: nothing to validate)
+                        agent=self.id, episode=e, t=step.t, action=step.action, epoch=bus.epoch))
                     observed = self.state(e, step.t + 1)
                     if phases and observed.last:
                         self.phase(e, "training")

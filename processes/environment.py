@@ -121,9 +121,10 @@ class EnvironmentShell:
         episode = serve_episode(self.world, e)
         obs = next(episode)
         while True:
-            bus.send(bus.keys.state, State(episode=e, t=obs.t, positions=obs.positions, observation=obs.observation,
-                                          rewards=obs.rewards, epoch=bus.epoch, terminated=obs.terminated,
-                                          truncated=obs.truncated))
+            # (model_construct: the world's own arrays need no validation; every receiver checks the frame)
+            bus.send(bus.keys.state, State.model_construct(
+                episode=e, t=obs.t, positions=obs.positions, observation=obs.observation, rewards=obs.rewards,
+                epoch=bus.epoch, terminated=obs.terminated, truncated=obs.truncated))
             if obs.last:
                 break
             sent = time.perf_counter()

@@ -49,9 +49,10 @@ from typing import Any
 
 import msgpack
 
+from protocol import lockstep
 from protocol.acl import role_login
 from protocol.keys import Keys
-from protocol.messages import KINDS, MAX_FRAME, SCHEMA_VERSION, Message, ProtocolError, validate_body
+from protocol.messages import KINDS, MAX_FRAME, SCHEMA_VERSION, Action, Message, ProtocolError, State, validate_body
 from runtime.files import fsync_directory
 from runtime.roles import COORDINATOR, ENV, OPERATOR, agent, agent_id, is_role
 
@@ -262,13 +263,17 @@ class Sealer:
     """Seals the frames one process sends and opens the ones it receives, for one run, as the role
     its credentials name."""
 
-    def __init__(self, credentials: Credentials, incarnation: int = 0) -> None:
+    def __init__(self, credentials: Credentials, incarnation: int = 0, *, lockstep_layout: bool = True) -> None:
         self.credentials = c = credentials
         self.run_id, self.sender, self.incarnation = c.run_id, c.role, incarnation
+        # State and Action in the binary layout of protocol/lockstep.py (False: msgpack, as before it; benchmarks)
+        self.lockstep_layout = lockstep_layout
+        self._code = lockstep.code(c.role)
         self.keys = Keys(c.run_id)
         self._agents = [r for r in c.send if agent_id(r) is not None]
         self._from: dict[str, bytes] = {}  # sender -> K_{sender->me}; senders are roles of the run
         self._readers: dict[str, list[str]] = {}  # key -> the roles its frames are sealed for
+        self._lockstep_tags: dict[str, list[tuple[int, bytes]]] = {}  # key -> (reader code, K_{me->reader}) of each reader
         # Above every number an earlier incarnation on this host used; next() is atomic, so
         # threads that seal at once (replies on Zenoh's thread) never share a number.
         self._seq = itertools.count(time.time_ns() + 1)
@@ -293,6 +298,15 @@ class Sealer:
         """The sealed frame of ``message`` published on ``key`` for ``to`` (default: the roles that
         read ``key``), and its sequence number."""
         seq = next(self._seq)
+        if self.lockstep_layout and isinstance(message, (State, Action)):
+            tags = self._lockstep_tags.get(key) if to is None else None
+            if tags is None:
+                send = self.credentials.send
+                tags = [(lockstep.code(r), send[r]) for r in (self.readers(key) if to is None else to)
+                        if lockstep.code(r) is not None]
+                if to is None and len(self._lockstep_tags) < 4096:
+                    self._lockstep_tags[key] = tags
+            return lockstep.pack(message, self._code, key, self.incarnation, seq, tags), seq
         payload = msgpack.packb(
             {"v": SCHEMA_VERSION, "kind": message.kind, "run": self.run_id, "from": self.sender, "key": key,
              "inc": self.incarnation, "seq": seq, "body": message.model_dump()},
@@ -340,6 +354,8 @@ class Sealer:
         ``owner`` overrides who may send on ``key`` (the coordinator, for replies to queries)."""
         if len(frame) > MAX_FRAME:
             raise Rejected("size", f"{len(frame)} bytes, more than {MAX_FRAME}")
+        if self.lockstep_layout and lockstep.is_lockstep(frame):
+            return self._open_lockstep(frame, key, expected, replay_check)
         sender, payload = self._authenticate(frame)
         try:
             env = msgpack.unpackb(payload, raw=False, strict_map_key=True)
@@ -356,6 +372,8 @@ class Sealer:
         if env["key"] != key:
             raise Rejected("replay", f"sealed for {env['key']!r}, received on {key}")
         kind = env["kind"]
+        if self.lockstep_layout and kind in ("state", "action"):
+            raise Rejected("schema", f"a {kind} travels in the lockstep layout, not in msgpack")
         owner = owner or self.keys.owner(key)
         if owner is None or owner not in ("*", sender) or (owner == "*" and sender == OPERATOR):
             raise Rejected("sender", f"{sender} may not publish on {key}")
@@ -365,12 +383,7 @@ class Sealer:
         inc, seq = env["inc"], env["seq"]
         if not isinstance(inc, int) or not isinstance(seq, int):
             raise Rejected("schema", "incarnation and sequence number must be integers")
-        seen = self._last.get((sender, key)) if replay_check else None
-        if seen is not None:
-            if seq <= seen.get(inc, -1):
-                raise Rejected("replay", f"{kind} #{seq} from {sender} seen already")
-            if inc not in seen and len(seen) >= INCARNATIONS_KEPT and inc < min(seen):
-                raise Rejected("replay", f"{kind} of {sender}'s incarnation {inc}, older than the {INCARNATIONS_KEPT} kept")
+        self._check_sequence(sender, key, kind, inc, seq, replay_check, note=False)
         cls = KINDS.get(kind) if isinstance(kind, str) else None
         if cls is None or (expected and cls not in expected):
             raise Rejected("schema", f"unexpected message kind {kind!r} on {key}")
@@ -381,6 +394,40 @@ class Sealer:
         if replay_check:
             self._note(sender, key, inc, seq)
         return message, env
+
+    def _open_lockstep(self, frame: bytes, key: str, expected, replay_check: bool) -> tuple[Message, dict]:
+        """A frame of the lockstep layout (:mod:`protocol.lockstep`), checked as :meth:`open` checks the others."""
+        try:
+            if self._code is None:
+                raise lockstep.LockstepFrameError("auth", f"not sealed for {self.sender}")
+            code, body, sealed = lockstep.split(frame, self._code)
+            sender = lockstep.role_of(code)
+            lockstep.check_tag(self._key_from(sender), body, sealed)
+            fields, env = lockstep.header(body, key)
+            if self.keys.owner(key) != sender:
+                raise Rejected("sender", f"{sender} may not publish on {key}")
+            self._check_sequence(sender, key, env["kind"], env["inc"], env["seq"], replay_check, note=False)
+            message = lockstep.parse(body, fields)
+        except lockstep.LockstepFrameError as exc:
+            raise Rejected(exc.reason, str(exc).split(": ", 1)[1]) from None
+        if expected and type(message) not in expected:
+            raise Rejected("schema", f"unexpected message kind {env['kind']!r} on {key}")
+        if replay_check:
+            self._note(sender, key, env["inc"], env["seq"])
+        return message, env
+
+    def _check_sequence(self, sender: str, key: str, kind: str, inc: int, seq: int, replay_check: bool,
+                        note: bool = True) -> None:
+        """Refuse a sequence number not above the last one of ``sender``'s incarnation on ``key``;
+        ``note`` it as the last one (else the caller does, once the frame has passed every check)."""
+        seen = self._last.get((sender, key)) if replay_check else None
+        if seen is not None:
+            if seq <= seen.get(inc, -1):
+                raise Rejected("replay", f"{kind} #{seq} from {sender} seen already")
+            if inc not in seen and len(seen) >= INCARNATIONS_KEPT and inc < min(seen):
+                raise Rejected("replay", f"{kind} of {sender}'s incarnation {inc}, older than the {INCARNATIONS_KEPT} kept")
+        if replay_check and note:
+            self._note(sender, key, inc, seq)
 
     def _note(self, sender: str, key: str, inc: int, seq: int) -> None:
         seen = self._last.setdefault((sender, key), {})

@@ -75,11 +75,81 @@ def test_the_frame_carries_one_tag_per_reader_under_the_directed_keys():
         receive = mac(SECRET, f"swarm/receive/{RUN}/{reader}".encode())
         assert tag == tag_of(mac(receive, b"swarm/from/agent/1"), payload)
     assert msgpack.unpackb(payload, raw=False)["from"] == "agent/1"
-    # an action is read by the environment alone; a state by every agent; a hello by the coordinator
-    assert set(msgpack.unpackb(sealer("agent/1").seal(Action(epoch=0, agent=1, episode=0, t=0, action=1), K.action(1)))[2]) == {"env"}
-    state = State(epoch=0, episode=0, t=0, positions=np.zeros(N, dtype=np.int64), observation=np.zeros(N, dtype=np.float32))
-    assert set(msgpack.unpackb(sealer("env").seal(state, K.state))[2]) == {f"agent/{i}" for i in range(N)}
+    # a hello is read by the coordinator; an action by the environment alone, a state by every
+    # agent (both in the lockstep layout: one tag per reader, test_lockstep_frames_carry_a_tag_per_reader)
     assert set(msgpack.unpackb(sealer("env").seal(Hello(role="env", pid=1, epoch=0), K.hello))[2]) == {"coordinator"}
+
+
+def lockstep_tags(frame: bytes) -> dict[int, bytes]:
+    """The tags of a lockstep frame by reader code, read from its definition (protocol/lockstep.py)."""
+    count = int.from_bytes(frame[-2:], "little")
+    start = len(frame) - 2 - 20 * count
+    return {int.from_bytes(frame[start + 20 * k:start + 20 * k + 4], "little", signed=True): frame[start + 20 * k + 4:start + 20 * k + 20]
+            for k in range(count)}
+
+
+def same_state(a: State, b: State) -> bool:
+    arrays = ("positions", "observation", "rewards")
+    return all(getattr(a, f) == getattr(b, f) for f in ("epoch", "episode", "t", "terminated", "truncated")) and all(
+        (getattr(a, f) is None and getattr(b, f) is None) or (
+            getattr(a, f).dtype == getattr(b, f).dtype and getattr(a, f).tobytes() == getattr(b, f).tobytes()) for f in arrays)
+
+
+def test_lockstep_frames_carry_a_tag_per_reader():
+    """A state and an action in the lockstep layout: ``body || (reader, tag)* || count``, tag =
+    BLAKE2b-128(body, key=K_{from->reader}); the body names the sender (-1: the environment)."""
+    state = State(epoch=2, episode=3, t=4, positions=np.arange(N, dtype=np.int64), observation=np.ones(N, dtype=np.float32),
+                  rewards=np.full(N, -2.0), truncated=True)
+    frame = sealer("env").seal(state, K.state)
+    assert frame[:4] == b"SWL\x04"
+    tags = lockstep_tags(frame)
+    assert set(tags) == set(range(N))  # the readers of the state: every agent
+    body = frame[:len(frame) - 2 - 20 * N]
+    assert int.from_bytes(body[8:12], "little", signed=True) == -1
+    for i, tag in tags.items():
+        receive = mac(SECRET, f"swarm/receive/{RUN}/agent/{i}".encode())
+        assert tag == hashlib.blake2b(body, key=mac(receive, b"swarm/from/env"), digest_size=TAG_BYTES).digest()
+    got, env = sealer("agent/2").open(frame, K.state)
+    assert same_state(got, state) and (env["from"], env["kind"]) == ("env", "state")
+    first = State(epoch=0, episode=0, t=0, positions=np.zeros(N, dtype=np.int64), observation=np.zeros(N, dtype=np.float32))
+    assert same_state(sealer("agent/0").open(sealer("env").seal(first, K.state), K.state)[0], first)
+    action = sealer("agent/1").seal(Action(epoch=0, agent=1, episode=0, t=7, action=3), K.action(1))
+    assert set(lockstep_tags(action)) == {-1}
+    assert sealer("env").open(action, K.action(1))[0] == Action(epoch=0, agent=1, episode=0, t=7, action=3)
+
+
+def test_what_a_receiver_drops_of_lockstep_frames():
+    """Reason by reason, as for the other frames: tampered or forged (auth), on another key or
+    again (replay), on a key that is not the sender's (sender), of the wrong length, NaN, or in
+    msgpack (schema)."""
+    env, agent1, receiver = sealer("env"), sealer("agent/1"), sealer("agent/2")
+    state = State(epoch=0, episode=0, t=1, positions=np.zeros(N, dtype=np.int64), observation=np.zeros(N, dtype=np.float32),
+                  rewards=np.zeros(N))
+    frame = env.seal(state, K.state)
+    for i in (0, 10, 40, len(frame) - 30):
+        bad = bytearray(frame)
+        bad[i] ^= 1
+        assert reason(lambda: receiver.open(bytes(bad), K.state)) == "auth", i
+    assert reason(lambda: receiver.open(frame[:-2] + b"\x00\x00", K.state)) == "auth"  # no tags at all
+    assert reason(lambda: sealer("coordinator").open(frame, K.state)) == "auth"  # not sealed for it
+    assert reason(lambda: receiver.open(frame, K.action(1))) == "replay"
+    receiver.open(frame, K.state)
+    assert reason(lambda: receiver.open(frame, K.state)) == "replay"
+    everyone = [f"agent/{i}" for i in range(N)] + ["env"]
+    assert reason(lambda: receiver.open(agent1.seal(state, K.state, to=everyone[:1] + everyone[2:]), K.state)) == "sender"
+    # agent 1 re-tags the environment's body with its own key: the body names the environment
+    body = frame[:len(frame) - 2 - 20 * N]
+    retagged = body + (2).to_bytes(4, "little") + hashlib.blake2b(body, key=Credentials.issue(SECRET, RUN, "agent/1", N).send["agent/2"],
+                                                                   digest_size=TAG_BYTES).digest() + (1).to_bytes(2, "little")
+    assert reason(lambda: sealer("agent/2").open(retagged, K.state)) == "auth"
+    wide = state.model_copy(update={"positions": np.zeros((N, 2), dtype=np.int64)})
+    assert reason(lambda: receiver.open(env.seal(wide, K.state), K.state)) == "schema"
+    nan = state.model_copy(update={"rewards": np.full(N, np.nan)})
+    assert reason(lambda: receiver.open(env.seal(nan, K.state), K.state)) == "schema"
+    old = Sealer(Credentials.issue(SECRET, RUN, "env", N), lockstep_layout=False)
+    assert reason(lambda: receiver.open(old.seal(state, K.state), K.state)) == "schema"
+    assert same_state(Sealer(Credentials.issue(SECRET, RUN, "agent/3", N), lockstep_layout=False).open(
+        old.seal(state, K.state), K.state)[0], state)
 
 
 def test_tampering_or_another_secret_fails_authentication():
@@ -123,7 +193,10 @@ def test_nobody_can_seal_in_another_roles_name_with_its_own_credentials():
         forger = Sealer(Credentials(RUN, victim, N, agent1.bus_password, agent1.receive, {
             r: agent1.send.get(r, agent1.receive) for r in Credentials.issue(SECRET, RUN, victim, N).send}))
         assert reason(lambda: reader.open(forger.seal(message, key), key)) == "auth", victim
-        # 2. a payload in the victim's name that agent 1 seals, correctly, as its own
+        # 2. a payload in the victim's name that agent 1 seals, correctly, as its own (in the
+        # lockstep layout the sender is inside the body its tag covers: test_what_a_receiver_drops_of_lockstep_frames)
+        if isinstance(message, (State, Action)):
+            continue
         payload = msgpack.unpackb(forger.seal(message, key), raw=False)[1]
         tag = tag_of(agent1.send[reader.sender], payload)
         frame = msgpack.packb(["agent/1", payload, {reader.sender: tag}])
@@ -163,7 +236,7 @@ def test_senders_may_speak_only_on_their_own_keys_as_themselves():
 
     # agent 1 on agent 2's key, or on the environment's or the coordinator's
     assert reason(lambda: receiver.open(seal(agent1, params(1), K.params(2)), K.params(2))) == "sender"
-    state = State(epoch=0, episode=0, t=0, positions=np.zeros((3, 2), dtype=np.int64), observation=np.zeros(3, dtype=np.float32))
+    state = State(epoch=0, episode=0, t=0, positions=np.zeros(N, dtype=np.int64), observation=np.zeros(N, dtype=np.float32))
     assert reason(lambda: receiver.open(seal(agent1, state, K.state), K.state)) == "sender"
     assert reason(lambda: receiver.open(seal(agent1, Control(command="stop"), K.control), K.control)) == "sender"
     # on its own key but in agent 3's name
