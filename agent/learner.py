@@ -32,7 +32,7 @@ from agent.consensus import Params
 from agent.detection import Detection, Suspicion, scores
 from agent.networks import get_params, mlp, set_params
 from agent.optim import Adam
-from agent.policy import Policy, entropy, layers_of
+from agent.policy import Policy, layers_of
 from agent.settings import LearningConfig
 from environment.grid import N_ACTIONS
 from runtime import watchdog
@@ -273,7 +273,7 @@ class Learner:
 
     def note_entropy(self, obs: np.ndarray) -> None:
         """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
-        self.entropies.append(entropy(self.policy(obs)))
+        self.entropies.append(self.current_policy().entropy(obs))
 
     def diagnostics(self) -> dict[str, float | None]:
         """The episode's mean loss of every network's updates and mean policy entropy over the

@@ -4,7 +4,10 @@ Why not ``torch.optim.Adam`` itself: its first use imports torch's compiler stac
 sympy, mpmath: about 800 modules and 70 MiB in every agent process), which matters when a
 machine runs tens of agent processes. This class does the same floating-point operations in
 the same order as torch's single-tensor Adam (the CPU default; no weight decay, no amsgrad),
-so it gives bit-identical parameters; a test checks that against torch's.
+so it gives bit-identical parameters; a test checks that against torch's. It applies each
+operation to all its tensors at once (``torch._foreach_*``, what torch's own multi-tensor Adam
+uses: the same per-element arithmetic, one call instead of one per tensor), which is most of a
+small network's step.
 """
 
 from __future__ import annotations
@@ -34,14 +37,18 @@ class Adam:
         bias_correction2 = 1 - self.beta2**step
         step_size = self.lr / bias_correction1
         bias_correction2_sqrt = bias_correction2**0.5
-        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
-            if p.grad is None:
-                continue
-            grad = p.grad
-            m.lerp_(grad, 1 - self.beta1)
-            v.mul_(self.beta2).addcmul_(grad, grad, value=1 - self.beta2)
-            denom = (v.sqrt() / bias_correction2_sqrt).add_(self.eps)
-            p.addcdiv_(m, denom, value=-step_size)
+        live = [k for k, p in enumerate(self.params) if p.grad is not None]
+        if not live:
+            return
+        params, grads = [self.params[k] for k in live], [self.params[k].grad for k in live]
+        m, v = [self.exp_avg[k] for k in live], [self.exp_avg_sq[k] for k in live]
+        torch._foreach_lerp_(m, grads, 1 - self.beta1)
+        torch._foreach_mul_(v, self.beta2)
+        torch._foreach_addcmul_(v, grads, grads, value=1 - self.beta2)
+        denom = torch._foreach_sqrt(v)
+        torch._foreach_div_(denom, bias_correction2_sqrt)
+        torch._foreach_add_(denom, self.eps)
+        torch._foreach_addcdiv_(params, m, denom, value=-step_size)
 
     def state_dict(self) -> dict:
         return {

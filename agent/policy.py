@@ -67,10 +67,10 @@ class Policy:
     def __init__(self, layers: Layers) -> None:
         self.layers = layers
         self.n_actions = int(layers[-1][1].shape[0])
-        self._known: dict[bytes, tuple[np.ndarray, list[float], float]] = {}  # state -> pi, its cdf, cdf[-1]
+        self._known: dict[bytes, list] = {}  # state -> [pi, its cdf, cdf[-1], its entropy (None until asked)]
         self._kind: tuple[np.dtype, tuple[int, ...]] | None = None
 
-    def _of(self, obs: np.ndarray, state: bytes | None) -> tuple[np.ndarray, list[float], float]:
+    def _of(self, obs: np.ndarray, state: bytes | None) -> list:
         if self._kind is None:
             self._kind = (obs.dtype, obs.shape)
         elif obs.dtype != self._kind[0] or obs.shape != self._kind[1]:
@@ -80,13 +80,20 @@ class Policy:
         if known is None:
             pi = softmax(forward(self.layers, obs))
             cdf = np.cumsum(pi).tolist()
-            known = (pi, cdf, cdf[-1])
+            known = [pi, cdf, cdf[-1], None]
             if len(self._known) < self.MAX_STATES:
                 self._known[key] = known
         return known
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self._of(obs, None)[0]
+
+    def entropy(self, obs: np.ndarray) -> float:
+        """:func:`entropy` of ``pi(. | obs)``, remembered with it."""
+        known = self._of(obs, None)
+        if known[3] is None:
+            known[3] = entropy(known[0])
+        return known[3]
 
     def act(self, rng: np.random.Generator, epsilon: float, obs: np.ndarray, state: bytes | None = None) -> int:
         """Epsilon-greedy over the actor: with probability ``epsilon`` a uniform action, else a
@@ -96,7 +103,7 @@ class Policy:
         n = self.n_actions
         if rng.random() < epsilon:
             return int(rng.integers(n))
-        _, cdf, total = self._of(obs, state)
+        _, cdf, total, _ = self._of(obs, state)
         return min(bisect_right(cdf, rng.random() * total), n - 1)
 
 

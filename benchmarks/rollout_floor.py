@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 import time
@@ -34,20 +35,26 @@ def actors(n: int, hidden: int = 30, seed: int = 0) -> list[list[tuple[np.ndarra
     return [[(rng.normal(size=d) / np.sqrt(d[1]), np.zeros(d[0])) for d in dims] for _ in range(n)]
 
 
+def grid_for(n: int) -> int:
+    """A grid with room for n agents on distinct cells (6 x 6, the paper's, up to 36)."""
+    return max(6, math.ceil(math.sqrt(2 * n)))
+
+
 def floor(layers, steps: int, seed: int = 0) -> float:
     """Seconds of ``steps`` plain steps: N forwards and samples, a grid move and its rewards."""
     n = len(layers)
-    world = GridWorld(n_agents=n, max_steps=steps, seed=seed)
+    g = grid_for(n)
+    world = GridWorld(n_agents=n, grid_size=g, max_steps=steps, seed=seed)
     rng = np.random.default_rng(seed)
     positions = world.reset()
     start = time.perf_counter()
     for _ in range(steps):
-        obs = observe(positions, 6)
+        obs = observe(positions, g)
         actions = np.empty(n, dtype=np.int64)
         for i in range(n):
             cdf = np.cumsum(softmax(forward(layers[i], obs)))
             actions[i] = min(np.searchsorted(cdf, rng.random() * cdf[-1], side="right"), 4)
-        positions = move(positions, actions, 6)
+        positions = move(positions, actions, g)
         world.rewards_at(positions)
     return time.perf_counter() - start
 
@@ -55,7 +62,7 @@ def floor(layers, steps: int, seed: int = 0) -> float:
 def whole(layers, steps: int, seed: int = 0) -> float:
     """Seconds of one environment rollout of ``steps`` steps."""
     n = len(layers)
-    world = GridWorld(n_agents=n, max_steps=steps, seed=seed)
+    world = GridWorld(n_agents=n, grid_size=grid_for(n), max_steps=steps, seed=seed)
     team = [RolloutActor(Policy(l), np.random.default_rng([seed, i]), 0.01) for i, l in enumerate(layers)]
     start = time.perf_counter()
     rollout(world, team, 0)

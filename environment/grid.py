@@ -69,6 +69,15 @@ def transitions(grid_size: int) -> np.ndarray:
     return table
 
 
+@functools.lru_cache(maxsize=64)
+def observation_table(grid_size: int) -> np.ndarray:
+    """:func:`observe` of every cell (float32): an observation is then one lookup, element for
+    element what the formula gives."""
+    table = observe(np.arange(grid_size * grid_size, dtype=np.int64), grid_size)
+    table.flags.writeable = False
+    return table
+
+
 @functools.lru_cache(maxsize=256)
 def offset_table(target: int, grid_size: int) -> tuple[np.ndarray, np.ndarray]:
     """:func:`offsets` of every cell to ``target`` (float64, exact: they are small integers)."""
@@ -124,6 +133,7 @@ class GridWorld:
         self.reward_fn = make_reward(reward, n_norm) if isinstance(reward, str) else reward
         self.rng = np.random.default_rng(seed)
         self._transitions = transitions(grid_size)
+        self._observations = observation_table(grid_size)
         self._offsets = offset_table(self.target, grid_size)
         self.positions = np.zeros(n_agents, dtype=np.int64)
         self.t = 0
@@ -156,7 +166,7 @@ class GridWorld:
         )
 
     def observe(self) -> np.ndarray:
-        return observe(self.positions, self.grid_size)
+        return self._observations[self.positions]
 
     # Random state as plain data, for checkpoints.
     def get_rng_state(self) -> dict:
