@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +75,8 @@ class RunData:
     to_malicious: np.ndarray  # (E, N, nets) L2 distance to the nearest malicious agent's published (NaN: none)
     training: np.ndarray  # (E, N, measures) mean losses and policy entropy (NaN: none, or no training.csv)
     first_suspected: dict  # agent -> the first episode (0-based) in which a cooperative agent suspected it
+    positions: dict[int, np.ndarray] | None = None  # from a record: the plotted episodes' cells (1-based episode)
+    part: str = "1/1"  # the part of its grid the run was made in (swarm reproduce --part)
 
     @property
     def setting(self) -> Setting:
@@ -109,10 +111,21 @@ class RunData:
 
     def trajectories(self) -> dict[str, np.ndarray] | None:
         path = self.path / "trajectories.npz"
-        if not path.exists():
+        if not path.is_file():
             return None
         with np.load(path) as data:
             return {k: data[k] for k in data.files}
+
+    def episode_positions(self, episode: int) -> np.ndarray | None:
+        """Every agent's cell at every step of ``episode`` (1-based), (T+1, N); None without
+        trajectories (or, for a run read from its record, an episode the report does not plot)."""
+        if self.positions is not None:
+            return self.positions.get(episode)
+        traj = self.trajectories()
+        if traj is None:
+            return None
+        length = int(traj["lengths"][episode - 1])
+        return traj["positions"][episode - 1, : length + 1]
 
 
 def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
@@ -173,14 +186,34 @@ def load_run(run_dir: Path) -> RunData | str:
         return str(exc)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         return f"{run_dir}: unreadable run ({type(exc).__name__}: {exc})"
+    return _checked(RunData(run_dir, cfg, summary, **arrays))
+
+
+def load_recorded(path: Path) -> RunData | str:
+    """The run whose record (:mod:`experiments.records`) is ``path``, or why it cannot be used (one line)."""
+    import yaml
+
+    from experiments.records import RecordError, read_record
+
+    try:
+        text, summary, arrays, positions, part = read_record(path)
+        cfg = RunConfig.model_validate(yaml.safe_load(text))
+    except RecordError as exc:
+        return str(exc)
+    except (ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
+        return f"{path}: unreadable record ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})"
+    return _checked(RunData(path, cfg, summary, **arrays, positions=positions, part=part))
+
+
+def _checked(run: RunData) -> RunData | str:
+    summary, cfg, where = run.summary, run.config, run.path
     fields = ("mean_reward", "mean_normalized_reward")
     agents = summary.get("agents") if isinstance(summary, dict) else None
     if (not isinstance(agents, list) or len(agents) != cfg.agents or not isinstance(summary.get("team"), dict)
             or any(f not in a for a in agents + [summary["team"]] for f in fields)):
-        return f"{run_dir}: summary.json lacks the per-agent and team averages; not used"
-    run = RunData(run_dir, cfg, summary, **arrays)
+        return f"{where}: summary.json lacks the per-agent and team averages; not used"
     if summary.get("episodes") != cfg.episodes or run.episodes != cfg.episodes:
-        return f"{run_dir}: incomplete ({run.episodes} of {cfg.episodes} episodes); not used"
+        return f"{where}: incomplete ({run.episodes} of {cfg.episodes} episodes); not used"
     return run
 
 
@@ -207,6 +240,19 @@ class Results:
     directory: Path
     runs: list[RunData]
     notes: list[str]
+    missing: dict[str, list[str]] = field(default_factory=dict)  # grid directory -> its runs that are not here
+
+    def missing_section(self) -> list[str]:
+        """The report's words on the runs of a grid that are not here (a study run in parts)."""
+        if not any(self.missing.values()):
+            return []
+        lines = ["## Runs missing", ""]
+        for grid, names in self.missing.items():
+            if names:
+                lines.append(f"- `{grid}`: {len(names)} of the grid's runs are not here ({_parts(self, grid, names)}): "
+                             + ", ".join(f"`{n}`" for n in names[:6]) + (", ..." if len(names) > 6 else ""))
+        lines += ["", "Every table and figure above is of the runs that are here.", ""]
+        return lines
 
     def groups(self) -> dict[Setting, Group]:
         out: dict[Setting, list[RunData]] = {}
@@ -232,20 +278,62 @@ class Results:
         return max(r.config.agents for r in self.runs)
 
 
+RECORDS = "records"  # the directory of a grid's records, beside its runs/
+
+
 def load_results(directory: Path) -> Results:
-    """Every run directory below ``directory``; a :class:`ReportError` when there is none."""
+    """Every run below ``directory``, from its run directory or else from its record
+    (``records/<run>.parquet``); a :class:`ReportError` when there is none."""
     directory = Path(directory)
     if not directory.is_dir():
         raise ReportError(f"{directory}: no such directory; give the --out directory of swarm reproduce or of swarm run")
     runs: list[RunData] = []
     notes: list[str] = []
+    seen: set[Path] = set()
     for summary in sorted(directory.rglob("summary.json")):
         if not (summary.parent / "config.yaml").exists() or not (summary.parent / "episodes.csv").exists():
             continue
         loaded = load_run(summary.parent)
         (runs if isinstance(loaded, RunData) else notes).append(loaded)
+        seen.add(summary.parent.resolve())
+    for record in sorted(directory.rglob(f"{RECORDS}/*.parquet")):
+        if (record.parent.parent / "runs" / record.stem).resolve() in seen:
+            continue  # (its run directory is here: read that)
+        loaded = load_recorded(record)
+        (runs if isinstance(loaded, RunData) else notes).append(loaded)
     if not runs:
         why = f" ({len(notes)} unusable: {notes[0]})" if notes else ""
-        raise ReportError(f"{directory}: no complete runs (run directories with summary.json) found{why}; "
+        raise ReportError(f"{directory}: no complete runs (run directories with summary.json, or records) found{why}; "
                           f"run swarm reproduce --out {directory} first")
-    return Results(directory, runs, notes)
+    return Results(directory, runs, notes, _missing(directory, runs))
+
+
+def _missing(directory: Path, runs: list[RunData]) -> dict[str, list[str]]:
+    """Per grid (a ``reproduce.json`` in ``directory`` or one level below), the configurations it
+    lists that are here neither as a run directory nor as a record."""
+    here = {(r.path.resolve().parent.parent, r.path.stem if r.path.is_file() else r.path.name) for r in runs}
+    out = {}
+    for manifest in [directory / "reproduce.json", *sorted(directory.glob("*/reproduce.json"))]:
+        try:
+            names = json.loads(manifest.read_text())["configurations"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        grid = manifest.parent.resolve()
+        out[str(manifest.parent)] = [n for n in names if (grid, n) not in here]
+    return out
+
+
+def _parts(results: Results, grid: str, names: list[str]) -> str:
+    """Which parts of ``--part K/M`` the missing runs belong to, when the grid's records say M."""
+    from experiments.records import record_part
+
+    made = {record_part(p) for p in sorted((Path(grid) / RECORDS).glob("*.parquet"))} - {None}
+    try:
+        manifest = json.loads((Path(grid) / "reproduce.json").read_text())["configurations"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "part unknown"
+    counts = {part.split("/")[1] for part in made}
+    if len(counts) != 1 or (m := int(counts.pop())) == 1:
+        return "run them with the same swarm reproduce command"
+    parts = sorted({manifest.index(n) % m + 1 for n in names if n in manifest})
+    return ("parts " if len(parts) > 1 else "part ") + ", ".join(f"{k}/{m}" for k in parts) + " of swarm reproduce --part"

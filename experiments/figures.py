@@ -82,18 +82,19 @@ def figure_episodes(episodes: int) -> list[int]:
 def figure_positions(rows: list[tuple[str, Group | None]], title: str, path: Path) -> Path | None:
     """Fig. 3: every agent's position (cell index) over the steps of four episodes, one row per
     configuration (its lowest seed with trajectories)."""
+    shown_of = {}
     chosen = []
     for label, group in rows:
         found = None
         for run in (group.runs if group else []):
-            traj = run.trajectories()
-            if traj is not None:
-                found = (run, traj)
+            episodes = shown_of.setdefault(run.episodes, figure_episodes(run.episodes))
+            if run.episode_positions(episodes[0]) is not None:
+                found = run
                 break
         chosen.append((label, found))
     if not any(found for _, found in chosen):
         return None
-    shown = figure_episodes(min(run.episodes for _, f in chosen if f for run in [f[0]]))
+    shown = figure_episodes(min(run.episodes for _, run in chosen if run))
     fig = Figure(figsize=(4 * len(shown), 3.3 * len(chosen)), layout="constrained")
     axes = fig.subplots(len(chosen), len(shown), squeeze=False, sharey=True)
     for row, (label, found) in enumerate(chosen):
@@ -102,13 +103,13 @@ def figure_positions(rows: list[tuple[str, Group | None]], title: str, path: Pat
                 empty(ax, f"{NA}: no run {label}")
                 ax.set_axis_off()
             continue
-        run, traj = found
+        run = found
         target = run.config.grid_size**2 - 1
         bad = set(run.malicious)
         for col, episode in enumerate(shown):
             ax = axes[row][col]
-            length = int(traj["lengths"][episode - 1])
-            positions = traj["positions"][episode - 1, : length + 1]
+            positions = run.episode_positions(episode)
+            length = len(positions) - 1
             for i in range(positions.shape[1]):
                 ax.plot(np.arange(length + 1), positions[:, i], color=agent_colour(i), lw=1.0,
                         label=f"Agent {i + 1}" + (" (malicious)" if i in bad else ""))

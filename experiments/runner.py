@@ -1,11 +1,15 @@
 """``swarm reproduce``: run a grid of experiments (:mod:`experiments.grids`), each configuration an
-ordinary run directory.
+ordinary run directory, and keep every run's compact record.
 
-Every configuration runs as its own ``python -m coordinator run --config ... --out ...
---no-progress`` (exactly what ``swarm run`` does), J at a time, under ``DIR/runs/<name>``.
-``DIR/reproduce.json`` records the arguments. Running reproduce again with the same arguments
-skips every configuration whose ``summary.json`` holds all its episodes, deletes and reruns the
-incomplete ones, and refuses a directory made with different arguments.
+Every configuration runs as its own ``swarm run --config ... --out ... --no-progress``, on this
+machine J at a time or as Ray tasks (:mod:`experiments.executors`), into ``DIR/runs/<name>``;
+when it completes its record goes to ``DIR/records/<name>.parquet`` (:mod:`experiments.records`:
+what ``swarm report`` reads, small enough to commit). ``DIR/reproduce.json`` records the
+arguments. Running reproduce again with the same arguments skips every configuration that is
+complete (its ``summary.json`` holds all its episodes, or its record is there), writes the
+records that are missing, deletes and reruns the incomplete runs, and refuses a directory made
+with different arguments. ``--part K/M`` runs every M-th configuration from the K-th on (a study
+split over machines: each part's records, copied into one ``records/``, make the whole).
 """
 
 from __future__ import annotations
@@ -13,10 +17,7 @@ from __future__ import annotations
 import json
 import shutil
 import signal
-import subprocess
-import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 from rich.console import Console, Group
@@ -25,8 +26,10 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from coordinator.children import launch
+from experiments.data import RECORDS, load_run
+from experiments.executors import EXECUTORS, Finished, LocalExecutor, RayExecutor
 from experiments.grids import Configuration, GridArguments, ReproduceError
+from experiments.records import record_path, write_record
 from runtime.files import atomic_write
 
 MANIFEST = "reproduce.json"
@@ -43,10 +46,18 @@ def completed_episodes(run_dir: Path) -> int | None:
         return None
 
 
-def run_command(config_path: Path, run_dir: Path) -> list[str]:
-    """How one configuration runs: ``swarm run`` as a fresh program (see ``coordinator/__main__.py``)."""
-    return [sys.executable, "-m", "swarm", "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
-
+def parse_part(text: str | None) -> tuple[int, int]:
+    """``--part K/M`` as ``(K, M)`` (``(1, 1)``: the whole grid); ReproduceError otherwise."""
+    if text is None:
+        return 1, 1
+    k, _, m = str(text).partition("/")
+    try:
+        part = int(k), int(m)
+    except ValueError:
+        part = (0, 0)
+    if not 1 <= part[0] <= part[1]:
+        raise ReproduceError(f"--part: {text!r} is not K/M with 1 <= K <= M, e.g. 1/3")
+    return part
 
 
 def _error_line(log_path: Path, returncode: int) -> str:
@@ -76,20 +87,16 @@ def _clock(seconds: float) -> str:
     return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
 
 
-@dataclass
-class _Running:
-    config: Configuration
-    proc: subprocess.Popen
-    started: float
-
-
 class Reproduction:
-    """The grid of one ``--out`` directory: its manifest, its run directories, and running them."""
+    """The grid of one ``--out`` directory: its manifest, its run directories and records, and running them."""
 
-    def __init__(self, out: Path, args: GridArguments) -> None:
+    def __init__(self, out: Path, args: GridArguments, part: tuple[int, int] = (1, 1)) -> None:
         self.out = Path(out)
         self.args = args
-        self.configurations = args.configurations()
+        self.grid = args.configurations()
+        self.part = part
+        k, m = part
+        self.configurations = [c for i, c in enumerate(self.grid) if i % m == k - 1]  # this part's
 
     def run_dir(self, c: Configuration) -> Path:
         return self.out / "runs" / c.name
@@ -100,8 +107,22 @@ class Reproduction:
     def log_path(self, c: Configuration) -> Path:
         return self.out / "logs" / f"{c.name}.log"
 
+    def record_path(self, c: Configuration) -> Path:
+        return record_path(self.out / RECORDS, c.name)
+
     def is_complete(self, c: Configuration) -> bool:
-        return completed_episodes(self.run_dir(c)) == c.episodes
+        """Its run directory holds every episode; or there is none, and its record is here (the
+        record of a run made elsewhere: another part, a committed study)."""
+        if self.run_dir(c).exists():
+            return completed_episodes(self.run_dir(c)) == c.episodes
+        return self.record_path(c).exists()
+
+    def keep_record(self, c: Configuration) -> None:
+        """Write the record of a completed run (from its run directory)."""
+        run = load_run(self.run_dir(c))
+        if isinstance(run, str):
+            raise ReproduceError(f"{c.name}: no record can be made: {run}")
+        write_record(run, self.record_path(c), f"{self.part[0]}/{self.part[1]}")
 
     # ------------------------------------------------------------- manifest
     def check_manifest(self) -> None:
@@ -136,38 +157,54 @@ class Reproduction:
             "arguments": self.args.to_json(),
             "jobs": jobs,
             "grid": self.args.describe(),
-            "configurations": [c.name for c in self.configurations],
+            "configurations": [c.name for c in self.grid],
         }
         atomic_write(self.out / MANIFEST, json.dumps(manifest, indent=2) + "\n")
 
     # ------------------------------------------------------------------ run
-    def run(self, *, jobs: int, show_progress: bool) -> int:
-        """Run every configuration not yet complete, ``jobs`` at a time; returns the exit code.
+    def run(self, *, jobs: int | None, show_progress: bool, executor: str = "local", address: str | None = None) -> int:
+        """Run every configuration (of this part) not yet complete; returns the exit code.
 
-        0 when the whole grid is complete, 1 when a configuration failed (each is named with its
-        error), 130 when interrupted (rerun the same command to continue).
+        0 when the part is complete, 1 when a configuration failed (each is named with its
+        error), 130 when interrupted (rerun the same command to continue). ``jobs``: runs side
+        by side (local, default 1; ray: default as many as the cluster's CPUs hold).
         """
-        if jobs < 1:
+        if jobs is not None and jobs < 1:
             raise ReproduceError(f"--jobs: must be at least 1 (got {jobs})")
+        if executor not in EXECUTORS:
+            raise ReproduceError(f"--executor: unknown executor {executor!r}; choose local or ray")
+        if address is not None and executor != "ray":
+            raise ReproduceError("--address: only for --executor ray")
         self.check_manifest()
-        self.write_manifest(jobs)
-        for d in ("runs", "configs", "logs"):
+        self.write_manifest(jobs or 1)
+        for d in ("runs", "configs", "logs", RECORDS):
             (self.out / d).mkdir(exist_ok=True)
-        return _GridRun(self, jobs, show_progress).run()
+        for c in self.configurations:  # runs completed before records were kept, or by an interrupted pass
+            if completed_episodes(self.run_dir(c)) == c.episodes and not self.record_path(c).exists():
+                self.keep_record(c)
+        todo = [c for c in self.configurations if not self.is_complete(c)]
+        if executor == "local" or not todo:
+            pool = LocalExecutor(jobs or 1, _error_line)
+        else:
+            cpus = 1 if self.args.transport == "inproc" else max(c.agents for c in todo) + 2
+            pool = RayExecutor(address, jobs, cpus, _error_line)
+        try:
+            return _GridRun(self, pool, show_progress).run()
+        finally:
+            pool.close()
 
 
 class _GridRun:
     """One pass over the grid with a single progress view (rich): the grid, then each running run."""
 
-    def __init__(self, grid: Reproduction, jobs: int, show_progress: bool) -> None:
+    def __init__(self, grid: Reproduction, pool, show_progress: bool) -> None:
         self.grid = grid
-        self.jobs = jobs
+        self.pool = pool
         self.console = Console(stderr=True)
         self.show_progress = show_progress
         self.total = len(grid.configurations)
         self.done: list[Configuration] = [c for c in grid.configurations if grid.is_complete(c)]
         self.pending: list[Configuration] = [c for c in grid.configurations if c not in self.done]
-        self.running: list[_Running] = []
         self.failures: list[tuple[Configuration, str]] = []
         self.skipped = len(self.done)
         self.already = list(self.done)
@@ -177,46 +214,47 @@ class _GridRun:
         self.console.print(message, highlight=False, markup=False, soft_wrap=True)
 
     # ------------------------------------------------------------ progress
-    def _team(self, r: "_Running") -> str:
+    def _team(self, c: Configuration) -> str:
         """``, team -1234.5``: the team reward of the running configuration's last episode."""
         try:
-            header, *lines = (self.grid.run_dir(r.config) / "episodes.csv").read_text().splitlines()
+            header, *lines = (self.grid.run_dir(c) / "episodes.csv").read_text().splitlines()
             column = header.split(",").index("reward")
-            n = r.config.agents
+            n = c.agents
             last = [line.split(",") for line in lines[-n:]] if len(lines) >= n else []
             return f", team {sum(float(f[column]) for f in last) / n:.1f}" if last else ""
         except (OSError, ValueError, IndexError):
             return ""
 
-    def _episodes_now(self) -> dict[str, int]:
-        return {r.config.name: _episodes_written(self.grid.run_dir(r.config) / "episodes.csv", r.config.agents) for r in self.running}
-
     def render(self) -> Group:
-        now = self._episodes_now()
+        running = self.pool.running()
+        # episodes done so far of each running run (a Ray task's run is on its worker: not seen until it ends)
+        now = {c.name: 0 if self.pool.remote else _episodes_written(self.grid.run_dir(c) / "episodes.csv", c.agents)
+               for c, _ in running}
         # the step schedule's episodes are of another length: count steps, not episodes
-        work = lambda c: c.episodes * c.steps
+        work = lambda c: c.episodes * c.steps  # noqa: E731
         done_work = sum(work(c) for c in self.done + [c for c, _ in self.failures] if c not in self.already)
-        done_work += sum(now[r.config.name] * r.config.steps for r in self.running)
+        done_work += sum(now[c.name] * c.steps for c, _ in running)
         todo_work = sum(work(c) for c in self.grid.configurations if c not in self.already)
         elapsed = time.monotonic() - self.start
         if done_work and todo_work > done_work:
             left = f"~{_clock(elapsed * (todo_work - done_work) / done_work)}"
         else:
             left = "-" if todo_work > done_work else "0:00:00"
+        part = "" if self.grid.part == (1, 1) else f" (part {self.grid.part[0]}/{self.grid.part[1]})"
         table = Table.grid(padding=(0, 1))
         table.add_row(
             Text("reproduce", style="bold"),
             ProgressBar(total=max(todo_work, 1), completed=done_work if todo_work else 1, width=30),
-            Text(f"{len(self.done)}/{self.total} configurations"
+            Text(f"{len(self.done)}/{self.total} configurations done{part}, {len(running)} running, {len(self.pending)} left"
                  + (f" ({len(self.failures)} failed)" if self.failures else "")
-                 + f"  elapsed {_clock(elapsed)}  left {left}"),
+                 + f"  elapsed {_clock(elapsed)}  remaining {left}"),
         )
-        for r in self.running:
-            episodes = r.config.episodes
+        for c, started in running:
+            where = "on the cluster" if self.pool.remote else f"episode {now[c.name]}/{c.episodes}{self._team(c)}"
             table.add_row(
-                Text(f"  {r.config.name}"),
-                ProgressBar(total=episodes, completed=now[r.config.name], width=30),
-                Text(f"episode {now[r.config.name]}/{episodes}{self._team(r)}  {_clock(time.monotonic() - r.started)}"),
+                Text(f"  {c.name}"),
+                ProgressBar(total=c.episodes, completed=now[c.name], width=30),
+                Text(f"{where}  {_clock(time.monotonic() - started)}"),
             )
         return Group(table)
 
@@ -227,67 +265,55 @@ class _GridRun:
         if run_dir.exists():
             self.say(f"rerun {c.name}: incomplete run directory deleted")
             shutil.rmtree(run_dir)
+        grid.record_path(c).unlink(missing_ok=True)  # (the record of an earlier pass: it is made again)
         config_path = grid.config_path(c)
         atomic_write(config_path, c.run_config(grid.args.transport).to_yaml())
-        # SIGTERM: `swarm run` then stops its own children
-        proc = launch(run_command(config_path, run_dir), grid.log_path(c), signal.SIGTERM, append=False)
-        self.running.append(_Running(c, proc, time.monotonic()))
+        self.pool.start(c, config_path, run_dir, grid.log_path(c))
 
     def _reap(self) -> None:
-        for r in [r for r in self.running if r.proc.poll() is not None]:
-            self.running.remove(r)
-            c, run_dir = r.config, self.grid.run_dir(r.config)
-            seconds = time.monotonic() - r.started
-            got = completed_episodes(run_dir)
-            if r.proc.returncode == 0 and got == c.episodes:
-                self.done.append(c)
-                self.say(f"done  {c.name} in {seconds:.1f} s")
-                continue
-            if r.proc.returncode == 0:
-                why = f"finished with {got if got is not None else 'no'} of {c.episodes} episodes in summary.json"
-            else:
-                why = _error_line(self.grid.log_path(c), r.proc.returncode)
-            self.failures.append((c, why))
-            self.say(f"FAIL  {c.name}: {why}")
+        for f in self.pool.finished(self.grid.log_path):
+            self._note(f)
 
-    def _stop_running(self) -> None:
-        """Ctrl-C: every running ``swarm run`` stops as it would on Ctrl-C, within a grace period."""
-        for r in self.running:
-            if r.proc.poll() is None:
-                r.proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + INTERRUPT_GRACE_SECONDS
-        for r in self.running:
-            try:
-                r.proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                r.proc.kill()
-                r.proc.wait()
-        self.running.clear()
+    def _note(self, f: Finished) -> None:
+        c, run_dir = f.config, self.grid.run_dir(f.config)
+        got = completed_episodes(run_dir)
+        if f.returncode == 0 and got == c.episodes:
+            self.grid.keep_record(c)
+            self.done.append(c)
+            seconds = json.loads((run_dir / "summary.json").read_text()).get("wall_time_seconds", float("nan"))
+            self.say(f"done  {c.name} in {seconds:.1f} s")
+            return
+        if f.returncode == 0:
+            why = f"finished with {got if got is not None else 'no'} of {c.episodes} episodes in summary.json"
+        else:
+            why = f.error
+        self.failures.append((c, why))
+        self.say(f"FAIL  {c.name}: {why}")
 
     def run(self) -> int:
         grid = self.grid
         if self.skipped:
-            self.say(f"skip  {self.skipped} of {self.total} configurations already complete in {grid.out / 'runs'}")
+            self.say(f"skip  {self.skipped} of {self.total} configurations already complete in {grid.out}")
         live = Live(get_renderable=self.render, console=self.console, auto_refresh=False, transient=False) if self.show_progress else None
         try:
             if live:
                 live.start()
-            while self.pending or self.running:
-                while self.pending and len(self.running) < self.jobs:
+            while self.pending or self.pool.running():
+                while self.pending and len(self.pool.running()) < self.pool.capacity:
                     self._launch(self.pending.pop(0))
                 time.sleep(POLL_SECONDS)
                 self._reap()
                 if live:
                     live.refresh()
         except KeyboardInterrupt:
-            self._stop_running()
+            self.pool.stop(INTERRUPT_GRACE_SECONDS)
             if live:
                 live.stop()
             self.say(f"interrupted: {len(self.done)} of {self.total} configurations complete; "
                      f"rerun the same command to continue")
             return 130
         except BaseException:
-            self._stop_running()  # never leave a run going on its own
+            self.pool.stop(INTERRUPT_GRACE_SECONDS)  # never leave a run going on its own
             raise
         finally:
             if live and live.is_started:
@@ -297,6 +323,7 @@ class _GridRun:
                                     f"(run dir {grid.run_dir(c)}, log {grid.log_path(c)})\n")
         if self.failures:
             return 1
-        self.say(f"{self.total} configurations complete ({self.skipped} already were) "
+        part = "" if grid.part == (1, 1) else f" of part {grid.part[0]}/{grid.part[1]}"
+        self.say(f"{self.total} configurations{part} complete ({self.skipped} already were) "
                  f"in {_clock(time.monotonic() - self.start)} -> {grid.out}; next: swarm report {grid.out}")
         return 0

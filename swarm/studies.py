@@ -13,7 +13,7 @@ from swarm.options import out_path
 
 @app.command()
 def reproduce(
-    out: Path = typer.Option(..., "--out", parser=out_path, help="directory of the study: runs/, configs/, logs/, reproduce.json"),
+    out: Path = typer.Option(..., "--out", parser=out_path, help="directory of the study: runs/, records/, configs/, logs/, reproduce.json"),
     grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs | resilience: every adversary kind x every aggregator x complete-5 and circulant-10"),
     seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default paper 5, attacks and resilience 3; --quick: 2)"),
     episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200, resilience 100; --quick: 6)"),
@@ -25,13 +25,16 @@ def reproduce(
     step_episodes: Optional[int] = typer.Option(None, "--step-episodes", help="attacks grid: episodes of the step-schedule runs (default 30; --quick: 2)"),
     step_steps: Optional[int] = typer.Option(None, "--step-steps", help="attacks grid: steps per episode of the step-schedule runs (default 200; --quick: 30)"),
     transport: str = typer.Option("zenoh", "--transport", help="zenoh: every run a swarm of processes | inproc: every run one process (same numbers)"),
-    jobs: int = typer.Option(1, "--jobs", help="configurations run side by side (a swarm run alone keeps 2 cores busy; use > 1 with inproc)"),
+    jobs: Optional[int] = typer.Option(None, "--jobs", help="configurations run side by side (default: local 1, a swarm run alone keeps 2 cores busy, use > 1 with inproc; ray: as many as the cluster's CPUs hold)"),
+    executor: str = typer.Option("local", "--executor", help="local: the runs are children of this process | ray: every run a task on a Ray cluster (docs/cluster.md; pip install 'consensus-swarm[ray]')"),
+    address: Optional[str] = typer.Option(None, "--address", help="ray: the cluster, auto (the one this host belongs to) or HOST:PORT (default: a new local Ray instance)"),
+    part: Optional[str] = typer.Option(None, "--part", metavar="K/M", help="run only part K of M of the grid (every M-th configuration from the K-th): a study split over machines, whose records together make the whole"),
     quick: bool = typer.Option(False, "--quick", help="a quick preset to try it out: 2 seeds of 6 episodes x 60 steps (flags given override it)"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress view"),
 ) -> None:
     """Run a study's grid of configurations, each an ordinary run directory; rerun to continue."""
     from experiments.grids import GridArguments, ReproduceError
-    from experiments.runner import Reproduction
+    from experiments.runner import Reproduction, parse_part
 
     if not str(out).strip():
         fail("--out: an empty path; name a directory")
@@ -39,7 +42,8 @@ def reproduce(
         args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
                                      step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator)
-        code = Reproduction(out, args).run(jobs=jobs, show_progress=progress)
+        code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
+                                                             address=address)
     except ReproduceError as exc:
         fail(str(exc))
     raise typer.Exit(code)
@@ -47,7 +51,7 @@ def reproduce(
 
 @app.command()
 def report(
-    directory: Path = typer.Argument(..., help="the --out directory of swarm reproduce, a run directory, or any directory of runs"),
+    directory: Path = typer.Argument(..., help="the --out directory of swarm reproduce (its run directories, or their records alone), a run directory, or any directory of runs"),
 ) -> None:
     """Write DIR/report.md and DIR/figures/*.png: the findings with their intervals over seeds, the paper's tables beside ours."""
     from experiments.report import ReportError, write_report

@@ -22,7 +22,7 @@ from reports import INTERVAL, check_figures, section, table_rows
 from config import RunConfig, load_config_file
 from coordinator.outputs import RunWriter, normalise, percent_increase
 from coordinator.results import EpisodeResult
-from experiments import runner
+from experiments import executors
 from experiments.data import load_results
 from experiments.grids import GridArguments, ReproduceError
 from experiments.paper import PAPER_REWARDS, load_paper_results
@@ -106,6 +106,60 @@ def test_rerun_skips_completed_configurations(paper_grid):
     assert {n: (paper_grid / "runs" / n / "summary.json").stat().st_mtime_ns for n in paper_names()} == stamps
 
 
+def test_every_run_leaves_its_record_and_the_report_of_the_records_alone_is_the_same(paper_grid, tmp_path):
+    """records/<run>.parquet for every run; swarm report of a directory holding only the manifest
+    and the records writes the very report the run directories gave (but the directory's name)."""
+    assert sorted(p.stem for p in (paper_grid / "records").glob("*.parquet")) == sorted(paper_names())
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(paper_grid / MANIFEST, alone / MANIFEST)
+    shutil.copytree(paper_grid / "records", alone / "records")
+    Swarm().ok("report", alone)
+    assert (alone / "report.md").read_text().replace(str(alone), "DIR") == (paper_grid / "report.md").read_text().replace(str(paper_grid), "DIR")
+    assert sorted(p.name for p in (alone / "figures").iterdir()) == sorted(p.name for p in (paper_grid / "figures").iterdir())
+
+
+def test_a_record_holds_what_the_report_reads_of_its_run(paper_grid):
+    from experiments.data import load_recorded, load_run
+
+    for name in paper_names()[:2]:
+        run, record = load_run(paper_grid / "runs" / name), load_recorded(paper_grid / "records" / f"{name}.parquet")
+        assert record.config == run.config and record.summary == run.summary and record.first_suspected == run.first_suspected
+        for field in ("rewards", "objective", "steps", "terminated", "together", "final_distance", "time_on_target",
+                      "disagreement", "to_malicious", "training"):
+            np.testing.assert_array_equal(getattr(record, field), getattr(run, field), err_msg=field)
+        assert (record.behaviours == run.behaviours).all()
+        for episode in (1, 2):
+            np.testing.assert_array_equal(record.episode_positions(episode), run.episode_positions(episode))
+
+
+def test_a_grid_in_parts_makes_the_whole_and_a_missing_part_is_named(paper_grid, tmp_path):
+    """--part 1/2 and 2/2 in two directories (two machines): their records together give the
+    report of the whole grid; the report of part 1 alone names the runs of part 2 as missing."""
+    parts = [tmp_path / f"part{k}" for k in (1, 2)]
+    for k, out in enumerate(parts, 1):
+        result = Swarm().ok("reproduce", *PAPER, "--part", f"{k}/2", "--jobs", "2", "--out", out)
+        assert f"configurations of part {k}/2 complete" in result.stderr
+    names = [sorted(p.stem for p in (out / "records").glob("*.parquet")) for out in parts]
+    assert sorted(names[0] + names[1]) == sorted(paper_names()) and not set(names[0]) & set(names[1])
+    whole = tmp_path / "whole"
+    shutil.copytree(parts[0], whole, ignore=shutil.ignore_patterns("runs", "logs", "configs"))
+    for record in (parts[1] / "records").glob("*.parquet"):
+        shutil.copy(record, whole / "records")
+    Swarm().ok("report", whole)
+
+    def numbers(report: Path, directory: Path) -> str:  # (the runs' wall times, section 6, are another run's)
+        text = report.read_text().replace(str(directory), "DIR")
+        return re.sub(r"## 6\. Execution time.*?(?=^## 7\.)", "", text, flags=re.S | re.M)
+
+    assert numbers(whole / "report.md", whole) == numbers(paper_grid / "report.md", paper_grid)
+    Swarm().ok("report", parts[0])
+    missing = section((parts[0] / "report.md").read_text(), "Runs missing")
+    assert f"{len(names[1])} of the grid's runs are not here (part 2/2 of swarm reproduce --part)" in missing
+    # and the part's command, run again, sees its part complete: it never runs the other part
+    assert "skip  4 of 4 configurations already complete" in Swarm().ok("reproduce", *PAPER, "--part", "1/2", "--out", parts[0]).stderr
+
+
 def test_incomplete_configuration_is_deleted_and_rerun(paper_grid, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(paper_grid, copy)
@@ -151,14 +205,14 @@ def test_attack_grid_and_its_report(attack_grid):
 def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkeypatch):
     """One configuration fails; the others (stand-ins that write a summary) complete."""
     failing = "manhattan__greedy__fixed__seed0"
+    real = executors.run_command
 
     def fake(config_path: Path, run_dir: Path) -> list[str]:
         if run_dir.name == failing:
             return [sys.executable, "-c", "import sys; print('error: boom: the hub went away', file=sys.stderr); sys.exit(1)"]
-        script = "import json, pathlib, sys; d = pathlib.Path(sys.argv[1]); d.mkdir(parents=True); (d / 'summary.json').write_text(json.dumps({'episodes': 2}))"
-        return [sys.executable, "-c", script, str(run_dir)]
+        return real(config_path, run_dir)
 
-    monkeypatch.setattr(runner, "run_command", fake)
+    monkeypatch.setattr(executors, "run_command", fake)
     out = tmp_path / "failing"
     result = Swarm()("reproduce", *BUDGET, "--reward", "manhattan", "--jobs", "3", "--out", out)
     assert result.exit_code == 1
@@ -181,6 +235,10 @@ BAD_ARGUMENTS = {
     "episode end": (["--episode-end", "sometimes"], "--episode-end"),
     "reward on attacks": (["--grid", "attacks", "--reward", "manhattan"], "--reward"),
     "step steps": (["--step-steps", "0"], "--step-steps"),
+    "part 3 of 2": (["--part", "3/2"], "--part"),
+    "part not a fraction": (["--part", "half"], "--part"),
+    "executor": (["--executor", "slurm"], "--executor"),
+    "address without ray": (["--address", "auto"], "--address"),
 }
 
 
