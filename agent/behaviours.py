@@ -130,17 +130,19 @@ def team_reward_of(rewards: np.ndarray, cooperative: list[int]) -> np.ndarray:
     return rewards[..., cooperative].mean(axis=-1)
 
 
-def shared_shapes(n_agents: int, hidden: int) -> dict[str, tuple[int, ...]]:
+def shared_shapes(inputs: int, hidden: int) -> dict[str, tuple[int, ...]]:
     """Names and shapes of the tensors an agent publishes: its reward network and critic, each
-    input -> Dense(hidden) -> Dense(hidden) -> Dense(1) (``agent.networks.mlp``)."""
-    layer = {"0.weight": (hidden, n_agents), "0.bias": (hidden,), "2.weight": (hidden, hidden), "2.bias": (hidden,),
+    the world's state (``inputs`` values; the grid's: one per agent) -> Dense(hidden) ->
+    Dense(hidden) -> Dense(1) (``agent.networks.mlp``)."""
+    layer = {"0.weight": (hidden, inputs), "0.bias": (hidden,), "2.weight": (hidden, hidden), "2.bias": (hidden,),
              "4.weight": (1, hidden), "4.bias": (1,)}
     return {f"{net}/{name}": shape for net in ("reward", "critic") for name, shape in layer.items()}
 
 
-def check_faulty_params(path: str, n_agents: int, hidden: int) -> None:
-    """Refuse a ``faulty_params`` file that does not hold finite tensors of the published shapes."""
-    want = shared_shapes(n_agents, hidden)
+def check_faulty_params(path: str, inputs: int, hidden: int) -> None:
+    """Refuse a ``faulty_params`` file that does not hold finite tensors of the published shapes
+    (networks of ``inputs`` inputs, the world's state)."""
+    want = shared_shapes(inputs, hidden)
     try:
         with np.load(path, allow_pickle=False) as data:
             got = {k: data[k] for k in data.files}
@@ -153,3 +155,34 @@ def check_faulty_params(path: str, n_agents: int, hidden: int) -> None:
         a = got[name]
         if a.shape != shape or a.dtype.kind != "f" or not np.isfinite(a).all():
             raise ValueError(f"{path}: {name} must be finite floats of shape {list(shape)}, got {a.dtype}{list(a.shape)}")
+
+
+@dataclass(frozen=True)
+class AdversarySettings:
+    """The adversary kinds' parameters (the run configuration's ``adversary_*``, ``byzantine_*``,
+    ``faulty_params``) and the world they play in (the ``adversarial`` kind's targets are the grid's)."""
+
+    grid: bool = True  # on the grid the adversarial kind pulls the others to its targets; elsewhere it learns minus their reward
+    grid_size: int = 6
+    targets: tuple[int, ...] | None = None  # adversarial: per agent, the cell it pulls that agent to
+    consensus: str = "skip"  # adversarial: skip or join eq. (4)
+    byzantine_scale: float = -10.0
+    byzantine_noise: float | None = None
+    faulty_params: dict[str, np.ndarray] | None = None  # faulty: the tensors it publishes, None: those it holds
+
+
+def adversary_settings(cfg) -> AdversarySettings:
+    """The adversary kinds' parameters of the run configured by ``cfg`` (a ``RunConfig``)."""
+    faulty = None
+    if cfg.faulty_params is not None:
+        with np.load(cfg.faulty_params, allow_pickle=False) as data:
+            faulty = {k: data[k].astype(np.float32) for k in data.files}
+    return AdversarySettings(
+        grid=cfg.env == "grid",
+        grid_size=cfg.grid_size,
+        targets=None if cfg.adversary_targets is None else tuple(cfg.adversary_targets),
+        consensus=cfg.adversary_consensus,
+        byzantine_scale=cfg.byzantine_scale,
+        byzantine_noise=cfg.byzantine_noise,
+        faulty_params=faulty,
+    )

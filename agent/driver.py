@@ -61,18 +61,20 @@ def play(learner: Learner, episode: int, first: Observation) -> AgentEpisode:
     (every step on the ``step`` schedule, after the episode on the ``episode`` schedule, with its
     consensus rounds), and return the report of the episode."""
     step_schedule = learner.cfg.schedule == "step"
-    states, positions, rewards, actions, predicted = [first.observation], [first.positions], [], [], []
+    me = learner.id
+    states, seen, positions, rewards, actions, predicted = [first.observation], [first.of(me)], [first.positions], [], [], []
     obs, count = first, 0
     learner.start_episode()
     while True:
-        learner.note_entropy(obs.observation)
-        a = learner.act(obs.observation, episode)
+        learner.note_entropy(obs.of(me))
+        a = learner.act(obs.of(me), episode)
         nxt = yield Act(obs.t, a)
         if step_schedule:
             count += yield from rounds(learner.step_update(obs.observation, a, nxt.rewards, nxt.positions,
-                                                           nxt.observation, nxt.terminated))
+                                                           nxt.observation, nxt.terminated, own=obs.of(me)))
             predicted.append(learner.predicted_reward)
         states.append(nxt.observation)
+        seen.append(nxt.of(me))
         positions.append(nxt.positions)
         rewards.append(nxt.rewards)
         actions.append(a)
@@ -80,7 +82,8 @@ def play(learner: Learner, episode: int, first: Observation) -> AgentEpisode:
         if nxt.last:
             break
     trajectory = Trajectory(np.stack(states), np.stack(positions), np.array(actions, dtype=np.int64),
-                            np.stack(rewards).astype(np.float64), obs.terminated)
+                            np.stack(rewards).astype(np.float64), obs.terminated,
+                            None if first.observations is None else np.stack(seen))
     if step_schedule:
         return report(learner, trajectory, np.asarray(predicted, dtype=np.float64), count)
     return (yield from train(learner, episode, trajectory))
@@ -90,7 +93,7 @@ def learn(learner: Learner, episode: int, trajectory: Trajectory) -> AgentEpisod
     """One episode of ``learner`` (episode schedule) that the environment has played with its actor:
     the diagnostics of the states it visited, its update with its consensus rounds, its report."""
     learner.start_episode()
-    for obs in trajectory.observations[:-1]:  # s_0..s_{T-1}: the states it acted on
+    for obs in trajectory.seen[:-1]:  # s_0..s_{T-1}: what it acted on
         learner.note_entropy(obs)
     return (yield from train(learner, episode, trajectory))
 
@@ -98,7 +101,7 @@ def learn(learner: Learner, episode: int, trajectory: Trajectory) -> AgentEpisod
 def train(learner: Learner, episode: int, trajectory: Trajectory) -> Generator[Publish, dict[int, Params], dict]:
     """The episode schedule's update on ``trajectory`` (steps 1-7, two consensus rounds), then the report."""
     t = trajectory
-    count = yield from rounds(learner.episode_update(episode, t.observations, t.positions, t.actions, t.rewards))
+    count = yield from rounds(learner.episode_update(episode, t.states, t.positions, t.actions, t.rewards, t.observations))
     return report(learner, t, learner.predicted_rewards, count)
 
 

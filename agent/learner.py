@@ -20,21 +20,28 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Generator
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from agent.aggregators import Aggregator, aggregate
-from agent.behaviours import KINDS, adversarial_reward, applies_consensus, default_targets, team_reward_of
+from agent.behaviours import (
+    KINDS,
+    AdversarySettings,
+    adversarial_reward,
+    adversary_settings,
+    applies_consensus,
+    default_targets,
+    team_reward_of,
+)
 from agent.consensus import Params
 from agent.detection import Detection, Suspicion, scores
 from agent.networks import get_params, mlp, set_params
 from agent.optim import Adam
 from agent.policy import Policy, layers_of
 from agent.settings import LearningConfig
-from environment.grid import N_ACTIONS
+from environment.world import Spaces
 from runtime import watchdog
 from topologies.weights import neighbours
 
@@ -82,19 +89,6 @@ def td_error(reward: float, v_s: float, v_next: float, gamma: float, terminal: b
     return reward + (0.0 if terminal else gamma * v_next) - v_s
 
 
-@dataclass(frozen=True)
-class AdversarySettings:
-    """The adversary kinds' parameters (the run configuration's ``adversary_*``, ``byzantine_*``,
-    ``faulty_params``) and the grid they play on."""
-
-    grid_size: int = 6
-    targets: tuple[int, ...] | None = None  # adversarial: per agent, the cell it pulls that agent to
-    consensus: str = "skip"  # adversarial: skip or join eq. (4)
-    byzantine_scale: float = -10.0
-    byzantine_noise: float | None = None
-    faulty_params: Params | None = None  # faulty: the tensors it publishes, None: those it holds
-
-
 class Learner:
     """Agent ``agent_id``'s actor, critic and reward network, its optimisers and random state.
 
@@ -114,6 +108,7 @@ class Learner:
         adversary: AdversarySettings = AdversarySettings(),
         detection: Detection = Detection(),
         param_limit: float = 1e6,
+        spaces: Spaces | None = None,
     ) -> None:
         self.id = agent_id
         self.param_limit = param_limit
@@ -123,9 +118,12 @@ class Learner:
         seq = np.random.SeedSequence([seed, AGENT_STREAM, agent_id])
         init_seq, act_seq, noise_seq = seq.spawn(3)  # the first two as before the third existed
         gen = torch.Generator().manual_seed(int(init_seq.generate_state(1, np.uint64)[0] >> 1))
-        self.actor = mlp(n_agents, cfg.hidden, N_ACTIONS, gen)
-        self.critic = mlp(n_agents, cfg.hidden, 1, gen)
-        self.reward_net = mlp(n_agents, cfg.hidden, 1, gen)
+        # the actor sees the agent's own observation, the critic and reward network the world's state
+        # (on the grid both are the N scaled cells: N inputs, 5 actions)
+        spaces = spaces or Spaces(agents=n_agents, actions=5, observation=n_agents, state=n_agents, shared=True)
+        self.actor = mlp(spaces.observation, cfg.hidden, spaces.actions, gen)
+        self.critic = mlp(spaces.state, cfg.hidden, 1, gen)
+        self.reward_net = mlp(spaces.state, cfg.hidden, 1, gen)
         self.actor_opt = Adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.critic_opt = Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.reward_opt = Adam(self.reward_net.parameters(), lr=cfg.reward_lr)
@@ -169,10 +167,13 @@ class Learner:
     # -------------------------------------------------------------- objectives
     def objective(self, next_positions: np.ndarray, rewards: np.ndarray) -> np.ndarray:
         """The reward this agent learns from at each step: its own immediate reward, or for the
-        ``adversarial`` kind ``-3 * sum_k d(s_{t+1,k}, target_k)``. ``next_positions``: cells
-        after each move, (T, N); ``rewards``: every agent's immediate rewards, (T, N)."""
+        ``adversarial`` kind, on the grid ``-3 * sum_k d(s_{t+1,k}, target_k)``, elsewhere minus
+        the mean reward of the other agents. ``next_positions``: the positions after each step,
+        (T, N, ...); ``rewards``: every agent's immediate rewards, (T, N)."""
         if KINDS[self.behaviour].objective == "adversarial":
-            return adversarial_reward(next_positions, np.asarray(self._targets()), self.adversary.grid_size)
+            if self.adversary.grid:
+                return adversarial_reward(next_positions, np.asarray(self._targets()), self.adversary.grid_size)
+            return -team_reward_of(rewards, [j for j in range(self.n_agents) if j != self.id])
         return np.asarray(rewards, dtype=np.float64)[..., self.id]
 
     def _targets(self) -> list[int]:
@@ -283,18 +284,22 @@ class Learner:
                 "actor_loss": mean(self.losses["actor"]), "entropy": mean(self.entropies)}
 
     def episode_update(
-        self, episode: int, states: np.ndarray, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray
+        self, episode: int, states: np.ndarray, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+        observations: np.ndarray | None = None,
     ) -> ConsensusRound:
         """The reference code's per-episode update (docs/algorithm.md, schedule "episode", steps 1-7).
 
-        ``states``: observations s_0..s_T, shape (T+1, N); ``positions``: the cells s_0..s_T;
-        ``actions``: this agent's a_0..a_{T-1}; ``rewards``: every agent's r_1..r_T, (T, N).
-        Sets ``self.predicted_rewards`` to r_hat(s_t).
+        ``states``: the world's states s_0..s_T, (T+1, state), the critic's and reward network's
+        input; ``positions``: the agents' positions s_0..s_T; ``actions``: this agent's
+        a_0..a_{T-1}; ``rewards``: every agent's r_1..r_T, (T, N); ``observations``: what its
+        actor saw, (T+1, obs), or None when that is the state (the grid). Sets
+        ``self.predicted_rewards`` to r_hat(s_t).
         """
         cfg, kind = self.cfg, KINDS[self.behaviour]
         T = len(actions)
         s = torch.from_numpy(np.ascontiguousarray(states[:T], dtype=np.float32))
         s_final = torch.from_numpy(np.ascontiguousarray(states[T:], dtype=np.float32))
+        seen = s if observations is None else torch.from_numpy(np.ascontiguousarray(observations[:T], dtype=np.float32))
         a = torch.from_numpy(np.asarray(actions, dtype=np.int64))
         own = self.objective(positions[1:], rewards)
         public = self._negated_team_reward(rewards) if kind.objective == "strategic" else own
@@ -317,7 +322,7 @@ class Learner:
             self._fit(opt, lambda: F.mse_loss(critic(s), y), critic_steps(cfg, episode), "critic")
         # 6. Actor: max(10 - e // 10, 1) steps of delta-weighted cross-entropy on the actions taken.
         def actor_loss() -> torch.Tensor:
-            logp = F.log_softmax(self.actor(s), dim=-1).gather(1, a.unsqueeze(-1)).squeeze(-1)
+            logp = F.log_softmax(self.actor(seen), dim=-1).gather(1, a.unsqueeze(-1)).squeeze(-1)
             return -(delta * logp).mean()
 
         self._fit(self.actor_opt, actor_loss, actor_steps(cfg, episode), "actor")
@@ -344,16 +349,19 @@ class Learner:
     # ----------------------------------------------------------- step schedule
     def step_update(
         self, obs: np.ndarray, action: int, rewards: np.ndarray, next_positions: np.ndarray, next_obs: np.ndarray,
-        terminal: bool,
+        terminal: bool, own: np.ndarray | None = None,
     ) -> ConsensusRound:
         """One step of the paper's eqs. (1)-(6) (Zhang et al.'s online algorithm), then eq. (4).
 
-        ``rewards``: every agent's r_{t+1}, (N,); ``next_positions``: the cells s_{t+1}. Sets
-        ``self.predicted_reward`` to r_hat(s_t), the estimate the actor's TD error used.
+        ``obs``, ``next_obs``: the world's states s_t and s_{t+1} (the critic's input); ``own``:
+        what the actor saw at s_t (None: ``obs``, the grid's); ``rewards``: every agent's r_{t+1},
+        (N,); ``next_positions``: the positions s_{t+1}. Sets ``self.predicted_reward`` to r_hat(s_t),
+        the estimate the actor's TD error used.
         """
         gamma, kind = self.cfg.gamma, KINDS[self.behaviour]
         s = torch.from_numpy(np.asarray(obs, dtype=np.float32)).unsqueeze(0)
         s_next = torch.from_numpy(np.asarray(next_obs, dtype=np.float32)).unsqueeze(0)
+        seen = s if own is None else torch.from_numpy(np.asarray(own, dtype=np.float32)).unsqueeze(0)
         with torch.no_grad():
             v_s = float(self.critic(s).squeeze())
             v_next = float(self.critic(s_next).squeeze())
@@ -385,7 +393,7 @@ class Learner:
         # Policy gradient step: theta <- theta + alpha_theta delta~ grad log pi(a_t | s_t).
         self._fit(
             self.actor_opt,
-            lambda: -actor_delta * F.log_softmax(self.actor(s), dim=-1).gather(1, a.unsqueeze(-1)).sum(),
+            lambda: -actor_delta * F.log_softmax(self.actor(seen), dim=-1).gather(1, a.unsqueeze(-1)).sum(),
             1,
             "actor",
         )
@@ -450,22 +458,6 @@ class Learner:
         self._policy = None
 
 
-def adversary_settings(cfg) -> AdversarySettings:
-    """The adversary kinds' parameters of the run configured by ``cfg`` (a ``RunConfig``)."""
-    faulty = None
-    if cfg.faulty_params is not None:
-        with np.load(cfg.faulty_params, allow_pickle=False) as data:
-            faulty = {k: data[k].astype(np.float32) for k in data.files}
-    return AdversarySettings(
-        grid_size=cfg.grid_size,
-        targets=None if cfg.adversary_targets is None else tuple(cfg.adversary_targets),
-        consensus=cfg.adversary_consensus,
-        byzantine_scale=cfg.byzantine_scale,
-        byzantine_noise=cfg.byzantine_noise,
-        faulty_params=faulty,
-    )
-
-
 def within_limit(params: Params, limit: float) -> bool:
     """Whether every value of a received parameter set lies within ``limit`` in magnitude. A set
     beyond it (an insider's 3e38: finite, so it passes every message check, yet enough to make a
@@ -473,11 +465,14 @@ def within_limit(params: Params, limit: float) -> bool:
     return all(float(np.max(np.abs(v), initial=0.0)) <= limit for v in params.values())
 
 
-def make_learner(cfg, weights: np.ndarray, agent_id: int) -> Learner:
-    """Agent ``agent_id`` of the run configured by ``cfg`` (a ``protocol.config.RunConfig``)."""
+def make_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces | None = None) -> Learner:
+    """Agent ``agent_id`` of the run configured by ``cfg`` (a ``config.RunConfig``), its networks
+    sized by its world's ``spaces`` (:func:`environment.worlds.spaces_of`)."""
+    from environment.worlds import spaces_of
+
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
     return Learner(
         agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id],
         adversary=adversary_settings(cfg), detection=Detection(cfg.detect_threshold, cfg.detect_rounds, cfg.detect),
-        param_limit=cfg.param_limit,
+        param_limit=cfg.param_limit, spaces=spaces or spaces_of(cfg),
     )

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -20,6 +20,7 @@ from agent.aggregators import AGGREGATORS, TRIMMING, Aggregator
 from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
 from agent.settings import LearningConfig
 from environment.rewards import REWARDS
+from environment.worlds import check, kind
 from protocol.messages import MAX_FRAME
 from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
 from topologies.robustness import max_trim
@@ -72,6 +73,9 @@ def check_aggregator(aggregator: Aggregator, topo: Topology, name: str) -> None:
         raise TopologyError(f"{name}: {aggregator.name} with H={aggregator.trim} needs every agent to have at least "
                             f"{2 * aggregator.trim + 1} neighbours, but {topo.name} has an agent with {degree}; "
                             f"the largest H for it is {largest}")
+
+
+GRID_FIELDS = frozenset({"grid_size", "reward", "n_norm", "episode_end", "adversary_targets"})  # the grid world's own settings
 
 
 class ConfigError(ValueError):
@@ -142,6 +146,8 @@ class RunConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
+    env: str = Field("grid", description="the world: grid (the paper's grid world), mpe:NAME (a particle environment of mpe2 with discrete actions, e.g. mpe:simple_spread), or PACKAGE.MODULE:FACTORY (any importable callable that returns a PettingZoo ParallelEnv)")
+    env_options: dict[str, Any] = Field(default_factory=dict, description="mpe:NAME: the scenario's arguments (local_ratio, ...); PACKAGE.MODULE:FACTORY: the factory's keyword arguments; config file only")
     agents: int = Field(5, ge=2, description="number of agents N")
     grid_size: int = Field(6, ge=2, description="side of the square grid; the consensus cell is the last cell")
     episodes: int = Field(200, ge=1, description="episodes per run")
@@ -192,7 +198,16 @@ class RunConfig(BaseModel):
             self.liveness = self.agents / 4
         if self.listen is not None:
             check_endpoint(self.listen, "listen")
-        if self.agents > self.grid_size**2:
+        try:
+            world = kind(self.env)
+        except ValueError as exc:
+            raise ValueError(f"env: {exc}") from None
+        grid_only = sorted(f for f in GRID_FIELDS if getattr(self, f) != type(self).model_fields[f].default)
+        if world != "grid" and grid_only:
+            raise ValueError(f"{grid_only[0]}: a setting of the grid world, not of env {self.env}; drop it")
+        if world == "grid" and self.env_options:
+            raise ValueError("env_options: the grid world has none (its settings are grid_size, reward, ...); drop them")
+        if world == "grid" and self.agents > self.grid_size**2:
             raise ValueError(f"agents: {self.agents} agents do not fit on {self.grid_size**2} distinct cells")
         ids = list(self.malicious_kinds())
         bad = [m for m in ids if not 0 <= m < self.agents]
@@ -212,10 +227,8 @@ class RunConfig(BaseModel):
         if self.faulty_params is not None:
             if not Path(self.faulty_params).is_file():
                 raise ValueError(f"faulty_params: {self.faulty_params}: no such file")
-            try:
-                check_faulty_params(self.faulty_params, self.agents, self.learning.hidden)
-            except ValueError as exc:
-                raise ValueError(f"faulty_params: {exc}") from None
+            if world == "grid":  # (another world's sizes are known once its env is made: check_world)
+                self.check_faulty(self.agents)
         for c in self.changes:
             for who in (c.agent, c.isolate):
                 if who is not None and who >= self.agents:
@@ -240,6 +253,20 @@ class RunConfig(BaseModel):
         if self.rollout != "auto":
             return self.rollout
         return "lockstep" if self.learning.schedule == "step" else "environment"
+
+    def check_faulty(self, inputs: int) -> None:
+        """The faulty_params file against networks of ``inputs`` inputs (the world's state)."""
+        try:
+            check_faulty_params(self.faulty_params, inputs, self.learning.hidden)
+        except ValueError as exc:
+            raise ValueError(f"faulty_params: {exc}") from None
+
+    def check_world(self) -> None:
+        """Make the run's env and play one episode of random actions (``environment.worlds.check``):
+        an env the tool cannot run is refused here, before any process starts (EnvError, one line)."""
+        spaces = check(self)
+        if self.faulty_params is not None and self.env != "grid":
+            self.check_faulty(spaces.state)
 
     def defence(self) -> Aggregator:
         """The aggregator the run starts with."""
@@ -353,6 +380,10 @@ def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | Non
         cfg.resolved()
     except TopologyError as exc:
         raise ConfigError(str(exc) if "topology" in given or not file or str(file) in str(exc) else f"{file}: {exc}") from None
+    try:
+        cfg.check_world()
+    except ValueError as exc:  # EnvError, and a faulty_params file that does not fit the env's networks
+        raise ConfigError(str(exc) if "env" in given or not file else f"{file}: {exc}") from None
     try:
         cfg.check_defence()
     except TopologyError as exc:

@@ -118,7 +118,7 @@ class CommandHandling:
         phase = self.phases.get(int(role.split("/")[1]))
         if phase is None or phase.episode != e or phase.epoch != self.epoch:
             return "waiting"
-        if self.cfg.learning.schedule == "step":
+        if self.cfg.learning.schedule == "step" and phase.phase != "done":
             return "lockstep (a consensus round per step)"
         return f"consensus round {phase.round}" if phase.phase == "consensus" else phase.phase
 

@@ -21,8 +21,8 @@ from config import RunConfig
 from config.plan import Plan
 from coordinator.results import EpisodeResult, after_episode, episode_result
 from environment.driver import finish, serve
-from environment.grid import make_world
 from environment.rollout import RolloutActor, rollout
+from environment.worlds import make_world, spaces_of
 from protocol.messages import AgentReport
 from topologies.weights import neighbours
 
@@ -69,7 +69,8 @@ class InProcessRunner:
         self.plan = Plan.from_config(cfg)
         self.weights = self.plan.weights
         self.world = make_world(cfg)
-        self.learners = [make_learner(cfg, self.weights, i) for i in range(cfg.agents)]
+        spaces = spaces_of(cfg)
+        self.learners = [make_learner(cfg, self.weights, i, spaces) for i in range(cfg.agents)]
         self.first_episode = 0
         self.started = time.monotonic()
         # Seconds of the last episode spent acting and stepping the world vs. learning (benchmarks).
@@ -91,15 +92,17 @@ class InProcessRunner:
             agents = [learn(l, e, played.trajectory(i)) for i, l in enumerate(learners)]
             outcomes = drive_lockstep(agents, self.weights, None, self.last_timing)
             positions, actions, rewards, terminated = played.positions, played.actions, played.rewards, played.terminated
+            measures, scenery = played.measures, played.scenery
         else:
             world = serve(self.world, e)
             first = next(world)
             outcomes = drive_lockstep([play(l, e, first) for l in learners], self.weights, world.send, self.last_timing)
             record = finish(world)
             (positions, actions, rewards), terminated = record.arrays(), record.terminated
+            measures, scenery = record.measures, record.scenery
         reports = [AgentReport(agent=i, episode=e, epoch=0, **outcome) for i, outcome in enumerate(outcomes)]
         result = episode_result(cfg, e, positions, actions, rewards, terminated, self.plan.topology_name,
-                                self.plan.aggregator.label, reports)
+                                self.plan.aggregator.label, reports, measures, scenery)
         after_episode(cfg, self.plan, result, reports)
         return result
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from runtime.files import atomic_write
 
-EPISODE_COLUMNS = [
+EPISODE_COLUMNS = [  # of a run on the grid: its measures (environment.grid.GRID_MEASURES) after terminated
     "episode",
     "agent",
     "behaviour",
@@ -32,6 +32,14 @@ EPISODE_COLUMNS = [
     "objective",
     "aggregator",
 ]
+GRID_MEASURE_COLUMNS = EPISODE_COLUMNS[7:10]
+
+
+def episode_columns(measures) -> list[str]:
+    """The columns of ``episodes.csv`` of a world with these measures (:class:`environment.world.Measure`)."""
+    return [*EPISODE_COLUMNS[:7], *(m.name for m in measures), "objective", "aggregator"]
+
+
 CONSENSUS_COLUMNS = ["episode", "agent", "behaviour", "net", "disagreement", "distance_to_malicious", "missing"]
 SUSPICION_COLUMNS = ["episode", "agent", "neighbour", "suspicion", "max_suspicion", "rounds_over", "streak", "suspected"]
 TRAINING_COLUMNS = ["episode", "agent", "behaviour", "reward_loss", "critic_loss", "actor_loss", "entropy"]
@@ -50,8 +58,15 @@ def percent_increase(initial: float, final: float) -> float:
     return 100.0 * (final - initial) / abs(initial)
 
 
-def summarise(rows: list[dict], n_agents: int, wall_time: float) -> dict:
-    """One row of Tables I/II (and III/IV after eq. 35) plus reward-independent measures."""
+def summarise(rows: list[dict], n_agents: int, wall_time: float, measures=None) -> dict:
+    """One row of Tables I/II (and III/IV after eq. 35) plus the means of the world's own
+    measures (``measures``: :class:`environment.world.Measure`; default the grid's, whose
+    reward-independent measures these are)."""
+    if measures is None:
+        from environment.grid import GRID_MEASURES
+
+        measures = GRID_MEASURES
+    means = [m.name for m in measures if m.per_agent]
     episodes = sorted({r["episode"] for r in rows})
     per_agent = []
     for i in range(n_agents):
@@ -64,28 +79,34 @@ def summarise(rows: list[dict], n_agents: int, wall_time: float) -> dict:
                 "behaviour": mine[-1]["behaviour"],
                 "mean_reward": float(rewards.mean()),
                 "mean_normalized_reward": float(normalise(rewards).mean()),
-                "mean_final_distance": float(np.mean([r["final_distance"] for r in mine])),
-                "mean_time_on_target": float(np.mean([r["time_on_target"] for r in mine])),
+                **{f"mean_{name}": _mean([r[name] for r in mine]) for name in means},
             }
         )
-    reached = sorted({r["episode"] for r in rows if r["all_on_target_step"] is not None})
-    team_keys = ["mean_reward", "mean_normalized_reward", "mean_final_distance", "mean_time_on_target"]
+    team_keys = ["mean_reward", "mean_normalized_reward", *(f"mean_{name}" for name in means)]
     always = [a for a in per_agent if all(r["behaviour"] == "cooperative" for r in rows if r["agent"] == a["agent"])]
-    return {
+    summary = {
         "episodes": len(episodes),
         "agents": per_agent,
-        "team": {k: float(np.mean([a[k] for a in per_agent])) for k in team_keys},
-        "cooperative": {k: float(np.mean([a[k] for a in always])) for k in team_keys} if always else None,
-        "first_episode_all_on_target": reached[0] if reached else None,
-        "episodes_all_on_target": len(reached),
-        "wall_time_seconds": wall_time,
-        "notes": {
-            "team": "mean over agents; the normalised team value is the mean of the agents' normalised averages (as in the paper's Tables III/IV)",
-            "cooperative": "the same over the agents that were cooperative in every episode (null if none)",
-            "first_episode_all_on_target": "first episode in which every agent stood on the consensus cell at the same step",
-            "mean_normalized_reward": "eq. (35) applied to each agent's vector of per-episode cumulative rewards, then averaged over episodes",
-        },
+        "team": {k: _mean([a[k] for a in per_agent]) for k in team_keys},
+        "cooperative": {k: _mean([a[k] for a in always]) for k in team_keys} if always else None,
     }
+    if any(m.name == "all_on_target_step" for m in measures):  # the grid's
+        reached = sorted({r["episode"] for r in rows if r["all_on_target_step"] is not None})
+        summary |= {"first_episode_all_on_target": reached[0] if reached else None, "episodes_all_on_target": len(reached)}
+    notes = {
+        "team": "mean over agents; the normalised team value is the mean of the agents' normalised averages (as in the paper's Tables III/IV)",
+        "cooperative": "the same over the agents that were cooperative in every episode (null if none)",
+        "first_episode_all_on_target": "first episode in which every agent stood on the consensus cell at the same step",
+        "mean_normalized_reward": "eq. (35) applied to each agent's vector of per-episode cumulative rewards, then averaged over episodes",
+    }
+    if "first_episode_all_on_target" not in summary:
+        del notes["first_episode_all_on_target"]
+    return {**summary, "wall_time_seconds": wall_time, "notes": notes}
+
+
+def _mean(values: list) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
 
 
 TRAJECTORY_KEYS = ("positions", "actions", "rewards", "predicted_rewards")
@@ -100,21 +121,28 @@ def _optional(text: str | None, kind=float):
     return None if text in (None, "") else kind(text)
 
 
+def _number(text: str | None) -> int | float | None:
+    """A world measure's cell read back: empty is None, an integer an int, else a float."""
+    if text in (None, ""):
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)
+
+
+BASE_TYPES = {"episode": int, "agent": int, "reward": float, "steps": int, "objective": float}
+TEXT_COLUMNS = ("terminated", "aggregator", "behaviour", "topology")
+
+
 def parse_episode_row(row: dict) -> dict:
-    """A row of episodes.csv read back with its types."""
-    return {
-        **row,
-        "episode": int(row["episode"]),
-        "agent": int(row["agent"]),
-        "reward": float(row["reward"]),
-        "steps": int(row["steps"]),
-        "terminated": row["terminated"] == "True",
-        "final_distance": int(row["final_distance"]),
-        "time_on_target": float(row["time_on_target"]),
-        "all_on_target_step": _optional(row.get("all_on_target_step"), int),
-        "objective": float(row["objective"]),
-        "aggregator": row.get("aggregator", "metropolis"),
-    }
+    """A row of episodes.csv read back with its types (the world's measures as numbers, empty as None)."""
+    out = {**row, **{k: kind(row[k]) for k, kind in BASE_TYPES.items()}, "terminated": row["terminated"] == "True",
+           "aggregator": row.get("aggregator", "metropolis")}
+    for name in row:
+        if name not in BASE_TYPES and name not in TEXT_COLUMNS:
+            out[name] = _number(row[name])
+    return out
 
 
 def parse_consensus_row(row: dict) -> dict:
@@ -219,8 +247,11 @@ class RunWriter:
 
     def __init__(
         self, out: Path, config_yaml: str, *, n_agents: int, max_steps: int, save_trajectories: bool,
-        resume_at: int | None = None,
+        resume_at: int | None = None, measures=None,
     ):
+        from environment.grid import GRID_MEASURES
+
+        self.measures = GRID_MEASURES if measures is None else tuple(measures)
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.n_agents = n_agents
@@ -233,7 +264,7 @@ class RunWriter:
             for chunk in self._chunks.glob("e*.npz"):
                 if int(chunk.stem[1:]) >= resume_at:
                     chunk.unlink()
-        self._episodes = CsvLog(self.out / "episodes.csv", EPISODE_COLUMNS, parse_episode_row, resume_at)
+        self._episodes = CsvLog(self.out / "episodes.csv", episode_columns(self.measures), parse_episode_row, resume_at)
         self._consensus = CsvLog(self.out / "consensus.csv", CONSENSUS_COLUMNS, parse_consensus_row, resume_at)
         self._training = CsvLog(self.out / "training.csv", TRAINING_COLUMNS, parse_training_row, resume_at)
         self._suspicion = CsvLog(self.out / "suspicion.csv", SUSPICION_COLUMNS, parse_suspicion_row, resume_at)
@@ -254,7 +285,7 @@ class RunWriter:
         episodes.csv and consensus.csv and, when saving trajectories, its arrays."""
         if self.save_trajectories:
             self._chunks.mkdir(exist_ok=True)
-            arrays = {k: result.trajectory[k] for k in TRAJECTORY_KEYS}
+            arrays = {k: result.trajectory[k] for k in (*TRAJECTORY_KEYS, "scenery") if k in result.trajectory}
             atomic_write(self._chunks / f"e{result.episode:06d}.npz", lambda p: _savez(p, arrays, compressed=False))
         self._consensus.append(result.consensus)
         self._training.append(result.training)
@@ -262,23 +293,32 @@ class RunWriter:
         self._episodes.append(result.rows)
 
     def _assemble_trajectories(self) -> dict[str, np.ndarray]:
-        """All episodes' trajectories padded to (E, T+1, N) / (E, T, N): -1 and NaN past the end."""
+        """All episodes' trajectories padded to (E, T+1, N, ...) / (E, T, N): -1 (integer
+        positions) and NaN past the end; MPE's landmarks as ``scenery``, (E, L, 2)."""
         T, N = self.max_steps, self.n_agents
         episodes = sorted({r["episode"] for r in self.rows})
-        out = {
-            "positions": np.full((len(episodes), T + 1, N), -1, dtype=np.int64),
-            "actions": np.full((len(episodes), T, N), -1, dtype=np.int64),
-            "rewards": np.full((len(episodes), T, N), np.nan),
-            "predicted_rewards": np.full((len(episodes), T, N), np.nan),
-            "lengths": np.zeros(len(episodes), dtype=np.int64),
-        }
-        for k, e in enumerate(episodes):
-            with np.load(self._chunks / f"e{e:06d}.npz") as chunk:
+        chunks = [np.load(self._chunks / f"e{e:06d}.npz") for e in episodes]
+        try:
+            first = chunks[0]["positions"]
+            fill = -1 if first.dtype.kind in "iu" else np.nan
+            out = {
+                "positions": np.full((len(episodes), T + 1, N, *first.shape[2:]), fill, dtype=first.dtype),
+                "actions": np.full((len(episodes), T, N), -1, dtype=np.int64),
+                "rewards": np.full((len(episodes), T, N), np.nan),
+                "predicted_rewards": np.full((len(episodes), T, N), np.nan),
+                "lengths": np.zeros(len(episodes), dtype=np.int64),
+            }
+            if "scenery" in chunks[0].files:
+                out["scenery"] = np.stack([c["scenery"] for c in chunks])
+            for k, chunk in enumerate(chunks):
                 length = len(chunk["actions"])
                 out["positions"][k, : length + 1] = chunk["positions"]
                 for key in ("actions", "rewards", "predicted_rewards"):
                     out[key][k, :length] = chunk[key]
                 out["lengths"][k] = length
+        finally:
+            for chunk in chunks:
+                chunk.close()
         return out
 
     def finish(self, wall_time: float, complete: bool = True) -> dict:
@@ -286,7 +326,7 @@ class RunWriter:
 
         The per-episode trajectory files are removed only once the run is ``complete``: an
         interrupted run keeps them for ``swarm resume``."""
-        summary = summarise(self.rows, self.n_agents, wall_time)
+        summary = summarise(self.rows, self.n_agents, wall_time, self.measures)
         summary["suspected"] = sorted({r["neighbour"] for r in self._suspicion.rows if r["suspected"]})
         atomic_write(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
         if self.save_trajectories and self.rows:

@@ -35,14 +35,16 @@ class EpisodeResult:
 
 def episode_result(
     cfg, episode: int, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray, terminated: bool,
-    topology: str, aggregator: str, reports: list[AgentReport],
+    topology: str, aggregator: str, reports: list[AgentReport], measures: dict[str, list], scenery: np.ndarray | None = None,
 ) -> EpisodeResult:
     behaviours = [r.behaviour for r in reports]
-    rows = episode_rows(cfg, episode, positions, rewards, terminated, behaviours, topology, [r.objective for r in reports])
+    rows = episode_rows(episode, rewards, terminated, behaviours, topology, [r.objective for r in reports], measures)
     for row in rows:
         row["aggregator"] = aggregator
     predicted = np.stack([r.predicted_rewards for r in reports], axis=1)
     trajectory = {"positions": positions, "actions": actions, "rewards": rewards, "predicted_rewards": predicted}
+    if scenery is not None:
+        trajectory["scenery"] = scenery
     consensus = consensus_measures(behaviours, {r.agent: r.params for r in reports}, {r.agent: r.published for r in reports})
     for row in consensus:
         row["episode"] = episode

@@ -32,6 +32,7 @@ import zenoh
 
 from agent.aggregators import Aggregator
 from agent.behaviours import KINDS, shared_shapes
+from environment.worlds import measures_of, spaces_of
 from config import RunConfig
 from config.deployment import STAR_ABOVE, Deployment
 from config.plan import Plan
@@ -122,7 +123,8 @@ class SwarmRunner(CommandHandling, Recovery):
         self.join_episode = self.first_episode  # where a process admitted now starts
         self.released = self.first_episode - 1  # the last episode released
         self.bus: Bus | None = None
-        self.shapes = shared_shapes(cfg.agents, cfg.learning.hidden)
+        self.shapes = shared_shapes(spaces_of(cfg).state, cfg.learning.hidden)
+        self.measure_names = [m.name for m in measures_of(cfg)]
 
     # ---------------------------------------------------------- credentials
     def credentials(self, role: str) -> Credentials:
@@ -176,10 +178,13 @@ class SwarmRunner(CommandHandling, Recovery):
         """Refuse episode data that is not one episode of this run's agents (on Zenoh's thread)."""
         assert isinstance(m, EpisodeData)
         n, steps = self.cfg.agents, len(m.actions)
-        if not (1 <= steps <= self.cfg.steps and m.positions.shape == (steps + 1, n)
+        if not (1 <= steps <= self.cfg.steps and m.positions.shape[:2] == (steps + 1, n)
                 and m.actions.shape == (steps, n) and m.rewards.shape == (steps, n)):
             raise ProtocolError(f"episode {m.episode}: arrays of shapes {list(m.positions.shape)}, {list(m.actions.shape)}, "
                                 f"{list(m.rewards.shape)} are not one episode of {n} agents")
+        if sorted(m.measures) != sorted(self.measure_names) or any(len(v) != n for v in m.measures.values()):
+            raise ProtocolError(f"episode {m.episode}: measures {sorted(m.measures)} are not the world's "
+                                f"{sorted(self.measure_names)}, a value per agent")
 
     def _on_phase(self, m: Message) -> None:
         assert isinstance(m, Phase)
@@ -442,7 +447,8 @@ class SwarmRunner(CommandHandling, Recovery):
                                   **{f"agent/{i}": reports[i].rejected for i in range(cfg.agents)}})
         ordered = [reports[i] for i in range(cfg.agents)]
         result = episode_result(cfg, e, data.positions, data.actions, data.rewards, data.terminated,
-                                release.topology_name, Aggregator(**release.aggregator).label, ordered)
+                                release.topology_name, Aggregator(**release.aggregator).label, ordered, data.measures,
+                                data.scenery)
         on_episode(result)
         with self.lock:
             for event in after_episode(cfg, self.plan, result, ordered):

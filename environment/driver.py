@@ -13,43 +13,55 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from environment.grid import GridWorld
 from environment.metrics import EpisodeRecord
+from environment.world import World
 
 
 @dataclass(frozen=True)
 class Observation:
-    """The state after step ``t`` of an episode (t = 0: the start), as every agent receives it."""
+    """The world after step ``t`` of an episode (t = 0: the start), as every agent receives it."""
 
     t: int
-    observation: np.ndarray  # (N,) float32: every agent's cell, scaled as the reference code does
-    positions: np.ndarray  # (N,) int64 cell indices
+    observation: np.ndarray  # (state,) float32: the world's state, what every critic sees (the grid: every agent's cell, scaled)
+    positions: np.ndarray  # where the agents are: (N,) cells on the grid, (N, 2) coordinates in MPE
     rewards: np.ndarray | None  # (N,) float64 r_t of every agent; None at t = 0
-    terminated: bool = False  # the episode ended early (episode_end consensus)
+    terminated: bool = False  # the episode ended early (the grid's episode_end consensus, an env's own end)
     truncated: bool = False  # the step budget is spent
+    observations: np.ndarray | None = None  # (N, obs) float32: each agent's own observation; None: the state (the grid)
 
     @property
     def last(self) -> bool:
         return self.terminated or self.truncated
 
+    def of(self, agent: int) -> np.ndarray:
+        """What agent ``agent``'s actor acts on."""
+        return self.observation if self.observations is None else self.observations[agent]
+
 
 EnvironmentEpisode = Generator[Observation, np.ndarray, EpisodeRecord]
 
 
-def serve(world: GridWorld, episode: int) -> EnvironmentEpisode:
+def serve(world: World, episode: int) -> EnvironmentEpisode:
     """Play one episode of ``world``: yield each step's :class:`Observation`, be sent the joint
     action (one per agent), return what happened."""
     record = EpisodeRecord(episode)
-    record.positions.append(world.reset())
-    actions = yield Observation(0, world.observe(), record.positions[-1].copy(), None)
+    world.reset(episode)
+    record.positions.append(world.agent_positions())
+    record.scenery = world.scenery()
+    actions = yield Observation(0, world.state(), record.positions[-1].copy(), None, observations=world.observations())
+    t = 0
     while True:
         res = world.step(actions)
+        t += 1
+        positions = world.agent_positions()
         record.actions.append(np.asarray(actions, dtype=np.int64))
         record.rewards.append(res.rewards)
-        record.positions.append(res.positions)
-        state = Observation(world.t, world.observe(), res.positions, res.rewards, res.terminated, res.truncated)
+        record.positions.append(positions)
+        state = Observation(t, world.state(), positions, res.rewards, res.terminated, res.truncated, world.observations())
         if state.last:
             record.terminated = res.terminated
+            positions, _, rewards = record.arrays()
+            record.measures = world.episode_measures(positions, rewards)
             yield state
             return record
         actions = yield state

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from environment.rewards import RewardFn, make_reward
+from environment.world import Measure, Spaces
 
 LEFT, DOWN, RIGHT, UP, STAY = 0, 1, 2, 3, 4
 ACTION_NAMES = ("LEFT", "DOWN", "RIGHT", "UP", "STAY")
@@ -95,6 +96,13 @@ class StepResult:
     all_on_target: bool  # every agent stands on the consensus cell (whether or not that ends the episode)
 
 
+GRID_MEASURES = (
+    Measure("final_distance", int, description="Manhattan distance to the consensus cell at the episode's end"),
+    Measure("time_on_target", float, description="fraction of the steps s_1..s_T on the consensus cell"),
+    Measure("all_on_target_step", int, per_agent=False, description="first step with every agent on the cell (empty: never)"),
+)
+
+
 class GridWorld:
     """N agents on a ``grid_size`` x ``grid_size`` grid, all heading for one consensus cell.
 
@@ -138,8 +146,40 @@ class GridWorld:
         self.positions = np.zeros(n_agents, dtype=np.int64)
         self.t = 0
 
-    def reset(self) -> np.ndarray:
-        """Start an episode: N distinct cells drawn uniformly at random."""
+    # ----------------------------------------------------- the World interface (environment/world.py)
+    name = "grid"
+    measures = GRID_MEASURES
+
+    @property
+    def spaces(self) -> Spaces:
+        """Every agent observes the global vector of all cells (the state itself)."""
+        return Spaces(agents=self.n_agents, actions=N_ACTIONS, observation=self.n_agents, state=self.n_agents, shared=True)
+
+    def state(self) -> np.ndarray:
+        return self.observe()
+
+    def observations(self) -> None:
+        return None
+
+    def scenery(self) -> None:
+        return None
+
+    def episode_measures(self, positions: np.ndarray, rewards: np.ndarray) -> dict[str, list]:
+        """The reward-independent measures of an episode: each agent's Manhattan distance to the
+        consensus cell at its end and fraction of the steps s_1..s_T on it, and the first step t
+        in 1..T with every agent on it (None if none: the start cells are distinct)."""
+        length = len(rewards)
+        final = manhattan_distance(positions[-1], self.target, self.grid_size)
+        on = positions[1:] == self.target
+        on_target = on.mean(axis=0) if length else np.zeros(positions.shape[1])
+        together = np.flatnonzero(on.all(axis=1))
+        first = int(together[0]) + 1 if len(together) else None
+        return {"final_distance": [int(d) for d in final], "time_on_target": [float(x) for x in on_target],
+                "all_on_target_step": [first] * positions.shape[1]}
+
+    def reset(self, episode: int | None = None) -> np.ndarray:
+        """Start an episode: N distinct cells drawn uniformly at random (from the world's own
+        random state: the episode's number does not enter)."""
         cells = self.grid_size * self.grid_size
         self.positions = self.rng.choice(cells, size=self.n_agents, replace=False).astype(np.int64)
         self.t = 0
@@ -167,6 +207,9 @@ class GridWorld:
 
     def observe(self) -> np.ndarray:
         return self._observations[self.positions]
+
+    def agent_positions(self) -> np.ndarray:
+        return self.positions.copy()
 
     # Random state as plain data, for checkpoints.
     def get_rng_state(self) -> dict:

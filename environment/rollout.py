@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from environment.driver import finish, serve
-from environment.grid import GridWorld
+from environment.world import World
 from runtime import watchdog
 
 
@@ -42,42 +42,60 @@ class RolloutActor:
 class Trajectory:
     """One agent's view of an episode: what its learner trains on.
 
-    ``observations``: s_0..s_T as the agent observes them, (T+1, obs); ``positions``: every agent's
-    cell, (T+1, N); ``actions``: this agent's a_0..a_{T-1}; ``rewards``: every agent's r_1..r_T, (T, N)."""
+    ``states``: the world's states s_0..s_T, (T+1, state), what its critic and reward network see;
+    ``positions``: every agent's position, (T+1, N, ...); ``actions``: this agent's a_0..a_{T-1};
+    ``rewards``: every agent's r_1..r_T, (T, N); ``observations``: what its actor saw, (T+1, obs),
+    or None when that is the state (the grid)."""
 
-    observations: np.ndarray
+    states: np.ndarray
     positions: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
     terminated: bool
+    observations: np.ndarray | None = None
+
+    @property
+    def seen(self) -> np.ndarray:
+        """What the actor acted on at s_0..s_T."""
+        return self.states if self.observations is None else self.observations
 
 
 @dataclass(frozen=True)
 class Rollout:
     """What happened in an episode: every agent's arrays, as :meth:`environment.metrics.EpisodeRecord.arrays` gives them."""
 
-    observations: np.ndarray  # (T+1, obs) float32: the observation every agent acted on (the grid's is global)
-    positions: np.ndarray  # (T+1, N) int64
+    states: np.ndarray  # (T+1, state) float32: the world's states (the grid's observation every agent acted on)
+    positions: np.ndarray  # (T+1, N, ...)
     actions: np.ndarray  # (T, N) int64
     rewards: np.ndarray  # (T, N) float64
     terminated: bool
+    observations: np.ndarray | None = None  # (T+1, N, obs) float32: each agent's own; None: the states
+    measures: dict | None = None  # the world's measures of the episode
+    scenery: np.ndarray | None = None
 
     def trajectory(self, agent: int) -> Trajectory:
-        return Trajectory(self.observations, self.positions, np.ascontiguousarray(self.actions[:, agent]), self.rewards,
-                          self.terminated)
+        own = None if self.observations is None else np.ascontiguousarray(self.observations[:, agent])
+        return Trajectory(self.states, self.positions, np.ascontiguousarray(self.actions[:, agent]), self.rewards,
+                          self.terminated, own)
 
 
-def rollout(world: GridWorld, actors: list[RolloutActor], episode: int) -> Rollout:
+def rollout(world: World, actors: list[RolloutActor], episode: int) -> Rollout:
     """Play ``episode`` of ``world`` to its end, each agent acting with its :class:`RolloutActor`
     (whose generator it advances, as the agent's own acting would)."""
     steps = serve(world, episode)
     obs = next(steps)
-    observations = [obs.observation]
+    states, observations = [obs.observation], [obs.observations]
+    shared = obs.observations is None
     while not obs.last:
         watchdog.tick()
-        o = obs.observation
-        state = o.tobytes()
-        obs = steps.send(np.array([a.policy.act(a.rng, a.epsilon, o, state) for a in actors], dtype=np.int64))
-        observations.append(obs.observation)
+        if shared:  # every agent acts on the state: one key for them all
+            o, state = obs.observation, obs.observation.tobytes()
+            chosen = [a.policy.act(a.rng, a.epsilon, o, state) for a in actors]
+        else:
+            chosen = [a.policy.act(a.rng, a.epsilon, obs.observations[i]) for i, a in enumerate(actors)]
+        obs = steps.send(np.array(chosen, dtype=np.int64))
+        states.append(obs.observation)
+        observations.append(obs.observations)
     record = finish(steps)
-    return Rollout(np.stack(observations), *record.arrays(), record.terminated)
+    return Rollout(np.stack(states), *record.arrays(), record.terminated, None if shared else np.stack(observations),
+                   record.measures, record.scenery)

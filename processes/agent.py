@@ -27,6 +27,7 @@ from agent.policy import rng_state, set_rng_state
 from config import RunConfig
 from environment.driver import Observation
 from environment.rollout import Trajectory
+from environment.worlds import spaces_of
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
 from protocol.messages import (
@@ -57,7 +58,8 @@ class AgentShell:
         self.round_seconds: list[float] = []
         self.missing = 0  # neighbours' parameter sets that did not come within round_timeout
         weights = cfg.resolve_topology().weights
-        self.learner: Learner = make_learner(cfg, weights, agent_id)
+        self.spaces = spaces_of(cfg)
+        self.learner: Learner = make_learner(cfg, weights, agent_id, self.spaces)
         self.neighbours = frozenset(neighbours(weights, agent_id))
         self.round = 0
         self.first_episode = first_episode
@@ -99,25 +101,31 @@ class AgentShell:
             raise ProtocolError(f"release of episode {message.episode}: edges outside agents 0..{n - 1}")
 
     def check_state(self, message: Message) -> None:
-        """Refuse states whose arrays are not one value per agent."""
+        """Refuse states that are not of this run's world: its state, a position, a reward and an
+        observation (unless the state is it) per agent."""
         assert isinstance(message, State)
-        n = self.cfg.agents
-        arrays = {"positions": message.positions, "observation": message.observation}
-        if message.rewards is not None:
-            arrays["rewards"] = message.rewards
-        for name, a in arrays.items():
-            if a.shape != (n,):
+        n, spaces = self.cfg.agents, self.spaces
+        arrays = {"positions": (message.positions, (n,)), "observation": (message.observation, (spaces.state,)),
+                  "rewards": (message.rewards, (n,)),
+                  "observations": (message.observations, None if spaces.shared else (n, spaces.observation))}
+        for name, (a, shape) in arrays.items():
+            if (a is None) != (shape is None) and not (name == "rewards" and message.t == 0):
+                raise ProtocolError(f"state of episode {message.episode} step {message.t}: {name} "
+                                    f"{'missing' if a is None else 'not of this world'}")
+            got = a.shape[:1] if a is not None and name == "positions" else getattr(a, "shape", None)  # (positions: (N, ...))
+            if a is not None and shape is not None and got != shape:
                 raise ProtocolError(f"state of episode {message.episode} step {message.t}: {name} has shape "
-                                    f"{list(a.shape)}, expected [{n}]")
-        if message.t > 0 and message.rewards is None:
-            raise ProtocolError(f"state of episode {message.episode} step {message.t}: no rewards")
+                                    f"{list(a.shape)}, expected {list(shape)}")
 
     def check_trajectory(self, message: Message) -> None:
         """Refuse a trajectory that is not one episode of this agent in this run."""
         assert isinstance(message, AgentTrajectory)
-        n, steps = self.cfg.agents, len(message.actions)
-        shapes = {"observations": (steps + 1, n), "positions": (steps + 1, n), "actions": (steps,), "rewards": (steps, n)}
-        wrong = {k: list(getattr(message, k).shape) for k, shape in shapes.items() if getattr(message, k).shape != shape}
+        n, steps, spaces = self.cfg.agents, len(message.actions), self.spaces
+        shapes = {"states": (steps + 1, spaces.state), "positions": (steps + 1, n), "actions": (steps,), "rewards": (steps, n)}
+        wrong = {k: list(getattr(message, k).shape) for k, shape in shapes.items() if getattr(message, k).shape[:len(shape)] != shape}
+        own = message.observations
+        if (own is None) != spaces.shared or (own is not None and own.shape != (steps + 1, spaces.observation)):
+            wrong["observations"] = None if own is None else list(own.shape)
         if message.agent != self.id or not 1 <= steps <= self.cfg.steps or wrong:
             raise ProtocolError(f"trajectory of episode {message.episode} for agent {message.agent}: not {steps} steps of "
                                 f"agent {self.id} among {n} (shapes {wrong or 'fine'})")
@@ -171,14 +179,14 @@ class AgentShell:
                      f"the environment's trajectory of episode {episode}")
         bus.times.add("wait_trajectory", time.perf_counter() - start)
         set_rng_state(learner.rng, m.rng.model_dump())  # as if it had drawn its actions itself
-        return Trajectory(m.observations, m.positions, m.actions, m.rewards, m.terminated)
+        return Trajectory(m.states, m.positions, m.actions, m.rewards, m.terminated, m.observations)
 
     def state(self, episode: int, t: int) -> Observation:
         start = time.perf_counter()
         m = self.bus.take(lambda m: isinstance(m, State) and m.episode == episode and m.t == t, self.timeout,
                           f"the environment's state of episode {episode} step {t}")
         self.bus.times.add("wait_state", time.perf_counter() - start)
-        return Observation(m.t, m.observation, m.positions, m.rewards, m.terminated, m.truncated)
+        return Observation(m.t, m.observation, m.positions, m.rewards, m.terminated, m.truncated, m.observations)
 
     # -------------------------------------------------------------- episodes
     def play(self, release: Release) -> None:
@@ -225,6 +233,7 @@ class AgentShell:
         self.save(e + 1)
         bus.send(bus.keys.report(self.id), AgentReport(agent=self.id, episode=e, epoch=bus.epoch,
                                                        rejected=dict(bus.rejected), **outcome))
+        self.phase(e, "done")
         log.info("episode %d: %d steps, objective %.2f, %s, %d consensus rounds", e, len(outcome["predicted_rewards"]),
                  outcome["objective"], learner.behaviour, outcome["consensus_rounds"])
 

@@ -25,7 +25,7 @@ from agent.policy import Policy, actor_shapes, generator_from, layers_of, rng_st
 from config import RunConfig
 from environment.driver import finish
 from environment.driver import serve as serve_episode
-from environment.grid import N_ACTIONS, make_world
+from environment.worlds import make_world, spaces_of
 from environment.rollout import RolloutActor, rollout
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
@@ -55,7 +55,8 @@ class EnvironmentShell:
         bus.subscribe(bus.keys.control)
         bus.subscribe(bus.keys.action("*"), check=self.check_action)
         bus.subscribe(bus.keys.actor("*"), check=self.check_actor)
-        self.actor_shapes = actor_shapes(cfg.agents, cfg.learning.hidden, N_ACTIONS)
+        self.spaces = spaces = spaces_of(cfg)
+        self.actor_shapes = actor_shapes(spaces.observation, cfg.learning.hidden, spaces.actions)
         if first_episode == 0:
             self.save(0)
         else:
@@ -64,8 +65,8 @@ class EnvironmentShell:
     def check_action(self, message: Message) -> None:
         """Refuse actions outside the action space or of agents the run does not have."""
         assert isinstance(message, Action)
-        if not 0 <= message.action < N_ACTIONS or not 0 <= message.agent < self.cfg.agents:
-            raise ProtocolError(f"action {message.action} of agent {message.agent}: actions are 0..{N_ACTIONS - 1}, "
+        if not 0 <= message.action < self.spaces.actions or not 0 <= message.agent < self.cfg.agents:
+            raise ProtocolError(f"action {message.action} of agent {message.agent}: actions are 0..{self.spaces.actions - 1}, "
                                 f"agents 0..{self.cfg.agents - 1}")
 
     def check_actor(self, message: Message) -> None:
@@ -108,11 +109,13 @@ class EnvironmentShell:
         played = rollout(self.world, actors, e)
         bus.times.add("rollout", time.perf_counter() - start)
         for i in agents:
+            mine = played.trajectory(i)
             bus.send(bus.keys.trajectory(i), AgentTrajectory(
-                epoch=bus.epoch, agent=i, episode=e, observations=played.observations, positions=played.positions,
-                actions=np.ascontiguousarray(played.actions[:, i]), rewards=played.rewards, terminated=played.terminated,
+                epoch=bus.epoch, agent=i, episode=e, states=mine.states, observations=mine.observations,
+                positions=mine.positions, actions=mine.actions, rewards=mine.rewards, terminated=mine.terminated,
                 rng=RandomState(**rng_state(actors[i].rng))))
-        self.finish_episode(e, played.positions, played.actions, played.rewards, played.terminated)
+        self.finish_episode(e, played.positions, played.actions, played.rewards, played.terminated, played.measures,
+                            played.scenery)
 
     def play_lockstep(self, release: Release) -> None:
         """A lockstep rollout: each observation out, every agent's action of that step in."""
@@ -124,7 +127,7 @@ class EnvironmentShell:
             # (model_construct: the world's own arrays need no validation; every receiver checks the frame)
             bus.send(bus.keys.state, State.model_construct(
                 episode=e, t=obs.t, positions=obs.positions, observation=obs.observation, rewards=obs.rewards,
-                epoch=bus.epoch, terminated=obs.terminated, truncated=obs.truncated))
+                epoch=bus.epoch, terminated=obs.terminated, truncated=obs.truncated, observations=obs.observations))
             if obs.last:
                 break
             sent = time.perf_counter()
@@ -137,15 +140,16 @@ class EnvironmentShell:
             obs = episode.send(np.array([got[i].action for i in agents], dtype=np.int64))
             bus.times.add("world_step", time.perf_counter() - arrived)
         record = finish(episode)
-        self.finish_episode(e, *record.arrays(), record.terminated)
+        self.finish_episode(e, *record.arrays(), record.terminated, record.measures, record.scenery)
 
     def finish_episode(self, e: int, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-                       terminated: bool) -> None:
+                       terminated: bool, measures: dict, scenery: np.ndarray | None) -> None:
         """Checkpoint the world's random state at the start of the next episode; tell the coordinator what happened."""
         bus = self.bus
         self.save(e + 1)
         bus.send(bus.keys.episode, EpisodeData(episode=e, positions=positions, actions=actions, rewards=rewards,
-                                               terminated=terminated, epoch=bus.epoch, rejected=dict(bus.rejected)))
+                                               terminated=terminated, epoch=bus.epoch, rejected=dict(bus.rejected),
+                                               measures=measures, scenery=scenery))
         log.info("episode %d: %d steps, team reward %.2f", e, len(actions), float(rewards.sum(axis=0).mean()))
 
     def run(self) -> None:

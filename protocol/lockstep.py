@@ -12,8 +12,11 @@ and a few slices. Every other message stays in msgpack.
   and the schema version), ``kind`` (1 state, 2 action), ``flags`` (state: rewards present,
   terminated, truncated), ``n`` (agents), ``sender`` (``-1`` the environment, ``i`` agent i), ``key``
   (the first 8 bytes of BLAKE2b of the key the frame is published on), the sender's incarnation
-  and sequence number, the epoch, episode and step; then the state's positions (n int64),
-  observation (n float32) and rewards (n float64, if flagged), or the action (int64);
+  and sequence number, the epoch, episode and step; then a state's shape (its state's size, its
+  per-agent observations' size or 0 when every agent observes the state, its positions' second
+  dimension or 0 for one position per agent, their dtype: int64 or float64) and its arrays: the
+  positions, the state (float32), the observations (float32, if any) and the rewards (float64, if
+  flagged); or the action (int64);
 * ``tags``: per reader, its code (int32, as ``sender``) and ``BLAKE2b-128(body, key=K_{sender->reader})``:
   one keyed hash of the frame per reader (no SHA-256 first: the body is a few hundred bytes);
 * ``count``: the number of tags (uint16).
@@ -42,6 +45,8 @@ _HEADER = struct.Struct("<4sBBHi8sQQqqq")  # magic kind flags n sender key inc s
 _TAG = struct.Struct("<i16s")
 _COUNT = struct.Struct("<H")
 _ACTION = struct.Struct("<q")
+_SHAPE = struct.Struct("<IIHB")  # state size, observation size (0: none), positions' second dimension (0: none), dtype
+POSITION_DTYPES = (np.dtype("<i8"), np.dtype("<f8"))
 TAG_BYTES = 16
 HAS_REWARDS, TERMINATED, TRUNCATED = 1, 2, 4
 ENV_CODE = -1
@@ -84,13 +89,20 @@ def pack(message: Message, sender: int, key: str, inc: int, seq: int, tag_keys: 
     """The frame of a :class:`State` or :class:`Action` published on ``key``, with a tag for each
     ``(reader code, K_{sender->reader})``."""
     if isinstance(message, State):
-        n = len(message.positions)
+        positions = np.asarray(message.positions)
+        n = len(positions)
         flags = (HAS_REWARDS if message.rewards is not None else 0) | (TERMINATED if message.terminated else 0) | (
             TRUNCATED if message.truncated else 0)
         head = _HEADER.pack(MAGIC, KINDS["state"], flags, n, sender, key_digest(key), inc, seq, message.epoch,
                             message.episode, message.t)
-        parts = [head, np.ascontiguousarray(message.positions, dtype="<i8").tobytes(),
+        kind = 1 if positions.dtype.kind == "f" else 0
+        own = message.observations
+        shape = _SHAPE.pack(np.asarray(message.observation).size, 0 if own is None else np.asarray(own).shape[-1],
+                            positions.shape[1] if positions.ndim > 1 else 0, kind)
+        parts = [head, shape, np.ascontiguousarray(positions, dtype=POSITION_DTYPES[kind]).tobytes(),
                  np.ascontiguousarray(message.observation, dtype="<f4").tobytes()]
+        if own is not None:
+            parts.append(np.ascontiguousarray(own, dtype="<f4").tobytes())
         if message.rewards is not None:
             parts.append(np.ascontiguousarray(message.rewards, dtype="<f8").tobytes())
         body = b"".join(parts)
@@ -148,16 +160,26 @@ def parse(body: bytes, fields: tuple) -> Message:
         if action < 0:
             raise LockstepFrameError("schema", f"action {action} is negative")
         return Action.model_construct(epoch=epoch, agent=sender, episode=episode, t=t, action=action)
-    if kind != KINDS["state"] or flags & ~(HAS_REWARDS | TERMINATED | TRUNCATED):
+    if kind != KINDS["state"] or flags & ~(HAS_REWARDS | TERMINATED | TRUNCATED) or len(rest) < _SHAPE.size:
         raise LockstepFrameError("schema", f"unknown lockstep frame kind {kind} or flags {flags}")
-    size = n * (8 + 4 + (8 if flags & HAS_REWARDS else 0))
-    if len(rest) != size:
-        raise LockstepFrameError("schema", f"a state of {n} agents in {len(rest)} bytes")
-    own = bytearray(rest)  # one copy, so that the arrays are the receiver's own (writable) memory
-    positions = np.frombuffer(own, dtype="<i8", count=n)
-    observation = np.frombuffer(own, dtype="<f4", count=n, offset=8 * n)
-    rewards = np.frombuffer(own, dtype="<f8", count=n, offset=12 * n) if flags & HAS_REWARDS else None
-    if not np.isfinite(observation).all() or (rewards is not None and not np.isfinite(rewards).all()):
+    state_size, obs_size, dims, dtype = _SHAPE.unpack_from(rest)
+    if dtype >= len(POSITION_DTYPES):
+        raise LockstepFrameError("schema", f"positions of unknown dtype {dtype}")
+    per = max(dims, 1)
+    sizes = [n * per * 8, state_size * 4, n * obs_size * 4, n * 8 if flags & HAS_REWARDS else 0]
+    if len(rest) != _SHAPE.size + sum(sizes):
+        raise LockstepFrameError("schema", f"a state of {n} agents in {len(rest)} bytes, not {_SHAPE.size + sum(sizes)}")
+    own = bytearray(rest[_SHAPE.size:])  # one copy, so that the arrays are the receiver's own (writable) memory
+    offsets = np.cumsum([0, *sizes])
+    positions = np.frombuffer(own, dtype=POSITION_DTYPES[dtype], count=n * per)
+    positions = positions.reshape(n, dims) if dims else positions
+    observation = np.frombuffer(own, dtype="<f4", count=state_size, offset=int(offsets[1]))
+    observations = (np.frombuffer(own, dtype="<f4", count=n * obs_size, offset=int(offsets[2])).reshape(n, obs_size)
+                    if obs_size else None)
+    rewards = np.frombuffer(own, dtype="<f8", count=n, offset=int(offsets[3])) if flags & HAS_REWARDS else None
+    floats = [observation, *(a for a in (observations, rewards) if a is not None), *([positions] if dtype else [])]
+    if not all(np.isfinite(a).all() for a in floats):
         raise LockstepFrameError("schema", "a state holds NaN or infinite values")
     return State.model_construct(epoch=epoch, episode=episode, t=t, positions=positions, observation=observation,
-                                 rewards=rewards, terminated=bool(flags & TERMINATED), truncated=bool(flags & TRUNCATED))
+                                 rewards=rewards, terminated=bool(flags & TERMINATED), truncated=bool(flags & TRUNCATED),
+                                 observations=observations)

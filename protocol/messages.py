@@ -116,9 +116,10 @@ class Release(Message):
 
 
 class State(Message):
-    """Environment to agents: the positions after step ``t`` of ``episode`` (t = 0: the start) and
-    the observation every agent acts on, with the rewards r_t of that step (none at t = 0) and
-    whether the episode is over."""
+    """Environment to agents: the world after step ``t`` of ``episode`` (t = 0: the start): the
+    agents' positions, the world's state (``observation``: every critic's input), each agent's
+    own observation (``observations``; none when it is the state, as on the grid), the rewards
+    r_t of that step (none at t = 0) and whether the episode is over."""
 
     kind: ClassVar[str] = "state"
     epoch: int
@@ -129,6 +130,7 @@ class State(Message):
     rewards: Array | None = None
     terminated: bool = False
     truncated: bool = False
+    observations: Array | None = None
 
 
 class Action(Message):
@@ -167,30 +169,32 @@ class Actor(Message):
 
 class AgentTrajectory(Message):
     """Environment to one agent, after an environment rollout: the episode as that agent saw it
-    (observations s_0..s_T, every agent's cells and rewards r_1..r_T, its own actions) and its
-    random stream's state after it."""
+    (the world's states s_0..s_T, what it observed of them unless that is the state, every
+    agent's positions and rewards r_1..r_T, its own actions) and its random stream's state after it."""
 
     kind: ClassVar[str] = "trajectory"
     epoch: int
     agent: int
     episode: int
-    observations: Array
+    states: Array
     positions: Array
     actions: Array
     rewards: Array
     terminated: bool
     rng: RandomState
+    observations: Array | None = None
 
 
 class Phase(Message):
     """Agent to coordinator: what it is doing now (``swarm status``): playing the episode
-    (``rollout``), learning between consensus rounds (``training``), or in consensus ``round``."""
+    (``rollout``), learning between consensus rounds (``training``), in consensus ``round``, or
+    through with the episode, its report sent (``done``)."""
 
     kind: ClassVar[str] = "phase"
     epoch: int
     agent: int
     episode: int
-    phase: Literal["rollout", "training", "consensus"]
+    phase: Literal["rollout", "training", "consensus", "done"]
     round: int = 0
 
 
@@ -216,6 +220,8 @@ class EpisodeData(Message):
     rewards: Array
     terminated: bool
     rejected: dict[str, int] = {}  # frames the environment dropped so far, by reason
+    measures: dict[str, list[int | float | None]] = {}  # the world's own measures of the episode, a value per agent
+    scenery: Array | None = None  # what else the episode's pictures show (MPE's landmarks)
 
 
 class AgentReport(Message):

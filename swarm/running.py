@@ -12,22 +12,24 @@ import numpy as np
 import typer
 
 from config import ConfigError, RunConfig, build_config, load_config_file
+from environment.worlds import measures_of
 from config.deployment import Deployment, build
 from runtime.files import DirectoryLocked, lock_directory
 from swarm.app import app, fail
 from swarm.options import command, flag_names, model_flags, out_path
 from topologies import TopologyError
 
-RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule"}, exclude={"changes"})
+RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule"}, exclude={"changes", "env_options"})
 DEPLOY_FLAGS = model_flags(Deployment)
-METAVARS = {"malicious": "ID[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
+METAVARS = {"env": "grid|mpe:NAME|MODULE:FACTORY", "malicious": "ID[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
             "secret_file": "FILE", "zenoh_config": "FILE", "listen": "ENDPOINT", "connect": "ENDPOINT"}
 
 
 def default_out(cfg: RunConfig) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     mode = "-".join(dict.fromkeys(cfg.malicious_kinds().values())) or "cooperative"
-    return Path("runs") / f"{cfg.reward}__{mode}__{cfg.learning.schedule}__seed{cfg.seed}__{stamp}"
+    world = cfg.reward if cfg.env == "grid" else cfg.env.replace(":", "-")
+    return Path("runs") / f"{world}__{mode}__{cfg.learning.schedule}__seed{cfg.seed}__{stamp}"
 
 
 @app.command()
@@ -117,7 +119,8 @@ def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: b
     first = runner.first_episode
     try:
         writer = RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps,
-                           save_trajectories=cfg.save_trajectories, resume_at=first if resume else None)
+                           save_trajectories=cfg.save_trajectories, resume_at=first if resume else None,
+                           measures=measures_of(cfg))
     except TornFile as exc:
         fail(str(exc))
     with writer, episode_progress(show_progress) as bar:

@@ -142,8 +142,11 @@ def test_what_a_receiver_drops_of_lockstep_frames():
     retagged = body + (2).to_bytes(4, "little") + hashlib.blake2b(body, key=Credentials.issue(SECRET, RUN, "agent/1", N).send["agent/2"],
                                                                    digest_size=TAG_BYTES).digest() + (1).to_bytes(2, "little")
     assert reason(lambda: sealer("agent/2").open(retagged, K.state)) == "auth"
-    wide = state.model_copy(update={"positions": np.zeros((N, 2), dtype=np.int64)})
-    assert reason(lambda: receiver.open(env.seal(wide, K.state), K.state)) == "schema"
+    # a body cut short, tagged with the environment's own key: the length is wrong
+    short = body[:-8]
+    env_key = Credentials.issue(SECRET, RUN, "env", N).send["agent/2"]
+    cut = short + (2).to_bytes(4, "little") + hashlib.blake2b(short, key=env_key, digest_size=TAG_BYTES).digest() + (1).to_bytes(2, "little")
+    assert reason(lambda: sealer("agent/2").open(cut, K.state)) == "schema"
     nan = state.model_copy(update={"rewards": np.full(N, np.nan)})
     assert reason(lambda: receiver.open(env.seal(nan, K.state), K.state)) == "schema"
     old = Sealer(Credentials.issue(SECRET, RUN, "env", N), lockstep_layout=False)
@@ -313,12 +316,14 @@ def test_what_only_the_receiver_can_judge_is_its_check():
     from processes.environment import EnvironmentShell
     from protocol.messages import ProtocolError, Release
 
-    env = SimpleNamespace(cfg=SimpleNamespace(agents=3))
+    env = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=SimpleNamespace(actions=5))
     EnvironmentShell.check_action(env, Action(epoch=0, agent=2, episode=0, t=0, action=4))
     for bad in (Action(epoch=0, agent=1, episode=0, t=0, action=5), Action(epoch=0, agent=3, episode=0, t=0, action=0)):
         with pytest.raises(ProtocolError):
             EnvironmentShell.check_action(env, bad)
-    agent = SimpleNamespace(cfg=SimpleNamespace(agents=3))
+    from environment.world import Spaces
+
+    agent = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=Spaces(3, 5, 3, 3, shared=True))
     good = Release(episode=0, epoch=0, behaviours=["cooperative", "greedy", "cooperative"], topology_name="t", edges=[(0, 1), (1, 2)])
     AgentShell.check_release(agent, good)
     for bad in (good.model_copy(update={"behaviours": ["cooperative"] * 2}),

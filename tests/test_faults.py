@@ -55,13 +55,14 @@ def test_inject_revert_and_topology_at_runtime(clean):
         wait_for_episodes(out, 2, AGENTS, proc)
         env = child_pid(out, "env")
         os.kill(env, signal.SIGSTOP)
-        time.sleep(1.5)  # every agent has sent the environment its actor by now, and waits
+        time.sleep(1.5)  # every agent has sent the environment its actor by now and waits, or is done with the episode
         status = run("status", "--run", str(out), "--json")
         assert status.returncode == 0, status.stderr
         state = json.loads(status.stdout)
         assert state["episodes"] == episodes and state["pending"] == [] and state["rollout"] == "environment"
         assert set(state["processes"]) == {"env", "agent/0", "agent/1", "agent/2"}
-        assert {p["phase"] for p in state["processes"].values()} == {"rollout"}, state["processes"]
+        phases = {role: p["phase"] for role, p in state["processes"].items()}
+        assert phases["env"] == "rollout" and {phases[f"agent/{i}"] for i in range(AGENTS)} <= {"rollout", "done"}, phases
         at = state["episode"] + 2
         r = run("rollout", "--run", str(out), "--mode", "lockstep", "--at-episode", str(at + 1))
         assert r.returncode == 0 and r.stdout.strip() == f"episodes are played by lockstep from episode {at + 1} on", r.stderr

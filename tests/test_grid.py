@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from environment.grid import DOWN, LEFT, RIGHT, STAY, UP, GridWorld, manhattan_distance, move, observation_scale, observe
-from environment.metrics import EpisodeRecord, episode_metrics
+from environment.metrics import EpisodeRecord, episode_rows
 from environment.parallel_env import GridWorldParallelEnv
 
 G = 6
@@ -279,10 +279,17 @@ def test_episode_record_arrays():
     assert rewards.shape == (4, 3) and rewards.dtype == np.float64
 
 
+def metrics(episode, positions, rewards, terminated) -> list[dict]:
+    """episodes.csv's rows of a grid episode: the common columns and the grid's own measures."""
+    measures = GridWorld(n_agents=positions.shape[1], grid_size=G).episode_measures(positions, rewards)
+    n = positions.shape[1]
+    return episode_rows(episode, rewards, terminated, ["cooperative"] * n, "complete", [0.0] * n, measures)
+
+
 def test_episode_metrics_on_a_hand_built_record():
     rec = hand_record()
     positions, _, rewards = rec.arrays()
-    rows = episode_metrics(rec.episode, positions, rewards, rec.terminated, 35, G)
+    rows = metrics(rec.episode, positions, rewards, rec.terminated)
     assert [r["agent"] for r in rows] == [0, 1, 2]
     assert all(r["episode"] == 7 and r["steps"] == 4 and r["terminated"] is False for r in rows)
     assert [r["reward"] for r in rows] == [-1.0, -32.0, -2.0]
@@ -298,7 +305,7 @@ def test_episode_metrics_of_a_terminated_episode():
     rec.rewards = [np.array([0.0, 0.0])]
     rec.terminated = True
     positions, _, rewards = rec.arrays()
-    rows = episode_metrics(0, positions, rewards, True, 35, G)
+    rows = metrics(0, positions, rewards, True)
     assert [(r["steps"], r["terminated"], r["final_distance"], r["time_on_target"]) for r in rows] == [
         (1, True, 0, 1.0),
         (1, True, 0, 1.0),

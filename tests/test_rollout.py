@@ -17,6 +17,7 @@ from config import ConfigError, RunConfig, build_config
 from coordinator.inproc import InProcessRunner
 from environment.grid import GridWorld
 from environment.rollout import RolloutActor, rollout
+from environment.world import Spaces
 from protocol.messages import Actor, AgentTrajectory, ProtocolError, RandomState
 
 
@@ -87,7 +88,7 @@ def test_a_rollout_draws_what_each_agent_would_draw_acting_step_by_step():
     positions = [world.reset()]
     for t in range(steps):
         obs = world.observe()
-        np.testing.assert_array_equal(played.observations[t], obs)
+        np.testing.assert_array_equal(played.states[t], obs)
         actions = [old_act(Policy(layers[i]), gens[i], 0.2, obs) for i in range(n)]
         np.testing.assert_array_equal(played.actions[t], actions)
         positions.append(world.step(np.array(actions)).positions)
@@ -175,15 +176,16 @@ def test_what_the_environment_and_an_agent_refuse_of_a_rollout():
             Actor(epoch=0, agent=2, episode=0, params=params, epsilon=value, rng=rng)
     with pytest.raises(ValueError):
         RandomState(state=bytes(15), inc=bytes(16), has_uint32=0, uinteger=0)
-    agent = SimpleNamespace(cfg=SimpleNamespace(agents=3, steps=10), id=1)
-    trajectory = AgentTrajectory(epoch=0, agent=1, episode=0, observations=np.zeros((5, 3), dtype=np.float32),
+    agent = SimpleNamespace(cfg=SimpleNamespace(agents=3, steps=10), id=1, spaces=Spaces(3, 5, 3, 3, shared=True))
+    trajectory = AgentTrajectory(epoch=0, agent=1, episode=0, states=np.zeros((5, 3), dtype=np.float32),
                                  positions=np.zeros((5, 3), dtype=np.int64), actions=np.zeros(4, dtype=np.int64),
                                  rewards=np.zeros((4, 3)), terminated=False, rng=rng)
     AgentShell.check_trajectory(agent, trajectory)
     for bad in (trajectory.model_copy(update={"agent": 0}),
                 trajectory.model_copy(update={"rewards": np.zeros((4, 2))}),
                 trajectory.model_copy(update={"actions": np.zeros(5, dtype=np.int64)}),
-                trajectory.model_copy(update={"observations": np.zeros((12, 3), dtype=np.float32),
+                trajectory.model_copy(update={"observations": np.zeros((5, 3), dtype=np.float32)}),
+                trajectory.model_copy(update={"states": np.zeros((12, 3), dtype=np.float32),
                                               "positions": np.zeros((12, 3), dtype=np.int64),
                                               "actions": np.zeros(11, dtype=np.int64), "rewards": np.zeros((11, 3))})):
         with pytest.raises(ProtocolError, match="trajectory of episode 0"):

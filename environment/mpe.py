@@ -1,0 +1,88 @@
+"""The multi-agent particle environments of the ``mpe2`` package (``--env mpe:NAME``), discrete actions.
+
+``mpe:simple_spread`` is cooperative navigation (Lowe et al. 2017; the world of Zhang et al.'s
+networked actor-critic, the paper's [29]): N agents and N landmarks; every agent is rewarded by
+how close the nearest agent is to each landmark, minus its collisions. The run's ``agents`` is the
+scenario's ``N`` (where it has one), its ``steps`` the scenario's ``max_cycles``, and the
+config's ``env_options`` the scenario's other arguments (``local_ratio``, ...).
+
+What this module adds to any PettingZoo env (:mod:`environment.parallel`): the agents' positions
+and the landmarks for the pictures, and for ``simple_spread`` the scenario's own benchmark data as
+the episode's measures: the mean, over the steps, of each landmark's distance to its nearest agent
+(``landmark_distance``), and each agent's collisions (``collisions``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from environment.parallel import EnvError, ParallelWorld
+from environment.world import Measure
+
+SPREAD_MEASURES = (
+    Measure("landmark_distance", float, per_agent=False,
+            description="mean over the steps of each landmark's distance to its nearest agent (the scenario's benchmark data)"),
+    Measure("collisions", int, description="the agent's collisions with other agents over the episode"),
+)
+
+
+def _module(name: str):
+    try:
+        from mpe2.all_modules import mpe_environments
+    except ImportError as exc:
+        raise EnvError(f"env mpe:{name}: the mpe2 package is not installed ({exc}); pip install 'consensus-swarm[mpe]'") from None
+    versions = sorted((k for k in mpe_environments if k.rsplit("_v", 1)[0] == f"mpe/{name}"),
+                      key=lambda k: int(k.rsplit("_v", 1)[1]))
+    if not versions:
+        known = sorted({k.split("/", 1)[1].rsplit("_v", 1)[0] for k in mpe_environments})
+        raise EnvError(f"env mpe:{name}: no such MPE scenario; choose one of {', '.join(known)}")
+    return mpe_environments[versions[-1]]
+
+
+def factory(name: str, agents: int, max_steps: int, options: dict):
+    """A function that makes the scenario's parallel env for a run of ``agents`` agents."""
+    module = _module(name)
+    import inspect
+
+    raw = inspect.signature(module.raw_env).parameters
+    kwargs = {"max_cycles": max_steps, "continuous_actions": False, **options}
+    if "N" in raw and "N" not in options:
+        kwargs["N"] = agents
+    if name == "simple_spread":
+        kwargs["benchmark_data"] = True
+    unknown = sorted(set(kwargs) - set(raw))
+    if unknown:
+        raise EnvError(f"env mpe:{name}: env_options {unknown} are not arguments of the scenario ({', '.join(sorted(raw))})")
+    if kwargs.get("continuous_actions"):
+        raise EnvError(f"env mpe:{name}: continuous_actions is not for this tool (its agents choose among discrete actions)")
+    return lambda: module.parallel_env(**kwargs)
+
+
+def _agents(env) -> np.ndarray:
+    return np.array([a.state.p_pos for a in env.unwrapped.world.agents], dtype=np.float64)
+
+
+def _landmarks(env) -> np.ndarray:
+    return np.array([lm.state.p_pos for lm in env.unwrapped.world.landmarks], dtype=np.float64).reshape(-1, 2)
+
+
+def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
+    """(mean distance of a landmark to its nearest agent, each agent's collisions) at this step."""
+    names = list(env.possible_agents)
+    data = [infos[a]["benchmark_data"] for a in names]  # (reward, collisions, sum of min distances, occupied)
+    landmarks = len(env.unwrapped.world.landmarks)
+    return float(data[0][2]) / landmarks, [int(d[1]) for d in data]
+
+
+def _spread_episode(steps: list, agents: int) -> dict[str, list]:
+    distance = float(np.mean([s[0] for s in steps])) if steps else None
+    collisions = [int(sum(s[1][i] for s in steps)) for i in range(agents)]
+    return {"landmark_distance": [distance] * agents, "collisions": collisions}
+
+
+def wrap(name: str, env, *, max_steps: int, seed: int) -> ParallelWorld:
+    """The scenario's env (of :func:`factory`) as a world, with its pictures and measures."""
+    spread = name == "simple_spread"
+    return ParallelWorld(f"mpe:{name}", env, seed=seed, max_steps=max_steps, measures=SPREAD_MEASURES if spread else (),
+                         positions=_agents, scenery=_landmarks, step_measures=_spread_step if spread else None,
+                         episode_measures=_spread_episode if spread else None)

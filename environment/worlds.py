@@ -1,0 +1,115 @@
+"""The worlds a run can be played in, by the name of the configuration's ``env``.
+
+* ``grid`` (the default): the paper's grid world (:mod:`environment.grid`);
+* ``mpe:NAME``: a multi-agent particle environment of ``mpe2`` (:mod:`environment.mpe`);
+* ``PACKAGE.MODULE:FACTORY``: any importable callable that returns a PettingZoo ``ParallelEnv``
+  (:mod:`environment.parallel`), called with the configuration's ``env_options``.
+
+:func:`make_world` builds the world of a run (the environment process, the in-process runner);
+:func:`spaces_of` gives every process the sizes of its networks; :func:`check` refuses, before any
+process starts, an env the tool cannot run (one line naming it and the reason).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import re
+
+from environment.parallel import ENV_STREAM, EnvError, ParallelWorld, checked
+from environment.world import Measure, Spaces, World
+
+FACTORY = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
+
+
+def kind(env: str) -> str:
+    """``grid``, ``mpe`` or ``factory``; ValueError naming the forms for anything else."""
+    if env == "grid":
+        return "grid"
+    if env.startswith("mpe:") and re.fullmatch(r"\w+", env[4:]):
+        return "mpe"
+    if FACTORY.fullmatch(env):
+        return "factory"
+    raise ValueError(f"{env!r} is not grid, mpe:NAME (e.g. mpe:simple_spread) or PACKAGE.MODULE:FACTORY")
+
+
+def _factory(env: str, options: dict):
+    module_name, _, attribute = env.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # noqa: BLE001 - an import runs the module's own code
+        raise EnvError(f"env {env}: cannot import {module_name} ({type(exc).__name__}: {str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+    make = getattr(module, attribute, None)
+    if not callable(make):
+        raise EnvError(f"env {env}: {module_name} has no callable {attribute}")
+    return lambda: make(**options)
+
+
+def _make(cfg):
+    """``(name, make env, wrap env -> world)`` of a run's PettingZoo world."""
+    if kind(cfg.env) == "mpe":
+        from environment import mpe
+
+        name = cfg.env[4:]
+        return cfg.env, mpe.factory(name, cfg.agents, cfg.steps, dict(cfg.env_options)), lambda env: mpe.wrap(
+            name, env, seed=cfg.seed, max_steps=cfg.steps)
+    return cfg.env, _factory(cfg.env, dict(cfg.env_options)), lambda env: ParallelWorld(
+        cfg.env, env, seed=cfg.seed, max_steps=cfg.steps)
+
+
+def make_world(cfg) -> World:
+    """The world of a run (``cfg`` a ``config.RunConfig``), seeded from the run's seed."""
+    if cfg.env == "grid":
+        from environment.grid import make_world as grid
+
+        return grid(cfg)
+    _, make, wrap = _make(cfg)
+    return wrap(make())
+
+
+def _key(cfg) -> tuple:
+    return (cfg.env, json.dumps(cfg.env_options, sort_keys=True, default=str), cfg.agents, cfg.steps)
+
+
+_SPACES: dict[tuple, Spaces] = {}  # (env, options, agents, steps) -> its spaces: an env is made once per process
+
+
+def _spaces(key: tuple, cfg) -> Spaces:
+    if key not in _SPACES:
+        name, make, _ = _make(cfg)
+        _SPACES[key] = checked(name, make, cfg.agents, cfg.steps, probe=False)
+    return _SPACES[key]
+
+
+def spaces_of(cfg) -> Spaces:
+    """The sizes the run's world gives its agents' networks (an env is made once per process to read them)."""
+    if cfg.env == "grid":
+        from environment.grid import N_ACTIONS
+
+        return Spaces(agents=cfg.agents, actions=N_ACTIONS, observation=cfg.agents, state=cfg.agents, shared=True)
+    return _spaces(_key(cfg), cfg)
+
+
+def measures_of(cfg) -> tuple[Measure, ...]:
+    """The world's own measures: the columns of ``episodes.csv`` besides reward, steps, terminated."""
+    if cfg.env == "grid":
+        from environment.grid import GRID_MEASURES
+
+        return GRID_MEASURES
+    if cfg.env == "mpe:simple_spread":
+        from environment.mpe import SPREAD_MEASURES
+
+        return SPREAD_MEASURES
+    return ()
+
+
+def check(cfg) -> Spaces:
+    """The run's world, checked as far as it can be before any process starts: the env is made
+    and one episode of random actions played; :class:`EnvError` (one line) for what cannot run."""
+    if cfg.env == "grid":
+        return spaces_of(cfg)
+    name, make, _ = _make(cfg)
+    return checked(name, make, cfg.agents, cfg.steps, probe=True)
+
+
+__all__ = ["ENV_STREAM", "EnvError", "check", "kind", "make_world", "measures_of", "spaces_of"]
