@@ -32,7 +32,6 @@ import zenoh
 
 from agent.aggregators import Aggregator
 from agent.behaviours import KINDS, shared_shapes
-from environment.worlds import measures_of, spaces_of
 from config import RunConfig
 from config.deployment import STAR_ABOVE, Deployment
 from config.plan import Plan
@@ -40,6 +39,7 @@ from coordinator.children import Child, ChildLost, SwarmError, child_env, launch
 from coordinator.commands import CommandHandling, describe, requester
 from coordinator.recovery import Recovery
 from coordinator.results import EpisodeResult, after_episode, episode_result
+from environment.worlds import measures_of, spaces_of
 from protocol.auth import Credentials, SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, Phase, ProtocolError, Release

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-
 @dataclass
 class EpisodeRecord:
     """Positions s_0..s_T, actions a_0..a_{T-1} and rewards r_1..r_T of all agents; the world's

@@ -25,8 +25,8 @@ from agent.policy import Policy, actor_shapes, generator_from, layers_of, rng_st
 from config import RunConfig
 from environment.driver import finish
 from environment.driver import serve as serve_episode
-from environment.worlds import make_world, spaces_of
 from environment.rollout import RolloutActor, rollout
+from environment.worlds import make_world, spaces_of
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
 from protocol.messages import (

@@ -12,8 +12,8 @@ import numpy as np
 import typer
 
 from config import ConfigError, RunConfig, build_config, load_config_file
-from environment.worlds import measures_of
 from config.deployment import Deployment, build
+from environment.worlds import measures_of
 from runtime.files import DirectoryLocked, lock_directory
 from swarm.app import app, fail
 from swarm.options import command, flag_names, model_flags, out_path
