@@ -123,9 +123,10 @@ def _spawn(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
     return int(answer)
 
 
-def serve(preload: Iterable[str], entry: Callable[[], None]) -> int:
+def serve(preload: Iterable[str], entry: str) -> int:
     """The fork server's loop (``swarm fork-server``) on stdin and stdout: import the modules of
-    ``preload``, then fork a child running ``entry`` per request, for the coordinator (the parent)."""
+    ``preload`` and the program's main ``entry`` (``MODULE:FUNCTION``), then fork a child running
+    it per request, for the coordinator (the parent)."""
     coordinator = os.getppid()
     try:  # claims the environment's memory for process titles now, before any child changes its environment
         import setproctitle
@@ -135,6 +136,8 @@ def serve(preload: Iterable[str], entry: Callable[[], None]) -> int:
         pass
     for name in preload:
         importlib.import_module(name)
+    module, _, function = entry.partition(":")
+    main = getattr(importlib.import_module(module), function)
     gc.collect()
     gc.freeze()  # the children's collections then never touch (and so never copy) the preloaded objects
     buffer = b""
@@ -147,7 +150,7 @@ def serve(preload: Iterable[str], entry: Callable[[], None]) -> int:
         while b"\n" in buffer:
             line, buffer = buffer.split(b"\n", 1)
             try:
-                _write(1, {"pid": _spawn(json.loads(line), coordinator, entry)})
+                _write(1, {"pid": _spawn(json.loads(line), coordinator, main)})
             except (ValueError, KeyError, TypeError, OSError) as exc:
                 _write(1, {"error": f"{type(exc).__name__}: {exc}"})
 

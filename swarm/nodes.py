@@ -116,10 +116,9 @@ def fork_server_cmd(
 ) -> None:
     """The fork server a coordinator starts its local processes from (runtime/forkserver.py): JSON lines on stdin and stdout."""
     from runtime.forkserver import serve
-    from swarm.cli import main
 
     preload = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "processes.agent", "processes.environment")
-    raise typer.Exit(serve(preload, main))
+    raise typer.Exit(serve(preload, "swarm.cli:main"))  # (by name: this module is one the entry point imports)
 
 
 @app.command()

@@ -60,6 +60,27 @@ def test_the_layers_have_no_cycle():
         order += ready
 
 
+def imported_modules(path: Path) -> set[str]:
+    """The project modules ``path`` imports anywhere in it (in functions too), by dotted name."""
+    tree = ast.parse(path.read_text(), str(path))
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found.add(node.module)
+            found |= {f"{node.module}.{a.name}" for a in node.names}
+    return {name for name in found if name.split(".")[0] in LAYERS}
+
+
+def test_no_two_modules_import_each_other():
+    """Not even from inside a function (swarm.cli and swarm.nodes did, through the fork server)."""
+    name = {p: ".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__") for p in PRODUCT_FILES}
+    imports = {name[p]: imported_modules(p) for p in PRODUCT_FILES}
+    pairs = sorted({tuple(sorted((a, b))) for a, found in imports.items() for b in found if b != a and a in imports.get(b, ())})
+    assert not pairs, f"modules that import each other: {pairs}"
+
+
 @pytest.mark.parametrize("path", PRODUCT_FILES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_product_file_is_over_500_lines(path):
     assert len(path.read_text().splitlines()) <= 500
