@@ -50,6 +50,8 @@ from runtime.lifecycle import become_subreaper, start_ticks
 from runtime.stats import write_stats
 from runtime.waits import Deadline
 
+FAILURE_REPORT_SECONDS = 3.0  # how long a child that exited with an error is given to say why
+
 
 class EventLog:
     """``events.jsonl``: one JSON object per line (time, episode, round, event, details)."""
@@ -246,8 +248,8 @@ class SwarmRunner(CommandHandling, Recovery):
                 if code < 0:
                     raise ChildLost(child.role, child.describe_exit())
                 if self.bus is not None:  # a child that fails says why before it exits: let that report speak
-                    try:
-                        self.bus.take(lambda m: False, 1.0, f"the failure report of {roles.describe(child.role)}")
+                    try:  # (a few seconds: on a loaded machine its last frame can trail its exit)
+                        self.bus.take(lambda m: False, FAILURE_REPORT_SECONDS, f"the failure report of {roles.describe(child.role)}")
                     except BusTimeout:
                         pass
                 raise SwarmError(child.describe_exit())

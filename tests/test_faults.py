@@ -62,7 +62,9 @@ def test_inject_revert_and_topology_at_runtime(clean):
         assert state["episodes"] == episodes and state["pending"] == [] and state["rollout"] == "environment"
         assert set(state["processes"]) == {"env", "agent/0", "agent/1", "agent/2"}
         phases = {role: p["phase"] for role, p in state["processes"].items()}
-        assert phases["env"] == "rollout" and {phases[f"agent/{i}"] for i in range(AGENTS)} <= {"rollout", "done"}, phases
+        # (an agent whose trajectory came before the environment stopped trains and waits in a consensus round)
+        assert phases["env"] == "rollout" and all(
+            p in ("rollout", "training", "done") or p.startswith("consensus round ") for p in phases.values()), phases
         at = state["episode"] + 2
         r = run("rollout", "--run", str(out), "--mode", "lockstep", "--at-episode", str(at + 1))
         assert r.returncode == 0 and r.stdout.strip() == f"episodes are played by lockstep from episode {at + 1} on", r.stderr
