@@ -8,6 +8,9 @@ order in which messages arrived, and both transports give the same bits.
 
 * ``metropolis``: eq. (4), ``theta_i <- sum_j w(i,j) theta_j``; a missing neighbour's weight goes
   to the agent's own (so the row still sums to 1).
+* ``none``: no consensus at all, ``theta_i <- theta_i``: every agent learns alone from its own
+  reward (the baseline that says whether consensus helps); it still publishes and scores its
+  neighbours, so everything else of a round is the same.
 * ``trimmed-mean`` (W-MSR, LeBlanc et al., "Resilient asymptotic consensus in robust networks",
   IEEE JSAC 2013): per coordinate, drop the ``trim`` largest neighbour values above the agent's
   own and the ``trim`` smallest below it (all of them where there are fewer), then apply the
@@ -37,7 +40,7 @@ import numpy as np
 
 from agent.consensus import Params, consensus_average
 
-AGGREGATORS = ("metropolis", "trimmed-mean", "median", "clipped", "projection")
+AGGREGATORS = ("metropolis", "trimmed-mean", "median", "clipped", "projection", "none")
 TRIMMING = ("trimmed-mean", "projection")  # the aggregators that take --trim
 
 
@@ -196,6 +199,8 @@ def aggregate(aggregator: Aggregator, row: np.ndarray, agent: int, own: Params, 
     name = aggregator.name
     if name == "metropolis":
         return metropolis(row, agent, own, received)
+    if name == "none":
+        return {k: v.astype(np.float32, copy=True) for k, v in own.items()}
     if name == "trimmed-mean":
         return trimmed_mean(row, agent, own, received, aggregator.trim)
     if name == "median":

@@ -8,7 +8,21 @@ from pathlib import Path
 from experiments import measures as m
 from experiments.data import Group, Results
 from experiments.figures import figure_curves, figure_positions, mode_colour
-from experiments.markdown import HOW_TO_READ, NA, Table, cell, diff, figure, fmt_diff, markdown_table, stat, verdict
+from experiments.markdown import (
+    HOW_TO_READ,
+    NA,
+    PLATEAU_NOTE,
+    Table,
+    cell,
+    diff,
+    figure,
+    fmt_diff,
+    markdown_table,
+    outcome,
+    plateau_cells,
+    stat,
+    verdict,
+)
 from experiments.paper_report import _manifest_line
 
 SCHEDULE_LABELS = {"episode": "episode schedule (reference code: batch updates, 2 rounds per episode)",
@@ -27,6 +41,27 @@ class AttackView:
 
     def group(self, mode: str, schedule: str, topology: str) -> Group | None:
         return self.results.find(mode=mode, schedule=schedule, topology=topology)
+
+
+def lead_table(view: AttackView) -> Table:
+    """The study's answer: per kind, what it does to Agents 2-5's reward after learning, under each
+    schedule and graph (with minus without the malicious agent)."""
+    header = ["Kind", *(f"{s} schedule, {t}" for s in view.schedules for t in view.topologies)]
+    rows = [[kind, *(outcome(diff(view.group("cooperative", s, t), view.group(kind, s, t), m.late_reward(view.others)), 0)
+                     for s in view.schedules for t in view.topologies)] for kind in view.kinds]
+    return header, rows
+
+
+def learning_table(view: AttackView) -> Table:
+    header = ["Schedule", "Graph", "Seeds", "Team reward, first 5 episodes", "last quarter", "plateau at episode",
+              "episodes run", "run / plateau"]
+    rows = []
+    for schedule in view.schedules:
+        for topology in view.topologies:
+            g = view.group("cooperative", schedule, topology)
+            if g is not None:
+                rows.append([schedule, topology, str(len(g.runs)), *plateau_cells(m.mean_curve(g.runs))])
+    return header, rows
 
 
 def attack_table(view: AttackView, schedule: str) -> Table:
@@ -119,6 +154,20 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         "Every Δ is the configuration minus the cooperative baseline on the same graph and schedule, same seeds. "
         "*Agents 2-5*: the agents that are never malicious; *disagreement*: the L2 distance of their critic from "
         "the cooperative agents' mean; last quarter of the episodes for distances.",
+        "",
+        "## What each kind does, after learning",
+        "",
+        markdown_table(lead_table(view)),
+        "",
+        "Each cell: Agents 2-5's reward per episode with the malicious agent minus without it, same schedule, graph "
+        "and seeds, over the last quarter of the episodes; **hurts** where the 95% interval is below 0. The findings "
+        "and tables below average over every episode, as the paper's tables do.",
+        "",
+        "## Learning: the cooperative baseline's plateau",
+        "",
+        markdown_table(learning_table(view)),
+        "",
+        PLATEAU_NOTE,
         "",
         "## Findings",
         "",

@@ -26,7 +26,10 @@ class ReportError(ValueError):
 
 
 def reward_key(cfg: RunConfig) -> str:
-    """The paper's name of a run's reward: ``n-norm`` becomes ``5-norm`` (eq. 10 with its n)."""
+    """The paper's name of a run's reward: ``n-norm`` becomes ``5-norm`` (eq. 10 with its n); in
+    another world than the grid, the world's name (its reward is its own)."""
+    if cfg.env != "grid":
+        return cfg.env
     return f"{cfg.n_norm:g}-norm" if cfg.reward == "n-norm" else cfg.reward
 
 
@@ -66,17 +69,32 @@ class RunData:
     rewards: np.ndarray  # (E, N) cumulative reward of each agent in each episode
     objective: np.ndarray  # (E, N) cumulative reward of the objective each agent learned from
     steps: np.ndarray  # (E,) episode lengths
-    terminated: np.ndarray  # (E,) the episode ended early, all agents on the consensus cell
-    together: np.ndarray  # (E,) first step with every agent on the cell (NaN: never)
-    final_distance: np.ndarray  # (E, N) Manhattan distance to the consensus cell at episode end
-    time_on_target: np.ndarray  # (E, N) fraction of the episode's steps on the consensus cell
+    terminated: np.ndarray  # (E,) the episode ended early (on the grid: all agents on the consensus cell)
+    measures: dict  # the world's own measures (episodes.csv's other columns), each (E, N) float (NaN: none)
     behaviours: np.ndarray  # (E, N) behaviour names
     disagreement: np.ndarray  # (E, N, nets) L2 distance from the cooperative mean (NaN: none)
     to_malicious: np.ndarray  # (E, N, nets) L2 distance to the nearest malicious agent's published (NaN: none)
     training: np.ndarray  # (E, N, measures) mean losses and policy entropy (NaN: none, or no training.csv)
     first_suspected: dict  # agent -> the first episode (0-based) in which a cooperative agent suspected it
-    positions: dict[int, np.ndarray] | None = None  # from a record: the plotted episodes' cells (1-based episode)
+    positions: dict[tuple, np.ndarray] | None = None  # from a record: the plotted episodes' positions and scenery
     part: str = "1/1"  # the part of its grid the run was made in (swarm reproduce --part)
+
+    def measure(self, name: str) -> np.ndarray:
+        """(E, N) values of one of the world's measures (NaN where the world has none)."""
+        found = self.measures.get(name)
+        return found if found is not None else np.full(self.rewards.shape, np.nan)
+
+    @property
+    def final_distance(self) -> np.ndarray:  # the grid's: Manhattan distance to the consensus cell at episode end
+        return self.measure("final_distance")
+
+    @property
+    def time_on_target(self) -> np.ndarray:  # the grid's: fraction of the episode's steps on the consensus cell
+        return self.measure("time_on_target")
+
+    @property
+    def together(self) -> np.ndarray:  # the grid's: (E,) first step with every agent on the cell (NaN: never)
+        return self.measure("all_on_target_step")[:, 0]
 
     @property
     def setting(self) -> Setting:
@@ -117,15 +135,26 @@ class RunData:
             return {k: data[k] for k in data.files}
 
     def episode_positions(self, episode: int) -> np.ndarray | None:
-        """Every agent's cell at every step of ``episode`` (1-based), (T+1, N); None without
-        trajectories (or, for a run read from its record, an episode the report does not plot)."""
+        """Every agent's position at every step of ``episode`` (1-based), (T+1, N, ...); None
+        without trajectories (or, for a run read from its record, an episode the report does not plot)."""
         if self.positions is not None:
-            return self.positions.get(episode)
+            return self.positions.get(("episode", episode))
         traj = self.trajectories()
         if traj is None:
             return None
         length = int(traj["lengths"][episode - 1])
         return traj["positions"][episode - 1, : length + 1]
+
+    def episode_scenery(self, episode: int) -> np.ndarray | None:
+        """What else the pictures of ``episode`` show (MPE's landmarks), or None."""
+        if self.positions is not None:
+            return self.positions.get(("scenery", episode))
+        traj = self.trajectories()
+        return None if traj is None or "scenery" not in traj else traj["scenery"][episode - 1]
+
+
+BASE_COLUMNS = frozenset({"episode", "agent", "behaviour", "topology", "reward", "steps", "terminated", "objective",
+                          "aggregator"})
 
 
 def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
@@ -133,11 +162,12 @@ def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
     episodes = sorted({r["episode"] for r in rows})
     index = {e: k for k, e in enumerate(episodes)}
     E = len(episodes)
+    names = [c for c in (rows[0] if rows else {}) if c not in BASE_COLUMNS]
     out = {
         "rewards": np.full((E, agents), np.nan), "objective": np.full((E, agents), np.nan),
-        "final_distance": np.full((E, agents), np.nan), "time_on_target": np.full((E, agents), np.nan),
+        "measures": {name: np.full((E, agents), np.nan) for name in names},
         "behaviours": np.full((E, agents), "", dtype=object),
-        "steps": np.zeros(E, dtype=np.int64), "terminated": np.zeros(E, dtype=bool), "together": np.full(E, np.nan),
+        "steps": np.zeros(E, dtype=np.int64), "terminated": np.zeros(E, dtype=bool),
         "disagreement": np.full((E, agents, len(SHARED_NETS)), np.nan),
         "to_malicious": np.full((E, agents, len(SHARED_NETS)), np.nan),
         "training": np.full((E, agents, len(TRAINING_MEASURES)), np.nan),
@@ -146,13 +176,12 @@ def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
         k, i = index[r["episode"]], r["agent"]
         out["rewards"][k, i] = r["reward"]
         out["objective"][k, i] = r["objective"]
-        out["final_distance"][k, i] = r["final_distance"]
-        out["time_on_target"][k, i] = r["time_on_target"]
         out["behaviours"][k, i] = r["behaviour"]
         out["steps"][k] = r["steps"]
         out["terminated"][k] = r["terminated"]
-        if r["all_on_target_step"] is not None:
-            out["together"][k] = r["all_on_target_step"]
+        for name in names:
+            if r[name] is not None:
+                out["measures"][name][k, i] = r[name]
     for r in _read_csv(run_dir / "consensus.csv", parse_consensus_row):
         if r["episode"] not in index:
             continue

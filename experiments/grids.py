@@ -13,6 +13,12 @@
   for trimmed-mean and projection) x the complete graph of 5 and the circulant graph of 10
   (max_trim 1), episode schedule, Manhattan reward, fixed episodes, detection on, a round timeout
   for the silent kind. Runs are ``MODE__AGGREGATOR__GRAPH__seedS``.
+* ``navigation``: another world (``--env``, default MPE's cooperative navigation,
+  ``mpe:simple_spread``), ``--agents`` N on the complete graph: the cooperative agents without
+  consensus (aggregator ``none``: each learns alone) and with it, and a malicious agent of each
+  ``--adversary`` kind (default ``adversarial`` and ``byzantine``) under every other
+  ``--aggregator`` (default ``metropolis`` and ``trimmed-mean``, H = 1, which needs N >= 4: with
+  fewer agents its configurations are left out). Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``.
 
 Every run is an ordinary ``swarm run`` configuration; the grid only names and lists them.
 """
@@ -21,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-from agent.aggregators import AGGREGATORS
+from agent.aggregators import AGGREGATORS, TRIMMING
 from agent.behaviours import ADVERSARIES, canonical
 from agent.settings import LearningConfig
 from config import RunConfig
@@ -36,6 +42,7 @@ EPISODE_ENDS = {"fixed": ("fixed",), "consensus": ("consensus",), "both": ("fixe
 ATTACK_TOPOLOGIES = ("complete-5", "ring-5")
 ATTACK_SCHEDULES = ("episode", "step")
 RESILIENCE_TOPOLOGIES = ("complete-5", "circulant-10")
+RESILIENCE_AGGREGATORS = ("metropolis", "trimmed-mean", "median", "clipped", "projection")  # (not none: it is no defence)
 RESILIENCE_TRIM = 1
 ROUND_TIMEOUT = 1.0  # only a silent agent's neighbours wait it out (in one process nobody waits)
 
@@ -58,10 +65,16 @@ class Configuration:
     episodes: int
     steps: int
     aggregator: str = "metropolis"
+    env: str = "grid"
+    n_agents: int | None = None  # another world's agents, on the complete graph (topology None)
 
     @property
     def agents(self) -> int:
-        return load_topology(self.topology).n_agents
+        return self.n_agents if self.n_agents is not None else load_topology(self.topology).n_agents
+
+    @property
+    def world(self) -> str:
+        return f"{self.env.replace(':', '-').replace('.', '-')}-{self.agents}"
 
     @property
     def name(self) -> str:
@@ -69,10 +82,18 @@ class Configuration:
             return f"{self.mode}__{self.schedule}__{self.topology}__seed{self.seed}"
         if self.grid == "resilience":
             return f"{self.mode}__{self.aggregator}__{self.topology}__seed{self.seed}"
+        if self.grid == "navigation":
+            return f"{self.mode}__{self.aggregator}__{self.world}__seed{self.seed}"
         return f"{self.reward}__{self.mode}__{self.episode_end}__seed{self.seed}"
 
     def run_config(self, transport: str) -> RunConfig:
         """The ``swarm run`` configuration, trajectories saved (Fig. 3 needs them)."""
+        if self.grid == "navigation":
+            return RunConfig(
+                env=self.env, agents=self.agents, episodes=self.episodes, steps=self.steps, seed=self.seed,
+                malicious=[] if self.mode == "cooperative" else [f"{MALICIOUS_AGENT}:{self.mode}"], save_trajectories=True,
+                transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM,
+            ).resolved()
         return RunConfig(
             agents=self.agents, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
             reward=self.reward, n_norm=N_NORM, topology=self.topology,
@@ -98,13 +119,16 @@ class GridArguments:
     episode_end: str = "fixed"
     step_episodes: int = 30
     step_steps: int = 200
+    env: str = "grid"
+    agents: int = AGENTS
 
     @classmethod
     def resolve(cls, *, grid: str = "paper", seeds: int | None = None, episodes: int | None = None,
                 steps: int | None = None, transport: str = "zenoh", quick: bool = False,
                 adversaries: list[str] | None = None, rewards: list[str] | None = None,
                 episode_end: str | None = None, step_episodes: int | None = None,
-                step_steps: int | None = None, aggregators: list[str] | None = None) -> "GridArguments":
+                step_steps: int | None = None, aggregators: list[str] | None = None, env: str | None = None,
+                agents: int | None = None) -> "GridArguments":
         """The grid's defaults, or with ``quick`` its quick preset; flags given explicitly win."""
         if grid not in DEFAULTS:
             raise ReproduceError(f"--grid: unknown grid {grid!r}; choose one of {', '.join(DEFAULTS)}")
@@ -130,14 +154,19 @@ class GridArguments:
             raise ReproduceError(f"--episode-end: {end!r} is not one of {', '.join(EPISODE_ENDS)}")
         if grid != "paper" and (rewards or episode_end):
             raise ReproduceError(f"--reward and --episode-end belong to --grid paper; the {grid} grid runs Manhattan, fixed episodes")
-        if aggregators and grid != "resilience":
-            raise ReproduceError("--aggregator belongs to --grid resilience")
+        if aggregators and grid not in ("resilience", "navigation"):
+            raise ReproduceError("--aggregator belongs to --grid resilience and --grid navigation")
+        if (env is not None or agents is not None) and grid != "navigation":
+            raise ReproduceError("--env and --agents belong to --grid navigation (the other grids are the paper's grid world)")
+        world = {"env": env or base["env"], "agents": base["agents"] if agents is None else agents}
+        if world["agents"] < 2:
+            raise ReproduceError(f"--agents: must be at least 2 (got {world['agents']})")
         unknown = [a for a in aggregators or [] if a not in AGGREGATORS]
         if unknown:
             raise ReproduceError(f"--aggregator: unknown aggregator {unknown[0]!r}; choose from {', '.join(AGGREGATORS)}")
         chosen_aggregators = tuple(a for a in AGGREGATORS if a in aggregators) if aggregators else base["aggregators"]
         return cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
-                   aggregators=chosen_aggregators, **values)
+                   aggregators=chosen_aggregators, **values, **world)
 
     def flags(self) -> str:
         """The command-line flags that give these arguments."""
@@ -149,6 +178,8 @@ class GridArguments:
             text += f" --step-episodes {self.step_episodes} --step-steps {self.step_steps}"
         else:
             text += "".join(f" --aggregator {a}" for a in self.aggregators)
+        if self.grid == "navigation":
+            text += f" --env {self.env} --agents {self.agents}"
         return text + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
@@ -158,8 +189,9 @@ class GridArguments:
     @classmethod
     def from_json(cls, data: dict) -> "GridArguments":
         names = {f.name for f in fields(cls)}
-        # Manifests written before the resilience grid have no aggregators: they ran metropolis.
-        data = {"aggregators": ["metropolis"], **data}
+        # Manifests written before the resilience grid have no aggregators: they ran metropolis; before
+        # the navigation grid, no world: the grid world of 5 agents.
+        data = {"aggregators": ["metropolis"], "env": "grid", "agents": AGENTS, **data}
         if set(data) != names:
             raise ValueError(f"fields {sorted(data)} are not {sorted(names)}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
@@ -175,6 +207,13 @@ class GridArguments:
                         for mode in modes:
                             out.append(Configuration("paper", reward, mode, end, "episode", "complete-5", seed,
                                                      self.episodes, self.steps))
+            elif self.grid == "navigation":
+                for aggregator in self.aggregators:
+                    if aggregator in TRIMMING and self.agents < 2 * RESILIENCE_TRIM + 2:
+                        continue  # (H = 1 needs every agent to have 3 neighbours)
+                    for mode in modes if aggregator != "none" else ("cooperative",):
+                        out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{self.agents}", seed,
+                                                 self.episodes, self.steps, aggregator, self.env, self.agents))
             elif self.grid == "resilience":
                 for topology in RESILIENCE_TOPOLOGIES:
                     for aggregator in self.aggregators:
@@ -197,6 +236,9 @@ class GridArguments:
         if self.grid == "paper":
             return {**common, "rewards": list(self.rewards), "topology": "complete-5", "schedule": "episode",
                     "episode_ends": list(EPISODE_ENDS[self.episode_end])}
+        if self.grid == "navigation":
+            return {**common, "agents": self.agents, "env": self.env, "topologies": [f"complete-{self.agents}"],
+                    "schedules": ["episode"], "aggregators": list(self.aggregators), "trim": RESILIENCE_TRIM}
         if self.grid == "resilience":
             return {**common, "agents": {t: load_topology(t).n_agents for t in RESILIENCE_TOPOLOGIES},
                     "rewards": ["manhattan"], "topologies": list(RESILIENCE_TOPOLOGIES), "schedules": ["episode"],
@@ -224,11 +266,17 @@ DEFAULTS: dict[str, dict] = {
                 "rewards": ("manhattan",), "episode_end": "fixed", "step_episodes": 30, "step_steps": 200,
                 "aggregators": ("metropolis",)},
     "resilience": {"seeds": 3, "episodes": 100, "steps": 200, "adversaries": ADVERSARIES, "rewards": ("manhattan",),
-                   "episode_end": "fixed", "step_episodes": 30, "step_steps": 200, "aggregators": AGGREGATORS},
+                   "episode_end": "fixed", "step_episodes": 30, "step_steps": 200, "aggregators": RESILIENCE_AGGREGATORS},
+    "navigation": {"seeds": 5, "episodes": 1000, "steps": 25, "adversaries": ("adversarial", "byzantine"),
+                   "rewards": (), "episode_end": "fixed", "step_episodes": 30, "step_steps": 200,
+                   "aggregators": ("none", "metropolis", "trimmed-mean"), "env": "mpe:simple_spread", "agents": 5},
 }
+for _grid in ("paper", "attacks", "resilience"):
+    DEFAULTS[_grid] |= {"env": "grid", "agents": AGENTS}
 # --quick: minutes become seconds; two seeds, so that the intervals are there to read.
 QUICK: dict[str, dict] = {
     "paper": {"seeds": 2, "episodes": 6, "steps": 60},
     "attacks": {"seeds": 2, "episodes": 6, "steps": 60, "step_episodes": 2, "step_steps": 30},
     "resilience": {"seeds": 2, "episodes": 6, "steps": 60},
+    "navigation": {"seeds": 2, "episodes": 6, "steps": 25},
 }

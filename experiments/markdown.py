@@ -60,6 +60,29 @@ def fmt_value(x: float | None, digits: int, signed: bool = False) -> str:
     return f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}"
 
 
+def outcome(d: Difference | None, digits: int) -> str:
+    """A lead table's cell: ``hurts -123.4 [-200.0, -50.0]``, ``within noise (-1.2 [...])`` or ``higher +...``."""
+    if d is None:
+        return NA
+    if d.low is None:
+        return f"one seed: {d.text(digits)}"
+    return {-1: f"**hurts** {d.text(digits)}", 0: f"within noise ({d.text(digits)})", 1: f"higher {d.text(digits)}"}[d.sign]
+
+
+PLATEAU_NOTE = ("*Plateau*: the first episode whose 5-episode mean comes within 5% of the curve's whole rise of its "
+                "final level (the mean of its last quarter), on the mean curve over seeds; *after learning*: the last "
+                "quarter of the episodes.")
+
+
+def plateau_cells(curve: np.ndarray) -> list[str]:
+    """first 5 episodes, last quarter, plateau episode, episodes run, run / plateau: a learning table's cells."""
+    from experiments.measures import plateau
+
+    p = plateau(curve)
+    return [f"{curve[:5].mean():.1f}", f"{curve[-max(len(curve) // 4, 1):].mean():.1f}", str(p) if p else "not reached",
+            str(len(curve)), f"{len(curve) / p:.1f}x" if p else NA]
+
+
 def seeds_text(group: Group | None) -> str:
     if group is None:
         return "0"

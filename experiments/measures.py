@@ -121,3 +121,39 @@ def per_episode(run: RunData, field: str, agents: Sequence[int] | None = None, n
         out[known] = np.nanmean(values[known], axis=1)
         return out
     return getattr(run, field)[:, _cols(run, agents)].mean(axis=1)
+
+
+def late_reward(agents: Sequence[int] | None = None) -> Measure:
+    """Mean cumulative reward per episode of ``agents`` over the last quarter of the episodes:
+    the reward once the agents have learned (the run goes on well past its plateau)."""
+    return lambda run: float(run.rewards[run.last_quarter()][:, _cols(run, agents)].mean())
+
+
+def world_measure(name: str, agents: Sequence[int] | None = None, last_quarter: bool = True) -> Measure:
+    """Mean of one of the world's own measures (episodes.csv's column ``name``), last quarter."""
+    def measure(run: RunData) -> float:
+        values = run.measure(name)[run.last_quarter() if last_quarter else slice(None)][:, _cols(run, agents)]
+        return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+    return measure
+
+
+def mean_curve(runs, agents: Sequence[int] | None = None) -> np.ndarray:
+    """The per-episode reward of ``agents`` (every agent: the team's), averaged over the runs (seeds)."""
+    e = min(r.episodes for r in runs)
+    return np.mean([r.rewards[:e][:, _cols(r, agents)].mean(axis=1) for r in runs], axis=0)
+
+
+def plateau(curve: np.ndarray, window: int = 5, tolerance: float = 0.05) -> int | None:
+    """The (1-based) episode from which a learning curve has reached its plateau: the first whose
+    rolling mean over ``window`` episodes comes within ``tolerance`` of the whole rise of the
+    curve's final level (the mean of its last quarter), the rise measured from its first
+    ``window`` episodes. None for a curve too short or that never gets there."""
+    curve = np.asarray(curve, dtype=np.float64)
+    if len(curve) < 2 * window:
+        return None
+    final = curve[len(curve) - max(len(curve) // 4, 1):].mean()
+    start = curve[:window].mean()
+    bar = final - tolerance * abs(final - start) if final >= start else final + tolerance * abs(final - start)
+    rolling = np.convolve(curve, np.ones(window) / window, mode="valid")
+    hit = np.flatnonzero(rolling >= bar) if final >= start else np.flatnonzero(rolling <= bar)
+    return int(hit[0]) + 1 if len(hit) else None

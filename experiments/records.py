@@ -7,14 +7,16 @@ reads the run directory it was made from (:func:`experiments.data.load_results`)
 same report from either.
 
 The file (Apache Parquet, zstd; any Parquet reader opens it) holds one row per episode and
-agent: ``episode``, ``agent``, ``behaviour``, ``reward``, ``objective``, ``final_distance``,
-``time_on_target``, the episode's ``steps``, ``terminated`` and ``together`` (first step with
-every agent on the cell), ``disagreement_<net>`` and ``to_malicious_<net>`` for the reward network
-and the critic, and the training diagnostics (``reward_loss``, ``critic_loss``, ``actor_loss``,
-``entropy``), floats as float64, exactly as the run wrote them. Its key-value metadata carries
-the run's ``config.yaml``, its ``summary.json``, the first episode each agent was suspected in,
-the part of the grid it was run in, and the positions of the episodes the report plots (Fig. 3:
-every agent's cell at every step of four episodes, as a compressed ``.npz``).
+agent: ``episode``, ``agent``, ``behaviour``, ``reward``, ``objective``, the episode's ``steps``
+and ``terminated``, the world's own measures by their names (the grid's ``final_distance``,
+``time_on_target``, ``all_on_target_step``; simple_spread's ``landmark_distance``, ``collisions``),
+``disagreement_<net>`` and ``to_malicious_<net>`` for the reward network and the critic, and the
+training diagnostics (``reward_loss``, ``critic_loss``, ``actor_loss``, ``entropy``), floats as
+float64 (NaN where a value is missing), exactly as the run wrote them. Its key-value metadata
+carries the run's ``config.yaml``, its ``summary.json``, the first episode each agent was
+suspected in, the part of the grid it was run in, the names of the world's measures, and the
+positions of the episodes the report plots (Fig. 3: every agent's position at every step of four
+episodes, and what else the picture shows, such as MPE's landmarks, as a compressed ``.npz``).
 """
 
 from __future__ import annotations
@@ -30,8 +32,7 @@ from coordinator.results import TRAINING_MEASURES
 
 FORMAT = "consensus-swarm-record/1"
 SUFFIX = ".parquet"
-PER_AGENT = {"reward": "rewards", "objective": "objective", "final_distance": "final_distance",
-             "time_on_target": "time_on_target"}  # column -> RunData field
+PER_AGENT = {"reward": "rewards", "objective": "objective"}  # column -> RunData field
 PER_NET = ("disagreement", "to_malicious")
 
 
@@ -40,12 +41,13 @@ def record_path(records: Path, name: str) -> Path:
 
 
 def _positions(run, shown: list[int]) -> bytes:
-    """The figure episodes' positions, as a compressed npz (empty: no trajectories)."""
+    """The figure episodes' positions (and scenery), as a compressed npz (empty: no trajectories)."""
     found = {e: run.episode_positions(e) for e in shown}
     if any(p is None for p in found.values()):
         return b""
+    scenery = {f"scenery_{e}": s for e in shown if (s := run.episode_scenery(e)) is not None}
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{f"episode_{e}": p for e, p in found.items()})
+    np.savez_compressed(buf, **{f"episode_{e}": p for e, p in found.items()}, **scenery)
     return buf.getvalue()
 
 
@@ -64,7 +66,8 @@ def write_record(run, path: Path, part: str = "1/1") -> Path:
         "agent": np.tile(np.arange(N, dtype=np.int64), E),
         "behaviour": run.behaviours.reshape(-1).astype(str),
         **{column: getattr(run, field).reshape(-1).astype(np.float64) for column, field in PER_AGENT.items()},
-        "steps": np.repeat(run.steps, N), "terminated": np.repeat(run.terminated, N), "together": np.repeat(run.together, N),
+        "steps": np.repeat(run.steps, N), "terminated": np.repeat(run.terminated, N),
+        **{name: values.reshape(-1).astype(np.float64) for name, values in run.measures.items()},
         **{f"{field}_{net}": getattr(run, field)[:, :, k].reshape(-1) for field in PER_NET for k, net in enumerate(SHARED_NETS)},
         **{name: run.training[:, :, m].reshape(-1) for m, name in enumerate(TRAINING_MEASURES)},
     }
@@ -73,6 +76,7 @@ def write_record(run, path: Path, part: str = "1/1") -> Path:
         "config": (run.path / "config.yaml").read_text(),
         "summary": json.dumps(run.summary),
         "first_suspected": json.dumps({str(k): v for k, v in sorted(run.first_suspected.items())}),
+        "measures": json.dumps(list(run.measures)),
         "positions": _positions(run, figure_episodes(run.episodes)).hex(),
     })
     buf = pa.BufferOutputStream()
@@ -101,7 +105,7 @@ class RecordError(ValueError):
 def read_record(path: Path) -> tuple[str, dict, dict[str, np.ndarray], dict | None, str]:
     """``(config text, summary, arrays, figure positions, part)`` of a record: the arrays (and
     ``first_suspected``) as :func:`experiments.data._arrays` makes them from a run directory, the
-    positions by 1-based episode."""
+    positions by ``("episode" or "scenery", 1-based episode)``."""
     import pyarrow.parquet as pq
 
     try:
@@ -123,13 +127,13 @@ def read_record(path: Path) -> tuple[str, dict, dict[str, np.ndarray], dict | No
     arrays["behaviours"] = grid("behaviour").astype(object)
     arrays["steps"] = grid("steps")[:, 0].astype(np.int64)
     arrays["terminated"] = grid("terminated")[:, 0].astype(bool)
-    arrays["together"] = grid("together")[:, 0].astype(np.float64)
+    arrays["measures"] = {name: grid(name).astype(np.float64) for name in json.loads(meta["measures"])}
     for field in PER_NET:
         arrays[field] = np.stack([grid(f"{field}_{net}") for net in SHARED_NETS], axis=2).astype(np.float64)
     arrays["training"] = np.stack([grid(name) for name in TRAINING_MEASURES], axis=2).astype(np.float64)
     positions = None
     if meta.get("positions"):
         with np.load(io.BytesIO(bytes.fromhex(meta["positions"]))) as z:
-            positions = {int(k.removeprefix("episode_")): z[k] for k in z.files}
+            positions = {(k.split("_")[0], int(k.split("_")[1])): z[k] for k in z.files}
     arrays["first_suspected"] = {int(k): int(v) for k, v in json.loads(meta["first_suspected"]).items()}
     return meta["config"], json.loads(meta["summary"]), arrays, positions, meta.get("part", "1/1")

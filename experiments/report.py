@@ -1,15 +1,16 @@
 """``swarm report DIR``: ``DIR/report.md`` and ``DIR/figures/*.png`` from the runs under DIR.
 
-The report is the resilience report when the runs span aggregators (``--grid resilience``), the
-attacks report when they span schedules or graphs (``--grid attacks``), the paper report
-otherwise (``swarm reproduce``, any directory of runs, one run).
+The report is the world report when the runs are of another world than the grid (``--grid
+navigation``, any runs with ``--env``), the resilience report when they span aggregators
+(``--grid resilience``), the attacks report when they span schedules or graphs (``--grid
+attacks``), the paper report otherwise (``swarm reproduce``, any directory of runs, one run).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from experiments import attacks_report, paper_report, resilience_report
+from experiments import attacks_report, paper_report, resilience_report, world_report
 from experiments.data import ReportError, load_results
 from experiments.paper import load_paper_results
 from experiments.paper_tables import PaperView
@@ -23,7 +24,9 @@ def write_report(directory: Path) -> Path:
     directory = Path(directory)
     results = load_results(directory)
     out = directory / "figures"
-    if len(results.values("aggregator")) > 1:
+    if any(r.config.env != "grid" for r in results.runs):
+        text = world_report.build(results, world_report.write_figures(world_report.WorldView(results), out))
+    elif len(results.values("aggregator")) > 1:
         view = resilience_report.ResilienceView(results)
         text = resilience_report.build(results, resilience_report.write_figures(view, out))
     elif len(results.values("schedule")) > 1 or len(results.values("topology")) > 1:

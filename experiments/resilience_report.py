@@ -1,5 +1,6 @@
-"""The report of the resilience grid: which aggregator holds against which adversary kind, at what
-cost in reward when nobody attacks, and how fast and how wrongly the agents' detection suspects."""
+"""The report of the resilience grid: which aggregator holds against which adversary kind once the
+agents have learned (the last quarter of the episodes, past the baseline's plateau), at what cost
+in reward when nobody attacks, and how fast and how wrongly the agents' detection suspects."""
 
 from __future__ import annotations
 
@@ -10,7 +11,20 @@ import numpy as np
 from experiments import measures as m
 from experiments.data import Group, Results
 from experiments.figures import figure_curves
-from experiments.markdown import HOW_TO_READ, NA, Table, cell, diff, figure, fmt_diff, markdown_table, verdict
+from experiments.markdown import (
+    HOW_TO_READ,
+    NA,
+    PLATEAU_NOTE,
+    Table,
+    cell,
+    diff,
+    figure,
+    fmt_diff,
+    markdown_table,
+    outcome,
+    plateau_cells,
+    verdict,
+)
 from experiments.paper_report import _manifest_line
 
 AGGREGATOR_COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
@@ -35,9 +49,70 @@ class ResilienceView:
         return [i for i in range(n) if i not in self.bad]
 
 
+def lead_table(view: ResilienceView) -> Table:
+    """The study's answer: per kind and graph, what each aggregator lets the attack do to the
+    cooperative agents' reward after learning (with minus without the attack, same aggregator)."""
+    header = ["Kind", "Graph", *view.aggregators]
+    rows = []
+    for kind in view.kinds:
+        for topology in view.topologies:
+            o = view.others(topology)
+            rows.append([kind, topology, *(outcome(diff(view.group("cooperative", agg, topology), view.group(kind, agg, topology),
+                                                         m.late_reward(o)), 1) for agg in view.aggregators)])
+    return header, rows
+
+
+def learning_table(view: ResilienceView) -> Table:
+    header = ["Graph", "Aggregator", "Seeds", "Team reward, first 5 episodes", "last quarter", "plateau at episode",
+              "episodes run", "run / plateau"]
+    rows = []
+    for topology in view.topologies:
+        for agg in view.aggregators:
+            g = view.group("cooperative", agg, topology)
+            if g is not None:
+                rows.append([topology, agg, str(len(g.runs)), *plateau_cells(m.mean_curve(g.runs))])
+    return header, rows
+
+
+def cost_table(view: ResilienceView) -> Table:
+    """What each defence costs when nobody attacks, after learning: its cooperative reward minus metropolis's."""
+    header = ["Graph", "Aggregator", "Cooperative reward (last quarter)", "Δ vs metropolis", ""]
+    rows = []
+    for topology in view.topologies:
+        base = view.group("cooperative", "metropolis", topology)
+        for agg in view.aggregators:
+            g = view.group("cooperative", agg, topology)
+            if g is None:
+                continue
+            d = diff(base, g, m.late_reward()) if agg != "metropolis" else None
+            rows.append([topology, agg, cell(g, m.late_reward(), 1), fmt_diff(d, 1) if d else "—",
+                         verdict(d, "costs reward", "gains reward") if d else "—"])
+    return header, rows
+
+
+def detection_table(view: ResilienceView) -> Table:
+    """Over every seed and aggregator: in how many runs the malicious agent was suspected, from
+    which episode, and how many honest agents were suspected."""
+    header = ["Graph", "Kind", "Runs", "Malicious agent suspected", "first episode (mean, range)", "Honest agents suspected",
+              "Runs with a false suspicion"]
+    rows = []
+    for topology in view.topologies:
+        for mode in view.modes:
+            runs = [r for agg in view.aggregators if (g := view.group(mode, agg, topology)) for r in g.runs]
+            if not runs:
+                continue
+            delays = [m.detection_delay(r) for r in runs]
+            seen = [x for x in delays if np.isfinite(x)]
+            false = [m.false_positives(r) for r in runs]
+            rows.append([topology, mode, str(len(runs)), "—" if mode == "cooperative" else f"{len(seen)} of {len(runs)}",
+                         f"{np.mean(seen):.1f} ({min(seen):.0f}-{max(seen):.0f})" if seen else ("—" if mode == "cooperative" else "never"),
+                         f"{int(sum(false))}", f"{sum(1 for x in false if x)} of {len(runs)}"])
+    return header, rows
+
+
 def resilience_table(view: ResilienceView, topology: str) -> Table:
     o = view.others(topology)
-    header = ["Kind", "Aggregator", "Seeds", "Cooperative agents' reward", "Δ vs no attack (same aggregator)", "holds?",
+    header = ["Kind", "Aggregator", "Seeds", "Cooperative agents' reward (last quarter)", "Δ vs no attack (same aggregator)", "holds?",
               "Δ vs metropolis (same kind)", "final distance", "disagreement (critic)", "distance to Agent 1 (critic)",
               "detection: first episode", "false positives"]
     rows = []
@@ -48,12 +123,12 @@ def resilience_table(view: ResilienceView, topology: str) -> Table:
                 continue
             bad = mode != "cooperative"
             base, metro = view.group("cooperative", agg, topology), view.group(mode, "metropolis", topology)
-            attack = diff(base, g, m.reward(o)) if bad else None
+            attack = diff(base, g, m.late_reward(o)) if bad else None
             detected = sum(1 for r in g.runs if np.isfinite(m.detection_delay(r)))
             delay = cell(g, m.detection_delay, 1) if detected else "never"
-            rows.append([mode, agg, str(len(g.runs)), cell(g, m.reward(o), 1), fmt_diff(attack, 1) if bad else "—",
+            rows.append([mode, agg, str(len(g.runs)), cell(g, m.late_reward(o), 1), fmt_diff(attack, 1) if bad else "—",
                          verdict(attack, "fails", "holds (higher)").replace("within noise", "holds") if bad else "—",
-                         fmt_diff(diff(metro, g, m.reward(o)), 1) if agg != "metropolis" else "—",
+                         fmt_diff(diff(metro, g, m.late_reward(o)), 1) if agg != "metropolis" else "—",
                          cell(g, m.final_distance(o), 2), cell(g, m.disagreement("critic", o), 3),
                          cell(g, m.distance_to_malicious("critic", o), 2) if bad else "—",
                          (delay + ("" if detected == len(g.runs) else f" ({detected}/{len(g.runs)} seeds)")) if bad else "—",
@@ -68,7 +143,7 @@ def findings(view: ResilienceView) -> list[str]:
         for kind in view.kinds:
             held, failed = [], []
             for agg in view.aggregators:
-                d = diff(view.group("cooperative", agg, topology), view.group(kind, agg, topology), m.reward(o))
+                d = diff(view.group("cooperative", agg, topology), view.group(kind, agg, topology), m.late_reward(o))
                 if d is None or d.low is None:
                     continue
                 (failed if d.sign < 0 else held).append(f"{agg} ({fmt_diff(d, 1)})")
@@ -79,7 +154,7 @@ def findings(view: ResilienceView) -> list[str]:
         for agg in view.aggregators:
             if agg == "metropolis":
                 continue
-            d = diff(view.group("cooperative", "metropolis", topology), view.group("cooperative", agg, topology), m.reward(o))
+            d = diff(view.group("cooperative", "metropolis", topology), view.group("cooperative", agg, topology), m.late_reward(o))
             if d is not None:
                 costs.append(f"{agg} {fmt_diff(d, 1)}")
         if costs:
@@ -127,12 +202,34 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         "",
         HOW_TO_READ,
         "*Holds*: the cooperative agents' reward under the attack is not lower, beyond noise, than without an attack "
-        "under the same aggregator. *Detection*: the first episode in which a cooperative agent suspected the malicious "
-        "agent; *false positives*: agents never malicious that a cooperative agent suspected.",
+        "under the same aggregator. Rewards are per episode over the last quarter of the episodes, once the agents "
+        "have learned (see *Learning*). *Detection*: the first episode in which a cooperative agent suspected the "
+        "malicious agent; *false positives*: agents never malicious that a cooperative agent suspected.",
+        "",
+        "## Which defence holds against which attack, after learning",
+        "",
+        markdown_table(lead_table(view)),
+        "",
+        "Each cell: the cooperative agents' reward per episode with the attack minus without it, same aggregator and "
+        "seeds, last quarter of the episodes; **hurts** where the 95% interval is below 0.",
         "",
         "## Findings",
         "",
         *findings(view),
+        "",
+        "## Learning: the cooperative baseline's plateau",
+        "",
+        markdown_table(learning_table(view)),
+        "",
+        PLATEAU_NOTE,
+        "",
+        "## What a defence costs when nobody attacks",
+        "",
+        markdown_table(cost_table(view)),
+        "",
+        "## Detection",
+        "",
+        markdown_table(detection_table(view)),
         "",
     ]
     for topology in view.topologies:

@@ -14,12 +14,14 @@ from swarm.options import out_path
 @app.command()
 def reproduce(
     out: Path = typer.Option(..., "--out", parser=out_path, help="directory of the study: runs/, records/, configs/, logs/, reproduce.json"),
-    grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs | resilience: every adversary kind x every aggregator x complete-5 and circulant-10"),
+    grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs | resilience: every adversary kind x every aggregator x complete-5 and circulant-10 | navigation: another world (--env), no consensus vs consensus, and malicious agents under every aggregator"),
     seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default paper 5, attacks and resilience 3; --quick: 2)"),
     episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200, resilience 100; --quick: 6)"),
     steps: Optional[int] = typer.Option(None, "--steps", help="steps per episode (default 1000, resilience 200; --quick: 60)"),
     adversary: Optional[list[str]] = typer.Option(None, "--adversary", metavar="KIND", help="kind of the malicious agent; repeatable (default paper: greedy and adversarial; attacks: every kind but silent; resilience: every kind)"),
-    aggregator: Optional[list[str]] = typer.Option(None, "--aggregator", metavar="NAME", help="resilience grid: only these aggregators; repeatable (default: all five)"),
+    aggregator: Optional[list[str]] = typer.Option(None, "--aggregator", metavar="NAME", help="resilience grid: only these aggregators (default: the five defences); navigation grid: these (default none, metropolis, trimmed-mean); repeatable"),
+    env: Optional[str] = typer.Option(None, "--env", help="navigation grid: the world (default mpe:simple_spread; any --env of swarm run)"),
+    agents: Optional[int] = typer.Option(None, "--agents", help="navigation grid: the number of agents, on the complete graph (default 5)"),
     reward: Optional[list[str]] = typer.Option(None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"),
     episode_end: Optional[str] = typer.Option(None, "--episode-end", help="paper grid: fixed (the paper's, default) | consensus | both (the same runs with each rule, to measure early ending)"),
     step_episodes: Optional[int] = typer.Option(None, "--step-episodes", help="attacks grid: episodes of the step-schedule runs (default 30; --quick: 2)"),
@@ -41,7 +43,8 @@ def reproduce(
     try:
         args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
-                                     step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator)
+                                     step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator,
+                                     env=env, agents=agents)
         code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
                                                              address=address)
     except ReproduceError as exc:

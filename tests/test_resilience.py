@@ -41,6 +41,13 @@ def test_metropolis_is_eq_4_and_folds_a_missing_neighbour_into_the_own_weight():
     np.testing.assert_allclose(metropolis(ROW, 0, own, {1: got[1], 2: got[2]})["critic/w"], [0.6 + 0.4 + 0.8, 0.2 + 0.4])
 
 
+def test_none_keeps_the_agents_own_parameters_whatever_it_receives():
+    """No consensus (each agent alone): the new parameters are the agent's own, a copy of them."""
+    own, got = p(1.0, 0.0), {1: p(2.0, 1.0), 2: p(400.0, 2.0)}
+    out = aggregate(Aggregator("none"), ROW, 0, own, got)
+    assert same(out, own) and out["critic/w"] is not own["critic/w"]
+
+
 def test_trimmed_mean_drops_the_extremes_around_the_own_value():
     """Own 5; neighbours 1, 6, 100 (coordinate 0) and 7, 8, 9 (coordinate 1), H = 1.
     Coordinate 0: 100 is the largest above 5 and 1 the smallest below: both dropped, 6 kept:
@@ -244,6 +251,13 @@ def test_resilience_grid_and_its_report(tmp_path):
     rows = table_rows(section(report, "circulant-10"))
     assert {(r[0], r[1]) for r in rows} == {(k, a) for k in ("cooperative", "byzantine") for a in ("metropolis", "trimmed-mean:1")}
     assert all(r[10] != "—" for r in rows if r[0] == "byzantine")  # its detection is stated
+    lead = table_rows(section(report, "Which defence holds against which attack"))
+    assert sorted((r[0], r[1]) for r in lead) == [("byzantine", "circulant-10"), ("byzantine", "complete-5")]
+    assert all(cell.startswith(("**hurts**", "within noise", "higher", "one seed")) for r in lead for cell in r[2:])
+    learning = table_rows(section(report, "Learning"))
+    assert {(r[0], r[1]) for r in learning} == {(t, a) for t in ("complete-5", "circulant-10") for a in ("metropolis", "trimmed-mean:1")}
+    assert {r[1] for r in table_rows(section(report, "Detection"))} == {"cooperative", "byzantine"}
+    assert len(table_rows(section(report, "What a defence costs"))) == 4
     assert {"resilience_complete-5.png", "resilience_circulant-10.png"} <= set(check_figures(out, report))
 
 

@@ -1,0 +1,183 @@
+"""Worlds beyond the grid (``--env mpe:NAME``, ``--env MODULE:FACTORY``): PettingZoo's own API test
+on what the tool wraps, the same numbers on both transports and both rollouts, simple_spread's
+measures against their definition, the adversarial kind off the grid, and every env the tool
+cannot run refused with one line before any process starts."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import Swarm, assert_one_line_error
+from swarmtools import run
+
+pytest.importorskip("mpe2")
+
+HERE = Path(__file__).parent
+TABLES = ("episodes.csv", "consensus.csv", "training.csv", "suspicion.csv")
+
+
+@pytest.fixture(autouse=True)
+def _tests_on_the_path(monkeypatch):
+    """``--env worlds:...`` imports this folder's worlds.py, here and in every process a run starts."""
+    monkeypatch.syspath_prepend(str(HERE))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]))
+
+
+def test_pettingzoo_parallel_api_of_every_world_wrapped():
+    from pettingzoo.test import parallel_api_test
+    from worlds import corridor
+
+    from environment.mpe import factory
+
+    parallel_api_test(factory("simple_spread", 3, 25, {})(), num_cycles=60)
+    parallel_api_test(corridor(), num_cycles=60)
+
+
+def test_a_world_of_mpe_gives_its_spaces_state_and_positions():
+    from types import SimpleNamespace
+
+    from environment.worlds import make_world, spaces_of
+
+    cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4)
+    spaces = spaces_of(cfg)
+    assert (spaces.agents, spaces.actions, spaces.observation, spaces.state, spaces.shared) == (3, 5, 18, 54, False)
+    world = make_world(cfg)
+    world.reset(0)
+    first = (world.state().copy(), world.agent_positions().copy(), world.scenery().copy())
+    assert world.observations().shape == (3, 18) and first[1].shape == (3, 2) and first[2].shape == (3, 2)
+    world.reset(0)  # an episode starts from the seed of the run and the episode: the same twice
+    for a, b in zip(first, (world.state(), world.agent_positions(), world.scenery()), strict=True):
+        np.testing.assert_array_equal(a, b)
+    world.reset(1)
+    assert not np.array_equal(first[1], world.agent_positions())
+
+
+def runs(tmp_path: Path, name: str, args: list[str], swarm_rollout: str, inproc_rollout: str) -> tuple[Path, Path]:
+    zen, inp = tmp_path / f"{name}-zenoh", tmp_path / f"{name}-inproc"
+    common = ["--no-progress", "--save-trajectories", *args]
+    r = run("run", "--out", str(zen), *common, "--rollout", swarm_rollout, timeout=300)
+    assert r.returncode == 0, r.stderr
+    r = run("run", "--out", str(inp), *common, "--transport", "inproc", "--rollout", inproc_rollout, timeout=300)
+    assert r.returncode == 0, r.stderr
+    for table in TABLES:
+        assert (zen / table).read_bytes() == (inp / table).read_bytes(), table
+    with np.load(zen / "trajectories.npz") as z, np.load(inp / "trajectories.npz") as i:
+        assert sorted(z.files) == sorted(i.files)
+        for key in z.files:
+            np.testing.assert_array_equal(z[key], i[key])
+    return zen, inp
+
+
+SPREAD = ["--env", "mpe:simple_spread", "--agents", "4", "--episodes", "2", "--steps", "12", "--seed", "5"]
+
+
+def test_simple_spread_gives_the_same_numbers_on_the_swarm_and_in_one_process(clean):
+    """An adversarial agent under trimmed-mean, the swarm's environment rollout against lockstep
+    in one process; a byzantine one under median, the swarm in lockstep against an environment rollout."""
+    zen, _ = runs(clean, "adversarial", [*SPREAD, "--malicious", "0:adversarial", "--aggregator", "trimmed-mean"],
+                  "environment", "lockstep")
+    header = (zen / "episodes.csv").read_text().splitlines()[0]
+    assert header.split(",")[7:9] == ["landmark_distance", "collisions"]
+    runs(clean, "byzantine", [*SPREAD, "--malicious", "2:byzantine", "--aggregator", "median"], "lockstep", "environment")
+
+
+def test_a_world_defined_in_a_test_file_runs_everywhere_with_the_same_numbers(clean):
+    runs(clean, "corridor", ["--env", "worlds:corridor", "--agents", "3", "--episodes", "3", "--steps", "40",
+                             "--malicious", "1:strategic"], "environment", "lockstep")
+
+
+def test_simple_spreads_measures_are_its_benchmark_data(swarm, tmp_path):
+    """landmark_distance: the mean over the steps s_1..s_T of each landmark's distance to its
+    nearest agent, from the run's own positions and landmarks; collisions: at most one per other agent and step."""
+    out = tmp_path / "run"
+    swarm.ok("run", *SPREAD, "--transport", "inproc", "--no-progress", "--save-trajectories", "--out", out)
+    rows = [line.split(",") for line in (out / "episodes.csv").read_text().splitlines()[1:]]
+    with np.load(out / "trajectories.npz") as z:
+        for e in range(2):
+            T = int(z["lengths"][e])
+            agents, landmarks = z["positions"][e, 1:T + 1], z["scenery"][e]  # (T, N, 2), (L, 2)
+            gaps = np.linalg.norm(agents[:, :, None, :] - landmarks[None, None, :, :], axis=-1)  # (T, N, L)
+            expected = gaps.min(axis=1).mean()
+            got = [float(r[7]) for r in rows if r[0] == str(e)]
+            assert got == [got[0]] * 4 and abs(got[0] - expected) < 1e-9
+            assert all(0 <= int(r[8]) <= 3 * T for r in rows if r[0] == str(e))
+
+
+def test_off_the_grid_the_adversarial_kind_learns_minus_the_others_reward():
+    from agent.behaviours import AdversarySettings
+    from agent.learner import Learner
+    from agent.settings import LearningConfig
+    from environment.world import Spaces
+
+    learner = Learner(1, 3, LearningConfig(), seed=0, weights=np.full((3, 3), 1 / 3), behaviour="adversarial",
+                      adversary=AdversarySettings(grid=False), spaces=Spaces(3, 5, 2, 6))
+    rewards = np.array([[-1.0, -5.0, -3.0], [0.0, 2.0, -4.0]])
+    np.testing.assert_array_equal(learner.objective(np.zeros((2, 3, 2)), rewards), [2.0, 2.0])
+    assert [p.shape[1] for p in (learner.actor[0].weight, learner.critic[0].weight)] == [2, 6]
+
+
+BAD_ENVS = {
+    "not a parallel env": (["--env", "worlds:not_an_env", "--agents", "3"], "not a PettingZoo ParallelEnv"),
+    "continuous actions": (["--env", "worlds:continuous", "--agents", "3"], "not one Discrete(n)"),
+    "dict observations": (["--env", "worlds:dictionary", "--agents", "3"], "are not Boxes"),
+    "agent count": (["--env", "worlds:corridor", "--agents", "4"], "it has 3 agents, the run 4"),
+    "import fails": (["--env", "no_such_module_here:make"], "cannot import no_such_module_here (ModuleNotFoundError"),
+    "no such factory": (["--env", "worlds:nothing", "--agents", "3"], "worlds has no callable nothing"),
+    "factory fails": (["--env", "worlds:broken", "--agents", "3"], "the factory failed (RuntimeError: the corridor is closed)"),
+    "agent leaves": (["--env", "worlds:leaving", "--agents", "3"], "left at step 3 while others went on"),
+    "unknown scenario": (["--env", "mpe:simple_sprawl"], "no such MPE scenario"),
+    "not an env": (["--env", "gym/CartPole"], "is not grid, mpe:NAME"),
+    "grid setting": (["--env", "mpe:simple_spread", "--agents", "3", "--reward", "euclidean"], "reward: a setting of the grid world"),
+}
+
+
+@pytest.mark.parametrize("args,needle", BAD_ENVS.values(), ids=BAD_ENVS.keys())
+def test_an_env_the_tool_cannot_run_is_refused_with_one_line(tmp_path, args, needle):
+    result = Swarm()("run", "--no-progress", "--episodes", "1", "--steps", "10", *args, "--out", tmp_path / "never")
+    assert_one_line_error(result, needle)
+    assert result.exit_code == 2 and not (tmp_path / "never").exists()
+
+
+def test_mpe_options_come_from_the_config_file(tmp_path):
+    cfg = tmp_path / "spread.yaml"
+    cfg.write_text("env: mpe:simple_spread\nagents: 3\nenv_options: {local_ratio: 0.9, bogus: 1}\n")
+    result = Swarm()("run", "--config", cfg, "--transport", "inproc", "--no-progress", "--episodes", "1", "--steps", "5",
+                     "--out", tmp_path / "never")
+    assert_one_line_error(result, "env_options ['bogus'] are not arguments of the scenario")
+    cfg.write_text("env: mpe:simple_spread\nagents: 3\nenv_options: {local_ratio: 0.9}\n")
+    Swarm().ok("run", "--config", cfg, "--transport", "inproc", "--no-progress", "--episodes", "1", "--steps", "5",
+               "--out", tmp_path / "ok")
+    assert sys.modules  # (the run made it)
+
+
+def test_the_navigation_grid_and_its_report(tmp_path):
+    """--grid navigation cut to seconds: no consensus, consensus, and an adversarial agent under
+    metropolis and trimmed-mean, on 4 agents; the report answers both questions and pictures episodes."""
+    from reports import section, table_rows
+
+    out = tmp_path / "navigation"
+    Swarm().ok("reproduce", "--grid", "navigation", "--quick", "--agents", "4", "--episodes", "3", "--steps", "8",
+               "--adversary", "adversarial", "--transport", "inproc", "--jobs", "2", "--no-progress", "--out", out)
+    names = sorted(p.stem for p in (out / "records").glob("*.parquet"))
+    assert names == sorted(f"{mode}__{agg}__mpe-simple_spread-4__seed{s}" for s in range(2)
+                           for mode, agg in (("cooperative", "none"), ("cooperative", "metropolis"), ("adversarial", "metropolis"),
+                                             ("cooperative", "trimmed-mean"), ("adversarial", "trimmed-mean")))
+    Swarm().ok("report", out)
+    report = (out / "report.md").read_text()
+    lead = table_rows(section(report, "Findings"))
+    assert [r[1].split(":")[0] for r in lead] == [
+        "consensus (metropolis) against each agent alone (none)", "a malicious agent (adversarial) under metropolis",
+        "a malicious agent (adversarial) under trimmed-mean"]
+    assert {r[1] for r in table_rows(section(report, "Learning"))} == {"none", "metropolis", "trimmed-mean"}
+    assert "landmark_distance" in section(report, "1. Consensus")
+    assert {"learning_4.png", "paths_4.png", "episode_4.gif"} <= {p.name for p in (out / "figures").iterdir()}
+    assert (out / "figures" / "episode_4.gif").read_bytes()[:6] == b"GIF89a"
+    # three agents: trimmed-mean (H = 1 needs 3 neighbours) is left out of the grid
+    from experiments.grids import GridArguments
+
+    small = GridArguments.resolve(grid="navigation", quick=True, agents=3, transport="inproc")
+    assert {c.aggregator for c in small.configurations()} == {"none", "metropolis"}

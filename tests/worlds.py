@@ -1,0 +1,87 @@
+"""Tiny PettingZoo worlds defined only here, for ``--env worlds:FACTORY`` (tests put this folder on
+the path): one the tool runs, and one of each kind it must refuse."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+
+class Corridor(ParallelEnv):
+    """N agents on a corridor of ``length`` cells, each rewarded by minus its distance to the far
+    end; an agent observes its own cell and the mean cell of all (2 values), moves -1, 0 or +1."""
+
+    metadata = {"name": "corridor_v0"}
+
+    def __init__(self, agents: int = 3, length: int = 7, max_steps: int = 40, leaver: bool = False,
+                 continuous: bool = False, dict_obs: bool = False) -> None:
+        self.possible_agents = [f"walker_{i}" for i in range(agents)]
+        self.length, self.max_steps, self.leaver = length, max_steps, leaver
+        self._action = spaces.Box(-1, 1, (1,)) if continuous else spaces.Discrete(3)
+        box = spaces.Box(0.0, float(length), (2,), dtype=np.float32)
+        self._obs = spaces.Dict({"x": box}) if dict_obs else box
+        self.cells = np.zeros(agents, dtype=np.int64)
+        self.t = 0
+        self.agents: list[str] = []
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent):
+        return self._obs
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent):
+        return self._action
+
+    def _observe(self):
+        mean = float(self.cells.mean())
+        return {a: np.array([self.cells[i], mean], dtype=np.float32) for i, a in enumerate(self.possible_agents)
+                if a in self.agents}
+
+    def reset(self, seed=None, options=None):
+        rng = np.random.default_rng(seed)
+        self.cells = rng.integers(0, self.length // 2, size=len(self.possible_agents))
+        self.t = 0
+        self.agents = list(self.possible_agents)
+        return self._observe(), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        for i, a in enumerate(self.possible_agents):
+            if a in actions:
+                self.cells[i] = min(max(self.cells[i] + int(actions[a]) - 1, 0), self.length - 1)
+        self.t += 1
+        rewards = {a: -float(self.length - 1 - self.cells[i]) for i, a in enumerate(self.possible_agents) if a in self.agents}
+        done = self.t >= self.max_steps
+        terminations = {a: False for a in self.agents}
+        truncations = {a: done for a in self.agents}
+        if self.leaver and self.t == 3:  # the first agent leaves early
+            terminations[self.possible_agents[0]] = True
+        observations = self._observe()
+        self.agents = [] if done else [a for a in self.agents if not terminations[a]]
+        return observations, rewards, terminations, truncations, {a: {} for a in rewards}
+
+
+def corridor(agents: int = 3, length: int = 7, max_steps: int = 40) -> Corridor:
+    return Corridor(agents, length, max_steps)
+
+
+def leaving(agents: int = 3) -> Corridor:
+    return Corridor(agents, leaver=True)
+
+
+def continuous(agents: int = 3) -> Corridor:
+    return Corridor(agents, continuous=True)
+
+
+def dictionary(agents: int = 3) -> Corridor:
+    return Corridor(agents, dict_obs=True)
+
+
+def not_an_env(agents: int = 3) -> object:
+    return object()
+
+
+def broken(agents: int = 3) -> Corridor:
+    raise RuntimeError("the corridor is closed")
