@@ -2,7 +2,8 @@
 
 ``python tests/hostile.py HUB RUN_ID AGENTS SECONDS STOP_FILE CREDENTIALS`` (the credentials file of
 one role of the run, whose bus password lets it in) floods every key of the run for SECONDS (or
-until STOP_FILE exists) with garbage, unsigned frames, frames in every other role's name (sealed
+until STOP_FILE exists; it creates STOP_FILE.connected once its session is open and STOP_FILE.flooding once its first
+round is out) with garbage, unsigned frames, frames in every other role's name (sealed
 with every key it holds, and with random keys; with sequence numbers near 2**64 that would make
 receivers drop the real sender's frames as replays if they were accepted), frames in its own name
 on others' keys, oversized frames, NaN parameters, and replays of every frame it overhears (on
@@ -101,7 +102,7 @@ def main() -> None:
         actor = {f"{k}.{p}": np.zeros((2, 2) if p == "weight" else 2, dtype=np.float32) for k in "024" for p in ("weight", "bias")}
         plan[keys.actor(i)] = [(a, Actor(epoch=0, agent=i, episode=e, params=actor, epsilon=1.0, rng=rng)) for e in range(4)]
         plan[keys.trajectory(i)] = [("env", AgentTrajectory(
-            epoch=0, agent=i, episode=e, observations=np.zeros((2, n), dtype=np.float32), positions=np.zeros((2, n), dtype=np.int64),
+            epoch=0, agent=i, episode=e, states=np.zeros((2, n), dtype=np.float32), positions=np.zeros((2, n), dtype=np.int64),
             actions=np.zeros(1, dtype=np.int64), rewards=np.full((1, n), 100.0), terminated=True, rng=rng)) for e in range(4)]
     forged: dict[str, list[bytes]] = {}
     for key, items in plan.items():
@@ -133,6 +134,7 @@ def main() -> None:
                 del overheard[:-200]
 
     with zenoh.open(cfg) as session:
+        open(stop_file + ".connected", "w").close()
         sub = session.declare_subscriber(f"{keys.root}/**", overhear)
         deadline = time.monotonic() + seconds
         targets = list(forged)
@@ -160,6 +162,8 @@ def main() -> None:
                     for payload in (*forger[role].seal(msg, qkey), b"\x00junk"):
                         stats["queries"] += 1
                         stats["replies"] += sum(1 for r in session.get(qkey, payload=payload, timeout=2) if r.ok is not None)
+            if round_ == 0:
+                open(stop_file + ".flooding", "w").close()  # the flood is on: the test may start counting
             round_ += 1
             time.sleep(0.02)
         sub.undeclare()

@@ -19,13 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from swarmtools import child_pid, events, finish, run, start, wait_for_episodes
+from swarmtools import child_pid, episodes_done, events, finish, run, start, wait_for_episodes
 
 from protocol.auth import Credentials, bus_credentials
 from protocol.bus import zenoh_config
 
 HERE = Path(__file__).parent
-ARGS = ["--agents", "3", "--episodes", "8", "--steps", "40", "--no-progress"]
+ARGS = ["--agents", "3", "--episodes", "12", "--steps", "40", "--no-progress"]
 
 
 def wait_for_run_info(out: Path, proc: subprocess.Popen, timeout: float = 60) -> dict:
@@ -34,6 +34,15 @@ def wait_for_run_info(out: Path, proc: subprocess.Popen, timeout: float = 60) ->
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.1)
     return json.loads((out / "run.json").read_text())
+
+
+def wait_for_file(path: Path, hostile: subprocess.Popen, run: subprocess.Popen | None = None, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert hostile.poll() is None, hostile.communicate()
+        assert run is None or run.poll() is None, "the run ended before the insider connected"
+        assert time.monotonic() < deadline, f"no {path.name} within {timeout} s"
+        time.sleep(0.05)
 
 
 def client(hub: str, credentials=None) -> zenoh.Session:
@@ -70,23 +79,33 @@ def test_a_hostile_process_on_the_bus_changes_nothing(clean, rollout):
     hostile = None
     try:
         info = wait_for_run_info(out, proc)
+        wait_for_episodes(out, 1, 3, proc)  # the hub is up (run.json names its port before it listens)
         # the insider holds agent 1's credentials (as agent 1's own process does)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), str(HERE)])}
         hostile = subprocess.Popen([sys.executable, str(HERE / "hostile.py"), info["hub"], info["run_id"], "3", "300", str(clean / "stop"),
                                     str(out / "credentials" / "agent-1.cred")],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        wait_for_episodes(out, 2, 3, proc)
+        # once the insider is connected, hold the environment until the flood is on: a slow start of the
+        # insider must not let the run end first
+        wait_for_file(clean / "stop.connected", hostile, proc)
+        env_pid = child_pid(out, "env")
+        os.kill(env_pid, signal.SIGSTOP)
+        try:
+            wait_for_file(clean / "stop.flooding", hostile)
+        finally:
+            os.kill(env_pid, signal.SIGCONT)
+        wait_for_episodes(out, episodes_done(out, 3) + 2, 3, proc)
         # hold the environment (the run waits for it) and look at the run while the flood goes on
         env_pid = child_pid(out, "env")
         os.kill(env_pid, signal.SIGSTOP)
         try:
             time.sleep(1.0)
             status = run("status", "--run", str(out), "--json", timeout=30)
+            assert status.returncode == 0, status.stderr
+            seen = json.loads(status.stdout)["rejected"]
+            assert seen.get("coordinator", {}).get("auth", 0) > 0, seen
         finally:
             os.kill(env_pid, signal.SIGCONT)
-        assert status.returncode == 0, status.stderr
-        seen = json.loads(status.stdout)["rejected"]
-        assert seen.get("coordinator", {}).get("auth", 0) > 0, seen
         err = finish(proc)
         assert proc.returncode == 0, err
         (clean / "stop").touch()
