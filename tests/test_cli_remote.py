@@ -86,6 +86,7 @@ def test_bad_child_options(swarm, cred):
     assert_one_line_error(swarm("router", "--listen", "tcp/0.0.0.0:70000"), "--listen", "1..65535")
 
 
+@pytest.mark.long
 def test_an_agent_with_no_run_to_join_says_so(tmp_path, cred):
     started = time.monotonic()
     r = subprocess.run(
@@ -99,6 +100,7 @@ def test_an_agent_with_no_run_to_join_says_so(tmp_path, cred):
     assert time.monotonic() - started < 30
 
 
+@pytest.mark.long
 def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
     from protocol.bus import free_port
 

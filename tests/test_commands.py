@@ -3,12 +3,14 @@ ended run or a wrong directory (one error line, exit 2). Loopback only, nothing 
 
 from __future__ import annotations
 
+import pytest
 from swarmtools import finish, run, start, wait_for_episodes
 
 AGENTS = 3
 BUDGET = ["--agents", str(AGENTS), "--steps", "40", "--no-progress"]
 
 
+@pytest.mark.long
 def test_commands_against_ended_runs_and_wrong_directories(clean):
     r = run("run", "--out", str(clean / "done"), "--episodes", "1", "--agents", "2", "--steps", "5", "--no-progress")
     assert r.returncode == 0, r.stderr
@@ -30,6 +32,7 @@ def test_commands_against_ended_runs_and_wrong_directories(clean):
         assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], (args, r.stderr)
 
 
+@pytest.mark.long
 def test_status_watch_follows_the_run_to_its_end(clean):
     out = clean / "run"
     proc = start("run", "--out", str(out), "--episodes", "8", *BUDGET)

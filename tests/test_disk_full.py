@@ -36,6 +36,7 @@ def assert_one_error_line(r: subprocess.CompletedProcess, *needles: str) -> str:
     return lines[0]
 
 
+@pytest.mark.long
 def test_the_in_process_runner_on_a_full_disk(tiny):
     # fill most of it first, so the run's own files do not fit
     (tiny / "filler").write_bytes(b"\0" * 250 * 1024)

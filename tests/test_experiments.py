@@ -133,6 +133,7 @@ def test_a_record_holds_what_the_report_reads_of_its_run(paper_grid):
             np.testing.assert_array_equal(record.episode_positions(episode), run.episode_positions(episode))
 
 
+@pytest.mark.long
 def test_a_grid_in_parts_makes_the_whole_and_a_missing_part_is_named(paper_grid, tmp_path):
     """--part 1/2 and 2/2 in two directories (two machines): their records together give the
     report of the whole grid; the report of part 1 alone names the runs of part 2 as missing."""
@@ -181,6 +182,7 @@ def test_different_arguments_are_refused_with_one_line(paper_grid, change):
 
 
 # ---------------------------------------------------------------------------- attacks grid
+@pytest.mark.long
 def test_attack_grid_and_its_report(attack_grid):
     manifest = json.loads((attack_grid / MANIFEST).read_text())
     assert manifest["arguments"]["grid"] == "attacks"
@@ -202,6 +204,7 @@ def test_attack_grid_and_its_report(attack_grid):
 
 
 # ----------------------------------------------------------------------- refused and failed
+@pytest.mark.long
 def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkeypatch):
     """One configuration fails; the others (stand-ins that write a summary) complete."""
     failing = "manhattan__greedy__fixed__seed0"

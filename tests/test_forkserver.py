@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from swarmtools import child_pid, processes_mentioning, run, start, wait_for_episodes
 
 from protocol.bus import free_port
@@ -103,6 +104,7 @@ def test_fork_server_children_are_the_coordinators_own(clean):
     assert out["router_exit"] == 0 or out["router_exit"] < 0
 
 
+@pytest.mark.long
 def test_a_run_outlives_its_fork_server(clean):
     """Kill the fork server, then an agent: the run restarts the agent as a fresh program, says so,
     and its numbers are those of the in-process runner."""

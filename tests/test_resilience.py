@@ -167,6 +167,7 @@ def run_inproc(**fields) -> tuple[InProcessRunner, list]:
     return runner, [runner.run_episode(e) for e in range(cfg.episodes)]
 
 
+@pytest.mark.long
 def test_a_byzantine_agent_is_suspected_and_nobody_without_one():
     _, results = run_inproc(episodes=4, steps=30, malicious=["0:byzantine"], seed=2)
     suspected = {row["neighbour"] for r in results for row in r.suspicion if row["suspected"]}
@@ -185,6 +186,7 @@ def test_isolation_cuts_off_the_suspect_at_the_next_episode():
     assert runner.plan.isolated == [2] and all(2 not in e for e in runner.plan.edges)
 
 
+@pytest.mark.long
 def test_a_byzantine_agent_wrecks_learning_under_metropolis_and_not_under_trimming():
     """Complete graph of 5, agent 0 byzantine (its parameters times -10): the cooperative agents'
     reward networks stop fitting the rewards they see under eq. (4), not under W-MSR with H = 1.
@@ -235,6 +237,7 @@ def test_aggregator_labels_in_episodes_csv():
 BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
 
 
+@pytest.mark.long
 def test_resilience_grid_and_its_report(tmp_path):
     """The resilience grid cut to one seed of byzantine vs no attack, metropolis vs trimmed-mean,
     on both graphs; its report says per graph whether each aggregator holds, and detection."""

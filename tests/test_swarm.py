@@ -165,6 +165,7 @@ def test_a_silent_agent_and_an_isolated_one_give_the_in_process_numbers(clean):
     assert max(missing) > 0  # the silent agent's parameters were waited for and went without
 
 
+@pytest.mark.long
 def test_a_star_of_links_gives_the_same_numbers(clean):
     """--links star (the hub a router, every process its client: what --links auto picks above 32
     agents) carries the same run as the mesh, byte for byte, and says so in run.json."""

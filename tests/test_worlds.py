@@ -154,6 +154,7 @@ def test_mpe_options_come_from_the_config_file(tmp_path):
     assert sys.modules  # (the run made it)
 
 
+@pytest.mark.long
 def test_the_navigation_grid_and_its_report(tmp_path):
     """--grid navigation cut to seconds: no consensus, consensus, and an adversarial agent under
     metropolis and trimmed-mean, on 4 agents; the report answers both questions and pictures episodes."""
