@@ -83,6 +83,7 @@ def gone(pid: int) -> bool:
         return True
 
 
+@pytest.mark.long
 def test_fork_server_children_are_the_coordinators_own(clean):
     """A forked child: set up as a fresh program (own session, its log, its command line in ps,
     the parent-death signal of the coordinator), adopted by the coordinator, which reads its exit

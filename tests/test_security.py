@@ -51,6 +51,7 @@ def client(hub: str, credentials=None) -> zenoh.Session:
     return zenoh.open(cfg)
 
 
+@pytest.mark.long
 def test_an_outsider_cannot_connect_to_the_hub(clean):
     out = clean / "run"
     proc = start("run", "--out", str(out), "--agents", "2", "--episodes", "500", "--steps", "40", "--no-progress")
