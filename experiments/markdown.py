@@ -65,8 +65,9 @@ def outcome(d: Difference | None, digits: int) -> str:
     if d is None:
         return NA
     if d.low is None:
-        return f"one seed: {d.text(digits)}"
-    return {-1: f"**hurts** {d.text(digits)}", 0: f"within noise ({d.text(digits)})", 1: f"higher {d.text(digits)}"}[d.sign]
+        return f"one seed: {d.mean:+.{digits}f}"
+    interval = f"{d.mean:+.{digits}f} [{d.low:+.{digits}f}, {d.high:+.{digits}f}]"
+    return {-1: f"**hurts** {interval}", 0: f"within noise ({interval})", 1: f"higher {interval}"}[d.sign]
 
 
 PLATEAU_NOTE = ("*Plateau*: the first episode whose 5-episode mean comes within 5% of the curve's whole rise of its "

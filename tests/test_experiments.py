@@ -446,3 +446,14 @@ def test_a_manifest_from_before_the_aggregators_reads_as_metropolis():
     assert GridArguments.from_json(old) == args
     with pytest.raises(ValueError, match="fields"):
         GridArguments.from_json({**old, "bogus": 1})
+
+
+def test_a_lead_tables_cell_states_each_verdict_once():
+    from experiments.markdown import NA, outcome
+    from experiments.stats import difference
+
+    noise = difference({0: 1.0, 1: 2.0, 2: 3.0}, {0: 1.5, 1: 1.5, 2: 3.5})
+    assert outcome(noise, 1).startswith("within noise (+0.") and outcome(noise, 1).count("within noise") == 1
+    assert outcome(difference({0: 1.0, 1: 2.0}, {0: -9.0, 1: -8.1}), 1).startswith("**hurts** -10.")
+    assert outcome(difference({0: 1.0}, {0: 2.0}), 1) == "one seed: +1.0"
+    assert outcome(None, 1) == NA
