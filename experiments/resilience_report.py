@@ -148,8 +148,9 @@ def findings(view: ResilienceView) -> list[str]:
                     continue
                 (failed if d.sign < 0 else held).append(f"{agg} ({fmt_diff(d, 1)})")
             if held or failed:
+                lower = f"it is lower under {', '.join(failed)}" if failed else "it is lower beyond noise under no aggregator"
                 lines.append(f"- {topology}, **{kind}**: the cooperative agents' reward is not lower than without an attack "
-                             f"under {', '.join(held) or 'no aggregator'}; it is lower under {', '.join(failed) or 'none'}.")
+                             f"under {', '.join(held) or 'no aggregator'}; {lower}.")
         costs = []
         for agg in view.aggregators:
             if agg == "metropolis":
