@@ -1,0 +1,39 @@
+"""Every shipped study's report is what its committed records make.
+
+A study under ``docs/`` that ships ``reproduce.json`` and ``records/`` (the compact record of each of
+its runs) is rebuilt from those alone, in a copy at the same relative path, and its ``report.md``
+must come out unchanged: the report is data, and anyone can re-check it without re-running a run.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDIES = sorted(p.parent.relative_to(ROOT) for p in (ROOT / "docs").glob("**/records") if (p.parent / "reproduce.json").exists())
+
+
+def test_there_are_shipped_studies_with_records():
+    assert STUDIES, "no docs/**/records with a reproduce.json"
+    for study in STUDIES:
+        assert (ROOT / study / "report.md").exists(), study
+        assert any((ROOT / study / "records").glob("*.parquet")), study
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("study", STUDIES, ids=[str(s) for s in STUDIES])
+def test_a_shipped_report_is_rebuilt_from_its_records_unchanged(study, tmp_path, monkeypatch):
+    from experiments.report import write_report
+
+    copy = tmp_path / study
+    copy.mkdir(parents=True)
+    shutil.copy(ROOT / study / "reproduce.json", copy / "reproduce.json")
+    shutil.copytree(ROOT / study / "records", copy / "records")
+    monkeypatch.chdir(tmp_path)
+    os.environ.pop("COLUMNS", None)
+    write_report(study)
+    assert (copy / "report.md").read_text() == (ROOT / study / "report.md").read_text()
