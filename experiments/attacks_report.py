@@ -178,7 +178,5 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         parts += [f"## {SCHEDULE_LABELS[schedule].capitalize()}", "", markdown_table(attack_table(view, schedule)), "",
                   figure(figures, f"attacks_{schedule}", f"Per episode, {schedule} schedule", d),
                   figure(figures, f"positions_{schedule}", f"Positions over the steps, {schedule} schedule", d)]
-    parts += results.missing_section()
-    if results.notes:
-        parts += ["## Runs not used", "", *[f"- {note}" for note in results.notes], ""]
+    parts += results.closing_sections()
     return "\n".join(parts)

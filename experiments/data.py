@@ -283,6 +283,11 @@ class Results:
         lines += ["", "Every table and figure above is of the runs that are here.", ""]
         return lines
 
+    def closing_sections(self) -> list[str]:
+        """What every report ends with: the runs of its grids that are missing, and the runs it could not use."""
+        notes = ["## Runs not used", "", *[f"- {note}" for note in self.notes], ""] if self.notes else []
+        return self.missing_section() + notes
+
     def groups(self) -> dict[Setting, Group]:
         out: dict[Setting, list[RunData]] = {}
         for r in self.runs:

@@ -75,12 +75,12 @@ PLATEAU_NOTE = ("*Plateau*: the first episode whose 5-episode mean comes within 
                 "quarter of the episodes.")
 
 
-def plateau_cells(curve: np.ndarray) -> list[str]:
+def plateau_cells(curve: np.ndarray, digits: int = 1) -> list[str]:
     """first 5 episodes, last quarter, plateau episode, episodes run, run / plateau: a learning table's cells."""
     from experiments.measures import plateau
 
     p = plateau(curve)
-    return [f"{curve[:5].mean():.1f}", f"{curve[-max(len(curve) // 4, 1):].mean():.1f}", str(p) if p else "not reached",
+    return [f"{curve[:5].mean():.{digits}f}", f"{curve[-max(len(curve) // 4, 1):].mean():.{digits}f}", str(p) if p else "not reached",
             str(len(curve)), f"{len(curve) / p:.1f}x" if p else NA]
 
 

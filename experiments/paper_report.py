@@ -258,7 +258,5 @@ def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]
         "inside its interval is not a finding.",
         "",
     ]
-    parts += results.missing_section()
-    if results.notes:
-        parts += ["## Runs not used", "", *[f"- {note}" for note in results.notes], ""]
+    parts += results.closing_sections()
     return "\n".join(parts)

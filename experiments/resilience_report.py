@@ -236,8 +236,6 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
     for topology in view.topologies:
         parts += [f"## {topology}", "", markdown_table(resilience_table(view, topology)), "",
                   figure(figures, f"resilience_{topology}", f"Cooperative agents' reward per episode, {topology}", d)]
-    parts += results.missing_section()
-    if results.notes:
-        parts += ["## Runs not used", "", *[f"- {note}" for note in results.notes], ""]
+    parts += results.closing_sections()
     return "\n".join(parts)
 

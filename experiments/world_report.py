@@ -13,7 +13,7 @@ import numpy as np
 from experiments import measures as m
 from experiments.data import Group, Results
 from experiments.figures import figure_curves, mode_colour
-from experiments.markdown import HOW_TO_READ, NA, Table, cell, diff, figure, fmt_diff, markdown_table, verdict
+from experiments.markdown import HOW_TO_READ, Table, cell, diff, figure, fmt_diff, markdown_table, plateau_cells, verdict
 from experiments.paper_report import _manifest_line
 from experiments.pictures import figure_paths, gif_episode
 
@@ -75,10 +75,7 @@ def learning_table(view: WorldView) -> Table:
             g = view.group("cooperative", agg, n)
             if g is None:
                 continue
-            curve = view.cooperative_curve(g)
-            p = m.plateau(curve)
-            rows.append([str(n), agg, str(len(g.runs)), f"{curve[:5].mean():.2f}", f"{curve[-max(len(curve) // 4, 1):].mean():.2f}",
-                         str(p) if p else "not reached", str(len(curve)), f"{len(curve) / p:.1f}x" if p else NA])
+            rows.append([str(n), agg, str(len(g.runs)), *plateau_cells(view.cooperative_curve(g), 2)])
     return header, rows
 
 
@@ -182,7 +179,5 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
                   figure(figures, f"learning_{n}", f"Reward per episode, {n} agents", d),
                   figure(figures, f"paths_{n}", f"The agents' paths in sample episodes, {n} agents", d),
                   figure(figures, f"episode_{n}", f"One episode, step by step, {n} agents", d)]
-    parts += results.missing_section()
-    if results.notes:
-        parts += ["## Runs not used", "", *[f"- {note}" for note in results.notes], ""]
+    parts += results.closing_sections()
     return "\n".join(parts)
