@@ -6,6 +6,16 @@ then); every column of the recorded ``episodes.csv`` must come out the same (the
 of then is today's ``greedy`` kind) and every trajectory array (positions, actions, rewards, the
 reward networks' predictions) must hash to the recorded digest. A change that breaks this test
 changes the science: say which numbers and why.
+
+The numbers are the same for every transport and every run on one machine, but not on every CPU:
+torch's and MKL's kernels take the instruction set the CPU offers (AVX-512, AVX2, ...), whose float
+sums round differently in the last bits, and a run's trajectories part after a few episodes. So
+the golden files are kept per arithmetic family, ``VENDOR-CAPABILITY`` (``/proc/cpuinfo``'s
+vendor_id, torch's CPU capability): ``tests/golden/families/<family>/`` holds a family's own files,
+and ``tests/golden/`` itself those of the machines the project was first recorded on (its earlier
+sessions and CI; the family was not noted then). On a family of neither, record its files with
+``python tests/test_golden.py record`` from a commit whose numbers are known good on a recorded
+family (the recording refuses to overwrite the base files).
 """
 
 from __future__ import annotations
@@ -18,7 +28,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-GOLDEN = Path(__file__).parent / "golden"
+BASE = Path(__file__).parent / "golden"
+
+
+def arithmetic_family() -> str:
+    """``VENDOR-CAPABILITY`` of this machine, e.g. ``AuthenticAMD-AVX2``: which kernels its floats take."""
+    import torch
+
+    vendor = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("vendor_id"):
+                vendor = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{vendor}-{torch.backends.cpu.get_cpu_capability()}"
+
+
+FAMILY = BASE / "families" / arithmetic_family()
+GOLDEN = FAMILY if FAMILY.is_dir() else BASE
 RING4 = "agents: 4\nedges: [[0, 1], [1, 2], [2, 3], [3, 0]]\n"
 
 CASES = {
@@ -94,20 +123,37 @@ def test_adversary_kinds_keep_their_golden_numbers(swarm, tmp_path, name):
     assert _digests(out) == json.loads((KINDS_GOLDEN / "trajectories.json").read_text())[name]
 
 
-if __name__ == "__main__":  # python tests/test_golden.py record: (re)write the kinds' golden files
+if __name__ == "__main__":  # python tests/test_golden.py record: write this machine's family's golden files
     import sys
+    import tempfile
 
     from conftest import Swarm
 
     assert sys.argv[1:] == ["record"], "usage: python tests/test_golden.py record"
-    import tempfile
-
-    KINDS_GOLDEN.mkdir(exist_ok=True)
+    out_dir = BASE / "families" / arithmetic_family()
+    (out_dir / "kinds").mkdir(parents=True, exist_ok=True)
+    digests = {}
+    for case, args in CASES.items():  # the first cases keep the base's columns
+        with tempfile.TemporaryDirectory() as tmp:
+            ring = Path(tmp) / "ring-4.yaml"
+            ring.write_text(RING4)
+            run = Path(tmp) / "run"
+            Swarm().ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--episode-end",
+                       "consensus", "--out", run, *[str(ring) if a == "RING4" else a for a in args])
+            with open(BASE / f"{case}.csv", newline="") as f:
+                columns = csv.DictReader(f).fieldnames
+            with open(run / "episodes.csv", newline="") as f, open(out_dir / f"{case}.csv", "w", newline="") as g:
+                writer = csv.DictWriter(g, columns, extrasaction="ignore", lineterminator="\n")
+                writer.writeheader()
+                writer.writerows(csv.DictReader(f))
+            digests[case] = _digests(run)
+    (out_dir / "trajectories.json").write_text(json.dumps(digests, indent=2) + "\n")
     digests = {}
     for case in KIND_CASES:
         with tempfile.TemporaryDirectory() as tmp:
             run = _kind_run(Swarm(), Path(tmp), case)
             for file in ("episodes.csv", "consensus.csv"):
-                (KINDS_GOLDEN / f"{case}.{file}").write_text((run / file).read_text())
+                (out_dir / "kinds" / f"{case}.{file}").write_text((run / file).read_text())
             digests[case] = _digests(run)
-    (KINDS_GOLDEN / "trajectories.json").write_text(json.dumps(digests, indent=2) + "\n")
+    (out_dir / "kinds" / "trajectories.json").write_text(json.dumps(digests, indent=2) + "\n")
+    print(f"recorded {out_dir}")
