@@ -12,8 +12,8 @@ torch's and MKL's kernels take the instruction set the CPU offers (AVX-512, AVX2
 sums round differently in the last bits, and a run's trajectories part after a few episodes. So
 the golden files are kept per arithmetic family, ``VENDOR-CAPABILITY`` (``/proc/cpuinfo``'s
 vendor_id, torch's CPU capability): ``tests/golden/families/<family>/`` holds a family's own files,
-and ``tests/golden/`` itself those of the machines the project was first recorded on (its earlier
-sessions and CI; the family was not noted then). On a family of neither, record its files with
+and ``tests/golden/`` itself those of the machines the project was first recorded on (an Intel
+Xeon at 2.60 GHz, a Firecracker VM, and CI; its capability was not noted then). On a family of neither, record its files with
 ``python tests/test_golden.py record`` from a commit whose numbers are known good on a recorded
 family (the recording refuses to overwrite the base files).
 """
