@@ -13,9 +13,9 @@ sums round differently in the last bits, and a run's trajectories part after a f
 the golden files are kept per arithmetic family, ``VENDOR-CAPABILITY`` (``/proc/cpuinfo``'s
 vendor_id, torch's CPU capability): ``tests/golden/families/<family>/`` holds a family's own files,
 and ``tests/golden/`` itself those of the machines the project was first recorded on (an Intel
-Xeon at 2.60 GHz, a Firecracker VM, and CI; its capability was not noted then). On a family of neither, record its files with
-``python tests/test_golden.py record`` from a commit whose numbers are known good on a recorded
-family (the recording refuses to overwrite the base files).
+Xeon at 2.60 GHz, a Firecracker VM, and CI; its capability was not noted then). On a family of
+neither, record its files with ``python tests/test_golden.py record`` from a commit whose numbers
+are known good on a recorded family; the recording writes only into ``families/``, never the base.
 """
 
 from __future__ import annotations
@@ -59,14 +59,19 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.long) if n == "episode-paper-malicious" else n for n in CASES])
-def test_fixed_seed_runs_keep_their_golden_numbers(swarm, tmp_path, name):
+def _case_run(swarm, tmp_path: Path, name: str) -> Path:
     ring = tmp_path / "ring-4.yaml"
     ring.write_text(RING4)
     args = [str(ring) if a == "RING4" else a for a in CASES[name]]
     out = tmp_path / "run"
     swarm.ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--episode-end", "consensus",
              "--out", out, *args)
+    return out
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.long) if n == "episode-paper-malicious" else n for n in CASES])
+def test_fixed_seed_runs_keep_their_golden_numbers(swarm, tmp_path, name):
+    out = _case_run(swarm, tmp_path, name)
     with open(GOLDEN / f"{name}.csv", newline="") as f:
         recorded = list(csv.DictReader(f))
     with open(out / "episodes.csv", newline="") as f:
@@ -133,13 +138,9 @@ if __name__ == "__main__":  # python tests/test_golden.py record: write this mac
     out_dir = BASE / "families" / arithmetic_family()
     (out_dir / "kinds").mkdir(parents=True, exist_ok=True)
     digests = {}
-    for case, args in CASES.items():  # the first cases keep the base's columns
+    for case in CASES:  # the first cases keep the base's columns
         with tempfile.TemporaryDirectory() as tmp:
-            ring = Path(tmp) / "ring-4.yaml"
-            ring.write_text(RING4)
-            run = Path(tmp) / "run"
-            Swarm().ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--episode-end",
-                       "consensus", "--out", run, *[str(ring) if a == "RING4" else a for a in args])
+            run = _case_run(Swarm(), Path(tmp), case)
             with open(BASE / f"{case}.csv", newline="") as f:
                 columns = csv.DictReader(f).fieldnames
             with open(run / "episodes.csv", newline="") as f, open(out_dir / f"{case}.csv", "w", newline="") as g:
