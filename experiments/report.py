@@ -1,13 +1,16 @@
 """``swarm report DIR``: ``DIR/report.md`` and ``DIR/figures/*.png`` from the runs under DIR.
 
-The report is the world report when the runs are of another world than the grid (``--grid
-navigation``, any runs with ``--env``), the resilience report when they span aggregators
-(``--grid resilience``), the attacks report when they span schedules or graphs (``--grid
-attacks``), the paper report otherwise (``swarm reproduce``, any directory of runs, one run).
+The report is the one of the grid that ``DIR/reproduce.json`` names, so that a study still in
+parts gets its own report from its first runs. Without a manifest it is the world report when the
+runs are of another world than the grid (``--grid navigation``, any runs with ``--env``), the
+resilience report when they span aggregators (``--grid resilience``), the attacks report when they
+span schedules or graphs (``--grid attacks``), the paper report otherwise (``swarm reproduce``, any
+directory of runs, one run).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from experiments import attacks_report, paper_report, resilience_report, world_report
@@ -24,12 +27,14 @@ def write_report(directory: Path) -> Path:
     directory = Path(directory)
     results = load_results(directory)
     out = directory / "figures"
-    if any(r.config.env != "grid" for r in results.runs):
+    grid = _grid(directory)
+    if grid == "navigation" or (grid is None and any(r.config.env != "grid" for r in results.runs)):
         text = world_report.build(results, world_report.write_figures(world_report.WorldView(results), out))
-    elif len(results.values("aggregator")) > 1:
+    elif grid == "resilience" or (grid is None and len(results.values("aggregator")) > 1):
         view = resilience_report.ResilienceView(results)
         text = resilience_report.build(results, resilience_report.write_figures(view, out))
-    elif len(results.values("schedule")) > 1 or len(results.values("topology")) > 1:
+    elif grid == "attacks" or (grid is None and (len(results.values("schedule")) > 1
+                                                 or len(results.values("topology")) > 1)):
         text = attacks_report.build(results, attacks_report.write_figures(attacks_report.AttackView(results), out))
     else:
         paper = load_paper_results()
@@ -37,3 +42,12 @@ def write_report(directory: Path) -> Path:
     path = directory / "report.md"
     atomic_write(path, text)
     return path
+
+
+def _grid(directory: Path) -> str | None:
+    """The grid named by ``DIR/reproduce.json`` (None: no readable manifest there)."""
+    try:
+        grid = json.loads((directory / "reproduce.json").read_text())["arguments"]["grid"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return grid if isinstance(grid, str) else None

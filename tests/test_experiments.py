@@ -203,6 +203,24 @@ def test_attack_grid_and_its_report(attack_grid):
     assert {"attacks_episode.png", "attacks_step.png"} <= set(check_figures(attack_grid, report))
 
 
+@pytest.mark.long
+def test_the_first_runs_of_a_study_get_its_own_report(attack_grid, tmp_path):
+    """A study stopped after its first schedule and graph (one of each, which alone would read as a
+    paper-grid directory) still gets the report of the grid its manifest names, and the rest is named missing."""
+    first = tmp_path / "first"
+    (first / "records").mkdir(parents=True)
+    shutil.copy(attack_grid / MANIFEST, first / MANIFEST)
+    kept = [p for p in (attack_grid / "records").glob("*__episode__complete-5__*.parquet")]
+    assert len(kept) == 2
+    for p in kept:
+        shutil.copy(p, first / "records" / p.name)
+    Swarm().ok("report", first)
+    report = (first / "report.md").read_text()
+    assert report.startswith("# What each adversary kind does")
+    assert {(r[0], r[1]) for r in table_rows(section(report, "Episode schedule"))} == {("cooperative", "complete-5"), ("byzantine", "complete-5")}
+    assert f"`{first}`: 6 of the grid's runs are not here" in section(report, "Runs missing")
+
+
 # ----------------------------------------------------------------------- refused and failed
 @pytest.mark.long
 def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkeypatch):
