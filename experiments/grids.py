@@ -257,15 +257,17 @@ def _kind(name: str) -> str:
     return kind
 
 
-# The paper's 200 episodes of 1000 steps; 5 seeds so that every comparison has a spread.
+# The paper's 200 episodes of 1000 steps; 5 seeds so that every comparison has a spread; the
+# resilience grid's 60 episodes are 4.6x-8.6x the episode where its baseline reaches its plateau
+# (docs/resilience/), the shipped studies' sizes.
 DEFAULTS: dict[str, dict] = {
     "paper": {"seeds": 5, "episodes": 200, "steps": 1000, "adversaries": ("greedy", "adversarial"),
               "rewards": PAPER_GRID_REWARDS, "episode_end": "fixed", "step_episodes": 30, "step_steps": 200,
               "aggregators": ("metropolis",)},
-    "attacks": {"seeds": 3, "episodes": 200, "steps": 1000, "adversaries": tuple(k for k in ADVERSARIES if k != "silent"),
+    "attacks": {"seeds": 5, "episodes": 200, "steps": 1000, "adversaries": tuple(k for k in ADVERSARIES if k != "silent"),
                 "rewards": ("manhattan",), "episode_end": "fixed", "step_episodes": 30, "step_steps": 200,
                 "aggregators": ("metropolis",)},
-    "resilience": {"seeds": 3, "episodes": 100, "steps": 200, "adversaries": ADVERSARIES, "rewards": ("manhattan",),
+    "resilience": {"seeds": 5, "episodes": 60, "steps": 1000, "adversaries": ADVERSARIES, "rewards": ("manhattan",),
                    "episode_end": "fixed", "step_episodes": 30, "step_steps": 200, "aggregators": RESILIENCE_AGGREGATORS},
     "navigation": {"seeds": 5, "episodes": 1000, "steps": 25, "adversaries": ("adversarial", "byzantine"),
                    "rewards": (), "episode_end": "fixed", "step_episodes": 30, "step_steps": 200,

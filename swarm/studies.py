@@ -15,9 +15,9 @@ from swarm.options import out_path
 def reproduce(
     out: Path = typer.Option(..., "--out", parser=out_path, help="directory of the study: runs/, records/, configs/, logs/, reproduce.json"),
     grid: str = typer.Option("paper", "--grid", help="paper: the paper's rewards x with/without a malicious agent | attacks: every adversary kind x both schedules x complete and ring graphs | resilience: every adversary kind x every aggregator x complete-5 and circulant-10 | navigation: another world (--env), no consensus vs consensus, and malicious agents under every aggregator"),
-    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default paper 5, attacks and resilience 3; --quick: 2)"),
-    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200, resilience 100; --quick: 6)"),
-    steps: Optional[int] = typer.Option(None, "--steps", help="steps per episode (default 1000, resilience 200; --quick: 60)"),
+    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default 5; --quick: 2)"),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="episodes per run (default 200, resilience 60, navigation 1000; --quick: 6)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="steps per episode (default 1000, navigation 25; --quick: 60, navigation 25)"),
     adversary: Optional[list[str]] = typer.Option(None, "--adversary", metavar="KIND", help="kind of the malicious agent; repeatable (default paper: greedy and adversarial; attacks: every kind but silent; resilience: every kind)"),
     aggregator: Optional[list[str]] = typer.Option(None, "--aggregator", metavar="NAME", help="resilience grid: only these aggregators (default: the five defences); navigation grid: these (default none, metropolis, trimmed-mean); repeatable"),
     env: Optional[str] = typer.Option(None, "--env", help="navigation grid: the world (default mpe:simple_spread; any --env of swarm run)"),

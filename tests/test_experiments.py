@@ -294,7 +294,11 @@ def test_presets_and_explicit_flags():
     both = GridArguments.resolve(episode_end="both", rewards=["euclidean"], adversaries=["malicious"])
     assert both.adversaries == ("greedy",) and len(both.configurations()) == 2 * 2 * 5
     attacks = GridArguments.resolve(grid="attacks")
-    assert attacks.seeds == 3 and len(attacks.configurations()) == 6 * 2 * 2 * 3
+    assert (attacks.seeds, attacks.episodes, attacks.steps) == (5, 200, 1000)  # the shipped studies' sizes
+    assert len(attacks.configurations()) == 6 * 2 * 2 * 5
+    resilience = GridArguments.resolve(grid="resilience")
+    assert (resilience.seeds, resilience.episodes, resilience.steps) == (5, 60, 1000)
+    assert len(resilience.configurations()) == 7 * 5 * 2 * 5
     step = [c for c in attacks.configurations() if c.schedule == "step"][0]
     assert (step.episodes, step.steps) == (30, 200)
     assert GridArguments.from_json(json.loads(json.dumps(attacks.to_json()))) == attacks
