@@ -342,18 +342,26 @@ def load_results(directory: Path) -> Results:
     return Results(directory, runs, notes, _missing(directory, runs))
 
 
+def read_manifest(grid_dir: Path) -> dict | None:
+    """``grid_dir/reproduce.json`` as written by ``swarm reproduce`` (None: missing or unreadable)."""
+    try:
+        manifest = json.loads((Path(grid_dir) / "reproduce.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return manifest if isinstance(manifest, dict) else None
+
+
 def _missing(directory: Path, runs: list[RunData]) -> dict[str, list[str]]:
     """Per grid (a ``reproduce.json`` in ``directory`` or one level below), the configurations it
     lists that are here neither as a run directory nor as a record."""
     here = {(r.path.resolve().parent.parent, r.path.stem if r.path.is_file() else r.path.name) for r in runs}
     out = {}
-    for manifest in [directory / "reproduce.json", *sorted(directory.glob("*/reproduce.json"))]:
-        try:
-            names = json.loads(manifest.read_text())["configurations"]
-        except (OSError, ValueError, KeyError, TypeError):
+    for path in [directory / "reproduce.json", *sorted(directory.glob("*/reproduce.json"))]:
+        names = (read_manifest(path.parent) or {}).get("configurations")
+        if not isinstance(names, list):
             continue
-        grid = manifest.parent.resolve()
-        out[str(manifest.parent)] = [n for n in names if (grid, n) not in here]
+        grid = path.parent.resolve()
+        out[str(path.parent)] = [n for n in names if (grid, n) not in here]
     return out
 
 
@@ -362,9 +370,8 @@ def _parts(results: Results, grid: str, names: list[str]) -> str:
     from experiments.records import record_part
 
     made = {record_part(p) for p in sorted((Path(grid) / RECORDS).glob("*.parquet"))} - {None}
-    try:
-        manifest = json.loads((Path(grid) / "reproduce.json").read_text())["configurations"]
-    except (OSError, ValueError, KeyError, TypeError):
+    manifest = (read_manifest(Path(grid)) or {}).get("configurations")
+    if not isinstance(manifest, list):
         return "part unknown"
     counts = {part.split("/")[1] for part in made}
     if len(counts) != 1 or (m := int(counts.pop())) == 1:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,7 @@ from matplotlib.figure import Figure
 
 from experiments import measures as m
 from experiments import paper_findings as f
-from experiments.data import Results
+from experiments.data import Results, read_manifest
 from experiments.figures import agent_colour, figure_curves, figure_positions, mode_colour, save
 from experiments.markdown import HOW_TO_READ, NA, NO_PAPER, figure, markdown_table, stat
 from experiments.paper import PaperResults
@@ -137,10 +136,10 @@ def _manifest_line(directory: Path) -> str:
     from experiments.grids import GridArguments
 
     def command(manifest_dir: Path) -> str | None:
+        manifest = read_manifest(manifest_dir)
         try:
-            manifest = json.loads((manifest_dir / "reproduce.json").read_text())
             args = GridArguments.from_json(manifest["arguments"])
-        except (OSError, ValueError, KeyError, TypeError):
+        except (KeyError, TypeError, ValueError):  # (no manifest, or not one of this version)
             return None
         return f"`swarm reproduce --out {manifest_dir} {args.flags()}`"
 

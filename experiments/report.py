@@ -10,11 +10,10 @@ directory of runs, one run).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from experiments import attacks_report, paper_report, resilience_report, world_report
-from experiments.data import ReportError, load_results
+from experiments.data import ReportError, load_results, read_manifest
 from experiments.paper import load_paper_results
 from experiments.paper_tables import PaperView
 from runtime.files import atomic_write
@@ -46,8 +45,6 @@ def write_report(directory: Path) -> Path:
 
 def _grid(directory: Path) -> str | None:
     """The grid named by ``DIR/reproduce.json`` (None: no readable manifest there)."""
-    try:
-        grid = json.loads((directory / "reproduce.json").read_text())["arguments"]["grid"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+    arguments = (read_manifest(directory) or {}).get("arguments")
+    grid = arguments.get("grid") if isinstance(arguments, dict) else None
     return grid if isinstance(grid, str) else None
