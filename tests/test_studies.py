@@ -37,3 +37,24 @@ def test_a_shipped_report_is_rebuilt_from_its_records_unchanged(study, tmp_path,
     os.environ.pop("COLUMNS", None)
     write_report(study)
     assert (copy / "report.md").read_text() == (ROOT / study / "report.md").read_text()
+
+
+def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs():
+    """docs/attacks/step-100 holds the step-schedule baseline run for 100 episodes instead of 30,
+    to show whether the agents learn after the grid's 30: its first 30 episodes must be the grid's
+    runs of the same seeds (the same configuration but the number of episodes), or it shows
+    nothing about them."""
+    import csv
+
+    import pyarrow.parquet as pq
+
+    here = ROOT / "docs" / "attacks" / "step-100"
+    for seed in range(5):
+        with open(here / f"seed{seed}.episodes.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert len({r["episode"] for r in rows}) == 100, seed
+        columns = pq.read_table(ROOT / "docs" / "attacks" / "records" / f"cooperative__step__complete-5__seed{seed}.parquet").to_pydict()
+        grid = {(int(e), int(a)): (r, d) for e, a, r, d in zip(columns["episode"], columns["agent"], columns["reward"], columns["final_distance"])}
+        assert len(grid) == 30 * 5, seed
+        longer = {(int(r["episode"]), int(r["agent"])): (float(r["reward"]), float(r["final_distance"])) for r in rows if int(r["episode"]) < 30}
+        assert longer == grid, seed
