@@ -13,9 +13,15 @@ from experiments.paper import PAPER_REWARDS, PaperResults
 from experiments.paper_tables import PaperView, paper_agents_direction, reward_label
 
 
-def _count(signs: list[int]) -> str:
-    lower, higher, noise = signs.count(-1), signs.count(1), signs.count(0)
-    return f"lower under {lower}, higher under {higher}, within noise under {noise}"
+def _sign(d) -> int | None:
+    """A difference's sign (-1, +1; 0 within noise), None where it has no interval (one seed)."""
+    return None if d is None or d.low is None else d.sign
+
+
+def _count(signs: list[int | None]) -> str:
+    lower, higher, noise, bare = signs.count(-1), signs.count(1), signs.count(0), signs.count(None)
+    text = f"lower under {lower}, higher under {higher}, within noise under {noise}"
+    return text + (f", without an interval (one seed) under {bare}" if bare else "")
 
 
 def identical(view: PaperView, a: str, b: str, mode: str, end: str | None = None) -> bool | None:
@@ -48,9 +54,9 @@ def malicious_findings(view: PaperView, paper: PaperResults) -> list[str]:
             a, b = view.group(key, "cooperative"), view.group(key, kind)
             if a is None or b is None:
                 continue
-            team.append(d.sign if (d := diff(a, b, m.reward())) else 0)
-            rest.append(d.sign if (d := diff(a, b, m.reward(others))) else 0)
-            one.append(d.sign if (d := diff(a, b, m.reward(bad))) else 0)
+            team.append(_sign(diff(a, b, m.reward())))
+            rest.append(_sign(diff(a, b, m.reward(others))))
+            one.append(_sign(diff(a, b, m.reward(bad))))
         if not team:
             continue
         lines.append(f"- **{kind}** malicious agent, over {len(team)} rewards{merged}: the team reward is {_count(team)}; "
@@ -74,20 +80,28 @@ def claim_findings(view: PaperView) -> list[str]:
     for kind in view.kinds:
         signs = [(diff(view.group(k, "cooperative"), view.group(k, kind), m.reward()),
                   diff(view.group(k, "cooperative"), view.group(k, kind), m.reward(others))) for k in keys]
-        signs = [(t.sign, o.sign) for t, o in signs if t is not None and o is not None]
+        bare = sum(1 for t, o in signs if t is not None and o is not None and (t.low is None or o.low is None))
+        signs = [(t.sign, o.sign) for t, o in signs if _sign(t) is not None and _sign(o) is not None]
         if not signs:
+            if bare:
+                fails.append((kind, 0, 0, bare))
             continue
-        if all(t == -1 and o == -1 for t, o in signs):
+        if all(t == -1 and o == -1 for t, o in signs) and not bare:
             holds.append(kind)
         else:
-            fails.append((kind, sum(t == -1 and o == -1 for t, o in signs), len(signs)))
+            fails.append((kind, sum(t == -1 and o == -1 for t, o in signs), len(signs), bare))
     lines = []
     if holds:
         lines.append(f"- The paper's claim that a malicious agent lowers the other agents' and the team's reward **holds** "
                      f"for the {', '.join(holds)} kind under every reward run (each difference's interval excludes 0).")
-    for kind, n, total in fails:
-        lines.append(f"- The paper's claim holds for the {kind} kind under {n} of {total} rewards: under the others the "
-                     f"team's or Agents 2-5's difference is within noise or goes the other way (section 3).")
+    for kind, n, total, bare in fails:
+        untested = f" ({bare} more with one seed: no interval, not tested)" if bare else ""
+        if not total:
+            lines.append(f"- The paper's claim is not tested for the {kind} kind: its {bare} rewards have one seed, so no interval.")
+            continue
+        others_text = (": under the others the team's or Agents 2-5's difference is within noise or goes the other way"
+                       if n < total else "")
+        lines.append(f"- The paper's claim holds for the {kind} kind under {n} of {total} rewards{untested}{others_text} (section 3).")
     return lines
 
 

@@ -420,6 +420,31 @@ def test_tables_from_hand_made_runs(tmp_path):
     assert not (tmp_path / "figures" / "positions_manhattan.png").exists()
 
 
+def test_paper_findings_with_one_seed_call_nothing_and_say_why(tmp_path):
+    """A study's first seed alone (a grid run in order of seeds, stopped early) has no interval:
+    the findings must not count its differences as "within noise" nor test the paper's claim on it.
+    Manhattan with two seeds: greedy lowers the team by 5 and 5.5 (called: [-8.4, -2.1]); Euclidean with one seed."""
+    from experiments.paper_findings import claim_findings, malicious_findings
+
+    runs = tmp_path / "runs"
+    _hand_made_run(runs / "m0", "manhattan", 0, [[-10, -10]])
+    _hand_made_run(runs / "m1", "manhattan", 1, [[-10, -10]])
+    _hand_made_run(runs / "g0", "manhattan", 0, [[-15, -15]], ["0:greedy"])
+    _hand_made_run(runs / "g1", "manhattan", 1, [[-15.5, -15.5]], ["0:greedy"])
+    _hand_made_run(runs / "e0", "euclidean", 0, [[-10, -10]])
+    _hand_made_run(runs / "x0", "euclidean", 0, [[-20, -20]], ["0:greedy"])
+    view = PaperView(load_results(tmp_path))
+    assert claim_findings(view) == [
+        "- The paper's claim holds for the greedy kind under 1 of 1 rewards (1 more with one seed: no interval, "
+        "not tested) (section 3)."]
+    (line,) = [x for x in malicious_findings(view, load_paper_results()) if x.startswith("- **greedy**")]
+    assert "the team reward is lower under 1, higher under 0, within noise under 0, without an interval (one seed) under 1;" in line
+    shutil.rmtree(runs / "m1")
+    shutil.rmtree(runs / "g1")
+    assert claim_findings(PaperView(load_results(tmp_path))) == [
+        "- The paper's claim is not tested for the greedy kind: its 2 rewards have one seed, so no interval."]
+
+
 def test_fixed_against_early_ending_episodes_by_hand(tmp_path):
     """Manhattan, seeds 0 and 1: fixed episodes give team -12 and -20, consensus-ending ones -4 and
     -5 (4 steps): ratios 3 and 4, mean 3.5; t(0.975, 1) = 12.7062, s = 0.7071, half-width 6.35."""
