@@ -43,18 +43,19 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
     """docs/attacks/step-100 holds the step-schedule baseline run for 100 episodes instead of 30,
     to show whether the agents learn after the grid's 30: its first 30 episodes must be the grid's
     runs of the same seeds (the same configuration but the number of episodes), or it shows
-    nothing about them."""
-    import csv
+    nothing about them. Every per-episode array of the records, NaN where both have none."""
+    import numpy as np
 
-    import pyarrow.parquet as pq
+    from experiments.data import load_recorded, load_results
 
-    here = ROOT / "docs" / "attacks" / "step-100"
-    for seed in range(5):
-        with open(here / f"seed{seed}.episodes.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-        assert len({r["episode"] for r in rows}) == 100, seed
-        columns = pq.read_table(ROOT / "docs" / "attacks" / "records" / f"cooperative__step__complete-5__seed{seed}.parquet").to_pydict()
-        grid = {(int(e), int(a)): (r, d) for e, a, r, d in zip(columns["episode"], columns["agent"], columns["reward"], columns["final_distance"])}
-        assert len(grid) == 30 * 5, seed
-        longer = {(int(r["episode"]), int(r["agent"])): (float(r["reward"]), float(r["final_distance"])) for r in rows if int(r["episode"]) < 30}
-        assert longer == grid, seed
+    longer = sorted(load_results(ROOT / "docs" / "attacks" / "step-100").runs, key=lambda r: r.seed)
+    assert [r.seed for r in longer] == list(range(5))
+    for run in longer:
+        grid = load_recorded(ROOT / "docs" / "attacks" / "records" / f"cooperative__step__complete-5__seed{run.seed}.parquet")
+        assert run.episodes == 100 and grid.episodes == 30, run.seed
+        assert run.config.model_copy(update={"episodes": 30}) == grid.config, run.seed
+        for field in ("rewards", "objective", "steps", "terminated", "behaviours", "disagreement", "to_malicious", "training"):
+            np.testing.assert_array_equal(getattr(run, field)[:30], getattr(grid, field), err_msg=f"seed {run.seed}: {field}")
+        assert run.measures.keys() == grid.measures.keys()
+        for name, values in run.measures.items():
+            np.testing.assert_array_equal(values[:30], grid.measures[name], err_msg=f"seed {run.seed}: {name}")

@@ -1,43 +1,32 @@
 """The cooperative baseline under the step schedule, complete-5, seeds 0-4, run for 100 episodes
 instead of the grid's 30: is there learning after episode 30?
 
-Reads the five runs' ``episodes.csv`` (kept here as ``seed<S>.episodes.csv``), prints the reward
-per agent and episode over windows of episodes (mean ± 95% interval over the seeds), the
-differences between windows paired by seed, and the plateau of the mean curve by the report's
-rule (``experiments.measures.plateau``); writes ``learning.png``. From the repository's root:
-``python docs/attacks/step-100/check.py``.
+Reads the five runs as ``swarm report`` does (``experiments.data.load_results``: the records kept
+here in ``records/``, or a directory of the runs' own directories given as the argument), prints
+the reward per agent and episode over windows of episodes (mean ± 95% interval over the seeds),
+the differences between windows paired by seed, and the plateau of the mean curve by the
+report's rule (``experiments.measures.plateau``); writes ``learning.png``. From the repository's
+root: ``python docs/attacks/step-100/check.py [RUNS_DIR]``.
 """
 
 from __future__ import annotations
 
-import csv
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from experiments.measures import plateau
+from experiments.data import load_results
+from experiments.measures import mean_curve, plateau
 from experiments.stats import Stat, difference
 
 HERE = Path(__file__).resolve().parent
-SEEDS = range(5)
-
-
-def curves() -> np.ndarray:
-    """Seeds x episodes: the mean over the agents of each episode's reward."""
-    out = []
-    for seed in SEEDS:
-        with open(HERE / f"seed{seed}.episodes.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-        by_episode: dict[int, list[float]] = {}
-        for row in rows:
-            by_episode.setdefault(int(row["episode"]), []).append(float(row["reward"]))
-        out.append([np.mean(by_episode[e]) for e in sorted(by_episode)])
-    return np.array(out)
 
 
 def main() -> None:
-    c = curves()
-    mean = c.mean(axis=0)
+    runs = sorted(load_results(Path(sys.argv[1]) if len(sys.argv) > 1 else HERE).runs, key=lambda r: r.seed)
+    c = np.array([r.rewards.mean(axis=1) for r in runs])  # seeds x episodes: the mean over the agents
+    mean = mean_curve(runs)
     print(f"{len(c)} seeds x {c.shape[1]} episodes; plateau of the mean curve: episode {plateau(mean)} "
           f"(on its first 30 episodes alone: {plateau(mean[:30])})")
     windows = {"1-5": (0, 5), "6-30": (5, 30), "23-30": (22, 30), "31-60": (30, 60), "61-100": (60, 100)}
