@@ -14,8 +14,11 @@ from experiments.paper_tables import PaperView, paper_agents_direction, reward_l
 
 
 def _sign(d) -> int | None:
-    """A difference's sign (-1, +1; 0 within noise), None where it has no interval (one seed)."""
-    return None if d is None or d.low is None else d.sign
+    """A difference's sign (-1, +1; 0 within noise, or no difference to take), None where it has no
+    interval (one seed)."""
+    if d is None:
+        return 0
+    return None if d.low is None else d.sign
 
 
 def _count(signs: list[int | None]) -> str:
@@ -78,18 +81,17 @@ def claim_findings(view: PaperView) -> list[str]:
     keys = distinct_keys(view)
     holds, fails = [], []
     for kind in view.kinds:
-        signs = [(diff(view.group(k, "cooperative"), view.group(k, kind), m.reward()),
+        diffs = [(diff(view.group(k, "cooperative"), view.group(k, kind), m.reward()),
                   diff(view.group(k, "cooperative"), view.group(k, kind), m.reward(others))) for k in keys]
-        bare = sum(1 for t, o in signs if t is not None and o is not None and (t.low is None or o.low is None))
-        signs = [(t.sign, o.sign) for t, o in signs if _sign(t) is not None and _sign(o) is not None]
-        if not signs:
-            if bare:
-                fails.append((kind, 0, 0, bare))
+        pairs = [(_sign(t), _sign(o)) for t, o in diffs if t is not None and o is not None]
+        tested = [p for p in pairs if None not in p]
+        lowered, bare = sum(p == (-1, -1) for p in tested), len(pairs) - len(tested)
+        if not pairs:
             continue
-        if all(t == -1 and o == -1 for t, o in signs) and not bare:
+        if tested and lowered == len(tested) and not bare:
             holds.append(kind)
         else:
-            fails.append((kind, sum(t == -1 and o == -1 for t, o in signs), len(signs), bare))
+            fails.append((kind, lowered, len(tested), bare))
     lines = []
     if holds:
         lines.append(f"- The paper's claim that a malicious agent lowers the other agents' and the team's reward **holds** "
