@@ -148,10 +148,11 @@ def early_ending_findings(view: PaperView, paper: PaperResults) -> list[str]:
                 va, vb = a.by_seed(m.reward()), b.by_seed(m.reward())
                 ratios += [va[s] / vb[s] for s in va if s in vb and vb[s] != 0]
         if ratios:
-            lines.append(f"- Measured, same seeds: with episodes that end at consensus the team's cumulative reward is "
-                         f"{np.min(ratios):.1f}x to {np.max(ratios):.1f}x smaller in magnitude than with the paper's fixed "
-                         f"episodes (median {np.median(ratios):.1f}x over {len(ratios)} runs of every reward and mode); "
-                         f"the ratio per configuration, with its interval, is in the table above.")
+            lines.append(f"- Measured, same seeds: the team's cumulative reward with the paper's fixed episodes is "
+                         f"{np.min(ratios):.1f}x to {np.max(ratios):.1f}x its value with episodes that end at consensus "
+                         f"(median {np.median(ratios):.1f}x over {len(ratios)} runs of every reward and mode; above 1x "
+                         f"ending early makes it smaller in magnitude); the ratio per configuration, with its interval, "
+                         f"is in the table above.")
     ours = stat(view.group("manhattan", "cooperative", "fixed"), m.reward())
     theirs = paper.cell(malicious=False, normalized=False, reward="manhattan", column="team")
     if ours is not None and theirs is not None:

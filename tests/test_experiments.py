@@ -457,7 +457,7 @@ def test_fixed_against_early_ending_episodes_by_hand(tmp_path):
     assert rows == [["Manhattan", "none", "-16.0 ± 50.8", "-4.5 ± 6.4", "3.50 ± 6.35", "4.0 ± 0.0",
                      "+0.00 [+0.00, +0.00], within noise", "+0.000 [+0.000, +0.000], within noise"]]
     text = write_report(tmp_path).read_text()
-    assert "4. What ending episodes at consensus does" in text and "3.0x to 4.0x smaller in magnitude" in text
+    assert "4. What ending episodes at consensus does" in text and "fixed episodes is 3.0x to 4.0x its value with episodes that end at consensus" in text
 
 
 def test_report_of_a_single_run(swarm, tmp_path):

@@ -1,12 +1,14 @@
-"""Each seed of this re-run beside the first study (../report.md, 5 seeds on another CPU family):
-does its team reward lie within the 95% prediction interval for one more seed of the first study?
+"""This re-run beside the first study (../report.md, 5 seeds on another CPU family): do the two
+studies' team rewards under fixed episodes differ beyond seed noise?
 
-The first study's report gives each configuration's team reward as mean ± h, h the half-width of
-the 95% interval of the mean over n = 5 seeds (t * s / sqrt(n)); one more seed falls within
-mean ± t * s * sqrt(1 + 1/n) = mean ± h * sqrt(n + 1) with 95% probability. Reads both reports'
-section 3 (fixed episodes); combined is left out (its runs are Chebyshev's). From the repository's
-root: ``python docs/reproduction/rerun/compare.py``. It compares single seeds: while this re-run
-has one seed per configuration, its report's cell is that seed's value.
+Both reports give each configuration's team reward as mean ± h, h the half-width of the 95%
+interval of the mean over n seeds (t(n-1) * s / sqrt(n)), from which s is recovered. The studies
+share no sample (another CPU family rounds torch's float kernels differently, so seed s here is
+not seed s there), so the comparison is Welch's unpaired one: the 95% interval of
+(re-run mean - first study mean), called only when it excludes 0. With one seed here there is no
+s, and the seed is set against the 95% prediction interval for one more seed of the first study
+(mean ± t(n-1) * s * sqrt(1 + 1/n)). Reads both reports' section 3; combined is left out (its runs
+are Chebyshev's). From the repository's root: ``python docs/reproduction/rerun/compare.py``.
 """
 
 from __future__ import annotations
@@ -14,8 +16,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from scipy import stats
+
 HERE = Path(__file__).resolve().parent
 FIRST_SEEDS = 5
+LEVEL = 0.95
 
 
 def team_rewards(report: Path) -> dict[tuple[str, str], str]:
@@ -32,20 +37,46 @@ def team_rewards(report: Path) -> dict[tuple[str, str], str]:
     return out
 
 
+def t(df: float) -> float:
+    return float(stats.t.ppf(0.5 + LEVEL / 2, df))
+
+
+def mean_and_sd(cell: str, n: int) -> tuple[float, float | None]:
+    """The mean and the sample s.d. behind a report cell ``mean ± h`` (``mean`` alone: one seed)."""
+    parts = [float(x) for x in cell.split("±")]
+    return parts[0], (parts[1] * math.sqrt(n) / t(n - 1) if len(parts) == 2 else None)
+
+
+def seeds_here() -> int:
+    """Seeds of the re-run's fixed-episode Manhattan runs without a malicious agent."""
+    return len(list((HERE / "records").glob("manhattan__cooperative__fixed__seed*.parquet")))
+
+
 def main() -> None:
     first, here = team_rewards(HERE.parent / "report.md"), team_rewards(HERE / "report.md")
-    inside = total = 0
+    k = seeds_here()
+    called = total = 0
     for key, cell in first.items():
         if key[0] == "Combined" or key not in here:
             continue
-        mean, half = (float(x) for x in cell.split("±"))
-        value = float(here[key].split("±")[0])
-        bound = half * math.sqrt(FIRST_SEEDS + 1)
-        ok = abs(value - mean) <= bound
-        inside, total = inside + ok, total + 1
-        print(f"{key[0]:15s} {key[1]:12s} first study {mean:8.1f} ± {half:6.1f} (one more seed: ± {bound:6.1f}); "
-              f"here {value:8.1f}  {'within' if ok else 'OUTSIDE'}")
-    print(f"{inside} of {total} within")
+        m1, s1 = mean_and_sd(cell, FIRST_SEEDS)
+        m2, s2 = mean_and_sd(here[key], k)
+        total += 1
+        if s2 is None:
+            bound = t(FIRST_SEEDS - 1) * s1 * math.sqrt(1 + 1 / FIRST_SEEDS)
+            out = abs(m2 - m1) > bound
+            verdict = f"one more seed of the first study within ± {bound:6.1f}: {'OUTSIDE' if out else 'within'}"
+        else:
+            v1, v2 = s1**2 / FIRST_SEEDS, s2**2 / k
+            se = math.sqrt(v1 + v2)
+            df = (v1 + v2) ** 2 / (v1**2 / (FIRST_SEEDS - 1) + v2**2 / (k - 1))
+            low, high = m2 - m1 - t(df) * se, m2 - m1 + t(df) * se
+            out = low > 0 or high < 0
+            verdict = f"here - first {m2 - m1:+8.1f} [{low:+8.1f}, {high:+8.1f}]{'' if out else ', within noise'}"
+        called += out
+        print(f"{key[0]:15s} {key[1]:12s} first study {cell:>16s}; here ({k} seeds) {here[key]:>16s}; {verdict}")
+    what = "outside the prediction interval" if k == 1 else "differ beyond noise"
+    print(f"{called} of {total} {what}")
 
 
 if __name__ == "__main__":
