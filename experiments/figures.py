@@ -10,11 +10,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
-from scipy import stats as st
 
 from experiments.data import Group
 from experiments.measures import per_episode
-from experiments.stats import LEVEL
+from experiments.stats import LEVEL, t_quantile
 
 NA = "n/a"
 AGENT_COLOURS = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
@@ -61,7 +60,7 @@ def band(group: Group, field: str, agents: Sequence[int] | None = None, net: str
         mean = np.nanmean(curves, axis=0)
         if len(curves) < 2:
             return mean, None
-        half = st.t.ppf(0.5 + LEVEL / 2, len(curves) - 1) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(len(curves))
+        half = t_quantile(len(curves) - 1) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(len(curves))
     return mean, half
 
 

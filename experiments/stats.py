@@ -20,7 +20,8 @@ from scipy import stats as st
 LEVEL = 0.95
 
 
-def _t(df: float) -> float:
+def t_quantile(df: float) -> float:
+    """The two-sided 95% quantile of Student's t with ``df`` degrees of freedom."""
     return float(st.t.ppf(0.5 + LEVEL / 2, df))
 
 
@@ -43,7 +44,7 @@ class Stat:
     def half_width(self) -> float | None:
         if self.std is None:
             return None
-        return _t(self.n - 1) * self.std / np.sqrt(self.n)
+        return t_quantile(self.n - 1) * self.std / np.sqrt(self.n)
 
     def text(self, digits: int) -> str:
         """``mean ± half-width`` of the 95% CI (the mean alone for one value)."""
@@ -87,7 +88,7 @@ def difference(a: dict[int, float], b: dict[int, float]) -> Difference | None:
     common = sorted(set(a) & set(b))
     if len(common) >= 2:
         d = np.array([b[s] - a[s] for s in common])
-        hw = _t(len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+        hw = t_quantile(len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
         return Difference(float(d.mean()), float(d.mean() - hw), float(d.mean() + hw), len(d), True)
     x, y = np.array(list(a.values())), np.array(list(b.values()))
     mean = float(y.mean() - x.mean())
@@ -98,5 +99,5 @@ def difference(a: dict[int, float], b: dict[int, float]) -> Difference | None:
     if se == 0:
         return Difference(mean, mean, mean, min(len(x), len(y)), False)
     df = (vx + vy) ** 2 / (vx**2 / (len(x) - 1) + vy**2 / (len(y) - 1))
-    hw = _t(df) * se
+    hw = t_quantile(df) * se
     return Difference(mean, mean - hw, mean + hw, min(len(x), len(y)), False)

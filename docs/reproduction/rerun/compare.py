@@ -16,11 +16,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from scipy import stats
+from experiments.stats import t_quantile as t
 
 HERE = Path(__file__).resolve().parent
 FIRST_SEEDS = 5
-LEVEL = 0.95
 
 
 def team_rewards(report: Path) -> dict[tuple[str, str], str]:
@@ -35,10 +34,6 @@ def team_rewards(report: Path) -> dict[tuple[str, str], str]:
             cells = [c.strip() for c in line.strip("|").split("|")]
             out[(cells[0], "none")], out[(cells[0], kind)] = cells[1], cells[2]
     return out
-
-
-def t(df: float) -> float:
-    return float(stats.t.ppf(0.5 + LEVEL / 2, df))
 
 
 def mean_and_sd(cell: str, n: int) -> tuple[float, float | None]:
