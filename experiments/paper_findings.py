@@ -39,9 +39,10 @@ def identical(view: PaperView, a: str, b: str, mode: str, end: str | None = None
     return all(np.array_equal(x.rewards, y.rewards) and np.array_equal(x.steps, y.steps) for x, y in pairs)
 
 
-def distinct_keys(view: PaperView) -> list[str]:
-    """The rewards, with combined left out where its runs are chebyshev's (counted once)."""
-    same = all(identical(view, "chebyshev", "combined", mode) for mode in view.modes)
+def distinct_keys(view: PaperView, ends: tuple[str | None, ...] = (None,)) -> list[str]:
+    """The rewards, with combined left out where its runs are chebyshev's (counted once), in every
+    mode and every episode end of ``ends`` (None: the view's default end)."""
+    same = all(identical(view, "chebyshev", "combined", mode, end) for mode in view.modes for end in ends)
     return [k for k in view.keys if not (same and k == "combined" and "chebyshev" in view.keys)]
 
 
@@ -140,7 +141,9 @@ def early_ending_findings(view: PaperView, paper: PaperResults) -> list[str]:
     lines = []
     if set(view.ends) == {"fixed", "consensus"}:
         ratios = []
-        for key in view.keys:
+        keys = distinct_keys(view, ("fixed", "consensus"))
+        once = " (Chebyshev and combined counted once)" if "combined" in view.keys and "combined" not in keys else ""
+        for key in keys:
             for mode in view.modes:
                 a, b = view.group(key, mode, "fixed"), view.group(key, mode, "consensus")
                 if a is None or b is None:
@@ -150,7 +153,7 @@ def early_ending_findings(view: PaperView, paper: PaperResults) -> list[str]:
         if ratios:
             lines.append(f"- Measured, same seeds: the team's cumulative reward with the paper's fixed episodes is "
                          f"{np.min(ratios):.1f}x to {np.max(ratios):.1f}x its value with episodes that end at consensus "
-                         f"(median {np.median(ratios):.1f}x over {len(ratios)} runs of every reward and mode; above 1x "
+                         f"(median {np.median(ratios):.1f}x over {len(ratios)} runs of every reward and mode{once}; above 1x "
                          f"ending early makes it smaller in magnitude); the ratio per configuration, with its interval, "
                          f"is in the table above.")
     ours = stat(view.group("manhattan", "cooperative", "fixed"), m.reward())

@@ -460,6 +460,20 @@ def test_fixed_against_early_ending_episodes_by_hand(tmp_path):
     assert "4. What ending episodes at consensus does" in text and "fixed episodes is 3.0x to 4.0x its value with episodes that end at consensus" in text
 
 
+def test_early_ending_ratios_count_chebyshev_and_combined_once(tmp_path):
+    """Chebyshev and combined runs that are identical (eq. (12) as printed) are one result: two seeds
+    of each, with both episode ends, give two ratios (-12 / -4 and -20 / -5), not four."""
+    runs = tmp_path / "runs"
+    for key in ("chebyshev", "combined"):
+        _hand_made_run(runs / f"{key}-f0", key, 0, [[-12, -12]])
+        _hand_made_run(runs / f"{key}-f1", key, 1, [[-20, -20]])
+        _hand_made_run(runs / f"{key}-c0", key, 0, [[-4, -4]], episode_end="consensus", steps=4)
+        _hand_made_run(runs / f"{key}-c1", key, 1, [[-5, -5]], episode_end="consensus", steps=4)
+    text = write_report(tmp_path).read_text()
+    assert ("fixed episodes is 3.0x to 4.0x its value with episodes that end at consensus (median 3.5x over 2 runs "
+            "of every reward and mode (Chebyshev and combined counted once);") in text
+
+
 def test_report_of_a_single_run(swarm, tmp_path):
     out = tmp_path / "one"
     swarm.ok("run", "--transport", "inproc", "--agents", "3", "--episodes", "3", "--steps", "10", "--malicious", "0:adversarial",
