@@ -91,13 +91,19 @@ def difference(a: dict[int, float], b: dict[int, float]) -> Difference | None:
         hw = t_quantile(len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
         return Difference(float(d.mean()), float(d.mean() - hw), float(d.mean() + hw), len(d), True)
     x, y = np.array(list(a.values())), np.array(list(b.values()))
-    mean = float(y.mean() - x.mean())
     if len(x) < 2 or len(y) < 2:
-        return Difference(mean, None, None, min(len(x), len(y)), False)
-    vx, vy = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
-    se = np.sqrt(vx + vy)
+        return Difference(float(y.mean() - x.mean()), None, None, min(len(x), len(y)), False)
+    return welch(float(x.mean()), x.var(ddof=1), len(x), float(y.mean()), y.var(ddof=1), len(y))
+
+
+def welch(mean_a: float, var_a: float, n_a: int, mean_b: float, var_b: float, n_b: int) -> Difference:
+    """``b - a`` of two samples that share no seed, each given by its mean, sample variance and size
+    (at least 2 each), with Welch's 95% interval."""
+    mean = mean_b - mean_a
+    va, vb = var_a / n_a, var_b / n_b
+    se = np.sqrt(va + vb)
     if se == 0:
-        return Difference(mean, mean, mean, min(len(x), len(y)), False)
-    df = (vx + vy) ** 2 / (vx**2 / (len(x) - 1) + vy**2 / (len(y) - 1))
+        return Difference(mean, mean, mean, min(n_a, n_b), False)
+    df = (va + vb) ** 2 / (va**2 / (n_a - 1) + vb**2 / (n_b - 1))
     hw = t_quantile(df) * se
-    return Difference(mean, mean - hw, mean + hw, min(len(x), len(y)), False)
+    return Difference(mean, mean - hw, mean + hw, min(n_a, n_b), False)

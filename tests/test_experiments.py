@@ -336,6 +336,9 @@ def test_paired_difference_by_hand_and_when_it_is_called():
     welch = difference({0: 1.0, 1: 3.0}, {5: 5.0, 6: 7.0})
     assert not welch.paired and welch.mean == 4.0
     assert welch.high - welch.mean == pytest.approx(4.302653 * np.sqrt(2), abs=1e-5)
+    # the same from the two samples' means, variances and sizes (what compare.py reads off two reports)
+    from experiments.stats import welch as from_summaries
+    assert from_summaries(2.0, 2.0, 2, 6.0, 2.0, 2) == welch
     assert difference({0: 1.0}, {0: 2.0}).low is None  # one seed: no interval, nothing called
 
 

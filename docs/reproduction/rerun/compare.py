@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 
 from experiments.stats import t_quantile as t
+from experiments.stats import welch
 
 HERE = Path(__file__).resolve().parent
 FIRST_SEEDS = 5
@@ -62,12 +63,9 @@ def main() -> None:
             out = abs(m2 - m1) > bound
             verdict = f"one more seed of the first study within ± {bound:6.1f}: {'OUTSIDE' if out else 'within'}"
         else:
-            v1, v2 = s1**2 / FIRST_SEEDS, s2**2 / k
-            se = math.sqrt(v1 + v2)
-            df = (v1 + v2) ** 2 / (v1**2 / (FIRST_SEEDS - 1) + v2**2 / (k - 1))
-            low, high = m2 - m1 - t(df) * se, m2 - m1 + t(df) * se
-            out = low > 0 or high < 0
-            verdict = f"here - first {m2 - m1:+8.1f} [{low:+8.1f}, {high:+8.1f}]{'' if out else ', within noise'}"
+            d = welch(m1, s1**2, FIRST_SEEDS, m2, s2**2, k)
+            out = d.called
+            verdict = f"here - first {d.mean:+8.1f} [{d.low:+8.1f}, {d.high:+8.1f}]{'' if out else ', within noise'}"
         called += out
         print(f"{key[0]:15s} {key[1]:12s} first study {cell:>16s}; here ({k} seeds) {here[key]:>16s}; {verdict}")
     what = "outside the prediction interval" if k == 1 else "differ beyond noise"
