@@ -160,15 +160,20 @@ def resilient_mean(own_values: np.ndarray, values: np.ndarray, trim: int) -> np.
     return np.clip(stacked, lower, upper).mean(axis=0)
 
 
-def _features(params: Params, net: str, states: np.ndarray) -> np.ndarray:
-    """The net's last hidden layer (ReLU(ReLU(s W0' + b0) W2' + b2)) on ``states`` (float64)."""
+ACTIVATIONS = {"relu": lambda h: np.maximum(h, 0.0), "tanh": np.tanh}  # the paper learner's networks, the ppo learner's
+
+
+def _features(params: Params, net: str, states: np.ndarray, activation: str = "relu") -> np.ndarray:
+    """The net's last hidden layer (f(f(s W0' + b0) W2' + b2), f its activation) on ``states`` (float64)."""
     h = states.astype(np.float64)
+    f = ACTIVATIONS[activation]
     for layer in ("0", "2"):
-        h = np.maximum(h @ params[f"{net}/{layer}.weight"].astype(np.float64).T + params[f"{net}/{layer}.bias"], 0.0)
+        h = f(h @ params[f"{net}/{layer}.weight"].astype(np.float64).T + params[f"{net}/{layer}.bias"])
     return h
 
 
-def projection(own: Params, received: Mapping[int, Params], trim: int, states: np.ndarray) -> Params:
+def projection(own: Params, received: Mapping[int, Params], trim: int, states: np.ndarray,
+               activation: str = "relu") -> Params:
     """RPBCAC: resilient mean of the hidden layers, projection of the output layer on ``states``."""
     flat = {}
     for name in own:
@@ -177,7 +182,7 @@ def projection(own: Params, received: Mapping[int, Params], trim: int, states: n
     out = _shaped(own, flat)
     for net in _networks(own):
         w_name, b_name = f"{net}/4.weight", f"{net}/4.bias"
-        phi = _features(out, net, states)  # (n, h) through the aggregated hidden layers
+        phi = _features(out, net, states, activation)  # (n, h) through the aggregated hidden layers
         estimate = lambda p: phi @ p[w_name].astype(np.float64).ravel() + float(p[b_name].astype(np.float64)[0])  # noqa: E731
         mine = estimate(own)
         theirs = np.array([estimate(received[j]) for j in sorted(received)]).reshape(len(received), -1)
@@ -194,8 +199,9 @@ def projection(own: Params, received: Mapping[int, Params], trim: int, states: n
 
 
 def aggregate(aggregator: Aggregator, row: np.ndarray, agent: int, own: Params, received: Mapping[int, Params],
-              states: np.ndarray | None = None) -> Params:
-    """The agent's new parameters under ``aggregator`` (``states``: the agent's states, for projection)."""
+              states: np.ndarray | None = None, activation: str = "relu") -> Params:
+    """The agent's new parameters under ``aggregator`` (``states``: the agent's states, and
+    ``activation``: its networks' hidden activation, for projection)."""
     name = aggregator.name
     if name == "metropolis":
         return metropolis(row, agent, own, received)
@@ -210,5 +216,5 @@ def aggregate(aggregator: Aggregator, row: np.ndarray, agent: int, own: Params, 
     if name == "projection":
         if states is None:
             raise ValueError("the projection aggregator needs the agent's states")
-        return projection(own, received, aggregator.trim, np.atleast_2d(states))
+        return projection(own, received, aggregator.trim, np.atleast_2d(states), activation)
     raise ValueError(f"unknown aggregator {name!r}; choose one of {', '.join(AGGREGATORS)}")

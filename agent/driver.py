@@ -93,16 +93,15 @@ def learn(learner: Learner, episode: int, trajectory: Trajectory) -> AgentEpisod
     """One episode of ``learner`` (episode schedule) that the environment has played with its actor:
     the diagnostics of the states it visited, its update with its consensus rounds, its report."""
     learner.start_episode()
-    for obs in trajectory.seen[:-1]:  # s_0..s_{T-1}: what it acted on
-        learner.note_entropy(obs)
+    learner.note_rollout(trajectory)
     return (yield from train(learner, episode, trajectory))
 
 
 def train(learner: Learner, episode: int, trajectory: Trajectory) -> Generator[Publish, dict[int, Params], dict]:
-    """The episode schedule's update on ``trajectory`` (steps 1-7, two consensus rounds), then the report."""
-    t = trajectory
-    count = yield from rounds(learner.episode_update(episode, t.states, t.positions, t.actions, t.rewards, t.observations))
-    return report(learner, t, learner.predicted_rewards, count)
+    """The learner's update on ``trajectory`` (the episode schedule's steps 1-7, or ppo's round; two
+    consensus rounds either way), then the report."""
+    count = yield from rounds(learner.update(episode, trajectory))
+    return report(learner, trajectory, learner.predicted_rewards, count)
 
 
 def report(learner: Learner, trajectory: Trajectory, predicted: np.ndarray, rounds_played: int) -> dict:

@@ -96,6 +96,8 @@ class Learner:
     turns strategic): its actor learns from that one, while the critic it publishes is trained
     on the negated team reward."""
 
+    activation = "relu"  # of its networks' hidden layers (agent.networks.mlp)
+
     def __init__(
         self,
         agent_id: int,
@@ -120,13 +122,8 @@ class Learner:
         gen = torch.Generator().manual_seed(int(init_seq.generate_state(1, np.uint64)[0] >> 1))
         # the actor sees the agent's own observation, the critic and reward network the world's state
         # (on the grid both are the N scaled cells: N inputs, 5 actions)
-        spaces = spaces or Spaces(agents=n_agents, actions=5, observation=n_agents, state=n_agents, shared=True)
-        self.actor = mlp(spaces.observation, cfg.hidden, spaces.actions, gen)
-        self.critic = mlp(spaces.state, cfg.hidden, 1, gen)
-        self.reward_net = mlp(spaces.state, cfg.hidden, 1, gen)
-        self.actor_opt = Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = Adam(self.critic.parameters(), lr=cfg.critic_lr)
-        self.reward_opt = Adam(self.reward_net.parameters(), lr=cfg.reward_lr)
+        self.spaces = spaces or Spaces(agents=n_agents, actions=5, observation=n_agents, state=n_agents, shared=True)
+        self._make_networks(self.spaces, gen)
         self.rng = np.random.default_rng(act_seq)
         self.noise_rng = np.random.default_rng(noise_seq)  # byzantine noise only: actions never see it
         self.weights = np.asarray(weights, dtype=np.float64)
@@ -145,6 +142,19 @@ class Learner:
         behaviours[agent_id] = behaviour
         self.configure(behaviours, weights)
 
+    def _make_networks(self, spaces: Spaces, gen: torch.Generator) -> None:
+        """The actor on the agent's observation, the critic and reward network on the world's state."""
+        cfg = self.cfg
+        self.actor = mlp(spaces.observation, cfg.hidden, spaces.actions, gen)
+        self.critic = mlp(spaces.state, cfg.hidden, 1, gen)
+        self.reward_net = mlp(spaces.state, cfg.hidden, 1, gen)
+        self.actor_opt = Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = self._critic_optimiser(self.critic)
+        self.reward_opt = Adam(self.reward_net.parameters(), lr=cfg.reward_lr)
+
+    def _critic_optimiser(self, critic: torch.nn.Module) -> Adam:
+        return Adam(critic.parameters(), lr=self.cfg.critic_lr)
+
     def configure(self, behaviours: list[str], weights: np.ndarray, aggregator: Aggregator | None = None) -> None:
         """Set every agent's behaviour, the Metropolis weights and the aggregator in force from the
         next consensus round on. An agent turning ``strategic`` gets its private critic (a copy of
@@ -152,9 +162,9 @@ class Learner:
         ``silent`` publishes once more, then never."""
         kind = behaviours[self.id]
         if kind != self.behaviour:
-            if kind == "strategic" and self.private_critic is None:
+            if KINDS[kind].private_critic and self.private_critic is None:
                 self.private_critic = copy.deepcopy(self.critic)
-                self.private_opt = Adam(self.private_critic.parameters(), lr=self.cfg.critic_lr)
+                self.private_opt = self._critic_optimiser(self.private_critic)
             if kind == "faulty" and self.adversary.faulty_params is not None:
                 self._load_shared(self.adversary.faulty_params)
             self.rounds_as_kind = 0
@@ -175,6 +185,14 @@ class Learner:
                 return adversarial_reward(next_positions, np.asarray(self._targets()), self.adversary.grid_size)
             return -team_reward_of(rewards, [j for j in range(self.n_agents) if j != self.id])
         return np.asarray(rewards, dtype=np.float64)[..., self.id]
+
+    def objectives(self, next_positions: np.ndarray, rewards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(own, public)``: the reward the agent's actor pursues (:meth:`objective`) and the one its
+        published networks learn: the same, but for a kind with a private critic (strategic), whose
+        published networks learn minus the cooperative agents' mean reward. Any leading shape:
+        ``rewards`` (..., N)."""
+        own = self.objective(next_positions, rewards)
+        return own, (self._negated_team_reward(rewards) if KINDS[self.behaviour].private_critic else own)
 
     def _targets(self) -> list[int]:
         if self.adversary.targets is not None:
@@ -225,7 +243,7 @@ class Learner:
         if not applies_consensus(self.behaviour, self.adversary.consensus):
             return  # (what it went without does not matter to an agent that keeps its own)
         self.missing += sum(1 for j in neighbours(self.weights, self.id) if j not in received)
-        self._load_shared(aggregate(self.aggregator, self.weights[self.id], self.id, own, received, states), nets)
+        self._load_shared(aggregate(self.aggregator, self.weights[self.id], self.id, own, received, states, self.activation), nets)
 
     def shared_params(self, nets: dict[str, torch.nn.Module] | None = None) -> Params:
         """The parameters this agent holds of the shared networks, named ``reward/...``, ``critic/...``."""
@@ -272,6 +290,16 @@ class Learner:
         self.missing = 0
         self.suspicion.start_episode()
 
+    def note_rollout(self, trajectory) -> None:
+        """The diagnostics of the states the actor acted on in an environment rollout."""
+        for obs in trajectory.seen[:-1]:  # s_0..s_{T-1}
+            self.note_entropy(obs)
+
+    def update(self, episode: int, trajectory) -> ConsensusRound:
+        """The learner's update after an environment rollout (the episode schedule's, steps 1-7)."""
+        t = trajectory
+        return self.episode_update(episode, t.states, t.positions, t.actions, t.rewards, t.observations)
+
     def note_entropy(self, obs: np.ndarray) -> None:
         """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
         self.entropies.append(self.current_policy().entropy(obs))
@@ -301,8 +329,7 @@ class Learner:
         s_final = torch.from_numpy(np.ascontiguousarray(states[T:], dtype=np.float32))
         seen = s if observations is None else torch.from_numpy(np.ascontiguousarray(observations[:T], dtype=np.float32))
         a = torch.from_numpy(np.asarray(actions, dtype=np.int64))
-        own = self.objective(positions[1:], rewards)
-        public = self._negated_team_reward(rewards) if kind.objective == "strategic" else own
+        own, public = self.objectives(positions[1:], rewards)
 
         # 1. Reward network: MSE of r_hat(s_t) against r_{t+1} (eq. 5 as full-batch Adam steps).
         if kind.trains_shared:
@@ -315,7 +342,7 @@ class Learner:
         basis = self.predicted_rewards if kind.objective == "team-estimate" else own
         # 4. Targets y_t = G_t + gamma^(T-t) V(s_T) and advantages delta_t = y_t - V(s_t), on the
         # critic the actor learns from (a strategic agent's private one).
-        critic, opt = (self.private_critic, self.private_opt) if kind.objective == "strategic" else (self.critic, self.critic_opt)
+        critic, opt = (self.private_critic, self.private_opt) if kind.private_critic else (self.critic, self.critic_opt)
         y, delta = self._critic_targets(critic, s, s_final, basis)
         # 5. Critic: max(100 - e, 1) steps of MSE to y (eq. 6 as full-batch Adam steps).
         if kind.trains_shared:
@@ -327,7 +354,7 @@ class Learner:
 
         self._fit(self.actor_opt, actor_loss, actor_steps(cfg, episode), "actor")
         self._policy = None
-        if kind.objective == "strategic":  # the critic it publishes learns the negated team reward
+        if kind.private_critic:  # the critic it publishes learns its public objective
             y_public, _ = self._critic_targets(self.critic, s, s_final, public)
             self._fit(self.critic_opt, lambda: F.mse_loss(self.critic(s), y_public), critic_steps(cfg, episode), "critic")
         # 7. Consensus on v (eq. 4). The actor is never shared.
@@ -374,7 +401,7 @@ class Learner:
         delta = td_error(reward, v_s, v_next, gamma, terminal)
         actor_delta = td_error(r_hat, v_s, v_next, gamma, terminal) if kind.objective == "team-estimate" else delta
         public = reward
-        if kind.objective == "strategic":  # own TD error on the private critic; the shared nets learn -team
+        if kind.private_critic:  # own TD error on the private critic; the shared nets learn the public objective
             with torch.no_grad():
                 vp_s = float(self.private_critic(s).squeeze())
                 vp_next = float(self.private_critic(s_next).squeeze())
@@ -453,7 +480,7 @@ class Learner:
         else:
             self.private_critic = copy.deepcopy(self.critic)
             self.private_critic.load_state_dict(state["private_critic"])
-            self.private_opt = Adam(self.private_critic.parameters(), lr=self.cfg.critic_lr)
+            self.private_opt = self._critic_optimiser(self.private_critic)
             self.private_opt.load_state_dict(state["private_opt"])
         self._policy = None
 
@@ -471,6 +498,13 @@ def make_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces | None 
     from environment.worlds import spaces_of
 
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
+    if cfg.learner == "ppo":
+        from agent.ppo import make_ppo_learner
+
+        return make_ppo_learner(
+            cfg, weights, agent_id, spaces or spaces_of(cfg), behaviour=cfg.behaviours()[agent_id],
+            adversary=adversary_settings(cfg), detection=Detection(cfg.detect_threshold, cfg.detect_rounds, cfg.detect),
+            param_limit=cfg.param_limit)
     return Learner(
         agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id],
         adversary=adversary_settings(cfg), detection=Detection(cfg.detect_threshold, cfg.detect_rounds, cfg.detect),

@@ -107,6 +107,50 @@ class Policy:
         return min(bisect_right(cdf, rng.random() * total), n - 1)
 
 
+def tanh_forward(layers: Layers, x: np.ndarray) -> np.ndarray:
+    """The ``ppo`` learner's MLP in numpy (float64): Dense, tanh, Dense, tanh, Dense (linear output)."""
+    h = x.astype(np.float64)
+    for k, (w, b) in enumerate(layers):
+        h = h @ w.T + b
+        if k < len(layers) - 1:
+            h = np.tanh(h)
+    return h
+
+
+class BatchPolicy:
+    """The ``ppo`` learner's actor acting on B copies at once (:func:`environment.batch.batch_rollout`),
+    float64 like :class:`Policy`: Discrete actions sampled from the softmax (the first action whose
+    cumulative probability exceeds a uniform draw times the total, one draw per copy), Box
+    actions from the diagonal Gaussian ``mean(o) + exp(log_std) z``, ``z ~ N(0, 1)`` (unclipped:
+    the world clips them). ``params``: the actor's tensors, with ``log_std`` for Box actions."""
+
+    def __init__(self, params: Mapping[str, np.ndarray], rng: np.random.Generator, continuous: bool) -> None:
+        self.layers = layers_of(params)
+        self.rng = rng
+        self.continuous = continuous
+        self.std = np.exp(np.asarray(params["log_std"], dtype=np.float64)) if continuous else None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        out = tanh_forward(self.layers, obs)
+        if self.continuous:
+            return out + self.std * self.rng.standard_normal(out.shape)
+        z = np.exp(out - out.max(axis=1, keepdims=True))
+        cdf = np.cumsum(z, axis=1)
+        u = self.rng.random(len(out)) * cdf[:, -1]
+        return np.minimum((cdf <= u[:, None]).sum(axis=1), out.shape[1] - 1).astype(np.int64)
+
+
+def actor_tensors(cfg, spaces) -> dict[str, tuple[int, ...]]:
+    """Names and shapes of the tensors of an ``Actor`` message of a run (``cfg`` a RunConfig)
+    whose world gives ``spaces``: the actor's, and under ``ppo`` with Box actions its ``log_std``."""
+    if cfg.learner != "ppo":
+        return actor_shapes(spaces.observation, cfg.learning.hidden, spaces.actions)
+    shapes = actor_shapes(spaces.observation, cfg.ppo.hidden, spaces.actions)
+    if spaces.continuous:
+        shapes["log_std"] = (spaces.actions,)
+    return shapes
+
+
 # ------------------------------------------------------------ random state on the wire
 def rng_state(rng: np.random.Generator) -> dict:
     """The state of a PCG64 generator as plain, msgpack-able data (128-bit words as 16 bytes)."""

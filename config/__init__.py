@@ -18,7 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agent.aggregators import AGGREGATORS, TRIMMING, Aggregator
 from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
-from agent.settings import LearningConfig
+from agent.settings import Learner as LearnerName
+from agent.settings import LearningConfig, PPOConfig
 from environment.rewards import REWARDS
 from environment.worlds import check, kind
 from protocol.messages import MAX_FRAME
@@ -75,6 +76,7 @@ def check_aggregator(aggregator: Aggregator, topo: Topology, name: str) -> None:
                             f"the largest H for it is {largest}")
 
 
+SECTIONS = ("learning", "ppo")  # the nested models of a run configuration
 GRID_FIELDS = frozenset({"grid_size", "reward", "n_norm", "episode_end", "adversary_targets"})  # the grid world's own settings
 
 
@@ -148,10 +150,12 @@ class RunConfig(BaseModel):
 
     env: str = Field("grid", description="the world: grid (the paper's grid world), mpe:NAME (a particle environment of mpe2 with discrete actions, e.g. mpe:simple_spread), or PACKAGE.MODULE:FACTORY (any importable callable that returns a PettingZoo ParallelEnv)")
     env_options: dict[str, Any] = Field(default_factory=dict, description="mpe:NAME: the scenario's arguments (local_ratio, ...); PACKAGE.MODULE:FACTORY: the factory's keyword arguments; config file only")
+    continuous_actions: bool = Field(False, description="mpe:NAME and vmas:NAME: Box actions (forces; the ppo learner's Gaussian actor) instead of the world's discrete ones")
     agents: int = Field(5, ge=2, description="number of agents N")
     grid_size: int = Field(6, ge=2, description="side of the square grid; the consensus cell is the last cell")
     episodes: int = Field(200, ge=1, description="episodes per run")
     steps: int = Field(1000, ge=1, description="steps per episode (the most, with episode_end consensus)")
+    worlds: int = Field(1, ge=1, le=65536, description="ppo learner: copies of the world played in every round (episode), each seeded from (seed, episode, copy); episodes.csv holds their means")
     episode_end: EpisodeEnd = Field("fixed", description="fixed: every episode runs all its steps, as the paper's; consensus: it ends once every agent is on the consensus cell")
     reward: RewardName = Field("manhattan", description="immediate reward: (8) manhattan, (9) euclidean, (10) n-norm, (11) chebyshev as printed, chebyshev-true, (12) combined")
     n_norm: float = Field(5.0, ge=3, description="n of the n-norm reward (eq. 10), n >= 3")
@@ -181,7 +185,9 @@ class RunConfig(BaseModel):
     round_timeout: float | None = Field(None, gt=0, description="seconds a consensus round waits for its neighbours before it goes on with those that arrived (their missing weights go to the agent's own); none: wait up to --timeout, then stop")
     param_limit: float = Field(1e6, gt=0, description="a neighbour's parameter set with any |value| above this is dropped like a missing one (consensus.csv's missing counts it): finite values too large for any network to use")
     rollout: Literal["auto", "environment", "lockstep"] = Field("auto", description="how an episode is played: environment (the environment plays it whole with every agent's actor and random state, one frame per agent and episode each way; episode schedule only), lockstep (the agents act step by step, a frame per agent and step each way; the step schedule, which learns at every step, needs it); auto: environment under the episode schedule, lockstep under the step schedule. The numbers are the same")
+    learner: LearnerName = Field("paper", description="paper: the paper's actor-critic with the reference code's per-episode updates (the grid's settings); ppo: the same structure (own actor; critic and reward network on the state, averaged) with PPO's update over batched worlds, discrete or Box actions")
     learning: LearningConfig = Field(default_factory=LearningConfig)
+    ppo: PPOConfig = Field(default_factory=PPOConfig)
     changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
     @field_validator("malicious", mode="before")
@@ -242,11 +248,58 @@ class RunConfig(BaseModel):
         if self.learning.schedule == "step" and "environment" in (self.rollout, *(c.rollout for c in self.changes)):
             raise ValueError("rollout: environment rollouts need the episode schedule (the actor is fixed during an "
                              "episode); the step schedule updates it at every step: use --rollout lockstep or auto")
+        self._check_learner(world)
         kinds = set(self.malicious_kinds().values()) | {c.behaviour for c in self.changes if c.behaviour}
         if "silent" in kinds and self.round_timeout is None:
             raise ValueError("round_timeout: a silent agent never publishes, so its neighbours' rounds need a "
                              "round_timeout (e.g. --round-timeout 1) to go on without it")
         return self
+
+    def _check_learner(self, world: str) -> None:
+        """What each learner can run: ppo plays whole rounds of batched worlds in the environment,
+        the paper learner one world per episode."""
+        if self.continuous_actions and world not in ("mpe", "vmas"):
+            raise ValueError(f"continuous_actions: a setting of mpe:NAME and vmas:NAME worlds, not of env {self.env}; "
+                             "drop it (a factory's env has its own action space)")
+        if self.learner == "paper":
+            if self.worlds > 1:
+                raise ValueError(f"worlds: the paper learner learns from one episode of one world at a time; "
+                                 f"--worlds {self.worlds} needs --learner ppo")
+            if world == "vmas":
+                raise ValueError(f"learner: {self.env} is a batched VMAS world, played by the ppo learner; add --learner ppo")
+            return
+        if self.learning.schedule == "step":
+            raise ValueError("schedule: the ppo learner updates once per round of its batched worlds; the step schedule "
+                             "(a consensus round per step) is the paper learner's: drop --schedule step or use --learner paper")
+        if "lockstep" in (self.rollout, *(c.rollout for c in self.changes)):
+            raise ValueError("rollout: the ppo learner's rounds are played whole in the environment; lockstep rollouts "
+                             "are the paper learner's: use --rollout auto or environment")
+        samples = self.worlds * self.steps
+        if self.ppo.minibatches > samples:
+            raise ValueError(f"ppo.minibatches: {self.ppo.minibatches} minibatches of a round of at most {samples} samples "
+                             f"(--worlds x --steps); use at most {samples}")
+
+    def check_frames(self, spaces) -> None:
+        """Under ppo a round's trajectory travels to every agent in one frame: refuse a round too large for it."""
+        if self.learner != "ppo":
+            return
+        per_step = 4 * (spaces.state + (0 if spaces.shared else spaces.observation)) + 8 * spaces.agents + 8 * spaces.actions
+        if self.env == "grid":
+            per_step += 8 * spaces.agents  # (the grid's positions travel: the adversarial kind's objective needs them)
+        size = per_step * (self.steps + 1) * self.worlds + EPISODE_FRAME_OVERHEAD
+        if size > MAX_FRAME:
+            most = max((MAX_FRAME - EPISODE_FRAME_OVERHEAD) // (per_step * (self.steps + 1)), 1)
+            raise ValueError(f"worlds: a round of {self.worlds} copies x {self.steps} steps travels to every agent in a frame "
+                             f"of {size / 2**20:.1f} MiB, more than the {MAX_FRAME >> 20} MiB a process accepts; "
+                             f"use at most --worlds {most} for {self.steps} steps")
+
+    def hidden(self) -> int:
+        """The width of the hidden layers of every agent's networks under the run's learner."""
+        return self.ppo.hidden if self.learner == "ppo" else self.learning.hidden
+
+    def normalised(self) -> bool:
+        """Whether the published networks carry the statistics of a standardised output (ppo's ``normalise``)."""
+        return self.learner == "ppo" and self.ppo.normalise
 
     def rollout_mode(self) -> str:
         """The rollout the run starts with: ``auto`` resolved by the schedule."""
@@ -257,7 +310,7 @@ class RunConfig(BaseModel):
     def check_faulty(self, inputs: int) -> None:
         """The faulty_params file against networks of ``inputs`` inputs (the world's state)."""
         try:
-            check_faulty_params(self.faulty_params, inputs, self.learning.hidden)
+            check_faulty_params(self.faulty_params, inputs, self.hidden(), self.normalised())
         except ValueError as exc:
             raise ValueError(f"faulty_params: {exc}") from None
 
@@ -265,6 +318,10 @@ class RunConfig(BaseModel):
         """Make the run's env and play one episode of random actions (``environment.worlds.check``):
         an env the tool cannot run is refused here, before any process starts (EnvError, one line)."""
         spaces = check(self)
+        if spaces.continuous and self.learner == "paper":
+            raise ValueError(f"learner: env {self.env} has Box actions ({spaces.actions} values); the paper learner chooses "
+                             "among discrete actions: use --learner ppo")
+        self.check_frames(spaces)
         if self.faulty_params is not None and self.env != "grid":
             self.check_faulty(spaces.state)
 
@@ -356,20 +413,23 @@ def load_config_file(path: Path) -> dict:
 def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | None = None) -> RunConfig:
     """Config file values, then every CLI override that was given, validated together."""
     data = load_config_file(file) if file else {}
-    if not isinstance(data.get("learning") or {}, dict):
-        where = f"{file}: " if file else ""
-        raise ConfigError(f"{where}learning: must be a mapping of learning fields (got {data['learning']!r}); "
-                          "write them indented under learning:")
-    learning = dict(data.get("learning") or {})
+    for name in SECTIONS:
+        if not isinstance(data.get(name) or {}, dict):
+            where = f"{file}: " if file else ""
+            raise ConfigError(f"{where}{name}: must be a mapping of {name} fields (got {data[name]!r}); "
+                              f"write them indented under {name}:")
+    sections = {name: dict(data.get(name) or {}) for name in SECTIONS}
     for key, value in overrides.items():
         if value is None:
             continue
-        if key.startswith("learning."):
-            learning[key.split(".", 1)[1]] = value
+        section, _, field = key.partition(".")
+        if field and section in sections:
+            sections[section][field] = value
         else:
             data[key] = value
-    if learning:
-        data["learning"] = learning
+    for name, values in sections.items():
+        if values:
+            data[name] = values
     given = {k for k, v in overrides.items() if v is not None}
     try:
         cfg = RunConfig.model_validate(data)

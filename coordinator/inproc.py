@@ -20,9 +20,10 @@ from agent.learner import epsilon, make_learner
 from config import RunConfig
 from config.plan import Plan
 from coordinator.results import EpisodeResult, after_episode, episode_result
+from environment.batch import batch_rollout
 from environment.driver import finish, serve
 from environment.rollout import RolloutActor, rollout
-from environment.worlds import make_world, spaces_of
+from environment.worlds import play_world, spaces_of
 from protocol.messages import AgentReport
 from topologies.weights import neighbours
 
@@ -68,7 +69,7 @@ class InProcessRunner:
         self.cfg = cfg
         self.plan = Plan.from_config(cfg)
         self.weights = self.plan.weights
-        self.world = make_world(cfg)
+        self.world = play_world(cfg)
         spaces = spaces_of(cfg)
         self.learners = [make_learner(cfg, self.weights, i, spaces) for i in range(cfg.agents)]
         self.first_episode = 0
@@ -84,7 +85,15 @@ class InProcessRunner:
         for learner in learners:
             learner.configure(self.plan.behaviours, self.weights, self.plan.aggregator)
         self.last_timing = {"rollout": 0.0, "training": 0.0}
-        if self.plan.rollout == "environment":
+        if cfg.learner == "ppo":  # B copies, played whole (the swarm's environment process does the same)
+            start = time.perf_counter()
+            played = batch_rollout(self.world, [l.batch_policy() for l in learners], e)
+            self.last_timing["rollout"] = time.perf_counter() - start
+            agents = [learn(l, e, played.trajectory(i)) for i, l in enumerate(learners)]
+            outcomes = drive_lockstep(agents, self.weights, None, self.last_timing)
+            (positions, actions, rewards), terminated = played.summary(), played.terminated
+            measures, scenery = played.measures, played.scenery
+        elif self.plan.rollout == "environment":
             start = time.perf_counter()
             actors = [RolloutActor(l.current_policy(), l.rng, epsilon(cfg.learning, e)) for l in learners]
             played = rollout(self.world, actors, e)

@@ -299,11 +299,13 @@ class RunWriter:
         episodes = sorted({r["episode"] for r in self.rows})
         chunks = [np.load(self._chunks / f"e{e:06d}.npz") for e in episodes]
         try:
-            first = chunks[0]["positions"]
+            first, acts = chunks[0]["positions"], chunks[0]["actions"]
             fill = -1 if first.dtype.kind in "iu" else np.nan
             out = {
                 "positions": np.full((len(episodes), T + 1, N, *first.shape[2:]), fill, dtype=first.dtype),
-                "actions": np.full((len(episodes), T, N), -1, dtype=np.int64),
+                # (Box actions, under ppo: (E, T, N, A) floats, NaN past the end)
+                "actions": np.full((len(episodes), T, N, *acts.shape[2:]), -1 if acts.dtype.kind in "iu" else np.nan,
+                                   dtype=np.int64 if acts.dtype.kind in "iu" else acts.dtype),
                 "rewards": np.full((len(episodes), T, N), np.nan),
                 "predicted_rewards": np.full((len(episodes), T, N), np.nan),
                 "lengths": np.zeros(len(episodes), dtype=np.int64),

@@ -125,7 +125,8 @@ class SwarmRunner(CommandHandling, Recovery):
         self.join_episode = self.first_episode  # where a process admitted now starts
         self.released = self.first_episode - 1  # the last episode released
         self.bus: Bus | None = None
-        self.shapes = shared_shapes(spaces_of(cfg).state, cfg.learning.hidden)
+        self.spaces = spaces_of(cfg)
+        self.shapes = shared_shapes(self.spaces.state, cfg.hidden(), cfg.normalised())
         self.measure_names = [m.name for m in measures_of(cfg)]
 
     # ---------------------------------------------------------- credentials
@@ -180,8 +181,9 @@ class SwarmRunner(CommandHandling, Recovery):
         """Refuse episode data that is not one episode of this run's agents (on Zenoh's thread)."""
         assert isinstance(m, EpisodeData)
         n, steps = self.cfg.agents, len(m.actions)
+        action = (self.spaces.actions,) if self.spaces.continuous else ()  # (Box actions under ppo: a vector per agent)
         if not (1 <= steps <= self.cfg.steps and m.positions.shape[:2] == (steps + 1, n)
-                and m.actions.shape == (steps, n) and m.rewards.shape == (steps, n)):
+                and m.actions.shape == (steps, n, *action) and m.rewards.shape == (steps, n)):
             raise ProtocolError(f"episode {m.episode}: arrays of shapes {list(m.positions.shape)}, {list(m.actions.shape)}, "
                                 f"{list(m.rewards.shape)} are not one episode of {n} agents")
         if sorted(m.measures) != sorted(self.measure_names) or any(len(v) != n for v in m.measures.values()):

@@ -185,6 +185,12 @@ class GridWorld:
         self.t = 0
         return self.positions.copy()
 
+    def reset_seeded(self, seed: int) -> np.ndarray:
+        """Start an episode from a random state seeded with ``seed`` (a copy of a batched world,
+        :mod:`environment.batch`)."""
+        self.rng = np.random.default_rng(seed)
+        return self.reset()
+
     def rewards_at(self, positions: np.ndarray) -> np.ndarray:
         dx, dy = self._offsets
         return np.asarray(self.reward_fn(dx[positions], dy[positions]), dtype=np.float64)

@@ -53,8 +53,6 @@ def factory(name: str, agents: int, max_steps: int, options: dict):
     unknown = sorted(set(kwargs) - set(raw))
     if unknown:
         raise EnvError(f"env mpe:{name}: env_options {unknown} are not arguments of the scenario ({', '.join(sorted(raw))})")
-    if kwargs.get("continuous_actions"):
-        raise EnvError(f"env mpe:{name}: continuous_actions is not for this tool (its agents choose among discrete actions)")
     return lambda: module.parallel_env(**kwargs)
 
 

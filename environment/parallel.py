@@ -1,7 +1,8 @@
 """Any PettingZoo ``ParallelEnv`` as a :class:`environment.world.World` (``--env PACKAGE.MODULE:FACTORY``).
 
 The env's agents (``possible_agents``, in that order) are agents 0..N-1. Each acts on its own
-observation, a flattened ``Box``; its action space is ``Discrete``; the critics and reward
+observation, a flattened ``Box``; its action space is ``Discrete`` or a bounded ``Box`` (the
+``ppo`` learner's Gaussian actor; actions are clipped to it); the critics and reward
 networks see ``env.state()`` where the env has one, else every agent's observation concatenated
 in agent order. Episode ``e`` starts with ``env.reset(seed=...)`` of a seed drawn from the run's
 seed and ``e``, so a world has no random state to checkpoint and an episode replays exactly after
@@ -9,7 +10,7 @@ a recovery. The episode ends when every agent is terminated or truncated at once
 run's ``steps``; an env whose agent set changes within an episode is refused.
 
 :func:`checked` refuses, with one line naming the env and the reason, what the tool cannot run:
-a factory that does not give a ``ParallelEnv``, a non-``Discrete`` action space, a non-``Box``
+a factory that does not give a ``ParallelEnv``, an action space neither ``Discrete`` nor a bounded ``Box``, a non-``Box``
 observation, another number of agents than the run's, an agent set that changes mid-episode.
 """
 
@@ -57,7 +58,11 @@ class ParallelWorld:
         self.t = 0
 
     def reset(self, episode: int) -> None:
-        obs, _ = self.env.reset(seed=episode_seed(self.seed, ENV_STREAM, episode))
+        self.reset_seeded(episode_seed(self.seed, ENV_STREAM, episode))
+
+    def reset_seeded(self, seed: int) -> None:
+        """Start an episode with ``env.reset(seed=seed)`` (a copy of a batched world, :mod:`environment.batch`)."""
+        obs, _ = self.env.reset(seed=seed)
         self._check_agents(obs, "after reset")
         self._obs = self._stack(obs)
         self._steps = []
@@ -88,8 +93,11 @@ class ParallelWorld:
         return None if self._scenery is None else np.asarray(self._scenery(self.env), dtype=np.float64)
 
     def step(self, actions: np.ndarray) -> ParallelStep:
-        obs, rewards, terminations, truncations, infos = self.env.step(
-            {a: int(actions[i]) for i, a in enumerate(self.names)})
+        if self.spaces.continuous:
+            joint = {a: np.asarray(actions[i], dtype=np.float32) for i, a in enumerate(self.names)}
+        else:
+            joint = {a: int(actions[i]) for i, a in enumerate(self.names)}
+        obs, rewards, terminations, truncations, infos = self.env.step(joint)
         self.t += 1
         done = [bool(terminations.get(a, False)) or bool(truncations.get(a, False)) for a in self.names]
         if any(done) and not all(done):
@@ -134,9 +142,14 @@ def describe(name: str, env) -> tuple[Spaces, bool]:
         raise EnvError(f"env {name}: it has no agents")
     actions = [env.action_space(a) for a in agents]
     observations = [env.observation_space(a) for a in agents]
-    if not all(isinstance(s, spaces.Discrete) and int(s.start) == 0 for s in actions) or len({int(s.n) for s in actions}) != 1:
-        raise EnvError(f"env {name}: action spaces {sorted({str(s) for s in actions})[:2]} are not one Discrete(n) for "
-                       "every agent (this tool's agents choose among n actions)")
+    discrete = all(isinstance(s, spaces.Discrete) and int(s.start) == 0 for s in actions) and len({int(s.n) for s in actions}) == 1
+    box = (all(isinstance(s, spaces.Box) and len(s.shape) == 1 for s in actions)
+           and len({(tuple(s.low), tuple(s.high)) for s in actions}) == 1)
+    if not discrete and not box:
+        raise EnvError(f"env {name}: action spaces {sorted({str(s) for s in actions})[:2]} are not one Discrete(n) or one "
+                       "Box(k) for every agent")
+    if box and not (np.isfinite(actions[0].low).all() and np.isfinite(actions[0].high).all()):
+        raise EnvError(f"env {name}: its Box action space {actions[0]} is unbounded; this tool clips actions to finite bounds")
     if not all(isinstance(s, spaces.Box) for s in observations) or len({int(np.prod(s.shape)) for s in observations}) != 1:
         raise EnvError(f"env {name}: observation spaces {sorted({str(s) for s in observations})[:2]} are not Boxes of one "
                        "size for every agent")
@@ -144,7 +157,19 @@ def describe(name: str, env) -> tuple[Spaces, bool]:
     env.reset(seed=0)
     state = _state(env)
     size = len(agents) * obs if state is None else int(state.size)
+    if box:
+        space = actions[0]
+        return Spaces(agents=len(agents), actions=int(space.shape[0]), observation=obs, state=size, continuous=True,
+                      low=tuple(float(x) for x in space.low), high=tuple(float(x) for x in space.high)), state is not None
     return Spaces(agents=len(agents), actions=int(actions[0].n), observation=obs, state=size), state is not None
+
+
+def random_actions(spaces: Spaces, rng: np.random.Generator, copies: int | None = None) -> np.ndarray:
+    """Uniform random actions of every agent (and copy): (N,) / (B, N) ints, or (N, A) / (B, N, A) in the Box."""
+    lead = (spaces.agents,) if copies is None else (copies, spaces.agents)
+    if spaces.continuous:
+        return rng.uniform(np.asarray(spaces.low), np.asarray(spaces.high), size=(*lead, spaces.actions))
+    return rng.integers(spaces.actions, size=lead)
 
 
 def checked(name: str, make: Callable[[], object], agents: int, max_steps: int, probe: bool = True) -> Spaces:
@@ -166,7 +191,7 @@ def checked(name: str, make: Callable[[], object], agents: int, max_steps: int, 
             world.reset(0)
             rng = np.random.default_rng(0)
             for _ in range(max_steps):
-                result = world.step(rng.integers(spaces.actions, size=spaces.agents))
+                result = world.step(random_actions(spaces, rng))
                 if result.terminated or result.truncated:
                     break
     except EnvError:

@@ -26,10 +26,16 @@ class Spaces:
     """The sizes a world gives its agents' networks."""
 
     agents: int
-    actions: int  # Discrete(actions)
+    actions: int  # Discrete(actions), or with ``continuous`` the size of a Box action
     observation: int  # an agent's own observation, flattened
     state: int  # the critics' and reward networks' input
     shared: bool = False  # every agent observes the state itself
+    continuous: bool = False  # Box actions: a vector of ``actions`` values in [low, high]
+    low: tuple[float, ...] = ()  # a Box action's bounds, per value (actions are clipped to them)
+    high: tuple[float, ...] = ()
+
+    def describe_actions(self) -> str:
+        return f"Box({self.actions})" if self.continuous else f"Discrete({self.actions})"
 
 
 @dataclass(frozen=True)

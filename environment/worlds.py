@@ -2,10 +2,12 @@
 
 * ``grid`` (the default): the paper's grid world (:mod:`environment.grid`);
 * ``mpe:NAME``: a multi-agent particle environment of ``mpe2`` (:mod:`environment.mpe`);
+* ``vmas:NAME``: a VMAS scenario (:mod:`environment.vmas`), which batches its copies itself;
 * ``PACKAGE.MODULE:FACTORY``: any importable callable that returns a PettingZoo ``ParallelEnv``
   (:mod:`environment.parallel`), called with the configuration's ``env_options``.
 
-:func:`make_world` builds the world of a run (the environment process, the in-process runner);
+:func:`make_world` builds the world of a run (the environment process, the in-process runner):
+one world for the ``paper`` learner, B copies (:mod:`environment.batch`, ``--worlds B``) for ``ppo``;
 :func:`spaces_of` gives every process the sizes of its networks; :func:`check` refuses, before any
 process starts, an env the tool cannot run (one line naming it and the reason).
 """
@@ -16,21 +18,27 @@ import importlib
 import json
 import re
 
-from environment.parallel import ENV_STREAM, EnvError, ParallelWorld, checked
+import numpy as np
+
+from environment.batch import BatchWorld, Copies
+from environment.parallel import ENV_STREAM, EnvError, ParallelWorld, checked, random_actions
 from environment.world import Measure, Spaces, World
+from runtime.threads import single_blas_thread
 
 FACTORY = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 
 
 def kind(env: str) -> str:
-    """``grid``, ``mpe`` or ``factory``; ValueError naming the forms for anything else."""
+    """``grid``, ``mpe``, ``vmas`` or ``factory``; ValueError naming the forms for anything else."""
     if env == "grid":
         return "grid"
-    if env.startswith("mpe:") and re.fullmatch(r"\w+", env[4:]):
-        return "mpe"
+    for prefix in ("mpe", "vmas"):
+        if env.startswith(prefix + ":") and re.fullmatch(r"\w+", env[len(prefix) + 1:]):
+            return prefix
     if FACTORY.fullmatch(env):
         return "factory"
-    raise ValueError(f"{env!r} is not grid, mpe:NAME (e.g. mpe:simple_spread) or PACKAGE.MODULE:FACTORY")
+    raise ValueError(f"{env!r} is not grid, mpe:NAME (e.g. mpe:simple_spread), vmas:NAME (e.g. vmas:simple_spread) "
+                     "or PACKAGE.MODULE:FACTORY")
 
 
 def _factory(env: str, options: dict):
@@ -51,14 +59,15 @@ def _make(cfg):
         from environment import mpe
 
         name = cfg.env[4:]
-        return cfg.env, mpe.factory(name, cfg.agents, cfg.steps, dict(cfg.env_options)), lambda env: mpe.wrap(
+        options = {"continuous_actions": cfg.continuous_actions, **cfg.env_options}
+        return cfg.env, mpe.factory(name, cfg.agents, cfg.steps, options), lambda env: mpe.wrap(
             name, env, seed=cfg.seed, max_steps=cfg.steps)
     return cfg.env, _factory(cfg.env, dict(cfg.env_options)), lambda env: ParallelWorld(
         cfg.env, env, seed=cfg.seed, max_steps=cfg.steps)
 
 
 def make_world(cfg) -> World:
-    """The world of a run (``cfg`` a ``config.RunConfig``), seeded from the run's seed."""
+    """The world of a run (``cfg`` a ``config.RunConfig``) for the ``paper`` learner, seeded from the run's seed."""
     if cfg.env == "grid":
         from environment.grid import make_world as grid
 
@@ -67,8 +76,33 @@ def make_world(cfg) -> World:
     return wrap(make())
 
 
+def _vmas(cfg, copies: int):
+    from environment.vmas import VmasWorld
+
+    return VmasWorld(cfg.env[5:], copies=copies, seed=cfg.seed, max_steps=cfg.steps, agents=cfg.agents,
+                     continuous=cfg.continuous_actions, options=dict(cfg.env_options))
+
+
+def make_batch(cfg) -> BatchWorld:
+    """The ``cfg.worlds`` copies of the run's world that the ``ppo`` learner plays (:mod:`environment.batch`)."""
+    single_blas_thread()
+    if kind(cfg.env) == "vmas":
+        return _vmas(cfg, cfg.worlds)
+    if cfg.env == "grid":
+        from environment.grid import make_world as grid
+
+        return Copies([grid(cfg) for _ in range(cfg.worlds)], cfg.seed)
+    _, make, wrap = _make(cfg)
+    return Copies([wrap(make()) for _ in range(cfg.worlds)], cfg.seed)
+
+
+def play_world(cfg) -> "World | BatchWorld":
+    """What the run's environment plays: :func:`make_world` (``paper``) or :func:`make_batch` (``ppo``)."""
+    return make_batch(cfg) if cfg.learner == "ppo" else make_world(cfg)
+
+
 def _key(cfg) -> tuple:
-    return (cfg.env, json.dumps(cfg.env_options, sort_keys=True, default=str), cfg.agents, cfg.steps)
+    return (cfg.env, json.dumps(cfg.env_options, sort_keys=True, default=str), cfg.agents, cfg.steps, cfg.continuous_actions)
 
 
 _SPACES: dict[tuple, Spaces] = {}  # (env, options, agents, steps) -> its spaces: an env is made once per process
@@ -76,8 +110,11 @@ _SPACES: dict[tuple, Spaces] = {}  # (env, options, agents, steps) -> its spaces
 
 def _spaces(key: tuple, cfg) -> Spaces:
     if key not in _SPACES:
-        name, make, _ = _make(cfg)
-        _SPACES[key] = checked(name, make, cfg.agents, cfg.steps, probe=False)
+        if kind(cfg.env) == "vmas":
+            _SPACES[key] = _vmas(cfg, 1).spaces
+        else:
+            name, make, _ = _make(cfg)
+            _SPACES[key] = checked(name, make, cfg.agents, cfg.steps, probe=False)
     return _SPACES[key]
 
 
@@ -100,6 +137,10 @@ def measures_of(cfg) -> tuple[Measure, ...]:
         from environment.mpe import SPREAD_MEASURES
 
         return SPREAD_MEASURES
+    if cfg.env == "vmas:simple_spread":
+        from environment.vmas import SPREAD_MEASURES as VMAS_SPREAD
+
+        return VMAS_SPREAD
     return ()
 
 
@@ -108,8 +149,15 @@ def check(cfg) -> Spaces:
     and one episode of random actions played; :class:`EnvError` (one line) for what cannot run."""
     if cfg.env == "grid":
         return spaces_of(cfg)
+    if kind(cfg.env) == "vmas":
+        world = _vmas(cfg, 2)
+        rng = np.random.default_rng(0)
+        world.reset(0)
+        for _ in range(min(cfg.steps, 5)):
+            world.step(random_actions(world.spaces, rng, 2), np.ones(2, dtype=bool))
+        return world.spaces
     name, make, _ = _make(cfg)
     return checked(name, make, cfg.agents, cfg.steps, probe=True)
 
 
-__all__ = ["ENV_STREAM", "EnvError", "check", "kind", "make_world", "measures_of", "spaces_of"]
+__all__ = ["ENV_STREAM", "EnvError", "check", "kind", "make_batch", "make_world", "measures_of", "play_world", "spaces_of"]

@@ -25,6 +25,7 @@ from agent.learner import Learner, epsilon, make_learner
 from agent.networks import get_params
 from agent.policy import rng_state, set_rng_state
 from config import RunConfig
+from environment.batch import BatchTrajectory
 from environment.driver import Observation
 from environment.rollout import Trajectory
 from environment.worlds import spaces_of
@@ -120,6 +121,8 @@ class AgentShell:
     def check_trajectory(self, message: Message) -> None:
         """Refuse a trajectory that is not one episode of this agent in this run."""
         assert isinstance(message, AgentTrajectory)
+        if self.cfg.learner == "ppo":
+            return self.check_round(message)
         n, steps, spaces = self.cfg.agents, len(message.actions), self.spaces
         shapes = {"states": (steps + 1, spaces.state), "positions": (steps + 1, n), "actions": (steps,), "rewards": (steps, n)}
         wrong = {k: list(getattr(message, k).shape) for k, shape in shapes.items() if getattr(message, k).shape[:len(shape)] != shape}
@@ -129,6 +132,29 @@ class AgentShell:
         if message.agent != self.id or not 1 <= steps <= self.cfg.steps or wrong:
             raise ProtocolError(f"trajectory of episode {message.episode} for agent {message.agent}: not {steps} steps of "
                                 f"agent {self.id} among {n} (shapes {wrong or 'fine'})")
+
+    def check_round(self, m: AgentTrajectory) -> None:
+        """Refuse a trajectory that is not one round of this run's B copies for this agent."""
+        cfg, spaces = self.cfg, self.spaces
+        n, B, steps = cfg.agents, cfg.worlds, len(m.actions)
+        action = (spaces.actions,) if spaces.continuous else ()
+        shapes = {"states": (steps + 1, B, spaces.state), "actions": (steps, B, *action), "rewards": (steps, B, n),
+                  "positions": (steps + 1, B, n), "lengths": (B,), "terminals": (B,),
+                  "observations": None if spaces.shared else (steps + 1, B, spaces.observation)}
+        wrong = {}
+        for name, shape in shapes.items():
+            a = getattr(m, name)
+            if (a is None) != (shape is None) or (a is not None and a.shape[:len(shape)] != shape):
+                wrong[name] = None if a is None else list(a.shape)
+        kinds = {"lengths": "iu", "terminals": "b", "actions": "f" if spaces.continuous else "iu"}
+        wrong |= {k: getattr(m, k).dtype.str for k, want in kinds.items() if k not in wrong and getattr(m, k).dtype.kind not in want}
+        if not wrong and (m.lengths.min(initial=1) < 1 or m.lengths.max(initial=1) > steps):
+            wrong["lengths"] = "outside 1..T"
+        if not wrong and not spaces.continuous and len(m.actions) and (m.actions.min() < 0 or m.actions.max() >= spaces.actions):
+            wrong["actions"] = f"outside 0..{spaces.actions - 1}"
+        if m.agent != self.id or not 1 <= steps <= cfg.steps or wrong:
+            raise ProtocolError(f"trajectory of round {m.episode} for agent {m.agent}: not {steps} steps of {B} copies for "
+                                f"agent {self.id} among {n} ({wrong or 'fine'})")
 
     # ----------------------------------------------------------- checkpoints
     def save(self, episode: int) -> None:
@@ -170,15 +196,18 @@ class AgentShell:
     def trajectory(self, episode: int) -> Trajectory:
         """An environment rollout: send the environment this agent's actor, take its trajectory back."""
         learner, bus = self.learner, self.bus
+        ppo = self.cfg.learner == "ppo"
         bus.send(bus.keys.actor(self.id), Actor(
-            epoch=bus.epoch, agent=self.id, episode=episode, params=get_params(learner.actor),
-            epsilon=epsilon(learner.cfg, episode), rng=RandomState(**rng_state(learner.rng))))
+            epoch=bus.epoch, agent=self.id, episode=episode, params=learner.actor_params() if ppo else get_params(learner.actor),
+            epsilon=0.0 if ppo else epsilon(learner.cfg, episode), rng=RandomState(**rng_state(learner.rng))))
         start = time.perf_counter()
         # the environment gathers every agent's actor (each within --timeout), then plays the episode
         m = bus.take(lambda m: isinstance(m, AgentTrajectory) and m.episode == episode, 2 * self.timeout,
                      f"the environment's trajectory of episode {episode}")
         bus.times.add("wait_trajectory", time.perf_counter() - start)
         set_rng_state(learner.rng, m.rng.model_dump())  # as if it had drawn its actions itself
+        if m.lengths is not None:
+            return BatchTrajectory(m.states, m.positions, m.actions, m.rewards, m.lengths, m.terminals, m.observations)
         return Trajectory(m.states, m.positions, m.actions, m.rewards, m.terminated, m.observations)
 
     def state(self, episode: int, t: int) -> Observation:

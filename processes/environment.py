@@ -21,12 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.policy import Policy, actor_shapes, generator_from, layers_of, rng_state
+from agent.policy import BatchPolicy, Policy, actor_tensors, generator_from, layers_of, rng_state
 from config import RunConfig
+from environment.batch import batch_rollout
 from environment.driver import finish
 from environment.driver import serve as serve_episode
 from environment.rollout import RolloutActor, rollout
-from environment.worlds import make_world, spaces_of
+from environment.worlds import play_world, spaces_of
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
 from protocol.messages import (
@@ -50,13 +51,13 @@ log = logging.getLogger("swarm.env")
 class EnvironmentShell:
     def __init__(self, bus: Bus, cfg: RunConfig, run_dir: Path, first_episode: int = 0) -> None:
         self.bus, self.cfg, self.run_dir, self.first_episode = bus, cfg, run_dir, first_episode
-        self.world = make_world(cfg)
+        self.world = play_world(cfg)
         self.step_latency: list[float] = []
         bus.subscribe(bus.keys.control)
         bus.subscribe(bus.keys.action("*"), check=self.check_action)
         bus.subscribe(bus.keys.actor("*"), check=self.check_actor)
         self.spaces = spaces = spaces_of(cfg)
-        self.actor_shapes = actor_shapes(spaces.observation, cfg.learning.hidden, spaces.actions)
+        self.actor_shapes = actor_tensors(cfg, spaces)
         if first_episode == 0:
             self.save(0)
         else:
@@ -92,17 +93,43 @@ class EnvironmentShell:
         return Hello(role="env", pid=os.getpid(), epoch=self.bus.epoch)
 
     def play(self, release: Release) -> None:
-        if release.rollout == "environment":
+        if self.cfg.learner == "ppo":
+            self.play_round(release)
+        elif release.rollout == "environment":
             self.play_whole(release)
         else:
             self.play_lockstep(release)
+
+    def _actors(self, e: int) -> dict:
+        bus, agents = self.bus, range(self.cfg.agents)
+        return bus.gather(lambda m: isinstance(m, Actor) and m.episode == e, lambda m: m.agent, agents, self.cfg.timeout,
+                          f"actors of episode {e}")
+
+    def play_round(self, release: Release) -> None:
+        """A round of the ppo learner: every agent's actor in, B copies played whole, each agent's
+        trajectory of them out (one frame each way per agent)."""
+        bus, cfg = self.bus, self.cfg
+        e, agents = release.episode, range(cfg.agents)
+        got = self._actors(e)
+        start = time.perf_counter()
+        actors = [BatchPolicy(got[i].params, generator_from(got[i].rng.model_dump()), self.spaces.continuous) for i in agents]
+        played = batch_rollout(self.world, actors, e)
+        bus.times.add("rollout", time.perf_counter() - start)
+        # (positions only where an objective needs them: the grid's adversarial kind)
+        positions = played.positions if cfg.env == "grid" else np.zeros(played.positions.shape[:3] + (0,))
+        for i in agents:
+            mine = played.trajectory(i)
+            bus.send(bus.keys.trajectory(i), AgentTrajectory(
+                epoch=bus.epoch, agent=i, episode=e, states=mine.states, observations=mine.observations,
+                positions=positions, actions=mine.actions, rewards=mine.rewards, terminated=mine.terminated,
+                lengths=mine.lengths, terminals=mine.terminals, rng=RandomState(**rng_state(actors[i].rng))))
+        self.finish_episode(e, *played.summary(), played.terminated, played.measures, played.scenery)
 
     def play_whole(self, release: Release) -> None:
         """An environment rollout: every agent's actor in, the whole episode, each agent's trajectory out."""
         bus, cfg = self.bus, self.cfg
         e, agents = release.episode, range(cfg.agents)
-        got = bus.gather(lambda m: isinstance(m, Actor) and m.episode == e, lambda m: m.agent, agents, cfg.timeout,
-                         f"actors of episode {e}")
+        got = self._actors(e)
         start = time.perf_counter()
         actors = [RolloutActor(Policy(layers_of(got[i].params)), generator_from(got[i].rng.model_dump()), got[i].epsilon)
                   for i in agents]

@@ -170,7 +170,9 @@ class Actor(Message):
 class AgentTrajectory(Message):
     """Environment to one agent, after an environment rollout: the episode as that agent saw it
     (the world's states s_0..s_T, what it observed of them unless that is the state, every
-    agent's positions and rewards r_1..r_T, its own actions) and its random stream's state after it."""
+    agent's positions and rewards r_1..r_T, its own actions) and its random stream's state after
+    it; under the ppo learner the round of B copies (``lengths``, ``terminals``; positions only
+    on the grid, where an objective needs them, else of size 0)."""
 
     kind: ClassVar[str] = "trajectory"
     epoch: int
@@ -183,6 +185,8 @@ class AgentTrajectory(Message):
     terminated: bool
     rng: RandomState
     observations: Array | None = None
+    lengths: Array | None = None  # a round of B copies (the ppo learner): each copy's steps, (B,); the arrays are (T[+1], B, ...)
+    terminals: Array | None = None  # ... and whether each copy ended by the world's own rule, (B,)
 
 
 class Phase(Message):

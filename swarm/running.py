@@ -11,6 +11,7 @@ from typing import Optional
 import numpy as np
 import typer
 
+from agent.settings import PPOConfig
 from config import ConfigError, RunConfig, build_config, load_config_file
 from config.deployment import Deployment, build
 from environment.worlds import measures_of
@@ -19,9 +20,10 @@ from swarm.app import app, fail
 from swarm.options import command, flag_names, model_flags, out_path
 from topologies import TopologyError
 
-RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule"}, exclude={"changes", "env_options"})
+PPO_RENAMES = {f"ppo.{name}": "--ppo-" + name.replace("_", "-") for name in PPOConfig.model_fields}  # (--ppo-hidden beside --hidden)
+RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule", **PPO_RENAMES}, exclude={"changes", "env_options"})
 DEPLOY_FLAGS = model_flags(Deployment)
-METAVARS = {"env": "grid|mpe:NAME|MODULE:FACTORY", "malicious": "ID[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
+METAVARS = {"env": "grid|mpe:NAME|vmas:NAME|MODULE:FACTORY", "malicious": "ID[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
             "secret_file": "FILE", "zenoh_config": "FILE", "listen": "ENDPOINT", "connect": "ENDPOINT"}
 
 
@@ -29,7 +31,8 @@ def default_out(cfg: RunConfig) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     mode = "-".join(dict.fromkeys(cfg.malicious_kinds().values())) or "cooperative"
     world = cfg.reward if cfg.env == "grid" else cfg.env.replace(":", "-")
-    return Path("runs") / f"{world}__{mode}__{cfg.learning.schedule}__seed{cfg.seed}__{stamp}"
+    schedule = "ppo" if cfg.learner == "ppo" else cfg.learning.schedule
+    return Path("runs") / f"{world}__{mode}__{schedule}__seed{cfg.seed}__{stamp}"
 
 
 @app.command()

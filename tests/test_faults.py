@@ -161,6 +161,31 @@ def test_killed_and_frozen_children_are_restarted_and_the_result_is_unchanged(cl
     assert (out / "episodes.csv").read_text() == reference(clean, episodes, None, "--liveness", "2")
 
 
+@pytest.mark.long
+def test_killed_children_under_ppo_are_restarted_and_the_result_is_unchanged(clean):
+    """The ppo learner over 4 grid copies with a strategic agent: kill -9 of an agent, then of the
+    environment; the run replays their rounds and ends with the undisturbed run's numbers."""
+    out, episodes = clean / "run", 24
+    ppo = ["--learner", "ppo", "--worlds", "4", "--malicious", "0:strategic"]
+    proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "2", *BUDGET, *ppo)
+    try:
+        for n, (role, count) in zip((3, 9), (("agent --id 1", 1), ("env", 2)), strict=True):
+            wait_for_episodes(out, n, AGENTS, proc)
+            time.sleep(0.2)
+            os.kill(child_pid(out, role), signal.SIGKILL)
+            deadline = time.monotonic() + 60
+            while sum(e["event"] == "recovery" for e in events(out)) < count:
+                assert time.monotonic() < deadline, events(out)
+                time.sleep(0.2)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert [f["process"] for f in events(out) if f["event"] == "fault"] == ["agent/1", "env"]
+    assert (out / "episodes.csv").read_text() == reference(clean, episodes, None, "--liveness", "2", *ppo)
+
+
 def test_a_child_killed_while_the_run_gathers_its_processes_is_started_again(clean):
     """Killed before it said hello (importing torch, joining): restarted like any other, and the
     run's numbers are those of an undisturbed one."""

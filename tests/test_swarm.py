@@ -82,6 +82,35 @@ def test_swarm_equals_inproc_for_every_kind(clean, schedule, rollout):
             assert figures["count"] > 0 and 0 <= figures["median_us"] <= figures["max_us"]
 
 
+PPO_WORLDS = {
+    # the grid's copies (positions travel: the adversarial kind's objective), every kind that changes what is learned
+    "grid": ["--agents", "4", "--worlds", "3", "--steps", "10", "--malicious", "0:adversarial", "--malicious", "1:strategic",
+             "--malicious", "2:byzantine"],
+    # VMAS with Box actions under a resilient aggregator, a greedy agent among 4
+    "vmas-box": ["--env", "vmas:simple_spread", "--continuous-actions", "--agents", "4", "--worlds", "5", "--steps", "8",
+                 "--malicious", "3:greedy", "--aggregator", "trimmed-mean"],
+}
+
+
+@pytest.mark.parametrize("world", PPO_WORLDS, ids=PPO_WORLDS)
+def test_swarm_equals_inproc_under_ppo(clean, world):
+    """The ppo learner over B > 1 copies with malicious agents: byte-identical episodes.csv,
+    consensus.csv, training.csv and trajectories on both transports, one trajectory frame per agent
+    and round."""
+    args = ["--learner", "ppo", "--episodes", "2", "--seed", "2", "--no-progress", "--save-trajectories", *PPO_WORLDS[world]]
+    zen = run("run", "--out", str(clean / "zenoh"), *args, timeout=240)
+    assert zen.returncode == 0, zen.stderr
+    inp = run("run", "--out", str(clean / "inproc"), *args, "--transport", "inproc", timeout=240)
+    assert inp.returncode == 0, inp.stderr
+    for name in ("episodes.csv", "consensus.csv", "training.csv"):
+        assert (clean / "zenoh" / name).read_text() == (clean / "inproc" / name).read_text(), name
+    with np.load(clean / "zenoh" / "trajectories.npz") as z, np.load(clean / "inproc" / "trajectories.npz") as i:
+        for key in ("positions", "actions", "rewards", "predicted_rewards", "lengths"):
+            np.testing.assert_array_equal(z[key], i[key])
+    stats = json.loads((clean / "zenoh" / "logs" / "agent-0.stats.json").read_text())["step_breakdown"]
+    assert stats["wait_trajectory"]["count"] == 2 and "wait_state" not in stats
+
+
 def start_long_run(out: Path, *extra: str) -> subprocess.Popen:
     return start("run", "--out", str(out), "--agents", "3", "--episodes", "500", "--steps", "200", "--no-progress", *extra)
 

@@ -42,7 +42,7 @@ def test_a_world_of_mpe_gives_its_spaces_state_and_positions():
 
     from environment.worlds import make_world, spaces_of
 
-    cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4)
+    cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False)
     spaces = spaces_of(cfg)
     assert (spaces.agents, spaces.actions, spaces.observation, spaces.state, spaces.shared) == (3, 5, 18, 54, False)
     world = make_world(cfg)
@@ -122,7 +122,7 @@ def test_off_the_grid_the_adversarial_kind_learns_minus_the_others_reward():
 
 BAD_ENVS = {
     "not a parallel env": (["--env", "worlds:not_an_env", "--agents", "3"], "not a PettingZoo ParallelEnv"),
-    "continuous actions": (["--env", "worlds:continuous", "--agents", "3"], "not one Discrete(n)"),
+    "continuous actions": (["--env", "worlds:continuous", "--agents", "3"], "the paper learner chooses among discrete actions: use --learner ppo"),
     "dict observations": (["--env", "worlds:dictionary", "--agents", "3"], "are not Boxes"),
     "agent count": (["--env", "worlds:corridor", "--agents", "4"], "it has 3 agents, the run 4"),
     "import fails": (["--env", "no_such_module_here:make"], "cannot import no_such_module_here (ModuleNotFoundError"),

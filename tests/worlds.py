@@ -19,7 +19,7 @@ class Corridor(ParallelEnv):
     def __init__(self, agents: int = 3, length: int = 7, max_steps: int = 40, leaver: bool = False,
                  continuous: bool = False, dict_obs: bool = False) -> None:
         self.possible_agents = [f"walker_{i}" for i in range(agents)]
-        self.length, self.max_steps, self.leaver = length, max_steps, leaver
+        self.length, self.max_steps, self.leaver, self.continuous = length, max_steps, leaver, continuous
         self._action = spaces.Box(-1, 1, (1,)) if continuous else spaces.Discrete(3)
         box = spaces.Box(0.0, float(length), (2,), dtype=np.float32)
         self._obs = spaces.Dict({"x": box}) if dict_obs else box
@@ -50,7 +50,8 @@ class Corridor(ParallelEnv):
     def step(self, actions):
         for i, a in enumerate(self.possible_agents):
             if a in actions:
-                self.cells[i] = min(max(self.cells[i] + int(actions[a]) - 1, 0), self.length - 1)
+                move = int(np.clip(np.rint(float(np.asarray(actions[a]).reshape(-1)[0])), -1, 1)) if self.continuous else int(actions[a]) - 1
+                self.cells[i] = min(max(self.cells[i] + move, 0), self.length - 1)
         self.t += 1
         rewards = {a: -float(self.length - 1 - self.cells[i]) for i, a in enumerate(self.possible_agents) if a in self.agents}
         done = self.t >= self.max_steps

@@ -1,0 +1,157 @@
+"""VMAS scenarios (``--env vmas:NAME``): vectorised multi-agent worlds in torch, B copies as one tensor.
+
+VMAS (Bettini et al. 2022, the simulator BenchMARL builds on) steps all copies of a scenario at
+once, so a round of B copies costs about what one copy costs. The run's ``agents`` is the
+scenario's ``n_agents``, its ``steps`` the episode's length (every copy ends after it, or earlier
+where the scenario says it is done), ``continuous_actions`` picks Box actions (VMAS's forces) or
+its discrete ones, and ``env_options`` are the scenario's own arguments.
+
+Randomness: VMAS keeps torch's, numpy's and Python's generator states of its own and swaps them
+in around its every call, so nothing else in the process (the learners) moves them or is moved by
+them. Every round starts from ``env.reset(seed=...)`` of a seed drawn from the run's seed and the
+round's number (:func:`environment.world.episode_seed`): VMAS resets all its copies
+in one call, and resetting them one at a time from seeds of their own costs about 1.7 ms a copy
+here (0.9 s for 512 copies, against 1 ms for all of them at once), so a copy's start depends on
+(seed, round, B) rather than on (seed, round, copy) alone.
+
+What every agent is given: its own observation; the world's state is every agent's observation
+concatenated in agent order (VMAS has no global state). Positions are the agents' ``state.pos``;
+the pictures show copy 0 and its landmarks. ``vmas:simple_spread`` also measures, like
+``mpe:simple_spread``, the mean over the steps of each landmark's distance to its nearest agent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from environment.batch import BatchStep
+from environment.parallel import ENV_STREAM, EnvError
+from environment.world import Measure, Spaces, episode_seed
+
+SPREAD_MEASURES = (
+    Measure("landmark_distance", float, per_agent=False,
+            description="mean over the steps of each landmark's distance to its nearest agent (mean over the copies)"),
+)
+
+
+def _vmas():
+    try:
+        import vmas
+    except ImportError as exc:
+        raise EnvError(f"env vmas: the vmas package is not installed ({exc}); pip install 'consensus-swarm[vmas]'") from None
+    return vmas
+
+
+def scenarios() -> list[str]:
+    """The names of VMAS's scenarios (``vmas:NAME``)."""
+    vmas = _vmas()
+    return sorted(set(vmas.scenarios) | set(getattr(vmas, "mpe_scenarios", ())) | set(getattr(vmas, "debug_scenarios", ())))
+
+
+class VmasWorld:
+    """A VMAS scenario of B copies behind :class:`environment.batch.BatchWorld`."""
+
+    def __init__(self, name: str, *, copies: int, seed: int, max_steps: int, agents: int, continuous: bool,
+                 options: dict) -> None:
+        import torch
+
+        vmas = _vmas()
+        known = scenarios()
+        if name not in known:
+            raise EnvError(f"env vmas:{name}: no such VMAS scenario; choose one of {', '.join(known)}")
+        self.name, self.copies, self.seed, self.max_steps = f"vmas:{name}", copies, seed, max_steps
+        kwargs = dict(options)
+        kwargs.setdefault("n_agents", agents)
+        try:
+            self.env = vmas.make_env(name, num_envs=copies, device="cpu", continuous_actions=continuous, seed=seed, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - the scenario's own code
+            raise EnvError(f"env vmas:{name}: VMAS could not make it ({type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+        self._torch = torch
+        n = len(self.env.agents)
+        if n != agents:
+            raise EnvError(f"env vmas:{name}: it has {n} agents, the run {agents}; give --agents {n} "
+                           "(and a topology of that many agents)")
+        self.spaces = self._describe(continuous)
+        self.spread = name == "simple_spread"
+        self.measures = SPREAD_MEASURES if self.spread else ()
+        self._obs: np.ndarray | None = None
+        self._distances: list[np.ndarray] = []
+        self.t = 0
+
+    def _describe(self, continuous: bool) -> Spaces:
+        """The agents' sizes; VMAS gives spaces of ``gym`` (not gymnasium), told apart here by their class names."""
+        obs = [int(np.prod(s.shape)) for s in self.env.observation_space]
+        acts = list(self.env.action_space)
+        if len(set(obs)) != 1:
+            raise EnvError(f"env {self.name}: observations of sizes {obs}; this tool's agents need one size for every agent")
+        n = len(obs)
+        if continuous:
+            if not all(type(a).__name__ == "Box" for a in acts) or len({(tuple(a.low), tuple(a.high)) for a in acts}) != 1:
+                raise EnvError(f"env {self.name}: action spaces {sorted({str(a) for a in acts})[:2]} are not one Box for every agent")
+            a = acts[0]
+            return Spaces(agents=n, actions=int(a.shape[0]), observation=obs[0], state=n * obs[0], continuous=True,
+                          low=tuple(float(x) for x in a.low), high=tuple(float(x) for x in a.high))
+        if not all(type(a).__name__ == "Discrete" for a in acts) or len({int(a.n) for a in acts}) != 1:
+            raise EnvError(f"env {self.name}: action spaces {sorted({str(a) for a in acts})[:2]} are not one Discrete(n) "
+                           "for every agent")
+        return Spaces(agents=n, actions=int(acts[0].n), observation=obs[0], state=n * obs[0])
+
+    def _take(self, obs) -> None:
+        self._obs = np.stack([o.detach().numpy().astype(np.float32, copy=False) for o in obs], axis=1)
+
+    def reset(self, episode: int) -> None:
+        self._take(self.env.reset(seed=episode_seed(self.seed, ENV_STREAM, episode)))
+        self._distances = []
+        self.t = 0
+
+    def state(self) -> np.ndarray:
+        return self._obs.reshape(self.copies, -1)
+
+    def observations(self) -> np.ndarray:
+        return self._obs
+
+    def agent_positions(self) -> np.ndarray:
+        return np.stack([a.state.pos.detach().numpy() for a in self.env.agents], axis=1).astype(np.float64)
+
+    def scenery(self) -> np.ndarray | None:
+        landmarks = self.env.world.landmarks
+        if not landmarks:
+            return None
+        return np.stack([lm.state.pos[0].detach().numpy() for lm in landmarks]).astype(np.float64)
+
+    def step(self, actions: np.ndarray, alive: np.ndarray) -> BatchStep:
+        torch = self._torch
+        if self.spaces.continuous:
+            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.float32)) for i in range(self.spaces.agents)]
+        else:
+            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.int64)) for i in range(self.spaces.agents)]
+        obs, rewards, dones, _ = self.env.step(joint)
+        self._take(obs)
+        self.t += 1
+        if self.spread:
+            self._distances.append(self._landmark_distance())
+        terminated = dones.detach().numpy().astype(bool)
+        truncated = ~terminated & (self.t >= self.max_steps)
+        return BatchStep(np.stack([r.detach().numpy() for r in rewards], axis=1).astype(np.float64), terminated, truncated)
+
+    def _landmark_distance(self) -> np.ndarray:
+        """(B,): the mean over landmarks of each one's distance to its nearest agent."""
+        agents = self.agent_positions()  # (B, N, 2)
+        marks = np.stack([lm.state.pos.detach().numpy() for lm in self.env.world.landmarks], axis=1).astype(np.float64)
+        d = np.linalg.norm(marks[:, :, None, :] - agents[:, None, :, :], axis=-1)  # (B, L, N)
+        return d.min(axis=2).mean(axis=1)
+
+    def get_rng_state(self) -> dict:
+        return {}  # (every round is reseeded: there is no random state to checkpoint)
+
+    def set_rng_state(self, state: dict) -> None:
+        pass
+
+    def episode_measures(self, positions: np.ndarray, rewards: np.ndarray, lengths: np.ndarray) -> dict[str, list]:
+        if not self.spread or not self._distances:
+            return {}
+        d = np.stack(self._distances)  # (T, B)
+        mask = np.arange(len(d))[:, None] < lengths[None, :]
+        per_copy = (d * mask).sum(axis=0) / np.maximum(lengths, 1)
+        return {"landmark_distance": [float(per_copy.mean())] * self.spaces.agents}
