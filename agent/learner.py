@@ -30,7 +30,6 @@ from agent.behaviours import (
     KINDS,
     AdversarySettings,
     adversarial_reward,
-    adversary_settings,
     applies_consensus,
     default_targets,
     team_reward_of,
@@ -490,23 +489,3 @@ def within_limit(params: Params, limit: float) -> bool:
     beyond it (an insider's 3e38: finite, so it passes every message check, yet enough to make a
     network's outputs inf) is dropped like a missing neighbour's, on both transports."""
     return all(float(np.max(np.abs(v), initial=0.0)) <= limit for v in params.values())
-
-
-def make_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces | None = None) -> Learner:
-    """Agent ``agent_id`` of the run configured by ``cfg`` (a ``config.RunConfig``), its networks
-    sized by its world's ``spaces`` (:func:`environment.worlds.spaces_of`)."""
-    from environment.worlds import spaces_of
-
-    torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
-    if cfg.learner == "ppo":
-        from agent.ppo import make_ppo_learner
-
-        return make_ppo_learner(
-            cfg, weights, agent_id, spaces or spaces_of(cfg), behaviour=cfg.behaviours()[agent_id],
-            adversary=adversary_settings(cfg), detection=Detection(cfg.detect_threshold, cfg.detect_rounds, cfg.detect),
-            param_limit=cfg.param_limit)
-    return Learner(
-        agent_id, cfg.agents, cfg.learning, seed=cfg.seed, weights=weights, behaviour=cfg.behaviours()[agent_id],
-        adversary=adversary_settings(cfg), detection=Detection(cfg.detect_threshold, cfg.detect_rounds, cfg.detect),
-        param_limit=cfg.param_limit, spaces=spaces or spaces_of(cfg),
-    )

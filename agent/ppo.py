@@ -50,7 +50,6 @@ from agent.settings import PPOConfig
 from environment.batch import BatchTrajectory
 from environment.world import Spaces
 from runtime import watchdog
-from runtime.threads import single_blas_thread
 
 ADAM_EPS = 1e-5  # CleanRL's (and the 37 details', no. 3)
 LOG_2PI = math.log(2 * math.pi)
@@ -306,9 +305,4 @@ class PPOLearner(Learner):
         self.shuffle_rng.bit_generator.state = state["shuffle_rng"]
 
 
-def make_ppo_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces, **kwargs) -> PPOLearner:
-    single_blas_thread()
-    return PPOLearner(agent_id, cfg.agents, cfg.learning, cfg.ppo, seed=cfg.seed, weights=weights, spaces=spaces, **kwargs)
-
-
-__all__ = ["PPOLearner", "Standardise", "gae", "make_ppo_learner", "ppo_mlp", "value_net"]
+__all__ = ["PPOLearner", "Standardise", "gae", "ppo_mlp", "value_net"]

@@ -9,7 +9,9 @@ times; the default rollout, ``auto``):
 * ``paper-20``, ``paper-50``: the paper's setting with 20 and 50 agents, 10 episodes of 1000 steps;
 * ``early``: 5 agents, 40 episodes that end once every agent is on the consensus cell;
 * ``step-5``, ``step-20``: the step schedule (lockstep rollouts, a consensus round per step), 3
-  episodes of 200 steps, 5 and 20 agents.
+  episodes of 200 steps, 5 and 20 agents;
+* ``ppo-vmas``, ``ppo-vmas-5``: the ppo learner on VMAS's simple_spread, 40 rounds of 512 (3
+  agents) and 256 (5 agents) copies of 25 steps.
 
 ``--baseline PYTHON``: also run ``readme`` on the swarm with the interpreter of another checkout
 (its own virtual environment, e.g. of commit 8067b5a), from that checkout's directory. Prints the
@@ -35,6 +37,10 @@ SETTINGS: dict[str, list[str]] = {
     "early": ["--agents", "5", "--episodes", "40", "--episode-end", "consensus"],
     "step-5": ["--agents", "5", "--episodes", "3", "--steps", "200", "--schedule", "step"],
     "step-20": ["--agents", "20", "--episodes", "3", "--steps", "200", "--schedule", "step"],
+    "ppo-vmas": ["--learner", "ppo", "--env", "vmas:simple_spread", "--agents", "3", "--worlds", "512", "--steps", "25",
+                 "--episodes", "40"],
+    "ppo-vmas-5": ["--learner", "ppo", "--env", "vmas:simple_spread", "--agents", "5", "--worlds", "256", "--steps", "25",
+                   "--episodes", "40"],
 }
 
 

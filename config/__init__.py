@@ -283,7 +283,8 @@ class RunConfig(BaseModel):
         """Under ppo a round's trajectory travels to every agent in one frame: refuse a round too large for it."""
         if self.learner != "ppo":
             return
-        per_step = 4 * (spaces.state + (0 if spaces.shared else spaces.observation)) + 8 * spaces.agents + 8 * spaces.actions
+        action = 8 * (spaces.actions if spaces.continuous else 1)
+        per_step = 4 * (spaces.state + (0 if spaces.shared else spaces.observation)) + 8 * spaces.agents + action
         if self.env == "grid":
             per_step += 8 * spaces.agents  # (the grid's positions travel: the adversarial kind's objective needs them)
         size = per_step * (self.steps + 1) * self.worlds + EPISODE_FRAME_OVERHEAD

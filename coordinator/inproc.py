@@ -16,7 +16,8 @@ from collections.abc import Callable
 import numpy as np
 
 from agent.driver import Act, AgentEpisode, Publish, learn, play
-from agent.learner import epsilon, make_learner
+from agent.learner import epsilon
+from agent.learners import make_learner
 from config import RunConfig
 from config.plan import Plan
 from coordinator.results import EpisodeResult, after_episode, episode_result

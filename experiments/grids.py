@@ -18,7 +18,8 @@
   consensus (aggregator ``none``: each learns alone) and with it, and a malicious agent of each
   ``--adversary`` kind (default ``adversarial`` and ``byzantine``) under every other
   ``--aggregator`` (default ``metropolis`` and ``trimmed-mean``, H = 1, which needs N >= 4: with
-  fewer agents its configurations are left out). Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``.
+  fewer agents its configurations are left out); with ``--learner ppo --worlds B`` the ppo
+  learner over B copies per round. Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``.
 
 Every run is an ordinary ``swarm run`` configuration; the grid only names and lists them.
 """
@@ -67,6 +68,8 @@ class Configuration:
     aggregator: str = "metropolis"
     env: str = "grid"
     n_agents: int | None = None  # another world's agents, on the complete graph (topology None)
+    learner: str = "paper"  # navigation grid: the learner, and under ppo its copies of the world per round
+    worlds: int = 1
 
     @property
     def agents(self) -> int:
@@ -92,7 +95,8 @@ class Configuration:
             return RunConfig(
                 env=self.env, agents=self.agents, episodes=self.episodes, steps=self.steps, seed=self.seed,
                 malicious=[] if self.mode == "cooperative" else [f"{MALICIOUS_AGENT}:{self.mode}"], save_trajectories=True,
-                transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM,
+                transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM, learner=self.learner,
+                worlds=self.worlds,
             ).resolved()
         return RunConfig(
             agents=self.agents, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
@@ -121,6 +125,8 @@ class GridArguments:
     step_steps: int = 200
     env: str = "grid"
     agents: int = AGENTS
+    learner: str = "paper"
+    worlds: int = 1
 
     @classmethod
     def resolve(cls, *, grid: str = "paper", seeds: int | None = None, episodes: int | None = None,
@@ -128,7 +134,7 @@ class GridArguments:
                 adversaries: list[str] | None = None, rewards: list[str] | None = None,
                 episode_end: str | None = None, step_episodes: int | None = None,
                 step_steps: int | None = None, aggregators: list[str] | None = None, env: str | None = None,
-                agents: int | None = None) -> "GridArguments":
+                agents: int | None = None, learner: str | None = None, worlds: int | None = None) -> "GridArguments":
         """The grid's defaults, or with ``quick`` its quick preset; flags given explicitly win."""
         if grid not in DEFAULTS:
             raise ReproduceError(f"--grid: unknown grid {grid!r}; choose one of {', '.join(DEFAULTS)}")
@@ -158,7 +164,14 @@ class GridArguments:
             raise ReproduceError("--aggregator belongs to --grid resilience and --grid navigation")
         if (env is not None or agents is not None) and grid != "navigation":
             raise ReproduceError("--env and --agents belong to --grid navigation (the other grids are the paper's grid world)")
-        world = {"env": env or base["env"], "agents": base["agents"] if agents is None else agents}
+        if (learner is not None or worlds is not None) and grid != "navigation":
+            raise ReproduceError("--learner and --worlds belong to --grid navigation (the other grids are the paper learner's)")
+        if learner not in (None, "paper", "ppo"):
+            raise ReproduceError(f"--learner: unknown learner {learner!r}; choose paper or ppo")
+        if worlds is not None and (worlds < 1 or learner != "ppo"):
+            raise ReproduceError(f"--worlds: {worlds} copies need --learner ppo and at least 1")
+        world = {"env": env or base["env"], "agents": base["agents"] if agents is None else agents,
+                 "learner": learner or "paper", "worlds": worlds or 1}
         if world["agents"] < 2:
             raise ReproduceError(f"--agents: must be at least 2 (got {world['agents']})")
         unknown = [a for a in aggregators or [] if a not in AGGREGATORS]
@@ -180,6 +193,8 @@ class GridArguments:
             text += "".join(f" --aggregator {a}" for a in self.aggregators)
         if self.grid == "navigation":
             text += f" --env {self.env} --agents {self.agents}"
+            if self.learner != "paper":
+                text += f" --learner {self.learner} --worlds {self.worlds}"
         return text + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
@@ -190,8 +205,8 @@ class GridArguments:
     def from_json(cls, data: dict) -> "GridArguments":
         names = {f.name for f in fields(cls)}
         # Manifests written before the resilience grid have no aggregators: they ran metropolis; before
-        # the navigation grid, no world: the grid world of 5 agents.
-        data = {"aggregators": ["metropolis"], "env": "grid", "agents": AGENTS, **data}
+        # the navigation grid, no world: the grid world of 5 agents; before the ppo learner, none: paper's.
+        data = {"aggregators": ["metropolis"], "env": "grid", "agents": AGENTS, "learner": "paper", "worlds": 1, **data}
         if set(data) != names:
             raise ValueError(f"fields {sorted(data)} are not {sorted(names)}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
@@ -213,7 +228,8 @@ class GridArguments:
                         continue  # (H = 1 needs every agent to have 3 neighbours)
                     for mode in modes if aggregator != "none" else ("cooperative",):
                         out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{self.agents}", seed,
-                                                 self.episodes, self.steps, aggregator, self.env, self.agents))
+                                                 self.episodes, self.steps, aggregator, self.env, self.agents,
+                                                 self.learner, self.worlds))
             elif self.grid == "resilience":
                 for topology in RESILIENCE_TOPOLOGIES:
                     for aggregator in self.aggregators:
@@ -237,8 +253,9 @@ class GridArguments:
             return {**common, "rewards": list(self.rewards), "topology": "complete-5", "schedule": "episode",
                     "episode_ends": list(EPISODE_ENDS[self.episode_end])}
         if self.grid == "navigation":
+            extra = {"learner": self.learner, "worlds": self.worlds} if self.learner != "paper" else {}
             return {**common, "agents": self.agents, "env": self.env, "topologies": [f"complete-{self.agents}"],
-                    "schedules": ["episode"], "aggregators": list(self.aggregators), "trim": RESILIENCE_TRIM}
+                    "schedules": ["episode"], "aggregators": list(self.aggregators), "trim": RESILIENCE_TRIM, **extra}
         if self.grid == "resilience":
             return {**common, "agents": {t: load_topology(t).n_agents for t in RESILIENCE_TOPOLOGIES},
                     "rewards": ["manhattan"], "topologies": list(RESILIENCE_TOPOLOGIES), "schedules": ["episode"],

@@ -21,7 +21,8 @@ from agent.aggregators import Aggregator
 from agent.behaviours import KINDS
 from agent.consensus import Params
 from agent.driver import Act, learn, play
-from agent.learner import Learner, epsilon, make_learner
+from agent.learner import Learner, epsilon
+from agent.learners import make_learner
 from agent.networks import get_params
 from agent.policy import rng_state, set_rng_state
 from config import RunConfig

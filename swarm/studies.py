@@ -22,6 +22,8 @@ def reproduce(
     aggregator: Optional[list[str]] = typer.Option(None, "--aggregator", metavar="NAME", help="resilience grid: only these aggregators (default: the five defences); navigation grid: these (default none, metropolis, trimmed-mean); repeatable"),
     env: Optional[str] = typer.Option(None, "--env", help="navigation grid: the world (default mpe:simple_spread; any --env of swarm run)"),
     agents: Optional[int] = typer.Option(None, "--agents", help="navigation grid: the number of agents, on the complete graph (default 5)"),
+    learner: Optional[str] = typer.Option(None, "--learner", help="navigation grid: paper (default) | ppo (the ppo learner, over --worlds copies per round)"),
+    worlds: Optional[int] = typer.Option(None, "--worlds", help="navigation grid with --learner ppo: copies of the world per round (default 1)"),
     reward: Optional[list[str]] = typer.Option(None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"),
     episode_end: Optional[str] = typer.Option(None, "--episode-end", help="paper grid: fixed (the paper's, default) | consensus | both (the same runs with each rule, to measure early ending)"),
     step_episodes: Optional[int] = typer.Option(None, "--step-episodes", help="attacks grid: episodes of the step-schedule runs (default 30; --quick: 2)"),
@@ -44,7 +46,7 @@ def reproduce(
         args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
                                      step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator,
-                                     env=env, agents=agents)
+                                     env=env, agents=agents, learner=learner, worlds=worlds)
         code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
                                                              address=address)
     except ReproduceError as exc:

@@ -392,7 +392,7 @@ def test_credentials_files(tmp_path):
 def test_neighbours_parameters_must_fit_the_agents_networks():
     from types import SimpleNamespace
 
-    from agent.learner import make_learner
+    from agent.learners import make_learner
     from agent.networks import get_params
     from config import RunConfig
     from processes.agent import AgentShell, parameter_spec

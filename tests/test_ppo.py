@@ -95,7 +95,7 @@ def test_the_gaussian_log_probability_is_normals():
 
 
 def make(cfg, agent: int) -> PPOLearner:
-    from agent.learner import make_learner
+    from agent.learners import make_learner
 
     return make_learner(cfg, metropolis_weights(cfg.agents, [(i, j) for i in range(cfg.agents) for j in range(i)]), agent)
 
