@@ -1,7 +1,7 @@
 """The ppo learner on cooperative navigation against its yardsticks: learning curve, score, speed.
 
     python benchmarks/ppo_spread.py [--env mpe:simple_spread] [--budget 400000] [--worlds 80] [--seed 0]
-                                    [--continuous] [--aggregator metropolis] [--json FILE]
+                                    [--continuous] [--aggregator metropolis] [--ppo JSON] [--json FILE]
 
 What is measured. One run of ``--learner ppo`` in one process (the swarm gives the same numbers:
 tests/test_swarm.py) on ``--env`` with 3 agents and 25-step episodes, ``--worlds`` copies a round,
@@ -36,12 +36,13 @@ from experiments.stats import Stat  # noqa: E402
 STEPS = 25
 
 
-def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, aggregator: str, every: int = 10) -> dict:
+def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, aggregator: str, ppo: dict | None = None,
+            every: int = 10) -> dict:
     import yardsticks
 
     rounds = max(budget // (worlds * STEPS), 1)
     cfg = RunConfig(env=env, agents=3, steps=STEPS, episodes=rounds, learner="ppo", worlds=worlds, seed=seed,
-                    continuous_actions=continuous, aggregator=aggregator)
+                    continuous_actions=continuous, aggregator=aggregator, ppo=ppo or {})
     runner = InProcessRunner(cfg)
     world, stepping = runner.world, [0.0]
     step = world.step
@@ -71,7 +72,7 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
     stat = Stat.of(score)
     hw = stat.half_width or 0.0
     mean, low, high = stat.mean, stat.mean - hw, stat.mean + hw
-    return {"env": name, "budget_world_steps": rounds * worlds * STEPS, "worlds": worlds, "rounds": rounds, "seed": seed,
+    return {"env": name, "ppo": cfg.ppo.model_dump(), "budget_world_steps": rounds * worlds * STEPS, "worlds": worlds, "rounds": rounds, "seed": seed,
             "aggregator": aggregator, "random": random_, "oracle": oracle, "team_reward_last_tenth": float(tail.mean()),
             "normalised_last_tenth": {"mean": mean, "low": low, "high": high, "rounds": len(tail)},
             "wall_seconds": wall, "world_steps_per_second": rounds * worlds * STEPS / wall,
@@ -86,9 +87,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--continuous", action="store_true", help="Box actions")
     ap.add_argument("--aggregator", default="metropolis")
+    ap.add_argument("--ppo", type=json.loads, default={}, help='ppo settings as JSON, e.g. \'{"epochs": 10}\'')
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
-    out = measure(a.env, a.budget, a.worlds, a.seed, a.continuous, a.aggregator)
+    out = measure(a.env, a.budget, a.worlds, a.seed, a.continuous, a.aggregator, a.ppo)
     n = out["normalised_last_tenth"]
     print(f"{out['env']}: {out['budget_world_steps']} world steps in {out['wall_seconds']:.0f} s "
           f"({out['world_steps_per_second']:.0f} steps/s, {100 * out['fraction_in_world_step']:.1f} % in the world's step); "

@@ -128,6 +128,34 @@ def test_adversary_kinds_keep_their_golden_numbers(swarm, tmp_path, name):
     assert _digests(out) == json.loads((KINDS_GOLDEN / "trajectories.json").read_text())[name]
 
 
+# Golden numbers of the ppo learner (recorded with it, on the AuthenticAMD-AVX2 family: commit "ppo
+# learner over batched worlds"); a family without them skips these cases until they are recorded.
+PPO_GOLDEN = GOLDEN / "ppo"
+PPO_CASES = {
+    "ppo-grid-kinds": ["--learner", "ppo", "--agents", "4", "--worlds", "3", "--steps", "10", "--episodes", "3", "--seed", "5",
+                       "--malicious", "0:adversarial", "--malicious", "1:strategic", "--malicious", "2:byzantine"],
+    "ppo-vmas-box": ["--learner", "ppo", "--env", "vmas:simple_spread", "--continuous-actions", "--agents", "3",
+                     "--worlds", "4", "--steps", "8", "--episodes", "3", "--seed", "5", "--malicious", "2:greedy"],
+}
+PPO_FILES = ("episodes.csv", "consensus.csv", "training.csv")
+
+
+def _ppo_run(swarm, tmp_path: Path, name: str) -> Path:
+    out = tmp_path / "run"
+    swarm.ok("run", "--transport", "inproc", "--no-progress", "--save-trajectories", "--out", out, *PPO_CASES[name])
+    return out
+
+
+@pytest.mark.parametrize("name", PPO_CASES)
+def test_ppo_runs_keep_their_golden_numbers(swarm, tmp_path, name):
+    if not PPO_GOLDEN.is_dir():
+        pytest.skip(f"no ppo golden numbers for {arithmetic_family()}: record them with python tests/test_golden.py record")
+    out = _ppo_run(swarm, tmp_path, name)
+    for file in PPO_FILES:
+        assert (out / file).read_text() == (PPO_GOLDEN / f"{name}.{file}").read_text(), file
+    assert _digests(out) == json.loads((PPO_GOLDEN / "trajectories.json").read_text())[name]
+
+
 if __name__ == "__main__":  # python tests/test_golden.py record: write this machine's family's golden files
     import sys
     import tempfile
@@ -157,4 +185,13 @@ if __name__ == "__main__":  # python tests/test_golden.py record: write this mac
                 (out_dir / "kinds" / f"{case}.{file}").write_text((run / file).read_text())
             digests[case] = _digests(run)
     (out_dir / "kinds" / "trajectories.json").write_text(json.dumps(digests, indent=2) + "\n")
+    (out_dir / "ppo").mkdir(exist_ok=True)
+    digests = {}
+    for case in PPO_CASES:
+        with tempfile.TemporaryDirectory() as tmp:
+            run = _ppo_run(Swarm(), Path(tmp), case)
+            for file in PPO_FILES:
+                (out_dir / "ppo" / f"{case}.{file}").write_text((run / file).read_text())
+            digests[case] = _digests(run)
+    (out_dir / "ppo" / "trajectories.json").write_text(json.dumps(digests, indent=2) + "\n")
     print(f"recorded {out_dir}")
