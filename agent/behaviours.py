@@ -17,6 +17,8 @@ Pure data and numpy: no torch, so the configuration can import it cheaply.
 
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass
 from typing import Literal
 
@@ -86,17 +88,24 @@ def canonical(name: str) -> str:
     return name
 
 
-def parse_malicious(item: int | str) -> tuple[int, str]:
-    """``ID`` or ``ID:KIND`` (``--malicious`` and the config's ``malicious``) as (id, kind)."""
+AGENT_NAME = re.compile(r"[A-Za-z_][\w.-]*")  # an agent's name in its world (PettingZoo's, VMAS's: speaker_0)
+
+
+def parse_malicious(item: int | str) -> tuple[int | str, str]:
+    """``ID``, ``NAME``, ``ID:KIND`` or ``NAME:KIND`` (``--malicious`` and the config's ``malicious``)
+    as (id or name, kind); a name is the world's name of an agent, turned into its id once the
+    world is known (:meth:`config.RunConfig.with_agent_ids`)."""
     if isinstance(item, bool):
         raise ValueError(f"{item!r} is not an agent id; write ID or ID:KIND, e.g. 0 or 0:adversarial")
     if isinstance(item, int):
         return item, DEFAULT_ADVERSARY
     head, _, kind = str(item).partition(":")
     try:
-        agent = int(head)
+        agent: int | str = int(head)
     except ValueError:
-        raise ValueError(f"{item!r} is not ID or ID:KIND, e.g. 0 or 0:adversarial") from None
+        if not AGENT_NAME.fullmatch(head):
+            raise ValueError(f"{item!r} is not ID, NAME, ID:KIND or NAME:KIND, e.g. 0, 0:adversarial or speaker_0:byzantine") from None
+        agent = head
     kind = canonical(kind) if kind else DEFAULT_ADVERSARY
     if kind == "cooperative":
         raise ValueError(f"{item!r}: cooperative is not an adversary kind; choose one of {', '.join(ADVERSARIES)}")

@@ -62,19 +62,21 @@ def play(learner: Learner, episode: int, first: Observation) -> AgentEpisode:
     consensus rounds), and return the report of the episode."""
     step_schedule = learner.cfg.schedule == "step"
     me = learner.id
-    states, seen, positions, rewards, actions, predicted = [first.observation], [first.of(me)], [first.positions], [], [], []
+    width = learner.spaces.of(me).observation if learner.spaces.unlike else None  # (rows padded: its own values)
+    own = (lambda o: o.of(me)) if width is None or first.observations is None else (lambda o: o.of(me)[:width])
+    states, seen, positions, rewards, actions, predicted = [first.observation], [own(first)], [first.positions], [], [], []
     obs, count = first, 0
     learner.start_episode()
     while True:
-        learner.note_entropy(obs.of(me))
-        a = learner.act(obs.of(me), episode)
+        learner.note_entropy(own(obs))
+        a = learner.act(own(obs), episode)
         nxt = yield Act(obs.t, a)
         if step_schedule:
             count += yield from rounds(learner.step_update(obs.observation, a, nxt.rewards, nxt.positions,
-                                                           nxt.observation, nxt.terminated, own=obs.of(me)))
+                                                           nxt.observation, nxt.terminated, own=own(obs)))
             predicted.append(learner.predicted_reward)
         states.append(nxt.observation)
-        seen.append(nxt.of(me))
+        seen.append(own(nxt))
         positions.append(nxt.positions)
         rewards.append(nxt.rewards)
         actions.append(a)

@@ -143,8 +143,8 @@ class Learner:
 
     def _make_networks(self, spaces: Spaces, gen: torch.Generator) -> None:
         """The actor on the agent's observation, the critic and reward network on the world's state."""
-        cfg = self.cfg
-        self.actor = mlp(spaces.observation, cfg.hidden, spaces.actions, gen)
+        cfg, own = self.cfg, spaces.of(self.id)  # (its actor: its own observation and action count)
+        self.actor = mlp(own.observation, cfg.hidden, own.actions, gen)
         self.critic = mlp(spaces.state, cfg.hidden, 1, gen)
         self.reward_net = mlp(spaces.state, cfg.hidden, 1, gen)
         self.actor_opt = Adam(self.actor.parameters(), lr=cfg.actor_lr)

@@ -140,14 +140,16 @@ class BatchPolicy:
         return np.minimum((cdf <= u[:, None]).sum(axis=1), out.shape[1] - 1).astype(np.int64)
 
 
-def actor_tensors(cfg, spaces) -> dict[str, tuple[int, ...]]:
-    """Names and shapes of the tensors of an ``Actor`` message of a run (``cfg`` a RunConfig)
-    whose world gives ``spaces``: the actor's, and under ``ppo`` with Box actions its ``log_std``."""
+def actor_tensors(cfg, spaces, agent: int = 0) -> dict[str, tuple[int, ...]]:
+    """Names and shapes of the tensors of agent ``agent``'s ``Actor`` messages in a run (``cfg`` a
+    RunConfig) whose world gives ``spaces``: its actor's, on its own observation and action
+    space, and under ``ppo`` with Box actions its ``log_std``."""
+    own = spaces.of(agent)
     if cfg.learner != "ppo":
-        return actor_shapes(spaces.observation, cfg.learning.hidden, spaces.actions)
-    shapes = actor_shapes(spaces.observation, cfg.ppo.hidden, spaces.actions)
-    if spaces.continuous:
-        shapes["log_std"] = (spaces.actions,)
+        return actor_shapes(own.observation, cfg.learning.hidden, own.actions)
+    shapes = actor_shapes(own.observation, cfg.ppo.hidden, own.actions)
+    if own.continuous:
+        shapes["log_std"] = (own.actions,)
     return shapes
 
 

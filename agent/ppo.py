@@ -157,9 +157,9 @@ class PPOLearner(Learner):
         self._objective = 0.0
 
     def _make_networks(self, spaces: Spaces, gen: torch.Generator) -> None:
-        p = self.ppo
-        self.actor = ppo_mlp(spaces.observation, p.hidden, spaces.actions, 0.01, gen)
-        self.log_std = nn.Parameter(torch.full((spaces.actions,), float(p.log_std))) if spaces.continuous else None
+        p, own = self.ppo, spaces.of(self.id)  # (its actor: its own observation and action space)
+        self.actor = ppo_mlp(own.observation, p.hidden, own.actions, 0.01, gen)
+        self.log_std = nn.Parameter(torch.full((own.actions,), float(p.log_std))) if own.continuous else None
         self.critic = value_net(spaces.state, p.hidden, p.normalise, gen)
         self.reward_net = value_net(spaces.state, p.hidden, p.normalise, gen)
         actor_params = list(self.actor.parameters()) + ([self.log_std] if self.log_std is not None else [])
@@ -181,7 +181,7 @@ class PPOLearner(Learner):
     def batch_policy(self, rng: np.random.Generator | None = None) -> BatchPolicy:
         """The actor as the numpy policy that acts on every copy at once, drawing from ``rng``
         (the agent's own stream, by default)."""
-        return BatchPolicy(self.actor_params(), self.rng if rng is None else rng, self.spaces.continuous)
+        return BatchPolicy(self.actor_params(), self.rng if rng is None else rng, self.spaces.of(self.id).continuous)
 
     def note_rollout(self, trajectory: BatchTrajectory) -> None:
         """(The round's entropy is measured on its samples during the actor's update.)"""
@@ -272,7 +272,7 @@ class PPOLearner(Learner):
 
         # 4. Actor: clipped surrogate, advantages normalised per minibatch, entropy bonus.
         adv = torch.from_numpy(take(advantages).astype(np.float32))
-        a = torch.from_numpy(take(t.actions.astype(np.float32 if self.spaces.continuous else np.int64)))
+        a = torch.from_numpy(take(t.actions.astype(np.float32 if self.log_std is not None else np.int64)))
         params = list(self.actor.parameters()) + ([self.log_std] if self.log_std is not None else [])
         with torch.no_grad():
             old_logp, _ = self._distribution(seen, a)

@@ -21,7 +21,7 @@ from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_m
 from agent.settings import Learner as LearnerName
 from agent.settings import LearningConfig, PPOConfig
 from environment.rewards import REWARDS
-from environment.worlds import check, kind
+from environment.worlds import check, kind, spaces_of
 from protocol.messages import MAX_FRAME
 from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
 from topologies.robustness import max_trim
@@ -162,7 +162,7 @@ class RunConfig(BaseModel):
     topology: str | InlineTopology | None = Field(
         None, description="graph file, or a shipped graph name such as ring-5 (an inline graph in a resolved config); none: the complete graph"
     )
-    malicious: list[str] = Field(default_factory=list, description="a malicious agent as ID or ID:KIND (0-based id; KIND greedy (the default), adversarial, strategic, faulty or byzantine)")
+    malicious: list[str] = Field(default_factory=list, description="a malicious agent as ID, NAME, ID:KIND or NAME:KIND (0-based id, or the world's name of the agent, e.g. speaker_0; KIND greedy (the default), adversarial, strategic, faulty or byzantine)")
     adversary_targets: list[int] | None = Field(None, description="adversarial kind: the cell it pulls each agent to, one per agent in id order; none: itself to the consensus cell, every other agent to cell 0")
     adversary_consensus: Literal["skip", "join"] = Field("skip", description="adversarial kind: skip eq. (4), or join the averaging as the reference code's adversary did")
     byzantine_scale: float = Field(-10.0, description="byzantine kind: it publishes its parameters times this factor")
@@ -215,8 +215,8 @@ class RunConfig(BaseModel):
             raise ValueError("env_options: the grid world has none (its settings are grid_size, reward, ...); drop them")
         if world == "grid" and self.agents > self.grid_size**2:
             raise ValueError(f"agents: {self.agents} agents do not fit on {self.grid_size**2} distinct cells")
-        ids = list(self.malicious_kinds())
-        bad = [m for m in ids if not 0 <= m < self.agents]
+        ids = list(self.malicious_kinds())  # (agents given by name are checked once the world is known: with_agent_ids)
+        bad = [m for m in ids if isinstance(m, int) and not 0 <= m < self.agents]
         if bad:
             raise ValueError(f"malicious: ids {bad} outside 0..{self.agents - 1} (ids are 0-based)")
         if len(ids) != len(self.malicious):
@@ -319,6 +319,9 @@ class RunConfig(BaseModel):
         """Make the run's env and play one episode of random actions (``environment.worlds.check``):
         an env the tool cannot run is refused here, before any process starts (EnvError, one line)."""
         spaces = check(self)
+        if spaces.mixed and self.learner == "paper":
+            raise ValueError(f"learner: env {self.env} has Discrete and Box agents ({spaces.describe_actions()}); the paper "
+                             "learner chooses among discrete actions: use --learner ppo")
         if spaces.continuous and self.learner == "paper":
             raise ValueError(f"learner: env {self.env} has Box actions ({spaces.actions} values); the paper learner chooses "
                              "among discrete actions: use --learner ppo")
@@ -331,8 +334,27 @@ class RunConfig(BaseModel):
         return Aggregator(self.aggregator, self.trim, self.clip)
 
     def malicious_kinds(self) -> dict[int, str]:
-        """The malicious agents and their kinds, by id."""
+        """The malicious agents and their kinds, by id (by name where a name was given and not yet
+        resolved: :meth:`with_agent_ids`)."""
         return dict(parse_malicious(m) for m in self.malicious)
+
+    def with_agent_ids(self) -> "RunConfig":
+        """This config with every malicious agent given by its world's name given by its id
+        (ValueError naming the world's agents for a name it does not have)."""
+        items = [parse_malicious(m) for m in self.malicious]
+        if all(isinstance(agent, int) for agent, _ in items):
+            return self
+        spaces = spaces_of(self)
+        resolved = []
+        for agent, kind in items:
+            try:
+                resolved.append((spaces.agent_of(agent), kind))
+            except ValueError as exc:
+                raise ValueError(f"malicious: {exc}") from None
+        ids = [i for i, _ in resolved]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"malicious: {self.malicious} names an agent twice")
+        return self.model_copy(update={"malicious": [f"{i}:{kind}" for i, kind in resolved]})
 
     def behaviours(self) -> list[str]:
         kinds = self.malicious_kinds()
@@ -445,6 +467,12 @@ def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | Non
         cfg.check_world()
     except ValueError as exc:  # EnvError, and a faulty_params file that does not fit the env's networks
         raise ConfigError(str(exc) if "env" in given or not file else f"{file}: {exc}") from None
+    try:
+        cfg = cfg.with_agent_ids()
+    except ValueError as exc:
+        if "malicious" in given:
+            raise ConfigError(f"{(flags or {}).get('malicious', 'malicious')}: {str(exc).partition(': ')[2]}") from None
+        raise ConfigError(f"{file}: {exc}" if file else str(exc)) from None
     try:
         cfg.check_defence()
     except TopologyError as exc:

@@ -35,9 +35,11 @@ EPISODE_COLUMNS = [  # of a run on the grid: its measures (environment.grid.GRID
 GRID_MEASURE_COLUMNS = EPISODE_COLUMNS[7:10]
 
 
-def episode_columns(measures) -> list[str]:
-    """The columns of ``episodes.csv`` of a world with these measures (:class:`environment.world.Measure`)."""
-    return [*EPISODE_COLUMNS[:7], *(m.name for m in measures), "objective", "aggregator"]
+def episode_columns(measures, named: bool = False) -> list[str]:
+    """The columns of ``episodes.csv`` of a world with these measures (:class:`environment.world.Measure`);
+    ``named``: a world of unlike agents, whose rows carry each agent's name beside its id."""
+    return [*EPISODE_COLUMNS[:2], *(["name"] if named else []), *EPISODE_COLUMNS[2:7], *(m.name for m in measures),
+            "objective", "aggregator"]
 
 
 CONSENSUS_COLUMNS = ["episode", "agent", "behaviour", "net", "disagreement", "distance_to_malicious", "missing"]
@@ -132,7 +134,7 @@ def _number(text: str | None) -> int | float | None:
 
 
 BASE_TYPES = {"episode": int, "agent": int, "reward": float, "steps": int, "objective": float}
-TEXT_COLUMNS = ("terminated", "aggregator", "behaviour", "topology")
+TEXT_COLUMNS = ("terminated", "aggregator", "behaviour", "topology", "name")
 
 
 def parse_episode_row(row: dict) -> dict:
@@ -247,7 +249,7 @@ class RunWriter:
 
     def __init__(
         self, out: Path, config_yaml: str, *, n_agents: int, max_steps: int, save_trajectories: bool,
-        resume_at: int | None = None, measures=None,
+        resume_at: int | None = None, measures=None, names: tuple[str, ...] = (),
     ):
         from environment.grid import GRID_MEASURES
 
@@ -264,7 +266,9 @@ class RunWriter:
             for chunk in self._chunks.glob("e*.npz"):
                 if int(chunk.stem[1:]) >= resume_at:
                     chunk.unlink()
-        self._episodes = CsvLog(self.out / "episodes.csv", episode_columns(self.measures), parse_episode_row, resume_at)
+        self.names = tuple(names)  # (a world of unlike agents: each row names its agent)
+        self._episodes = CsvLog(self.out / "episodes.csv", episode_columns(self.measures, bool(self.names)), parse_episode_row,
+                                resume_at)
         self._consensus = CsvLog(self.out / "consensus.csv", CONSENSUS_COLUMNS, parse_consensus_row, resume_at)
         self._training = CsvLog(self.out / "training.csv", TRAINING_COLUMNS, parse_training_row, resume_at)
         self._suspicion = CsvLog(self.out / "suspicion.csv", SUSPICION_COLUMNS, parse_suspicion_row, resume_at)
@@ -290,6 +294,9 @@ class RunWriter:
         self._consensus.append(result.consensus)
         self._training.append(result.training)
         self._suspicion.append(result.suspicion)
+        if self.names:
+            for row in result.rows:
+                row["name"] = self.names[row["agent"]]
         self._episodes.append(result.rows)
 
     def _assemble_trajectories(self) -> dict[str, np.ndarray]:

@@ -191,8 +191,17 @@ class BatchRollout:
     observations: np.ndarray | None
     measures: dict
     scenery: np.ndarray | None
+    spaces: Spaces | None = None  # the world's (its agents' own sizes, in a world of unlike agents)
 
     def trajectory(self, agent: int) -> BatchTrajectory:
+        """Agent ``agent``'s view; in a world of unlike agents its own observation's values
+        (T+1, B, obs_i) and its actions in its own form (:func:`own_actions`)."""
+        spaces = self.spaces
+        if spaces is not None and spaces.unlike:
+            width = spaces.of(agent).observation
+            own = None if self.observations is None else np.ascontiguousarray(self.observations[:, :, agent, :width])
+            return BatchTrajectory(self.states, self.positions, own_actions(spaces, self.actions, agent), self.rewards,
+                                   self.lengths, self.terminals, own)
         own = None if self.observations is None else np.ascontiguousarray(self.observations[:, :, agent])
         return BatchTrajectory(self.states, self.positions, np.ascontiguousarray(self.actions[:, :, agent]), self.rewards,
                                self.lengths, self.terminals, own)
@@ -213,10 +222,44 @@ class BatchRollout:
 
 
 def clip_actions(spaces: Spaces, raw: np.ndarray) -> np.ndarray:
-    """What the world is given: Discrete actions as they are, Box actions clipped to the space."""
+    """What the world is given: Discrete actions as they are, Box actions clipped to the space
+    (each agent's to its own, in a world of unlike agents)."""
     if not spaces.continuous:
         return raw
-    return np.clip(raw, np.asarray(spaces.low), np.asarray(spaces.high))
+    if not spaces.unlike:
+        return np.clip(raw, np.asarray(spaces.low), np.asarray(spaces.high))
+    out = raw.copy()
+    for i, a in enumerate(spaces.unlike):
+        if a.continuous:
+            out[..., i, :a.actions] = np.clip(raw[..., i, :a.actions], np.asarray(a.low), np.asarray(a.high))
+    return out
+
+
+def joint_actions(spaces: Spaces, own: list[np.ndarray]) -> np.ndarray:
+    """Every agent's actions on B copies, each in its own form ((B,) ints or (B, a_i) floats), as
+    one array in the layout of :class:`~environment.world.Spaces`: (B, N) or (B, N, A)."""
+    if not spaces.unlike:
+        return np.stack(own, axis=1)
+    if not spaces.continuous:
+        return np.stack(own, axis=1).astype(np.int64, copy=False)
+    out = np.zeros((len(own[0]), spaces.agents, spaces.actions), dtype=np.float64)
+    for i, a in enumerate(own):
+        if a.ndim == 1:
+            out[:, i, 0] = a
+        else:
+            out[:, i, :a.shape[1]] = a
+    return out
+
+
+def own_actions(spaces: Spaces, joint: np.ndarray, agent: int) -> np.ndarray:
+    """Agent ``agent``'s actions out of a joint array (..., N[, A]): ints (...) for a Discrete
+    agent, floats (..., a_i) for a Box one (inverse of :func:`joint_actions`)."""
+    a = spaces.of(agent)
+    if not spaces.continuous:
+        return np.ascontiguousarray(joint[..., agent])
+    if a.continuous:
+        return np.ascontiguousarray(joint[..., agent, :a.actions])
+    return np.ascontiguousarray(joint[..., agent, 0]).astype(np.int64)
 
 
 def batch_rollout(world: BatchWorld, actors: list[BatchActor], episode: int) -> BatchRollout:
@@ -234,7 +277,11 @@ def batch_rollout(world: BatchWorld, actors: list[BatchActor], episode: int) -> 
     for _ in range(world.max_steps):
         watchdog.tick()
         seen = states[-1] if observations[-1] is None else None
-        raw = np.stack([a.act(seen if seen is not None else observations[-1][:, i]) for i, a in enumerate(actors)], axis=1)
+        if spaces.unlike:  # each actor reads its own observation's values, then the joint layout
+            raw = joint_actions(spaces, [a.act(observations[-1][:, i, :spaces.of(i).observation])
+                                         for i, a in enumerate(actors)])
+        else:
+            raw = np.stack([a.act(seen if seen is not None else observations[-1][:, i]) for i, a in enumerate(actors)], axis=1)
         res = world.step(clip_actions(spaces, raw), alive)
         actions.append(raw)
         rewards.append(np.where(alive[:, None], res.rewards, 0.0))
@@ -252,7 +299,7 @@ def batch_rollout(world: BatchWorld, actors: list[BatchActor], episode: int) -> 
     positions_ = np.stack(positions)
     measures = world.episode_measures(positions_, rewards_, lengths)
     return BatchRollout(np.stack(states), positions_, np.stack(actions), rewards_, lengths, terminals,
-                        None if observations[0] is None else np.stack(observations), measures, scenery)
+                        None if observations[0] is None else np.stack(observations), measures, scenery, spaces)
 
 
 def _hold(previous: np.ndarray, now: np.ndarray, alive: np.ndarray, ended: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from environment.world import Measure, Spaces, episode_seed
+from environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
 
 ENV_STREAM = 0  # SeedSequence stream of the environment, as the grid's (agents use 1)
 
@@ -64,12 +64,27 @@ class ParallelWorld:
         """Start an episode with ``env.reset(seed=seed)`` (a copy of a batched world, :mod:`environment.batch`)."""
         obs, _ = self.env.reset(seed=seed)
         self._check_agents(obs, "after reset")
+        self.t = 0
         self._obs = self._stack(obs)
         self._steps = []
-        self.t = 0
 
     def _stack(self, obs: dict) -> np.ndarray:
-        return np.stack([np.asarray(obs[a], dtype=np.float32).reshape(-1) for a in self.names])
+        """(N, observation) float32: every agent's observation, flattened; an agent whose
+        observation is smaller than the widest is padded with zeros (its actor reads its own first
+        values only). :class:`EnvError` for an observation of another size than its space's."""
+        spaces = self.spaces
+        rows = [np.asarray(obs[a], dtype=np.float32).reshape(-1) for a in self.names]
+        sizes = [spaces.of(i).observation for i in range(len(rows))]
+        if any(len(r) != n for r, n in zip(rows, sizes, strict=True)):
+            got = [len(r) for r in rows]
+            raise EnvError(f"env {self.name}: observations of sizes {got} at step {self.t}, its spaces say {sizes}; "
+                           "this tool runs envs whose observations keep their space's size")
+        if not spaces.unlike:
+            return np.stack(rows)
+        out = np.zeros((len(rows), spaces.observation), dtype=np.float32)
+        for i, r in enumerate(rows):
+            out[i, :len(r)] = r
+        return out
 
     def _check_agents(self, got, when: str) -> None:
         if list(got) != self.names and sorted(got) != sorted(self.names):
@@ -78,8 +93,15 @@ class ParallelWorld:
 
     def state(self) -> np.ndarray:
         if self._has_state:
-            return np.asarray(self.env.state(), dtype=np.float32).reshape(-1)
-        return self._obs.reshape(-1)
+            state = np.asarray(self.env.state(), dtype=np.float32).reshape(-1)
+        elif self.spaces.unlike:  # every agent's own observation, unpadded, in agent order
+            state = np.concatenate([self._obs[i, :a.observation] for i, a in enumerate(self.spaces.unlike)])
+        else:
+            state = self._obs.reshape(-1)
+        if state.size != self.spaces.state:
+            raise EnvError(f"env {self.name}: its state has {state.size} values at step {self.t}, {self.spaces.state} after "
+                           "reset; this tool's critics need a state of one size for the whole run")
+        return state
 
     def observations(self) -> np.ndarray:
         return self._obs
@@ -93,10 +115,7 @@ class ParallelWorld:
         return None if self._scenery is None else np.asarray(self._scenery(self.env), dtype=np.float64)
 
     def step(self, actions: np.ndarray) -> ParallelStep:
-        if self.spaces.continuous:
-            joint = {a: np.asarray(actions[i], dtype=np.float32) for i, a in enumerate(self.names)}
-        else:
-            joint = {a: int(actions[i]) for i, a in enumerate(self.names)}
+        joint = {a: own_action(self.spaces, actions, i) for i, a in enumerate(self.names)}
         obs, rewards, terminations, truncations, infos = self.env.step(joint)
         self.t += 1
         done = [bool(terminations.get(a, False)) or bool(truncations.get(a, False)) for a in self.names]
@@ -122,6 +141,15 @@ class ParallelWorld:
         pass
 
 
+def own_action(spaces: Spaces, actions: np.ndarray, i: int):
+    """Agent i's action out of the joint array (:class:`~environment.world.Spaces`' layout): an
+    int for a Discrete agent, its own float32 values for a Box one."""
+    a = spaces.of(i)
+    if a.continuous:
+        return np.asarray(actions[i][:a.actions] if spaces.unlike else actions[i], dtype=np.float32)
+    return int(actions[i][0]) if spaces.continuous else int(actions[i])
+
+
 def _state(env) -> np.ndarray | None:
     try:
         return np.asarray(env.state())
@@ -129,10 +157,28 @@ def _state(env) -> np.ndarray | None:
         return None
 
 
-def describe(name: str, env) -> tuple[Spaces, bool]:
-    """The sizes the env gives the agents' networks, and whether it has a ``state()`` of its own;
-    :class:`EnvError` for what cannot be run."""
+def agent_space(name: str, agent: str, observation, action) -> AgentSpace:
+    """One agent's own space; :class:`EnvError` for a space the tool cannot run."""
     from gymnasium import spaces
+
+    if not isinstance(observation, spaces.Box):
+        raise EnvError(f"env {name}: agent {agent}'s observation space {observation} is not a Box")
+    obs = int(np.prod(observation.shape))
+    if isinstance(action, spaces.Discrete) and int(action.start) == 0:
+        return AgentSpace(agent, obs, int(action.n))
+    if isinstance(action, spaces.Box) and len(action.shape) == 1:
+        if not (np.isfinite(action.low).all() and np.isfinite(action.high).all()):
+            raise EnvError(f"env {name}: agent {agent}'s Box action space {action} is unbounded; this tool clips actions "
+                           "to finite bounds")
+        return AgentSpace(agent, obs, int(action.shape[0]), True, tuple(float(x) for x in action.low),
+                          tuple(float(x) for x in action.high))
+    raise EnvError(f"env {name}: agent {agent}'s action space {action} is neither Discrete(n) nor a Box(k)")
+
+
+def describe(name: str, env) -> tuple[Spaces, bool]:
+    """The sizes the env gives the agents' networks (each agent its own observation and action
+    space, :func:`environment.world.joint_space`), and whether it has a ``state()`` of its own;
+    :class:`EnvError` for what cannot be run."""
     from pettingzoo import ParallelEnv
 
     if not isinstance(env, ParallelEnv):
@@ -140,33 +186,29 @@ def describe(name: str, env) -> tuple[Spaces, bool]:
     agents = list(env.possible_agents)
     if not agents:
         raise EnvError(f"env {name}: it has no agents")
-    actions = [env.action_space(a) for a in agents]
-    observations = [env.observation_space(a) for a in agents]
-    discrete = all(isinstance(s, spaces.Discrete) and int(s.start) == 0 for s in actions) and len({int(s.n) for s in actions}) == 1
-    box = (all(isinstance(s, spaces.Box) and len(s.shape) == 1 for s in actions)
-           and len({(tuple(s.low), tuple(s.high)) for s in actions}) == 1)
-    if not discrete and not box:
-        raise EnvError(f"env {name}: action spaces {sorted({str(s) for s in actions})[:2]} are not one Discrete(n) or one "
-                       "Box(k) for every agent")
-    if box and not (np.isfinite(actions[0].low).all() and np.isfinite(actions[0].high).all()):
-        raise EnvError(f"env {name}: its Box action space {actions[0]} is unbounded; this tool clips actions to finite bounds")
-    if not all(isinstance(s, spaces.Box) for s in observations) or len({int(np.prod(s.shape)) for s in observations}) != 1:
-        raise EnvError(f"env {name}: observation spaces {sorted({str(s) for s in observations})[:2]} are not Boxes of one "
-                       "size for every agent")
-    obs = int(np.prod(observations[0].shape))
+    own = [agent_space(name, str(a), env.observation_space(a), env.action_space(a)) for a in agents]
     env.reset(seed=0)
     state = _state(env)
-    size = len(agents) * obs if state is None else int(state.size)
-    if box:
-        space = actions[0]
-        return Spaces(agents=len(agents), actions=int(space.shape[0]), observation=obs, state=size, continuous=True,
-                      low=tuple(float(x) for x in space.low), high=tuple(float(x) for x in space.high)), state is not None
-    return Spaces(agents=len(agents), actions=int(actions[0].n), observation=obs, state=size), state is not None
+    size = sum(a.observation for a in own) if state is None else int(state.size)
+    return joint_space(name, own, size), state is not None
 
 
 def random_actions(spaces: Spaces, rng: np.random.Generator, copies: int | None = None) -> np.ndarray:
-    """Uniform random actions of every agent (and copy): (N,) / (B, N) ints, or (N, A) / (B, N, A) in the Box."""
+    """Uniform random actions of every agent (and copy): (N,) / (B, N) ints, or (N, A) / (B, N, A) in the Box
+    (the joint layout of :class:`~environment.world.Spaces`: a Discrete agent's index in column 0)."""
     lead = (spaces.agents,) if copies is None else (copies, spaces.agents)
+    if spaces.unlike:
+        out = np.zeros((*lead, spaces.actions) if spaces.continuous else lead,
+                       dtype=np.float64 if spaces.continuous else np.int64)
+        for i, a in enumerate(spaces.unlike):
+            shape = lead[:-1]
+            if a.continuous:
+                out[..., i, :a.actions] = rng.uniform(np.asarray(a.low), np.asarray(a.high), size=(*shape, a.actions))
+            elif spaces.continuous:
+                out[..., i, 0] = rng.integers(a.actions, size=shape)
+            else:
+                out[..., i] = rng.integers(a.actions, size=shape)
+        return out
     if spaces.continuous:
         return rng.uniform(np.asarray(spaces.low), np.asarray(spaces.high), size=(*lead, spaces.actions))
     return rng.integers(spaces.actions, size=lead)
@@ -189,11 +231,13 @@ def checked(name: str, make: Callable[[], object], agents: int, max_steps: int, 
         if probe:
             world = ParallelWorld(name, env, seed=0, max_steps=max_steps)
             world.reset(0)
+            world.state()
             rng = np.random.default_rng(0)
             for _ in range(max_steps):
                 result = world.step(random_actions(spaces, rng))
                 if result.terminated or result.truncated:
                     break
+                world.state()  # (a state of another size than after reset is refused here)
     except EnvError:
         raise
     except Exception as exc:  # noqa: BLE001 - the env is the user's

@@ -72,9 +72,11 @@ class Rollout:
     observations: np.ndarray | None = None  # (T+1, N, obs) float32: each agent's own; None: the states
     measures: dict | None = None  # the world's measures of the episode
     scenery: np.ndarray | None = None
+    widths: tuple[int, ...] = ()  # each agent's own observation size, in a world of unlike agents (rows are padded)
 
     def trajectory(self, agent: int) -> Trajectory:
-        own = None if self.observations is None else np.ascontiguousarray(self.observations[:, agent])
+        own = None if self.observations is None else np.ascontiguousarray(
+            self.observations[:, agent, :self.widths[agent]] if self.widths else self.observations[:, agent])
         return Trajectory(self.states, self.positions, np.ascontiguousarray(self.actions[:, agent]), self.rewards,
                           self.terminated, own)
 
@@ -86,11 +88,15 @@ def rollout(world: World, actors: list[RolloutActor], episode: int) -> Rollout:
     obs = next(steps)
     states, observations = [obs.observation], [obs.observations]
     shared = obs.observations is None
+    spaces = world.spaces
+    widths = tuple(spaces.of(i).observation for i in range(spaces.agents)) if spaces.unlike else ()
     while not obs.last:
         watchdog.tick()
         if shared:  # every agent acts on the state: one key for them all
             o, state = obs.observation, obs.observation.tobytes()
             chosen = [a.policy.act(a.rng, a.epsilon, o, state) for a in actors]
+        elif widths:  # each actor reads its own observation's values
+            chosen = [a.policy.act(a.rng, a.epsilon, obs.observations[i, :widths[i]]) for i, a in enumerate(actors)]
         else:
             chosen = [a.policy.act(a.rng, a.epsilon, obs.observations[i]) for i, a in enumerate(actors)]
         obs = steps.send(np.array(chosen, dtype=np.int64))
@@ -98,4 +104,4 @@ def rollout(world: World, actors: list[RolloutActor], episode: int) -> Rollout:
         observations.append(obs.observations)
     record = finish(steps)
     return Rollout(np.stack(states), *record.arrays(), record.terminated, None if shared else np.stack(observations),
-                   record.measures, record.scenery)
+                   record.measures, record.scenery, widths)

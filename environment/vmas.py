@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from environment.batch import BatchStep
+from environment.batch import BatchStep, own_actions
 from environment.parallel import ENV_STREAM, EnvError
-from environment.world import Measure, Spaces, episode_seed
+from environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
 
 SPREAD_MEASURES = (
     Measure("landmark_distance", float, per_agent=False,
@@ -48,6 +48,18 @@ def scenarios() -> list[str]:
     return sorted(set(vmas.scenarios) | set(getattr(vmas, "mpe_scenarios", ())) | set(getattr(vmas, "debug_scenarios", ())))
 
 
+def _takes_n_agents(name: str) -> bool:
+    """Whether the scenario's ``make_world`` reads an ``n_agents`` argument (VMAS warns of one it ignores)."""
+    import inspect
+
+    from vmas.scenarios import load
+
+    try:
+        return "n_agents" in inspect.getsource(load(f"{name}.py").Scenario.make_world)
+    except (OSError, TypeError, AttributeError, ImportError):
+        return True
+
+
 class VmasWorld:
     """A VMAS scenario of B copies behind :class:`environment.batch.BatchWorld`."""
 
@@ -61,7 +73,8 @@ class VmasWorld:
             raise EnvError(f"env vmas:{name}: no such VMAS scenario; choose one of {', '.join(known)}")
         self.name, self.copies, self.seed, self.max_steps = f"vmas:{name}", copies, seed, max_steps
         kwargs = dict(options)
-        kwargs.setdefault("n_agents", agents)
+        if _takes_n_agents(name):  # (a scenario of fixed agents, simple_speaker_listener's two, takes none)
+            kwargs.setdefault("n_agents", agents)
         try:
             self.env = vmas.make_env(name, num_envs=copies, device="cpu", continuous_actions=continuous, seed=seed, **kwargs)
         except Exception as exc:  # noqa: BLE001 - the scenario's own code
@@ -80,25 +93,36 @@ class VmasWorld:
         self.t = 0
 
     def _describe(self, continuous: bool) -> Spaces:
-        """The agents' sizes; VMAS gives spaces of ``gym`` (not gymnasium), told apart here by their class names."""
-        obs = [int(np.prod(s.shape)) for s in self.env.observation_space]
-        acts = list(self.env.action_space)
-        if len(set(obs)) != 1:
-            raise EnvError(f"env {self.name}: observations of sizes {obs}; this tool's agents need one size for every agent")
-        n = len(obs)
-        if continuous:
-            if not all(type(a).__name__ == "Box" for a in acts) or len({(tuple(a.low), tuple(a.high)) for a in acts}) != 1:
-                raise EnvError(f"env {self.name}: action spaces {sorted({str(a) for a in acts})[:2]} are not one Box for every agent")
-            a = acts[0]
-            return Spaces(agents=n, actions=int(a.shape[0]), observation=obs[0], state=n * obs[0], continuous=True,
-                          low=tuple(float(x) for x in a.low), high=tuple(float(x) for x in a.high))
-        if not all(type(a).__name__ == "Discrete" for a in acts) or len({int(a.n) for a in acts}) != 1:
-            raise EnvError(f"env {self.name}: action spaces {sorted({str(a) for a in acts})[:2]} are not one Discrete(n) "
-                           "for every agent")
-        return Spaces(agents=n, actions=int(acts[0].n), observation=obs[0], state=n * obs[0])
+        """Every agent's own sizes (:func:`environment.world.joint_space`); VMAS gives spaces of
+        ``gym`` (not gymnasium), told apart here by their class names."""
+        own = []
+        for agent, o, a in zip(self.env.agents, self.env.observation_space, self.env.action_space, strict=True):
+            obs = int(np.prod(o.shape))
+            kind = type(a).__name__
+            if kind == "Box" and len(a.shape) == 1:
+                own.append(AgentSpace(agent.name, obs, int(a.shape[0]), True, tuple(float(x) for x in a.low),
+                                      tuple(float(x) for x in a.high)))
+            elif kind == "Discrete":
+                own.append(AgentSpace(agent.name, obs, int(a.n)))
+            else:
+                raise EnvError(f"env {self.name}: agent {agent.name}'s action space {a} is neither Discrete(n) nor a Box(k)"
+                               + ("" if continuous else "; VMAS's multi-discrete actions are not run here"))
+        return joint_space(self.name, own, sum(a.observation for a in own))
+
+    def _state_of(self) -> np.ndarray:
+        """(B, state): every agent's own observation, unpadded, in agent order."""
+        if not self.spaces.unlike:
+            return self._obs.reshape(self.copies, -1)
+        return np.concatenate([self._obs[:, i, :a.observation] for i, a in enumerate(self.spaces.unlike)], axis=1)
 
     def _take(self, obs) -> None:
-        self._obs = np.stack([o.detach().numpy().astype(np.float32, copy=False) for o in obs], axis=1)
+        rows = [o.detach().numpy().astype(np.float32, copy=False).reshape(self.copies, -1) for o in obs]
+        if not self.spaces.unlike:
+            self._obs = np.stack(rows, axis=1)
+            return
+        self._obs = np.zeros((self.copies, self.spaces.agents, self.spaces.observation), dtype=np.float32)
+        for i, r in enumerate(rows):  # (padded to the widest: each actor reads its own first values)
+            self._obs[:, i, :r.shape[1]] = r
 
     def reset(self, episode: int) -> None:
         self._take(self.env.reset(seed=episode_seed(self.seed, ENV_STREAM, episode)))
@@ -106,7 +130,7 @@ class VmasWorld:
         self.t = 0
 
     def state(self) -> np.ndarray:
-        return self._obs.reshape(self.copies, -1)
+        return self._state_of()
 
     def observations(self) -> np.ndarray:
         return self._obs
@@ -122,10 +146,16 @@ class VmasWorld:
 
     def step(self, actions: np.ndarray, alive: np.ndarray) -> BatchStep:
         torch = self._torch
-        if self.spaces.continuous:
-            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.float32)) for i in range(self.spaces.agents)]
+        spaces = self.spaces
+        if spaces.unlike:
+            joint = []
+            for i in range(spaces.agents):
+                own = own_actions(spaces, actions, i)
+                joint.append(torch.from_numpy(np.ascontiguousarray(own, dtype=np.float32 if own.dtype.kind == "f" else np.int64)))
+        elif spaces.continuous:
+            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.float32)) for i in range(spaces.agents)]
         else:
-            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.int64)) for i in range(self.spaces.agents)]
+            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.int64)) for i in range(spaces.agents)]
         obs, rewards, dones, _ = self.env.step(joint)
         self._take(obs)
         self.t += 1

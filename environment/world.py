@@ -22,8 +22,33 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class AgentSpace:
+    """One agent's own sizes: its name in the world, its observation and its action space."""
+
+    name: str
+    observation: int  # its own observation, flattened (the first ``observation`` values of its padded row)
+    actions: int  # Discrete(actions), or with ``continuous`` the size of a Box action
+    continuous: bool = False
+    low: tuple[float, ...] = ()
+    high: tuple[float, ...] = ()
+
+    def describe_actions(self) -> str:
+        return f"Box({self.actions})" if self.continuous else f"Discrete({self.actions})"
+
+
+@dataclass(frozen=True)
 class Spaces:
-    """The sizes a world gives its agents' networks."""
+    """The sizes a world gives its agents' networks.
+
+    A world of like agents (the grid, simple_spread) has one observation size and one action
+    space, the fields below, and no ``unlike``. A world of unlike agents (simple_speaker_listener,
+    a world of different robots) lists every agent's own :class:`AgentSpace` in ``unlike``, in
+    agent order; then ``observation`` is the largest observation (the width of the padded
+    observation rows that travel: each actor reads only its own first values), and the joint
+    action array is Discrete indices (B, N) when every agent is Discrete (``actions``: the largest
+    count) or, when any agent's actions are a Box, floats (B, N, ``actions``) with ``actions`` the
+    widest action (a Discrete agent's index in column 0, padding 0). :meth:`of` gives agent i's
+    own space either way. ``names``: the world's names of its agents (empty: it has none, the grid)."""
 
     agents: int
     actions: int  # Discrete(actions), or with ``continuous`` the size of a Box action
@@ -33,9 +58,55 @@ class Spaces:
     continuous: bool = False  # Box actions: a vector of ``actions`` values in [low, high]
     low: tuple[float, ...] = ()  # a Box action's bounds, per value (actions are clipped to them)
     high: tuple[float, ...] = ()
+    names: tuple[str, ...] = ()  # the world's names of its agents, in agent order
+    unlike: tuple[AgentSpace, ...] = ()  # every agent's own space, when they differ
 
     def describe_actions(self) -> str:
+        if self.unlike:
+            return ", ".join(a.describe_actions() for a in self.unlike)
         return f"Box({self.actions})" if self.continuous else f"Discrete({self.actions})"
+
+    def of(self, agent: int) -> AgentSpace:
+        """Agent ``agent``'s own observation size and action space."""
+        if self.unlike:
+            return self.unlike[agent]
+        name = self.names[agent] if self.names else str(agent)
+        return AgentSpace(name, self.observation, self.actions, self.continuous, self.low, self.high)
+
+    @property
+    def mixed(self) -> bool:
+        """Discrete and Box agents in one world."""
+        return bool(self.unlike) and len({a.continuous for a in self.unlike}) > 1
+
+    def name(self, agent: int) -> str:
+        return self.names[agent] if self.names else str(agent)
+
+    def agent_of(self, text: str | int) -> int:
+        """The id of the agent named ``text`` (or given by its 0-based id); ValueError naming the choices."""
+        if isinstance(text, int) or str(text).lstrip("-").isdigit():
+            return int(text)
+        if text in self.names:
+            return self.names.index(text)
+        if not self.names:
+            raise ValueError(f"{text!r}: this world's agents have no names; give a 0-based id (0..{self.agents - 1})")
+        raise ValueError(f"{text!r} is not an agent of this world; its agents are {', '.join(self.names)} "
+                         f"(or ids 0..{self.agents - 1})")
+
+
+def joint_space(name: str, agents: list[AgentSpace], state: int) -> Spaces:
+    """The :class:`Spaces` of a world whose agents have these spaces: the homogeneous fields
+    where they are all alike (``unlike`` empty, as before), else padded widths and ``unlike``."""
+    first = agents[0]
+    names = tuple(a.name for a in agents)
+    alike = all((a.observation, a.actions, a.continuous, a.low, a.high) ==
+                (first.observation, first.actions, first.continuous, first.low, first.high) for a in agents)
+    if alike:
+        return Spaces(agents=len(agents), actions=first.actions, observation=first.observation, state=state,
+                      continuous=first.continuous, low=first.low, high=first.high, names=names)
+    continuous = any(a.continuous for a in agents)
+    width = max((a.actions if a.continuous else 1) for a in agents) if continuous else max(a.actions for a in agents)
+    return Spaces(agents=len(agents), actions=width, observation=max(a.observation for a in agents), state=state,
+                  continuous=continuous, names=names, unlike=tuple(agents))
 
 
 @dataclass(frozen=True)

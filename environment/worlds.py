@@ -127,6 +127,15 @@ def spaces_of(cfg) -> Spaces:
     return _spaces(_key(cfg), cfg)
 
 
+def names_of(cfg) -> tuple[str, ...]:
+    """The world's names of its agents where they are unlike (``episodes.csv``'s ``name`` column);
+    empty for a world of like agents, whose files keep the columns they always had."""
+    if cfg.env == "grid":
+        return ()
+    spaces = spaces_of(cfg)
+    return spaces.names if spaces.unlike else ()
+
+
 def measures_of(cfg) -> tuple[Measure, ...]:
     """The world's own measures: the columns of ``episodes.csv`` besides reward, steps, terminated."""
     if cfg.env == "grid":
@@ -160,4 +169,5 @@ def check(cfg) -> Spaces:
     return checked(name, make, cfg.agents, cfg.steps, probe=True)
 
 
-__all__ = ["ENV_STREAM", "EnvError", "check", "kind", "make_batch", "make_world", "measures_of", "play_world", "spaces_of"]
+__all__ = ["ENV_STREAM", "EnvError", "check", "kind", "make_batch", "make_world", "measures_of", "names_of", "play_world",
+           "spaces_of"]

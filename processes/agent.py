@@ -127,8 +127,8 @@ class AgentShell:
         n, steps, spaces = self.cfg.agents, len(message.actions), self.spaces
         shapes = {"states": (steps + 1, spaces.state), "positions": (steps + 1, n), "actions": (steps,), "rewards": (steps, n)}
         wrong = {k: list(getattr(message, k).shape) for k, shape in shapes.items() if getattr(message, k).shape[:len(shape)] != shape}
-        own = message.observations
-        if (own is None) != spaces.shared or (own is not None and own.shape != (steps + 1, spaces.observation)):
+        own = message.observations  # (its own observation's values: of its own size in a world of unlike agents)
+        if (own is None) != spaces.shared or (own is not None and own.shape != (steps + 1, spaces.of(self.id).observation)):
             wrong["observations"] = None if own is None else list(own.shape)
         if message.agent != self.id or not 1 <= steps <= self.cfg.steps or wrong:
             raise ProtocolError(f"trajectory of episode {message.episode} for agent {message.agent}: not {steps} steps of "
@@ -136,23 +136,23 @@ class AgentShell:
 
     def check_round(self, m: AgentTrajectory) -> None:
         """Refuse a trajectory that is not one round of this run's B copies for this agent."""
-        cfg, spaces = self.cfg, self.spaces
+        cfg, spaces, own = self.cfg, self.spaces, self.spaces.of(self.id)  # (its own observation and actions)
         n, B, steps = cfg.agents, cfg.worlds, len(m.actions)
-        action = (spaces.actions,) if spaces.continuous else ()
+        action = (own.actions,) if own.continuous else ()
         shapes = {"states": (steps + 1, B, spaces.state), "actions": (steps, B, *action), "rewards": (steps, B, n),
                   "positions": (steps + 1, B, n), "lengths": (B,), "terminals": (B,),
-                  "observations": None if spaces.shared else (steps + 1, B, spaces.observation)}
+                  "observations": None if spaces.shared else (steps + 1, B, own.observation)}
         wrong = {}
         for name, shape in shapes.items():
             a = getattr(m, name)
             if (a is None) != (shape is None) or (a is not None and a.shape[:len(shape)] != shape):
                 wrong[name] = None if a is None else list(a.shape)
-        kinds = {"lengths": "iu", "terminals": "b", "actions": "f" if spaces.continuous else "iu"}
+        kinds = {"lengths": "iu", "terminals": "b", "actions": "f" if own.continuous else "iu"}
         wrong |= {k: getattr(m, k).dtype.str for k, want in kinds.items() if k not in wrong and getattr(m, k).dtype.kind not in want}
         if not wrong and (m.lengths.min(initial=1) < 1 or m.lengths.max(initial=1) > steps):
             wrong["lengths"] = "outside 1..T"
-        if not wrong and not spaces.continuous and len(m.actions) and (m.actions.min() < 0 or m.actions.max() >= spaces.actions):
-            wrong["actions"] = f"outside 0..{spaces.actions - 1}"
+        if not wrong and not own.continuous and len(m.actions) and (m.actions.min() < 0 or m.actions.max() >= own.actions):
+            wrong["actions"] = f"outside 0..{own.actions - 1}"
         if m.agent != self.id or not 1 <= steps <= cfg.steps or wrong:
             raise ProtocolError(f"trajectory of round {m.episode} for agent {m.agent}: not {steps} steps of {B} copies for "
                                 f"agent {self.id} among {n} ({wrong or 'fine'})")

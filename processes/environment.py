@@ -57,7 +57,7 @@ class EnvironmentShell:
         bus.subscribe(bus.keys.action("*"), check=self.check_action)
         bus.subscribe(bus.keys.actor("*"), check=self.check_actor)
         self.spaces = spaces = spaces_of(cfg)
-        self.actor_shapes = actor_tensors(cfg, spaces)
+        self.actor_shapes = [actor_tensors(cfg, spaces, i) for i in range(cfg.agents)]  # (each agent's own actor)
         if first_episode == 0:
             self.save(0)
         else:
@@ -66,9 +66,11 @@ class EnvironmentShell:
     def check_action(self, message: Message) -> None:
         """Refuse actions outside the action space or of agents the run does not have."""
         assert isinstance(message, Action)
-        if not 0 <= message.action < self.spaces.actions or not 0 <= message.agent < self.cfg.agents:
-            raise ProtocolError(f"action {message.action} of agent {message.agent}: actions are 0..{self.spaces.actions - 1}, "
-                                f"agents 0..{self.cfg.agents - 1}")
+        if not 0 <= message.agent < self.cfg.agents:
+            raise ProtocolError(f"action {message.action} of agent {message.agent}: agents are 0..{self.cfg.agents - 1}")
+        n = self.spaces.of(message.agent).actions
+        if not 0 <= message.action < n:
+            raise ProtocolError(f"action {message.action} of agent {message.agent}: its actions are 0..{n - 1}")
 
     def check_actor(self, message: Message) -> None:
         """Refuse an actor that is not the actor network of one of this run's agents."""
@@ -76,7 +78,7 @@ class EnvironmentShell:
         if not 0 <= message.agent < self.cfg.agents:
             raise ProtocolError(f"actor of agent {message.agent}: agents are 0..{self.cfg.agents - 1}")
         got = {k: (v.shape, v.dtype.str) for k, v in message.params.items()}
-        want = {k: (shape, np.dtype(np.float32).str) for k, shape in self.actor_shapes.items()}
+        want = {k: (shape, np.dtype(np.float32).str) for k, shape in self.actor_shapes[message.agent].items()}
         if got != want:
             raise ProtocolError(f"actor of agent {message.agent}: tensors {sorted(got)} of shapes {list(got.values())[:2]}... "
                                 f"are not the actor's {sorted(want)} (float32)")
@@ -112,7 +114,7 @@ class EnvironmentShell:
         e, agents = release.episode, range(cfg.agents)
         got = self._actors(e)
         start = time.perf_counter()
-        actors = [BatchPolicy(got[i].params, generator_from(got[i].rng.model_dump()), self.spaces.continuous) for i in agents]
+        actors = [BatchPolicy(got[i].params, generator_from(got[i].rng.model_dump()), self.spaces.of(i).continuous) for i in agents]
         played = batch_rollout(self.world, actors, e)
         bus.times.add("rollout", time.perf_counter() - start)
         # (positions only where an objective needs them: the grid's adversarial kind)

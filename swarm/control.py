@@ -29,11 +29,30 @@ def _control(run_dir: Path, command, credentials: Optional[Path] = None) -> dict
         fail(str(exc))
 
 
+def agent_of_run(run: Path, agent: str) -> int:
+    """The id of the agent ``agent`` (an id, or its world's name) of the run in ``run``."""
+    if agent.lstrip("-").isdigit():
+        return int(agent)
+    import yaml
+
+    from config import RunConfig
+    from environment.worlds import spaces_of
+
+    try:
+        cfg = RunConfig.model_validate(yaml.safe_load((run / "config.yaml").read_text()))
+    except (OSError, ValueError, yaml.YAMLError) as exc:
+        fail(f"--agent {agent}: a name needs the run's config.yaml, which cannot be read ({type(exc).__name__}); give an id")
+    try:
+        return spaces_of(cfg).agent_of(agent)
+    except ValueError as exc:
+        fail(f"--agent: {exc}")
+
+
 @app.command()
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    agent_id: int = typer.Option(..., "--agent", help="0-based id of the agent"),
+    agent: str = typer.Option(..., "--agent", metavar="ID|NAME", help="0-based id of the agent, or its name in the run's world (e.g. speaker_0)"),
     behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine, silent"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
@@ -46,6 +65,7 @@ def inject(
         behaviour = canonical(behaviour)
     except ValueError as exc:
         fail(f"--behaviour: {exc}")
+    agent_id = agent_of_run(run, agent)
     data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()), credentials)
     round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
     typer.echo(f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({round_})")

@@ -14,7 +14,7 @@ import typer
 from agent.settings import PPOConfig
 from config import ConfigError, RunConfig, build_config, load_config_file
 from config.deployment import Deployment, build
-from environment.worlds import measures_of
+from environment.worlds import measures_of, names_of
 from runtime.files import DirectoryLocked, lock_directory
 from swarm.app import app, fail
 from swarm.options import command, flag_names, model_flags, out_path
@@ -23,7 +23,7 @@ from topologies import TopologyError
 PPO_RENAMES = {f"ppo.{name}": "--ppo-" + name.replace("_", "-") for name in PPOConfig.model_fields}  # (--ppo-hidden beside --hidden)
 RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule", **PPO_RENAMES}, exclude={"changes", "env_options"})
 DEPLOY_FLAGS = model_flags(Deployment)
-METAVARS = {"env": "grid|mpe:NAME|vmas:NAME|MODULE:FACTORY", "malicious": "ID[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
+METAVARS = {"env": "grid|mpe:NAME|vmas:NAME|MODULE:FACTORY", "malicious": "ID|NAME[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
             "secret_file": "FILE", "zenoh_config": "FILE", "listen": "ENDPOINT", "connect": "ENDPOINT"}
 
 
@@ -123,7 +123,7 @@ def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: b
     try:
         writer = RunWriter(out, cfg.to_yaml(), n_agents=cfg.agents, max_steps=cfg.steps,
                            save_trajectories=cfg.save_trajectories, resume_at=first if resume else None,
-                           measures=measures_of(cfg))
+                           measures=measures_of(cfg), names=names_of(cfg))
     except TornFile as exc:
         fail(str(exc))
     with writer, episode_progress(show_progress) as bar:

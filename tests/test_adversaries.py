@@ -88,7 +88,8 @@ def test_malicious_ids_and_kinds():
     assert parse_malicious("3") == (3, "greedy")
     assert parse_malicious("1:adversarial") == (1, "adversarial")
     assert parse_malicious("2:malicious") == (2, "greedy")  # the old name of greedy
-    for bad in ("x", "1:sneaky", "1:cooperative", True):
+    assert parse_malicious("speaker_0:byzantine") == ("speaker_0", "byzantine")  # a name, made an id once the world is known
+    for bad in ("", "a b", "1:sneaky", "1:cooperative", True):
         with pytest.raises(ValueError):
             parse_malicious(bad)
     assert canonical("malicious") == "greedy"
@@ -294,7 +295,8 @@ def test_a_faulty_agent_captures_its_neighbours_under_the_step_schedule_far_more
 # ------------------------------------------------------------------- bad input
 BAD = {
     "unknown kind": (["--malicious", "0:sneaky"], "--malicious", "sneaky"),
-    "not an id": (["--malicious", "x:greedy"], "--malicious", "ID:KIND"),
+    "not an id": (["--malicious", "x y:greedy"], "--malicious", "ID:KIND"),
+    "no names on the grid": (["--malicious", "x:greedy"], "--malicious", "'x': this world's agents have no names; give a 0-based id"),
     "cooperative is no adversary": (["--malicious", "1:cooperative"], "--malicious", "not an adversary"),
     "same agent twice": (["--malicious", "1:greedy", "--malicious", "1:faulty"], "--malicious", "twice"),
     "unknown episode end": (["--episode-end", "sometimes"], "--episode-end", "fixed"),

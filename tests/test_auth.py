@@ -316,12 +316,20 @@ def test_what_only_the_receiver_can_judge_is_its_check():
     from processes.environment import EnvironmentShell
     from protocol.messages import ProtocolError, Release
 
-    env = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=SimpleNamespace(actions=5))
+    from environment.world import AgentSpace, Spaces
+
+    env = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=Spaces(3, 5, 3, 3, shared=True))
     EnvironmentShell.check_action(env, Action(epoch=0, agent=2, episode=0, t=0, action=4))
     for bad in (Action(epoch=0, agent=1, episode=0, t=0, action=5), Action(epoch=0, agent=3, episode=0, t=0, action=0)):
         with pytest.raises(ProtocolError):
             EnvironmentShell.check_action(env, bad)
-    from environment.world import Spaces
+    # unlike agents: each agent's actions are its own space's
+    unlike = (AgentSpace("a", 2, 3), AgentSpace("b", 4, 5), AgentSpace("c", 1, 2))
+    env = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=Spaces(3, 5, 4, 7, names=("a", "b", "c"), unlike=unlike))
+    EnvironmentShell.check_action(env, Action(epoch=0, agent=1, episode=0, t=0, action=4))
+    for bad in (Action(epoch=0, agent=0, episode=0, t=0, action=3), Action(epoch=0, agent=2, episode=0, t=0, action=2)):
+        with pytest.raises(ProtocolError, match=f"agent {bad.agent}: its actions are"):
+            EnvironmentShell.check_action(env, bad)
 
     agent = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=Spaces(3, 5, 3, 3, shared=True))
     good = Release(episode=0, epoch=0, behaviours=["cooperative", "greedy", "cooperative"], topology_name="t", edges=[(0, 1), (1, 2)])

@@ -161,7 +161,7 @@ def test_what_the_environment_and_an_agent_refuse_of_a_rollout():
     rng = RandomState(**rng_state(np.random.default_rng(0)))
     shapes = actor_shapes(3, 30, 5)
     params = {k: np.zeros(s, dtype=np.float32) for k, s in shapes.items()}
-    env = SimpleNamespace(cfg=SimpleNamespace(agents=3), actor_shapes=shapes)
+    env = SimpleNamespace(cfg=SimpleNamespace(agents=3), actor_shapes=[shapes] * 3)
     good = Actor(epoch=0, agent=2, episode=0, params=params, epsilon=0.5, rng=rng)
     EnvironmentShell.check_actor(env, good)
     assert [w.shape for w, _ in layers_of(good.params)] == [(30, 3), (30, 30), (5, 30)]
