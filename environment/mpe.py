@@ -9,7 +9,11 @@ config's ``env_options`` the scenario's other arguments (``local_ratio``, ...).
 What this module adds to any PettingZoo env (:mod:`environment.parallel`): the agents' positions
 and the landmarks for the pictures, and for ``simple_spread`` the scenario's own benchmark data as
 the episode's measures: the mean, over the steps, of each landmark's distance to its nearest agent
-(``landmark_distance``), and each agent's collisions (``collisions``).
+(``landmark_distance``), and each agent's collisions (``collisions``); for
+``simple_speaker_listener`` (a speaker that sees the goal and cannot move, a listener that moves
+and cannot see it: agents of different kinds, 3 and 11 values observed, Discrete(3) and
+Discrete(5)) and ``simple_reference``, the mean over the steps of each goal's distance, the agent
+to bring to a landmark from it (``goal_distance``).
 """
 
 from __future__ import annotations
@@ -72,6 +76,30 @@ def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     return float(data[0][2]) / landmarks, [int(d[1]) for d in data]
 
 
+GOAL_MEASURES = (
+    Measure("goal_distance", float, per_agent=False,
+            description="mean over the steps and goals of the distance between a goal's agent and its goal landmark "
+                        "(the scenario's reward is minus its square)"),
+)
+GOAL_SCENARIOS = ("simple_speaker_listener", "simple_reference")  # an agent's goal: another agent (goal_a) to a landmark (goal_b)
+
+
+def measures(name: str) -> tuple[Measure, ...]:
+    """The scenario's own measures (``mpe:NAME``)."""
+    return SPREAD_MEASURES if name == "simple_spread" else GOAL_MEASURES if name in GOAL_SCENARIOS else ()
+
+
+def _goal_step(env, infos: dict) -> float:
+    """The mean over the goals of the distance between each goal's agent and its landmark at this step."""
+    d = [float(np.linalg.norm(a.goal_a.state.p_pos - a.goal_b.state.p_pos)) for a in env.unwrapped.world.agents
+         if getattr(a, "_goal_a", None) is not None and getattr(a, "_goal_b", None) is not None]
+    return float(np.mean(d)) if d else 0.0
+
+
+def _goal_episode(steps: list, agents: int) -> dict[str, list]:
+    return {"goal_distance": [float(np.mean(steps)) if steps else None] * agents}
+
+
 def _spread_episode(steps: list, agents: int) -> dict[str, list]:
     distance = float(np.mean([s[0] for s in steps])) if steps else None
     collisions = [int(sum(s[1][i] for s in steps)) for i in range(agents)]
@@ -80,7 +108,7 @@ def _spread_episode(steps: list, agents: int) -> dict[str, list]:
 
 def wrap(name: str, env, *, max_steps: int, seed: int) -> ParallelWorld:
     """The scenario's env (of :func:`factory`) as a world, with its pictures and measures."""
-    spread = name == "simple_spread"
-    return ParallelWorld(f"mpe:{name}", env, seed=seed, max_steps=max_steps, measures=SPREAD_MEASURES if spread else (),
-                         positions=_agents, scenery=_landmarks, step_measures=_spread_step if spread else None,
-                         episode_measures=_spread_episode if spread else None)
+    spread, goals = name == "simple_spread", name in GOAL_SCENARIOS
+    step, episode = (_spread_step, _spread_episode) if spread else (_goal_step, _goal_episode) if goals else (None, None)
+    return ParallelWorld(f"mpe:{name}", env, seed=seed, max_steps=max_steps, measures=measures(name),
+                         positions=_agents, scenery=_landmarks, step_measures=step, episode_measures=episode)

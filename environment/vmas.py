@@ -17,7 +17,13 @@ here (0.9 s for 512 copies, against 1 ms for all of them at once), so a copy's s
 What every agent is given: its own observation; the world's state is every agent's observation
 concatenated in agent order (VMAS has no global state). Positions are the agents' ``state.pos``;
 the pictures show copy 0 and its landmarks. ``vmas:simple_spread`` also measures, like
-``mpe:simple_spread``, the mean over the steps of each landmark's distance to its nearest agent.
+``mpe:simple_spread``, the mean over the steps of each landmark's distance to its nearest agent;
+``vmas:simple_speaker_listener`` and ``vmas:simple_reference``, like their MPE versions, the mean
+over the steps of each goal's distance (an agent to its goal landmark).
+
+Agents of different kinds (simple_speaker_listener's speaker, 3 values observed and
+Discrete(27) actions with VMAS's discrete communication, and listener, 11 values and
+Discrete(9)) each get their own space (:class:`environment.world.Spaces`' ``unlike``).
 """
 
 from __future__ import annotations
@@ -32,6 +38,17 @@ SPREAD_MEASURES = (
     Measure("landmark_distance", float, per_agent=False,
             description="mean over the steps of each landmark's distance to its nearest agent (mean over the copies)"),
 )
+GOAL_MEASURES = (
+    Measure("goal_distance", float, per_agent=False,
+            description="mean over the steps and goals of the distance between a goal's agent and its goal landmark "
+                        "(the scenario's reward is minus its square; mean over the copies)"),
+)
+GOAL_SCENARIOS = ("simple_speaker_listener", "simple_reference")  # an agent's goal: another agent (goal_a) to a landmark (goal_b)
+
+
+def measures(name: str) -> tuple[Measure, ...]:
+    """The scenario's own measures (``vmas:NAME``)."""
+    return SPREAD_MEASURES if name == "simple_spread" else GOAL_MEASURES if name in GOAL_SCENARIOS else ()
 
 
 def _vmas():
@@ -87,7 +104,8 @@ class VmasWorld:
                            "(and a topology of that many agents)")
         self.spaces = self._describe(continuous)
         self.spread = name == "simple_spread"
-        self.measures = SPREAD_MEASURES if self.spread else ()
+        self.goals = name in GOAL_SCENARIOS
+        self.measures = measures(name)
         self._obs: np.ndarray | None = None
         self._distances: list[np.ndarray] = []
         self.t = 0
@@ -161,6 +179,8 @@ class VmasWorld:
         self.t += 1
         if self.spread:
             self._distances.append(self._landmark_distance())
+        elif self.goals:
+            self._distances.append(self._goal_distance())
         terminated = dones.detach().numpy().astype(bool)
         truncated = ~terminated & (self.t >= self.max_steps)
         return BatchStep(np.stack([r.detach().numpy() for r in rewards], axis=1).astype(np.float64), terminated, truncated)
@@ -172,6 +192,12 @@ class VmasWorld:
         d = np.linalg.norm(marks[:, :, None, :] - agents[:, None, :, :], axis=-1)  # (B, L, N)
         return d.min(axis=2).mean(axis=1)
 
+    def _goal_distance(self) -> np.ndarray:
+        """(B,): the mean over the goals of the distance between each goal's agent and its landmark."""
+        d = [np.linalg.norm((a.goal_a.state.pos - a.goal_b.state.pos).detach().numpy().astype(np.float64), axis=-1)
+             for a in self.env.agents if getattr(a, "goal_a", None) is not None and getattr(a, "goal_b", None) is not None]
+        return np.mean(d, axis=0) if d else np.zeros(self.copies)
+
     def get_rng_state(self) -> dict:
         return {}  # (every round is reseeded: there is no random state to checkpoint)
 
@@ -179,9 +205,9 @@ class VmasWorld:
         pass
 
     def episode_measures(self, positions: np.ndarray, rewards: np.ndarray, lengths: np.ndarray) -> dict[str, list]:
-        if not self.spread or not self._distances:
+        if not self.measures or not self._distances:
             return {}
         d = np.stack(self._distances)  # (T, B)
         mask = np.arange(len(d))[:, None] < lengths[None, :]
         per_copy = (d * mask).sum(axis=0) / np.maximum(lengths, 1)
-        return {"landmark_distance": [float(per_copy.mean())] * self.spaces.agents}
+        return {self.measures[0].name: [float(per_copy.mean())] * self.spaces.agents}

@@ -142,14 +142,14 @@ def measures_of(cfg) -> tuple[Measure, ...]:
         from environment.grid import GRID_MEASURES
 
         return GRID_MEASURES
-    if cfg.env == "mpe:simple_spread":
-        from environment.mpe import SPREAD_MEASURES
+    if kind(cfg.env) == "mpe":
+        from environment.mpe import measures
 
-        return SPREAD_MEASURES
-    if cfg.env == "vmas:simple_spread":
-        from environment.vmas import SPREAD_MEASURES as VMAS_SPREAD
+        return measures(cfg.env[4:])
+    if kind(cfg.env) == "vmas":
+        from environment.vmas import measures as vmas_measures
 
-        return VMAS_SPREAD
+        return vmas_measures(cfg.env[5:])
     return ()
 
 

@@ -78,6 +78,11 @@ class RunData:
     first_suspected: dict  # agent -> the first episode (0-based) in which a cooperative agent suspected it
     positions: dict[tuple, np.ndarray] | None = None  # from a record: the plotted episodes' positions and scenery
     part: str = "1/1"  # the part of its grid the run was made in (swarm reproduce --part)
+    names: tuple[str, ...] = ()  # the world's names of its agents, where they are unlike (episodes.csv's name)
+
+    def agent_label(self, i: int) -> str:
+        """How the figures call agent ``i`` (0-based id): ``Agent i+1``, with its world's name where it has one."""
+        return f"Agent {i + 1}" + (f" ({self.names[i]})" if i < len(self.names) and self.names[i] else "")
 
     def measure(self, name: str) -> np.ndarray:
         """(E, N) values of one of the world's measures (NaN where the world has none)."""
@@ -153,7 +158,7 @@ class RunData:
         return None if traj is None or "scenery" not in traj else traj["scenery"][episode - 1]
 
 
-BASE_COLUMNS = frozenset({"episode", "agent", "behaviour", "topology", "reward", "steps", "terminated", "objective",
+BASE_COLUMNS = frozenset({"episode", "agent", "name", "behaviour", "topology", "reward", "steps", "terminated", "objective",
                           "aggregator"})
 
 
@@ -172,6 +177,8 @@ def _arrays(run_dir: Path, agents: int) -> dict[str, np.ndarray]:
         "to_malicious": np.full((E, agents, len(SHARED_NETS)), np.nan),
         "training": np.full((E, agents, len(TRAINING_MEASURES)), np.nan),
     }
+    named = {r["agent"]: r["name"] for r in rows if r.get("name")}  # (a world of unlike agents names them)
+    out["names"] = tuple(named.get(i, "") for i in range(agents)) if named else ()
     for r in rows:
         k, i = index[r["episode"]], r["agent"]
         out["rewards"][k, i] = r["reward"]

@@ -111,7 +111,7 @@ def figure_positions(rows: list[tuple[str, Group | None]], title: str, path: Pat
             length = len(positions) - 1
             for i in range(positions.shape[1]):
                 ax.plot(np.arange(length + 1), positions[:, i], color=agent_colour(i), lw=1.0,
-                        label=f"Agent {i + 1}" + (" (malicious)" if i in bad else ""))
+                        label=run.agent_label(i) + (" (malicious)" if i in bad else ""))
             ax.axhline(target, color="black", ls="--", lw=0.8, label=f"consensus cell {target}")
             ax.set_title(f"{label}, episode {episode} (seed {run.seed})", fontsize=9)
             ax.set_xlabel("step")

@@ -30,7 +30,7 @@ def _draw(ax, run: RunData, episode: int, upto: int | None = None) -> None:
     for i in range(positions.shape[1]):
         c = agent_colour(i)
         ax.plot(shown[:, i, 0], shown[:, i, 1], color=c, lw=1.0, alpha=0.8,
-                label=f"Agent {i + 1}" + (" (malicious)" if i in bad else ""))
+                label=run.agent_label(i) + (" (malicious)" if i in bad else ""))
         ax.scatter(shown[0, i, 0], shown[0, i, 1], color=c, marker="o", s=18, zorder=4)
         ax.scatter(shown[-1, i, 0], shown[-1, i, 1], color=c, marker="s", s=30, zorder=4, edgecolor="black")
     lim = max(1.2, float(np.nanmax(np.abs(positions))) * 1.05)
