@@ -90,6 +90,31 @@ def test_a_world_defined_in_a_test_file_runs_everywhere_with_the_same_numbers(cl
                              "--malicious", "1:strategic"], "environment", "lockstep")
 
 
+def test_simple_speaker_listener_under_the_paper_learner_gives_the_same_numbers_everywhere(clean):
+    """Unlike agents (a speaker observing 3 values with Discrete(3), a listener observing 11 with
+    Discrete(5)) under the paper learner, a malicious listener named by its world's name: the
+    swarm's environment rollout against lockstep in one process; its names and goal_distance in
+    episodes.csv, the mean over the steps of the listener's distance to the goal landmark."""
+    zen, _ = runs(clean, "listener", ["--env", "mpe:simple_speaker_listener", "--agents", "2", "--episodes", "2", "--steps",
+                                      "12", "--seed", "3", "--malicious", "listener_0:adversarial"], "environment", "lockstep")
+    lines = (zen / "episodes.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[:3] == ["episode", "agent", "name"] and "goal_distance" in header
+    rows = [dict(zip(header, line.split(","), strict=True)) for line in lines[1:]]
+    assert [(r["name"], r["behaviour"]) for r in rows[:2]] == [("speaker_0", "cooperative"), ("listener_0", "adversarial")]
+    with np.load(zen / "trajectories.npz") as z:
+        positions, scenery = z["positions"][0], z["scenery"][0]  # episode 0: (T+1, 2, 2), the 3 landmarks
+    from environment.mpe import factory
+    from environment.world import episode_seed
+
+    env = factory("simple_speaker_listener", 2, 12, {})()
+    env.reset(seed=episode_seed(3, 0, 0))
+    goal = env.unwrapped.world.agents[0].goal_b.state.p_pos
+    expected = np.linalg.norm(positions[1:, 1] - goal, axis=-1).mean()
+    assert float(rows[0]["goal_distance"]) == pytest.approx(expected, rel=1e-9)
+    assert any(np.allclose(goal, mark) for mark in scenery)
+
+
 def test_simple_spreads_measures_are_its_benchmark_data(swarm, tmp_path):
     """landmark_distance: the mean over the steps s_1..s_T of each landmark's distance to its
     nearest agent, from the run's own positions and landmarks; collisions: at most one per other agent and step."""

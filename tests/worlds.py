@@ -94,14 +94,17 @@ class Unlike(ParallelEnv):
     ``walker`` that sees only its own cell (1 value) and moves -2..+2 (Discrete(5)); a ``pusher``
     that sees its cell and the mean cell (2 values) and moves by a force in Box(-1, 1, (1,))
     (rounded). Every agent is rewarded by minus the mean distance of the three to the goal.
-    ``state_change``: ``state()`` grows by a value after the first step (refused); ``leaver``:
-    the walker leaves at step 3 (refused)."""
+    ``state()``: the three cells and the goal (4 values); ``stateless``: none (the critics then see
+    the observations concatenated, 3 + 1 + 2 values). ``state_change``: ``state()`` grows by a value
+    after the first step (refused); ``leaver``: the walker leaves at step 3 (refused)."""
 
     metadata = {"name": "unlike_v0"}
 
-    def __init__(self, length: int = 7, max_steps: int = 40, state_change: bool = False, leaver: bool = False) -> None:
+    def __init__(self, length: int = 7, max_steps: int = 40, state_change: bool = False, leaver: bool = False,
+                 stateless: bool = False) -> None:
         self.possible_agents = ["scout", "walker", "pusher"]
         self.length, self.max_steps, self.state_change, self.leaver = length, max_steps, state_change, leaver
+        self.stateless = stateless
         self._obs = {"scout": spaces.Box(0.0, float(length), (3,), dtype=np.float32),
                      "walker": spaces.Box(0.0, float(length), (1,), dtype=np.float32),
                      "pusher": spaces.Box(0.0, float(length), (2,), dtype=np.float32)}
@@ -124,6 +127,8 @@ class Unlike(ParallelEnv):
         return {a: every[a] for a in self.agents}
 
     def state(self):
+        if self.stateless:
+            raise NotImplementedError  # (PettingZoo's way of saying it has none)
         base = np.concatenate([self.cells.astype(np.float32), [np.float32(self.goal)]])
         return np.concatenate([base, [np.float32(0.0)]]) if self.state_change and self.t > 0 else base
 
@@ -162,3 +167,7 @@ def unlike_state_change() -> Unlike:
 
 def unlike_leaving() -> Unlike:
     return Unlike(leaver=True)
+
+
+def unlike_stateless(length: int = 7, max_steps: int = 40) -> Unlike:
+    return Unlike(length, max_steps, stateless=True)
