@@ -357,7 +357,7 @@ class RunConfig(BaseModel):
         return self.model_copy(update={"malicious": [f"{i}:{kind}" for i, kind in resolved]})
 
     def behaviours(self) -> list[str]:
-        kinds = self.malicious_kinds()
+        kinds = self.with_agent_ids().malicious_kinds()  # (agents given by name: by their ids)
         return [kinds.get(i, "cooperative") for i in range(self.agents)]
 
     def resolve_topology(self) -> Topology:
