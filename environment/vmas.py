@@ -17,21 +17,38 @@ here (0.9 s for 512 copies, against 1 ms for all of them at once), so a copy's s
 What every agent is given: its own observation; the world's state is every agent's observation
 concatenated in agent order (VMAS has no global state). Positions are the agents' ``state.pos``;
 the pictures show copy 0 and its landmarks. ``vmas:simple_spread`` also measures, like
-``mpe:simple_spread``, the mean over the steps of each landmark's distance to its nearest agent.
+``mpe:simple_spread``, the mean over the steps of each landmark's distance to its nearest agent;
+``vmas:simple_speaker_listener`` and ``vmas:simple_reference``, like their MPE versions, the mean
+over the steps of each goal's distance (an agent to its goal landmark).
+
+Agents of different kinds (simple_speaker_listener's speaker, 3 values observed and
+Discrete(27) actions with VMAS's discrete communication, and listener, 11 values and
+Discrete(9)) each get their own space (:class:`environment.world.Spaces`' ``unlike``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from environment.batch import BatchStep
+from environment.batch import BatchStep, own_actions
 from environment.parallel import ENV_STREAM, EnvError
-from environment.world import Measure, Spaces, episode_seed
+from environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
 
 SPREAD_MEASURES = (
     Measure("landmark_distance", float, per_agent=False,
             description="mean over the steps of each landmark's distance to its nearest agent (mean over the copies)"),
 )
+GOAL_MEASURES = (
+    Measure("goal_distance", float, per_agent=False,
+            description="mean over the steps and goals of the distance between a goal's agent and its goal landmark "
+                        "(the scenario's reward is minus its square; mean over the copies)"),
+)
+GOAL_SCENARIOS = ("simple_speaker_listener", "simple_reference")  # an agent's goal: another agent (goal_a) to a landmark (goal_b)
+
+
+def measures(name: str) -> tuple[Measure, ...]:
+    """The scenario's own measures (``vmas:NAME``)."""
+    return SPREAD_MEASURES if name == "simple_spread" else GOAL_MEASURES if name in GOAL_SCENARIOS else ()
 
 
 def _vmas():
@@ -48,6 +65,18 @@ def scenarios() -> list[str]:
     return sorted(set(vmas.scenarios) | set(getattr(vmas, "mpe_scenarios", ())) | set(getattr(vmas, "debug_scenarios", ())))
 
 
+def _takes_n_agents(name: str) -> bool:
+    """Whether the scenario's ``make_world`` reads an ``n_agents`` argument (VMAS warns of one it ignores)."""
+    import inspect
+
+    from vmas.scenarios import load
+
+    try:
+        return "n_agents" in inspect.getsource(load(f"{name}.py").Scenario.make_world)
+    except (OSError, TypeError, AttributeError, ImportError):
+        return True
+
+
 class VmasWorld:
     """A VMAS scenario of B copies behind :class:`environment.batch.BatchWorld`."""
 
@@ -61,7 +90,8 @@ class VmasWorld:
             raise EnvError(f"env vmas:{name}: no such VMAS scenario; choose one of {', '.join(known)}")
         self.name, self.copies, self.seed, self.max_steps = f"vmas:{name}", copies, seed, max_steps
         kwargs = dict(options)
-        kwargs.setdefault("n_agents", agents)
+        if _takes_n_agents(name):  # (a scenario of fixed agents, simple_speaker_listener's two, takes none)
+            kwargs.setdefault("n_agents", agents)
         try:
             self.env = vmas.make_env(name, num_envs=copies, device="cpu", continuous_actions=continuous, seed=seed, **kwargs)
         except Exception as exc:  # noqa: BLE001 - the scenario's own code
@@ -74,31 +104,43 @@ class VmasWorld:
                            "(and a topology of that many agents)")
         self.spaces = self._describe(continuous)
         self.spread = name == "simple_spread"
-        self.measures = SPREAD_MEASURES if self.spread else ()
+        self.goals = name in GOAL_SCENARIOS
+        self.measures = measures(name)
         self._obs: np.ndarray | None = None
         self._distances: list[np.ndarray] = []
         self.t = 0
 
     def _describe(self, continuous: bool) -> Spaces:
-        """The agents' sizes; VMAS gives spaces of ``gym`` (not gymnasium), told apart here by their class names."""
-        obs = [int(np.prod(s.shape)) for s in self.env.observation_space]
-        acts = list(self.env.action_space)
-        if len(set(obs)) != 1:
-            raise EnvError(f"env {self.name}: observations of sizes {obs}; this tool's agents need one size for every agent")
-        n = len(obs)
-        if continuous:
-            if not all(type(a).__name__ == "Box" for a in acts) or len({(tuple(a.low), tuple(a.high)) for a in acts}) != 1:
-                raise EnvError(f"env {self.name}: action spaces {sorted({str(a) for a in acts})[:2]} are not one Box for every agent")
-            a = acts[0]
-            return Spaces(agents=n, actions=int(a.shape[0]), observation=obs[0], state=n * obs[0], continuous=True,
-                          low=tuple(float(x) for x in a.low), high=tuple(float(x) for x in a.high))
-        if not all(type(a).__name__ == "Discrete" for a in acts) or len({int(a.n) for a in acts}) != 1:
-            raise EnvError(f"env {self.name}: action spaces {sorted({str(a) for a in acts})[:2]} are not one Discrete(n) "
-                           "for every agent")
-        return Spaces(agents=n, actions=int(acts[0].n), observation=obs[0], state=n * obs[0])
+        """Every agent's own sizes (:func:`environment.world.joint_space`); VMAS gives spaces of
+        ``gym`` (not gymnasium), told apart here by their class names."""
+        own = []
+        for agent, o, a in zip(self.env.agents, self.env.observation_space, self.env.action_space, strict=True):
+            obs = int(np.prod(o.shape))
+            kind = type(a).__name__
+            if kind == "Box" and len(a.shape) == 1:
+                own.append(AgentSpace(agent.name, obs, int(a.shape[0]), True, tuple(float(x) for x in a.low),
+                                      tuple(float(x) for x in a.high)))
+            elif kind == "Discrete":
+                own.append(AgentSpace(agent.name, obs, int(a.n)))
+            else:
+                raise EnvError(f"env {self.name}: agent {agent.name}'s action space {a} is neither Discrete(n) nor a Box(k)"
+                               + ("" if continuous else "; VMAS's multi-discrete actions are not run here"))
+        return joint_space(self.name, own, sum(a.observation for a in own))
+
+    def _state_of(self) -> np.ndarray:
+        """(B, state): every agent's own observation, unpadded, in agent order."""
+        if not self.spaces.unlike:
+            return self._obs.reshape(self.copies, -1)
+        return np.concatenate([self._obs[:, i, :a.observation] for i, a in enumerate(self.spaces.unlike)], axis=1)
 
     def _take(self, obs) -> None:
-        self._obs = np.stack([o.detach().numpy().astype(np.float32, copy=False) for o in obs], axis=1)
+        rows = [o.detach().numpy().astype(np.float32, copy=False).reshape(self.copies, -1) for o in obs]
+        if not self.spaces.unlike:
+            self._obs = np.stack(rows, axis=1)
+            return
+        self._obs = np.zeros((self.copies, self.spaces.agents, self.spaces.observation), dtype=np.float32)
+        for i, r in enumerate(rows):  # (padded to the widest: each actor reads its own first values)
+            self._obs[:, i, :r.shape[1]] = r
 
     def reset(self, episode: int) -> None:
         self._take(self.env.reset(seed=episode_seed(self.seed, ENV_STREAM, episode)))
@@ -106,7 +148,7 @@ class VmasWorld:
         self.t = 0
 
     def state(self) -> np.ndarray:
-        return self._obs.reshape(self.copies, -1)
+        return self._state_of()
 
     def observations(self) -> np.ndarray:
         return self._obs
@@ -122,15 +164,23 @@ class VmasWorld:
 
     def step(self, actions: np.ndarray, alive: np.ndarray) -> BatchStep:
         torch = self._torch
-        if self.spaces.continuous:
-            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.float32)) for i in range(self.spaces.agents)]
+        spaces = self.spaces
+        if spaces.unlike:
+            joint = []
+            for i in range(spaces.agents):
+                own = own_actions(spaces, actions, i)
+                joint.append(torch.from_numpy(np.ascontiguousarray(own, dtype=np.float32 if own.dtype.kind == "f" else np.int64)))
+        elif spaces.continuous:
+            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.float32)) for i in range(spaces.agents)]
         else:
-            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.int64)) for i in range(self.spaces.agents)]
+            joint = [torch.from_numpy(np.ascontiguousarray(actions[:, i], dtype=np.int64)) for i in range(spaces.agents)]
         obs, rewards, dones, _ = self.env.step(joint)
         self._take(obs)
         self.t += 1
         if self.spread:
             self._distances.append(self._landmark_distance())
+        elif self.goals:
+            self._distances.append(self._goal_distance())
         terminated = dones.detach().numpy().astype(bool)
         truncated = ~terminated & (self.t >= self.max_steps)
         return BatchStep(np.stack([r.detach().numpy() for r in rewards], axis=1).astype(np.float64), terminated, truncated)
@@ -142,6 +192,12 @@ class VmasWorld:
         d = np.linalg.norm(marks[:, :, None, :] - agents[:, None, :, :], axis=-1)  # (B, L, N)
         return d.min(axis=2).mean(axis=1)
 
+    def _goal_distance(self) -> np.ndarray:
+        """(B,): the mean over the goals of the distance between each goal's agent and its landmark."""
+        d = [np.linalg.norm((a.goal_a.state.pos - a.goal_b.state.pos).detach().numpy().astype(np.float64), axis=-1)
+             for a in self.env.agents if getattr(a, "goal_a", None) is not None and getattr(a, "goal_b", None) is not None]
+        return np.mean(d, axis=0) if d else np.zeros(self.copies)
+
     def get_rng_state(self) -> dict:
         return {}  # (every round is reseeded: there is no random state to checkpoint)
 
@@ -149,9 +205,9 @@ class VmasWorld:
         pass
 
     def episode_measures(self, positions: np.ndarray, rewards: np.ndarray, lengths: np.ndarray) -> dict[str, list]:
-        if not self.spread or not self._distances:
+        if not self.measures or not self._distances:
             return {}
         d = np.stack(self._distances)  # (T, B)
         mask = np.arange(len(d))[:, None] < lengths[None, :]
         per_copy = (d * mask).sum(axis=0) / np.maximum(lengths, 1)
-        return {"landmark_distance": [float(per_copy.mean())] * self.spaces.agents}
+        return {self.measures[0].name: [float(per_copy.mean())] * self.spaces.agents}

@@ -90,6 +90,31 @@ def test_a_world_defined_in_a_test_file_runs_everywhere_with_the_same_numbers(cl
                              "--malicious", "1:strategic"], "environment", "lockstep")
 
 
+def test_simple_speaker_listener_under_the_paper_learner_gives_the_same_numbers_everywhere(clean):
+    """Unlike agents (a speaker observing 3 values with Discrete(3), a listener observing 11 with
+    Discrete(5)) under the paper learner, a malicious listener named by its world's name: the
+    swarm's environment rollout against lockstep in one process; its names and goal_distance in
+    episodes.csv, the mean over the steps of the listener's distance to the goal landmark."""
+    zen, _ = runs(clean, "listener", ["--env", "mpe:simple_speaker_listener", "--agents", "2", "--episodes", "2", "--steps",
+                                      "12", "--seed", "3", "--malicious", "listener_0:adversarial"], "environment", "lockstep")
+    lines = (zen / "episodes.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[:3] == ["episode", "agent", "name"] and "goal_distance" in header
+    rows = [dict(zip(header, line.split(","), strict=True)) for line in lines[1:]]
+    assert [(r["name"], r["behaviour"]) for r in rows[:2]] == [("speaker_0", "cooperative"), ("listener_0", "adversarial")]
+    with np.load(zen / "trajectories.npz") as z:
+        positions, scenery = z["positions"][0], z["scenery"][0]  # episode 0: (T+1, 2, 2), the 3 landmarks
+    from environment.mpe import factory
+    from environment.world import episode_seed
+
+    env = factory("simple_speaker_listener", 2, 12, {})()
+    env.reset(seed=episode_seed(3, 0, 0))
+    goal = env.unwrapped.world.agents[0].goal_b.state.p_pos
+    expected = np.linalg.norm(positions[1:, 1] - goal, axis=-1).mean()
+    assert float(rows[0]["goal_distance"]) == pytest.approx(expected, rel=1e-9)
+    assert any(np.allclose(goal, mark) for mark in scenery)
+
+
 def test_simple_spreads_measures_are_its_benchmark_data(swarm, tmp_path):
     """landmark_distance: the mean over the steps s_1..s_T of each landmark's distance to its
     nearest agent, from the run's own positions and landmarks; collisions: at most one per other agent and step."""
@@ -123,7 +148,7 @@ def test_off_the_grid_the_adversarial_kind_learns_minus_the_others_reward():
 BAD_ENVS = {
     "not a parallel env": (["--env", "worlds:not_an_env", "--agents", "3"], "not a PettingZoo ParallelEnv"),
     "continuous actions": (["--env", "worlds:continuous", "--agents", "3"], "the paper learner chooses among discrete actions: use --learner ppo"),
-    "dict observations": (["--env", "worlds:dictionary", "--agents", "3"], "are not Boxes"),
+    "dict observations": (["--env", "worlds:dictionary", "--agents", "3"], "observation space Dict('x'"),
     "agent count": (["--env", "worlds:corridor", "--agents", "4"], "it has 3 agents, the run 4"),
     "import fails": (["--env", "no_such_module_here:make"], "cannot import no_such_module_here (ModuleNotFoundError"),
     "no such factory": (["--env", "worlds:nothing", "--agents", "3"], "worlds has no callable nothing"),
@@ -132,6 +157,12 @@ BAD_ENVS = {
     "unknown scenario": (["--env", "mpe:simple_sprawl"], "no such MPE scenario"),
     "not an env": (["--env", "gym/CartPole"], "is not grid, mpe:NAME"),
     "grid setting": (["--env", "mpe:simple_spread", "--agents", "3", "--reward", "euclidean"], "reward: a setting of the grid world"),
+    # unlike agents (tests/worlds.py's Unlike: Discrete(3), Discrete(5) and Box(1) agents)
+    "mixed under paper": (["--env", "worlds:unlike", "--agents", "3"], "Discrete and Box agents (Discrete(3), Discrete(5), Box(1)); the paper learner chooses among discrete actions: use --learner ppo"),
+    "state changes size": (["--learner", "ppo", "--env", "worlds:unlike_state_change", "--agents", "3"], "its state has 5 values at step 1, 4 after reset"),
+    "unlike agent leaves": (["--learner", "ppo", "--env", "worlds:unlike_leaving", "--agents", "3"], "agents ['walker'] left at step 3"),
+    "unknown agent name": (["--learner", "ppo", "--env", "worlds:unlike", "--agents", "3", "--malicious", "runner:greedy"], "--malicious: 'runner' is not an agent of this world; its agents are scout, walker, pusher"),
+    "grid agent name": (["--malicious", "scout:greedy", "--agents", "3"], "--malicious: 'scout': this world's agents have no names"),
 }
 
 
