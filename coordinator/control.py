@@ -82,43 +82,67 @@ def operator_credentials(run_dir: Path, info: dict, path: Path | None = None) ->
     return creds
 
 
-def send(run_dir: Path, command: Command, timeout: float = 10.0, credentials: Path | None = None) -> dict:
-    """Send ``command`` to the coordinator of the run in ``run_dir`` as its operator (with the
-    credentials in ``credentials``, else the run's ``credentials/operator.cred``); return its reply's data."""
-    info = run_info(run_dir)
+class Connection:
+    """An operator's open session with the coordinator of the run in ``run_dir`` (with the
+    credentials in ``credentials``, else the run's ``credentials/operator.cred``), for a client that
+    asks many times (``swarm web``); :func:`send` opens one for a single command.
+    Raises :class:`ControlError` when the run cannot be reached."""
 
-    def ended() -> ControlError:
-        done = (Path(run_dir) / "summary.json").exists() or last_event(run_dir) == "finish"
-        how = "has finished" if done else "is not running (its coordinator is gone; see `swarm resume`)"
-        return ControlError(f"--run {run_dir}: the run {how}")
-
-    if not coordinator_alive(info):
-        raise ended()
-    keys = Keys(info["run_id"])
-    creds = operator_credentials(run_dir, info, credentials)
-    base = info.get("zenoh_config")
-    access = BusAccess(creds, info["hub"], embedded=info.get("embedded_hub", True),
-                       base=Path(base) if base else None)
-    try:
-        here = os.getcwd()
-        os.chdir(info.get("cwd") or here)  # relative certificate paths resolve as for the coordinator
+    def __init__(self, run_dir: Path, credentials: Path | None = None) -> None:
+        self.run_dir = run_dir
+        self.info = info = run_info(run_dir)
+        if not coordinator_alive(info):
+            raise self.ended()
+        keys = Keys(info["run_id"])
+        self.key = keys.command
+        self.creds = creds = operator_credentials(run_dir, info, credentials)
+        base = info.get("zenoh_config")
+        access = BusAccess(creds, info["hub"], embedded=info.get("embedded_hub", True),
+                           base=Path(base) if base else None)
         try:
-            session = access.client()
-        finally:
-            os.chdir(here)
-    except zenoh.ZError as exc:
-        # it may be ending while we connect: its bus closes after it has logged the end of the run
-        if last_event(run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(info), 2.0):
-            raise ended() from None
-        raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})") from None
-    with session:
-        answer = ask(session, Sealer(creds, incarnation=time.time_ns()), keys.command, command, timeout)
+            here = os.getcwd()
+            os.chdir(info.get("cwd") or here)  # relative certificate paths resolve as for the coordinator
+            try:
+                self.session = access.client()
+            finally:
+                os.chdir(here)
+        except zenoh.ZError as exc:
+            # it may be ending while we connect: its bus closes after it has logged the end of the run
+            if last_event(run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(info), 2.0):
+                raise self.ended() from None
+            raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})") from None
+        self.sealer = Sealer(creds, incarnation=time.time_ns())
+
+    def ended(self) -> ControlError:
+        done = (Path(self.run_dir) / "summary.json").exists() or last_event(self.run_dir) == "finish"
+        how = "has finished" if done else "is not running (its coordinator is gone; see `swarm resume`)"
+        return ControlError(f"--run {self.run_dir}: the run {how}")
+
+    def ask(self, command: Command, timeout: float = 10.0) -> dict:
+        """Send ``command`` to the coordinator; return its reply's data."""
+        answer = ask(self.session, self.sealer, self.key, command, timeout)
         if answer is not None:
             if not answer.ok:
                 raise ControlError(answer.error)
             return answer.data
-    # It may have ended while we asked: it stops answering once it has logged the end of the run,
-    # and then takes a moment to see its processes out.
-    if last_event(run_dir) in ENDINGS or not coordinator_alive(info):
-        raise ended()
-    raise ControlError(f"--run {run_dir}: the coordinator did not answer within {timeout:g} s")
+        # It may have ended while we asked: it stops answering once it has logged the end of the run,
+        # and then takes a moment to see its processes out.
+        if last_event(self.run_dir) in ENDINGS or not coordinator_alive(self.info):
+            raise self.ended()
+        raise ControlError(f"--run {self.run_dir}: the coordinator did not answer within {timeout:g} s")
+
+    def close(self) -> None:
+        self.session.close()
+
+    def __enter__(self) -> "Connection":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def send(run_dir: Path, command: Command, timeout: float = 10.0, credentials: Path | None = None) -> dict:
+    """Send ``command`` to the coordinator of the run in ``run_dir`` as its operator (with the
+    credentials in ``credentials``, else the run's ``credentials/operator.cred``); return its reply's data."""
+    with Connection(run_dir, credentials) as connection:
+        return connection.ask(command, timeout)

@@ -29,6 +29,96 @@ def _control(run_dir: Path, command, credentials: Optional[Path] = None) -> dict
         fail(str(exc))
 
 
+class Refused(Exception):
+    """A control command refused: its one-line message, as the CLI prints it after ``error: ``."""
+
+
+def _ask(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
+    from coordinator.control import ControlError, send
+
+    try:
+        return send(run_dir, command, credentials=credentials)
+    except ControlError as exc:
+        raise Refused(str(exc)) from None
+
+
+def _takes_effect(data: dict) -> str:
+    return "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
+
+
+# The control commands, as functions: the CLI commands below and the web page (swarm web) call
+# these, so both refuse the same input with the same line and say the same thing when it is done.
+
+def inject_behaviour(run: Path, agent_id: int, behaviour: str, at_episode: Optional[int] = None,
+                     credentials: Optional[Path] = None) -> str:
+    """``swarm inject``: the line it prints; raises :class:`Refused`."""
+    from agent.behaviours import canonical
+    from coordinator.commands import requester
+    from protocol.messages import Command
+
+    try:
+        behaviour = canonical(behaviour)
+    except ValueError as exc:
+        raise Refused(f"--behaviour: {exc}") from None
+    data = _ask(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()),
+                credentials)
+    return f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({_takes_effect(data)})"
+
+
+def change_aggregator(run: Path, aggregator: str, trim: Optional[int] = None, clip: Optional[float] = None,
+                      at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
+    """``swarm defend``: the line it prints; raises :class:`Refused`."""
+    from agent.aggregators import AGGREGATORS
+    from coordinator.commands import requester
+    from protocol.messages import Command
+
+    if aggregator not in AGGREGATORS:
+        raise Refused(f"--aggregator: unknown aggregator {aggregator!r}; choose one of {', '.join(AGGREGATORS)}")
+    if trim is not None and trim < 0:
+        raise Refused(f"--trim: H={trim} must be 0 or more")
+    if clip is not None and not clip > 0:
+        raise Refused(f"--clip: tau={clip} must be more than 0")
+    data = _ask(run, Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
+                             requester=requester()), credentials)
+    return f"aggregator {aggregator} takes effect at episode {data['episode']} ({_takes_effect(data)})"
+
+
+def switch_rollout(run: Path, mode: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
+    """``swarm rollout``: the line it prints; raises :class:`Refused`."""
+    from coordinator.commands import requester
+    from protocol.messages import Command
+
+    if mode not in ("environment", "lockstep"):
+        raise Refused(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
+    data = _ask(run, Command(op="rollout", rollout=mode, at_episode=at_episode, requester=requester()), credentials)
+    return f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode {data['episode']} on"
+
+
+def apply_topology(run: Path, file: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
+    """``swarm topology apply``: the line it prints; raises :class:`Refused`."""
+    from config import load_config_file
+    from coordinator.commands import requester
+    from coordinator.control import ControlError, run_info
+    from protocol.messages import Command
+
+    try:
+        run_info(run)
+        n_agents = int(load_config_file(run / "config.yaml")["agents"])
+        topo = load_topology(file, n_agents)
+    except (ControlError, TopologyError, ConfigError, KeyError) as exc:
+        raise Refused(str(exc)) from None
+    data = _ask(run, Command(op="topology", topology_name=topo.name, edges=list(topo.edges),
+                             at_episode=at_episode, requester=requester()), credentials)
+    return f"topology {topo.name} takes effect at episode {data['episode']} ({_takes_effect(data)})"
+
+
+def _say(action, *args) -> None:
+    try:
+        typer.echo(action(*args))
+    except Refused as exc:
+        fail(str(exc))
+
+
 @app.command()
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
@@ -38,17 +128,7 @@ def inject(
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
     """Switch an agent of a running swarm to an adversary kind (or back) at an episode boundary."""
-    from agent.behaviours import canonical
-    from coordinator.commands import requester
-    from protocol.messages import Command
-
-    try:
-        behaviour = canonical(behaviour)
-    except ValueError as exc:
-        fail(f"--behaviour: {exc}")
-    data = _control(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()), credentials)
-    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
-    typer.echo(f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({round_})")
+    _say(inject_behaviour, run, agent_id, behaviour, at_episode, credentials)
 
 
 @app.command()
@@ -61,20 +141,7 @@ def defend(
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
     """Switch every agent of a running swarm to another aggregator at an episode boundary."""
-    from agent.aggregators import AGGREGATORS
-    from coordinator.commands import requester
-    from protocol.messages import Command
-
-    if aggregator not in AGGREGATORS:
-        fail(f"--aggregator: unknown aggregator {aggregator!r}; choose one of {', '.join(AGGREGATORS)}")
-    if trim is not None and trim < 0:
-        fail(f"--trim: H={trim} must be 0 or more")
-    if clip is not None and not clip > 0:
-        fail(f"--clip: tau={clip} must be more than 0")
-    data = _control(run, Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
-                                 requester=requester()), credentials)
-    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
-    typer.echo(f"aggregator {aggregator} takes effect at episode {data['episode']} ({round_})")
+    _say(change_aggregator, run, aggregator, trim, clip, at_episode, credentials)
 
 
 @app.command()
@@ -85,13 +152,7 @@ def rollout(
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode played so (default: the next one)"),
 ) -> None:
     """Switch how a running swarm plays its episodes, at an episode boundary; the numbers do not change."""
-    from coordinator.commands import requester
-    from protocol.messages import Command
-
-    if mode not in ("environment", "lockstep"):
-        fail(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
-    data = _control(run, Command(op="rollout", rollout=mode, at_episode=at_episode, requester=requester()), credentials)
-    typer.echo(f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode {data['episode']} on")
+    _say(switch_rollout, run, mode, at_episode, credentials)
 
 
 @app.command()
@@ -201,21 +262,7 @@ def topology_apply(
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph (default: the next one)"),
 ) -> None:
     """Switch a running swarm to another graph; every agent changes weights at the same round."""
-    from config import load_config_file
-    from coordinator.commands import requester
-    from coordinator.control import ControlError, run_info
-    from protocol.messages import Command
-
-    try:
-        run_info(run)
-        n_agents = int(load_config_file(run / "config.yaml")["agents"])
-        topo = load_topology(file, n_agents)
-    except (ControlError, TopologyError, ConfigError, KeyError) as exc:
-        fail(str(exc))
-    data = _control(run, Command(op="topology", topology_name=topo.name, edges=list(topo.edges),
-                                 at_episode=at_episode, requester=requester()), credentials)
-    round_ = "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
-    typer.echo(f"topology {topo.name} takes effect at episode {data['episode']} ({round_})")
+    _say(apply_topology, run, file, at_episode, credentials)
 
 
 @topology_app.command("generate")
