@@ -43,6 +43,7 @@ def run(
     out: Optional[Path] = typer.Option(None, "--out", parser=out_path, help="run directory, refused if it holds a run (default: runs/REWARD__MODE__SCHEDULE__seedS__TIME)"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
     tensorboard: Optional[Path] = typer.Option(None, "--tensorboard", metavar="DIR", help="also write TensorBoard event files into DIR/<run directory name> (needs the tensorboard extra)"),
+    web: bool = typer.Option(False, "--web", help="also serve the run's live page (swarm web, as a process of its own; its URL is printed; the web extra)"),
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
     deploy_fields = {f.path for f in DEPLOY_FLAGS}
@@ -72,11 +73,11 @@ def run(
             fail("--listen and --connect exclude each other: the hub is either this process or a router")
     elif deploying:
         fail(f"{', '.join(flag_names(DEPLOY_FLAGS)[k] for k in deploying)}: only for --transport zenoh")
-    raise typer.Exit(execute(resolved, out, progress, deployment=deployment, tensorboard=tensorboard))
+    raise typer.Exit(execute(resolved, out, progress, deployment=deployment, tensorboard=tensorboard, web=web))
 
 
 def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = False, deployment=None,
-            tensorboard: Path | None = None) -> int:
+            tensorboard: Path | None = None, web: bool = False) -> int:
     """Run ``cfg`` on its transport, writing ``out``; returns the exit code (130 when interrupted).
 
     With ``resume`` a swarm run interrupted by the loss of its coordinator goes on from its last
@@ -92,13 +93,26 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = Fa
     except OSError as exc:
         fail(f"--out: cannot write {out} ({exc.strerror})")
     try:
-        return _execute_locked(cfg, out, show_progress, resume=resume, deployment=deployment, tensorboard=tensorboard)
+        return _execute_locked(cfg, out, show_progress, resume=resume, deployment=deployment, tensorboard=tensorboard, web=web)
     finally:
         os.close(lock)
 
 
 def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool, deployment,
-                    tensorboard: Path | None) -> int:
+                    tensorboard: Path | None, web: bool = False) -> int:
+    from swarm.web import start_page, stop_page
+
+    pages: list = []  # swarm run --web: the page's process, stopped when the run ends however it ends
+    try:
+        return _execute_writing(cfg, out, show_progress, resume=resume, deployment=deployment, tensorboard=tensorboard,
+                                start=(lambda: start_page(out)) if web else None, pages=pages)
+    finally:
+        for page in pages:
+            stop_page(page)
+
+
+def _execute_writing(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool, deployment,
+                     tensorboard: Path | None, start, pages: list) -> int:
     from coordinator.children import SwarmError
     from coordinator.outputs import RunWriter, TornFile
     from coordinator.progress import episode_progress
@@ -126,6 +140,8 @@ def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: b
                            measures=measures_of(cfg))
     except TornFile as exc:
         fail(str(exc))
+    if start is not None:  # swarm run --web: the page, once config.yaml is there
+        pages.append(start())
     with writer, episode_progress(show_progress) as bar:
         task = bar.add_task("training", total=cfg.episodes, completed=first, team="-")
 
@@ -176,6 +192,7 @@ def run_config(run_dir: Path) -> RunConfig:
 def resume(
     run_dir: Path = typer.Argument(..., help="directory of a swarm run whose coordinator was killed"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
+    web: bool = typer.Option(False, "--web", help="also serve the run's live page (as swarm run --web)"),
 ) -> None:
     """Continue a swarm run from its last completed episode (after its coordinator died)."""
     from coordinator.control import ControlError, coordinator_alive, run_info
@@ -205,4 +222,4 @@ def resume(
         }, {})
     except (ConfigError, KeyError) as exc:
         fail(f"{run_dir / 'run.json'}: {exc}")
-    raise typer.Exit(execute(cfg, run_dir, progress, resume=True, deployment=deployment))
+    raise typer.Exit(execute(cfg, run_dir, progress, resume=True, deployment=deployment, web=web))

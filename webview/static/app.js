@@ -1,0 +1,254 @@
+// The page of swarm web: a snapshot of the run, then updates, as server-sent events (/stream).
+// Every number shown is one the server read from the run's files or its coordinator's status.
+"use strict";
+
+const token = new URLSearchParams(window.location.search).get("token") || "";
+const COLOURS = {
+  cooperative: "#2a9d4b", greedy: "#e5b700", adversarial: "#c0392b", strategic: "#8e44ad",
+  faulty: "#7f8c8d", byzantine: "#ff7f0e", silent: "#2c3e50",
+};
+const AGENT_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+  "#bcbd22", "#17becf"];
+const state = { version: -1, meta: null, episodes: [], events: [], status: {}, completed: 0, updates: 0 };
+window.swarmState = state;  // (for tests and the curious: what the page shows)
+
+const $ = (id) => document.getElementById(id);
+const text = (id, value) => { $(id).textContent = value; };
+const fmt = (x) => (x === null || x === undefined ? "-" : String(x));
+
+function colourOf(behaviour) { return COLOURS[behaviour] || "#555"; }
+
+function connect() {
+  const source = new EventSource("/stream?token=" + encodeURIComponent(token));
+  source.addEventListener("open", () => { setConnection("live"); });
+  source.addEventListener("error", () => { setConnection("lost"); });
+  source.addEventListener("snapshot", (msg) => {
+    const data = JSON.parse(msg.data);
+    state.version = data.version; state.meta = data.meta; state.episodes = data.episodes;
+    state.events = data.events; state.status = data.status; state.completed = data.completed;
+    state.updates += 1;
+    setup();
+    schedule();
+  });
+  source.addEventListener("update", (msg) => {
+    const data = JSON.parse(msg.data);
+    if (data.version <= state.version) return;  // already in the snapshot
+    state.version = data.version;
+    state.episodes.push(...data.episodes);
+    state.events.push(...data.events);
+    if (state.events.length > 1000) state.events.splice(0, state.events.length - 1000);
+    state.status = data.status; state.completed = data.completed;
+    state.updates += 1;
+    schedule();
+  });
+}
+
+function setConnection(how) {
+  const badge = $("connection");
+  badge.textContent = how === "live" ? "live" : "reconnecting";
+  badge.className = "badge " + how;
+}
+
+let pending = false;
+function schedule() {
+  if (pending) return;
+  pending = true;
+  window.requestAnimationFrame(() => { pending = false; render(); });
+}
+
+let setUp = false;
+function setup() {
+  if (setUp || !state.meta) return;
+  setUp = true;
+  const meta = state.meta;
+  text("run-name", meta.run);
+  text("total", meta.episodes);
+  text("setting", `${meta.env}, ${meta.learner}, ${meta.schedule} schedule, ${meta.agents} agents, ${meta.steps} steps, seed ${meta.seed}`);
+  const select = $("inject-agent");
+  for (let i = 0; i < meta.agents; i++) {
+    const option = document.createElement("option");
+    option.value = i; option.textContent = `agent ${i}`;
+    select.appendChild(option);
+  }
+  api("GET", "topologies").then(({ body }) => {
+    const names = $("topology-name-select");
+    for (const name of (body.shipped || [])) {
+      const option = document.createElement("option");
+      option.textContent = name; names.appendChild(option);
+    }
+    state.maxUpload = body.max_upload;
+  });
+}
+
+function render() {
+  if (!state.meta) return;
+  const meta = state.meta, status = state.status || {}, episodes = state.episodes;
+  text("completed", state.completed);
+  $("progress").value = meta.episodes ? state.completed / meta.episodes : 0;
+  const runState = status.state || "-";
+  const badge = $("run-state");
+  badge.textContent = status.running ? `running: playing episode ${status.episode}, consensus round ${status.round}, epoch ${status.epoch}` : runState;
+  badge.className = "badge " + runState;
+  const last = episodes.length ? episodes[episodes.length - 1] : null;
+  text("team-reward", last ? `${last.team} (episode ${last.episode})` : "-");
+  text("rollout", fmt(status.rollout));
+  text("aggregator", fmt(status.aggregator));
+  const topo = status.topology || {};
+  text("topology-name", topo.name ? `${topo.name} (version ${topo.version})` : "-");
+  const suspected = (status.suspected || []).map((i) => `agent ${i}`).join(", ") || "none";
+  const isolated = (status.isolated || []).map((i) => `agent ${i}`).join(", ") || "none";
+  text("suspects", `${suspected} / ${isolated}`);
+  text("pending", (status.pending || []).map((c) => JSON.stringify(c)).join("; ") || "none");
+  renderProcesses(status);
+  renderGraph(status);
+  renderCurves();
+  renderLast(last);
+  renderEvents();
+}
+
+function renderProcesses(status) {
+  const body = $("processes").tBodies[0];
+  body.innerHTML = "";
+  const processes = status.processes || {};
+  if (!Object.keys(processes).length) {
+    const row = body.insertRow();
+    const cell = row.insertCell(); cell.colSpan = 5;
+    cell.textContent = status.running === false ? `no processes: the run is ${status.state}` : "-";
+    return;
+  }
+  for (const [role, proc] of Object.entries(processes)) {
+    const health = proc.running && proc.alive_on_bus ? "ok" : (proc.running ? "starting" : "down");
+    const row = body.insertRow();
+    row.className = "process"; row.dataset.role = role;
+    row.insertCell().textContent = role;
+    row.insertCell().textContent = fmt(proc.pid);
+    const h = row.insertCell(); h.textContent = health; h.className = "health-" + health;
+    row.insertCell().textContent = proc.restarts;
+    row.insertCell().textContent = fmt(proc.phase);
+  }
+}
+
+function renderGraph(status) {
+  const n = state.meta.agents;
+  const behaviours = status.behaviours || [];
+  const suspected = new Set(status.suspected || []), isolated = new Set(status.isolated || []);
+  const xy = [...Array(n).keys()].map((i) => [Math.cos(2 * Math.PI * i / n - Math.PI / 2), Math.sin(2 * Math.PI * i / n - Math.PI / 2)]);
+  const traces = [];
+  const mid = { x: [], y: [], text: [] };
+  for (const [i, j, w] of (status.weights || [])) {
+    traces.push({ type: "scatter", mode: "lines", x: [xy[i][0], xy[j][0]], y: [xy[i][1], xy[j][1]], hoverinfo: "text",
+      text: `${i}-${j}: Metropolis weight ${w}`, line: { width: 1 + 16 * w, color: "#9aa3b5" }, showlegend: false });
+    mid.x.push((xy[i][0] + xy[j][0]) / 2); mid.y.push((xy[i][1] + xy[j][1]) / 2); mid.text.push(w.toFixed(3));
+  }
+  traces.push({ type: "scatter", mode: "text", x: mid.x, y: mid.y, text: mid.text, textfont: { size: 10, color: "#556" },
+    hoverinfo: "skip", showlegend: false });
+  traces.push({ type: "scatter", mode: "markers+text", x: xy.map((p) => p[0]), y: xy.map((p) => p[1]),
+    text: [...Array(n).keys()].map(String), textfont: { color: "#fff", size: 14 }, hoverinfo: "text",
+    hovertext: [...Array(n).keys()].map((i) => `agent ${i}: ${behaviours[i]}${suspected.has(i) ? ", suspected" : ""}${isolated.has(i) ? ", isolated" : ""}`),
+    marker: { size: 36, color: [...Array(n).keys()].map((i) => colourOf(behaviours[i])),
+      symbol: [...Array(n).keys()].map((i) => (isolated.has(i) ? "circle-x" : "circle")),
+      opacity: [...Array(n).keys()].map((i) => (isolated.has(i) ? 0.5 : 1)),
+      line: { width: [...Array(n).keys()].map((i) => (suspected.has(i) ? 5 : 1)),
+        color: [...Array(n).keys()].map((i) => (suspected.has(i) ? "#ff0000" : "#333")) } }, showlegend: false });
+  Plotly.react("graph", traces, {
+    margin: { l: 10, r: 10, t: 10, b: 10 }, xaxis: { visible: false, range: [-1.3, 1.3] },
+    yaxis: { visible: false, range: [-1.3, 1.3], scaleanchor: "x" }, hovermode: "closest",
+  }, { displayModeBar: false, responsive: true });
+  const legend = $("agents");
+  legend.innerHTML = "";
+  for (let i = 0; i < n; i++) {
+    const span = document.createElement("span");
+    span.className = "agent"; span.dataset.agent = i; span.dataset.behaviour = behaviours[i] || "";
+    const dot = document.createElement("i"); dot.style.background = colourOf(behaviours[i]);
+    span.appendChild(dot);
+    const marks = [suspected.has(i) ? "suspected" : "", isolated.has(i) ? "isolated" : ""].filter(Boolean).join(", ");
+    span.appendChild(document.createTextNode(`agent ${i}: ${behaviours[i] || "?"}${marks ? " (" + marks + ")" : ""}`));
+    legend.appendChild(span);
+  }
+}
+
+function lineLayout(title, ytitle) {
+  return { title: { text: title, font: { size: 13 } }, margin: { l: 60, r: 10, t: 30, b: 40 },
+    xaxis: { title: { text: "episode" } }, yaxis: { title: { text: ytitle } }, legend: { orientation: "h", y: -0.25 } };
+}
+
+function renderCurves() {
+  const n = state.meta.agents, episodes = state.episodes, x = episodes.map((e) => e.episode);
+  const config = { displayModeBar: false, responsive: true };
+  Plotly.react("team-plot", [{ x, y: episodes.map((e) => e.team), mode: "lines", name: "team", line: { color: "#1d2330" } }],
+    lineLayout("team reward (mean over agents)", "reward per episode"), config);
+  const perAgent = (get) => [...Array(n).keys()].map((i) => ({ x, y: episodes.map((e) => get(e, i)), mode: "lines",
+    name: `agent ${i}`, line: { color: AGENT_COLOURS[i % AGENT_COLOURS.length] }, connectgaps: false }));
+  Plotly.react("reward-plot", perAgent((e, i) => e.rewards[i]), lineLayout("each agent's reward", "reward per episode"), config);
+  const net = $("net").value;
+  const of = (key) => (e, i) => (e.consensus[net] ? e.consensus[net][key][i] : null);
+  Plotly.react("disagreement-plot", perAgent(of("disagreement")), lineLayout(`disagreement (${net})`, "L2 to the cooperative mean"), config);
+  Plotly.react("malicious-plot", perAgent(of("to_malicious")), lineLayout(`distance to what a malicious agent published (${net})`, "L2"), config);
+}
+
+function renderLast(last) {
+  const body = $("last").tBodies[0];
+  body.innerHTML = "";
+  text("last-episode", last ? last.episode : "-");
+  if (!last) return;
+  const net = $("net").value;
+  for (let i = 0; i < last.rewards.length; i++) {
+    const row = body.insertRow();
+    row.className = "row"; row.dataset.agent = i;
+    const cons = last.consensus[net];
+    for (const value of [i, last.behaviours[i], last.rewards[i], cons ? cons.disagreement[i] : null, cons ? cons.to_malicious[i] : null]) {
+      row.insertCell().textContent = fmt(value);
+    }
+  }
+}
+
+function renderEvents() {
+  const body = $("events").tBodies[0];
+  body.innerHTML = "";
+  const shown = state.events.slice(-200).reverse();
+  for (const ev of shown) {
+    const row = body.insertRow();
+    row.className = "event"; row.dataset.event = ev.event;
+    const rest = Object.fromEntries(Object.entries(ev).filter(([k]) => !["time", "event", "episode", "round"].includes(k)));
+    row.insertCell().textContent = ev.time ? String(ev.time).replace("T", " ").slice(0, 19) : "-";
+    row.insertCell().textContent = fmt(ev.episode);
+    row.insertCell().textContent = ev.event;
+    row.insertCell().textContent = JSON.stringify(rest);
+  }
+}
+
+async function api(method, action, body) {
+  const response = await fetch("/api/" + action, {
+    method, headers: { "Content-Type": "application/json", "X-Token": token },
+    body: body === undefined ? undefined : JSON.stringify(body),
+  });
+  let data;
+  try { data = await response.json(); } catch (e) { data = { ok: false, error: `HTTP ${response.status}` }; }
+  return { status: response.status, body: data };
+}
+
+function answer(ok, message) {
+  const box = $("answer");
+  box.textContent = message;
+  box.className = "answer " + (ok ? "ok" : "error");
+}
+
+for (const form of document.querySelectorAll(".controls form")) {
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    const body = Object.fromEntries(new FormData(form).entries());
+    for (const key of Object.keys(body)) { if (body[key] === "") delete body[key]; }
+    if (form.dataset.action === "topology") {
+      const file = $("topology-file").files[0];
+      if (file) {
+        if (state.maxUpload && file.size > state.maxUpload) { answer(false, `error: ${file.name} is larger than ${state.maxUpload} bytes`); return; }
+        body.filename = file.name; body.text = await file.text(); delete body.name;
+      }
+    }
+    answer(true, "...");
+    const { body: reply } = await api("POST", form.dataset.action, body);
+    answer(reply.ok, reply.ok ? reply.message : reply.error);
+  });
+}
+$("net").addEventListener("change", schedule);
+connect();
