@@ -26,6 +26,7 @@ COPY experiments ./experiments
 COPY config ./config
 COPY runtime ./runtime
 COPY swarm ./swarm
+COPY webview ./webview
 # Every dependency at the version the tests passed with (deploy/constraints.txt), not the newest.
 RUN pip install -c constraints.txt . && rm -rf /src
 

@@ -237,7 +237,8 @@ def test_dockerfile():
 
 
 def test_the_image_installs_pinned_dependencies():
-    """deploy/constraints.txt pins every dependency the project declares, each to one version."""
+    """deploy/constraints.txt pins every dependency the project declares (and the tensorboard and web
+    extras'), each to one version."""
     import tomllib
 
     from packaging.requirements import Requirement
@@ -249,7 +250,8 @@ def test_the_image_installs_pinned_dependencies():
             assert version and not any(c in version for c in "<>=,*"), f"not a pin: {line!r}"
             pins[name.lower().replace("_", "-")] = version
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    for dependency in project["dependencies"] + project["optional-dependencies"]["tensorboard"]:
+    extras = project["optional-dependencies"]
+    for dependency in project["dependencies"] + extras["tensorboard"] + extras["web"]:
         requirement = Requirement(dependency)
         name = requirement.name.lower().replace("_", "-")
         assert name in pins, f"{name} is not pinned in deploy/constraints.txt"
