@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import os
 import signal
 import socket
 import subprocess
@@ -15,6 +16,7 @@ import typer
 from swarm.app import app, fail
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
+NICENESS = 10  # swarm web runs at this lower CPU priority than the run it shows
 
 
 def _bind(host: str, port: int) -> socket.socket:
@@ -65,6 +67,10 @@ def web(
         typer.echo(f"warning: --host {host}: the page and its controls are reachable from other machines; "
                    "anyone with the URL (its token) can change the run", err=True)
     sock = _bind(host, port)
+    try:
+        os.nice(NICENESS)  # the run's processes come first on a shared machine: the page only watches
+    except OSError:
+        pass
     token = new_token()
     application = create_app(run, token, credentials)
     config = uvicorn.Config(application, log_level="warning", access_log=False, timeout_graceful_shutdown=2,

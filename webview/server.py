@@ -35,7 +35,7 @@ from webview.state import RunView
 
 STATIC = Path(__file__).resolve().parent / "static"
 MAX_UPLOAD = 64 * 1024  # bytes: the largest topology file the page takes (ring-20 is 300)
-POLL = 0.1  # seconds between two looks at the run's files
+POLL = 0.2  # seconds between two looks at the run's files
 
 
 def plotly_js() -> Path:
