@@ -88,4 +88,19 @@ class Child:
     restarts: int = 0
 
     def describe_exit(self) -> str:
-        return f"{roles.describe(self.role)} (pid {self.proc.pid}) {describe_exit(self.proc.returncode)}; see {self.log_path}"
+        said = last_error_line(self.log_path)
+        return (f"{roles.describe(self.role)} (pid {self.proc.pid}) {describe_exit(self.proc.returncode)}"
+                f"{f' ({said})' if said else ''}; see {self.log_path}")
+
+
+def last_error_line(log_path: Path, tail: int = 8192) -> str | None:
+    """The last ``error: ...`` line a child wrote to its log (its own one-line reason, e.g. a full
+    disk), without the prefix; None if it wrote none or the log cannot be read."""
+    try:
+        with open(log_path, "rb") as f:
+            f.seek(max(f.seek(0, 2) - tail, 0))
+            text = f.read().decode("utf-8", "replace")
+    except OSError:
+        return None
+    lines = [line.strip() for line in text.splitlines() if line.strip().startswith("error: ")]
+    return lines[-1][len("error: "):][:300] if lines else None

@@ -33,6 +33,10 @@ def _child_main(role: str, body) -> None:
     except RunStopped as exc:
         logging.getLogger("swarm").info("%s", exc)
         raise typer.Exit(3)
+    except OSError as exc:  # a full disk, a directory gone: its one line for the coordinator's error (children.py)
+        logging.getLogger("swarm").exception("%s failed", role)
+        where = f"cannot write {exc.filename}: {exc.strerror}" if exc.filename and exc.strerror else str(exc)
+        fail(where.splitlines()[0] if where else type(exc).__name__, code=1)
     except Exception:
         logging.getLogger("swarm").exception("%s failed", role)
         raise typer.Exit(1)

@@ -72,3 +72,19 @@ def test_a_child_whose_parent_died_before_it_asked_takes_the_signal_at_once():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60,
                        env={**os.environ, "PYTHONPATH": str(ROOT), PARENT_DEATH_ENV: f"{int(signal.SIGTERM)}:1"})
     assert r.returncode == -signal.SIGTERM and "alive" not in r.stdout
+
+
+def test_a_child_that_dies_is_described_with_its_own_error_line(tmp_path):
+    """A child's last ``error:`` line (a full disk, say) is in the coordinator's one line about it."""
+    from coordinator.children import Child, last_error_line
+
+    log = tmp_path / "agent-0.log"
+    log.write_text("2026 agent/0 INFO joined\nTraceback (most recent call last):\n  ...\n"
+                   "error: cannot write /run/x.pt: No space left on device\n")
+    proc = subprocess.Popen([sys.executable, "-c", "raise SystemExit(1)"])
+    proc.wait()
+    line = Child("agent/0", proc, log).describe_exit()
+    assert "exited with code 1 (cannot write /run/x.pt: No space left on device); see " in line, line
+    assert last_error_line(tmp_path / "missing.log") is None
+    log.write_text("no error line here\n")
+    assert "exited with code 1; see" in Child("agent/0", proc, log).describe_exit()
