@@ -15,7 +15,9 @@ here (0.9 s for 512 copies, against 1 ms for all of them at once), so a copy's s
 (seed, round, B) rather than on (seed, round, copy) alone.
 
 What every agent is given: its own observation; the world's state is every agent's observation
-concatenated in agent order (VMAS has no global state). Positions are the agents' ``state.pos``;
+concatenated in agent order (VMAS has no global state), then the episode's elapsed fraction
+t / steps: the ppo learner does not bootstrap at the step budget, so its critic's target depends
+on the steps left, which no VMAS observation holds (docs/algorithm.md, "The time in VMAS's state"). Positions are the agents' ``state.pos``;
 the pictures show copy 0 and its landmarks. ``vmas:simple_spread`` also measures, like
 ``mpe:simple_spread``, the mean over the steps of each landmark's distance to its nearest agent;
 ``vmas:simple_speaker_listener`` and ``vmas:simple_reference``, like their MPE versions, the mean
@@ -125,13 +127,17 @@ class VmasWorld:
             else:
                 raise EnvError(f"env {self.name}: agent {agent.name}'s action space {a} is neither Discrete(n) nor a Box(k)"
                                + ("" if continuous else "; VMAS's multi-discrete actions are not run here"))
-        return joint_space(self.name, own, sum(a.observation for a in own))
+        return joint_space(self.name, own, sum(a.observation for a in own) + 1)  # (+ the time: _state_of)
 
     def _state_of(self) -> np.ndarray:
-        """(B, state): every agent's own observation, unpadded, in agent order."""
-        if not self.spaces.unlike:
-            return self._obs.reshape(self.copies, -1)
-        return np.concatenate([self._obs[:, i, :a.observation] for i, a in enumerate(self.spaces.unlike)], axis=1)
+        """(B, state): every agent's own observation, unpadded, in agent order, then the episode's
+        elapsed fraction t / max_steps. The critic's target, the return to the step budget's end
+        (no bootstrap there), depends on the steps left, which no VMAS observation holds; without
+        it the critic of simple_spread explained under 30 % of the returns' variance in its first
+        100 rounds (with it, 85 % from round 20)."""
+        own = (self._obs.reshape(self.copies, -1) if not self.spaces.unlike else
+               np.concatenate([self._obs[:, i, :a.observation] for i, a in enumerate(self.spaces.unlike)], axis=1))
+        return np.concatenate([own, np.full((self.copies, 1), self.t / self.max_steps, dtype=np.float32)], axis=1)
 
     def _take(self, obs) -> None:
         rows = [o.detach().numpy().astype(np.float32, copy=False).reshape(self.copies, -1) for o in obs]

@@ -129,7 +129,10 @@ def test_adversary_kinds_keep_their_golden_numbers(swarm, tmp_path, name):
 
 
 # Golden numbers of the ppo learner (recorded with it, on the AuthenticAMD-AVX2 family: commit "ppo
-# learner over batched worlds"); a family without them skips these cases until they are recorded.
+# learner over batched worlds"; on GenuineIntel-AVX512 later); a family without a case's files skips
+# it until they are recorded. ppo-vmas-box was re-recorded when VMAS's state gained the time
+# (t / steps) and is recorded only on GenuineIntel-AVX512 since: its AuthenticAMD-AVX2 files were
+# removed, not guessed.
 PPO_GOLDEN = GOLDEN / "ppo"
 PPO_CASES = {
     "ppo-grid-kinds": ["--learner", "ppo", "--agents", "4", "--worlds", "3", "--steps", "10", "--episodes", "3", "--seed", "5",
@@ -148,8 +151,8 @@ def _ppo_run(swarm, tmp_path: Path, name: str) -> Path:
 
 @pytest.mark.parametrize("name", PPO_CASES)
 def test_ppo_runs_keep_their_golden_numbers(swarm, tmp_path, name):
-    if not PPO_GOLDEN.is_dir():
-        pytest.skip(f"no ppo golden numbers for {arithmetic_family()}: record them with python tests/test_golden.py record")
+    if not (PPO_GOLDEN / f"{name}.episodes.csv").exists():
+        pytest.skip(f"no ppo golden numbers of {name} for {arithmetic_family()}: record them with python tests/test_golden.py record")
     out = _ppo_run(swarm, tmp_path, name)
     for file in PPO_FILES:
         assert (out / file).read_text() == (PPO_GOLDEN / f"{name}.{file}").read_text(), file

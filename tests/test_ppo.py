@@ -155,7 +155,9 @@ def test_vmas_world_is_batched_and_seeded_per_round():
     world = make_batch(cfg)
     assert (world.copies, world.spaces.agents, world.spaces.actions) == (5, 3, 9)
     world.reset(0)
-    assert world.state().shape == (5, 3 * world.spaces.observation)
+    assert world.state().shape == (5, 3 * world.spaces.observation + 1)  # every observation, then t / steps
+    state = world.state()
+    assert (state[:, :-1] == world.observations().reshape(5, -1)).all() and (state[:, -1] == 0).all()
     first = world.agent_positions().copy()
     make_batch(cfg).reset(0)
     again = make_batch(cfg)
@@ -163,6 +165,7 @@ def test_vmas_world_is_batched_and_seeded_per_round():
     assert (again.agent_positions() == first).all()
     step = world.step(np.zeros((5, 3), dtype=np.int64), np.ones(5, dtype=bool))
     assert step.rewards.shape == (5, 3) and not step.truncated.any()
+    assert (world.state()[:, -1] == np.float32(1 / 4)).all()  # (the critic's clock: the steps left under no bootstrap)
 
 
 BAD = {

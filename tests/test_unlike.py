@@ -168,9 +168,9 @@ def test_vmas_speaker_listener_has_its_agents_spaces():
     s = world.spaces
     assert s.names == ("speaker_0", "listener_0")
     assert [(a.observation, a.describe_actions()) for a in s.unlike] == [(3, "Discrete(27)"), (11, "Discrete(9)")]
-    assert (s.observation, s.state, s.continuous) == (11, 14, False)
+    assert (s.observation, s.state, s.continuous) == (11, 15, False)  # 3 + 11 observed, then the time
     world.reset(0)
-    assert world.observations().shape == (2, 2, 11) and world.state().shape == (2, 14)
+    assert world.observations().shape == (2, 2, 11) and world.state().shape == (2, 15)
     res = world.step(np.array([[26, 8], [0, 0]]), np.ones(2, dtype=bool))
     assert res.rewards.shape == (2, 2)
     box = VmasWorld("simple_speaker_listener", copies=2, seed=0, max_steps=5, agents=2, continuous=True, options={}).spaces
