@@ -1,6 +1,6 @@
 """Yardsticks for cooperative navigation (simple_spread): what random, still and scripted-oracle teams score.
 
-    python benchmarks/yardsticks.py [--episodes 1000] [--seed 0] [--worlds W ...] [--json FILE]
+    python benchmarks/yardsticks.py [--episodes 1000] [--seed 0] [--worlds W ...] [--agents 3] [--json FILE]
 
 What is measured. For each world, the *team return per episode* of three fixed policies, over many
 episodes with fixed seeds. The team return is the tool's "team reward" summed over an episode: for every
@@ -395,6 +395,14 @@ def bootstrap_normalised(still: np.ndarray, random: np.ndarray, oracle: np.ndarr
 # ---------------------------------------------------------------------------------------------- the yardsticks
 
 
+def set_agents(n: int) -> None:
+    """Measure simple_spread with ``n`` agents and landmarks (the oracle's assignment is over all of them)."""
+    global N_AGENTS
+    if n < 1:
+        raise SystemExit(f"--agents: {n} must be 1 or more")
+    N_AGENTS = n
+
+
 def yardsticks(world: str, episodes: int = 1000, seed: int = 0, per_episode: bool = False) -> dict:
     """Team return of random, still and oracle in ``world`` over ``episodes`` seeded episodes, and normalised scores.
 
@@ -465,8 +473,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--worlds", nargs="+", default=list(WORLDS), choices=WORLDS)
+    ap.add_argument("--agents", type=int, default=N_AGENTS, help="agents (and landmarks) of simple_spread (default 3)")
     ap.add_argument("--json", type=Path, default=None, help="write the results here (worlds as keys)")
     args = ap.parse_args(argv)
+    set_agents(args.agents)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     results = {}
@@ -474,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         results[world] = yardsticks(world, args.episodes, args.seed)
         print(f"# {world}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-    print("team return per episode (mean over agents of per-agent summed reward), 25 steps, 3 agents")
+    print(f"team return per episode (mean over agents of per-agent summed reward), 25 steps, {N_AGENTS} agents")
     print(table(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
