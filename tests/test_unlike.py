@@ -10,12 +10,14 @@ and without a malicious agent (the paper learner on simple_speaker_listener: tes
 from __future__ import annotations
 
 import os
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import Swarm
-from swarmtools import run
+from swarmtools import child_pid, events, finish, run, start, wait_for_episodes
 
 from agent.learners import make_learner
 from config import RunConfig
@@ -175,3 +177,38 @@ def test_vmas_speaker_listener_has_its_agents_spaces():
     assert res.rewards.shape == (2, 2)
     box = VmasWorld("simple_speaker_listener", copies=2, seed=0, max_steps=5, agents=2, continuous=True, options={}).spaces
     assert [a.describe_actions() for a in box.unlike] == ["Box(5)", "Box(2)"] and box.actions == 5
+
+
+@pytest.mark.long
+def test_killed_children_of_unlike_agents_are_restarted_and_the_result_is_unchanged(clean):
+    """The ppo learner over 3 copies of the Unlike world with a strategic Box agent (named): kill -9
+    of an agent (the Discrete(5) walker), then of the environment; the run replays their rounds and
+    ends with the undisturbed run's numbers."""
+    out, episodes = clean / "run", 24
+    args = ["--learner", "ppo", "--env", "worlds:unlike", "--agents", "3", "--worlds", "3", "--steps", "30",
+            "--episodes", str(episodes), "--seed", "5", "--liveness", "2", "--malicious", "pusher:strategic", "--no-progress"]
+    proc = start("run", "--out", str(out), *args)
+    try:
+        for n, (role, count) in zip((3, 9), (("agent --id 1", 1), ("env", 2)), strict=True):
+            wait_for_episodes(out, n, 3, proc)
+            time.sleep(0.2)  # somewhere inside a round
+            os.kill(child_pid(out, role), signal.SIGKILL)
+            deadline = time.monotonic() + 60
+            while sum(e["event"] == "recovery" for e in events(out)) < count:
+                assert time.monotonic() < deadline, events(out)
+                time.sleep(0.2)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    faults = [e for e in events(out) if e["event"] == "fault"]
+    assert [f["process"] for f in faults] == ["agent/1", "env"] and all("SIGKILL" in f["reason"] for f in faults)
+    recoveries = [e for e in events(out) if e["event"] == "recovery"]
+    assert [r["replayed_episode"] for r in recoveries] == [f["episode"] for f in faults]
+    ref = run("run", "--out", str(clean / "reference"), *args, "--transport", "inproc", timeout=240)
+    assert ref.returncode == 0, ref.stderr
+    got = (out / "episodes.csv").read_text()
+    assert got.splitlines()[0].startswith("episode,agent,name,behaviour,")
+    assert got == (clean / "reference" / "episodes.csv").read_text()
