@@ -91,6 +91,18 @@ def canonical(name: str) -> str:
 AGENT_NAME = re.compile(r"[A-Za-z_][\w.-]*")  # an agent's name in its world (PettingZoo's, VMAS's: speaker_0)
 
 
+def parse_agent(value: int | str) -> int | str:
+    """An agent as its 0-based id (an int, or digits) or its world's name (a scheduled change's
+    ``agent`` and ``isolate``), turned into its id once the world is known (:meth:`config.RunConfig.with_agent_ids`)."""
+    if isinstance(value, str) and value.isdigit():
+        value = int(value)
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+        return value
+    if isinstance(value, str) and AGENT_NAME.fullmatch(value):
+        return value
+    raise ValueError(f"{value!r} is not an agent; give its 0-based id or its world's name (e.g. 0 or listener_0)")
+
+
 def parse_malicious(item: int | str) -> tuple[int | str, str]:
     """``ID``, ``NAME``, ``ID:KIND`` or ``NAME:KIND`` (``--malicious`` and the config's ``malicious``)
     as (id or name, kind); a name is the world's name of an agent, turned into its id once the

@@ -17,7 +17,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from agent.aggregators import AGGREGATORS, TRIMMING, Aggregator
-from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
+from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_agent, parse_malicious
 from agent.settings import Learner as LearnerName
 from agent.settings import LearningConfig, PPOConfig
 from environment.rewards import REWARDS
@@ -117,19 +117,24 @@ class Change(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     episode: int = Field(ge=0, description="first episode under the change")
-    agent: int | None = Field(None, ge=0, description="the agent whose behaviour changes")
+    agent: int | str | None = Field(None, description="the agent whose behaviour changes: its 0-based id or its world's name (e.g. listener_0)")
     behaviour: Behaviour | None = Field(None, description="its new behaviour: cooperative or an adversary kind")
     topology: str | InlineTopology | None = Field(None, description="the new graph (file, shipped name or inline)")
     aggregator: AggregatorName | None = Field(None, description="the new aggregator of every agent")
     trim: int | None = Field(None, ge=0, description="its H (trimmed-mean, projection)")
     clip: float | None = Field(None, gt=0, description="its tau (clipped)")
-    isolate: int | None = Field(None, ge=0, description="an agent whose every link is dropped (a suspect, with isolate)")
+    isolate: int | str | None = Field(None, description="an agent whose every link is dropped (a suspect, with isolate): id or name")
     rollout: RolloutName | None = Field(None, description="how the episodes are played from then on: environment or lockstep (the same numbers)")
 
     @field_validator("behaviour", mode="before")
     @classmethod
     def _kind(cls, value):
         return None if value is None else canonical(str(value))
+
+    @field_validator("agent", "isolate", mode="before")
+    @classmethod
+    def _who(cls, value):
+        return None if value is None else parse_agent(value)  # (a name: its id once the world is known, with_agent_ids)
 
     @model_validator(mode="after")
     def _one_kind(self) -> "Change":
@@ -236,8 +241,8 @@ class RunConfig(BaseModel):
             if world == "grid":  # (another world's sizes are known once its env is made: check_world)
                 self.check_faulty(self.agents)
         for c in self.changes:
-            for who in (c.agent, c.isolate):
-                if who is not None and who >= self.agents:
+            for who in (c.agent, c.isolate):  # (agents given by name: checked in with_agent_ids)
+                if isinstance(who, int) and who >= self.agents:
                     raise ValueError(f"changes: agent {who} outside 0..{self.agents - 1} (ids are 0-based)")
         frame = EPISODE_FRAME_BYTES_PER_AGENT_STEP * (self.steps + 1) * self.agents + EPISODE_FRAME_OVERHEAD
         if frame > MAX_FRAME:
@@ -339,10 +344,12 @@ class RunConfig(BaseModel):
         return dict(parse_malicious(m) for m in self.malicious)
 
     def with_agent_ids(self) -> "RunConfig":
-        """This config with every malicious agent given by its world's name given by its id
-        (ValueError naming the world's agents for a name it does not have)."""
+        """This config with every agent given by its world's name (a malicious agent, a scheduled
+        change's ``agent`` or ``isolate``) given by its id (ValueError naming the field and the
+        world's agents for a name it does not have)."""
         items = [parse_malicious(m) for m in self.malicious]
-        if all(isinstance(agent, int) for agent, _ in items):
+        named = [(k, f) for k, c in enumerate(self.changes) for f in ("agent", "isolate") if isinstance(getattr(c, f), str)]
+        if all(isinstance(agent, int) for agent, _ in items) and not named:
             return self
         spaces = spaces_of(self)
         resolved = []
@@ -354,7 +361,13 @@ class RunConfig(BaseModel):
         ids = [i for i, _ in resolved]
         if len(set(ids)) != len(ids):
             raise ValueError(f"malicious: {self.malicious} names an agent twice")
-        return self.model_copy(update={"malicious": [f"{i}:{kind}" for i, kind in resolved]})
+        changes = list(self.changes)
+        for k, field in named:
+            try:
+                changes[k] = changes[k].model_copy(update={field: spaces.agent_of(getattr(changes[k], field))})
+            except ValueError as exc:
+                raise ValueError(f"changes.{k}.{field}: {exc}") from None
+        return self.model_copy(update={"malicious": [f"{i}:{kind}" for i, kind in resolved], "changes": changes})
 
     def behaviours(self) -> list[str]:
         kinds = self.with_agent_ids().malicious_kinds()  # (agents given by name: by their ids)
@@ -470,7 +483,7 @@ def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | Non
     try:
         cfg = cfg.with_agent_ids()
     except ValueError as exc:
-        if "malicious" in given:
+        if "malicious" in given and str(exc).startswith("malicious: "):
             raise ConfigError(f"{(flags or {}).get('malicious', 'malicious')}: {str(exc).partition(': ')[2]}") from None
         raise ConfigError(f"{file}: {exc}" if file else str(exc)) from None
     try:

@@ -30,6 +30,7 @@ class Plan:
 
     @classmethod
     def from_config(cls, cfg: RunConfig) -> "Plan":
+        cfg = cfg.with_agent_ids()  # (changes that name their agent: by its id)
         return cls(cfg.behaviours(), cfg.resolve_topology(), 0, sorted(cfg.changes, key=lambda c: c.episode),
                    cfg.defence(), rollout=cfg.rollout_mode())
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Swarm
+from conftest import Swarm, assert_one_line_error
 from swarmtools import child_pid, events, finish, run, start, wait_for_episodes
 
 from agent.learners import make_learner
@@ -126,6 +126,37 @@ def test_a_name_is_the_agent_it_names(tmp_path):
 
     with pytest.raises(typer.Exit):
         agent_of_run(tmp_path / "named", "runner")
+
+
+def test_a_scheduled_change_names_its_agent_or_is_refused_in_one_line(tmp_path):
+    """``changes: [{episode: 1, agent: walker, ...}]`` is ``agent: 1`` (config.yaml keeps the id); a
+    name the world does not have, or a world without names, is refused naming the field and the choices."""
+    swarm = Swarm()
+    common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--env", "worlds:unlike", "--agents", "3",
+              "--worlds", "2", "--steps", "8", "--episodes", "3"]
+    for name, who in (("named", "walker"), ("id", 1)):
+        (tmp_path / f"{name}.yaml").write_text(f"changes:\n- {{episode: 1, agent: {who}, behaviour: adversarial}}\n"
+                                               f"- {{episode: 2, isolate: {'pusher' if who == 'walker' else 2}}}\n")
+        swarm.ok(*common, "--config", tmp_path / f"{name}.yaml", "--out", tmp_path / name)
+    assert (tmp_path / "named" / "episodes.csv").read_bytes() == (tmp_path / "id" / "episodes.csv").read_bytes()
+    rows = [line.split(",") for line in (tmp_path / "named" / "episodes.csv").read_text().splitlines()[1:]]
+    assert [(r[0], r[3]) for r in rows if r[2] == "walker"] == [("0", "cooperative"), ("1", "adversarial"), ("2", "adversarial")]
+    assert {r[4] for r in rows if r[0] == "2"} == {"complete-3-without-2"}
+    written = (tmp_path / "named" / "config.yaml").read_text()
+    assert "agent: 1\n" in written and "isolate: 2\n" in written and "walker" not in written
+    for field in ("agent", "isolate"):
+        bad = tmp_path / f"bad-{field}.yaml"
+        bad.write_text(f"changes:\n- {{episode: 1, {field}: runner{', behaviour: byzantine' if field == 'agent' else ''}}}\n")
+        result = swarm(*common, "--config", bad, "--out", tmp_path / "bad")
+        assert result.exit_code == 2
+        assert_one_line_error(result, str(bad), f"changes.0.{field}", "'runner'", "scout, walker, pusher", "ids 0..2")
+    result = swarm(*common[:4], "--agents", "3", "--episodes", "2", "--config", tmp_path / "named.yaml", "--out", tmp_path / "grid")
+    assert result.exit_code == 2
+    assert_one_line_error(result, "changes.0.agent", "'walker'", "have no names", "0..2")
+    (tmp_path / "odd.yaml").write_text("changes:\n- {episode: 1, agent: -1, behaviour: byzantine}\n")
+    result = swarm(*common, "--config", tmp_path / "odd.yaml", "--out", tmp_path / "odd")
+    assert result.exit_code == 2
+    assert_one_line_error(result, "changes.0.agent", "-1 is not an agent")
 
 
 def test_a_checkpoint_round_trip_of_unlike_agents_gives_the_same_update():
