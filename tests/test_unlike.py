@@ -9,6 +9,8 @@ and without a malicious agent (the paper learner on simple_speaker_listener: tes
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import signal
 import time
@@ -157,6 +159,54 @@ def test_a_scheduled_change_names_its_agent_or_is_refused_in_one_line(tmp_path):
     result = swarm(*common, "--config", tmp_path / "odd.yaml", "--out", tmp_path / "odd")
     assert result.exit_code == 2
     assert_one_line_error(result, "changes.0.agent", "-1 is not an agent")
+
+
+def test_swarm_inject_by_name_on_a_live_swarm_takes_effect_at_the_episode_it_names(clean):
+    """``swarm inject --agent walker`` on a running swarm of the Unlike world: the walker (agent 1) is
+    adversarial in episodes.csv from the episode the command named, and the run equals one that
+    scheduled the same change by name in its config. The environment is held (SIGSTOP, under a
+    liveness bound long enough not to count as a fault) while the command goes in."""
+    out, episodes = clean / "run", 12
+    args = ["--learner", "ppo", "--env", "worlds:unlike", "--agents", "3", "--worlds", "2", "--steps", "8",
+            "--episodes", str(episodes), "--seed", "3", "--no-progress"]
+    proc = start("run", "--out", str(out), "--liveness", "120", *args)
+    env = None
+    try:
+        wait_for_episodes(out, 2, 3, proc)
+        env = child_pid(out, "env")
+        os.kill(env, signal.SIGSTOP)
+        time.sleep(1.5)  # every agent waits for the held environment, or is done with its round
+        status = run("status", "--run", str(out), "--json")
+        assert status.returncode == 0, status.stderr
+        at = json.loads(status.stdout)["episode"] + 2
+        assert at < episodes - 2
+        r = run("inject", "--run", str(out), "--agent", "runner", "--behaviour", "adversarial")
+        assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+            "error: --agent: 'runner' is not an agent of this world; its agents are scout, walker, pusher (or ids 0..2)"], r.stderr
+        r = run("inject", "--run", str(out), "--agent", "walker", "--behaviour", "adversarial", "--at-episode", str(at))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.startswith(f"agent 1 becomes adversarial at episode {at} ("), r.stdout
+        os.kill(env, signal.SIGCONT)
+        err = finish(proc)
+    finally:
+        if env is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(env, signal.SIGCONT)
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    got = (out / "episodes.csv").read_text()
+    rows = [line.split(",") for line in got.splitlines()[1:]]
+    assert [r[3] for r in rows if r[2] == "walker"] == ["cooperative"] * at + ["adversarial"] * (episodes - at)
+    assert {r[3] for r in rows if r[2] != "walker"} == {"cooperative"}
+    scheduled = clean / "scheduled.yaml"
+    scheduled.write_text(f"changes:\n- {{episode: {at}, agent: walker, behaviour: adversarial}}\n")
+    ref = run("run", "--out", str(clean / "reference"), "--config", str(scheduled), *args, "--transport", "inproc")
+    assert ref.returncode == 0, ref.stderr
+    assert got == (clean / "reference" / "episodes.csv").read_text()
+    assert [(e["event"], e["episode"], e["change"]) for e in events(out) if e["event"] in ("inject", "applied")] == [
+        (event, at, {"agent": 1, "behaviour": "adversarial"}) for event in ("inject", "applied")]
 
 
 def test_a_checkpoint_round_trip_of_unlike_agents_gives_the_same_update():
