@@ -7,8 +7,9 @@ reads the run directory it was made from (:func:`experiments.data.load_results`)
 same report from either.
 
 The file (Apache Parquet, zstd; any Parquet reader opens it) holds one row per episode and
-agent: ``episode``, ``agent``, ``behaviour``, ``reward``, ``objective``, the episode's ``steps``
-and ``terminated``, the world's own measures by their names (the grid's ``final_distance``,
+agent: ``episode``, ``agent``, in a world of unlike agents the agent's ``name`` (as in
+``episodes.csv``; a record without the column, such as one made before it existed, names none),
+``behaviour``, ``reward``, ``objective``, the episode's ``steps`` and ``terminated``, the world's own measures by their names (the grid's ``final_distance``,
 ``time_on_target``, ``all_on_target_step``; simple_spread's ``landmark_distance``, ``collisions``),
 ``disagreement_<net>`` and ``to_malicious_<net>`` for the reward network and the critic, and the
 training diagnostics (``reward_loss``, ``critic_loss``, ``actor_loss``, ``entropy``), floats as
@@ -64,6 +65,7 @@ def write_record(run, path: Path, part: str = "1/1") -> Path:
     columns = {
         "episode": episode,
         "agent": np.tile(np.arange(N, dtype=np.int64), E),
+        **({"name": np.tile(np.array(run.names, dtype=str), E)} if run.names else {}),
         "behaviour": run.behaviours.reshape(-1).astype(str),
         **{column: getattr(run, field).reshape(-1).astype(np.float64) for column, field in PER_AGENT.items()},
         "steps": np.repeat(run.steps, N), "terminated": np.repeat(run.terminated, N),
@@ -125,6 +127,7 @@ def read_record(path: Path) -> tuple[str, dict, dict[str, np.ndarray], dict | No
 
     arrays = {field: grid(column).astype(np.float64) for column, field in PER_AGENT.items()}
     arrays["behaviours"] = grid("behaviour").astype(object)
+    arrays["names"] = tuple(str(n) for n in grid("name")[0]) if "name" in cols else ()
     arrays["steps"] = grid("steps")[:, 0].astype(np.int64)
     arrays["terminated"] = grid("terminated")[:, 0].astype(bool)
     arrays["measures"] = {name: grid(name).astype(np.float64) for name in json.loads(meta["measures"])}

@@ -209,6 +209,43 @@ def test_swarm_inject_by_name_on_a_live_swarm_takes_effect_at_the_episode_it_nam
         (event, at, {"agent": 1, "behaviour": "adversarial"}) for event in ("inject", "applied")]
 
 
+def test_a_record_keeps_the_agents_names_and_its_figures_show_them_as_the_run_directorys_do(tmp_path, monkeypatch):
+    """A study record of a world of unlike agents keeps their names (its ``name`` column); the paths
+    figure made from the record labels the agents as the one made from the run directory; a record
+    without the column (made before it existed) still loads, naming none, and a homogeneous world's
+    record has no such column."""
+    pytest.importorskip("mpe2")
+    import pyarrow.parquet as pq
+
+    from experiments import pictures
+    from experiments.data import Group, load_recorded, load_run
+    from experiments.records import write_record
+
+    swarm = Swarm()
+    common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--agents", "2", "--worlds", "2",
+              "--steps", "10", "--episodes", "4", "--save-trajectories"]
+    swarm.ok(*common, "--env", "mpe:simple_speaker_listener", "--malicious", "listener_0:byzantine", "--out", tmp_path / "sl")
+    run = load_run(tmp_path / "sl")
+    record = load_recorded(write_record(run, tmp_path / "records" / "sl.parquet"))
+    assert run.names == record.names == ("speaker_0", "listener_0")
+    assert [record.agent_label(i) for i in range(2)] == ["Agent 1 (speaker_0)", "Agent 2 (listener_0)"]
+    drawn = []
+    monkeypatch.setattr(pictures, "save", lambda fig, path: drawn.append(fig) or path)
+    for made_from in (run, record):
+        pictures.figure_paths([("sl", Group(made_from.setting, [made_from]))], "paths", tmp_path / "paths.png")
+    legends = [[t.get_text() for t in fig.axes[-1].get_legend().get_texts()] for fig in drawn]
+    assert legends[0] == legends[1] and {"Agent 1 (speaker_0)", "Agent 2 (listener_0) (malicious)"} <= set(legends[0])
+    table = pq.read_table(tmp_path / "records" / "sl.parquet")
+    old = table.drop_columns(["name"]).replace_schema_metadata(table.schema.metadata)
+    pq.write_table(old, tmp_path / "records" / "old.parquet")
+    unnamed = load_recorded(tmp_path / "records" / "old.parquet")
+    assert unnamed.names == () and unnamed.agent_label(1) == "Agent 2"
+    np.testing.assert_array_equal(unnamed.rewards, record.rewards)
+    swarm.ok(*common, "--env", "mpe:simple_spread", "--out", tmp_path / "spread")
+    path = write_record(load_run(tmp_path / "spread"), tmp_path / "records" / "spread.parquet")
+    assert "name" not in pq.read_schema(path).names and load_recorded(path).names == ()
+
+
 def test_a_checkpoint_round_trip_of_unlike_agents_gives_the_same_update():
     cfg = config(malicious=["2:strategic"])
     runner = InProcessRunner(cfg)
