@@ -4,8 +4,10 @@ tests/worlds.py's ``Unlike`` world has three agents that observe 3, 1 and 2 valu
 Discrete(3), Discrete(5) and Box(1). What is tested here: the spaces and the networks sized from
 them (each actor its own, the critic and reward network on the one shared state), the arrays of a
 round (padded observation rows, the joint action layout, each agent's own view), every adversary
-kind and aggregator in one process, names for ids, and the same numbers on both transports with
-and without a malicious agent (the paper learner on simple_speaker_listener: tests/test_worlds.py)."""
+kind and aggregator in one process, names for ids (--malicious, a config's scheduled changes,
+swarm inject on a live swarm, a study's records and the figures made from them), the same numbers
+on both transports with and without a malicious agent (the paper learner on
+simple_speaker_listener: tests/test_worlds.py), and recovery from kill -9 (long)."""
 
 from __future__ import annotations
 
