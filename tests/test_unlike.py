@@ -4,18 +4,24 @@ tests/worlds.py's ``Unlike`` world has three agents that observe 3, 1 and 2 valu
 Discrete(3), Discrete(5) and Box(1). What is tested here: the spaces and the networks sized from
 them (each actor its own, the critic and reward network on the one shared state), the arrays of a
 round (padded observation rows, the joint action layout, each agent's own view), every adversary
-kind and aggregator in one process, names for ids, and the same numbers on both transports with
-and without a malicious agent (the paper learner on simple_speaker_listener: tests/test_worlds.py)."""
+kind and aggregator in one process, names for ids (--malicious, a config's scheduled changes,
+swarm inject on a live swarm, a study's records and the figures made from them), the same numbers
+on both transports with and without a malicious agent (the paper learner on
+simple_speaker_listener: tests/test_worlds.py), and recovery from kill -9 (long)."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Swarm
-from swarmtools import run
+from conftest import Swarm, assert_one_line_error
+from swarmtools import child_pid, events, finish, run, start, wait_for_episodes
 
 from agent.learners import make_learner
 from config import RunConfig
@@ -126,6 +132,122 @@ def test_a_name_is_the_agent_it_names(tmp_path):
         agent_of_run(tmp_path / "named", "runner")
 
 
+def test_a_scheduled_change_names_its_agent_or_is_refused_in_one_line(tmp_path):
+    """``changes: [{episode: 1, agent: walker, ...}]`` is ``agent: 1`` (config.yaml keeps the id); a
+    name the world does not have, or a world without names, is refused naming the field and the choices."""
+    swarm = Swarm()
+    common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--env", "worlds:unlike", "--agents", "3",
+              "--worlds", "2", "--steps", "8", "--episodes", "3"]
+    for name, who in (("named", "walker"), ("id", 1)):
+        (tmp_path / f"{name}.yaml").write_text(f"changes:\n- {{episode: 1, agent: {who}, behaviour: adversarial}}\n"
+                                               f"- {{episode: 2, isolate: {'pusher' if who == 'walker' else 2}}}\n")
+        swarm.ok(*common, "--config", tmp_path / f"{name}.yaml", "--out", tmp_path / name)
+    assert (tmp_path / "named" / "episodes.csv").read_bytes() == (tmp_path / "id" / "episodes.csv").read_bytes()
+    rows = [line.split(",") for line in (tmp_path / "named" / "episodes.csv").read_text().splitlines()[1:]]
+    assert [(r[0], r[3]) for r in rows if r[2] == "walker"] == [("0", "cooperative"), ("1", "adversarial"), ("2", "adversarial")]
+    assert {r[4] for r in rows if r[0] == "2"} == {"complete-3-without-2"}
+    written = (tmp_path / "named" / "config.yaml").read_text()
+    assert "agent: 1\n" in written and "isolate: 2\n" in written and "walker" not in written
+    for field in ("agent", "isolate"):
+        bad = tmp_path / f"bad-{field}.yaml"
+        bad.write_text(f"changes:\n- {{episode: 1, {field}: runner{', behaviour: byzantine' if field == 'agent' else ''}}}\n")
+        result = swarm(*common, "--config", bad, "--out", tmp_path / "bad")
+        assert result.exit_code == 2
+        assert_one_line_error(result, str(bad), f"changes.0.{field}", "'runner'", "scout, walker, pusher", "ids 0..2")
+    result = swarm(*common[:4], "--agents", "3", "--episodes", "2", "--config", tmp_path / "named.yaml", "--out", tmp_path / "grid")
+    assert result.exit_code == 2
+    assert_one_line_error(result, "changes.0.agent", "'walker'", "have no names", "0..2")
+    (tmp_path / "odd.yaml").write_text("changes:\n- {episode: 1, agent: -1, behaviour: byzantine}\n")
+    result = swarm(*common, "--config", tmp_path / "odd.yaml", "--out", tmp_path / "odd")
+    assert result.exit_code == 2
+    assert_one_line_error(result, "changes.0.agent", "-1 is not an agent")
+
+
+def test_swarm_inject_by_name_on_a_live_swarm_takes_effect_at_the_episode_it_names(clean):
+    """``swarm inject --agent walker`` on a running swarm of the Unlike world: the walker (agent 1) is
+    adversarial in episodes.csv from the episode the command named, and the run equals one that
+    scheduled the same change by name in its config. The environment is held (SIGSTOP, under a
+    liveness bound long enough not to count as a fault) while the command goes in."""
+    out, episodes = clean / "run", 12
+    args = ["--learner", "ppo", "--env", "worlds:unlike", "--agents", "3", "--worlds", "2", "--steps", "8",
+            "--episodes", str(episodes), "--seed", "3", "--no-progress"]
+    proc = start("run", "--out", str(out), "--liveness", "120", *args)
+    env = None
+    try:
+        wait_for_episodes(out, 2, 3, proc)
+        env = child_pid(out, "env")
+        os.kill(env, signal.SIGSTOP)
+        time.sleep(1.5)  # every agent waits for the held environment, or is done with its round
+        status = run("status", "--run", str(out), "--json")
+        assert status.returncode == 0, status.stderr
+        at = json.loads(status.stdout)["episode"] + 2
+        assert at < episodes - 2
+        r = run("inject", "--run", str(out), "--agent", "runner", "--behaviour", "adversarial")
+        assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+            "error: --agent: 'runner' is not an agent of this world; its agents are scout, walker, pusher (or ids 0..2)"], r.stderr
+        r = run("inject", "--run", str(out), "--agent", "walker", "--behaviour", "adversarial", "--at-episode", str(at))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.startswith(f"agent 1 becomes adversarial at episode {at} ("), r.stdout
+        os.kill(env, signal.SIGCONT)
+        err = finish(proc)
+    finally:
+        if env is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(env, signal.SIGCONT)
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    got = (out / "episodes.csv").read_text()
+    rows = [line.split(",") for line in got.splitlines()[1:]]
+    assert [r[3] for r in rows if r[2] == "walker"] == ["cooperative"] * at + ["adversarial"] * (episodes - at)
+    assert {r[3] for r in rows if r[2] != "walker"} == {"cooperative"}
+    scheduled = clean / "scheduled.yaml"
+    scheduled.write_text(f"changes:\n- {{episode: {at}, agent: walker, behaviour: adversarial}}\n")
+    ref = run("run", "--out", str(clean / "reference"), "--config", str(scheduled), *args, "--transport", "inproc")
+    assert ref.returncode == 0, ref.stderr
+    assert got == (clean / "reference" / "episodes.csv").read_text()
+    assert [(e["event"], e["episode"], e["change"]) for e in events(out) if e["event"] in ("inject", "applied")] == [
+        (event, at, {"agent": 1, "behaviour": "adversarial"}) for event in ("inject", "applied")]
+
+
+def test_a_record_keeps_the_agents_names_and_its_figures_show_them_as_the_run_directorys_do(tmp_path, monkeypatch):
+    """A study record of a world of unlike agents keeps their names (its ``name`` column); the paths
+    figure made from the record labels the agents as the one made from the run directory; a record
+    without the column (made before it existed) still loads, naming none, and a homogeneous world's
+    record has no such column."""
+    pytest.importorskip("mpe2")
+    import pyarrow.parquet as pq
+
+    from experiments import pictures
+    from experiments.data import Group, load_recorded, load_run
+    from experiments.records import write_record
+
+    swarm = Swarm()
+    common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--agents", "2", "--worlds", "2",
+              "--steps", "10", "--episodes", "4", "--save-trajectories"]
+    swarm.ok(*common, "--env", "mpe:simple_speaker_listener", "--malicious", "listener_0:byzantine", "--out", tmp_path / "sl")
+    run = load_run(tmp_path / "sl")
+    record = load_recorded(write_record(run, tmp_path / "records" / "sl.parquet"))
+    assert run.names == record.names == ("speaker_0", "listener_0")
+    assert [record.agent_label(i) for i in range(2)] == ["Agent 1 (speaker_0)", "Agent 2 (listener_0)"]
+    drawn = []
+    monkeypatch.setattr(pictures, "save", lambda fig, path: drawn.append(fig) or path)
+    for made_from in (run, record):
+        pictures.figure_paths([("sl", Group(made_from.setting, [made_from]))], "paths", tmp_path / "paths.png")
+    legends = [[t.get_text() for t in fig.axes[-1].get_legend().get_texts()] for fig in drawn]
+    assert legends[0] == legends[1] and {"Agent 1 (speaker_0)", "Agent 2 (listener_0) (malicious)"} <= set(legends[0])
+    table = pq.read_table(tmp_path / "records" / "sl.parquet")
+    old = table.drop_columns(["name"]).replace_schema_metadata(table.schema.metadata)
+    pq.write_table(old, tmp_path / "records" / "old.parquet")
+    unnamed = load_recorded(tmp_path / "records" / "old.parquet")
+    assert unnamed.names == () and unnamed.agent_label(1) == "Agent 2"
+    np.testing.assert_array_equal(unnamed.rewards, record.rewards)
+    swarm.ok(*common, "--env", "mpe:simple_spread", "--out", tmp_path / "spread")
+    path = write_record(load_run(tmp_path / "spread"), tmp_path / "records" / "spread.parquet")
+    assert "name" not in pq.read_schema(path).names and load_recorded(path).names == ()
+
+
 def test_a_checkpoint_round_trip_of_unlike_agents_gives_the_same_update():
     cfg = config(malicious=["2:strategic"])
     runner = InProcessRunner(cfg)
@@ -175,3 +297,38 @@ def test_vmas_speaker_listener_has_its_agents_spaces():
     assert res.rewards.shape == (2, 2)
     box = VmasWorld("simple_speaker_listener", copies=2, seed=0, max_steps=5, agents=2, continuous=True, options={}).spaces
     assert [a.describe_actions() for a in box.unlike] == ["Box(5)", "Box(2)"] and box.actions == 5
+
+
+@pytest.mark.long
+def test_killed_children_of_unlike_agents_are_restarted_and_the_result_is_unchanged(clean):
+    """The ppo learner over 3 copies of the Unlike world with a strategic Box agent (named): kill -9
+    of an agent (the Discrete(5) walker), then of the environment; the run replays their rounds and
+    ends with the undisturbed run's numbers."""
+    out, episodes = clean / "run", 24
+    args = ["--learner", "ppo", "--env", "worlds:unlike", "--agents", "3", "--worlds", "3", "--steps", "30",
+            "--episodes", str(episodes), "--seed", "5", "--liveness", "2", "--malicious", "pusher:strategic", "--no-progress"]
+    proc = start("run", "--out", str(out), *args)
+    try:
+        for n, (role, count) in zip((3, 9), (("agent --id 1", 1), ("env", 2)), strict=True):
+            wait_for_episodes(out, n, 3, proc)
+            time.sleep(0.2)  # somewhere inside a round
+            os.kill(child_pid(out, role), signal.SIGKILL)
+            deadline = time.monotonic() + 60
+            while sum(e["event"] == "recovery" for e in events(out)) < count:
+                assert time.monotonic() < deadline, events(out)
+                time.sleep(0.2)
+        err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    faults = [e for e in events(out) if e["event"] == "fault"]
+    assert [f["process"] for f in faults] == ["agent/1", "env"] and all("SIGKILL" in f["reason"] for f in faults)
+    recoveries = [e for e in events(out) if e["event"] == "recovery"]
+    assert [r["replayed_episode"] for r in recoveries] == [f["episode"] for f in faults]
+    ref = run("run", "--out", str(clean / "reference"), *args, "--transport", "inproc", timeout=240)
+    assert ref.returncode == 0, ref.stderr
+    got = (out / "episodes.csv").read_text()
+    assert got.splitlines()[0].startswith("episode,agent,name,behaviour,")
+    assert got == (clean / "reference" / "episodes.csv").read_text()
