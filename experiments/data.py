@@ -322,31 +322,57 @@ class Results:
 RECORDS = "records"  # the directory of a grid's records, beside its runs/
 
 
+def _is_run_dir(path: Path) -> bool:
+    return all((path / name).exists() for name in ("summary.json", "config.yaml", "episodes.csv"))
+
+
+def _named_sources(directory: Path, names: list[str]) -> list[Path]:
+    """The runs a manifest names: each from its run directory, or else from its record (those
+    that are neither are missing: :func:`_missing`)."""
+    sources = []
+    for name in names:
+        run_dir, record = directory / "runs" / name, directory / RECORDS / f"{name}.parquet"
+        if _is_run_dir(run_dir):
+            sources.append(run_dir)
+        elif record.exists():
+            sources.append(record)
+    return sources
+
+
+def _swept_sources(directory: Path) -> list[Path]:
+    """Every run directory below ``directory``, and every record whose run directory is not here."""
+    run_dirs = [s.parent for s in sorted(directory.rglob("summary.json")) if _is_run_dir(s.parent)]
+    seen = {d.resolve() for d in run_dirs}
+    records = [r for r in sorted(directory.rglob(f"{RECORDS}/*.parquet"))
+               if (r.parent.parent / "runs" / r.stem).resolve() not in seen]  # (its run directory is here: read that)
+    return run_dirs + records
+
+
+def manifest_names(directory: Path) -> list[str] | None:
+    """The configurations ``directory/reproduce.json`` names (None: no manifest that lists them)."""
+    names = (read_manifest(directory) or {}).get("configurations")
+    return names if isinstance(names, list) and all(isinstance(n, str) for n in names) else None
+
+
 def load_results(directory: Path) -> Results:
-    """Every run below ``directory``, from its run directory or else from its record
-    (``records/<run>.parquet``); a :class:`ReportError` when there is none."""
+    """The runs of ``directory``, each from its run directory or else from its record
+    (``records/<run>.parquet``): those its ``reproduce.json`` names (never a sub-study's below
+    it), or without a manifest every run below it; a :class:`ReportError` when there is none."""
     directory = Path(directory)
     if not directory.is_dir():
         raise ReportError(f"{directory}: no such directory; give the --out directory of swarm reproduce or of swarm run")
+    names = manifest_names(directory)
+    sources = _named_sources(directory, names) if names is not None else _swept_sources(directory)
     runs: list[RunData] = []
     notes: list[str] = []
-    seen: set[Path] = set()
-    for summary in sorted(directory.rglob("summary.json")):
-        if not (summary.parent / "config.yaml").exists() or not (summary.parent / "episodes.csv").exists():
-            continue
-        loaded = load_run(summary.parent)
-        (runs if isinstance(loaded, RunData) else notes).append(loaded)
-        seen.add(summary.parent.resolve())
-    for record in sorted(directory.rglob(f"{RECORDS}/*.parquet")):
-        if (record.parent.parent / "runs" / record.stem).resolve() in seen:
-            continue  # (its run directory is here: read that)
-        loaded = load_recorded(record)
+    for source in sources:
+        loaded = load_recorded(source) if source.is_file() else load_run(source)
         (runs if isinstance(loaded, RunData) else notes).append(loaded)
     if not runs:
         why = f" ({len(notes)} unusable: {notes[0]})" if notes else ""
         raise ReportError(f"{directory}: no complete runs (run directories with summary.json, or records) found{why}; "
                           f"run swarm reproduce --out {directory} first")
-    return Results(directory, runs, notes, _missing(directory, runs))
+    return Results(directory, runs, notes, _missing(directory))
 
 
 def read_manifest(grid_dir: Path) -> dict | None:
@@ -358,17 +384,17 @@ def read_manifest(grid_dir: Path) -> dict | None:
     return manifest if isinstance(manifest, dict) else None
 
 
-def _missing(directory: Path, runs: list[RunData]) -> dict[str, list[str]]:
-    """Per grid (a ``reproduce.json`` in ``directory`` or one level below), the configurations it
-    lists that are here neither as a run directory nor as a record."""
-    here = {(r.path.resolve().parent.parent, r.path.stem if r.path.is_file() else r.path.name) for r in runs}
+def _missing(directory: Path) -> dict[str, list[str]]:
+    """Per grid (a ``reproduce.json`` in ``directory`` or, without one there, one level below),
+    the configurations it lists that are here neither as a run directory nor as a record (one that
+    is here but cannot be used is named under "Runs not used", with the reason)."""
+    grids = [directory] if manifest_names(directory) is not None else sorted(p.parent for p in directory.glob("*/reproduce.json"))
     out = {}
-    for path in [directory / "reproduce.json", *sorted(directory.glob("*/reproduce.json"))]:
-        names = (read_manifest(path.parent) or {}).get("configurations")
-        if not isinstance(names, list):
-            continue
-        grid = path.parent.resolve()
-        out[str(path.parent)] = [n for n in names if (grid, n) not in here]
+    for grid in grids:
+        names = manifest_names(grid)
+        if names is not None:
+            out[str(grid)] = [n for n in names if not _is_run_dir(grid / "runs" / n)
+                              and not (grid / RECORDS / f"{n}.parquet").exists()]
     return out
 
 

@@ -112,13 +112,14 @@ def read_record(path: Path) -> tuple[str, dict, dict[str, np.ndarray], dict | No
         table = pq.read_table(path)
         meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     except Exception as exc:  # noqa: BLE001 - pyarrow raises many kinds for a file that is not Parquet
-        raise RecordError(f"{path}: not a Parquet record ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+        raise RecordError(f"{path}: unreadable record, not Parquet ({type(exc).__name__}: "
+                          f"{(str(exc).splitlines() or [''])[0][:120]})") from None
     if meta.get("format") != FORMAT:
-        raise RecordError(f"{path}: not a record of this tool (format {meta.get('format')!r}, expected {FORMAT})")
+        raise RecordError(f"{path}: unreadable record, not one of this tool (format {meta.get('format')!r}, expected {FORMAT})")
     cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
     episodes, agents = int(cols["episode"].max()) + 1, int(cols["agent"].max()) + 1
     if len(cols["episode"]) != episodes * agents:
-        raise RecordError(f"{path}: {len(cols['episode'])} rows are not {episodes} episodes of {agents} agents")
+        raise RecordError(f"{path}: unreadable record: {len(cols['episode'])} rows are not {episodes} episodes of {agents} agents")
 
     def grid(name: str) -> np.ndarray:
         return cols[name].reshape(episodes, agents)

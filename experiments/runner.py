@@ -29,7 +29,7 @@ from rich.text import Text
 from experiments.data import RECORDS, load_run
 from experiments.executors import EXECUTORS, Finished, LocalExecutor, RayExecutor
 from experiments.grids import Configuration, GridArguments, ReproduceError
-from experiments.records import record_path, write_record
+from experiments.records import RecordError, read_record, record_path, write_record
 from runtime.files import atomic_write
 
 MANIFEST = "reproduce.json"
@@ -95,6 +95,7 @@ class Reproduction:
         self.args = args
         self.grid = args.configurations()
         self.part = part
+        self.unreadable: dict[str, str] = {}  # configuration -> why its record cannot be read (run.py: found then)
         k, m = part
         self.configurations = [c for i, c in enumerate(self.grid) if i % m == k - 1]  # this part's
 
@@ -111,11 +112,23 @@ class Reproduction:
         return record_path(self.out / RECORDS, c.name)
 
     def is_complete(self, c: Configuration) -> bool:
-        """Its run directory holds every episode; or there is none, and its record is here (the
-        record of a run made elsewhere: another part, a committed study)."""
+        """Its run directory holds every episode; or there is none, and its record is here and
+        readable (the record of a run made elsewhere: another part, a committed study)."""
         if self.run_dir(c).exists():
             return completed_episodes(self.run_dir(c)) == c.episodes
-        return self.record_path(c).exists()
+        return self.record_path(c).exists() and c.name not in self.unreadable
+
+    def find_unreadable(self) -> dict[str, str]:
+        """The records of this part without a run directory that cannot be read, by configuration:
+        the reader's reason (they are run again)."""
+        found = {}
+        for c in self.configurations:
+            if not self.run_dir(c).exists() and self.record_path(c).exists():
+                try:
+                    read_record(self.record_path(c))
+                except RecordError as exc:
+                    found[c.name] = str(exc)
+        return found
 
     def keep_record(self, c: Configuration) -> None:
         """Write the record of a completed run (from its run directory)."""
@@ -182,6 +195,7 @@ class Reproduction:
         for c in self.configurations:  # runs completed before records were kept, or by an interrupted pass
             if completed_episodes(self.run_dir(c)) == c.episodes and not self.record_path(c).exists():
                 self.keep_record(c)
+        self.unreadable = self.find_unreadable()
         todo = [c for c in self.configurations if not self.is_complete(c)]
         if executor == "local" or not todo:
             pool = LocalExecutor(jobs or 1, _error_line)
@@ -265,6 +279,8 @@ class _GridRun:
         if run_dir.exists():
             self.say(f"rerun {c.name}: incomplete run directory deleted")
             shutil.rmtree(run_dir)
+        elif c.name in grid.unreadable:
+            self.say(f"rerun {c.name}: {grid.unreadable[c.name]}")
         grid.record_path(c).unlink(missing_ok=True)  # (the record of an earlier pass: it is made again)
         config_path = grid.config_path(c)
         atomic_write(config_path, c.run_config(grid.args.transport).to_yaml())

@@ -175,6 +175,24 @@ def test_incomplete_configuration_is_deleted_and_rerun(paper_grid, tmp_path):
     assert (victim / "episodes.csv").read_bytes() == (paper_grid / "runs" / victim.name / "episodes.csv").read_bytes()
 
 
+def test_a_damaged_record_is_named_unreadable_and_run_again(paper_grid, tmp_path):
+    """A record that cannot be read is here but unusable: the report names it with the reader's
+    reason (never as "not here"), and swarm reproduce on the same --out runs it again."""
+    copy = tmp_path / "copy"
+    shutil.copytree(paper_grid, copy, ignore=shutil.ignore_patterns("runs", "logs", "configs"))
+    victim = copy / "records" / "combined__greedy__fixed__seed0.parquet"
+    victim.write_bytes(victim.read_bytes()[: len(victim.read_bytes()) // 2])  # as a disk or a copy cut short leaves it
+    Swarm().ok("report", copy)
+    report = (copy / "report.md").read_text()
+    unused = section(report, "Runs not used")
+    assert f"{victim}: unreadable record, not Parquet (" in unused and "Runs missing" not in report
+    result = Swarm().ok("reproduce", *PAPER, "--out", copy)
+    assert f"rerun {victim.stem}: {victim}: unreadable record, not Parquet (" in result.stderr
+    assert f"skip  {len(paper_names()) - 1} of {len(paper_names())}" in result.stderr
+    Swarm().ok("report", copy)
+    assert "Runs not used" not in (copy / "report.md").read_text()
+
+
 @pytest.mark.parametrize("change", [["--episodes", "3"], ["--transport", "zenoh"], ["--seeds", "3"], ["--episode-end", "both"]])
 def test_different_arguments_are_refused_with_one_line(paper_grid, change):
     result = Swarm()("reproduce", *PAPER, *change, "--out", paper_grid)  # typer takes the last of a repeated option

@@ -8,7 +8,10 @@ must come out unchanged: the report is data, and anyone can re-check it without 
 from __future__ import annotations
 
 import os
+import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -59,3 +62,36 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
         assert run.measures.keys() == grid.measures.keys()
         for name, values in run.measures.items():
             np.testing.assert_array_equal(values[:30], grid.measures[name], err_msg=f"seed {run.seed}: {name}")
+
+
+def readme_report_commands() -> list[tuple[str, str]]:
+    """``(README, directory)`` of every ``swarm report DIR`` a study README gives for a directory
+    shipped in the tree (a command for a directory that ``swarm reproduce`` makes first, such as
+    ``runs/paper``, is not one of them)."""
+    found = []
+    for readme in sorted([*ROOT.glob("docs/*/README.md"), *ROOT.glob("docs/*/*/README.md")]):
+        for directory in re.findall(r"swarm report ([^\s`]+)", readme.read_text()):
+            if (ROOT / directory / "report.md").exists() and (str(readme.relative_to(ROOT)), directory) not in found:
+                found.append((str(readme.relative_to(ROOT)), directory))
+    return found
+
+
+COMMANDS = readme_report_commands()
+
+
+def test_the_study_readmes_give_report_commands():
+    assert {d for _, d in COMMANDS} >= {str(s) for s in STUDIES}, COMMANDS
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("readme,directory", COMMANDS, ids=[f"{r}:{d}" for r, d in COMMANDS])
+def test_a_readmes_report_command_on_the_tree_as_shipped_remakes_its_report(readme, directory, tmp_path):
+    """The command as a README gives it, run from the root of a copy of its directory as shipped
+    (with every sub-study below it, such as docs/attacks/step-100): the committed report.md comes
+    out unchanged."""
+    shutil.copytree(ROOT / directory, tmp_path / directory, ignore=shutil.ignore_patterns("report.md", "figures"))
+    env = {k: v for k, v in os.environ.items() if k != "COLUMNS"}
+    result = subprocess.run([sys.executable, "-m", "swarm", "report", directory], cwd=tmp_path, env=env,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / directory / "report.md").read_text() == (ROOT / directory / "report.md").read_text()
