@@ -34,33 +34,13 @@ order in which messages arrived, and both transports give the same bits.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
 from agent.consensus import Params, consensus_average
+from protocol.defence import AGGREGATORS, TRIMMING, Defence  # noqa: F401 - (AGGREGATORS, TRIMMING: their old home)
 
-AGGREGATORS = ("metropolis", "trimmed-mean", "median", "clipped", "projection", "none")
-TRIMMING = ("trimmed-mean", "projection")  # the aggregators that take --trim
-
-
-@dataclass(frozen=True)
-class Aggregator:
-    """An aggregator and its parameters: ``trim`` (H) for trimmed-mean and projection, ``clip``
-    (tau) for clipped."""
-
-    name: str = "metropolis"
-    trim: int = 0
-    clip: float = 1.0
-
-    @property
-    def label(self) -> str:
-        """``metropolis``, ``trimmed-mean:1``, ``clipped:0.5``: how episodes.csv names it."""
-        if self.name in TRIMMING:
-            return f"{self.name}:{self.trim}"
-        if self.name == "clipped":
-            return f"{self.name}:{self.clip:g}"
-        return self.name
+Aggregator = Defence  # (the name this module gave it before protocol.defence held it)
 
 
 def _stack(own: Params, received: Mapping[int, Params], name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -198,11 +178,12 @@ def projection(own: Params, received: Mapping[int, Params], trim: int, states: n
     return out
 
 
-def aggregate(aggregator: Aggregator, row: np.ndarray, agent: int, own: Params, received: Mapping[int, Params],
+def aggregate(aggregator: Defence, row: np.ndarray, agent: int, own: Params, received: Mapping[int, Params],
               states: np.ndarray | None = None, activation: str = "relu") -> Params:
     """The agent's new parameters under ``aggregator`` (``states``: the agent's states, and
-    ``activation``: its networks' hidden activation, for projection)."""
-    name = aggregator.name
+    ``activation``: its networks' hidden activation, for projection); the :class:`Defence` is
+    valid by construction (:mod:`protocol.defence` checks it)."""
+    name = aggregator.aggregator
     if name == "metropolis":
         return metropolis(row, agent, own, received)
     if name == "none":
@@ -213,8 +194,7 @@ def aggregate(aggregator: Aggregator, row: np.ndarray, agent: int, own: Params, 
         return median(own, received)
     if name == "clipped":
         return clipped(row, agent, own, received, aggregator.clip)
-    if name == "projection":
-        if states is None:
-            raise ValueError("the projection aggregator needs the agent's states")
-        return projection(own, received, aggregator.trim, np.atleast_2d(states), activation)
-    raise ValueError(f"unknown aggregator {name!r}; choose one of {', '.join(AGGREGATORS)}")
+    assert name == "projection", name
+    if states is None:
+        raise ValueError("the projection aggregator needs the agent's states")
+    return projection(own, received, aggregator.trim, np.atleast_2d(states), activation)

@@ -25,7 +25,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from agent.aggregators import Aggregator, aggregate
+from agent.aggregators import aggregate
+from protocol.defence import Defence
 from agent.behaviours import (
     KINDS,
     AdversarySettings,
@@ -133,7 +134,7 @@ class Learner:
         self.update_counts = {"reward": 0, "critic": 0, "actor": 0}
         self._policy: Policy | None = None  # of the actor as it is now (None after every actor update)
         self.published: Params = {}  # what this agent sent in its last round, per tensor
-        self.aggregator = Aggregator()
+        self.aggregator = Defence()
         self.suspicion = Suspicion(detection)
         self.rounds_as_kind = 0  # consensus rounds since its behaviour last changed (silent publishes one)
         self.start_episode()
@@ -154,7 +155,7 @@ class Learner:
     def _critic_optimiser(self, critic: torch.nn.Module) -> Adam:
         return Adam(critic.parameters(), lr=self.cfg.critic_lr)
 
-    def configure(self, behaviours: list[str], weights: np.ndarray, aggregator: Aggregator | None = None) -> None:
+    def configure(self, behaviours: list[str], weights: np.ndarray, aggregator: Defence | None = None) -> None:
         """Set every agent's behaviour, the Metropolis weights and the aggregator in force from the
         next consensus round on. An agent turning ``strategic`` gets its private critic (a copy of
         its critic); one turning ``faulty`` with ``faulty_params`` loads them; one turning

@@ -16,12 +16,12 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from agent.aggregators import AGGREGATORS, TRIMMING, Aggregator
 from agent.behaviours import BEHAVIOURS, canonical, check_faulty_params, parse_malicious
 from agent.settings import Learner as LearnerName
 from agent.settings import LearningConfig, PPOConfig
 from environment.rewards import REWARDS
 from environment.worlds import check, kind, spaces_of
+from protocol.defence import AGGREGATOR_HELP, CLIP_HELP, TRIM_HELP, AggregatorName, Clip, Defence, Trim
 from protocol.messages import MAX_FRAME
 from topologies import Topology, TopologyError, complete, describe_yaml_error, load_topology, validate
 from topologies.robustness import max_trim
@@ -31,7 +31,6 @@ Behaviour = Literal[BEHAVIOURS]  # type: ignore[valid-type]  # agent.behaviours.
 EpisodeEnd = Literal["fixed", "consensus"]
 RewardName = Literal[tuple(REWARDS)]  # type: ignore[valid-type]  # environment.rewards.REWARDS
 Transport = Literal["zenoh", "inproc"]
-AggregatorName = Literal[AGGREGATORS]  # type: ignore[valid-type]  # agent.aggregators.AGGREGATORS
 RolloutName = Literal["environment", "lockstep"]
 # The largest frame a process accepts bounds an episode's length: the environment's record of it
 # (positions, actions, rewards: 24 bytes per agent and step) and each agent's trajectory (20)
@@ -63,17 +62,11 @@ def check_endpoint(value: str, name: str) -> str:
     return value
 
 
-def check_aggregator(aggregator: Aggregator, topo: Topology, name: str) -> None:
-    """A trimming aggregator needs every agent to have at least 2H+1 neighbours (else it may drop
-    them all); TopologyError naming ``name`` otherwise."""
-    if aggregator.name not in TRIMMING or aggregator.trim == 0:
-        return
-    degree = int(topo.degrees.min())
-    if degree < 2 * aggregator.trim + 1:
-        largest = max((degree - 1) // 2, 0)
-        raise TopologyError(f"{name}: {aggregator.name} with H={aggregator.trim} needs every agent to have at least "
-                            f"{2 * aggregator.trim + 1} neighbours, but {topo.name} has an agent with {degree}; "
-                            f"the largest H for it is {largest}")
+def check_aggregator(defence: Defence, topo: Topology, name: str) -> None:
+    """The defence against the graph (:meth:`protocol.defence.Defence.degree_problem`); TopologyError naming ``name``."""
+    problem = defence.degree_problem(int(topo.degrees.min()), topo.name)
+    if problem:
+        raise TopologyError(f"{name}: {problem}")
 
 
 SECTIONS = ("learning", "ppo")  # the nested models of a run configuration
@@ -121,8 +114,8 @@ class Change(BaseModel):
     behaviour: Behaviour | None = Field(None, description="its new behaviour: cooperative or an adversary kind")
     topology: str | InlineTopology | None = Field(None, description="the new graph (file, shipped name or inline)")
     aggregator: AggregatorName | None = Field(None, description="the new aggregator of every agent")
-    trim: int | None = Field(None, ge=0, description="its H (trimmed-mean, projection)")
-    clip: float | None = Field(None, gt=0, description="its tau (clipped)")
+    trim: Trim | None = Field(None, description="its H (trimmed-mean, projection)")
+    clip: Clip | None = Field(None, description="its tau (clipped)")
     isolate: int | None = Field(None, ge=0, description="an agent whose every link is dropped (a suspect, with isolate)")
     rollout: RolloutName | None = Field(None, description="how the episodes are played from then on: environment or lockstep (the same numbers)")
 
@@ -175,9 +168,9 @@ class RunConfig(BaseModel):
     timeout: float = Field(120.0, gt=0, description="seconds a swarm process waits for a message before the run stops, naming who is late")
     liveness: float = Field(5.0, gt=0, description="seconds of silence after which a (frozen) swarm process is declared dead and restarted (default 5, or N/4 for more than 20 agents: their processes share the cores, and a busy one stays silent longer)")
     hang_timeout: float = Field(60.0, gt=0, description="seconds without progress of a swarm process's Python main loop (a deadlock, a wait outside the bus) after which it kills itself and is recovered like a killed one")
-    aggregator: AggregatorName = Field("metropolis", description="how an agent combines its parameters with its neighbours': metropolis (eq. 4), trimmed-mean (W-MSR), median, clipped (centered clipping) or projection (RPBCAC)")
-    trim: int = Field(1, ge=0, description="trimmed-mean and projection: H, how many neighbour values above and below the agent's own it drops (or clips) per coordinate")
-    clip: float = Field(1.0, gt=0, description="clipped: tau, the L2 distance (per network) by which a neighbour can pull the agent at most")
+    aggregator: AggregatorName = Field("metropolis", description=AGGREGATOR_HELP)  # (the three: protocol.defence.Defence)
+    trim: Trim = Field(1, description=TRIM_HELP)
+    clip: Clip = Field(1.0, description=CLIP_HELP)
     detect: bool = Field(True, description="every cooperative agent scores each neighbour at every consensus round (suspicion.csv); off saves its cost, about half a millisecond per round")
     detect_threshold: float = Field(3.0, gt=1, description="detection: a neighbour whose score (its distance from the others' median over the typical one) exceeds this is suspicious")
     detect_rounds: int = Field(5, ge=1, description="detection: ... for this many consecutive consensus rounds: suspected")
@@ -329,9 +322,9 @@ class RunConfig(BaseModel):
         if self.faulty_params is not None and self.env != "grid":
             self.check_faulty(spaces.state)
 
-    def defence(self) -> Aggregator:
-        """The aggregator the run starts with."""
-        return Aggregator(self.aggregator, self.trim, self.clip)
+    def defence(self) -> Defence:
+        """The defence the run starts with."""
+        return Defence(aggregator=self.aggregator, trim=self.trim, clip=self.clip)
 
     def malicious_kinds(self) -> dict[int, str]:
         """The malicious agents and their kinds, by id (by name where a name was given and not yet
@@ -377,7 +370,7 @@ class RunConfig(BaseModel):
     def trim_warning(self) -> str | None:
         """A warning when the trim exceeds what the graph guarantees: (2H+1)-robustness (exact up to
         ``topologies.robustness.EXACT_UP_TO`` agents, the degree bound above)."""
-        if self.aggregator not in TRIMMING or self.trim == 0:
+        if not self.defence().trims:
             return None
         topo = self.resolve_topology()
         h, bound = max_trim(topo.n_agents, topo.edges)

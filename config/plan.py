@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.aggregators import Aggregator
 from config import Change, InlineTopology, RunConfig, check_aggregator, inline, topology_spec
+from protocol.defence import Defence
 from topologies import Topology, component
 from topologies.weights import metropolis_weights
 
@@ -24,7 +24,7 @@ class Plan:
     topology: Topology
     version: int = 0  # topology version: 0 at launch, +1 per change (isolations included)
     pending: list[Change] = field(default_factory=list)
-    aggregator: Aggregator = field(default_factory=Aggregator)
+    aggregator: Defence = field(default_factory=Defence)
     isolated: list[int] = field(default_factory=list)  # agents whose every link is dropped
     rollout: str = "lockstep"  # environment or lockstep: how the episodes are played (the same numbers)
 
@@ -62,10 +62,9 @@ class Plan:
         self.pending.sort(key=lambda c: c.episode)
         return change
 
-    def aggregator_of(self, change: Change) -> Aggregator:
-        """The aggregator an aggregator change sets (its trim and clip, else those in force)."""
-        return Aggregator(change.aggregator, self.aggregator.trim if change.trim is None else change.trim,
-                          self.aggregator.clip if change.clip is None else change.clip)
+    def aggregator_of(self, change: Change) -> Defence:
+        """The defence an aggregator change sets (its trim and clip, else those in force)."""
+        return self.aggregator.with_change(change.aggregator, change.trim, change.clip)
 
     def can_isolate(self, agent: int) -> str | None:
         """Why ``agent`` cannot be cut off (already is, or the others would fall apart), else None."""
@@ -111,7 +110,7 @@ class Plan:
             "topology": self.topology.to_dict(),
             "version": self.version,
             "pending": [c.model_dump(mode="json") for c in self.pending],
-            "aggregator": vars(self.aggregator),
+            "aggregator": self.aggregator.model_dump(),
             "isolated": list(self.isolated),
             "rollout": self.rollout,
         }
@@ -120,4 +119,4 @@ class Plan:
     def from_dict(cls, data: dict) -> "Plan":
         topo = topology_spec(InlineTopology.model_validate(data["topology"]), len(data["behaviours"]), "checkpoint")
         return cls(list(data["behaviours"]), topo, data["version"], [Change.model_validate(c) for c in data["pending"]],
-                   Aggregator(**data["aggregator"]), list(data["isolated"]), data.get("rollout", "lockstep"))
+                   Defence.model_validate(data["aggregator"]), list(data["isolated"]), data.get("rollout", "lockstep"))

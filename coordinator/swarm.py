@@ -30,7 +30,6 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from agent.aggregators import Aggregator
 from agent.behaviours import KINDS, shared_shapes
 from config import RunConfig
 from config.deployment import STAR_ABOVE, Deployment
@@ -432,7 +431,7 @@ class SwarmRunner(CommandHandling, Recovery):
             self.released = e
             return Release(episode=e, epoch=self.epoch, behaviours=list(self.plan.behaviours),
                            topology_name=self.plan.topology_name, edges=list(self.plan.edges),
-                           aggregator=vars(self.plan.aggregator), rollout=self.plan.rollout)
+                           aggregator=self.plan.aggregator, rollout=self.plan.rollout)
 
     def _collect(self, bus: Bus, release: Release, on_episode) -> None:
         cfg, e = self.cfg, release.episode
@@ -451,7 +450,7 @@ class SwarmRunner(CommandHandling, Recovery):
                                   **{f"agent/{i}": reports[i].rejected for i in range(cfg.agents)}})
         ordered = [reports[i] for i in range(cfg.agents)]
         result = episode_result(cfg, e, data.positions, data.actions, data.rewards, data.terminated,
-                                release.topology_name, Aggregator(**release.aggregator).label, ordered, data.measures,
+                                release.topology_name, release.aggregator.label, ordered, data.measures,
                                 data.scenery)
         on_episode(result)
         with self.lock:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-from agent.aggregators import AGGREGATORS, TRIMMING
+from protocol.defence import AGGREGATORS, TRIMMING
 from agent.behaviours import ADVERSARIES, canonical
 from agent.settings import LearningConfig
 from config import RunConfig

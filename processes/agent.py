@@ -17,7 +17,6 @@ from pathlib import Path
 
 import torch
 
-from agent.aggregators import Aggregator
 from agent.behaviours import KINDS
 from agent.consensus import Params
 from agent.driver import Act, learn, play
@@ -224,7 +223,7 @@ class AgentShell:
         checkpoint, report."""
         learner, bus, e = self.learner, self.bus, release.episode
         weights = metropolis_weights(self.cfg.agents, release.edges)
-        learner.configure(release.behaviours, weights, Aggregator(**release.aggregator) if release.aggregator else None)
+        learner.configure(release.behaviours, weights, release.aggregator)
         self.neighbours = frozenset(neighbours(weights, self.id))
         # phases of every consensus round, but on the step schedule (a round per step: its rollout is all)
         phases = learner.cfg.schedule == "episode"

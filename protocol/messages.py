@@ -15,7 +15,9 @@ import math
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError, field_validator
+
+from protocol.defence import AggregatorName, Clip, Defence, Trim
 
 SCHEMA_VERSION = 4
 MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at (an episode's record is the largest message)
@@ -111,8 +113,13 @@ class Release(Message):
     behaviours: list[str]
     topology_name: str
     edges: list[tuple[int, int]]
-    aggregator: dict = {}  # name, trim, clip of the aggregator in force (agent.aggregators.Aggregator)
+    aggregator: Defence | None = None  # the defence in force (None: unchanged)
     rollout: Literal["environment", "lockstep"] = "lockstep"  # who plays the episode: environment.rollout or every agent
+
+    @field_validator("aggregator", mode="before")
+    @classmethod
+    def _no_defence(cls, value):
+        return None if value == {} else value  # (earlier versions' "no defence given")
 
 
 class State(Message):
@@ -257,9 +264,9 @@ class Command(Message):
     op: Literal["status", "inject", "topology", "defend", "rollout"]
     agent: int | None = None
     behaviour: str | None = None
-    aggregator: str | None = None
-    trim: int | None = None
-    clip: float | None = None
+    aggregator: AggregatorName | None = None  # defend: the new aggregator, with its trim and clip (None: the run's)
+    trim: Trim | None = None
+    clip: Clip | None = None
     at_episode: int | None = None
     topology_name: str = ""
     edges: list[tuple[int, int]] = []

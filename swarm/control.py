@@ -12,9 +12,14 @@ from typing import Optional
 import typer
 
 from config import ConfigError
+from protocol.defence import Defence
 from swarm.app import app, fail, topology_app
+from swarm.options import command, flag_names, model_flags
 from topologies import GENERATORS, TopologyError, dump, load_topology
 from topologies.robustness import EXACT_UP_TO, max_trim
+
+# swarm defend's options, made from the model as swarm run's are from RunConfig (the run's trim and clip by default)
+DEFEND_FLAGS = model_flags(Defence, defaults={"aggregator": "", "trim": "the run's", "clip": "the run's"})
 
 OPERATOR_CREDENTIALS = typer.Option(
     None, "--credentials", help="the operator's credentials (default: RUN/credentials/operator.cred; see `swarm credentials issue`)")
@@ -84,21 +89,24 @@ def inject_behaviour(run: Path, agent_id: int, behaviour: str, at_episode: Optio
     return f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({_takes_effect(data)})"
 
 
-def change_aggregator(run: Path, aggregator: str, trim: Optional[int] = None, clip: Optional[float] = None,
+def change_aggregator(run: Path, aggregator: str | None, trim: Optional[int] = None, clip: Optional[float] = None,
                       at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
-    """``swarm defend``: the line it prints; raises :class:`Refused`."""
-    from agent.aggregators import AGGREGATORS
+    """``swarm defend``: the line it prints; raises :class:`Refused`. The values are checked by
+    the command message, whose fields are :class:`protocol.defence.Defence`'s."""
+    from pydantic import ValidationError
+
+    from config import describe_validation_error
     from coordinator.commands import requester
     from protocol.messages import Command
 
-    if aggregator not in AGGREGATORS:
-        raise Refused(f"--aggregator: unknown aggregator {aggregator!r}; choose one of {', '.join(AGGREGATORS)}")
-    if trim is not None and trim < 0:
-        raise Refused(f"--trim: H={trim} must be 0 or more")
-    if clip is not None and not clip > 0:
-        raise Refused(f"--clip: tau={clip} must be more than 0")
-    data = _ask(run, Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
-                             requester=requester()), credentials)
+    if aggregator is None:
+        raise Refused("Missing option '--aggregator'")
+    try:
+        command = Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
+                          requester=requester())
+    except ValidationError as exc:
+        raise Refused(describe_validation_error(exc, flag_names(DEFEND_FLAGS))[1]) from None
+    data = _ask(run, command, credentials)
     return f"aggregator {aggregator} takes effect at episode {data['episode']} ({_takes_effect(data)})"
 
 
@@ -151,16 +159,15 @@ def inject(
 
 
 @app.command()
+@command(DEFEND_FLAGS)
 def defend(
+    given: dict,
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    aggregator: str = typer.Option(..., "--aggregator", help="metropolis | trimmed-mean | median | clipped | projection"),
-    trim: Optional[int] = typer.Option(None, "--trim", help="trimmed-mean, projection: H (default: the run's)"),
-    clip: Optional[float] = typer.Option(None, "--clip", help="clipped: tau (default: the run's)"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
-    """Switch every agent of a running swarm to another aggregator at an episode boundary."""
-    _say(change_aggregator, run, aggregator, trim, clip, at_episode, credentials)
+    """Switch every agent of a running swarm to another aggregator at an episode boundary (--aggregator is required)."""
+    _say(change_aggregator, run, given.get("aggregator"), given.get("trim"), given.get("clip"), at_episode, credentials)
 
 
 @app.command()

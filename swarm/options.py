@@ -61,10 +61,12 @@ def _default_text(default) -> str:
 
 
 def model_flags(model: type[BaseModel], *, rename: dict[str, str] | None = None, exclude: set[str] = frozenset(),
-                prefix: str = "") -> list[Flag]:
+                prefix: str = "", defaults: dict[str, str] | None = None) -> list[Flag]:
     """An option for every field of ``model`` (nested models' fields too), but ``exclude``d paths;
-    ``rename`` maps a field path to its option (``learning.schedule`` -> ``--schedule``)."""
+    ``rename`` maps a field path to its option (``learning.schedule`` -> ``--schedule``);
+    ``defaults`` maps a field path to the default its help names instead of the model's ("": none)."""
     rename = rename or {}
+    defaults = defaults or {}
     flags = []
     for name, field in model.model_fields.items():
         path = prefix + name
@@ -72,13 +74,13 @@ def model_flags(model: type[BaseModel], *, rename: dict[str, str] | None = None,
             continue
         annotation = field.annotation
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-            flags += model_flags(annotation, rename=rename, exclude=exclude, prefix=path + ".")
+            flags += model_flags(annotation, rename=rename, exclude=exclude, prefix=path + ".", defaults=defaults)
             continue
         kind, choices = _unwrap(annotation)
         text = field.description or ""
         if choices:
             text += f" ({' | '.join(choices)})"
-        default = _default_text(field.get_default(call_default_factory=True))
+        default = defaults.get(path, _default_text(field.get_default(call_default_factory=True)))
         if default:
             text += f" (default: {default})"
         if typing.get_origin(kind) is list:

@@ -44,7 +44,7 @@ def test_metropolis_is_eq_4_and_folds_a_missing_neighbour_into_the_own_weight():
 def test_none_keeps_the_agents_own_parameters_whatever_it_receives():
     """No consensus (each agent alone): the new parameters are the agent's own, a copy of them."""
     own, got = p(1.0, 0.0), {1: p(2.0, 1.0), 2: p(400.0, 2.0)}
-    out = aggregate(Aggregator("none"), ROW, 0, own, got)
+    out = aggregate(Aggregator(aggregator="none"), ROW, 0, own, got)
     assert same(out, own) and out["critic/w"] is not own["critic/w"]
 
 
@@ -98,7 +98,7 @@ def test_projection_by_hand_on_a_tiny_network():
     np.testing.assert_allclose(out["critic/4.bias"], [1.0], rtol=1e-6)
     assert same({k: out[k] for k in ("critic/0.weight", "critic/2.weight")}, {k: own[k] for k in ("critic/0.weight", "critic/2.weight")})
     with pytest.raises(ValueError, match="states"):
-        aggregate(Aggregator("projection"), ROW[:3], 0, own, got)
+        aggregate(Aggregator(aggregator="projection"), ROW[:3], 0, own, got)
 
 
 def test_every_aggregator_is_deterministic_and_independent_of_arrival_order():
@@ -107,8 +107,8 @@ def test_every_aggregator_is_deterministic_and_independent_of_arrival_order():
               "critic/4.weight": (1, 4), "critic/4.bias": (1,)}
     params = {j: {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()} for j in range(4)}
     states = rng.normal(size=(6, 3))
-    for agg in (Aggregator(), Aggregator("trimmed-mean", 1), Aggregator("median"), Aggregator("clipped", clip=0.3),
-                Aggregator("projection", 1)):
+    for agg in (Aggregator(), Aggregator(aggregator="trimmed-mean", trim=1), Aggregator(aggregator="median"), Aggregator(aggregator="clipped", clip=0.3),
+                Aggregator(aggregator="projection", trim=1)):
         a = aggregate(agg, ROW, 0, params[0], {j: params[j] for j in (1, 2, 3)}, states)
         b = aggregate(agg, ROW, 0, params[0], {j: params[j] for j in (3, 1, 2)}, states)
         assert same(a, b), agg.name
@@ -230,8 +230,8 @@ def test_defend_checks_its_flags_before_the_run(swarm, tmp_path):
 
 
 def test_aggregator_labels_in_episodes_csv():
-    assert Aggregator().label == "metropolis" and Aggregator("median").label == "median"
-    assert Aggregator("clipped", clip=0.5).label == "clipped:0.5" and Aggregator("trimmed-mean", 2).label == "trimmed-mean:2"
+    assert Aggregator().label == "metropolis" and Aggregator(aggregator="median").label == "median"
+    assert Aggregator(aggregator="clipped", clip=0.5).label == "clipped:0.5" and Aggregator(aggregator="trimmed-mean", trim=2).label == "trimmed-mean:2"
 
 
 BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
