@@ -18,7 +18,6 @@ Pure data and numpy: no torch, so the configuration can import it cheaply.
 from __future__ import annotations
 
 import re
-
 from dataclasses import dataclass
 from typing import Literal
 
@@ -104,7 +103,9 @@ def parse_malicious(item: int | str) -> tuple[int | str, str]:
         agent: int | str = int(head)
     except ValueError:
         if not AGENT_NAME.fullmatch(head):
-            raise ValueError(f"{item!r} is not ID, NAME, ID:KIND or NAME:KIND, e.g. 0, 0:adversarial or speaker_0:byzantine") from None
+            raise ValueError(
+                f"{item!r} is not ID, NAME, ID:KIND or NAME:KIND, e.g. 0, 0:adversarial or speaker_0:byzantine"
+            ) from None
         agent = head
     kind = canonical(kind) if kind else DEFAULT_ADVERSARY
     if kind == "cooperative":

@@ -1,6 +1,7 @@
 """Consensus over the communication graph: the averaging step (eq. 4) and the consensus measures.
 
-The Metropolis weights (eq. 7) it applies are :mod:`topologies.weights`. Pure functions, no I/O. Parameters travel as ``Params``: an ordered mapping from tensor name to a
+The Metropolis weights (eq. 7) it applies are :mod:`topologies.weights`. Pure functions, no I/O.
+Parameters travel as ``Params``: an ordered mapping from tensor name to a
 float32 array, the same on every agent for the same network.
 """
 
@@ -62,7 +63,8 @@ def consensus_measures(behaviours: list[str], held: Mapping[int, Params], publis
     ``disagreement``: the L2 distance of the agent's parameters (``held``) from the mean of the
     cooperative agents' parameters (None when no agent is cooperative). ``distance_to_malicious``:
     the L2 distance to the nearest other malicious agent's *published* parameters, what its
-    neighbours actually received (None without one, or when none has published that network). Sums run in float64 in increasing agent id,
+    neighbours actually received (None without one, or when none has published that network).
+    Sums run in float64 in increasing agent id,
     so the numbers do not depend on which transport carried the parameters.
     """
     cooperative = [i for i, b in enumerate(behaviours) if b == "cooperative"]

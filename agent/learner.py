@@ -26,7 +26,6 @@ import torch
 import torch.nn.functional as F
 
 from agent.aggregators import aggregate
-from protocol.defence import Defence
 from agent.behaviours import (
     KINDS,
     AdversarySettings,
@@ -42,6 +41,7 @@ from agent.optim import Adam
 from agent.policy import Policy, layers_of
 from agent.settings import LearningConfig
 from environment.world import Spaces
+from protocol.defence import Defence
 from runtime import watchdog
 from topologies.weights import neighbours
 
@@ -243,7 +243,9 @@ class Learner:
         if not applies_consensus(self.behaviour, self.adversary.consensus):
             return  # (what it went without does not matter to an agent that keeps its own)
         self.missing += sum(1 for j in neighbours(self.weights, self.id) if j not in received)
-        self._load_shared(aggregate(self.aggregator, self.weights[self.id], self.id, own, received, states, self.activation), nets)
+        self._load_shared(
+            aggregate(self.aggregator, self.weights[self.id], self.id, own, received, states, self.activation), nets
+        )
 
     def shared_params(self, nets: dict[str, torch.nn.Module] | None = None) -> Params:
         """The parameters this agent holds of the shared networks, named ``reward/...``, ``critic/...``."""

@@ -32,8 +32,13 @@ def main() -> None:
     states = rng.normal(size=(args.states, args.agents))
     size = sum(int(np.prod(s)) for s in shapes.values())
     print(f"{args.agents} agents, {len(received)} neighbours, {size} parameters per round, {args.rounds} rounds")
-    for agg in (Aggregator(), Aggregator(aggregator="trimmed-mean", trim=1), Aggregator(aggregator="median"), Aggregator(aggregator="clipped", clip=1.0),
-                Aggregator(aggregator="projection", trim=1)):
+    for agg in (
+        Aggregator(),
+        Aggregator(aggregator="trimmed-mean", trim=1),
+        Aggregator(aggregator="median"),
+        Aggregator(aggregator="clipped", clip=1.0),
+        Aggregator(aggregator="projection", trim=1),
+    ):
         t0 = time.perf_counter()
         for _ in range(args.rounds):
             aggregate(agg, row, 0, params[0], received, states)

@@ -25,13 +25,17 @@ def bench(schedule: str, episodes: int, steps: int, agents: int) -> None:
     for e in range(episodes):
         t0 = time.perf_counter()
         episode_rows = runner.run_episode(e).rows
-        rows.append((e, episode_rows[0]["steps"], time.perf_counter() - t0, runner.last_timing["rollout"], runner.last_timing["training"]))
+        rows.append(
+            (e, episode_rows[0]["steps"], time.perf_counter() - t0, runner.last_timing["rollout"], runner.last_timing["training"])
+        )
     total = time.perf_counter() - start
     arr = np.array(rows)
     steps_total = arr[:, 1].sum()
     print(f"\nschedule={schedule} agents={agents} episodes={episodes} max steps={steps}: {total:.1f} s in all")
-    print(f"  per episode: mean {arr[:, 2].mean() * 1e3:8.1f} ms  (rollout {arr[:, 3].mean() * 1e3:8.1f} ms, training {arr[:, 4].mean() * 1e3:8.1f} ms)")
-    print(f"  per step:    rollout {arr[:, 3].sum() / steps_total * 1e6:8.1f} us, training {arr[:, 4].sum() / steps_total * 1e6:8.1f} us  ({int(steps_total)} steps)")
+    print(f"  per episode: mean {arr[:, 2].mean() * 1e3:8.1f} ms  (rollout {arr[:, 3].mean() * 1e3:8.1f} ms, training "
+          f"{arr[:, 4].mean() * 1e3:8.1f} ms)")
+    print(f"  per step:    rollout {arr[:, 3].sum() / steps_total * 1e6:8.1f} us, training "
+          f"{arr[:, 4].sum() / steps_total * 1e6:8.1f} us  ({int(steps_total)} steps)")
     print("  episode  steps  wall ms  rollout ms  training ms")
     for e, n, wall, ro, tr in rows[: min(len(rows), 5)]:
         print(f"  {int(e):7d}  {int(n):5d}  {wall * 1e3:7.1f}  {ro * 1e3:10.1f}  {tr * 1e3:11.1f}")

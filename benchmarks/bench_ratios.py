@@ -78,7 +78,9 @@ def main() -> None:
             line = (f"{name:9s} in-process {med['inproc']:7.1f} s, swarm {med['zenoh']:7.1f} s: "
                     f"{results[name]['ratio']:.2f}x; same episodes.csv: {same}")
             if name == "readme" and a.baseline:
-                checkout = Path(a.baseline).absolute().parents[2]  # .../checkout/.venv/bin/python (not resolved: a venv links to its base)
+                checkout = (
+                    Path(a.baseline).absolute().parents[2]
+                )  # .../checkout/.venv/bin/python (not resolved: a venv links to its base)
                 base = timed(a.baseline, [*args, "--transport", "zenoh"], Path(tmp) / "readme-baseline", cwd=checkout)
                 results[name] |= {"baseline_swarm_s": base, "baseline": str(checkout),
                                   "vs_baseline": round(med["zenoh"] / base, 3),

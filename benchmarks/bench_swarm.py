@@ -151,7 +151,8 @@ def main() -> None:
             stats = {p.stem.removesuffix(".stats"): json.loads(p.read_text()) for p in logs.glob("*.stats.json")}
         print(f"\nschedule={schedule}: {args.agents} agents, {episodes} episodes x {steps} steps; episodes.csv identical: {same}")
         print(f"  in-process: {inproc['total']:.1f} s in all, {inproc['per_episode'] * 1e3:.1f} ms per episode")
-        print(f"  swarm:      {swarm['total']:.1f} s in all ({swarm['first_episode_at']:.1f} s to the first episode, start-up included), "
+        print(f"  swarm:      {swarm['total']:.1f} s in all ({swarm['first_episode_at']:.1f} s to the first episode, start-up "
+              "included), "
               f"{swarm['per_episode'] * 1e3:.1f} ms per episode")
         print(f"  ratio swarm / in-process per episode: {swarm['per_episode'] / inproc['per_episode']:.2f}"
               f"  (whole run {swarm['total'] / inproc['total']:.2f})")

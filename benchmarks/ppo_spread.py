@@ -72,11 +72,23 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
     stat = Stat.of(score)
     hw = stat.half_width or 0.0
     mean, low, high = stat.mean, stat.mean - hw, stat.mean + hw
-    return {"env": name, "ppo": cfg.ppo.model_dump(), "budget_world_steps": rounds * worlds * STEPS, "worlds": worlds, "rounds": rounds, "seed": seed,
-            "aggregator": aggregator, "random": random_, "oracle": oracle, "team_reward_last_tenth": float(tail.mean()),
-            "normalised_last_tenth": {"mean": mean, "low": low, "high": high, "rounds": len(tail)},
-            "wall_seconds": wall, "world_steps_per_second": rounds * worlds * STEPS / wall,
-            "fraction_in_world_step": stepping[0] / wall, "curve": curve}
+    return {
+        "env": name,
+        "ppo": cfg.ppo.model_dump(),
+        "budget_world_steps": rounds * worlds * STEPS,
+        "worlds": worlds,
+        "rounds": rounds,
+        "seed": seed,
+        "aggregator": aggregator,
+        "random": random_,
+        "oracle": oracle,
+        "team_reward_last_tenth": float(tail.mean()),
+        "normalised_last_tenth": {"mean": mean, "low": low, "high": high, "rounds": len(tail)},
+        "wall_seconds": wall,
+        "world_steps_per_second": rounds * worlds * STEPS / wall,
+        "fraction_in_world_step": stepping[0] / wall,
+        "curve": curve,
+    }
 
 
 def main() -> None:
@@ -94,7 +106,8 @@ def main() -> None:
     n = out["normalised_last_tenth"]
     print(f"{out['env']}: {out['budget_world_steps']} world steps in {out['wall_seconds']:.0f} s "
           f"({out['world_steps_per_second']:.0f} steps/s, {100 * out['fraction_in_world_step']:.1f} % in the world's step); "
-          f"last tenth: team reward {out['team_reward_last_tenth']:.3f}, normalised {n['mean']:.3f} [{n['low']:.3f}, {n['high']:.3f}]")
+          f"last tenth: team reward {out['team_reward_last_tenth']:.3f}, normalised {n['mean']:.3f} [{n['low']:.3f}, "
+          f"{n['high']:.3f}]")
     if a.json:
         a.json.write_text(json.dumps(out, indent=2) + "\n")
 

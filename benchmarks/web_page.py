@@ -144,7 +144,8 @@ def main() -> None:
                 walls[web].append(wall)
                 delays += d
                 outs.append(out)
-                print(f"run {k + 1}/{args.repeats} {'with the page and ' + str(args.followers) + ' followers' if web else 'without a page'}: "
+                print(f"run {k + 1}/{args.repeats} "
+                      f"{'with the page and ' + str(args.followers) + ' followers' if web else 'without a page'}: "
                       f"{wall:.2f} s", flush=True)
         same = len({(o / "episodes.csv").read_bytes() for o in outs}) == 1
     plain, paged = statistics.median(walls[False]), statistics.median(walls[True])

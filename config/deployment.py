@@ -23,9 +23,12 @@ STAR_ABOVE = 32  # agents: a local run of more links every process to the hub al
 class Meeting(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    connect: str | None = Field(None, description="meet at this router (`swarm router` or zenohd), e.g. tcp/10.0.0.1:7447, instead of hosting the hub")
-    run_id: str | None = Field(None, description="the run's name on the bus, which processes on other hosts join with --run (default: random)")
-    zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config file under every session of the run (TLS, user/password; see deploy/zenoh)")
+    connect: str | None = Field(None, description="meet at this router (`swarm router` or zenohd), e.g. tcp/10.0.0.1:7447, "
+                                                  "instead of hosting the hub")
+    run_id: str | None = Field(None, description="the run's name on the bus, which processes on other hosts join with --run "
+                                                 "(default: random)")
+    zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config file under every session of the run (TLS, "
+                                                        "user/password; see deploy/zenoh)")
     join_timeout: float = Field(120.0, gt=0, description="seconds to wait for the router and for processes started elsewhere")
 
     @field_validator("connect")
@@ -49,10 +52,18 @@ class Meeting(BaseModel):
 
 
 class Deployment(Meeting):
-    spawn: Literal["all", "env", "none"] = Field("all", description="which processes this command starts: all | env | none; the others join from other hosts (needs --connect)")
-    links: Literal["auto", "mesh", "star"] = Field("auto", description="a local run's Zenoh links: mesh (every process to every other: one hop, fastest for a few dozen processes), star (every process to the coordinator's hub, which routes: what a hundred need), auto (mesh up to 32 agents)")
-    fork_server: bool = Field(True, description="start this host's processes of the run from a fork server that has imported torch and numpy once: they share those pages and start in milliseconds (--no-fork-server: each a fresh program)")
-    secret_file: Path | None = Field(None, description="the run's master secret, mode 0600; made if missing (default: OUT/secret); it stays with the coordinator: other hosts get their role's credentials (swarm credentials issue)")
+    spawn: Literal["all", "env", "none"] = Field("all", description="which processes this command starts: all | env | none; "
+                                                                    "the others join from other hosts (needs --connect)")
+    links: Literal["auto", "mesh", "star"] = Field("auto",
+            description="a local run's Zenoh links: mesh (every process to every other: one hop, fastest for a few dozen "
+                        "processes), star (every process to the coordinator's hub, which routes: what a hundred need), auto "
+                        "(mesh up to 32 agents)")
+    fork_server: bool = Field(True, description="start this host's processes of the run from a fork server that has imported "
+                                                "torch and numpy once: they share those pages and start in milliseconds "
+                                                "(--no-fork-server: each a fresh program)")
+    secret_file: Path | None = Field(None, description="the run's master secret, mode 0600; made if missing (default: "
+                                                       "OUT/secret); it stays with the coordinator: other hosts get their "
+                                                       "role's credentials (swarm credentials issue)")
 
     @model_validator(mode="after")
     def _spawn_needs_router(self) -> "Deployment":

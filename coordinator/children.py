@@ -46,7 +46,9 @@ def child_env(parent_death: signal.Signals = signal.SIGKILL) -> dict[str, str]:
     return {**os.environ, "PYTHONUNBUFFERED": "1", **parent_death_env(parent_death)}
 
 
-def launch(cmd: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL, append: bool = True) -> subprocess.Popen:
+def launch(
+    cmd: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL, append: bool = True
+) -> subprocess.Popen:
     """Start ``cmd`` (a ``swarm`` command) as a fresh program in a session of its own, its output
     appended to ``log_path`` (or replacing it); it gets ``parent_death`` when this process dies.
 

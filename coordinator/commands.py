@@ -163,7 +163,9 @@ class CommandHandling:
 def describe(change: Change) -> dict:
     """A change as the event log and ``swarm status`` show it."""
     if change.aggregator is not None:
-        return {k: v for k, v in (("aggregator", change.aggregator), ("trim", change.trim), ("clip", change.clip)) if v is not None}
+        return {
+            k: v for k, v in (("aggregator", change.aggregator), ("trim", change.trim), ("clip", change.clip)) if v is not None
+        }
     if change.isolate is not None:
         return {"isolate": change.isolate}
     if change.rollout is not None:

@@ -78,7 +78,8 @@ def operator_credentials(run_dir: Path, info: dict, path: Path | None = None) ->
         raise ControlError(f"--run {run_dir}: {exc}") from None
     if creds.role != "operator" or creds.run_id != info.get("run_id"):
         raise ControlError(f"--run {run_dir}: {path} holds the credentials of {creds.role} in run {creds.run_id}, "
-                           f"not of the operator of run {info.get('run_id')}; issue them with `swarm credentials issue --role operator`")
+                           f"not of the operator of run {info.get('run_id')}; issue them with `swarm credentials issue --role "
+                           "operator`")
     return creds
 
 
@@ -110,7 +111,9 @@ class Connection:
             # it may be ending while we connect: its bus closes after it has logged the end of the run
             if last_event(run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(info), 2.0):
                 raise self.ended() from None
-            raise ControlError(f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})") from None
+            raise ControlError(
+                f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})"
+            ) from None
         self.sealer = Sealer(creds, incarnation=time.time_ns())
 
     def ended(self) -> ControlError:

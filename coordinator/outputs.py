@@ -96,10 +96,12 @@ def summarise(rows: list[dict], n_agents: int, wall_time: float, measures=None) 
         reached = sorted({r["episode"] for r in rows if r["all_on_target_step"] is not None})
         summary |= {"first_episode_all_on_target": reached[0] if reached else None, "episodes_all_on_target": len(reached)}
     notes = {
-        "team": "mean over agents; the normalised team value is the mean of the agents' normalised averages (as in the paper's Tables III/IV)",
+        "team": "mean over agents; the normalised team value is the mean of the agents' normalised averages (as in the paper's "
+                "Tables III/IV)",
         "cooperative": "the same over the agents that were cooperative in every episode (null if none)",
         "first_episode_all_on_target": "first episode in which every agent stood on the consensus cell at the same step",
-        "mean_normalized_reward": "eq. (35) applied to each agent's vector of per-episode cumulative rewards, then averaged over episodes",
+        "mean_normalized_reward": "eq. (35) applied to each agent's vector of per-episode cumulative rewards, then averaged "
+                                  "over episodes",
     }
     if "first_episode_all_on_target" not in summary:
         del notes["first_episode_all_on_target"]

@@ -250,7 +250,9 @@ class SwarmRunner(CommandHandling, Recovery):
                     raise ChildLost(child.role, child.describe_exit())
                 if self.bus is not None:  # a child that fails says why before it exits: let that report speak
                     try:  # (a few seconds: on a loaded machine its last frame can trail its exit)
-                        self.bus.take(lambda m: False, FAILURE_REPORT_SECONDS, f"the failure report of {roles.describe(child.role)}")
+                        self.bus.take(
+                            lambda m: False, FAILURE_REPORT_SECONDS, f"the failure report of {roles.describe(child.role)}"
+                        )
                     except BusTimeout:
                         pass
                 raise SwarmError(child.describe_exit())
@@ -261,13 +263,22 @@ class SwarmRunner(CommandHandling, Recovery):
 
     def write_run_info(self) -> None:
         """``run.json``: where this run's bus listens and who coordinates it, for tools that join it."""
-        info = {"run_id": self.run_id, "hub": self.hub, "coordinator_pid": os.getpid(), "coordinator_started": start_ticks(), "key_prefix": f"swarm/{self.run_id}",
-                "embedded_hub": self.access.embedded, "links": "star" if self.access.star else "mesh", "secret_file": str(self.secret_file),
-                "operator_credentials": str(self.credentials_file(roles.OPERATOR)),
-                "zenoh_config": str(self.access.base) if self.access.base else None, "spawn": self.deploy.spawn,
-                "fork_server": self.deploy.fork_server,
-                "join_timeout": self.deploy.join_timeout,
-                "cwd": os.getcwd()}  # where relative paths in the Zenoh config (certificates) resolve
+        info = {
+            "run_id": self.run_id,
+            "hub": self.hub,
+            "coordinator_pid": os.getpid(),
+            "coordinator_started": start_ticks(),
+            "key_prefix": f"swarm/{self.run_id}",
+            "embedded_hub": self.access.embedded,
+            "links": "star" if self.access.star else "mesh",
+            "secret_file": str(self.secret_file),
+            "operator_credentials": str(self.credentials_file(roles.OPERATOR)),
+            "zenoh_config": str(self.access.base) if self.access.base else None,
+            "spawn": self.deploy.spawn,
+            "fork_server": self.deploy.fork_server,
+            "join_timeout": self.deploy.join_timeout,
+            "cwd": os.getcwd(),
+        }  # where relative paths in the Zenoh config (certificates) resolve
         atomic_write(self.out / "run.json", json.dumps(info, indent=2) + "\n")
 
     # ------------------------------------------------------------------ run
@@ -470,7 +481,9 @@ class SwarmRunner(CommandHandling, Recovery):
             try:
                 child.proc.wait(timeout=max(deadline.remaining, 0.1))
             except subprocess.TimeoutExpired:
-                raise SwarmError(f"{roles.describe(child.role)} (pid {child.proc.pid}) did not exit after the last episode") from None
+                raise SwarmError(
+                    f"{roles.describe(child.role)} (pid {child.proc.pid}) did not exit after the last episode"
+                ) from None
             if child.proc.returncode != 0:  # all results are in: record it, the run stands
                 self.events("fault", episode=self.cfg.episodes, round=self.progress.rounds_before,
                             process=child.role, reason=f"after the last episode: {child.describe_exit()}")

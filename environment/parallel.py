@@ -222,7 +222,8 @@ def checked(name: str, make: Callable[[], object], agents: int, max_steps: int, 
     except EnvError:
         raise
     except Exception as exc:  # noqa: BLE001 - the factory is the user's: any error is its own
-        raise EnvError(f"env {name}: the factory failed ({type(exc).__name__}: {str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+        raise EnvError(f"env {name}: the factory failed ({type(exc).__name__}: "
+                       f"{str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
     try:
         spaces, _ = describe(name, env)
         if spaces.agents != agents:
@@ -241,5 +242,6 @@ def checked(name: str, make: Callable[[], object], agents: int, max_steps: int, 
     except EnvError:
         raise
     except Exception as exc:  # noqa: BLE001 - the env is the user's
-        raise EnvError(f"env {name}: it failed on reset or step ({type(exc).__name__}: {str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+        raise EnvError(f"env {name}: it failed on reset or step ({type(exc).__name__}: "
+                       f"{str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
     return spaces

@@ -46,7 +46,8 @@ def _factory(env: str, options: dict):
     try:
         module = importlib.import_module(module_name)
     except Exception as exc:  # noqa: BLE001 - an import runs the module's own code
-        raise EnvError(f"env {env}: cannot import {module_name} ({type(exc).__name__}: {str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+        raise EnvError(f"env {env}: cannot import {module_name} ({type(exc).__name__}: "
+                       f"{str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
     make = getattr(module, attribute, None)
     if not callable(make):
         raise EnvError(f"env {env}: {module_name} has no callable {attribute}")

@@ -19,11 +19,11 @@ from experiments.markdown import (
     fmt_diff,
     markdown_table,
     outcome,
-    plateau_cells,
     stat,
     verdict,
 )
-from experiments.paper_report import _manifest_line
+from experiments.report_parts import learning_table as learning_rows
+from experiments.report_parts import manifest_line
 
 SCHEDULE_LABELS = {"episode": "episode schedule (reference code: batch updates, 2 rounds per episode)",
                    "step": "step schedule (the paper's eqs. 1-6: one consensus round per step)"}
@@ -53,15 +53,8 @@ def lead_table(view: AttackView) -> Table:
 
 
 def learning_table(view: AttackView) -> Table:
-    header = ["Schedule", "Graph", "Seeds", "Team reward, first 5 episodes", "last quarter", "plateau at episode",
-              "episodes run", "run / plateau"]
-    rows = []
-    for schedule in view.schedules:
-        for topology in view.topologies:
-            g = view.group("cooperative", schedule, topology)
-            if g is not None:
-                rows.append([schedule, topology, str(len(g.runs)), *plateau_cells(m.mean_curve(g.runs))])
-    return header, rows
+    return learning_rows(("Schedule", "Graph"), ((s, t, view.group("cooperative", s, t))
+                                                 for s in view.schedules for t in view.topologies))
 
 
 def attack_table(view: AttackView, schedule: str) -> Table:
@@ -145,7 +138,7 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
     parts = [
         "# What each adversary kind does to consensus",
         "",
-        _manifest_line(d),
+        manifest_line(d),
         f"{len(results.runs)} runs of {len(results.groups())} configurations; "
         + "; ".join(f"{s} schedule: {e} episodes of {t} steps" for s, e, t in budgets)
         + f"; {results.agents} agents, Manhattan reward, fixed episodes; the malicious agent is Agent 1 (id 0).",

@@ -13,6 +13,7 @@ from matplotlib.ticker import MaxNLocator
 
 from experiments.data import Group
 from experiments.measures import per_episode
+from experiments.records import figure_episodes
 from experiments.stats import LEVEL, t_quantile
 
 NA = "n/a"
@@ -71,11 +72,6 @@ def plot_band(ax, group: Group, field: str, *, agents=None, net=None, normalised
     ax.plot(x, mean, color=colour, lw=lw, label=label)
     if half is not None and bands:
         ax.fill_between(x, mean - half, mean + half, color=colour, alpha=0.18, lw=0)
-
-
-def figure_episodes(episodes: int) -> list[int]:
-    """Fig. 3's episodes 50, 100, 150, 200 (1-based) of 200; evenly spaced quarters of shorter runs."""
-    return sorted({min(max(round(episodes * k / 4), 1), episodes) for k in range(1, 5)})
 
 
 def figure_positions(rows: list[tuple[str, Group | None]], title: str, path: Path) -> Path | None:

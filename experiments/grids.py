@@ -28,10 +28,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-from protocol.defence import AGGREGATORS, TRIMMING
 from agent.behaviours import ADVERSARIES, canonical
 from agent.settings import LearningConfig
 from config import RunConfig
+from protocol.defence import AGGREGATORS, TRIMMING
 from topologies import load_topology
 
 PAPER_GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
@@ -159,7 +159,8 @@ class GridArguments:
         if end not in EPISODE_ENDS:
             raise ReproduceError(f"--episode-end: {end!r} is not one of {', '.join(EPISODE_ENDS)}")
         if grid != "paper" and (rewards or episode_end):
-            raise ReproduceError(f"--reward and --episode-end belong to --grid paper; the {grid} grid runs Manhattan, fixed episodes")
+            raise ReproduceError(f"--reward and --episode-end belong to --grid paper; the {grid} grid runs Manhattan, fixed "
+                                 "episodes")
         if aggregators and grid not in ("resilience", "navigation"):
             raise ReproduceError("--aggregator belongs to --grid resilience and --grid navigation")
         if (env is not None or agents is not None) and grid != "navigation":
@@ -238,7 +239,9 @@ class GridArguments:
                                                      self.episodes, self.steps, aggregator))
             else:
                 for schedule in ATTACK_SCHEDULES:
-                    episodes, steps = (self.episodes, self.steps) if schedule == "episode" else (self.step_episodes, self.step_steps)
+                    episodes, steps = (
+                        (self.episodes, self.steps) if schedule == "episode" else (self.step_episodes, self.step_steps)
+                    )
                     for topology in ATTACK_TOPOLOGIES:
                         for mode in modes:
                             out.append(Configuration("attacks", "manhattan", mode, "fixed", schedule, topology, seed,

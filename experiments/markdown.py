@@ -80,8 +80,13 @@ def plateau_cells(curve: np.ndarray, digits: int = 1) -> list[str]:
     from experiments.measures import plateau
 
     p = plateau(curve)
-    return [f"{curve[:5].mean():.{digits}f}", f"{curve[-max(len(curve) // 4, 1):].mean():.{digits}f}", str(p) if p else "not reached",
-            str(len(curve)), f"{len(curve) / p:.1f}x" if p else NA]
+    return [
+        f"{curve[:5].mean():.{digits}f}",
+        f"{curve[-max(len(curve) // 4, 1) :].mean():.{digits}f}",
+        str(p) if p else "not reached",
+        str(len(curve)),
+        f"{len(curve) / p:.1f}x" if p else NA,
+    ]
 
 
 def seeds_text(group: Group | None) -> str:

@@ -50,7 +50,11 @@ def malicious_findings(view: PaperView, paper: PaperResults) -> list[str]:
     """Per kind: does the team, do Agents 2-5, does Agent 1 gain or lose with the malicious agent?"""
     others, bad = view.others(), view.malicious_agents() or [0]
     keys = distinct_keys(view)
-    merged = " (Chebyshev and combined counted once: their runs are identical)" if "combined" not in keys and "combined" in view.keys else ""
+    merged = (
+        " (Chebyshev and combined counted once: their runs are identical)"
+        if "combined" not in keys and "combined" in view.keys
+        else ""
+    )
     lines = []
     for kind in view.kinds:
         team, rest, one = [], [], []
@@ -100,11 +104,13 @@ def claim_findings(view: PaperView) -> list[str]:
     for kind, n, total, bare in fails:
         untested = f" ({bare} more with one seed: no interval, not tested)" if bare else ""
         if not total:
-            lines.append(f"- The paper's claim is not tested for the {kind} kind: its {bare} rewards have one seed, so no interval.")
+            lines.append(f"- The paper's claim is not tested for the {kind} kind: its {bare} rewards have one seed, so no "
+                         "interval.")
             continue
         others_text = (": under the others the team's or Agents 2-5's difference is within noise or goes the other way"
                        if n < total else "")
-        lines.append(f"- The paper's claim holds for the {kind} kind under {n} of {total} rewards{untested}{others_text} (section 3).")
+        lines.append(f"- The paper's claim holds for the {kind} kind under {n} of {total} rewards{untested}{others_text} "
+                     "(section 3).")
     return lines
 
 

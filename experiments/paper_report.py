@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 
 from experiments import measures as m
 from experiments import paper_findings as f
-from experiments.data import Results, read_manifest
+from experiments.data import Results
 from experiments.figures import agent_colour, figure_curves, figure_positions, mode_colour, save
 from experiments.markdown import HOW_TO_READ, NA, NO_PAPER, figure, markdown_table, stat
 from experiments.paper import PaperResults
@@ -26,6 +26,7 @@ from experiments.paper_tables import (
     timing_table,
     with_without_table,
 )
+from experiments.report_parts import manifest_line
 
 PAPER_FIGURES: dict[str, tuple[int, int]] = {
     "manhattan": (5, 10), "euclidean": (6, 11), "5-norm": (7, 12), "chebyshev": (8, 13), "combined": (9, 14),
@@ -55,8 +56,16 @@ def figure_normalised_averages(view: PaperView, paper: PaperResults, out: Path) 
             means = [s.mean if s else np.nan for s in stats]
             errs = [s.half_width or 0.0 if s else 0.0 for s in stats]
             offset = (c - (len(columns) - 1) / 2) * width
-            ax.bar(x + offset, means, width, yerr=errs if any(errs) else None, color="black" if column == "Team" else agent_colour(c),
-                   alpha=0.75, label=column, capsize=2)
+            ax.bar(
+                x + offset,
+                means,
+                width,
+                yerr=errs if any(errs) else None,
+                color="black" if column == "Team" else agent_colour(c),
+                alpha=0.75,
+                label=column,
+                capsize=2,
+            )
             theirs = [cell.value if (cell := paper.cell(malicious=malicious, normalized=True, reward=k,
                                                         column="team" if column == "Team" else f"agent{c + 1}")) else np.nan
                       for k in keys]
@@ -131,27 +140,6 @@ def write_figures(view: PaperView, paper: PaperResults, out: Path) -> dict[str, 
     return figures
 
 
-def _manifest_line(directory: Path) -> str:
-    """How the runs were made: the reproduce command of DIR, or of each study directory below it."""
-    from experiments.grids import GridArguments
-
-    def command(manifest_dir: Path) -> str | None:
-        manifest = read_manifest(manifest_dir)
-        try:
-            args = GridArguments.from_json(manifest["arguments"])
-        except (KeyError, TypeError, ValueError):  # (no manifest, or not one of this version)
-            return None
-        return f"`swarm reproduce --out {manifest_dir} {args.flags()}`"
-
-    own = command(directory)
-    if own:
-        return f"Made by {own}."
-    below = [c for c in (command(p.parent) for p in sorted(directory.glob("*/reproduce.json"))) if c]
-    if below:
-        return "Made by " + "; ".join(below) + "."
-    return "Runs found under this directory (no `reproduce.json`: not made by `swarm reproduce`)."
-
-
 def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]) -> str:
     view = PaperView(results)
     d = results.directory
@@ -159,7 +147,7 @@ def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]
     parts = [
         "# Consensus with and without a malicious agent, under five immediate rewards: our runs beside the paper's",
         "",
-        _manifest_line(d),
+        manifest_line(d),
         f"{len(results.runs)} runs of {len(results.groups())} configurations; "
         + ", ".join(f"{e} episodes of {s} steps" for e, s in settings)
         + f"; {results.agents} agents; the malicious agent is Agent 1 (id 0); episodes "
@@ -235,7 +223,8 @@ def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]
         paper_fig = PAPER_FIGURES.get(key)
         parts += [f"### {reward_label(key)} reward", "",
                   figure(figures, f"positions_{key}", "Positions over the steps of four episodes", d),
-                  figure(figures, f"rewards_{key}", f"Cumulative reward per episode{f' (cf. paper Fig. {paper_fig[0]})' if paper_fig else ''}", d),
+                  figure(figures, f"rewards_{key}", "Cumulative reward per "
+                                                    f"episode{f' (cf. paper Fig. {paper_fig[0]})' if paper_fig else ''}", d),
                   figure(figures, f"rewards_normalised_{key}", "Normalised cumulative reward per episode", d),
                   figure(figures, f"consensus_{key}", "Consensus measures per episode", d)]
         if figures.get(f"training_{key}"):

@@ -73,7 +73,11 @@ def measures_table(view: PaperView) -> Table:
                     continue
                 first = stat(g, m.first_all_on_target)
                 reached = sum(1 for r in g.runs if m.episodes_all_on_target(r) > 0)
-                first_text = "never" if first is None else fmt(first, 1) + ("" if reached == len(g.runs) else f" ({reached}/{len(g.runs)} seeds)")
+                first_text = (
+                    "never"
+                    if first is None
+                    else fmt(first, 1) + ("" if reached == len(g.runs) else f" ({reached}/{len(g.runs)} seeds)")
+                )
                 rows.append([reward_label(key), "none" if mode == "cooperative" else mode, END_LABELS[end], seeds_text(g),
                              cell(g, m.episode_length, 1), cell(g, m.final_distance(), 2), cell(g, m.time_on_target(), 3),
                              first_text, cell(g, m.episodes_all_on_target, 1)])

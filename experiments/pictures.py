@@ -10,7 +10,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments.data import Group, RunData
-from experiments.figures import NA, agent_colour, empty, figure_episodes, save
+from experiments.figures import NA, agent_colour, empty, save
+from experiments.records import figure_episodes
 
 
 def _first_with_positions(group: Group | None) -> RunData | None:

@@ -36,6 +36,11 @@ PER_AGENT = {"reward": "rewards", "objective": "objective"}  # column -> RunData
 PER_NET = ("disagreement", "to_malicious")
 
 
+def figure_episodes(episodes: int) -> list[int]:
+    """Fig. 3's episodes 50, 100, 150, 200 (1-based) of 200; evenly spaced quarters of shorter runs."""
+    return sorted({min(max(round(episodes * k / 4), 1), episodes) for k in range(1, 5)})
+
+
 def record_path(records: Path, name: str) -> Path:
     return Path(records) / f"{name}{SUFFIX}"
 
@@ -56,7 +61,6 @@ def write_record(run, path: Path, part: str = "1/1") -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from experiments.figures import figure_episodes
     from runtime.files import atomic_write
 
     E, N = run.rewards.shape
@@ -119,7 +123,8 @@ def read_record(path: Path) -> tuple[str, dict, dict[str, np.ndarray], dict | No
     cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
     episodes, agents = int(cols["episode"].max()) + 1, int(cols["agent"].max()) + 1
     if len(cols["episode"]) != episodes * agents:
-        raise RecordError(f"{path}: unreadable record: {len(cols['episode'])} rows are not {episodes} episodes of {agents} agents")
+        raise RecordError(f"{path}: unreadable record: {len(cols['episode'])} rows are not {episodes} episodes of {agents} "
+                          "agents")
 
     def grid(name: str) -> np.ndarray:
         return cols[name].reshape(episodes, agents)

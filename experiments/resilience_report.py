@@ -22,10 +22,10 @@ from experiments.markdown import (
     fmt_diff,
     markdown_table,
     outcome,
-    plateau_cells,
     verdict,
 )
-from experiments.paper_report import _manifest_line
+from experiments.report_parts import learning_table as learning_rows
+from experiments.report_parts import manifest_line
 
 AGGREGATOR_COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
 
@@ -63,15 +63,8 @@ def lead_table(view: ResilienceView) -> Table:
 
 
 def learning_table(view: ResilienceView) -> Table:
-    header = ["Graph", "Aggregator", "Seeds", "Team reward, first 5 episodes", "last quarter", "plateau at episode",
-              "episodes run", "run / plateau"]
-    rows = []
-    for topology in view.topologies:
-        for agg in view.aggregators:
-            g = view.group("cooperative", agg, topology)
-            if g is not None:
-                rows.append([topology, agg, str(len(g.runs)), *plateau_cells(m.mean_curve(g.runs))])
-    return header, rows
+    return learning_rows(("Graph", "Aggregator"), ((t, agg, view.group("cooperative", agg, t))
+                                                   for t in view.topologies for agg in view.aggregators))
 
 
 def cost_table(view: ResilienceView) -> Table:
@@ -104,17 +97,38 @@ def detection_table(view: ResilienceView) -> Table:
             delays = [m.detection_delay(r) for r in runs]
             seen = [x for x in delays if np.isfinite(x)]
             false = [m.false_positives(r) for r in runs]
-            rows.append([topology, mode, str(len(runs)), "—" if mode == "cooperative" else f"{len(seen)} of {len(runs)}",
-                         f"{np.mean(seen):.1f} ({min(seen):.0f}-{max(seen):.0f})" if seen else ("—" if mode == "cooperative" else "never"),
-                         f"{int(sum(false))}", f"{sum(1 for x in false if x)} of {len(runs)}"])
+            rows.append(
+                [
+                    topology,
+                    mode,
+                    str(len(runs)),
+                    "—" if mode == "cooperative" else f"{len(seen)} of {len(runs)}",
+                    f"{np.mean(seen):.1f} ({min(seen):.0f}-{max(seen):.0f})"
+                    if seen
+                    else ("—" if mode == "cooperative" else "never"),
+                    f"{int(sum(false))}",
+                    f"{sum(1 for x in false if x)} of {len(runs)}",
+                ]
+            )
     return header, rows
 
 
 def resilience_table(view: ResilienceView, topology: str) -> Table:
     o = view.others(topology)
-    header = ["Kind", "Aggregator", "Seeds", "Cooperative agents' reward (last quarter)", "Δ vs no attack (same aggregator)", "holds?",
-              "Δ vs metropolis (same kind)", "final distance", "disagreement (critic)", "distance to Agent 1 (critic)",
-              "detection: first episode", "false positives"]
+    header = [
+        "Kind",
+        "Aggregator",
+        "Seeds",
+        "Cooperative agents' reward (last quarter)",
+        "Δ vs no attack (same aggregator)",
+        "holds?",
+        "Δ vs metropolis (same kind)",
+        "final distance",
+        "disagreement (critic)",
+        "distance to Agent 1 (critic)",
+        "detection: first episode",
+        "false positives",
+    ]
     rows = []
     for mode in view.modes:
         for agg in view.aggregators:
@@ -155,7 +169,9 @@ def findings(view: ResilienceView) -> list[str]:
         for agg in view.aggregators:
             if agg == "metropolis":
                 continue
-            d = diff(view.group("cooperative", "metropolis", topology), view.group("cooperative", agg, topology), m.late_reward(o))
+            d = diff(
+                view.group("cooperative", "metropolis", topology), view.group("cooperative", agg, topology), m.late_reward(o)
+            )
             if d is not None:
                 costs.append(f"{agg} {fmt_diff(d, 1)}")
         if costs:
@@ -196,7 +212,7 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
     parts = [
         "# Resilient consensus: which aggregator holds against which adversary",
         "",
-        _manifest_line(d),
+        manifest_line(d),
         f"{len(results.runs)} runs of {len(results.groups())} configurations; "
         + "; ".join(f"{e} episodes of {t} steps" for e, t in budgets)
         + "; episode schedule, Manhattan reward, fixed episodes; the malicious agent is Agent 1 (id 0); detection on.",

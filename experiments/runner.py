@@ -151,7 +151,8 @@ class Reproduction:
             manifest = json.loads(path.read_text())
             if manifest.get("version") != MANIFEST_VERSION:
                 raise ReproduceError(f"{path}: made by another version of swarm reproduce (manifest version "
-                                     f"{manifest.get('version')}, this one writes {MANIFEST_VERSION}); choose a new --out directory")
+                                     f"{manifest.get('version')}, this one writes {MANIFEST_VERSION}); choose a new --out "
+                                     "directory")
             previous = GridArguments.from_json(manifest["arguments"])
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             if isinstance(exc, ReproduceError):
@@ -310,7 +311,11 @@ class _GridRun:
         grid = self.grid
         if self.skipped:
             self.say(f"skip  {self.skipped} of {self.total} configurations already complete in {grid.out}")
-        live = Live(get_renderable=self.render, console=self.console, auto_refresh=False, transient=False) if self.show_progress else None
+        live = (
+            Live(get_renderable=self.render, console=self.console, auto_refresh=False, transient=False)
+            if self.show_progress
+            else None
+        )
         try:
             if live:
                 live.start()

@@ -13,9 +13,10 @@ import numpy as np
 from experiments import measures as m
 from experiments.data import Group, Results
 from experiments.figures import figure_curves, mode_colour
-from experiments.markdown import HOW_TO_READ, Table, cell, diff, figure, fmt_diff, markdown_table, plateau_cells, verdict
-from experiments.paper_report import _manifest_line
+from experiments.markdown import HOW_TO_READ, Table, cell, diff, figure, fmt_diff, markdown_table, verdict
 from experiments.pictures import figure_paths, gif_episode
+from experiments.report_parts import learning_table as learning_rows
+from experiments.report_parts import manifest_line
 
 AGGREGATOR_COLOURS = {"none": "tab:gray", "metropolis": "tab:blue", "trimmed-mean": "tab:red", "median": "tab:green",
                       "clipped": "tab:orange", "projection": "tab:purple"}
@@ -67,16 +68,9 @@ def lead_table(view: WorldView) -> Table:
 
 
 def learning_table(view: WorldView) -> Table:
-    header = ["Agents", "Aggregator", "Seeds", "Team reward, first 5 episodes", "last quarter", "plateau reached at episode",
-              "episodes run", "run / plateau"]
-    rows = []
-    for n in view.sizes:
-        for agg in view.aggregators:
-            g = view.group("cooperative", agg, n)
-            if g is None:
-                continue
-            rows.append([str(n), agg, str(len(g.runs)), *plateau_cells(view.cooperative_curve(g), 2)])
-    return header, rows
+    return learning_rows(("Agents", "Aggregator"), ((str(n), agg, view.group("cooperative", agg, n))
+                                                    for n in view.sizes for agg in view.aggregators),
+                         plateau="plateau reached at episode", curve=view.cooperative_curve, digits=2)
 
 
 def consensus_table(view: WorldView) -> Table:
@@ -106,12 +100,25 @@ def attack_table(view: WorldView) -> Table:
                     continue
                 d = diff(view.group("cooperative", agg, n), g, m.late_reward(o))
                 detected = sum(1 for r in g.runs if np.isfinite(m.detection_delay(r)))
-                rows.append([str(n), kind, agg, str(len(g.runs)), cell(g, m.late_reward(o), 2), fmt_diff(d, 2),
-                             verdict(d, "lowers it", "raises it"),
-                             *(cell(g, m.world_measure(x, o), MEASURE_DIGITS.get(x, 2)) for x in view.measures),
-                             cell(g, m.distance_to_malicious("critic", o), 2),
-                             (cell(g, m.detection_delay, 1) + ("" if detected == len(g.runs) else f" ({detected}/{len(g.runs)} seeds)"))
-                             if detected else "never"])
+                rows.append(
+                    [
+                        str(n),
+                        kind,
+                        agg,
+                        str(len(g.runs)),
+                        cell(g, m.late_reward(o), 2),
+                        fmt_diff(d, 2),
+                        verdict(d, "lowers it", "raises it"),
+                        *(cell(g, m.world_measure(x, o), MEASURE_DIGITS.get(x, 2)) for x in view.measures),
+                        cell(g, m.distance_to_malicious("critic", o), 2),
+                        (
+                            cell(g, m.detection_delay, 1)
+                            + ("" if detected == len(g.runs) else f" ({detected}/{len(g.runs)} seeds)")
+                        )
+                        if detected
+                        else "never",
+                    ]
+                )
     return header, rows
 
 
@@ -131,8 +138,11 @@ def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
         rows = [(f"{mode}, {agg}", view.group(mode, agg, n)) for agg in view.aggregators for mode in view.modes
                 if view.group(mode, agg, n) is not None]
         figures[f"paths_{n}"] = figure_paths(rows, f"The agents' paths in sample episodes, {n} agents", out / f"paths_{n}.png")
-        figures[f"episode_{n}"] = gif_episode(view.group("cooperative", "metropolis", n) or view.group("cooperative", view.aggregators[0], n),
-                                              f"{n} agents, cooperative", out / f"episode_{n}.gif")
+        figures[f"episode_{n}"] = gif_episode(
+            view.group("cooperative", "metropolis", n) or view.group("cooperative", view.aggregators[0], n),
+            f"{n} agents, cooperative",
+            out / f"episode_{n}.gif",
+        )
     return figures
 
 
@@ -143,7 +153,7 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
     parts = [
         f"# Consensus and malicious agents in {', '.join(f'`{w}`' for w in view.worlds)}",
         "",
-        _manifest_line(d),
+        manifest_line(d),
         f"{len(results.runs)} runs of {len(results.groups())} configurations; "
         + "; ".join(f"{e} episodes of up to {t} steps" for e, t in budgets)
         + f"; {' and '.join(map(str, view.sizes))} agents on the complete graph; episode schedule; the malicious agent is "

@@ -125,7 +125,9 @@ class AgentShell:
             return self.check_round(message)
         n, steps, spaces = self.cfg.agents, len(message.actions), self.spaces
         shapes = {"states": (steps + 1, spaces.state), "positions": (steps + 1, n), "actions": (steps,), "rewards": (steps, n)}
-        wrong = {k: list(getattr(message, k).shape) for k, shape in shapes.items() if getattr(message, k).shape[:len(shape)] != shape}
+        wrong = {
+            k: list(getattr(message, k).shape) for k, shape in shapes.items() if getattr(message, k).shape[: len(shape)] != shape
+        }
         own = message.observations  # (its own observation's values: of its own size in a world of unlike agents)
         if (own is None) != spaces.shared or (own is not None and own.shape != (steps + 1, spaces.of(self.id).observation)):
             wrong["observations"] = None if own is None else list(own.shape)
@@ -147,7 +149,9 @@ class AgentShell:
             if (a is None) != (shape is None) or (a is not None and a.shape[:len(shape)] != shape):
                 wrong[name] = None if a is None else list(a.shape)
         kinds = {"lengths": "iu", "terminals": "b", "actions": "f" if own.continuous else "iu"}
-        wrong |= {k: getattr(m, k).dtype.str for k, want in kinds.items() if k not in wrong and getattr(m, k).dtype.kind not in want}
+        wrong |= {
+            k: getattr(m, k).dtype.str for k, want in kinds.items() if k not in wrong and getattr(m, k).dtype.kind not in want
+        }
         if not wrong and (m.lengths.min(initial=1) < 1 or m.lengths.max(initial=1) > steps):
             wrong["lengths"] = "outside 1..T"
         if not wrong and not own.continuous and len(m.actions) and (m.actions.min() < 0 or m.actions.max() >= own.actions):

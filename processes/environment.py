@@ -114,7 +114,9 @@ class EnvironmentShell:
         e, agents = release.episode, range(cfg.agents)
         got = self._actors(e)
         start = time.perf_counter()
-        actors = [BatchPolicy(got[i].params, generator_from(got[i].rng.model_dump()), self.spaces.of(i).continuous) for i in agents]
+        actors = [
+            BatchPolicy(got[i].params, generator_from(got[i].rng.model_dump()), self.spaces.of(i).continuous) for i in agents
+        ]
         played = batch_rollout(self.world, actors, e)
         bus.times.add("rollout", time.perf_counter() - start)
         # (positions only where an objective needs them: the grid's adversarial kind)

@@ -80,7 +80,9 @@ def access_control(run_id: str, agents: int) -> dict:
          "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"], "key_exprs": [f"{root}/**"]},
     ]
     subjects = [{"id": f"{run_id}.members", "usernames": members}]
-    policies = [{"id": f"{run_id}.members", "rules": [f"{run_id}.receive", f"{run_id}.listen"], "subjects": [f"{run_id}.members"]}]
+    policies = [
+        {"id": f"{run_id}.members", "rules": [f"{run_id}.receive", f"{run_id}.listen"], "subjects": [f"{run_id}.members"]}
+    ]
     for role in roles_with_logins(agents):
         user = role_user(run_id, role)
         ids = []

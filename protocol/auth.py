@@ -133,7 +133,8 @@ def load_secret(path: Path) -> bytes:
     except ValueError:
         raise SecretError(f"--secret-file {path}: not a hex secret; make one with `swarm secret FILE`") from None
     if len(secret) < 16:
-        raise SecretError(f"--secret-file {path}: {len(secret)} bytes is too short (16 at least); make one with `swarm secret FILE`")
+        raise SecretError(f"--secret-file {path}: {len(secret)} bytes is too short (16 at least); make one with `swarm secret "
+                          "FILE`")
     return secret
 
 

@@ -91,7 +91,8 @@ def take_part(access: BusAccess, role: str, join_timeout: float, parse: Callable
     cfg = parse(admission.config)
     if getattr(cfg, "agents", access.credentials.agents) != access.credentials.agents:
         raise JoinRefused(f"{role}: the credentials were issued for a run of {access.credentials.agents} agents, "
-                          f"run {access.run_id} has {cfg.agents}; issue them again (swarm credentials issue --agents {cfg.agents})")
+                          f"run {access.run_id} has {cfg.agents}; issue them again (swarm credentials issue --agents "
+                          f"{cfg.agents})")
     watchdog.install_test_hang()
     watchdog.start(getattr(cfg, "hang_timeout", 60.0), role)
     with access.bus(lease=cfg.liveness, epoch=admission.epoch) as bus:

@@ -3,7 +3,8 @@
 A message's body is its pydantic model dumped to a map; :mod:`protocol.auth` wraps it in the
 sealed envelope that travels. The wire knows nothing of the grid or the learner: what only the
 receiving role can judge (an action inside the action space, a known behaviour, parameters that
-fit its networks) is checked by that role's ``check`` on subscribing (:meth:`protocol.bus.Bus.subscribe`). numpy arrays travel as ``{"dtype", "shape", "data"}`` with the raw
+fit its networks) is checked by that role's ``check`` on subscribing (:meth:`protocol.bus.Bus.subscribe`).
+numpy arrays travel as ``{"dtype", "shape", "data"}`` with the raw
 bytes, so floats arrive bit for bit; arrays of NaN or infinite floats are refused.
 :func:`validate_body` turns a body into a message or raises :class:`ProtocolError`: a message of
 an unexpected kind, or with a bad field, is rejected, never half-read.

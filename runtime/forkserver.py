@@ -10,7 +10,8 @@ must not fork after it has opened one (its threads and sockets do not survive a 
 
 A child is forked twice, so that it becomes the coordinator's own child, exactly as a fresh
 program started by :func:`coordinator.children.launch` is: the coordinator is a *subreaper*
-(Linux ``PR_SET_CHILD_SUBREAPER``, :func:`runtime.lifecycle.become_subreaper`), the intermediate process exits at once, and the child, once
+(Linux ``PR_SET_CHILD_SUBREAPER``, :func:`runtime.lifecycle.become_subreaper`), the intermediate process
+exits at once, and the child, once
 reparented, asks for its parent-death signal from the coordinator. So the coordinator waits for
 it, reads its exit status and signals it as it does any child, and the child outlives the fork
 server should that one die. It is set up as a fresh program is: a session of its own, stdin from

@@ -29,7 +29,12 @@ def latency_summary(seconds: list[float]) -> dict:
     if not seconds:
         return {"count": 0}
     us = np.asarray(seconds) * 1e6
-    return {"count": len(us), "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)), "mean_us": float(us.mean())}
+    return {
+        "count": len(us),
+        "median_us": float(np.median(us)),
+        "p99_us": float(np.percentile(us, 99)),
+        "mean_us": float(us.mean()),
+    }
 
 
 def write_stats(run_dir: Path, role: str, data: dict) -> None:

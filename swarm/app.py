@@ -8,7 +8,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Consensus of networked actor-critic agents, with and without malicious agents.")
 topology_app = typer.Typer(no_args_is_help=True, help="Inspect, generate and apply communication graphs.")
 app.add_typer(topology_app, name="topology")
-credentials_app = typer.Typer(no_args_is_help=True, help="Credentials of one role of a run (for processes on other hosts, and operators).")
+credentials_app = typer.Typer(no_args_is_help=True, help="Credentials of one role of a run (for processes on other hosts, and "
+                                                         "operators).")
 app.add_typer(credentials_app, name="credentials")
 
 

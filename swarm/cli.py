@@ -30,7 +30,9 @@ def main() -> None:
         if not exc.format_message():  # no arguments: the help was shown
             sys.exit(0)
         ctx = getattr(exc, "ctx", None)
-        hint = f" (see 'swarm {ctx.command_path.split(' ', 1)[-1]} --help')" if ctx is not None and " " in ctx.command_path else ""
+        hint = (
+            f" (see 'swarm {ctx.command_path.split(' ', 1)[-1]} --help')" if ctx is not None and " " in ctx.command_path else ""
+        )
         typer.echo(f"error: {exc.format_message()}{hint}", err=True)
         sys.exit(2)
     sys.exit(code if isinstance(code, int) else 0)

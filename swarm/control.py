@@ -22,7 +22,8 @@ from topologies.robustness import EXACT_UP_TO, max_trim
 DEFEND_FLAGS = model_flags(Defence, defaults={"aggregator": "", "trim": "the run's", "clip": "the run's"})
 
 OPERATOR_CREDENTIALS = typer.Option(
-    None, "--credentials", help="the operator's credentials (default: RUN/credentials/operator.cred; see `swarm credentials issue`)")
+    None, "--credentials", help="the operator's credentials (default: RUN/credentials/operator.cred; see `swarm credentials "
+                                "issue`)")
 
 
 def _control(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
@@ -118,7 +119,8 @@ def switch_rollout(run: Path, mode: str, at_episode: Optional[int] = None, crede
     if mode not in ("environment", "lockstep"):
         raise Refused(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
     data = _ask(run, Command(op="rollout", rollout=mode, at_episode=at_episode, requester=requester()), credentials)
-    return f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode {data['episode']} on"
+    return (f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode "
+           f"{data['episode']} on")
 
 
 def apply_topology(run: Path, file: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
@@ -150,8 +152,10 @@ def _say(action, *args) -> None:
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    agent: str = typer.Option(..., "--agent", metavar="ID|NAME", help="0-based id of the agent, or its name in the run's world (e.g. speaker_0)"),
-    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine, silent"),
+    agent: str = typer.Option(..., "--agent", metavar="ID|NAME", help="0-based id of the agent, or its name in the run's world "
+                                                                      "(e.g. speaker_0)"),
+    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), "
+                                                           "adversarial, strategic, faulty, byzantine, silent"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
     """Switch an agent of a running swarm to an adversary kind (or back) at an episode boundary."""
@@ -174,7 +178,8 @@ def defend(
 def rollout(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    mode: str = typer.Option(..., "--mode", help="environment (the environment plays each episode whole; episode schedule only) | lockstep (the agents act step by step)"),
+    mode: str = typer.Option(..., "--mode", help="environment (the environment plays each episode whole; episode schedule "
+                                                 "only) | lockstep (the agents act step by step)"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode played so (default: the next one)"),
 ) -> None:
     """Switch how a running swarm plays its episodes, at an episode boundary; the numbers do not change."""
@@ -285,7 +290,9 @@ def topology_apply(
     file: str = typer.Argument(..., help="graph file, or a shipped graph name"),
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph (default: the next one)"),
+    at_episode: Optional[int] = typer.Option(
+        None, "--at-episode", help="first episode under the new graph (default: the next one)"
+    ),
 ) -> None:
     """Switch a running swarm to another graph; every agent changes weights at the same round."""
     _say(apply_topology, run, file, at_episode, credentials)

@@ -45,12 +45,15 @@ def _child_main(role: str, body) -> None:
 CHILD_OPTIONS = dict(
     connect=typer.Option(..., "--connect", help="the run's router (or the coordinator's hub), e.g. tcp/10.0.0.1:7447"),
     run_id=typer.Option(..., "--run", help="the run id to join (swarm run --run-id, or run.json)"),
-    credentials=typer.Option(..., "--credentials", help="this role's credentials in the run (mode 0600; `swarm credentials issue`, or the coordinator's OUT/credentials/ROLE.cred)"),
-    state_dir=typer.Option(None, "--state-dir", help="where this process keeps its checkpoints, stats and log (default: ./swarm-state/RUN)"),
+    credentials=typer.Option(..., "--credentials", help="this role's credentials in the run (mode 0600; `swarm credentials "
+                                                        "issue`, or the coordinator's OUT/credentials/ROLE.cred)"),
+    state_dir=typer.Option(None, "--state-dir", help="where this process keeps its checkpoints, stats and log (default: "
+                                                     "./swarm-state/RUN)"),
     zenoh_config=typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file for the session (TLS, user/password)"),
     join_timeout=typer.Option(300.0, "--join-timeout", help="seconds to wait for the router and the coordinator"),
     embedded_hub=typer.Option(False, "--embedded-hub", hidden=True, help="--connect is the coordinator's own hub (a local run)"),
-    star=typer.Option(False, "--star", hidden=True, help="the embedded hub is a router and this process its client (swarm run --links)"),
+    star=typer.Option(False, "--star", hidden=True, help="the embedded hub is a router and this process its client (swarm run "
+                                                         "--links)"),
 )
 
 
@@ -67,7 +70,8 @@ def _child(role: str, connect: str, run_id: str, credentials: Path, state_dir: O
     except (ConfigError, SecretError) as exc:
         fail(str(exc))
     if creds.role != role or creds.run_id != run_id:
-        fail(f"--credentials {credentials}: the credentials of {creds.role} in run {creds.run_id}, not of {role} in run {run_id}; "
+        fail(f"--credentials {credentials}: the credentials of {creds.role} in run {creds.run_id}, not of {role} in run "
+             f"{run_id}; "
              f"issue them with `swarm credentials issue --run {run_id} --role {role}`")
     state_dir = Path(state_dir or Path("swarm-state") / run_id)
     state_dir.mkdir(parents=True, exist_ok=True)
@@ -127,10 +131,25 @@ def fork_server_cmd(
 
 @app.command()
 def router(
-    listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint to listen on; repeatable (default: those of --zenoh-config, else tcp/0.0.0.0:7447)"),
-    zenoh_config: Optional[Path] = typer.Option(None, "--zenoh-config", help="a Zenoh JSON5 config file (TLS, user/password, access control; see deploy/zenoh)"),
-    users: Optional[Path] = typer.Option(None, "--users", help="the usrpwd dictionary (user:password lines) to admit, e.g. the --users file of `swarm credentials acl`; replaces the config's"),
-    acl: Optional[list[Path]] = typer.Option(None, "--acl", help="per-role access control of one run (`swarm credentials acl`); repeatable, one file per run; replaces the config's access_control"),
+    listen: Optional[list[str]] = typer.Option(
+        None, "--listen", help="endpoint to listen on; repeatable (default: those of --zenoh-config, else tcp/0.0.0.0:7447)"
+    ),
+    zenoh_config: Optional[Path] = typer.Option(
+        None, "--zenoh-config", help="a Zenoh JSON5 config file (TLS, user/password, access control; see deploy/zenoh)"
+    ),
+    users: Optional[Path] = typer.Option(
+        None,
+        "--users",
+        help="the usrpwd dictionary (user:password lines) to admit, e.g. the "
+        "--users file of `swarm credentials acl`; replaces the config's",
+    ),
+    acl: Optional[list[Path]] = typer.Option(
+        None,
+        "--acl",
+        help="per-role access control of one run (`swarm credentials "
+        "acl`); repeatable, one file per run; replaces the config's "
+        "access_control",
+    ),
 ) -> None:
     """A Zenoh router for runs across hosts (interchangeable with zenohd); runs until Ctrl-C or SIGTERM."""
     import signal
@@ -237,7 +256,8 @@ def credentials_issue(
         Credentials.issue(master, run_id, role, agents).write(output)
     except (SecretError, ValueError) as exc:
         fail(str(exc))
-    typer.echo(f"credentials of {role} in run {run_id} ({agents} agents) in {output} (mode 0600): copy it to that role's host alone")
+    typer.echo(f"credentials of {role} in run {run_id} ({agents} agents) in {output} (mode 0600): copy it to that role's host "
+               "alone")
 
 
 @credentials_app.command("acl")
@@ -245,8 +265,10 @@ def credentials_acl(
     secret_file: Path = RUN_MATERIAL["secret_file"],
     run_id: str = RUN_MATERIAL["run_id"],
     agents: int = RUN_MATERIAL["agents"],
-    users: Path = typer.Option(..., "--users", help="where to write the router's user:password lines of the run's roles (mode 0600; never overwritten)"),
-    output: Path = typer.Option(..., "-o", "--output", help="where to write the run's access control (JSON, for `swarm router --acl`; never overwritten)"),
+    users: Path = typer.Option(..., "--users", help="where to write the router's user:password lines of the run's roles (mode "
+                                                    "0600; never overwritten)"),
+    output: Path = typer.Option(..., "-o", "--output", help="where to write the run's access control (JSON, for `swarm router "
+                                                            "--acl`; never overwritten)"),
 ) -> None:
     """A router's per-role access control for one run: each role logs in as its own user and may send on its own keys only."""
     from protocol.acl import access_control, users_lines

@@ -20,11 +20,22 @@ from swarm.app import app, fail
 from swarm.options import command, flag_names, model_flags, out_path
 from topologies import TopologyError
 
-PPO_RENAMES = {f"ppo.{name}": "--ppo-" + name.replace("_", "-") for name in PPOConfig.model_fields}  # (--ppo-hidden beside --hidden)
+PPO_RENAMES = {
+    f"ppo.{name}": "--ppo-" + name.replace("_", "-") for name in PPOConfig.model_fields
+}  # (--ppo-hidden beside --hidden)
 RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule", **PPO_RENAMES}, exclude={"changes", "env_options"})
 DEPLOY_FLAGS = model_flags(Deployment)
-METAVARS = {"env": "grid|mpe:NAME|vmas:NAME|MODULE:FACTORY", "malicious": "ID|NAME[:KIND]", "adversary_targets": "CELL", "topology": "FILE|NAME", "faulty_params": "FILE",
-            "secret_file": "FILE", "zenoh_config": "FILE", "listen": "ENDPOINT", "connect": "ENDPOINT"}
+METAVARS = {
+    "env": "grid|mpe:NAME|vmas:NAME|MODULE:FACTORY",
+    "malicious": "ID|NAME[:KIND]",
+    "adversary_targets": "CELL",
+    "topology": "FILE|NAME",
+    "faulty_params": "FILE",
+    "secret_file": "FILE",
+    "zenoh_config": "FILE",
+    "listen": "ENDPOINT",
+    "connect": "ENDPOINT",
+}
 
 
 def default_out(cfg: RunConfig) -> Path:
@@ -39,11 +50,27 @@ def default_out(cfg: RunConfig) -> Path:
 @command(RUN_FLAGS + DEPLOY_FLAGS, METAVARS)
 def run(
     given: dict,
-    config: Optional[Path] = typer.Option(None, "--config", help="YAML run configuration (fields as in config.yaml); the options given here override it"),
-    out: Optional[Path] = typer.Option(None, "--out", parser=out_path, help="run directory, refused if it holds a run (default: runs/REWARD__MODE__SCHEDULE__seedS__TIME)"),
+    config: Optional[Path] = typer.Option(
+        None, "--config", help="YAML run configuration (fields as in config.yaml); the options given here override it"
+    ),
+    out: Optional[Path] = typer.Option(
+        None,
+        "--out",
+        parser=out_path,
+        help="run directory, refused if it holds a run (default: runs/REWARD__MODE__SCHEDULE__seedS__TIME)",
+    ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
-    tensorboard: Optional[Path] = typer.Option(None, "--tensorboard", metavar="DIR", help="also write TensorBoard event files into DIR/<run directory name> (needs the tensorboard extra)"),
-    web: bool = typer.Option(False, "--web", help="also serve the run's live page (swarm web, as a process of its own; its URL is printed; the web extra)"),
+    tensorboard: Optional[Path] = typer.Option(
+        None,
+        "--tensorboard",
+        metavar="DIR",
+        help="also write TensorBoard event files into DIR/<run directory name> (needs the tensorboard extra)",
+    ),
+    web: bool = typer.Option(
+        False,
+        "--web",
+        help="also serve the run's live page (swarm web, as a process of its own; its URL is printed; the web extra)",
+    ),
 ) -> None:
     """Train N agents on the grid world and write the run directory."""
     deploy_fields = {f.path for f in DEPLOY_FLAGS}

@@ -48,8 +48,14 @@ def url_of(host: str, port: int, token: str) -> str:
 def web(
     run: Path = typer.Option(..., "--run", help="run directory, running or finished"),
     port: int = typer.Option(8765, "--port", min=0, max=65535, help="port to listen on (0: a free one)"),
-    host: str = typer.Option("127.0.0.1", "--host", help="address to listen on; another than loopback is reachable from other machines (a warning says so)"),
-    credentials: Optional[Path] = typer.Option(None, "--credentials", help="the operator's credentials for the controls (default: RUN/credentials/operator.cred)"),
+    host: str = typer.Option(
+        "127.0.0.1",
+        "--host",
+        help="address to listen on; another than loopback is reachable from other machines (a warning says so)",
+    ),
+    credentials: Optional[Path] = typer.Option(
+        None, "--credentials", help="the operator's credentials for the controls (default: RUN/credentials/operator.cred)"
+    ),
 ) -> None:
     """Serve a live page of a run (graph, health, curves, events) and its controls; prints the URL to open, with its token."""
     try:

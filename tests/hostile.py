@@ -93,13 +93,16 @@ def main() -> None:
     for i in range(n):
         a = f"agent/{i}"
         plan[keys.action(i)] = [(a, Action(epoch=0, agent=i, episode=e, t=t, action=4)) for e in range(4) for t in range(3)]
-        plan[keys.params(i)] = [(a, Parameters(epoch=0, agent=i, episode=0, round=r, params={"reward/0.weight": np.zeros((2, 2))}))
-                                for r in range(4)]
+        plan[keys.params(i)] = [
+            (a, Parameters(epoch=0, agent=i, episode=0, round=r, params={"reward/0.weight": np.zeros((2, 2))})) for r in range(4)
+        ]
         plan[keys.report(i)] = [(a, AgentReport(epoch=0, agent=i, episode=0, behaviour="greedy", predicted_rewards=np.zeros(3),
                                                 consensus_rounds=2, objective=0.0, params={}, published={})),
                                 (a, Phase(epoch=0, agent=i, episode=0, phase="consensus", round=7))]
         rng = RandomState(state=bytes(16), inc=bytes(15) + b"\x01", has_uint32=0, uinteger=0)
-        actor = {f"{k}.{p}": np.zeros((2, 2) if p == "weight" else 2, dtype=np.float32) for k in "024" for p in ("weight", "bias")}
+        actor = {
+            f"{k}.{p}": np.zeros((2, 2) if p == "weight" else 2, dtype=np.float32) for k in "024" for p in ("weight", "bias")
+        }
         plan[keys.actor(i)] = [(a, Actor(epoch=0, agent=i, episode=e, params=actor, epsilon=1.0, rng=rng)) for e in range(4)]
         plan[keys.trajectory(i)] = [("env", AgentTrajectory(
             epoch=0, agent=i, episode=e, states=np.zeros((2, n), dtype=np.float32), positions=np.zeros((2, n), dtype=np.int64),

@@ -39,7 +39,8 @@ subs = {name: S[who].declare_subscriber(key, zenoh.handlers.FifoChannel(256), al
                                ("actions_at_env", "env", f"{R}/agent/*/action"), ("stranger", "stranger", f"{R}/**"))}
 q = S["coordinator"].declare_queryable(f"{R}/command", lambda query: query.reply(f"{R}/command", b"answer"))
 time.sleep(1.0)
-sends = [("agent/0", "agent/0/params"), ("agent/0", "agent/1/params"), ("agent/0", "agent/1/action"), ("agent/0", "agent/0/action"),
+sends = [("agent/0", "agent/0/params"), ("agent/0", "agent/1/params"), ("agent/0", "agent/1/action"),
+         ("agent/0", "agent/0/action"),
          ("coordinator", "control"), ("operator", "control"), ("agent/0", "control"), ("env", "control"),
          ("stranger", "agent/0/params"), ("stranger", "control")]
 # as the bus does: declared publishers, express, reliable, congestion control BLOCK

@@ -252,7 +252,9 @@ def test_consensus_csv_of_a_small_run_against_the_learners(schedule):
         learners = runner.learners
         for row in result.consensus:
             assert row["episode"] == e
-            flat = lambda p: np.concatenate([v.astype(np.float64).ravel() for k, v in p.items() if k.startswith(row["net"] + "/")])
+            flat = lambda p: np.concatenate(
+                [v.astype(np.float64).ravel() for k, v in p.items() if k.startswith(row["net"] + "/")]
+            )
             mine = flat(learners[row["agent"]].shared_params())
             mean = (flat(learners[1].shared_params()) + flat(learners[2].shared_params())) / 2
             assert row["disagreement"] == pytest.approx(np.linalg.norm(mine - mean), rel=1e-12)
@@ -296,7 +298,11 @@ def test_a_faulty_agent_captures_its_neighbours_under_the_step_schedule_far_more
 BAD = {
     "unknown kind": (["--malicious", "0:sneaky"], "--malicious", "sneaky"),
     "not an id": (["--malicious", "x y:greedy"], "--malicious", "ID:KIND"),
-    "no names on the grid": (["--malicious", "x:greedy"], "--malicious", "'x': this world's agents have no names; give a 0-based id"),
+    "no names on the grid": (
+        ["--malicious", "x:greedy"],
+        "--malicious",
+        "'x': this world's agents have no names; give a 0-based id",
+    ),
     "cooperative is no adversary": (["--malicious", "1:cooperative"], "--malicious", "not an adversary"),
     "same agent twice": (["--malicious", "1:greedy", "--malicious", "1:faulty"], "--malicious", "twice"),
     "unknown episode end": (["--episode-end", "sometimes"], "--episode-end", "fixed"),

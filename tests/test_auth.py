@@ -84,8 +84,12 @@ def lockstep_tags(frame: bytes) -> dict[int, bytes]:
     """The tags of a lockstep frame by reader code, read from its definition (protocol/lockstep.py)."""
     count = int.from_bytes(frame[-2:], "little")
     start = len(frame) - 2 - 20 * count
-    return {int.from_bytes(frame[start + 20 * k:start + 20 * k + 4], "little", signed=True): frame[start + 20 * k + 4:start + 20 * k + 20]
-            for k in range(count)}
+    return {
+        int.from_bytes(frame[start + 20 * k : start + 20 * k + 4], "little", signed=True): frame[
+            start + 20 * k + 4 : start + 20 * k + 20
+        ]
+        for k in range(count)
+    }
 
 
 def same_state(a: State, b: State) -> bool:
@@ -139,13 +143,22 @@ def test_what_a_receiver_drops_of_lockstep_frames():
     assert reason(lambda: receiver.open(agent1.seal(state, K.state, to=everyone[:1] + everyone[2:]), K.state)) == "sender"
     # agent 1 re-tags the environment's body with its own key: the body names the environment
     body = frame[:len(frame) - 2 - 20 * N]
-    retagged = body + (2).to_bytes(4, "little") + hashlib.blake2b(body, key=Credentials.issue(SECRET, RUN, "agent/1", N).send["agent/2"],
-                                                                   digest_size=TAG_BYTES).digest() + (1).to_bytes(2, "little")
+    retagged = (
+        body
+        + (2).to_bytes(4, "little")
+        + hashlib.blake2b(body, key=Credentials.issue(SECRET, RUN, "agent/1", N).send["agent/2"], digest_size=TAG_BYTES).digest()
+        + (1).to_bytes(2, "little")
+    )
     assert reason(lambda: sealer("agent/2").open(retagged, K.state)) == "auth"
     # a body cut short, tagged with the environment's own key: the length is wrong
     short = body[:-8]
     env_key = Credentials.issue(SECRET, RUN, "env", N).send["agent/2"]
-    cut = short + (2).to_bytes(4, "little") + hashlib.blake2b(short, key=env_key, digest_size=TAG_BYTES).digest() + (1).to_bytes(2, "little")
+    cut = (
+        short
+        + (2).to_bytes(4, "little")
+        + hashlib.blake2b(short, key=env_key, digest_size=TAG_BYTES).digest()
+        + (1).to_bytes(2, "little")
+    )
     assert reason(lambda: sealer("agent/2").open(cut, K.state)) == "schema"
     nan = state.model_copy(update={"rewards": np.full(N, np.nan)})
     assert reason(lambda: receiver.open(env.seal(nan, K.state), K.state)) == "schema"
@@ -312,11 +325,10 @@ def test_what_only_the_receiver_can_judge_is_its_check():
     0..4 or of an agent the run does not have; the agent a release or a state that is not of its run."""
     from types import SimpleNamespace
 
+    from environment.world import AgentSpace, Spaces
     from processes.agent import AgentShell
     from processes.environment import EnvironmentShell
     from protocol.messages import ProtocolError, Release
-
-    from environment.world import AgentSpace, Spaces
 
     env = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=Spaces(3, 5, 3, 3, shared=True))
     EnvironmentShell.check_action(env, Action(epoch=0, agent=2, episode=0, t=0, action=4))
@@ -332,7 +344,9 @@ def test_what_only_the_receiver_can_judge_is_its_check():
             EnvironmentShell.check_action(env, bad)
 
     agent = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=Spaces(3, 5, 3, 3, shared=True))
-    good = Release(episode=0, epoch=0, behaviours=["cooperative", "greedy", "cooperative"], topology_name="t", edges=[(0, 1), (1, 2)])
+    good = Release(
+        episode=0, epoch=0, behaviours=["cooperative", "greedy", "cooperative"], topology_name="t", edges=[(0, 1), (1, 2)]
+    )
     AgentShell.check_release(agent, good)
     for bad in (good.model_copy(update={"behaviours": ["cooperative"] * 2}),
                 good.model_copy(update={"behaviours": ["cooperative", "sneaky", "cooperative"]}),
@@ -471,6 +485,8 @@ def test_garbage_arrays_in_an_authentic_frame_are_schema_rejections(array):
 def test_the_forged_frame_helper_opens_when_its_body_is_valid():
     """(So that the schema rejections above are the arrays' doing, not the helper's.)"""
     receiver = sealer("agent/2")
-    message, _ = receiver.open(sealed_body(sealer("agent/1"), "params", K.params(1), params().model_dump(), "agent/2"), K.params(1))
+    message, _ = receiver.open(
+        sealed_body(sealer("agent/1"), "params", K.params(1), params().model_dump(), "agent/2"), K.params(1)
+    )
     assert isinstance(message, Parameters) and message.agent == 1
     np.testing.assert_array_equal(message.params["critic/0.weight"], params().params["critic/0.weight"])

@@ -127,4 +127,6 @@ def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
          "--spawn", "none", "--run-id", "lonely", "--secret-file", str(key), "--join-timeout", "1"],
         capture_output=True, text=True, timeout=120,
     )
-    assert r.returncode != 0 and r.stderr.strip().splitlines()[-1].startswith(f"error: --connect {hub}: no router answered"), r.stderr
+    assert r.returncode != 0 and r.stderr.strip().splitlines()[-1].startswith(f"error: --connect {hub}: no router answered"), (
+        r.stderr
+    )

@@ -215,7 +215,11 @@ def test_consensus_average_is_independent_of_insertion_order():
 def test_consensus_average_sums_in_agent_id_order_whatever_the_arrival_order():
     """Values whose float sum depends on the order: 1e30 + 1 - 1e30 is 0 or 1 depending on it."""
     big = np.float32(1e30)
-    params = {0: {"x": np.array([big], np.float32)}, 1: {"x": np.array([3.0], np.float32)}, 2: {"x": np.array([-big], np.float32)}}
+    params = {
+        0: {"x": np.array([big], np.float32)},
+        1: {"x": np.array([3.0], np.float32)},
+        2: {"x": np.array([-big], np.float32)},
+    }
     row = np.full(3, 1 / 3)
     results = set()
     for order in itertools.permutations(range(3)):

@@ -13,7 +13,10 @@ from protocol.messages import Command, Release, validate_body
 
 
 def test_a_defence_is_checked_once_and_labelled():
-    assert Defence(aggregator="trimmed-mean", trim=2).label == "trimmed-mean:2" and Defence(aggregator="clipped", clip=0.5).label == "clipped:0.5"
+    assert (
+        Defence(aggregator="trimmed-mean", trim=2).label == "trimmed-mean:2"
+        and Defence(aggregator="clipped", clip=0.5).label == "clipped:0.5"
+    )
     for bad in ({"aggregator": "mean-ish"}, {"trim": -1}, {"clip": 0}, {"clip": float("inf")}, {"other": 1}):
         with pytest.raises(ValidationError):
             Defence.model_validate(bad)

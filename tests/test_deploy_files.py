@@ -107,7 +107,9 @@ def make_certs(out: Path, *names: str, clients: str | None = None) -> subprocess
     env = {"PATH": "/usr/bin:/bin"}
     if clients is not None:
         env["CLIENTS"] = clients
-    return subprocess.run(["bash", str(MAKE_CERTS), str(out), *names], check=False, capture_output=True, text=True, timeout=60, env=env)
+    return subprocess.run(
+        ["bash", str(MAKE_CERTS), str(out), *names], check=False, capture_output=True, text=True, timeout=60, env=env
+    )
 
 
 # ------------------------------------------------------------------ Zenoh configs
@@ -204,7 +206,9 @@ def test_make_certs(tmp_path):
     again = make_certs(out, "10.0.0.1", clients="client host-b")
     assert again.returncode == 0, again.stderr
     assert ((out / "ca.pem").read_bytes(), (out / "router.pem").read_bytes()) == before
-    v = subprocess.run(["openssl", "verify", "-CAfile", ca, str(out / "host-b.pem")], check=False, capture_output=True, text=True, timeout=30)
+    v = subprocess.run(
+        ["openssl", "verify", "-CAfile", ca, str(out / "host-b.pem")], check=False, capture_output=True, text=True, timeout=30
+    )
     assert v.returncode == 0, v.stderr
     subject = subprocess.run(["openssl", "x509", "-in", str(out / "host-b.pem"), "-noout", "-subject"], check=False,
                              capture_output=True, text=True, timeout=30).stdout
@@ -387,7 +391,9 @@ def test_systemd_units_verify(tmp_path):
         name = path.name.replace("@.", "@demo." if "coordinator" in path.name or "env" in path.name else "@3.")
         (tmp_path / name).write_text(path.read_text().replace("/opt/consensus-swarm/.venv/bin/swarm", swarm))
         names.append(str(tmp_path / name))
-    r = subprocess.run([analyze, "verify", "--man=no", *names], check=False, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    r = subprocess.run(
+        [analyze, "verify", "--man=no", *names], check=False, capture_output=True, text=True, timeout=60, cwd=tmp_path
+    )
     problems = [line for line in (r.stdout + r.stderr).splitlines()
                 if re.search(r"unknown|invalid|failed|ignoring|not executable", line, re.IGNORECASE)]
     assert not problems, "\n".join(problems)

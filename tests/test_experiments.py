@@ -115,7 +115,9 @@ def test_every_run_leaves_its_record_and_the_report_of_the_records_alone_is_the_
     shutil.copy(paper_grid / MANIFEST, alone / MANIFEST)
     shutil.copytree(paper_grid / "records", alone / "records")
     Swarm().ok("report", alone)
-    assert (alone / "report.md").read_text().replace(str(alone), "DIR") == (paper_grid / "report.md").read_text().replace(str(paper_grid), "DIR")
+    assert (alone / "report.md").read_text().replace(str(alone), "DIR") == (paper_grid / "report.md").read_text().replace(
+        str(paper_grid), "DIR"
+    )
     assert sorted(p.name for p in (alone / "figures").iterdir()) == sorted(p.name for p in (paper_grid / "figures").iterdir())
 
 
@@ -158,7 +160,10 @@ def test_a_grid_in_parts_makes_the_whole_and_a_missing_part_is_named(paper_grid,
     missing = section((parts[0] / "report.md").read_text(), "Runs missing")
     assert f"{len(names[1])} of the grid's runs are not here (part 2/2 of swarm reproduce --part)" in missing
     # and the part's command, run again, sees its part complete: it never runs the other part
-    assert "skip  4 of 4 configurations already complete" in Swarm().ok("reproduce", *PAPER, "--part", "1/2", "--out", parts[0]).stderr
+    assert (
+        "skip  4 of 4 configurations already complete"
+        in Swarm().ok("reproduce", *PAPER, "--part", "1/2", "--out", parts[0]).stderr
+    )
 
 
 def test_incomplete_configuration_is_deleted_and_rerun(paper_grid, tmp_path):
@@ -235,7 +240,10 @@ def test_the_first_runs_of_a_study_get_its_own_report(attack_grid, tmp_path):
     Swarm().ok("report", first)
     report = (first / "report.md").read_text()
     assert report.startswith("# What each adversary kind does")
-    assert {(r[0], r[1]) for r in table_rows(section(report, "Episode schedule"))} == {("cooperative", "complete-5"), ("byzantine", "complete-5")}
+    assert {(r[0], r[1]) for r in table_rows(section(report, "Episode schedule"))} == {
+        ("cooperative", "complete-5"),
+        ("byzantine", "complete-5"),
+    }
     assert f"`{first}`: 6 of the grid's runs are not here" in section(report, "Runs missing")
 
 
@@ -459,7 +467,9 @@ def test_paper_findings_with_one_seed_call_nothing_and_say_why(tmp_path):
         "- The paper's claim holds for the greedy kind under 1 of 1 rewards (1 more with one seed: no interval, "
         "not tested) (section 3)."]
     (line,) = [x for x in malicious_findings(view, load_paper_results()) if x.startswith("- **greedy**")]
-    assert "the team reward is lower under 1, higher under 0, within noise under 0, without an interval (one seed) under 1;" in line
+    assert (
+        "the team reward is lower under 1, higher under 0, within noise under 0, without an interval (one seed) under 1;" in line
+    )
     shutil.rmtree(runs / "m1")
     shutil.rmtree(runs / "g1")
     assert claim_findings(PaperView(load_results(tmp_path))) == [
@@ -478,7 +488,8 @@ def test_fixed_against_early_ending_episodes_by_hand(tmp_path):
     assert rows == [["Manhattan", "none", "-16.0 ± 50.8", "-4.5 ± 6.4", "3.50 ± 6.35", "4.0 ± 0.0",
                      "+0.00 [+0.00, +0.00], within noise", "+0.000 [+0.000, +0.000], within noise"]]
     text = write_report(tmp_path).read_text()
-    assert "4. What ending episodes at consensus does" in text and "fixed episodes is 3.0x to 4.0x its value with episodes that end at consensus" in text
+    assert "4. What ending episodes at consensus does" in text and ("fixed episodes is 3.0x to 4.0x its value with episodes "
+                                                                   "that end at consensus") in text
 
 
 def test_early_ending_ratios_count_chebyshev_and_combined_once(tmp_path):
@@ -507,7 +518,7 @@ def test_report_of_a_single_run(swarm, tmp_path):
 
 def test_report_names_the_reproduce_command_of_every_study_below_it(tmp_path):
     """A directory holding several studies (the paper's fixed and early-ending runs) names each command."""
-    from experiments.paper_report import _manifest_line
+    from experiments.report_parts import manifest_line as _manifest_line
 
     made = {}
     for name, end in (("fixed", "fixed"), ("early", "consensus")):

@@ -71,7 +71,8 @@ def test_inject_revert_and_topology_at_runtime(clean):
         r = run("rollout", "--run", str(out), "--mode", "environment", "--at-episode", str(at + 4))
         assert r.returncode == 0, r.stderr
         r = run("rollout", "--run", str(out), "--mode", "sideways")
-        assert r.returncode == 2 and r.stderr.strip() == "error: --mode: unknown rollout 'sideways'; choose environment or lockstep"
+        assert r.returncode == 2 and r.stderr.strip() == ("error: --mode: unknown rollout 'sideways'; choose environment or "
+                                                         "lockstep")
         r = run("inject", "--run", str(out), "--agent", "1", "--behaviour", "adversarial", "--at-episode", str(at))
         assert r.returncode == 0, r.stderr
         assert r.stdout.strip() == f"agent 1 becomes adversarial at episode {at} (consensus round {2 * at})"

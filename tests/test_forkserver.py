@@ -89,8 +89,14 @@ def test_fork_server_children_are_the_coordinators_own(clean):
     the parent-death signal of the coordinator), adopted by the coordinator, which reads its exit
     code (0, a usage error's 2, a signal's) and signals it; it outlives the fork server (a server
     that is gone says so), not the coordinator."""
-    proc = subprocess.run([sys.executable, "-c", SCRIPT, str(clean), str(free_port()), str(free_port())], capture_output=True, text=True,
-                          cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=180)
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(clean), str(free_port()), str(free_port())],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=180,
+    )
     assert proc.returncode == -9, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     deadline = time.monotonic() + 10

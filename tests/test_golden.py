@@ -52,9 +52,52 @@ RING4 = "agents: 4\nedges: [[0, 1], [1, 2], [2, 3], [3, 0]]\n"
 
 CASES = {
     "episode-complete-cooperative": ["--agents", "2", "--grid-size", "3", "--episodes", "16", "--steps", "60", "--seed", "1"],
-    "episode-complete-malicious": ["--agents", "2", "--grid-size", "3", "--episodes", "16", "--steps", "60", "--seed", "1", "--malicious", "0"],
-    "step-ring-malicious": ["--agents", "4", "--grid-size", "3", "--episodes", "3", "--steps", "30", "--seed", "2", "--schedule", "step", "--topology", "RING4", "--malicious", "1"],
-    "step-complete-cooperative": ["--agents", "2", "--grid-size", "3", "--episodes", "4", "--steps", "30", "--seed", "4", "--schedule", "step"],
+    "episode-complete-malicious": [
+        "--agents",
+        "2",
+        "--grid-size",
+        "3",
+        "--episodes",
+        "16",
+        "--steps",
+        "60",
+        "--seed",
+        "1",
+        "--malicious",
+        "0",
+    ],
+    "step-ring-malicious": [
+        "--agents",
+        "4",
+        "--grid-size",
+        "3",
+        "--episodes",
+        "3",
+        "--steps",
+        "30",
+        "--seed",
+        "2",
+        "--schedule",
+        "step",
+        "--topology",
+        "RING4",
+        "--malicious",
+        "1",
+    ],
+    "step-complete-cooperative": [
+        "--agents",
+        "2",
+        "--grid-size",
+        "3",
+        "--episodes",
+        "4",
+        "--steps",
+        "30",
+        "--seed",
+        "4",
+        "--schedule",
+        "step",
+    ],
     "episode-paper-malicious": ["--episodes", "15", "--steps", "150", "--seed", "0", "--malicious", "0", "--reward", "euclidean"],
 }
 
@@ -69,7 +112,9 @@ def _case_run(swarm, tmp_path: Path, name: str) -> Path:
     return out
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.long) if n == "episode-paper-malicious" else n for n in CASES])
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.long) if n == "episode-paper-malicious" else n for n in CASES]
+)
 def test_fixed_seed_runs_keep_their_golden_numbers(swarm, tmp_path, name):
     out = _case_run(swarm, tmp_path, name)
     with open(GOLDEN / f"{name}.csv", newline="") as f:

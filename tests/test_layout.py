@@ -4,6 +4,8 @@ longer than 500 lines, and nothing points outside the repository (docs/architect
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -20,7 +22,7 @@ LAYERS: dict[str, set[str]] = {
     "config": {"runtime", "protocol", "topologies", "environment", "agent"},
     "processes": {"runtime", "protocol", "topologies", "environment", "agent", "config"},
     "coordinator": {"runtime", "protocol", "topologies", "environment", "agent", "config"},
-    "experiments": {"runtime", "topologies", "environment", "agent", "config", "coordinator"},
+    "experiments": {"runtime", "protocol", "topologies", "environment", "agent", "config", "coordinator"},
     "swarm": {"runtime", "protocol", "topologies", "environment", "agent", "config", "processes", "coordinator",
               "experiments"},
 }
@@ -73,12 +75,67 @@ def imported_modules(path: Path) -> set[str]:
     return {name for name in found if name.split(".")[0] in LAYERS}
 
 
-def test_no_two_modules_import_each_other():
-    """Not even from inside a function (swarm.cli and swarm.nodes did, through the fork server)."""
+def module_graph() -> dict[str, set[str]]:
+    """Every product module and the product modules it imports (anywhere in it, in functions too)."""
     name = {p: ".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__") for p in PRODUCT_FILES}
     imports = {name[p]: imported_modules(p) for p in PRODUCT_FILES}
-    pairs = sorted({tuple(sorted((a, b))) for a, found in imports.items() for b in found if b != a and a in imports.get(b, ())})
-    assert not pairs, f"modules that import each other: {pairs}"
+    return {a: {b for b in found if b != a and b in imports} for a, found in imports.items()}
+
+
+def circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles of ``graph``, of any length: its strongly connected components of more
+    than one module (Tarjan's algorithm, without recursion), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph[child]))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    top = stack.pop()
+                    on_stack.discard(top)
+                    component.append(top)
+                    if top == node:
+                        break
+                if len(component) > 1:
+                    found.append(sorted(component))
+    return found
+
+
+def test_circles_of_any_length_are_found():
+    assert circles({"a": {"b"}, "b": {"c"}, "c": {"d"}, "d": {"a"}, "e": {"a"}}) == [["a", "b", "c", "d"]]
+    assert circles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]
+    assert circles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+
+
+def test_no_modules_import_each_other_in_a_circle():
+    """Of any length, and not even from inside a function (swarm.cli and swarm.nodes did, through
+    the fork server; experiments.data, records, figures and measures did, four in a circle)."""
+    found = circles(module_graph())
+    assert not found, f"modules that import each other in a circle: {found}"
 
 
 @pytest.mark.parametrize("path", PRODUCT_FILES, ids=lambda p: str(p.relative_to(ROOT)))
@@ -95,3 +152,10 @@ def test_nothing_points_outside_the_repository():
         text = path.read_text()
         for needle in ("../shared", "REFERENCE.md", "/work/"):
             assert needle not in text, f"{path.relative_to(ROOT)} points outside the repository ({needle})"
+
+
+def test_ruff_finds_nothing():
+    """pyproject.toml's [tool.ruff]: unused and unsorted imports, syntax, and lines over its line-length."""
+    result = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", str(ROOT)], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-500:]

@@ -92,7 +92,9 @@ def test_episode_schedule_update_counts_and_rounds(e):
         assert l.update_counts == expected
 
 
-@pytest.mark.parametrize("e,critic,actor", [(0, 100, 10), (5, 95, 10), (9, 91, 10), (10, 90, 9), (95, 5, 1), (99, 1, 1), (150, 1, 1)])
+@pytest.mark.parametrize(
+    "e,critic,actor", [(0, 100, 10), (5, 95, 10), (9, 91, 10), (10, 90, 9), (95, 5, 1), (99, 1, 1), (150, 1, 1)]
+)
 def test_step_count_formulas(e, critic, actor):
     cfg = LearningConfig()
     assert critic_steps(cfg, e) == critic

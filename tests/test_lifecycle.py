@@ -44,7 +44,8 @@ def test_a_launched_child_dies_with_its_parent(clean):
     tmp_path = clean
     parent_code = (
         "import sys, time; from pathlib import Path; from coordinator.children import launch, swarm_command; "
-        f"p = launch(swarm_command() + ['router', '--listen', 'tcp/127.0.0.1:{free_port()}'], Path(r'{tmp_path}') / 'router.log'); "
+        f"p = launch(swarm_command() + ['router', '--listen', 'tcp/127.0.0.1:{free_port()}'], Path(r'{tmp_path}') / "
+        "'router.log'); "
         "print(p.pid, flush=True); time.sleep(600)"
     )
     parent = subprocess.Popen([sys.executable, "-c", parent_code], stdout=subprocess.PIPE, text=True, cwd=ROOT,

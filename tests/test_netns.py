@@ -88,16 +88,41 @@ def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
     cred: dict[str, Path] = {}
     for role in ("env", "agent/0", "agent/1", "agent/2"):
         cred[role] = tmp_path / f"{role.replace('/', '-')}.cred"
-        r = run("credentials", "issue", "--secret-file", str(key), "--run", "nstest", "--agents", "3", "--role", role, "-o", str(cred[role]))
+        r = run(
+            "credentials",
+            "issue",
+            "--secret-file",
+            str(key),
+            "--run",
+            "nstest",
+            "--agents",
+            "3",
+            "--role",
+            role,
+            "-o",
+            str(cred[role]),
+        )
         assert r.returncode == 0, r.stderr
     procs: list[subprocess.Popen] = []
     try:
         with Network(["env", "a", "b"]) as net:
             # the agents: 0 and 1 in one namespace, 2 in another, each with its own state directory
             def agent(i: int, leaf: str) -> subprocess.Popen:
-                return net.start(net.names[leaf], tmp_path / f"agent-{i}.log", "agent", "--id", str(i),
-                                 "--connect", f"tcp/{net.hub_address[leaf]}:7447", "--run", "nstest",
-                                 "--credentials", str(cred[f"agent/{i}"]), "--state-dir", str(tmp_path / f"host-{leaf}" / f"agent-{i}"))
+                return net.start(
+                    net.names[leaf],
+                    tmp_path / f"agent-{i}.log",
+                    "agent",
+                    "--id",
+                    str(i),
+                    "--connect",
+                    f"tcp/{net.hub_address[leaf]}:7447",
+                    "--run",
+                    "nstest",
+                    "--credentials",
+                    str(cred[f"agent/{i}"]),
+                    "--state-dir",
+                    str(tmp_path / f"host-{leaf}" / f"agent-{i}"),
+                )
 
             procs += [agent(0, "a"), agent(1, "a"), agent(2, "b")]
             coordinator = net.start(net.hub, tmp_path / "coordinator.log", "run", "--out", str(tmp_path / "run"), *ARGS,
@@ -119,7 +144,9 @@ def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
                 assert p.wait(timeout=30) == 0, [(f.name, f.read_text()[-2000:]) for f in tmp_path.glob("*.log")]
             # the leaves cannot reach each other: only the router joins them
             probe = f"import socket; socket.create_connection(({net.address['env']!r}, 7447), timeout=1)"
-            reach = subprocess.run(["ip", "netns", "exec", net.names["a"], sys.executable, "-c", probe], capture_output=True, text=True)
+            reach = subprocess.run(
+                ["ip", "netns", "exec", net.names["a"], sys.executable, "-c", probe], capture_output=True, text=True
+            )
             assert reach.returncode != 0 and "unreachable" in reach.stderr, reach.stderr
     finally:
         for p in procs:

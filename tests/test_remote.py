@@ -33,7 +33,20 @@ def reap(procs: dict[str, subprocess.Popen]) -> None:
 
 def issue(key: Path, run_id: str, agents: int, role: str, out: Path) -> Path:
     """``swarm credentials issue``: what an operator runs for each host."""
-    r = run("credentials", "issue", "--secret-file", str(key), "--run", run_id, "--agents", str(agents), "--role", role, "-o", str(out))
+    r = run(
+        "credentials",
+        "issue",
+        "--secret-file",
+        str(key),
+        "--run",
+        run_id,
+        "--agents",
+        str(agents),
+        "--role",
+        role,
+        "-o",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     return out
 
@@ -74,10 +87,29 @@ def test_remote_agents_rejoin_after_a_kill(clean):
                                              "--zenoh-config", str(roles_config))
         wait_for_episodes(out, 3, 3, coord)
         # an impostor with the same id is turned away while agent 1 is in the run
-        impostor = subprocess.run([*SWARM, "agent", "--id", "1", "--connect", hub, "--run", "remote", "--credentials", str(creds[1]),
-                                   "--zenoh-config", str(roles_config),
-                                   "--state-dir", str(clean / "impostor"), "--join-timeout", "3"],
-                                  capture_output=True, text=True, timeout=60)
+        impostor = subprocess.run(
+            [
+                *SWARM,
+                "agent",
+                "--id",
+                "1",
+                "--connect",
+                hub,
+                "--run",
+                "remote",
+                "--credentials",
+                str(creds[1]),
+                "--zenoh-config",
+                str(roles_config),
+                "--state-dir",
+                str(clean / "impostor"),
+                "--join-timeout",
+                "3",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert impostor.returncode == 1 and "agent/1 is not awaited now" in impostor.stderr, impostor.stderr
         procs["agent/1"].send_signal(signal.SIGKILL)
         procs["agent/1"].wait()

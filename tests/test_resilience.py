@@ -69,7 +69,9 @@ def test_median_and_clipping():
     expected = sum(0.2 * 5 * np.array(v) / np.linalg.norm(v) for v in ((1, 10), (2, 20), (30, -5)))
     np.testing.assert_allclose(out, expected, rtol=1e-6)
     # a large tau is eq. (4)
-    np.testing.assert_allclose(clipped(ROW, 0, own, got, clip=1e9)["critic/w"], metropolis(ROW, 0, own, got)["critic/w"], rtol=1e-6)
+    np.testing.assert_allclose(
+        clipped(ROW, 0, own, got, clip=1e9)["critic/w"], metropolis(ROW, 0, own, got)["critic/w"], rtol=1e-6
+    )
 
 
 def test_resilient_mean_is_rpbcacs_aggregation():
@@ -96,7 +98,9 @@ def test_projection_by_hand_on_a_tiny_network():
     # w <- 1 - (-5 * 0.2) * 2 = 3;  b <- 0 - (-5 * 0.2) = 1
     np.testing.assert_allclose(out["critic/4.weight"], [[3.0]], rtol=1e-6)
     np.testing.assert_allclose(out["critic/4.bias"], [1.0], rtol=1e-6)
-    assert same({k: out[k] for k in ("critic/0.weight", "critic/2.weight")}, {k: own[k] for k in ("critic/0.weight", "critic/2.weight")})
+    assert same(
+        {k: out[k] for k in ("critic/0.weight", "critic/2.weight")}, {k: own[k] for k in ("critic/0.weight", "critic/2.weight")}
+    )
     with pytest.raises(ValueError, match="states"):
         aggregate(Aggregator(aggregator="projection"), ROW[:3], 0, own, got)
 
@@ -107,8 +111,13 @@ def test_every_aggregator_is_deterministic_and_independent_of_arrival_order():
               "critic/4.weight": (1, 4), "critic/4.bias": (1,)}
     params = {j: {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()} for j in range(4)}
     states = rng.normal(size=(6, 3))
-    for agg in (Aggregator(), Aggregator(aggregator="trimmed-mean", trim=1), Aggregator(aggregator="median"), Aggregator(aggregator="clipped", clip=0.3),
-                Aggregator(aggregator="projection", trim=1)):
+    for agg in (
+        Aggregator(),
+        Aggregator(aggregator="trimmed-mean", trim=1),
+        Aggregator(aggregator="median"),
+        Aggregator(aggregator="clipped", clip=0.3),
+        Aggregator(aggregator="projection", trim=1),
+    ):
         a = aggregate(agg, ROW, 0, params[0], {j: params[j] for j in (1, 2, 3)}, states)
         b = aggregate(agg, ROW, 0, params[0], {j: params[j] for j in (3, 1, 2)}, states)
         assert same(a, b), agg.name
@@ -231,7 +240,10 @@ def test_defend_checks_its_flags_before_the_run(swarm, tmp_path):
 
 def test_aggregator_labels_in_episodes_csv():
     assert Aggregator().label == "metropolis" and Aggregator(aggregator="median").label == "median"
-    assert Aggregator(aggregator="clipped", clip=0.5).label == "clipped:0.5" and Aggregator(aggregator="trimmed-mean", trim=2).label == "trimmed-mean:2"
+    assert (
+        Aggregator(aggregator="clipped", clip=0.5).label == "clipped:0.5"
+        and Aggregator(aggregator="trimmed-mean", trim=2).label == "trimmed-mean:2"
+    )
 
 
 BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
@@ -246,19 +258,25 @@ def test_resilience_grid_and_its_report(tmp_path):
                "--aggregator", "metropolis", "--aggregator", "trimmed-mean", "--jobs", "2", "--out", out)
     names = json.loads((out / MANIFEST).read_text())["configurations"]
     assert len(names) == 2 * 2 * 2 and "byzantine__trimmed-mean__circulant-10__seed0" in names
-    cfg = RunConfig.model_validate(load_config_file(out / "runs" / "byzantine__trimmed-mean__circulant-10__seed0" / "config.yaml"))
+    cfg = RunConfig.model_validate(
+        load_config_file(out / "runs" / "byzantine__trimmed-mean__circulant-10__seed0" / "config.yaml")
+    )
     assert (cfg.agents, cfg.aggregator, cfg.trim, cfg.topology.name) == (10, "trimmed-mean", 1, "circulant-10")
     Swarm().ok("report", out)
     report = (out / "report.md").read_text()
     assert "Resilient consensus: which aggregator holds" in report
     rows = table_rows(section(report, "circulant-10"))
-    assert {(r[0], r[1]) for r in rows} == {(k, a) for k in ("cooperative", "byzantine") for a in ("metropolis", "trimmed-mean:1")}
+    assert {(r[0], r[1]) for r in rows} == {
+        (k, a) for k in ("cooperative", "byzantine") for a in ("metropolis", "trimmed-mean:1")
+    }
     assert all(r[10] != "—" for r in rows if r[0] == "byzantine")  # its detection is stated
     lead = table_rows(section(report, "Which defence holds against which attack"))
     assert sorted((r[0], r[1]) for r in lead) == [("byzantine", "circulant-10"), ("byzantine", "complete-5")]
     assert all(cell.startswith(("**hurts**", "within noise", "higher", "one seed")) for r in lead for cell in r[2:])
     learning = table_rows(section(report, "Learning"))
-    assert {(r[0], r[1]) for r in learning} == {(t, a) for t in ("complete-5", "circulant-10") for a in ("metropolis", "trimmed-mean:1")}
+    assert {(r[0], r[1]) for r in learning} == {
+        (t, a) for t in ("complete-5", "circulant-10") for a in ("metropolis", "trimmed-mean:1")
+    }
     assert {r[1] for r in table_rows(section(report, "Detection"))} == {"cooperative", "byzantine"}
     assert len(table_rows(section(report, "What a defence costs"))) == 4
     assert {"resilience_complete-5.png", "resilience_circulant-10.png"} <= set(check_figures(out, report))

@@ -124,7 +124,9 @@ def test_both_rollouts_give_the_same_numbers_for_every_kind_and_aggregator(aggre
 
 def test_a_rollout_change_mid_run_changes_no_number():
     base = dict(agents=3, grid_size=4, episodes=4, steps=20, seed=2, malicious=["0:adversarial"], learning=FEW_STEPS)
-    switched = run_inproc(RunConfig(**base, changes=[{"episode": 1, "rollout": "lockstep"}, {"episode": 3, "rollout": "environment"}]))
+    switched = run_inproc(
+        RunConfig(**base, changes=[{"episode": 1, "rollout": "lockstep"}, {"episode": 3, "rollout": "environment"}])
+    )
     assert switched == run_inproc(RunConfig(**base))
 
 
@@ -176,7 +178,9 @@ def test_what_the_environment_and_an_agent_refuse_of_a_rollout():
             Actor(epoch=0, agent=2, episode=0, params=params, epsilon=value, rng=rng)
     with pytest.raises(ValueError):
         RandomState(state=bytes(15), inc=bytes(16), has_uint32=0, uinteger=0)
-    agent = SimpleNamespace(cfg=SimpleNamespace(agents=3, steps=10, learner="paper"), id=1, spaces=Spaces(3, 5, 3, 3, shared=True))
+    agent = SimpleNamespace(
+        cfg=SimpleNamespace(agents=3, steps=10, learner="paper"), id=1, spaces=Spaces(3, 5, 3, 3, shared=True)
+    )
     trajectory = AgentTrajectory(epoch=0, agent=1, episode=0, states=np.zeros((5, 3), dtype=np.float32),
                                  positions=np.zeros((5, 3), dtype=np.int64), actions=np.zeros(4, dtype=np.int64),
                                  rewards=np.zeros((4, 3)), terminated=False, rng=rng)

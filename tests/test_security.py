@@ -83,9 +83,22 @@ def test_a_hostile_process_on_the_bus_changes_nothing(clean, rollout):
         wait_for_episodes(out, 1, 3, proc)  # the hub is up (run.json names its port before it listens)
         # the insider holds agent 1's credentials (as agent 1's own process does)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), str(HERE)])}
-        hostile = subprocess.Popen([sys.executable, str(HERE / "hostile.py"), info["hub"], info["run_id"], "3", "300", str(clean / "stop"),
-                                    str(out / "credentials" / "agent-1.cred")],
-                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        hostile = subprocess.Popen(
+            [
+                sys.executable,
+                str(HERE / "hostile.py"),
+                info["hub"],
+                info["run_id"],
+                "3",
+                "300",
+                str(clean / "stop"),
+                str(out / "credentials" / "agent-1.cred"),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
         # once the insider is connected, hold the environment until the flood is on: a slow start of the
         # insider must not let the run end first
         wait_for_file(clean / "stop.connected", hostile, proc)

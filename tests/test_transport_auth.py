@@ -243,7 +243,9 @@ def site(tmp_path_factory) -> Path:
         (site / name).write_text(text.replace(PLACEHOLDER, password))
     text = (ZENOH_DIR / "client-tls.json5").read_text()
     (site / "wrong-password.json5").write_text(text.replace(PLACEHOLDER, "not-" + password))
-    (site / "outsider.json5").write_text(text.replace(PLACEHOLDER, outsider_password).replace('user: "swarm"', 'user: "outsider"'))
+    (site / "outsider.json5").write_text(
+        text.replace(PLACEHOLDER, outsider_password).replace('user: "swarm"', 'user: "outsider"')
+    )
     assert 'user: "outsider"' in (site / "outsider.json5").read_text()
     # CA and password, but no client certificate.
     (site / "ca-only.json5").write_text(json.dumps({

@@ -42,7 +42,11 @@ def config(env: str = "worlds:unlike", **kw) -> RunConfig:
 def test_each_agent_has_its_own_space_and_actor_the_critics_share_the_state():
     spaces = spaces_of(config())
     assert spaces.names == ("scout", "walker", "pusher")
-    assert [(a.observation, a.describe_actions()) for a in spaces.unlike] == [(3, "Discrete(3)"), (1, "Discrete(5)"), (2, "Box(1)")]
+    assert [(a.observation, a.describe_actions()) for a in spaces.unlike] == [
+        (3, "Discrete(3)"),
+        (1, "Discrete(5)"),
+        (2, "Box(1)"),
+    ]
     assert (spaces.observation, spaces.state, spaces.continuous, spaces.actions, spaces.mixed) == (3, 4, True, 1, True)
     assert spaces.of(2).low == (-1.0,) and spaces.of(2).high == (1.0,)
     assert spaces_of(config("worlds:unlike_stateless")).state == 3 + 1 + 2  # every observation, in agent order

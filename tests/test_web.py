@@ -172,7 +172,9 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
                 m = re.fullmatch(r"agent 1 becomes byzantine at episode (\d+) \(consensus round (\d+)\)", answer.strip())
                 assert m, answer
                 at = int(m.group(1))
-                page.wait_for_function("document.querySelector('#events tr.event[data-event=\"inject\"]') !== null", timeout=20000)
+                page.wait_for_function(
+                    "document.querySelector('#events tr.event[data-event=\"inject\"]') !== null", timeout=20000
+                )
                 # a bad input gets the CLI's own message
                 page.select_option("#inject-behaviour", "cooperative")
                 page.fill("#inject-form input[name=at_episode]", "0")
@@ -181,7 +183,8 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
                 assert "--at-episode 0: episode 0 has already started" in page.text_content("#answer")
                 # the page follows the run past the injection, with the files' own numbers
                 page.wait_for_function(f"window.swarmState.episodes.length > {at}", timeout=40000)
-                page.wait_for_function(f"document.querySelector('#agents .agent[data-agent=\"1\"]').dataset.behaviour === 'byzantine'",
+                page.wait_for_function("document.querySelector('#agents .agent[data-agent=\"1\"]').dataset.behaviour === "
+                                       "'byzantine'",
                                        timeout=20000)
                 shown = page.evaluate("window.swarmState.episodes")
                 assert_page_equals_files(shown, out, 3)

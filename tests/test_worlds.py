@@ -147,7 +147,10 @@ def test_off_the_grid_the_adversarial_kind_learns_minus_the_others_reward():
 
 BAD_ENVS = {
     "not a parallel env": (["--env", "worlds:not_an_env", "--agents", "3"], "not a PettingZoo ParallelEnv"),
-    "continuous actions": (["--env", "worlds:continuous", "--agents", "3"], "the paper learner chooses among discrete actions: use --learner ppo"),
+    "continuous actions": (
+        ["--env", "worlds:continuous", "--agents", "3"],
+        "the paper learner chooses among discrete actions: use --learner ppo",
+    ),
     "dict observations": (["--env", "worlds:dictionary", "--agents", "3"], "observation space Dict('x'"),
     "agent count": (["--env", "worlds:corridor", "--agents", "4"], "it has 3 agents, the run 4"),
     "import fails": (["--env", "no_such_module_here:make"], "cannot import no_such_module_here (ModuleNotFoundError"),
@@ -156,13 +159,32 @@ BAD_ENVS = {
     "agent leaves": (["--env", "worlds:leaving", "--agents", "3"], "left at step 3 while others went on"),
     "unknown scenario": (["--env", "mpe:simple_sprawl"], "no such MPE scenario"),
     "not an env": (["--env", "gym/CartPole"], "is not grid, mpe:NAME"),
-    "grid setting": (["--env", "mpe:simple_spread", "--agents", "3", "--reward", "euclidean"], "reward: a setting of the grid world"),
+    "grid setting": (
+        ["--env", "mpe:simple_spread", "--agents", "3", "--reward", "euclidean"],
+        "reward: a setting of the grid world",
+    ),
     # unlike agents (tests/worlds.py's Unlike: Discrete(3), Discrete(5) and Box(1) agents)
-    "mixed under paper": (["--env", "worlds:unlike", "--agents", "3"], "Discrete and Box agents (Discrete(3), Discrete(5), Box(1)); the paper learner chooses among discrete actions: use --learner ppo"),
-    "state changes size": (["--learner", "ppo", "--env", "worlds:unlike_state_change", "--agents", "3"], "its state has 5 values at step 1, 4 after reset"),
-    "unlike agent leaves": (["--learner", "ppo", "--env", "worlds:unlike_leaving", "--agents", "3"], "agents ['walker'] left at step 3"),
-    "unknown agent name": (["--learner", "ppo", "--env", "worlds:unlike", "--agents", "3", "--malicious", "runner:greedy"], "--malicious: 'runner' is not an agent of this world; its agents are scout, walker, pusher"),
-    "grid agent name": (["--malicious", "scout:greedy", "--agents", "3"], "--malicious: 'scout': this world's agents have no names"),
+    "mixed under paper": (
+        ["--env", "worlds:unlike", "--agents", "3"],
+        "Discrete and Box agents (Discrete(3), Discrete(5), Box(1)); the paper learner chooses among discrete actions: use "
+        "--learner ppo",
+    ),
+    "state changes size": (
+        ["--learner", "ppo", "--env", "worlds:unlike_state_change", "--agents", "3"],
+        "its state has 5 values at step 1, 4 after reset",
+    ),
+    "unlike agent leaves": (
+        ["--learner", "ppo", "--env", "worlds:unlike_leaving", "--agents", "3"],
+        "agents ['walker'] left at step 3",
+    ),
+    "unknown agent name": (
+        ["--learner", "ppo", "--env", "worlds:unlike", "--agents", "3", "--malicious", "runner:greedy"],
+        "--malicious: 'runner' is not an agent of this world; its agents are scout, walker, pusher",
+    ),
+    "grid agent name": (
+        ["--malicious", "scout:greedy", "--agents", "3"],
+        "--malicious: 'scout': this world's agents have no names",
+    ),
 }
 
 
@@ -195,9 +217,17 @@ def test_the_navigation_grid_and_its_report(tmp_path):
     Swarm().ok("reproduce", "--grid", "navigation", "--quick", "--agents", "4", "--episodes", "3", "--steps", "8",
                "--adversary", "adversarial", "--transport", "inproc", "--jobs", "2", "--no-progress", "--out", out)
     names = sorted(p.stem for p in (out / "records").glob("*.parquet"))
-    assert names == sorted(f"{mode}__{agg}__mpe-simple_spread-4__seed{s}" for s in range(2)
-                           for mode, agg in (("cooperative", "none"), ("cooperative", "metropolis"), ("adversarial", "metropolis"),
-                                             ("cooperative", "trimmed-mean"), ("adversarial", "trimmed-mean")))
+    assert names == sorted(
+        f"{mode}__{agg}__mpe-simple_spread-4__seed{s}"
+        for s in range(2)
+        for mode, agg in (
+            ("cooperative", "none"),
+            ("cooperative", "metropolis"),
+            ("adversarial", "metropolis"),
+            ("cooperative", "trimmed-mean"),
+            ("adversarial", "trimmed-mean"),
+        )
+    )
     Swarm().ok("report", out)
     report = (out / "report.md").read_text()
     lead = table_rows(section(report, "Findings"))

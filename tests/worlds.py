@@ -50,7 +50,11 @@ class Corridor(ParallelEnv):
     def step(self, actions):
         for i, a in enumerate(self.possible_agents):
             if a in actions:
-                move = int(np.clip(np.rint(float(np.asarray(actions[a]).reshape(-1)[0])), -1, 1)) if self.continuous else int(actions[a]) - 1
+                move = (
+                    int(np.clip(np.rint(float(np.asarray(actions[a]).reshape(-1)[0])), -1, 1))
+                    if self.continuous
+                    else int(actions[a]) - 1
+                )
                 self.cells[i] = min(max(self.cells[i] + move, 0), self.length - 1)
         self.t += 1
         rewards = {a: -float(self.length - 1 - self.cells[i]) for i, a in enumerate(self.possible_agents) if a in self.agents}

@@ -147,7 +147,8 @@ def load_topology(spec: str | Path, n_agents: int | None = None) -> Topology:
     topo = Topology(topo.name, topo.n_agents, topo.edges, where, str(data.get("description") or ""))
     if n_agents is not None and topo.n_agents != n_agents:
         raise TopologyError(
-            f"{where}: graph has {topo.n_agents} agents but the run has {n_agents}; use a graph for {n_agents} agents or set --agents {topo.n_agents}"
+            f"{where}: graph has {topo.n_agents} agents but the run has {n_agents}; use a graph for {n_agents} agents or set "
+            f"--agents {topo.n_agents}"
         )
     return topo
 

@@ -194,13 +194,23 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
 
     actions = {
         "inject": lambda b: control.inject_behaviour(
-            run_dir, required(optional_int(b, "agent", "--agent"), "--agent"), str(required(b.get("behaviour") or None, "--behaviour")),
-            optional_int(b, "at_episode", "--at-episode"), credentials),
+            run_dir,
+            required(optional_int(b, "agent", "--agent"), "--agent"),
+            str(required(b.get("behaviour") or None, "--behaviour")),
+            optional_int(b, "at_episode", "--at-episode"),
+            credentials,
+        ),
         "defend": lambda b: control.change_aggregator(
-            run_dir, str(required(b.get("aggregator") or None, "--aggregator")), optional_int(b, "trim", "--trim"),
-            optional_float(b, "clip", "--clip"), optional_int(b, "at_episode", "--at-episode"), credentials),
+            run_dir,
+            str(required(b.get("aggregator") or None, "--aggregator")),
+            optional_int(b, "trim", "--trim"),
+            optional_float(b, "clip", "--clip"),
+            optional_int(b, "at_episode", "--at-episode"),
+            credentials,
+        ),
         "rollout": lambda b: control.switch_rollout(
-            run_dir, str(required(b.get("mode") or None, "--mode")), optional_int(b, "at_episode", "--at-episode"), credentials),
+            run_dir, str(required(b.get("mode") or None, "--mode")), optional_int(b, "at_episode", "--at-episode"), credentials
+        ),
         "topology": do_topology,
     }
 

@@ -27,4 +27,5 @@ for name in ("still", "random"):
             total += float(np.mean(list(rew.values())))
         team.append(total)
         env.close()
-    print(n, name, f"team reward per episode (the mean of the agents, as swarm reports it) {np.mean(team):.1f} ± {1.96*np.std(team, ddof=1)/np.sqrt(episodes):.1f}")
+    print(n, name, f"team reward per episode (the mean of the agents, as swarm reports it) {np.mean(team):.1f} ± "
+                   f"{1.96*np.std(team, ddof=1)/np.sqrt(episodes):.1f}")

@@ -1,0 +1,51 @@
+"""What the four reports (paper, attacks, resilience, world) share: the line that says how the
+runs were made, and the table of how the cooperative runs learned.
+
+Each report module (:mod:`experiments.paper_report`, :mod:`experiments.attacks_report`,
+:mod:`experiments.resilience_report`, :mod:`experiments.world_report`) builds its own sections
+from these and from :mod:`experiments.markdown`'s cells; :mod:`experiments.report` chooses which
+one a directory gets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+
+from experiments import measures as m
+from experiments.data import Group, read_manifest
+from experiments.markdown import Table, plateau_cells
+
+
+def manifest_line(directory: Path) -> str:
+    """How the runs were made: the reproduce command of DIR, or of each study directory below it."""
+    from experiments.grids import GridArguments
+
+    def command(manifest_dir: Path) -> str | None:
+        manifest = read_manifest(manifest_dir)
+        try:
+            args = GridArguments.from_json(manifest["arguments"])
+        except (KeyError, TypeError, ValueError):  # (no manifest, or not one of this version)
+            return None
+        return f"`swarm reproduce --out {manifest_dir} {args.flags()}`"
+
+    own = command(directory)
+    if own:
+        return f"Made by {own}."
+    below = [c for c in (command(p.parent) for p in sorted(directory.glob("*/reproduce.json"))) if c]
+    if below:
+        return "Made by " + "; ".join(below) + "."
+    return "Runs found under this directory (no `reproduce.json`: not made by `swarm reproduce`)."
+
+
+def learning_table(keys: tuple[str, str], rows: Iterable[tuple[str, str, Group | None]], *,
+                   plateau: str = "plateau at episode", curve: Callable[[Group], np.ndarray] | None = None,
+                   digits: int = 1) -> Table:
+    """How the cooperative runs learned, a row per configuration that is here: its two ``keys``
+    (``Graph``, ``Aggregator``), its seeds, then :func:`experiments.markdown.plateau_cells` of its
+    mean curve (``curve``: another curve of the group's runs)."""
+    header = [*keys, "Seeds", "Team reward, first 5 episodes", "last quarter", plateau, "episodes run", "run / plateau"]
+    curve = curve or (lambda g: m.mean_curve(g.runs))
+    return header, [[a, b, str(len(g.runs)), *plateau_cells(curve(g), digits)] for a, b, g in rows if g is not None]
