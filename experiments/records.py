@@ -9,7 +9,8 @@ same report from either.
 The file (Apache Parquet, zstd; any Parquet reader opens it) holds one row per episode and
 agent: ``episode``, ``agent``, in a world of unlike agents the agent's ``name`` (as in
 ``episodes.csv``; a record without the column, such as one made before it existed, names none),
-``behaviour``, ``reward``, ``objective``, the episode's ``steps`` and ``terminated``, the world's own measures by their names (the grid's ``final_distance``,
+``behaviour``, ``reward``, ``objective``, the episode's ``steps`` and ``terminated``, the world's own
+measures by their names (the grid's ``final_distance``,
 ``time_on_target``, ``all_on_target_step``; simple_spread's ``landmark_distance``, ``collisions``),
 ``disagreement_<net>`` and ``to_malicious_<net>`` for the reward network and the critic, and the
 training diagnostics (``reward_loss``, ``critic_loss``, ``actor_loss``, ``entropy``), floats as
@@ -37,6 +38,11 @@ PER_AGENT = {"reward": "rewards", "objective": "objective"}  # column -> RunData
 PER_NET = ("disagreement", "to_malicious")
 
 
+def figure_episodes(episodes: int) -> list[int]:
+    """Fig. 3's episodes 50, 100, 150, 200 (1-based) of 200; evenly spaced quarters of shorter runs."""
+    return sorted({min(max(round(episodes * k / 4), 1), episodes) for k in range(1, 5)})
+
+
 def record_path(records: Path, name: str) -> Path:
     return Path(records) / f"{name}{SUFFIX}"
 
@@ -57,7 +63,6 @@ def write_record(run, path: Path, part: str = "1/1") -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from experiments.figures import figure_episodes
     from runtime.files import atomic_write
 
     E, N = run.rewards.shape
@@ -114,13 +119,15 @@ def read_record(path: Path) -> tuple[str, dict, dict[str, np.ndarray], dict | No
         table = pq.read_table(path)
         meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     except Exception as exc:  # noqa: BLE001 - pyarrow raises many kinds for a file that is not Parquet
-        raise RecordError(f"{path}: not a Parquet record ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+        raise RecordError(f"{path}: unreadable record, not Parquet ({type(exc).__name__}: "
+                          f"{(str(exc).splitlines() or [''])[0][:120]})") from None
     if meta.get("format") != FORMAT:
-        raise RecordError(f"{path}: not a record of this tool (format {meta.get('format')!r}, expected {FORMAT})")
+        raise RecordError(f"{path}: unreadable record, not one of this tool (format {meta.get('format')!r}, expected {FORMAT})")
     cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
     episodes, agents = int(cols["episode"].max()) + 1, int(cols["agent"].max()) + 1
     if len(cols["episode"]) != episodes * agents:
-        raise RecordError(f"{path}: {len(cols['episode'])} rows are not {episodes} episodes of {agents} agents")
+        raise RecordError(f"{path}: unreadable record: {len(cols['episode'])} rows are not {episodes} episodes of {agents} "
+                          "agents")
 
     def grid(name: str) -> np.ndarray:
         return cols[name].reshape(episodes, agents)

@@ -3,7 +3,8 @@
 A message's body is its pydantic model dumped to a map; :mod:`protocol.auth` wraps it in the
 sealed envelope that travels. The wire knows nothing of the grid or the learner: what only the
 receiving role can judge (an action inside the action space, a known behaviour, parameters that
-fit its networks) is checked by that role's ``check`` on subscribing (:meth:`protocol.bus.Bus.subscribe`). numpy arrays travel as ``{"dtype", "shape", "data"}`` with the raw
+fit its networks) is checked by that role's ``check`` on subscribing (:meth:`protocol.bus.Bus.subscribe`).
+numpy arrays travel as ``{"dtype", "shape", "data"}`` with the raw
 bytes, so floats arrive bit for bit; arrays of NaN or infinite floats are refused.
 :func:`validate_body` turns a body into a message or raises :class:`ProtocolError`: a message of
 an unexpected kind, or with a bad field, is rejected, never half-read.
@@ -15,7 +16,9 @@ import math
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError, field_validator
+
+from protocol.defence import AggregatorName, Clip, Defence, Trim
 
 SCHEMA_VERSION = 4
 MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at (an episode's record is the largest message)
@@ -111,8 +114,13 @@ class Release(Message):
     behaviours: list[str]
     topology_name: str
     edges: list[tuple[int, int]]
-    aggregator: dict = {}  # name, trim, clip of the aggregator in force (agent.aggregators.Aggregator)
+    aggregator: Defence | None = None  # the defence in force (None: unchanged)
     rollout: Literal["environment", "lockstep"] = "lockstep"  # who plays the episode: environment.rollout or every agent
+
+    @field_validator("aggregator", mode="before")
+    @classmethod
+    def _no_defence(cls, value):
+        return None if value == {} else value  # (earlier versions' "no defence given")
 
 
 class State(Message):
@@ -257,9 +265,9 @@ class Command(Message):
     op: Literal["status", "inject", "topology", "defend", "rollout"]
     agent: int | None = None
     behaviour: str | None = None
-    aggregator: str | None = None
-    trim: int | None = None
-    clip: float | None = None
+    aggregator: AggregatorName | None = None  # defend: the new aggregator, with its trim and clip (None: the run's)
+    trim: Trim | None = None
+    clip: Clip | None = None
     at_episode: int | None = None
     topology_name: str = ""
     edges: list[tuple[int, int]] = []

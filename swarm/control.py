@@ -12,12 +12,18 @@ from typing import Optional
 import typer
 
 from config import ConfigError
+from protocol.defence import Defence
 from swarm.app import app, fail, topology_app
+from swarm.options import command, flag_names, model_flags
 from topologies import GENERATORS, TopologyError, dump, load_topology
 from topologies.robustness import EXACT_UP_TO, max_trim
 
+# swarm defend's options, made from the model as swarm run's are from RunConfig (the run's trim and clip by default)
+DEFEND_FLAGS = model_flags(Defence, defaults={"aggregator": "", "trim": "the run's", "clip": "the run's"})
+
 OPERATOR_CREDENTIALS = typer.Option(
-    None, "--credentials", help="the operator's credentials (default: RUN/credentials/operator.cred; see `swarm credentials issue`)")
+    None, "--credentials", help="the operator's credentials (default: RUN/credentials/operator.cred; see `swarm credentials "
+                                "issue`)")
 
 
 def _control(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
@@ -84,21 +90,24 @@ def inject_behaviour(run: Path, agent_id: int, behaviour: str, at_episode: Optio
     return f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({_takes_effect(data)})"
 
 
-def change_aggregator(run: Path, aggregator: str, trim: Optional[int] = None, clip: Optional[float] = None,
+def change_aggregator(run: Path, aggregator: str | None, trim: Optional[int] = None, clip: Optional[float] = None,
                       at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
-    """``swarm defend``: the line it prints; raises :class:`Refused`."""
-    from agent.aggregators import AGGREGATORS
+    """``swarm defend``: the line it prints; raises :class:`Refused`. The values are checked by
+    the command message, whose fields are :class:`protocol.defence.Defence`'s."""
+    from pydantic import ValidationError
+
+    from config import describe_validation_error
     from coordinator.commands import requester
     from protocol.messages import Command
 
-    if aggregator not in AGGREGATORS:
-        raise Refused(f"--aggregator: unknown aggregator {aggregator!r}; choose one of {', '.join(AGGREGATORS)}")
-    if trim is not None and trim < 0:
-        raise Refused(f"--trim: H={trim} must be 0 or more")
-    if clip is not None and not clip > 0:
-        raise Refused(f"--clip: tau={clip} must be more than 0")
-    data = _ask(run, Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
-                             requester=requester()), credentials)
+    if aggregator is None:
+        raise Refused("Missing option '--aggregator'")
+    try:
+        command = Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
+                          requester=requester())
+    except ValidationError as exc:
+        raise Refused(describe_validation_error(exc, flag_names(DEFEND_FLAGS))[1]) from None
+    data = _ask(run, command, credentials)
     return f"aggregator {aggregator} takes effect at episode {data['episode']} ({_takes_effect(data)})"
 
 
@@ -110,7 +119,8 @@ def switch_rollout(run: Path, mode: str, at_episode: Optional[int] = None, crede
     if mode not in ("environment", "lockstep"):
         raise Refused(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
     data = _ask(run, Command(op="rollout", rollout=mode, at_episode=at_episode, requester=requester()), credentials)
-    return f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode {data['episode']} on"
+    return (f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode "
+           f"{data['episode']} on")
 
 
 def apply_topology(run: Path, file: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
@@ -142,8 +152,10 @@ def _say(action, *args) -> None:
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    agent: str = typer.Option(..., "--agent", metavar="ID|NAME", help="0-based id of the agent, or its name in the run's world (e.g. speaker_0)"),
-    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), adversarial, strategic, faulty, byzantine, silent"),
+    agent: str = typer.Option(..., "--agent", metavar="ID|NAME", help="0-based id of the agent, or its name in the run's world "
+                                                                      "(e.g. speaker_0)"),
+    behaviour: str = typer.Option(..., "--behaviour", help="cooperative, or an adversary kind: greedy (alias malicious), "
+                                                           "adversarial, strategic, faulty, byzantine, silent"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
     """Switch an agent of a running swarm to an adversary kind (or back) at an episode boundary."""
@@ -151,23 +163,23 @@ def inject(
 
 
 @app.command()
+@command(DEFEND_FLAGS)
 def defend(
+    given: dict,
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    aggregator: str = typer.Option(..., "--aggregator", help="metropolis | trimmed-mean | median | clipped | projection"),
-    trim: Optional[int] = typer.Option(None, "--trim", help="trimmed-mean, projection: H (default: the run's)"),
-    clip: Optional[float] = typer.Option(None, "--clip", help="clipped: tau (default: the run's)"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the change (default: the next one)"),
 ) -> None:
-    """Switch every agent of a running swarm to another aggregator at an episode boundary."""
-    _say(change_aggregator, run, aggregator, trim, clip, at_episode, credentials)
+    """Switch every agent of a running swarm to another aggregator at an episode boundary (--aggregator is required)."""
+    _say(change_aggregator, run, given.get("aggregator"), given.get("trim"), given.get("clip"), at_episode, credentials)
 
 
 @app.command()
 def rollout(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    mode: str = typer.Option(..., "--mode", help="environment (the environment plays each episode whole; episode schedule only) | lockstep (the agents act step by step)"),
+    mode: str = typer.Option(..., "--mode", help="environment (the environment plays each episode whole; episode schedule "
+                                                 "only) | lockstep (the agents act step by step)"),
     at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode played so (default: the next one)"),
 ) -> None:
     """Switch how a running swarm plays its episodes, at an episode boundary; the numbers do not change."""
@@ -278,7 +290,9 @@ def topology_apply(
     file: str = typer.Argument(..., help="graph file, or a shipped graph name"),
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
-    at_episode: Optional[int] = typer.Option(None, "--at-episode", help="first episode under the new graph (default: the next one)"),
+    at_episode: Optional[int] = typer.Option(
+        None, "--at-episode", help="first episode under the new graph (default: the next one)"
+    ),
 ) -> None:
     """Switch a running swarm to another graph; every agent changes weights at the same round."""
     _say(apply_topology, run, file, at_episode, credentials)

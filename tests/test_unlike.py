@@ -48,7 +48,11 @@ def config(env: str = "worlds:unlike", **kw) -> RunConfig:
 def test_each_agent_has_its_own_space_and_actor_the_critics_share_the_state():
     spaces = spaces_of(config())
     assert spaces.names == ("scout", "walker", "pusher")
-    assert [(a.observation, a.describe_actions()) for a in spaces.unlike] == [(3, "Discrete(3)"), (1, "Discrete(5)"), (2, "Box(1)")]
+    assert [(a.observation, a.describe_actions()) for a in spaces.unlike] == [
+        (3, "Discrete(3)"),
+        (1, "Discrete(5)"),
+        (2, "Box(1)"),
+    ]
     assert (spaces.observation, spaces.state, spaces.continuous, spaces.actions, spaces.mixed) == (3, 4, True, 1, True)
     assert spaces.of(2).low == (-1.0,) and spaces.of(2).high == (1.0,)
     assert spaces_of(config("worlds:unlike_stateless")).state == 3 + 1 + 2  # every observation, in agent order
@@ -154,7 +158,8 @@ def test_a_scheduled_change_names_its_agent_or_is_refused_in_one_line(tmp_path):
         result = swarm(*common, "--config", bad, "--out", tmp_path / "bad")
         assert result.exit_code == 2
         assert_one_line_error(result, str(bad), f"changes.0.{field}", "'runner'", "scout, walker, pusher", "ids 0..2")
-    result = swarm(*common[:4], "--agents", "3", "--episodes", "2", "--config", tmp_path / "named.yaml", "--out", tmp_path / "grid")
+    result = swarm(*common[:4], "--agents", "3", "--episodes", "2", "--config", tmp_path / "named.yaml",
+                   "--out", tmp_path / "grid")
     assert result.exit_code == 2
     assert_one_line_error(result, "changes.0.agent", "'walker'", "have no names", "0..2")
     (tmp_path / "odd.yaml").write_text("changes:\n- {episode: 1, agent: -1, behaviour: byzantine}\n")
@@ -184,8 +189,10 @@ def test_swarm_inject_by_name_on_a_live_swarm_takes_effect_at_the_episode_it_nam
         assert at < episodes - 2
         r = run("inject", "--run", str(out), "--agent", "runner", "--behaviour", "adversarial")
         assert r.returncode == 2 and r.stderr.strip().splitlines() == [
-            "error: --agent: 'runner' is not an agent of this world; its agents are scout, walker, pusher (or ids 0..2)"], r.stderr
-        r = run("inject", "--run", str(out), "--agent", "walker", "--behaviour", "adversarial", "--at-episode", str(at))
+            "error: --agent: 'runner' is not an agent of this world; its agents are scout, walker, pusher "
+            "(or ids 0..2)"], r.stderr
+        r = run("inject", "--run", str(out), "--agent", "walker", "--behaviour", "adversarial",
+                "--at-episode", str(at))
         assert r.returncode == 0, r.stderr
         assert r.stdout.startswith(f"agent 1 becomes adversarial at episode {at} ("), r.stdout
         os.kill(env, signal.SIGCONT)
