@@ -11,11 +11,13 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Optional
 
 import zenoh
 
 from protocol.auth import Credentials, Sealer, SecretError
 from protocol.bus import BusAccess
+from protocol.defence import Defence
 from protocol.keys import Keys
 from protocol.messages import Command
 from protocol.session import ask
@@ -149,3 +151,90 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0, credentials: Pa
     credentials in ``credentials``, else the run's ``credentials/operator.cred``); return its reply's data."""
     with Connection(run_dir, credentials) as connection:
         return connection.ask(command, timeout)
+
+
+# The control commands as functions: the CLI's commands (swarm/control.py) and the web page
+# (webview/server.py) call these, so both refuse the same input with the same line and say the
+# same thing when it is done.
+
+# A bad value of swarm defend is named by its option, as swarm/control.py's DEFEND_FLAGS makes them.
+DEFEND_OPTIONS = {name: "--" + name.replace("_", "-") for name in Defence.model_fields}
+
+
+class Refused(Exception):
+    """A control command refused: its one-line message, as the CLI prints it after ``error: ``."""
+
+
+def _ask(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
+    try:
+        return send(run_dir, command, credentials=credentials)
+    except ControlError as exc:
+        raise Refused(str(exc)) from None
+
+
+def _takes_effect(data: dict) -> str:
+    return "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
+
+
+def inject_behaviour(run: Path, agent_id: int, behaviour: str, at_episode: Optional[int] = None,
+                     credentials: Optional[Path] = None) -> str:
+    """``swarm inject``: the line it prints; raises :class:`Refused`."""
+    from agent.behaviours import canonical
+    from coordinator.commands import requester
+
+    try:
+        behaviour = canonical(behaviour)
+    except ValueError as exc:
+        raise Refused(f"--behaviour: {exc}") from None
+    data = _ask(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()),
+                credentials)
+    return f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({_takes_effect(data)})"
+
+
+def change_aggregator(run: Path, aggregator: str | None, trim: Optional[int] = None, clip: Optional[float] = None,
+                      at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
+    """``swarm defend``: the line it prints; raises :class:`Refused`. The values are checked by
+    the command message, whose fields are :class:`protocol.defence.Defence`'s, and a bad one is
+    named by its option of ``swarm defend`` (:data:`DEFEND_OPTIONS`)."""
+    from pydantic import ValidationError
+
+    from config import describe_validation_error
+    from coordinator.commands import requester
+
+    if aggregator is None:
+        raise Refused("Missing option '--aggregator'")
+    try:
+        command = Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
+                          requester=requester())
+    except ValidationError as exc:
+        raise Refused(describe_validation_error(exc, DEFEND_OPTIONS)[1]) from None
+    data = _ask(run, command, credentials)
+    return f"aggregator {aggregator} takes effect at episode {data['episode']} ({_takes_effect(data)})"
+
+
+def switch_rollout(run: Path, mode: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
+    """``swarm rollout``: the line it prints; raises :class:`Refused`."""
+    from coordinator.commands import requester
+
+    if mode not in ("environment", "lockstep"):
+        raise Refused(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
+    data = _ask(run, Command(op="rollout", rollout=mode, at_episode=at_episode, requester=requester()), credentials)
+    return (f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode "
+           f"{data['episode']} on")
+
+
+def apply_topology(run: Path, file: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
+    """``swarm topology apply``: the line it prints; raises :class:`Refused`."""
+    from config import ConfigError, load_config_file
+    from coordinator.commands import requester
+    from topologies import TopologyError, load_topology
+
+    try:
+        run_info(run)
+        n_agents = int(load_config_file(run / "config.yaml")["agents"])
+        topo = load_topology(file, n_agents)
+    except (ControlError, TopologyError, ConfigError, KeyError) as exc:
+        raise Refused(str(exc)) from None
+    data = _ask(run, Command(op="topology", topology_name=topo.name, edges=list(topo.edges),
+                             at_episode=at_episode, requester=requester()), credentials)
+    return f"topology {topo.name} takes effect at episode {data['episode']} ({_takes_effect(data)})"

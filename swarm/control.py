@@ -11,10 +11,10 @@ from typing import Optional
 
 import typer
 
-from config import ConfigError
+from coordinator.control import Refused, apply_topology, change_aggregator, inject_behaviour, switch_rollout  # noqa: F401
 from protocol.defence import Defence
 from swarm.app import app, fail, topology_app
-from swarm.options import command, flag_names, model_flags
+from swarm.options import command, model_flags
 from topologies import GENERATORS, TopologyError, dump, load_topology
 from topologies.robustness import EXACT_UP_TO, max_trim
 
@@ -52,93 +52,6 @@ def agent_of_run(run: Path, agent: str) -> int:
         return spaces_of(cfg).agent_of(agent)
     except ValueError as exc:
         fail(f"--agent: {exc}")
-
-
-class Refused(Exception):
-    """A control command refused: its one-line message, as the CLI prints it after ``error: ``."""
-
-
-def _ask(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
-    from coordinator.control import ControlError, send
-
-    try:
-        return send(run_dir, command, credentials=credentials)
-    except ControlError as exc:
-        raise Refused(str(exc)) from None
-
-
-def _takes_effect(data: dict) -> str:
-    return "its first consensus round" if data["round"] is None else f"consensus round {data['round']}"
-
-
-# The control commands, as functions: the CLI commands below and the web page (swarm web) call
-# these, so both refuse the same input with the same line and say the same thing when it is done.
-
-def inject_behaviour(run: Path, agent_id: int, behaviour: str, at_episode: Optional[int] = None,
-                     credentials: Optional[Path] = None) -> str:
-    """``swarm inject``: the line it prints; raises :class:`Refused`."""
-    from agent.behaviours import canonical
-    from coordinator.commands import requester
-    from protocol.messages import Command
-
-    try:
-        behaviour = canonical(behaviour)
-    except ValueError as exc:
-        raise Refused(f"--behaviour: {exc}") from None
-    data = _ask(run, Command(op="inject", agent=agent_id, behaviour=behaviour, at_episode=at_episode, requester=requester()),
-                credentials)
-    return f"agent {agent_id} becomes {behaviour} at episode {data['episode']} ({_takes_effect(data)})"
-
-
-def change_aggregator(run: Path, aggregator: str | None, trim: Optional[int] = None, clip: Optional[float] = None,
-                      at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
-    """``swarm defend``: the line it prints; raises :class:`Refused`. The values are checked by
-    the command message, whose fields are :class:`protocol.defence.Defence`'s."""
-    from pydantic import ValidationError
-
-    from config import describe_validation_error
-    from coordinator.commands import requester
-    from protocol.messages import Command
-
-    if aggregator is None:
-        raise Refused("Missing option '--aggregator'")
-    try:
-        command = Command(op="defend", aggregator=aggregator, trim=trim, clip=clip, at_episode=at_episode,
-                          requester=requester())
-    except ValidationError as exc:
-        raise Refused(describe_validation_error(exc, flag_names(DEFEND_FLAGS))[1]) from None
-    data = _ask(run, command, credentials)
-    return f"aggregator {aggregator} takes effect at episode {data['episode']} ({_takes_effect(data)})"
-
-
-def switch_rollout(run: Path, mode: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
-    """``swarm rollout``: the line it prints; raises :class:`Refused`."""
-    from coordinator.commands import requester
-    from protocol.messages import Command
-
-    if mode not in ("environment", "lockstep"):
-        raise Refused(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
-    data = _ask(run, Command(op="rollout", rollout=mode, at_episode=at_episode, requester=requester()), credentials)
-    return (f"episodes are played by {'the environment' if mode == 'environment' else 'lockstep'} from episode "
-           f"{data['episode']} on")
-
-
-def apply_topology(run: Path, file: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None) -> str:
-    """``swarm topology apply``: the line it prints; raises :class:`Refused`."""
-    from config import load_config_file
-    from coordinator.commands import requester
-    from coordinator.control import ControlError, run_info
-    from protocol.messages import Command
-
-    try:
-        run_info(run)
-        n_agents = int(load_config_file(run / "config.yaml")["agents"])
-        topo = load_topology(file, n_agents)
-    except (ControlError, TopologyError, ConfigError, KeyError) as exc:
-        raise Refused(str(exc)) from None
-    data = _ask(run, Command(op="topology", topology_name=topo.name, edges=list(topo.edges),
-                             at_episode=at_episode, requester=requester()), credentials)
-    return f"topology {topo.name} takes effect at episode {data['episode']} ({_takes_effect(data)})"
 
 
 def _say(action, *args) -> None:

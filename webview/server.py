@@ -102,7 +102,7 @@ class Hub:
 
 def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> Starlette:
     """The web application of the run in ``run_dir``; ``token`` guards every request but the assets."""
-    from swarm import control
+    from coordinator import control
 
     view = RunView(run_dir, credentials)
     hub = Hub(view)
