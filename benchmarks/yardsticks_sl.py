@@ -1,0 +1,143 @@
+"""Yardsticks for VMAS's simple_speaker_listener: what random, still, guessing and scripted-oracle pairs score.
+
+    python benchmarks/yardsticks_sl.py [--episodes 1000] [--seed 0] [--json FILE]
+
+The world (``vmas.make_env("simple_speaker_listener", continuous_actions=False, max_steps=25)``, as
+``--env vmas:simple_speaker_listener`` makes it): a speaker that sees the goal landmark's colour (3
+values) and cannot move, and a listener that moves, sees its velocity, the three landmarks relative to
+itself and the speaker's last message (11 values), and cannot see the goal. The speaker's action is
+Discrete(27), the flattened product of a 3 x 3 movement it cannot use and a 3-way message: message
+``a % 3``; the listener's is Discrete(9), ``a = 3 * ix + iy`` with ``i`` 0 -> no force, 1 -> -1,
+2 -> +1 along that axis. Both agents get the same reward each step: -2 x the listener's distance to
+the goal, so the team return (the tool's team reward: the mean over the agents of each one's summed
+reward) is -2 x the summed distance over the 25 steps. VMAS draws the goal landmark once per batch
+of copies (``reset_world_at`` with no index), so every copy of a batch shares its goal; the
+episodes are run in batches of ``BATCH`` (batch j: ``seed=seed * 10**6 + j``) so that the goal
+varies across them.
+
+Policies (the team return per episode of each, with its 95 % Student-t interval of the mean):
+
+* ``random``: both agents uniformly random over their own action spaces;
+* ``still``: the listener applies no force (the speaker's message does not matter then);
+* ``guess``: the listener heads for a landmark drawn uniformly once per episode, ignoring the message
+  (what a listener that has learned to move but not to listen can do);
+* ``oracle``: the speaker names the goal (message = the index of the goal colour's largest channel),
+  the listener steers for the landmark named by the last message it received (no force until a
+  message has arrived: the first step's observation holds none) with the proportional-derivative rule
+  of benchmarks/yardsticks.py (desired force kp * offset - kd * velocity, each axis's 3-way choice by
+  its sign past a dead band); the gains were tuned on the episodes of seed 7.
+
+A normalised score is (R - R_random) / (R_oracle - R_random): random 0, oracle 1. Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from yardsticks import normalised, summary  # noqa: E402
+
+STEPS = 25
+BATCH = 50
+SEED_STRIDE = 10**6
+POLICIES = ("random", "still", "guess", "oracle")
+GAINS = {"kp": 100.0, "kd": 15.0, "dead_band": 0.3}  # tuned on 200 episodes of seed 7: any gains tried within 0.3 of these
+
+
+def axis_choice(force: np.ndarray, dead_band: float) -> np.ndarray:
+    """(..., 2) desired force -> the listener's Discrete(9) action: per axis 0 (none), 1 (-), 2 (+)."""
+    i = np.where(force > dead_band, 2, np.where(force < -dead_band, 1, 0))
+    return 3 * i[..., 0] + i[..., 1]
+
+
+def steer(obs: np.ndarray, target: np.ndarray, gains: dict) -> np.ndarray:
+    """The listener's action towards landmark ``target`` (B,) from its observations (B, 11)."""
+    vel = obs[:, 0:2]
+    offsets = obs[:, 2:8].reshape(-1, 3, 2)
+    offset = offsets[np.arange(len(obs)), target]
+    return axis_choice(gains["kp"] * offset - gains["kd"] * vel, gains["dead_band"])
+
+
+def run_batch(policy: str, b: int, seed: int, rng: np.random.Generator, gains: dict) -> np.ndarray:
+    """Team returns (b,) of one batch of ``b`` copies, reset with ``seed``."""
+    import vmas
+
+    env = vmas.make_env("simple_speaker_listener", num_envs=b, device="cpu", continuous_actions=False, seed=seed,
+                        max_steps=STEPS)
+    speaker_obs, listener_obs = (o.double().numpy() for o in env.reset(seed=seed))
+    guess = rng.integers(0, 3, size=b)
+    total = np.zeros(b)
+    for _ in range(STEPS):
+        goal = speaker_obs.argmax(axis=1)  # the goal's colour: its landmark's channel is the largest
+        heard = listener_obs[:, 8:11]
+        if policy == "random":
+            speak, move = rng.integers(0, 27, size=b), rng.integers(0, 9, size=b)
+        elif policy == "still":
+            speak, move = goal, np.zeros(b, dtype=np.int64)
+        elif policy == "guess":
+            speak, move = goal, steer(listener_obs, guess, gains)
+        else:
+            speak = goal
+            move = np.where(heard.sum(axis=1) > 0, steer(listener_obs, heard.argmax(axis=1), gains), 0)
+        obs, rewards, _, _ = env.step([torch.as_tensor(speak, dtype=torch.long), torch.as_tensor(move, dtype=torch.long)])
+        speaker_obs, listener_obs = (o.double().numpy() for o in obs)
+        total += torch.stack(rewards, dim=1).double().mean(dim=1).numpy()
+    return total
+
+
+def episode_returns(policy: str, episodes: int, seed: int, gains: dict = GAINS) -> np.ndarray:
+    torch.manual_seed(seed)
+    rng = np.random.default_rng([seed, POLICIES.index(policy)])
+    out, j = [], 0
+    while sum(len(r) for r in out) < episodes:
+        b = min(BATCH, episodes - sum(len(r) for r in out))
+        out.append(run_batch(policy, b, seed * SEED_STRIDE + j, rng, gains))
+        j += 1
+    return np.concatenate(out)
+
+
+def yardsticks(episodes: int = 1000, seed: int = 0) -> dict:
+    seconds, raw = {}, {}
+    for name in POLICIES:
+        t0 = time.perf_counter()
+        raw[name] = episode_returns(name, episodes, seed)
+        seconds[name] = time.perf_counter() - t0
+    stats = {name: summary(r) for name, r in raw.items()}
+    r_rand, r_orc = stats["random"]["mean"], stats["oracle"]["mean"]
+    return {"world": "vmas:simple_speaker_listener", "episodes": episodes, "seed": seed, "steps": STEPS, "agents": 2,
+            "team_return": "per episode: mean over agents of each agent's reward summed over the steps",
+            "policies": stats,
+            "normalised": {name: normalised(stats[name]["mean"], r_rand, r_orc) for name in POLICIES},
+            "oracle": {"constants": GAINS}, "seconds": seconds}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    args = ap.parse_args(argv)
+    if args.episodes < 2:
+        raise SystemExit(f"--episodes: {args.episodes} must be 2 or more (an interval needs two)")
+    res = yardsticks(args.episodes, args.seed)
+    print("vmas:simple_speaker_listener, team return per episode (mean over the 2 agents of each one's summed reward), "
+          f"{STEPS} steps, seed {args.seed}")
+    print(f"{'policy':7s} {'mean':>9s} {'std':>7s} {'95% CI of mean':>21s} {'n':>6s} {'norm':>6s} {'s':>6s}")
+    for name in POLICIES:
+        s = res["policies"][name]
+        print(f"{name:7s} {s['mean']:9.3f} {s['std']:7.3f} [{s['ci95'][0]:9.3f},{s['ci95'][1]:9.3f}] {s['episodes']:6d} "
+              f"{res['normalised'][name]:6.3f} {res['seconds'][name]:6.1f}")
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
