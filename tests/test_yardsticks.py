@@ -20,7 +20,6 @@ def test_the_speaker_listener_oracle_reads_and_moves_as_its_docstring_says():
     pytest.importorskip("vmas")
     import torch
     import vmas
-
     import yardsticks_sl as y
 
     env = vmas.make_env("simple_speaker_listener", num_envs=4, device="cpu", continuous_actions=False, seed=3,
