@@ -550,3 +550,10 @@ def test_a_lead_tables_cell_states_each_verdict_once():
     assert outcome(difference({0: 1.0, 1: 2.0}, {0: -9.0, 1: -8.1}), 1).startswith("**hurts** -10.")
     assert outcome(difference({0: 1.0}, {0: 2.0}), 1) == "one seed: +1.0"
     assert outcome(None, 1) == NA
+
+
+def test_a_normalised_score_puts_random_at_0_and_the_oracle_at_1():
+    from experiments.scores import normalised
+
+    score = normalised(lambda r: r, random=-53.0, oracle=-32.0)
+    assert score(-53.0) == 0.0 and score(-32.0) == 1.0 and abs(score(-42.5) - 0.5) < 1e-12
