@@ -19,8 +19,10 @@ Policies (the team return per episode of each, with its 95 % Student-t interval 
 
 * ``random``: both agents uniformly random over their own action spaces;
 * ``still``: the listener applies no force (the speaker's message does not matter then);
-* ``guess``: the listener heads for a landmark drawn uniformly once per episode, ignoring the message
-  (what a listener that has learned to move but not to listen can do);
+* ``guess``: the listener heads for a landmark drawn uniformly once per episode, ignoring the message;
+* ``centre``: the listener heads for the centre of the three landmarks, ignoring the message (with
+  ``guess``, what a listener that has learned to move but not to listen can do: a score above both is
+  one that the message must explain);
 * ``oracle``: the speaker names the goal (message = the index of the goal colour's largest channel),
   the listener steers for the landmark named by the last message it received (no force until a
   message has arrived: the first step's observation holds none) with the proportional-derivative rule
@@ -47,7 +49,7 @@ from yardsticks import normalised, summary  # noqa: E402
 STEPS = 25
 BATCH = 50
 SEED_STRIDE = 10**6
-POLICIES = ("random", "still", "guess", "oracle")
+POLICIES = ("random", "still", "guess", "centre", "oracle")
 GAINS = {"kp": 100.0, "kd": 15.0, "dead_band": 0.3}  # tuned on 200 episodes of seed 7: any gains tried within 0.3 of these
 
 
@@ -57,11 +59,12 @@ def axis_choice(force: np.ndarray, dead_band: float) -> np.ndarray:
     return 3 * i[..., 0] + i[..., 1]
 
 
-def steer(obs: np.ndarray, target: np.ndarray, gains: dict) -> np.ndarray:
-    """The listener's action towards landmark ``target`` (B,) from its observations (B, 11)."""
+def steer(obs: np.ndarray, target: np.ndarray | None, gains: dict) -> np.ndarray:
+    """The listener's action towards landmark ``target`` (B,) from its observations (B, 11); None:
+    towards the centre of the landmarks."""
     vel = obs[:, 0:2]
     offsets = obs[:, 2:8].reshape(-1, 3, 2)
-    offset = offsets[np.arange(len(obs)), target]
+    offset = offsets.mean(axis=1) if target is None else offsets[np.arange(len(obs)), target]
     return axis_choice(gains["kp"] * offset - gains["kd"] * vel, gains["dead_band"])
 
 
@@ -83,6 +86,8 @@ def run_batch(policy: str, b: int, seed: int, rng: np.random.Generator, gains: d
             speak, move = goal, np.zeros(b, dtype=np.int64)
         elif policy == "guess":
             speak, move = goal, steer(listener_obs, guess, gains)
+        elif policy == "centre":
+            speak, move = goal, steer(listener_obs, None, gains)
         else:
             speak = goal
             move = np.where(heard.sum(axis=1) > 0, steer(listener_obs, heard.argmax(axis=1), gains), 0)

@@ -64,8 +64,10 @@ def scores_markdown(title: str, made_by: str, studies: Mapping[str, Path], yards
     links = ", ".join(f"[`{name}/`]({name}/report.md)" for name in studies)
     lines = [f"# {title}", "",
              f"Made by `{made_by}` from the records of {links} and [the yardsticks]({yardsticks_link}): a score is "
-             "(R - R_random) / (R_oracle - R_random), random 0, scripted oracle 1; means over the seeds with their 95 % "
-             "intervals in brackets; differences paired by seed, \"within noise\" where the interval contains 0.", "",
+             "(R - R_random) / (R_oracle - R_random), random 0, scripted oracle 1; each score shown is the mean over the "
+             "seeds ± the half-width of its 95 % interval (Student t); a difference is paired by seed, its 95 % interval in "
+             "brackets, "
+             "\"within noise\" where that interval contains 0.", "",
              "## The answers", "",
              markdown_table((["Agents", "Question", "Difference in score (last quarter) [95% interval]", "Answer"], lead)), "",
              "## How far the baseline learned", "",

@@ -95,3 +95,22 @@ def test_a_readmes_report_command_on_the_tree_as_shipped_remakes_its_report(read
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
     assert (tmp_path / directory / "report.md").read_text() == (ROOT / directory / "report.md").read_text()
+
+
+SCORE_PAGES = sorted(p.relative_to(ROOT) for p in (ROOT / "docs").glob("*/scores.py"))
+
+
+def test_there_are_score_pages():
+    assert {str(p) for p in SCORE_PAGES} >= {"docs/navigation/scores.py", "docs/speaker-listener/scores.py"}, SCORE_PAGES
+
+
+@pytest.mark.parametrize("script", SCORE_PAGES, ids=[str(p) for p in SCORE_PAGES])
+def test_a_score_page_is_what_its_records_make(script):
+    """docs/*/scores.md (a study's lead table in normalised scores) is what its scores.py makes
+    from the committed records and yardsticks."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"scores_{script.parent.name}", ROOT / script)
+    scores = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(scores)
+    assert scores.build() == (ROOT / script.parent / "scores.md").read_text()
