@@ -3,7 +3,10 @@
 The same swarm run (same config and seed) is made alternately without and with ``--web`` and 10
 followers on the page's event stream (each an HTTP client reading ``/stream`` as a browser's
 EventSource does). Printed: each run's wall time (summary.json's ``wall_time_seconds``), the
-median of each side and the overhead; the delay from an episode's rows being complete in
+median of each side and the overhead; the CPU time of the page's own process (``swarm web``, read
+from /proc while it lives) beside the CPU time of the whole run without a page (its process and
+every child, from ``getrusage``), a measure of the page's cost that the machine's wall-time noise
+does not swamp; the delay from an episode's rows being complete in
 episodes.csv (seen by a 5 ms watcher of the file) to its arrival at each follower (median, p95,
 max); and that the runs' episodes.csv are byte-identical.
 
@@ -18,6 +21,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -86,13 +90,36 @@ def follow(url: str, csv: Path, agents: int, followers: int, result: Path) -> No
     result.write_text(json.dumps(delays))
 
 
-def one_run(out: Path, args, web: bool) -> tuple[float, list[float]]:
+def children_cpu() -> float:
+    """CPU seconds (user + system) of this process's waited-for children and theirs."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def page_cpu(parent: int, seen: dict) -> None:
+    """Note the CPU seconds so far of ``parent``'s child ``swarm web`` process (from /proc) in ``seen``."""
+    tick = os.sysconf("SC_CLK_TCK")
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if int(fields[1]) == parent and b"web" in cmdline:
+            seen[stat.parent.name] = (int(fields[11]) + int(fields[12])) / tick
+
+
+def one_run(out: Path, args, web: bool) -> tuple[float, list[float], float, float]:
+    """The run's wall time, its episodes' delays to the page, the CPU seconds of the run (every
+    process of it, the page's included) and of the page alone."""
     cmd = [*SWARM, "run", "--out", str(out), "--agents", str(args.agents), "--episodes", str(args.episodes),
            "--steps", str(args.steps), "--seed", "1", "--no-progress", "--malicious", "0:byzantine"]
+    cpu0 = children_cpu()
     if not web:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
         assert r.returncode == 0, r.stderr
-        return json.loads((out / "summary.json").read_text())["wall_time_seconds"], []
+        return json.loads((out / "summary.json").read_text())["wall_time_seconds"], [], children_cpu() - cpu0, 0.0
+    seen: dict = {}
     proc = subprocess.Popen([*cmd, "--web"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     watcher = None
     result = out.with_suffix(".delays.json")
@@ -108,15 +135,18 @@ def one_run(out: Path, args, web: bool) -> tuple[float, list[float]]:
         watcher = subprocess.Popen([sys.executable, __file__, "--follow", url, "--csv", str(out / "episodes.csv"),
                                     "--agents", str(args.agents), "--followers", str(args.followers), "--result", str(result)],
                                    preexec_fn=lambda: os.nice(10))
-        proc.wait(timeout=3600)
+        while proc.poll() is None:
+            page_cpu(proc.pid, seen)
+            time.sleep(0.2)
         assert proc.returncode == 0, proc.stderr.read()
+        run_cpu = children_cpu() - cpu0
         watcher.wait(timeout=60)
     finally:
         for p in (proc, watcher):
             if p is not None and p.poll() is None:
                 p.kill()
     delays = json.loads(result.read_text()) if result.exists() else []
-    return json.loads((out / "summary.json").read_text())["wall_time_seconds"], delays
+    return json.loads((out / "summary.json").read_text())["wall_time_seconds"], delays, run_cpu, sum(seen.values())
 
 
 def main() -> None:
@@ -134,25 +164,33 @@ def main() -> None:
         follow(args.follow, args.csv, args.agents, args.followers, args.result)
         return
     walls: dict[bool, list[float]] = {False: [], True: []}
+    cpus: dict[bool, list[float]] = {False: [], True: []}
+    pages: list[float] = []
     delays: list[float] = []
     with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp:
         outs = []
         for k in range(args.repeats):
             for web in (False, True):
                 out = Path(tmp) / f"{'web' if web else 'plain'}-{k}"
-                wall, d = one_run(out, args, web)
+                wall, d, cpu, page = one_run(out, args, web)
                 walls[web].append(wall)
+                cpus[web].append(cpu)
+                if web:
+                    pages.append(page)
                 delays += d
                 outs.append(out)
                 print(f"run {k + 1}/{args.repeats} "
                       f"{'with the page and ' + str(args.followers) + ' followers' if web else 'without a page'}: "
-                      f"{wall:.2f} s", flush=True)
+                      f"{wall:.2f} s, CPU {cpu:.1f} s" + (f" (the page {page:.2f} s)" if web else ""), flush=True)
         same = len({(o / "episodes.csv").read_bytes() for o in outs}) == 1
     plain, paged = statistics.median(walls[False]), statistics.median(walls[True])
     print(f"{args.agents} agents, {args.episodes} episodes x {args.steps} steps, byzantine agent 0; "
           f"{args.followers} followers on the page")
     print(f"wall time: without the page {plain:.2f} s, with it {paged:.2f} s (medians of {args.repeats}): "
           f"overhead {100 * (paged - plain) / plain:+.2f} % (target <= 2 %)")
+    run_cpu, page = statistics.median(cpus[False]), statistics.median(pages)
+    print(f"CPU time: the run without a page {run_cpu:.1f} s, with it {statistics.median(cpus[True]):.1f} s; the page's own "
+          f"process {page:.2f} s = {100 * page / run_cpu:.2f} % of the run's CPU (medians of {args.repeats})")
     if delays:
         delays.sort()
         print(f"episode to page: median {1000 * statistics.median(delays):.0f} ms, p95 "
