@@ -48,6 +48,14 @@ def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=timeout)
 
 
+def issue(key: Path, run_id: str, agents: int, role: str, out: Path) -> Path:
+    """``swarm credentials issue``: what an operator runs for each host; the file it wrote."""
+    r = run("credentials", "issue", "--secret-file", str(key), "--run", run_id, "--agents", str(agents), "--role", role,
+            "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
 def _interruptible() -> None:  # in the child: take Ctrl-C even if the test runner was started ignoring it
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-from swarmtools import assert_nothing_left, run
+from swarmtools import assert_nothing_left, issue, run
 
 ARGS = ["--agents", "3", "--episodes", "4", "--steps", "30", "--seed", "7", "--no-progress"]
 
@@ -87,22 +87,7 @@ def test_a_run_across_network_namespaces_equals_the_local_run(tmp_path):
     assert run("secret", str(key)).returncode == 0
     cred: dict[str, Path] = {}
     for role in ("env", "agent/0", "agent/1", "agent/2"):
-        cred[role] = tmp_path / f"{role.replace('/', '-')}.cred"
-        r = run(
-            "credentials",
-            "issue",
-            "--secret-file",
-            str(key),
-            "--run",
-            "nstest",
-            "--agents",
-            "3",
-            "--role",
-            role,
-            "-o",
-            str(cred[role]),
-        )
-        assert r.returncode == 0, r.stderr
+        cred[role] = issue(key, "nstest", 3, role, tmp_path / f"{role.replace('/', '-')}.cred")
     procs: list[subprocess.Popen] = []
     try:
         with Network(["env", "a", "b"]) as net:

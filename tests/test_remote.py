@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from swarmtools import SWARM, events, run, wait_for_episodes
+from swarmtools import SWARM, events, issue, run, wait_for_episodes
 
 from protocol.bus import free_port
 
@@ -29,26 +29,6 @@ def reap(procs: dict[str, subprocess.Popen]) -> None:
         if p.poll() is None:
             p.kill()
             p.wait()
-
-
-def issue(key: Path, run_id: str, agents: int, role: str, out: Path) -> Path:
-    """``swarm credentials issue``: what an operator runs for each host."""
-    r = run(
-        "credentials",
-        "issue",
-        "--secret-file",
-        str(key),
-        "--run",
-        run_id,
-        "--agents",
-        str(agents),
-        "--role",
-        role,
-        "-o",
-        str(out),
-    )
-    assert r.returncode == 0, r.stderr
-    return out
 
 
 def assert_equals_inproc(out: Path, ref: Path, args: list[str]) -> None:
