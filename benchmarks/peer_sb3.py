@@ -47,7 +47,6 @@ training (episodes disjoint from the evaluation's).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import warnings
@@ -144,23 +143,9 @@ def make_training_env(seed: int, copies: int = N_COPIES):
 
 def evaluate(model, episodes: int, seed: int, deterministic: bool) -> np.ndarray:
     """Team return per episode of the shared policy over ``episodes`` seeded mpe2 episodes (the yardsticks' seeds)."""
-    env = yardsticks.mpe_module().parallel_env(N=N_AGENTS, max_cycles=STEPS, continuous_actions=False)
     torch.manual_seed(seed)
-    returns = np.zeros(episodes)
-    for k in range(episodes):
-        obs, _ = env.reset(seed=seed * yardsticks.SEED_STRIDE + k)
-        agents = list(env.possible_agents)
-        total = np.zeros(len(agents))
-        for _ in range(STEPS):
-            batch = np.stack([obs[a] for a in agents])
-            actions, _ = model.predict(batch, deterministic=deterministic)
-            obs, rewards, _, _, _ = env.step({a: int(actions[i]) for i, a in enumerate(agents)})
-            total += [rewards[a] for a in agents]
-            if not env.agents:
-                break
-        returns[k] = total.mean()
-    env.close()
-    return returns
+    return yardsticks.mpe_returns(episodes, seed * yardsticks.SEED_STRIDE, False, lambda obs, agents: model.predict(
+        np.stack([obs[a] for a in agents]), deterministic=deterministic)[0])
 
 
 def progress_callback(log: list, every_world_steps: int):
@@ -299,13 +284,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--yardstick-episodes", type=int, default=None, help="episodes for random/oracle (default: --eval-episodes)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
+    yardsticks.seed_everything(args.seed)
     res = run(args.steps, args.seed, args.eval_episodes, args.yardstick_episodes)
-    print(report(res))
-    if args.json:
-        args.json.write_text(json.dumps(res, indent=2))
-    return 0
+    return yardsticks.finish(report(res), res, args.json)
 
 
 if __name__ == "__main__":

@@ -277,25 +277,32 @@ def mpe_state(obs: dict, agents: list[str]) -> tuple[np.ndarray, np.ndarray, np.
     return pos[None], vel[None], landmarks[None]
 
 
-def run_mpe(spec: Spec, policy: Policy, episodes: int, seed_base: int) -> np.ndarray:
-    """Team return of each of ``episodes`` mpe2 episodes (episode k: ``reset(seed=seed_base + k)``)."""
-    env = mpe_module().parallel_env(N=N_AGENTS, max_cycles=STEPS, continuous_actions=spec.continuous)
+def mpe_returns(episodes: int, seed_base: int, continuous: bool, choose, start=lambda: None) -> np.ndarray:
+    """Team return of each of ``episodes`` mpe2 episodes (episode k: ``reset(seed=seed_base + k)``, then
+    ``start()``), every agent's action ``choose(observations, agents)[i]``."""
+    env = mpe_module().parallel_env(N=N_AGENTS, max_cycles=STEPS, continuous_actions=continuous)
     returns = np.zeros(episodes)
     for k in range(episodes):
         obs, _ = env.reset(seed=seed_base + k)
         agents = list(env.possible_agents)
-        policy.reset(1)
+        start()
         total = np.zeros(len(agents))
         for _ in range(STEPS):
-            actions = policy.act(*mpe_state(obs, agents))[0]
+            actions = choose(obs, agents)
             obs, rewards, terminations, truncations, _ = env.step(
-                {a: (int(actions[i]) if not spec.continuous else actions[i]) for i, a in enumerate(agents)})
+                {a: (int(actions[i]) if not continuous else actions[i]) for i, a in enumerate(agents)})
             total += [rewards[a] for a in agents]
             if not env.agents:
                 break
         returns[k] = total.mean()
     env.close()
     return returns
+
+
+def run_mpe(spec: Spec, policy: Policy, episodes: int, seed_base: int) -> np.ndarray:
+    """Team return of each of ``episodes`` mpe2 episodes of a scripted ``policy``."""
+    return mpe_returns(episodes, seed_base, spec.continuous, lambda obs, agents: policy.act(*mpe_state(obs, agents))[0],
+                       lambda: policy.reset(1))
 
 
 def run_vmas(spec: Spec, policy: Policy, episodes: int, seed_base: int, batch: int = VMAS_BATCH) -> np.ndarray:
@@ -467,6 +474,20 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def seed_everything(seed: int) -> None:
+    """numpy's and torch's global generators (what the scripted policies and the peer draw from)."""
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def finish(text: str, results: dict, path: Path | None) -> int:
+    """Print a benchmark's figures, write them as JSON to ``path`` if given; the exit status."""
+    print(text)
+    if path:
+        path.write_text(json.dumps(results, indent=2))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI: measure the worlds, print a table, optionally write JSON (worlds as keys)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -477,18 +498,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write the results here (worlds as keys)")
     args = ap.parse_args(argv)
     set_agents(args.agents)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
+    seed_everything(args.seed)
     results = {}
     for world in args.worlds:
         t0 = time.perf_counter()
         results[world] = yardsticks(world, args.episodes, args.seed)
         print(f"# {world}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-    print(f"team return per episode (mean over agents of per-agent summed reward), 25 steps, {N_AGENTS} agents")
-    print(table(results))
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=2))
-    return 0
+    return finish(f"team return per episode (mean over agents of per-agent summed reward), 25 steps, {N_AGENTS} agents\n"
+                  + table(results), results, args.json)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from environment.parallel import ENV_STREAM, EnvError
-from environment.world import Measure, Spaces, World
+from environment.world import Spaces, World
 from runtime import watchdog
 
 
@@ -41,29 +41,13 @@ class BatchStep:
     truncated: np.ndarray  # (B,) bool: its step budget is spent
 
 
-class BatchWorld(Protocol):
-    """B copies of one world (module docstring)."""
+class BatchWorld(World, Protocol):
+    """B copies of one world (module docstring): :class:`environment.world.World`'s members, each
+    array with the copies first: ``state()`` (B, state) float32, ``observations()`` (B, N, obs)
+    float32 or None (the grid: every agent observes the state), ``agent_positions()`` (B, N, ...)
+    in the world's dtype; ``scenery()`` is copy 0's."""
 
-    name: str
-    spaces: Spaces
     copies: int
-    max_steps: int
-    measures: tuple[Measure, ...]
-
-    def reset(self, episode: int) -> None:
-        """Start round ``episode`` of every copy."""
-
-    def state(self) -> np.ndarray:
-        """(B, state) float32."""
-
-    def observations(self) -> np.ndarray | None:
-        """(B, N, obs) float32; None when every agent observes the state (the grid)."""
-
-    def agent_positions(self) -> np.ndarray:
-        """(B, N, ...) in the world's dtype."""
-
-    def scenery(self) -> np.ndarray | None:
-        """What else copy 0's pictures show (landmarks), or None."""
 
     def step(self, actions: np.ndarray, alive: np.ndarray) -> BatchStep:
         """Step the copies that are ``alive`` (B,) with their joint actions (clipped to a Box)."""
@@ -146,7 +130,20 @@ class BatchActor(Protocol):
 
 
 @dataclass(frozen=True)
-class BatchTrajectory:
+class RoundArrays:
+    """The arrays of a round of B copies that an agent's view and the whole round share
+    (:class:`BatchTrajectory`'s docstring says their layout)."""
+
+    states: np.ndarray
+    positions: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    lengths: np.ndarray
+    terminals: np.ndarray
+
+
+@dataclass(frozen=True)
+class BatchTrajectory(RoundArrays):
     """One agent's view of a round of B copies: what its learner trains on.
 
     ``states``: s_0..s_T, (T+1, B, state); ``observations``: what its actor saw, (T+1, B, obs), or
@@ -156,12 +153,6 @@ class BatchTrajectory:
     repeated, zero rewards); ``terminals``: whether each copy ended by the world's own rule (no
     bootstrap from its last state) rather than its step budget."""
 
-    states: np.ndarray
-    positions: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    lengths: np.ndarray
-    terminals: np.ndarray
     observations: np.ndarray | None = None
 
     @property
@@ -178,16 +169,10 @@ class BatchTrajectory:
 
 
 @dataclass(frozen=True)
-class BatchRollout:
+class BatchRollout(RoundArrays):
     """A round of B copies: every agent's arrays (:class:`BatchTrajectory`'s layout, every agent's
     actions (T, B, N[, A])), the world's measures (means over the copies) and copy 0's scenery."""
 
-    states: np.ndarray
-    positions: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    lengths: np.ndarray
-    terminals: np.ndarray
     observations: np.ndarray | None
     measures: dict
     scenery: np.ndarray | None

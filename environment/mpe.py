@@ -76,11 +76,14 @@ def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     return float(data[0][2]) / landmarks, [int(d[1]) for d in data]
 
 
-GOAL_MEASURES = (
-    Measure("goal_distance", float, per_agent=False,
-            description="mean over the steps and goals of the distance between a goal's agent and its goal landmark "
-                        "(the scenario's reward is minus its square)"),
-)
+def goal_measures(note: str = "") -> tuple[Measure, ...]:
+    """The goal scenarios' measure (its description's parenthesis ends with ``note``)."""
+    return (Measure("goal_distance", float, per_agent=False,
+                    description="mean over the steps and goals of the distance between a goal's agent and its goal "
+                                f"landmark (the scenario's reward is minus its square{note})"),)
+
+
+GOAL_MEASURES = goal_measures()
 GOAL_SCENARIOS = ("simple_speaker_listener", "simple_reference")  # an agent's goal: another agent (goal_a) to a landmark (goal_b)
 
 

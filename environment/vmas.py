@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from environment.batch import BatchStep, own_actions
+from environment.mpe import GOAL_SCENARIOS, goal_measures
 from environment.parallel import ENV_STREAM, EnvError
 from environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
 
@@ -41,12 +42,7 @@ SPREAD_MEASURES = (
     Measure("landmark_distance", float, per_agent=False,
             description="mean over the steps of each landmark's distance to its nearest agent (mean over the copies)"),
 )
-GOAL_MEASURES = (
-    Measure("goal_distance", float, per_agent=False,
-            description="mean over the steps and goals of the distance between a goal's agent and its goal landmark "
-                        "(the scenario's reward is minus its square; mean over the copies)"),
-)
-GOAL_SCENARIOS = ("simple_speaker_listener", "simple_reference")  # an agent's goal: another agent (goal_a) to a landmark (goal_b)
+GOAL_MEASURES = goal_measures("; mean over the copies")
 
 
 def measures(name: str) -> tuple[Measure, ...]:

@@ -9,7 +9,6 @@ from experiments import measures as m
 from experiments.data import Group, Results
 from experiments.figures import figure_curves, figure_positions, mode_colour
 from experiments.markdown import (
-    HOW_TO_READ,
     NA,
     PLATEAU_NOTE,
     Table,
@@ -19,11 +18,12 @@ from experiments.markdown import (
     fmt_diff,
     markdown_table,
     outcome,
+    section,
     stat,
     verdict,
 )
 from experiments.report_parts import learning_table as learning_rows
-from experiments.report_parts import manifest_line
+from experiments.report_parts import report_head
 
 SCHEDULE_LABELS = {"episode": "episode schedule (reference code: batch updates, 2 rounds per episode)",
                    "step": "step schedule (the paper's eqs. 1-6: one consensus round per step)"}
@@ -134,34 +134,19 @@ def write_figures(view: AttackView, out: Path) -> dict[str, Path | None]:
 def build(results: Results, figures: dict[str, Path | None]) -> str:
     view = AttackView(results)
     d = results.directory
-    budgets = sorted({(r.config.learning.schedule, r.config.episodes, r.config.steps) for r in results.runs})
     parts = [
-        "# What each adversary kind does to consensus",
-        "",
-        manifest_line(d),
-        f"{len(results.runs)} runs of {len(results.groups())} configurations; "
-        + "; ".join(f"{s} schedule: {e} episodes of {t} steps" for s, e, t in budgets)
-        + f"; {results.agents} agents, Manhattan reward, fixed episodes; the malicious agent is Agent 1 (id 0).",
-        "",
-        HOW_TO_READ,
+        *report_head("What each adversary kind does to consensus", results, "{} schedule: {} episodes of {} steps",
+                     f"; {results.agents} agents, Manhattan reward, fixed episodes; the malicious agent is Agent 1 (id 0).",
+                     key=lambda c: (c.learning.schedule, c.episodes, c.steps)),
         "Every Δ is the configuration minus the cooperative baseline on the same graph and schedule, same seeds. "
         "*Agents 2-5*: the agents that are never malicious; *disagreement*: the L2 distance of their critic from "
         "the cooperative agents' mean; last quarter of the episodes for distances.",
         "",
-        "## What each kind does, after learning",
-        "",
-        markdown_table(lead_table(view)),
-        "",
-        "Each cell: Agents 2-5's reward per episode with the malicious agent minus without it, same schedule, graph "
-        "and seeds, over the last quarter of the episodes; **hurts** where the 95% interval is below 0. The findings "
-        "and tables below average over every episode, as the paper's tables do.",
-        "",
-        "## Learning: the cooperative baseline's plateau",
-        "",
-        markdown_table(learning_table(view)),
-        "",
-        PLATEAU_NOTE,
-        "",
+        *section("What each kind does, after learning", lead_table(view),
+                 "Each cell: Agents 2-5's reward per episode with the malicious agent minus without it, same schedule, "
+                 "graph and seeds, over the last quarter of the episodes; **hurts** where the 95% interval is below 0. The "
+                 "findings and tables below average over every episode, as the paper's tables do."),
+        *section("Learning: the cooperative baseline's plateau", learning_table(view), PLATEAU_NOTE),
         "## Findings",
         "",
         *attack_findings(view),

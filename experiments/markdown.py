@@ -22,6 +22,11 @@ def markdown_table(table: Table) -> str:
     return "\n".join(lines)
 
 
+def section(title: str, table: Table, *notes: str) -> list[str]:
+    """A report's section: its heading, its table, then each note as a paragraph."""
+    return [f"## {title}", "", markdown_table(table), "", *(x for note in notes for x in (note, ""))]
+
+
 def stat(group: Group | None, measure) -> Stat | None:
     return None if group is None else Stat.of(group.by_seed(measure).values())
 

@@ -11,7 +11,7 @@ from experiments import measures as m
 from experiments import paper_findings as f
 from experiments.data import Results
 from experiments.figures import agent_colour, figure_curves, figure_positions, mode_colour, save
-from experiments.markdown import HOW_TO_READ, NA, NO_PAPER, figure, markdown_table, stat
+from experiments.markdown import NA, NO_PAPER, figure, markdown_table, stat
 from experiments.paper import PaperResults
 from experiments.paper_tables import (
     END_LABELS,
@@ -26,7 +26,7 @@ from experiments.paper_tables import (
     timing_table,
     with_without_table,
 )
-from experiments.report_parts import manifest_line
+from experiments.report_parts import report_head
 
 PAPER_FIGURES: dict[str, tuple[int, int]] = {
     "manhattan": (5, 10), "euclidean": (6, 11), "5-norm": (7, 12), "chebyshev": (8, 13), "combined": (9, 14),
@@ -143,17 +143,11 @@ def write_figures(view: PaperView, paper: PaperResults, out: Path) -> dict[str, 
 def build(results: Results, paper: PaperResults, figures: dict[str, Path | None]) -> str:
     view = PaperView(results)
     d = results.directory
-    settings = sorted({(r.config.episodes, r.config.steps) for r in results.runs})
     parts = [
-        "# Consensus with and without a malicious agent, under five immediate rewards: our runs beside the paper's",
-        "",
-        manifest_line(d),
-        f"{len(results.runs)} runs of {len(results.groups())} configurations; "
-        + ", ".join(f"{e} episodes of {s} steps" for e, s in settings)
-        + f"; {results.agents} agents; the malicious agent is Agent 1 (id 0); episodes "
-        + " and ".join(END_LABELS[e] for e in view.ends) + ".",
-        "",
-        HOW_TO_READ,
+        *report_head("Consensus with and without a malicious agent, under five immediate rewards: our runs beside the paper's",
+                     results, "{} episodes of {} steps",
+                     f"; {results.agents} agents; the malicious agent is Agent 1 (id 0); episodes "
+                     + " and ".join(END_LABELS[e] for e in view.ends) + ".", sep=", "),
         f"`{NA}`: not run; `{NO_PAPER}`: the paper has no such value. The n-norm reward is eq. (10) with n = 5; "
         "Chebyshev is eq. (11) as printed; true Chebyshev is `-max(|dx|, |dy|)`, ours. *Agents 2-5* are the agents "
         "that are never malicious.",

@@ -1,5 +1,5 @@
-"""What the four reports (paper, attacks, resilience, world) share: the line that says how the
-runs were made, and the table of how the cooperative runs learned.
+"""What the four reports (paper, attacks, resilience, world) share: their first lines (the line
+that says how the runs were made, the runs' count), and the table of how the cooperative runs learned.
 
 Each report module (:mod:`experiments.paper_report`, :mod:`experiments.attacks_report`,
 :mod:`experiments.resilience_report`, :mod:`experiments.world_report`) builds its own sections
@@ -16,7 +16,7 @@ import numpy as np
 
 from experiments import measures as m
 from experiments.data import Group, read_manifest
-from experiments.markdown import Table, plateau_cells
+from experiments.markdown import HOW_TO_READ, Table, plateau_cells
 
 
 def manifest_line(directory: Path) -> str:
@@ -38,6 +38,16 @@ def manifest_line(directory: Path) -> str:
     if below:
         return "Made by " + "; ".join(below) + "."
     return "Runs found under this directory (no `reproduce.json`: not made by `swarm reproduce`)."
+
+
+def report_head(title: str, results, budget: str, rest: str, sep: str = "; ",
+                key: Callable = lambda c: (c.episodes, c.steps)) -> list[str]:
+    """A report's first lines: its title, how the runs were made, how many runs of how many
+    configurations, their budgets (``budget`` formatted with each distinct ``key`` of a run's
+    configuration, in order, joined by ``sep``) and ``rest``, then how to read it."""
+    budgets = sep.join(budget.format(*k) for k in sorted({key(r.config) for r in results.runs}))
+    return [f"# {title}", "", manifest_line(results.directory),
+            f"{len(results.runs)} runs of {len(results.groups())} configurations; " + budgets + rest, "", HOW_TO_READ]
 
 
 def learning_table(keys: tuple[str, str], rows: Iterable[tuple[str, str, Group | None]], *,

@@ -11,21 +11,9 @@ import numpy as np
 from experiments import measures as m
 from experiments.data import Group, Results
 from experiments.figures import figure_curves
-from experiments.markdown import (
-    HOW_TO_READ,
-    NA,
-    PLATEAU_NOTE,
-    Table,
-    cell,
-    diff,
-    figure,
-    fmt_diff,
-    markdown_table,
-    outcome,
-    verdict,
-)
+from experiments.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, markdown_table, outcome, section, verdict
 from experiments.report_parts import learning_table as learning_rows
-from experiments.report_parts import manifest_line
+from experiments.report_parts import report_head
 
 AGGREGATOR_COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
 
@@ -208,16 +196,10 @@ def write_figures(view: ResilienceView, out: Path) -> dict[str, Path | None]:
 def build(results: Results, figures: dict[str, Path | None]) -> str:
     view = ResilienceView(results)
     d = results.directory
-    budgets = sorted({(r.config.episodes, r.config.steps) for r in results.runs})
     parts = [
-        "# Resilient consensus: which aggregator holds against which adversary",
-        "",
-        manifest_line(d),
-        f"{len(results.runs)} runs of {len(results.groups())} configurations; "
-        + "; ".join(f"{e} episodes of {t} steps" for e, t in budgets)
-        + "; episode schedule, Manhattan reward, fixed episodes; the malicious agent is Agent 1 (id 0); detection on.",
-        "",
-        HOW_TO_READ,
+        *report_head("Resilient consensus: which aggregator holds against which adversary", results, "{} episodes of {} steps",
+                     "; episode schedule, Manhattan reward, fixed episodes; the malicious agent is Agent 1 (id 0); "
+                     "detection on."),
         "*Holds*: the cooperative agents' reward under the attack is not lower, beyond noise, than without an attack "
         "under the same aggregator. Rewards are per episode over the last quarter of the episodes, once the agents "
         "have learned (see *Learning*). *Detection*: the first episode in which a cooperative agent suspected the "
@@ -234,16 +216,8 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         "",
         *findings(view),
         "",
-        "## Learning: the cooperative baseline's plateau",
-        "",
-        markdown_table(learning_table(view)),
-        "",
-        PLATEAU_NOTE,
-        "",
-        "## What a defence costs when nobody attacks",
-        "",
-        markdown_table(cost_table(view)),
-        "",
+        *section("Learning: the cooperative baseline's plateau", learning_table(view), PLATEAU_NOTE),
+        *section("What a defence costs when nobody attacks", cost_table(view)),
         "## Detection",
         "",
         markdown_table(detection_table(view)),

@@ -13,10 +13,10 @@ import numpy as np
 from experiments import measures as m
 from experiments.data import Group, Results
 from experiments.figures import figure_curves, mode_colour
-from experiments.markdown import HOW_TO_READ, Table, cell, diff, figure, fmt_diff, markdown_table, verdict
+from experiments.markdown import Table, cell, diff, figure, fmt_diff, section, verdict
 from experiments.pictures import figure_paths, gif_episode
 from experiments.report_parts import learning_table as learning_rows
-from experiments.report_parts import manifest_line
+from experiments.report_parts import report_head
 
 AGGREGATOR_COLOURS = {"none": "tab:gray", "metropolis": "tab:blue", "trimmed-mean": "tab:red", "median": "tab:green",
                       "clipped": "tab:orange", "projection": "tab:purple"}
@@ -149,40 +149,21 @@ def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
 def build(results: Results, figures: dict[str, Path | None]) -> str:
     view = WorldView(results)
     d = results.directory
-    budgets = sorted({(r.config.episodes, r.config.steps) for r in results.runs})
     parts = [
-        f"# Consensus and malicious agents in {', '.join(f'`{w}`' for w in view.worlds)}",
-        "",
-        manifest_line(d),
-        f"{len(results.runs)} runs of {len(results.groups())} configurations; "
-        + "; ".join(f"{e} episodes of up to {t} steps" for e, t in budgets)
-        + f"; {' and '.join(map(str, view.sizes))} agents on the complete graph; episode schedule; the malicious agent is "
-        "Agent 1 (id 0).",
-        "",
-        HOW_TO_READ,
+        *report_head(f"Consensus and malicious agents in {', '.join(f'`{w}`' for w in view.worlds)}", results,
+                     "{} episodes of up to {} steps",
+                     f"; {' and '.join(map(str, view.sizes))} agents on the complete graph; episode schedule; the malicious "
+                     "agent is Agent 1 (id 0)."),
         "Rewards and measures are over the last quarter of the episodes, once the agents have learned (see "
         "*Learning*). *Each agent alone* is the aggregator `none`: no consensus at all, every agent learns from its own reward.",
         "",
-        "## Findings",
-        "",
-        markdown_table(lead_table(view)),
-        "",
-        "## Learning: where the reward reaches its plateau",
-        "",
-        markdown_table(learning_table(view)),
-        "",
-        "The plateau is the first episode whose 5-episode mean comes within 5% of the curve's whole rise of its final "
-        "level (the mean of its last quarter); the mean curve over seeds of the team reward. The comparisons use the "
-        "last quarter of the episodes, after it.",
-        "",
-        "## 1. Consensus, or each agent alone",
-        "",
-        markdown_table(consensus_table(view)),
-        "",
-        "## 2. A malicious agent",
-        "",
-        markdown_table(attack_table(view)),
-        "",
+        *section("Findings", lead_table(view)),
+        *section("Learning: where the reward reaches its plateau", learning_table(view),
+                 "The plateau is the first episode whose 5-episode mean comes within 5% of the curve's whole rise of its "
+                 "final level (the mean of its last quarter); the mean curve over seeds of the team reward. The comparisons "
+                 "use the last quarter of the episodes, after it."),
+        *section("1. Consensus, or each agent alone", consensus_table(view)),
+        *section("2. A malicious agent", attack_table(view)),
     ]
     for n in view.sizes:
         parts += [f"## Figures, {n} agents", "",
