@@ -31,7 +31,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 
 from config import RunConfig  # noqa: E402
 from coordinator.inproc import InProcessRunner  # noqa: E402
-from experiments.stats import Stat  # noqa: E402
+from experiments.store.stats import Stat  # noqa: E402
 
 STEPS = 25
 

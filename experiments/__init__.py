@@ -1,15 +1,13 @@
-"""Studies made of many runs: the grids of ``swarm reproduce`` and the reports of ``swarm report``.
+"""Studies made of many runs: the grids of ``swarm reproduce`` and the reports of ``swarm report``,
+in three packages, each importing only those before it (tests/test_layout.py):
 
-* running: :mod:`experiments.grids` (which runs make a study), :mod:`experiments.runner`
-  (``swarm reproduce``), :mod:`experiments.executors` (here or on Ray);
-* storage: :mod:`experiments.records` (a run's compact Parquet record), :mod:`experiments.data`
-  (runs read back from directories or records);
-* numbers: :mod:`experiments.measures` (one number per run), :mod:`experiments.stats` (intervals
-  over seeds), :mod:`experiments.paper` (the paper's own numbers);
-* reports: :mod:`experiments.report` (which report a directory gets), the four reports
-  (:mod:`experiments.paper_report` with :mod:`experiments.paper_tables` and
-  :mod:`experiments.paper_findings`, :mod:`experiments.attacks_report`,
-  :mod:`experiments.resilience_report`, :mod:`experiments.world_report`), what they share
-  (:mod:`experiments.report_parts`, :mod:`experiments.markdown`), and their pictures
-  (:mod:`experiments.figures`, :mod:`experiments.pictures`).
+* :mod:`experiments.store`: what a study keeps and reads back: a run's compact Parquet record
+  (``records``), runs read from directories or records (``data``), one number per run
+  (``measures``), intervals over seeds (``stats``), the paper's own numbers (``paper``);
+* :mod:`experiments.running`: which runs make a study (``grids``), ``swarm reproduce``
+  (``runner``), and where the runs execute, here or on Ray (``executors``);
+* :mod:`experiments.reports`: which report a directory gets (``report``), the four reports
+  (``paper_report`` with ``paper_tables`` and ``paper_findings``, ``attacks_report``,
+  ``resilience_report``, ``world_report``), what they share (``report_parts``, ``markdown``), their
+  pictures (``figures``, ``pictures``) and the normalised-score pages (``scores``).
 """

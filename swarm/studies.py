@@ -108,8 +108,8 @@ def reproduce(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress view"),
 ) -> None:
     """Run a study's grid of configurations, each an ordinary run directory; rerun to continue."""
-    from experiments.grids import GridArguments, ReproduceError
-    from experiments.runner import Reproduction, parse_part
+    from experiments.running.grids import GridArguments, ReproduceError
+    from experiments.running.runner import Reproduction, parse_part
 
     if not str(out).strip():
         fail("--out: an empty path; name a directory")
@@ -131,7 +131,7 @@ def report(
                                                "alone), a run directory, or any directory of runs"),
 ) -> None:
     """Write DIR/report.md and DIR/figures/*.png: the findings with their intervals over seeds, the paper's tables beside ours."""
-    from experiments.report import ReportError, write_report
+    from experiments.reports.report import ReportError, write_report
 
     try:
         path = write_report(directory)

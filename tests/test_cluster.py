@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from swarmtools import processes_mentioning
 
-from experiments import executors
+from experiments.running import executors
 
 pytest.importorskip("ray")
 

@@ -22,14 +22,14 @@ from reports import INTERVAL, check_figures, section, table_rows
 from config import RunConfig, load_config_file
 from coordinator.outputs import RunWriter, normalise, percent_increase
 from coordinator.results import EpisodeResult
-from experiments import executors
-from experiments.data import load_results
-from experiments.grids import GridArguments, ReproduceError
-from experiments.paper import PAPER_REWARDS, load_paper_results
-from experiments.paper_tables import PaperView, episode_end_table, paper_table, percent_table, with_without_table
-from experiments.report import write_report
-from experiments.runner import MANIFEST
-from experiments.stats import Stat, difference
+from experiments.reports.paper_tables import PaperView, episode_end_table, paper_table, percent_table, with_without_table
+from experiments.reports.report import write_report
+from experiments.running import executors
+from experiments.running.grids import GridArguments, ReproduceError
+from experiments.running.runner import MANIFEST
+from experiments.store.data import load_results
+from experiments.store.paper import PAPER_REWARDS, load_paper_results
+from experiments.store.stats import Stat, difference
 
 BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
 PAPER = [*BUDGET, "--reward", "chebyshev", "--reward", "combined", "--adversary", "greedy"]
@@ -122,7 +122,7 @@ def test_every_run_leaves_its_record_and_the_report_of_the_records_alone_is_the_
 
 
 def test_a_record_holds_what_the_report_reads_of_its_run(paper_grid):
-    from experiments.data import load_recorded, load_run
+    from experiments.store.data import load_recorded, load_run
 
     for name in paper_names()[:2]:
         run, record = load_run(paper_grid / "runs" / name), load_recorded(paper_grid / "records" / f"{name}.parquet")
@@ -363,7 +363,7 @@ def test_paired_difference_by_hand_and_when_it_is_called():
     assert not welch.paired and welch.mean == 4.0
     assert welch.high - welch.mean == pytest.approx(4.302653 * np.sqrt(2), abs=1e-5)
     # the same from the two samples' means, variances and sizes (what compare.py reads off two reports)
-    from experiments.stats import welch as from_summaries
+    from experiments.store.stats import welch as from_summaries
     assert from_summaries(2.0, 2.0, 2, 6.0, 2.0, 2) == welch
     assert difference({0: 1.0}, {0: 2.0}).low is None  # one seed: no interval, nothing called
 
@@ -453,7 +453,7 @@ def test_paper_findings_with_one_seed_call_nothing_and_say_why(tmp_path):
     """A study's first seed alone (a grid run in order of seeds, stopped early) has no interval:
     the findings must not count its differences as "within noise" nor test the paper's claim on it.
     Manhattan with two seeds: greedy lowers the team by 5 and 5.5 (called: [-8.4, -2.1]); Euclidean with one seed."""
-    from experiments.paper_findings import claim_findings, malicious_findings
+    from experiments.reports.paper_findings import claim_findings, malicious_findings
 
     runs = tmp_path / "runs"
     _hand_made_run(runs / "m0", "manhattan", 0, [[-10, -10]])
@@ -518,7 +518,7 @@ def test_report_of_a_single_run(swarm, tmp_path):
 
 def test_report_names_the_reproduce_command_of_every_study_below_it(tmp_path):
     """A directory holding several studies (the paper's fixed and early-ending runs) names each command."""
-    from experiments.report_parts import manifest_line as _manifest_line
+    from experiments.reports.report_parts import manifest_line as _manifest_line
 
     made = {}
     for name, end in (("fixed", "fixed"), ("early", "consensus")):
@@ -542,8 +542,8 @@ def test_a_manifest_from_before_the_aggregators_reads_as_metropolis():
 
 
 def test_a_lead_tables_cell_states_each_verdict_once():
-    from experiments.markdown import NA, outcome
-    from experiments.stats import difference
+    from experiments.reports.markdown import NA, outcome
+    from experiments.store.stats import difference
 
     noise = difference({0: 1.0, 1: 2.0, 2: 3.0}, {0: 1.5, 1: 1.5, 2: 3.5})
     assert outcome(noise, 1).startswith("within noise (+0.") and outcome(noise, 1).count("within noise") == 1
@@ -553,7 +553,7 @@ def test_a_lead_tables_cell_states_each_verdict_once():
 
 
 def test_a_normalised_score_puts_random_at_0_and_the_oracle_at_1():
-    from experiments.scores import normalised
+    from experiments.reports.scores import normalised
 
     score = normalised(lambda r: r, random=-53.0, oracle=-32.0)
     assert score(-53.0) == 0.0 and score(-32.0) == 1.0 and abs(score(-42.5) - 0.5) < 1e-12

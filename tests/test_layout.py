@@ -138,6 +138,22 @@ def test_no_modules_import_each_other_in_a_circle():
     assert not found, f"modules that import each other in a circle: {found}"
 
 
+# experiments/'s packages and the ones of them each may import: storage below running, reports on top.
+STUDY_LAYERS = {"store": set(), "running": {"store"}, "reports": {"store", "running"}}
+
+
+@pytest.mark.parametrize("package", sorted(STUDY_LAYERS))
+def test_experiments_packages_import_down_only(package):
+    """experiments.store (records, data) imports no figure or report; running no report."""
+    wrong = set()
+    for path in sorted((ROOT / "experiments" / package).glob("*.py")):
+        used = {name.split(".")[1] for name in imported_modules(path) if name.startswith("experiments.")}
+        wrong |= {f"{path.name} -> {u}" for u in used - STUDY_LAYERS[package] - {package} if u in STUDY_LAYERS}
+        assert not any(name == "experiments" or name.split(".")[1] not in STUDY_LAYERS for name in imported_modules(path)
+                       if name.startswith("experiments")), f"{path.name} imports experiments' top level"
+    assert not wrong, f"experiments.{package} imports above it: {sorted(wrong)}"
+
+
 @pytest.mark.parametrize("path", PRODUCT_FILES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_product_file_is_over_500_lines(path):
     assert len(path.read_text().splitlines()) <= 500

@@ -16,7 +16,7 @@ from agent.consensus import consensus_average
 from agent.detection import Detection, Suspicion, scores
 from config import RunConfig, load_config_file
 from coordinator.inproc import InProcessRunner
-from experiments.runner import MANIFEST
+from experiments.running.runner import MANIFEST
 from topologies import GENERATORS, complete, ring
 from topologies.robustness import is_robust, max_trim
 

@@ -30,7 +30,7 @@ def test_there_are_shipped_studies_with_records():
 @pytest.mark.long
 @pytest.mark.parametrize("study", STUDIES, ids=[str(s) for s in STUDIES])
 def test_a_shipped_report_is_rebuilt_from_its_records_unchanged(study, tmp_path, monkeypatch):
-    from experiments.report import write_report
+    from experiments.reports.report import write_report
 
     copy = tmp_path / study
     copy.mkdir(parents=True)
@@ -49,7 +49,7 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
     nothing about them. Every per-episode array of the records, NaN where both have none."""
     import numpy as np
 
-    from experiments.data import load_recorded, load_results
+    from experiments.store.data import load_recorded, load_results
 
     longer = sorted(load_results(ROOT / "docs" / "attacks" / "step-100").runs, key=lambda r: r.seed)
     assert [r.seed for r in longer] == list(range(5))

@@ -226,9 +226,9 @@ def test_a_record_keeps_the_agents_names_and_its_figures_show_them_as_the_run_di
     pytest.importorskip("mpe2")
     import pyarrow.parquet as pq
 
-    from experiments import pictures
-    from experiments.data import Group, load_recorded, load_run
-    from experiments.records import write_record
+    from experiments.reports import pictures
+    from experiments.store.data import Group, load_recorded, load_run
+    from experiments.store.records import write_record
 
     swarm = Swarm()
     common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--agents", "2", "--worlds", "2",

@@ -239,7 +239,7 @@ def test_the_navigation_grid_and_its_report(tmp_path):
     assert {"learning_4.png", "paths_4.png", "episode_4.gif"} <= {p.name for p in (out / "figures").iterdir()}
     assert (out / "figures" / "episode_4.gif").read_bytes()[:6] == b"GIF89a"
     # three agents: trimmed-mean (H = 1 needs 3 neighbours) is left out of the grid
-    from experiments.grids import GridArguments
+    from experiments.running.grids import GridArguments
 
     small = GridArguments.resolve(grid="navigation", quick=True, agents=3, transport="inproc")
     assert {c.aggregator for c in small.configurations()} == {"none", "metropolis"}

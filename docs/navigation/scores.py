@@ -5,7 +5,7 @@
 From the committed records of the studies below and the yardsticks of their world in
 ``yardsticks.json`` (``benchmarks/yardsticks.py --worlds vmas:simple_spread --agents N --json``: the
 team return per episode of a uniform-random and of a scripted-oracle team, 1000 episodes); what is
-computed is :mod:`experiments.scores`'. ``tests/test_studies.py`` checks that this script remakes
+computed is :mod:`experiments.reports.scores`'. ``tests/test_studies.py`` checks that this script remakes
 the committed ``scores.md``.
 """
 
@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from experiments.scores import scores_markdown  # noqa: E402
+from experiments.reports.scores import scores_markdown  # noqa: E402
 
 STUDIES = ("ppo-vmas3", "ppo-vmas5")
 

@@ -4,7 +4,7 @@
 
 From the committed records of the study and the yardsticks of its world in ``yardsticks.json``
 (``benchmarks/yardsticks_sl.py --episodes 1000 --seed 0 --json``); what is computed is
-:mod:`experiments.scores`'. ``tests/test_studies.py`` checks that this script remakes the committed
+:mod:`experiments.reports.scores`'. ``tests/test_studies.py`` checks that this script remakes the committed
 ``scores.md``.
 """
 
@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from experiments.scores import scores_markdown  # noqa: E402
+from experiments.reports.scores import scores_markdown  # noqa: E402
 
 STUDIES = ("ppo-vmas",)
 

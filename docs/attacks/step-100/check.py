@@ -1,11 +1,11 @@
 """The cooperative baseline under the step schedule, complete-5, seeds 0-4, run for 100 episodes
 instead of the grid's 30: is there learning after episode 30?
 
-Reads the five runs as ``swarm report`` does (``experiments.data.load_results``: the records kept
+Reads the five runs as ``swarm report`` does (``experiments.store.data.load_results``: the records kept
 here in ``records/``, or a directory of the runs' own directories given as the argument), prints
 the reward per agent and episode over windows of episodes (mean ± 95% interval over the seeds),
 the differences between windows paired by seed, and the plateau of the mean curve by the
-report's rule (``experiments.measures.plateau``); writes ``learning.png``. From the repository's
+report's rule (``experiments.store.measures.plateau``); writes ``learning.png``. From the repository's
 root: ``python docs/attacks/step-100/check.py [RUNS_DIR]``.
 """
 
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.data import load_results
-from experiments.measures import mean_curve, plateau
-from experiments.stats import Stat, difference
+from experiments.store.data import load_results
+from experiments.store.measures import mean_curve, plateau
+from experiments.store.stats import Stat, difference
 
 HERE = Path(__file__).resolve().parent
 

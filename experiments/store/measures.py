@@ -14,7 +14,7 @@ import numpy as np
 
 from agent.consensus import SHARED_NETS
 from coordinator.results import TRAINING_MEASURES
-from experiments.data import RunData
+from experiments.store.data import RunData
 
 Measure = Callable[[RunData], float]
 

@@ -1,9 +1,9 @@
-"""``swarm reproduce``: run a grid of experiments (:mod:`experiments.grids`), each configuration an
+"""``swarm reproduce``: run a grid of experiments (:mod:`experiments.running.grids`), each configuration an
 ordinary run directory, and keep every run's compact record.
 
 Every configuration runs as its own ``swarm run --config ... --out ... --no-progress``, on this
-machine J at a time or as Ray tasks (:mod:`experiments.executors`), into ``DIR/runs/<name>``;
-when it completes its record goes to ``DIR/records/<name>.parquet`` (:mod:`experiments.records`:
+machine J at a time or as Ray tasks (:mod:`experiments.running.executors`), into ``DIR/runs/<name>``;
+when it completes its record goes to ``DIR/records/<name>.parquet`` (:mod:`experiments.store.records`:
 what ``swarm report`` reads, small enough to commit). ``DIR/reproduce.json`` records the
 arguments. Running reproduce again with the same arguments skips every configuration that is
 complete (its ``summary.json`` holds all its episodes, or its record is there), writes the
@@ -26,10 +26,10 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from experiments.data import RECORDS, load_run
-from experiments.executors import EXECUTORS, Finished, LocalExecutor, RayExecutor
-from experiments.grids import Configuration, GridArguments, ReproduceError
-from experiments.records import RecordError, read_record, record_path, write_record
+from experiments.running.executors import EXECUTORS, Finished, LocalExecutor, RayExecutor
+from experiments.running.grids import Configuration, GridArguments, ReproduceError
+from experiments.store.data import RECORDS, load_run
+from experiments.store.records import RecordError, read_record, record_path, write_record
 from runtime.files import atomic_write
 
 MANIFEST = "reproduce.json"

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-from experiments.grids import Configuration, ReproduceError
+from experiments.running.grids import Configuration, ReproduceError
 
 PACKAGES = ("agent", "config", "coordinator", "environment", "experiments", "processes", "protocol", "runtime", "swarm",
             "topologies")

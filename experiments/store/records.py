@@ -3,7 +3,7 @@
 ``swarm reproduce`` writes ``DIR/records/<run>.parquet`` for every run it completes (about 2 MB of
 run directory become tens of kB), so that a study can be committed with its data and its report
 rebuilt, and re-checked, without re-running a run. ``swarm report`` reads a record exactly as it
-reads the run directory it was made from (:func:`experiments.data.load_results`), and builds the
+reads the run directory it was made from (:func:`experiments.store.data.load_results`), and builds the
 same report from either.
 
 The file (Apache Parquet, zstd; any Parquet reader opens it) holds one row per episode and
@@ -59,7 +59,7 @@ def _positions(run, shown: list[int]) -> bytes:
 
 
 def write_record(run, path: Path, part: str = "1/1") -> Path:
-    """Write the record of ``run`` (an :class:`experiments.data.RunData` read from its directory) to ``path``."""
+    """Write the record of ``run`` (an :class:`experiments.store.data.RunData` read from its directory) to ``path``."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -111,7 +111,7 @@ class RecordError(ValueError):
 
 def read_record(path: Path) -> tuple[str, dict, dict[str, np.ndarray], dict | None, str]:
     """``(config text, summary, arrays, figure positions, part)`` of a record: the arrays (and
-    ``first_suspected``) as :func:`experiments.data._arrays` makes them from a run directory, the
+    ``first_suspected``) as :func:`experiments.store.data._arrays` makes them from a run directory, the
     positions by ``("episode" or "scenery", 1-based episode)``."""
     import pyarrow.parquet as pq
 

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import measures as m
-from experiments.data import Group, Results
-from experiments.figures import figure_curves
-from experiments.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, markdown_table, outcome, section, verdict
-from experiments.report_parts import learning_table as learning_rows
-from experiments.report_parts import report_head
+from experiments.reports.figures import figure_curves
+from experiments.reports.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, outcome, section, verdict
+from experiments.reports.report_parts import learning_table as learning_rows
+from experiments.reports.report_parts import report_head
+from experiments.store import measures as m
+from experiments.store.data import Group, Results
 
 AGGREGATOR_COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
 
@@ -205,26 +205,19 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         "have learned (see *Learning*). *Detection*: the first episode in which a cooperative agent suspected the "
         "malicious agent; *false positives*: agents never malicious that a cooperative agent suspected.",
         "",
-        "## Which defence holds against which attack, after learning",
-        "",
-        markdown_table(lead_table(view)),
-        "",
-        "Each cell: the cooperative agents' reward per episode with the attack minus without it, same aggregator and "
-        "seeds, last quarter of the episodes; **hurts** where the 95% interval is below 0.",
-        "",
+        *section("Which defence holds against which attack, after learning", lead_table(view),
+                 "Each cell: the cooperative agents' reward per episode with the attack minus without it, same aggregator "
+                 "and seeds, last quarter of the episodes; **hurts** where the 95% interval is below 0."),
         "## Findings",
         "",
         *findings(view),
         "",
         *section("Learning: the cooperative baseline's plateau", learning_table(view), PLATEAU_NOTE),
         *section("What a defence costs when nobody attacks", cost_table(view)),
-        "## Detection",
-        "",
-        markdown_table(detection_table(view)),
-        "",
+        *section("Detection", detection_table(view)),
     ]
     for topology in view.topologies:
-        parts += [f"## {topology}", "", markdown_table(resilience_table(view, topology)), "",
+        parts += [*section(topology, resilience_table(view, topology)),
                   figure(figures, f"resilience_{topology}", f"Cooperative agents' reward per episode, {topology}", d)]
     parts += results.closing_sections()
     return "\n".join(parts)

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from experiments import attacks_report, paper_report, resilience_report, world_report
-from experiments.data import ReportError, load_results, read_manifest
-from experiments.paper import load_paper_results
-from experiments.paper_tables import PaperView
+from experiments.reports import attacks_report, paper_report, resilience_report, world_report
+from experiments.reports.paper_tables import PaperView
+from experiments.store.data import ReportError, load_results, read_manifest
+from experiments.store.paper import load_paper_results
 from runtime.files import atomic_write
 
 __all__ = ["ReportError", "write_report"]

@@ -226,10 +226,10 @@ def load_run(run_dir: Path) -> RunData | str:
 
 
 def load_recorded(path: Path) -> RunData | str:
-    """The run whose record (:mod:`experiments.records`) is ``path``, or why it cannot be used (one line)."""
+    """The run whose record (:mod:`experiments.store.records`) is ``path``, or why it cannot be used (one line)."""
     import yaml
 
-    from experiments.records import RecordError, read_record
+    from experiments.store.records import RecordError, read_record
 
     try:
         text, summary, arrays, positions, part = read_record(path)
@@ -400,7 +400,7 @@ def _missing(directory: Path) -> dict[str, list[str]]:
 
 def _parts(results: Results, grid: str, names: list[str]) -> str:
     """Which parts of ``--part K/M`` the missing runs belong to, when the grid's records say M."""
-    from experiments.records import record_part
+    from experiments.store.records import record_part
 
     made = {record_part(p) for p in sorted((Path(grid) / RECORDS).glob("*.parquet"))} - {None}
     manifest = (read_manifest(Path(grid)) or {}).get("configurations")

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import measures as m
-from experiments.data import Group, Results
-from experiments.figures import figure_curves, mode_colour
-from experiments.markdown import Table, cell, diff, figure, fmt_diff, section, verdict
-from experiments.pictures import figure_paths, gif_episode
-from experiments.report_parts import learning_table as learning_rows
-from experiments.report_parts import report_head
+from experiments.reports.figures import figure_curves, mode_colour
+from experiments.reports.markdown import Table, cell, diff, figure, fmt_diff, section, verdict
+from experiments.reports.pictures import figure_paths, gif_episode
+from experiments.reports.report_parts import learning_table as learning_rows
+from experiments.reports.report_parts import report_head
+from experiments.store import measures as m
+from experiments.store.data import Group, Results
 
 AGGREGATOR_COLOURS = {"none": "tab:gray", "metropolis": "tab:blue", "trimmed-mean": "tab:red", "median": "tab:green",
                       "clipped": "tab:orange", "projection": "tab:purple"}

@@ -5,25 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from experiments import measures as m
-from experiments.data import Group, Results
-from experiments.figures import figure_curves, figure_positions, mode_colour
-from experiments.markdown import (
-    NA,
-    PLATEAU_NOTE,
-    Table,
-    cell,
-    diff,
-    figure,
-    fmt_diff,
-    markdown_table,
-    outcome,
-    section,
-    stat,
-    verdict,
-)
-from experiments.report_parts import learning_table as learning_rows
-from experiments.report_parts import report_head
+from experiments.reports.figures import figure_curves, figure_positions, mode_colour
+from experiments.reports.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, outcome, section, stat, verdict
+from experiments.reports.report_parts import learning_table as learning_rows
+from experiments.reports.report_parts import report_head
+from experiments.store import measures as m
+from experiments.store.data import Group, Results
 
 SCHEDULE_LABELS = {"episode": "episode schedule (reference code: batch updates, 2 rounds per episode)",
                    "step": "step schedule (the paper's eqs. 1-6: one consensus round per step)"}
@@ -153,7 +140,7 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         "",
     ]
     for schedule in view.schedules:
-        parts += [f"## {SCHEDULE_LABELS[schedule].capitalize()}", "", markdown_table(attack_table(view, schedule)), "",
+        parts += [*section(SCHEDULE_LABELS[schedule].capitalize(), attack_table(view, schedule)),
                   figure(figures, f"attacks_{schedule}", f"Per episode, {schedule} schedule", d),
                   figure(figures, f"positions_{schedule}", f"Positions over the steps, {schedule} schedule", d)]
     parts += results.closing_sections()

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from experiments import measures as m
-from experiments.data import Group, Results
-from experiments.markdown import NO_PAPER, Table, cell, diff, fmt, fmt_diff, fmt_value, seeds_text, stat, verdict
-from experiments.paper import PAPER_AGENTS, PAPER_REWARDS, REWARD_LABELS, TABLES, PaperResults
-from experiments.stats import Stat
+from experiments.reports.markdown import NO_PAPER, Table, cell, diff, fmt, fmt_diff, fmt_value, seeds_text, stat, verdict
+from experiments.store import measures as m
+from experiments.store.data import Group, Results
+from experiments.store.paper import PAPER_AGENTS, PAPER_REWARDS, REWARD_LABELS, TABLES, PaperResults
+from experiments.store.stats import Stat
 
 EXTRA_REWARDS: tuple[str, ...] = ("chebyshev-true",)
 END_LABELS = {"fixed": "fixed (paper)", "consensus": "ends at consensus"}

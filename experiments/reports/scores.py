@@ -1,6 +1,6 @@
 """A study of another world in normalised scores: random 0, scripted oracle 1.
 
-A run's score is its last-quarter reward (the measure of :mod:`experiments.world_report`),
+A run's score is its last-quarter reward (the measure of :mod:`experiments.reports.world_report`),
 normalised by the yardsticks of its world: (R - R_random) / (R_oracle - R_random), where R_random
 and R_oracle are the team returns per episode of a uniform-random and of a scripted-oracle team
 (``benchmarks/yardsticks.py``, ``benchmarks/yardsticks_sl.py``). The questions are the world
@@ -16,10 +16,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-from experiments import measures as m
-from experiments.data import load_results
-from experiments.markdown import cell, diff, fmt_diff, markdown_table, verdict
-from experiments.world_report import WorldView
+from experiments.reports.markdown import cell, diff, fmt_diff, markdown_table, verdict
+from experiments.reports.world_report import WorldView
+from experiments.store import measures as m
+from experiments.store.data import load_results
 
 
 def normalised(measure, random: float, oracle: float):

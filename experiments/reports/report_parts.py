@@ -1,9 +1,9 @@
 """What the four reports (paper, attacks, resilience, world) share: their first lines (the line
 that says how the runs were made, the runs' count), and the table of how the cooperative runs learned.
 
-Each report module (:mod:`experiments.paper_report`, :mod:`experiments.attacks_report`,
-:mod:`experiments.resilience_report`, :mod:`experiments.world_report`) builds its own sections
-from these and from :mod:`experiments.markdown`'s cells; :mod:`experiments.report` chooses which
+Each report module (:mod:`experiments.reports.paper_report`, :mod:`experiments.reports.attacks_report`,
+:mod:`experiments.reports.resilience_report`, :mod:`experiments.reports.world_report`) builds its own sections
+from these and from :mod:`experiments.reports.markdown`'s cells; :mod:`experiments.reports.report` chooses which
 one a directory gets.
 """
 
@@ -14,14 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import measures as m
-from experiments.data import Group, read_manifest
-from experiments.markdown import HOW_TO_READ, Table, plateau_cells
+from experiments.reports.markdown import HOW_TO_READ, Table, plateau_cells
+from experiments.store import measures as m
+from experiments.store.data import Group, read_manifest
 
 
 def manifest_line(directory: Path) -> str:
     """How the runs were made: the reproduce command of DIR, or of each study directory below it."""
-    from experiments.grids import GridArguments
+    from experiments.running.grids import GridArguments
 
     def command(manifest_dir: Path) -> str | None:
         manifest = read_manifest(manifest_dir)
@@ -54,7 +54,7 @@ def learning_table(keys: tuple[str, str], rows: Iterable[tuple[str, str, Group |
                    plateau: str = "plateau at episode", curve: Callable[[Group], np.ndarray] | None = None,
                    digits: int = 1) -> Table:
     """How the cooperative runs learned, a row per configuration that is here: its two ``keys``
-    (``Graph``, ``Aggregator``), its seeds, then :func:`experiments.markdown.plateau_cells` of its
+    (``Graph``, ``Aggregator``), its seeds, then :func:`experiments.reports.markdown.plateau_cells` of its
     mean curve (``curve``: another curve of the group's runs)."""
     header = [*keys, "Seeds", "Team reward, first 5 episodes", "last quarter", plateau, "episodes run", "run / plateau"]
     curve = curve or (lambda g: m.mean_curve(g.runs))
