@@ -91,6 +91,20 @@ def child_pid(out: Path, role_args: str) -> int:
     return pids[0]
 
 
+def kill_agent_then_env(out: Path, agents: int, proc: subprocess.Popen) -> str:
+    """kill -9 agent 1 once 3 episodes are done, the environment once 9 are, each inside a round,
+    waiting for each recovery (60 s at most); then the run's stderr, once it ended."""
+    for n, (role, count) in zip((3, 9), (("agent --id 1", 1), ("env", 2)), strict=True):
+        wait_for_episodes(out, n, agents, proc)
+        time.sleep(0.2)  # somewhere inside a round
+        os.kill(child_pid(out, role), signal.SIGKILL)
+        deadline = time.monotonic() + 60
+        while sum(e["event"] == "recovery" for e in events(out)) < count:
+            assert time.monotonic() < deadline, events(out)
+            time.sleep(0.2)
+    return finish(proc)
+
+
 def finish(proc: subprocess.Popen, timeout: float = 180) -> str:
     """Wait for a started run; return its stderr (killing it if it overruns)."""
     try:

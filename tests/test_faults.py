@@ -20,6 +20,7 @@ from swarmtools import (
     episodes_done,
     events,
     finish,
+    kill_agent_then_env,
     processes_mentioning,
     run,
     start,
@@ -170,15 +171,7 @@ def test_killed_children_under_ppo_are_restarted_and_the_result_is_unchanged(cle
     ppo = ["--learner", "ppo", "--worlds", "4", "--malicious", "0:strategic"]
     proc = start("run", "--out", str(out), "--episodes", str(episodes), "--liveness", "2", *BUDGET, *ppo)
     try:
-        for n, (role, count) in zip((3, 9), (("agent --id 1", 1), ("env", 2)), strict=True):
-            wait_for_episodes(out, n, AGENTS, proc)
-            time.sleep(0.2)
-            os.kill(child_pid(out, role), signal.SIGKILL)
-            deadline = time.monotonic() + 60
-            while sum(e["event"] == "recovery" for e in events(out)) < count:
-                assert time.monotonic() < deadline, events(out)
-                time.sleep(0.2)
-        err = finish(proc)
+        err = kill_agent_then_env(out, AGENTS, proc)
     finally:
         if proc.poll() is None:
             proc.kill()

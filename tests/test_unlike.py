@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Swarm, assert_one_line_error
-from swarmtools import child_pid, events, finish, run, start, wait_for_episodes
+from swarmtools import child_pid, events, finish, kill_agent_then_env, run, start, wait_for_episodes
 
 from agent.learners import make_learner
 from config import RunConfig
@@ -316,15 +316,7 @@ def test_killed_children_of_unlike_agents_are_restarted_and_the_result_is_unchan
             "--episodes", str(episodes), "--seed", "5", "--liveness", "2", "--malicious", "pusher:strategic", "--no-progress"]
     proc = start("run", "--out", str(out), *args)
     try:
-        for n, (role, count) in zip((3, 9), (("agent --id 1", 1), ("env", 2)), strict=True):
-            wait_for_episodes(out, n, 3, proc)
-            time.sleep(0.2)  # somewhere inside a round
-            os.kill(child_pid(out, role), signal.SIGKILL)
-            deadline = time.monotonic() + 60
-            while sum(e["event"] == "recovery" for e in events(out)) < count:
-                assert time.monotonic() < deadline, events(out)
-                time.sleep(0.2)
-        err = finish(proc)
+        err = kill_agent_then_env(out, 3, proc)
     finally:
         if proc.poll() is None:
             proc.kill()
