@@ -134,7 +134,8 @@ def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
             panels.append((f"{n} agents, {agg}", "the other agents' reward per episode", [
                 (mode, view.group(mode, agg, n), {"field": "rewards", "agents": view.others(n), "colour": mode_colour(mode)})
                 for mode in view.modes]))
-        figures[f"learning_{n}"] = figure_curves(panels, f"Reward per episode, {n} agents", out / f"learning_{n}.png", columns=3)
+        figures[f"learning_{n}"] = figure_curves(panels, f"Reward per episode, {n} agents", out / f"learning_{n}.png",
+                                               columns=min(3, len(panels)))  # (no empty panel beside two)
         rows = [(f"{mode}, {agg}", view.group(mode, agg, n)) for agg in view.aggregators for mode in view.modes
                 if view.group(mode, agg, n) is not None]
         figures[f"paths_{n}"] = figure_paths(rows, f"The agents' paths in sample episodes, {n} agents", out / f"paths_{n}.png")
