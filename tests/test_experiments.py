@@ -247,6 +247,25 @@ def test_the_first_runs_of_a_study_get_its_own_report(attack_grid, tmp_path):
     assert f"`{first}`: 6 of the grid's runs are not here" in section(report, "Runs missing")
 
 
+def test_runs_forked_from_the_fork_server_give_the_bytes_of_fresh_programs(tmp_path, monkeypatch):
+    """--executor local forks every run from a fork server that imported torch once; where this
+    process cannot be a subreaper, the runs start as fresh programs: the same files either way."""
+    args = [*BUDGET, "--reward", "manhattan", "--seeds", "1", "--adversary", "greedy", "--jobs", "2"]
+    Swarm().ok("reproduce", *args, "--out", tmp_path / "forked")
+    monkeypatch.setattr("runtime.lifecycle.become_subreaper", lambda: False)
+    Swarm().ok("reproduce", *args, "--out", tmp_path / "fresh")
+    assert (tmp_path / "forked" / "logs" / "fork-server.log").exists()
+    assert not (tmp_path / "fresh" / "logs" / "fork-server.log").exists()
+    names = sorted(p.name for p in (tmp_path / "fresh" / "runs").iterdir())
+    assert names == ["manhattan__cooperative__fixed__seed0", "manhattan__greedy__fixed__seed0"]
+    for name in names:
+        forked, fresh = tmp_path / "forked" / "runs" / name, tmp_path / "fresh" / "runs" / name
+        assert (forked / "episodes.csv").read_bytes() == (fresh / "episodes.csv").read_bytes()
+        summaries = [{k: v for k, v in json.loads((d / "summary.json").read_text()).items() if k != "wall_time_seconds"}
+                     for d in (forked, fresh)]
+        assert summaries[0] == summaries[1]
+
+
 # ----------------------------------------------------------------------- refused and failed
 @pytest.mark.long
 def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkeypatch):

@@ -1,10 +1,13 @@
 """Where the runs of ``swarm reproduce`` run: side by side on this machine, or as tasks on a Ray cluster.
 
-Every run is ``swarm run --config FILE --out DIR --no-progress`` as a fresh program, whichever
+Every run is ``swarm run --config FILE --out DIR --no-progress`` in a process of its own, whichever
 executor starts it, so a run gives the same numbers on any of them.
 
 * :class:`LocalExecutor` (``--executor local``): J runs at a time, as children of this process,
-  writing straight into ``OUT/runs/<name>``.
+  writing straight into ``OUT/runs/<name>``. Each is forked from a fork server that imported
+  torch and the project once (:mod:`runtime.forkserver`, as a swarm's coordinator starts its
+  agents), so a run starts in milliseconds instead of the seconds that importing torch takes; where
+  this process cannot be a subreaper, or the server is gone, a run starts as a fresh program.
 * :class:`RayExecutor` (``--executor ray``): every run is a Ray task (1 CPU for a run in one
   process; N + 2 for a swarm run, whose processes all run on the task's node). The task runs
   the run in a directory of its own on its worker and returns the run directory, packed, so the
@@ -39,9 +42,12 @@ PACKAGES = ("agent", "config", "coordinator", "environment", "experiments", "pro
 EXECUTORS = ("local", "ray")
 
 
+SWARM = [sys.executable, "-m", "swarm"]
+
+
 def run_command(config_path: Path, run_dir: Path) -> list[str]:
-    """How one configuration runs: ``swarm run`` as a fresh program."""
-    return [sys.executable, "-m", "swarm", "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
+    """How one configuration runs: ``swarm run`` (as a fresh program, this command line)."""
+    return [*SWARM, "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
 
 
 @functools.cache
@@ -71,25 +77,45 @@ class Finished:
 @dataclass
 class _Local:
     config: Configuration
-    proc: subprocess.Popen
+    proc: subprocess.Popen  # or runtime.forkserver.AdoptedChild, which has the methods used here
     started: float
 
 
 class LocalExecutor:
-    """Runs side by side on this machine, ``jobs`` at a time."""
+    """Runs side by side on this machine, ``jobs`` at a time, forked from a fork server started for
+    the study in ``out`` (its log ``OUT/logs/fork-server.log``) when ``fork`` and this process can
+    be a subreaper (module docstring)."""
 
     remote = False
 
-    def __init__(self, jobs: int, error_line) -> None:
+    def __init__(self, jobs: int, error_line, out: Path | None = None, fork: bool = True) -> None:
         self.capacity = jobs
         self._running: list[_Local] = []
         self._error_line = error_line
+        self._server = None
+        if fork and out is not None:
+            from coordinator.children import child_env, swarm_command
+            from runtime.forkserver import ForkServer
+            from runtime.lifecycle import become_subreaper
+
+            if become_subreaper():
+                self._server = ForkServer(swarm_command() + ["fork-server", "--state-dir", str(out.absolute())],
+                                          out / "logs" / "fork-server.log", child_env())
 
     def start(self, c: Configuration, config_path: Path, run_dir: Path, log_path: Path) -> None:
         from coordinator.children import launch
+        from runtime.forkserver import ForkServerGone
 
-        # SIGTERM: `swarm run` then stops its own children
-        proc = launch(run_command(config_path, run_dir), log_path, signal.SIGTERM, append=False)
+        command = run_command(config_path, run_dir)
+        proc = None
+        if self._server is not None and command[:len(SWARM)] == SWARM:  # (another program starts fresh)
+            try:  # SIGTERM when this process dies: `swarm run` then stops its own children
+                proc = self._server.start(command[len(SWARM):], log_path, signal.SIGTERM, append=False)
+            except ForkServerGone as exc:
+                print(f"warning: {exc}; starting the study's runs as fresh programs from now on", file=sys.stderr, flush=True)
+                self._server = None
+        if proc is None:
+            proc = launch(command, log_path, signal.SIGTERM, append=False)
         self._running.append(_Local(c, proc, time.monotonic()))
 
     def running(self) -> list[tuple[Configuration, float]]:
@@ -117,7 +143,9 @@ class LocalExecutor:
         self._running.clear()
 
     def close(self) -> None:
-        pass
+        if self._server is not None:
+            self._server.close()
+            self._server = None
 
 
 # ------------------------------------------------------------------ Ray

@@ -199,7 +199,7 @@ class Reproduction:
         self.unreadable = self.find_unreadable()
         todo = [c for c in self.configurations if not self.is_complete(c)]
         if executor == "local" or not todo:
-            pool = LocalExecutor(jobs or 1, _error_line)
+            pool = LocalExecutor(jobs or 1, _error_line, self.out)
         else:
             cpus = 1 if self.args.transport == "inproc" else max(c.agents for c in todo) + 2
             pool = RayExecutor(address, jobs, cpus, _error_line)
