@@ -129,12 +129,15 @@ def reproduce(
 def report(
     directory: Path = typer.Argument(..., help="the --out directory of swarm reproduce (its run directories, or their records "
                                                "alone), a run directory, or any directory of runs"),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="draw DIR/figures/*.png (--no-figures: the report's "
+                                                                       "text alone, in a fraction of the time; DIR/figures "
+                                                                       "is left as it is)"),
 ) -> None:
     """Write DIR/report.md and DIR/figures/*.png: the findings with their intervals over seeds, the paper's tables beside ours."""
     from experiments.reports.report import ReportError, write_report
 
     try:
-        path = write_report(directory)
+        path = write_report(directory, figures)
     except ReportError as exc:
         fail(str(exc))
     typer.echo(f"report -> {path}")

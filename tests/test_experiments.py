@@ -187,14 +187,15 @@ def test_a_damaged_record_is_named_unreadable_and_run_again(paper_grid, tmp_path
     shutil.copytree(paper_grid, copy, ignore=shutil.ignore_patterns("runs", "logs", "configs"))
     victim = copy / "records" / "combined__greedy__fixed__seed0.parquet"
     victim.write_bytes(victim.read_bytes()[: len(victim.read_bytes()) // 2])  # as a disk or a copy cut short leaves it
-    Swarm().ok("report", copy)
+    Swarm().ok("report", "--no-figures", copy)  # (the text alone: what this test reads)
     report = (copy / "report.md").read_text()
     unused = section(report, "Runs not used")
     assert f"{victim}: unreadable record, not Parquet (" in unused and "Runs missing" not in report
+    assert "n/a (not drawn: swarm report --no-figures)" in report
     result = Swarm().ok("reproduce", *PAPER, "--out", copy)
     assert f"rerun {victim.stem}: {victim}: unreadable record, not Parquet (" in result.stderr
     assert f"skip  {len(paper_names()) - 1} of {len(paper_names())}" in result.stderr
-    Swarm().ok("report", copy)
+    Swarm().ok("report", "--no-figures", copy)
     assert "Runs not used" not in (copy / "report.md").read_text()
 
 
@@ -506,7 +507,7 @@ def test_fixed_against_early_ending_episodes_by_hand(tmp_path):
     _, rows = episode_end_table(PaperView(load_results(tmp_path)))
     assert rows == [["Manhattan", "none", "-16.0 ± 50.8", "-4.5 ± 6.4", "3.50 ± 6.35", "4.0 ± 0.0",
                      "+0.00 [+0.00, +0.00], within noise", "+0.000 [+0.000, +0.000], within noise"]]
-    text = write_report(tmp_path).read_text()
+    text = write_report(tmp_path, figures=False).read_text()
     assert "4. What ending episodes at consensus does" in text and ("fixed episodes is 3.0x to 4.0x its value with episodes "
                                                                    "that end at consensus") in text
 
@@ -520,7 +521,7 @@ def test_early_ending_ratios_count_chebyshev_and_combined_once(tmp_path):
         _hand_made_run(runs / f"{key}-f1", key, 1, [[-20, -20]])
         _hand_made_run(runs / f"{key}-c0", key, 0, [[-4, -4]], episode_end="consensus", steps=4)
         _hand_made_run(runs / f"{key}-c1", key, 1, [[-5, -5]], episode_end="consensus", steps=4)
-    text = write_report(tmp_path).read_text()
+    text = write_report(tmp_path, figures=False).read_text()
     assert ("fixed episodes is 3.0x to 4.0x its value with episodes that end at consensus (median 3.5x over 2 runs "
             "of every reward and mode (Chebyshev and combined counted once);") in text
 

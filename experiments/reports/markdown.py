@@ -100,10 +100,13 @@ def seeds_text(group: Group | None) -> str:
     return str(len(group.runs))
 
 
+NOT_DRAWN = {"(not drawn)": None}  # the figures of a report written with swarm report --no-figures
+
+
 def figure(figures: dict[str, Path | None], name: str, caption: str, directory: Path) -> str:
     path = figures.get(name)
     if path is None:
-        return f"*{caption}*: {NA} (no data)\n"
+        return f"*{caption}*: {NA} ({'not drawn: swarm report --no-figures' if figures == NOT_DRAWN else 'no data'})\n"
     return f"![{caption}]({path.relative_to(directory).as_posix()})\n\n*{caption}*\n"
 
 

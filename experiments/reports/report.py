@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from experiments.reports import attacks_report, paper_report, resilience_report, world_report
+from experiments.reports.markdown import NOT_DRAWN
 from experiments.reports.paper_tables import PaperView
 from experiments.store.data import ReportError, load_results, read_manifest
 from experiments.store.paper import load_paper_results
@@ -21,23 +22,28 @@ from runtime.files import atomic_write
 __all__ = ["ReportError", "write_report"]
 
 
-def write_report(directory: Path) -> Path:
-    """Write ``DIR/report.md`` and ``DIR/figures/*.png`` from the runs under ``directory``."""
+def write_report(directory: Path, figures: bool = True) -> Path:
+    """Write ``DIR/report.md`` and ``DIR/figures/*.png`` from the runs under ``directory``; without
+    ``figures`` the report alone (every figure's place says it was not drawn; ``DIR/figures`` is
+    left as it is)."""
     directory = Path(directory)
     results = load_results(directory)
     out = directory / "figures"
     grid = _grid(directory)
+
+    def drawn(write, *args) -> dict:
+        return write(*args, out) if figures else dict(NOT_DRAWN)
+
     if grid == "navigation" or (grid is None and any(r.config.env != "grid" for r in results.runs)):
-        text = world_report.build(results, world_report.write_figures(world_report.WorldView(results), out))
+        text = world_report.build(results, drawn(world_report.write_figures, world_report.WorldView(results)))
     elif grid == "resilience" or (grid is None and len(results.values("aggregator")) > 1):
-        view = resilience_report.ResilienceView(results)
-        text = resilience_report.build(results, resilience_report.write_figures(view, out))
+        text = resilience_report.build(results, drawn(resilience_report.write_figures, resilience_report.ResilienceView(results)))
     elif grid == "attacks" or (grid is None and (len(results.values("schedule")) > 1
                                                  or len(results.values("topology")) > 1)):
-        text = attacks_report.build(results, attacks_report.write_figures(attacks_report.AttackView(results), out))
+        text = attacks_report.build(results, drawn(attacks_report.write_figures, attacks_report.AttackView(results)))
     else:
         paper = load_paper_results()
-        text = paper_report.build(results, paper, paper_report.write_figures(PaperView(results), paper, out))
+        text = paper_report.build(results, paper, drawn(paper_report.write_figures, PaperView(results), paper))
     path = directory / "report.md"
     atomic_write(path, text)
     return path
