@@ -45,7 +45,23 @@ def assert_nothing_left(tmp_path: Path) -> None:
 
 
 def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    """``swarm ARGS`` as a fresh program; a run in one process (``run ... --transport inproc``, the
+    reference a swarm run is held against) in this process instead: the same code through the
+    CLI's own entry, without the seconds a fresh program spends importing torch."""
+    transports = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--transport"]
+    if args[:1] == ("run",) and transports[-1:] == ["inproc"]:
+        return in_this_process(*args)
     return subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def in_this_process(*args: str) -> subprocess.CompletedProcess:
+    """``swarm ARGS`` in this process (typer's test runner), as :func:`subprocess.run` reports it."""
+    from typer.testing import CliRunner
+
+    from swarm.cli import app
+
+    result = CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
+    return subprocess.CompletedProcess(["swarm", *args], result.exit_code, result.stdout, result.stderr)
 
 
 def issue(key: Path, run_id: str, agents: int, role: str, out: Path) -> Path:
