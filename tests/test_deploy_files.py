@@ -235,7 +235,7 @@ def test_dockerfile():
     import tomllib
 
     packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
-    for package in packages:
+    for package in sorted({p.split(".")[0] for p in packages}):  # (a sub-package comes with its package's folder)
         assert re.search(rf"^COPY {package} ", text, re.MULTILINE), f"Dockerfile does not copy {package}/"
     assert re.search(r"^COPY .*deploy/constraints\.txt \./$", text, re.MULTILINE)
 
