@@ -58,6 +58,10 @@ def reproduce(
     worlds: Optional[int] = typer.Option(
         None, "--worlds", help="navigation grid with --learner ppo: copies of the world per round (default 1)"
     ),
+    ppo: Optional[list[str]] = typer.Option(
+        None, "--ppo", metavar="KEY=VALUE", help="navigation grid with --learner ppo: one of the ppo learner's settings "
+        "(swarm run's --ppo-KEY, with _ for -: epochs=10, actor_lr=0.001); repeatable (default: the ppo defaults)"
+    ),
     reward: Optional[list[str]] = typer.Option(
         None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"
     ),
@@ -117,7 +121,7 @@ def reproduce(
         args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
                                      step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator,
-                                     env=env, agents=agents, learner=learner, worlds=worlds)
+                                     env=env, agents=agents, learner=learner, worlds=worlds, ppo=ppo)
         code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
                                                              address=address)
     except ReproduceError as exc:

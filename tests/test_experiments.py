@@ -305,15 +305,36 @@ BAD_ARGUMENTS = {
     "part 3 of 2": (["--part", "3/2"], "--part"),
     "part not a fraction": (["--part", "half"], "--part"),
     "executor": (["--executor", "slurm"], "--executor"),
+    "ppo key": (["--grid", "navigation", "--learner", "ppo", "--ppo", "epoch=10"], "--ppo", "'epoch=10'", "epochs"),
+    "ppo value": (["--grid", "navigation", "--learner", "ppo", "--ppo", "epochs=0"], "--ppo epochs"),
+    "ppo without ppo": (["--grid", "navigation", "--ppo", "epochs=10"], "--ppo", "--learner ppo"),
+    "ppo minibatches": (["--grid", "navigation", "--env", "vmas:simple_spread", "--agents", "3", "--learner", "ppo", "--worlds",
+                         "4", "--steps", "5", "--ppo", "minibatches=1000"], "--ppo minibatches", "at most 20"),
     "address without ray": (["--address", "auto"], "--address"),
 }
 
 
-@pytest.mark.parametrize("args,flag", BAD_ARGUMENTS.values(), ids=BAD_ARGUMENTS.keys())
-def test_bad_reproduce_arguments_are_one_line_errors(tmp_path, args, flag):
+@pytest.mark.parametrize("case", BAD_ARGUMENTS.values(), ids=BAD_ARGUMENTS.keys())
+def test_bad_reproduce_arguments_are_one_line_errors(tmp_path, case):
+    args, *named = case
     result = Swarm()("reproduce", "--quick", *args, "--out", tmp_path / "a")
-    assert_one_line_error(result, flag)
+    assert_one_line_error(result, *named)
     assert result.exit_code == 2
+
+
+def test_a_navigation_grid_takes_the_ppo_settings_it_is_given():
+    """--ppo KEY=VALUE: in the manifest (and back), in the flags that remake the grid, in every
+    run's configuration; a manifest from before it has the ppo defaults."""
+    args = GridArguments.resolve(grid="navigation", env="vmas:simple_spread", agents=3, learner="ppo", worlds=4,
+                                 ppo=["epochs=10", "actor_lr=1e-3", "normalise=false"])
+    assert args.ppo == (("actor_lr", 0.001), ("epochs", 10), ("normalise", False))
+    assert GridArguments.from_json(json.loads(json.dumps(args.to_json()))) == args
+    assert args.flags().endswith("--ppo actor_lr=0.001 --ppo epochs=10 --ppo normalise=false --transport zenoh")
+    cfg = args.configurations()[0].run_config("inproc")
+    assert (cfg.ppo.epochs, cfg.ppo.actor_lr, cfg.ppo.normalise, cfg.ppo.critic_lr) == (10, 0.001, False, 1e-3)
+    old = {k: v for k, v in args.to_json().items() if k != "ppo"}
+    assert GridArguments.from_json(old).ppo == () and GridArguments.from_json(old).configurations()[0].run_config(
+        "inproc").ppo.epochs == 4
 
 
 def test_a_directory_of_other_runs_or_another_manifest_is_refused(tmp_path):

@@ -26,10 +26,11 @@ Every run is an ordinary ``swarm run`` configuration; the grid only names and li
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, fields
 
 from agent.behaviours import ADVERSARIES, canonical
-from agent.settings import LearningConfig
+from agent.settings import LearningConfig, PPOConfig
 from config import RunConfig
 from protocol.defence import AGGREGATORS, TRIMMING
 from topologies import load_topology
@@ -70,6 +71,7 @@ class Configuration:
     n_agents: int | None = None  # another world's agents, on the complete graph (topology None)
     learner: str = "paper"  # navigation grid: the learner, and under ppo its copies of the world per round
     worlds: int = 1
+    ppo: tuple[tuple[str, object], ...] = ()  # navigation grid under ppo: its settings that are not the defaults
 
     @property
     def agents(self) -> int:
@@ -96,7 +98,7 @@ class Configuration:
                 env=self.env, agents=self.agents, episodes=self.episodes, steps=self.steps, seed=self.seed,
                 malicious=[] if self.mode == "cooperative" else [f"{MALICIOUS_AGENT}:{self.mode}"], save_trajectories=True,
                 transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM, learner=self.learner,
-                worlds=self.worlds,
+                worlds=self.worlds, ppo=dict(self.ppo),
             ).resolved()
         return RunConfig(
             agents=self.agents, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
@@ -106,6 +108,28 @@ class Configuration:
             learning=LearningConfig(schedule=self.schedule), aggregator=self.aggregator, trim=RESILIENCE_TRIM,
             round_timeout=ROUND_TIMEOUT if self.grid == "resilience" else None,
         ).resolved()
+
+
+def ppo_settings(given: list[str]) -> tuple[tuple[str, object], ...]:
+    """``--ppo KEY=VALUE`` (repeatable; VALUE as JSON, else a string) checked against the ppo
+    learner's settings: the (key, value) pairs, sorted, in the types of :class:`PPOConfig`."""
+    pairs = {}
+    for item in given:
+        key, sep, text = item.partition("=")
+        if not sep or key.strip() not in PPOConfig.model_fields:
+            raise ReproduceError(f"--ppo: {item!r} is not KEY=VALUE with KEY one of the ppo settings "
+                                 f"({', '.join(PPOConfig.model_fields)})")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        pairs[key.strip()] = value
+    try:
+        checked = PPOConfig(**pairs)
+    except ValueError as exc:
+        error = exc.errors()[0] if hasattr(exc, "errors") else {"loc": ("",), "msg": str(exc)}
+        raise ReproduceError(f"--ppo {error['loc'][0]}: {error['msg']}") from None
+    return tuple(sorted((k, getattr(checked, k)) for k in pairs))
 
 
 @dataclass(frozen=True)
@@ -127,6 +151,7 @@ class GridArguments:
     agents: int = AGENTS
     learner: str = "paper"
     worlds: int = 1
+    ppo: tuple[tuple[str, object], ...] = ()  # (key, value) of the ppo settings given, sorted
 
     @classmethod
     def resolve(cls, *, grid: str = "paper", seeds: int | None = None, episodes: int | None = None,
@@ -134,7 +159,8 @@ class GridArguments:
                 adversaries: list[str] | None = None, rewards: list[str] | None = None,
                 episode_end: str | None = None, step_episodes: int | None = None,
                 step_steps: int | None = None, aggregators: list[str] | None = None, env: str | None = None,
-                agents: int | None = None, learner: str | None = None, worlds: int | None = None) -> "GridArguments":
+                agents: int | None = None, learner: str | None = None, worlds: int | None = None,
+                ppo: list[str] | None = None) -> "GridArguments":
         """The grid's defaults, or with ``quick`` its quick preset; flags given explicitly win."""
         if grid not in DEFAULTS:
             raise ReproduceError(f"--grid: unknown grid {grid!r}; choose one of {', '.join(DEFAULTS)}")
@@ -179,8 +205,19 @@ class GridArguments:
         if unknown:
             raise ReproduceError(f"--aggregator: unknown aggregator {unknown[0]!r}; choose from {', '.join(AGGREGATORS)}")
         chosen_aggregators = tuple(a for a in AGGREGATORS if a in aggregators) if aggregators else base["aggregators"]
-        return cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
-                   aggregators=chosen_aggregators, **values, **world)
+        if ppo and world["learner"] != "ppo":
+            raise ReproduceError("--ppo: the ppo learner's settings belong to --grid navigation --learner ppo")
+        args = cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
+                   aggregators=chosen_aggregators, **values, **world, ppo=ppo_settings(ppo or []))
+        if grid == "navigation":  # (another world's runs: what the run configuration refuses, refused before any run)
+            for c in args.configurations()[: len(args.configurations()) // args.seeds]:
+                try:
+                    c.run_config(transport)
+                except ValueError as exc:
+                    msg = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
+                    msg = msg.removeprefix("Value error, ")
+                    raise ReproduceError(f"--ppo {msg[4:]}" if msg.startswith("ppo.") else f"{c.name}: {msg}") from None
+        return args
 
     def flags(self) -> str:
         """The command-line flags that give these arguments."""
@@ -196,10 +233,11 @@ class GridArguments:
             text += f" --env {self.env} --agents {self.agents}"
             if self.learner != "paper":
                 text += f" --learner {self.learner} --worlds {self.worlds}"
+                text += "".join(f" --ppo {k}={json.dumps(v)}" for k, v in self.ppo)
         return text + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
-        data = asdict(self)
+        data = {**asdict(self), "ppo": dict(self.ppo)}
         return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}
 
     @classmethod
@@ -207,10 +245,13 @@ class GridArguments:
         names = {f.name for f in fields(cls)}
         # Manifests written before the resilience grid have no aggregators: they ran metropolis; before
         # the navigation grid, no world: the grid world of 5 agents; before the ppo learner, none: paper's.
-        data = {"aggregators": ["metropolis"], "env": "grid", "agents": AGENTS, "learner": "paper", "worlds": 1, **data}
-        if set(data) != names:
+        # before ppo settings in grids: the ppo defaults.
+        data = {"aggregators": ["metropolis"], "env": "grid", "agents": AGENTS, "learner": "paper", "worlds": 1, "ppo": {},
+                **data}
+        if set(data) != names or not isinstance(data["ppo"], dict):
             raise ValueError(f"fields {sorted(data)} are not {sorted(names)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k != "ppo"},
+                   ppo=tuple(sorted(data["ppo"].items())))
 
     def configurations(self) -> list[Configuration]:
         """The grid, seed by seed, so that an early stop leaves whole seeds of every configuration."""
@@ -230,7 +271,7 @@ class GridArguments:
                     for mode in modes if aggregator != "none" else ("cooperative",):
                         out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{self.agents}", seed,
                                                  self.episodes, self.steps, aggregator, self.env, self.agents,
-                                                 self.learner, self.worlds))
+                                                 self.learner, self.worlds, self.ppo))
             elif self.grid == "resilience":
                 for topology in RESILIENCE_TOPOLOGIES:
                     for aggregator in self.aggregators:
