@@ -29,9 +29,11 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, fields
 
+from pydantic import ValidationError
+
 from agent.behaviours import ADVERSARIES, canonical
 from agent.settings import LearningConfig, PPOConfig
-from config import RunConfig
+from config import RunConfig, describe_validation_error
 from protocol.defence import AGGREGATORS, TRIMMING
 from topologies import load_topology
 
@@ -110,6 +112,9 @@ class Configuration:
         ).resolved()
 
 
+PPO_FLAGS = {k: f"--ppo {k}" for k in PPOConfig.model_fields}  # (how a ppo setting is named in errors)
+
+
 def ppo_settings(given: list[str]) -> tuple[tuple[str, object], ...]:
     """``--ppo KEY=VALUE`` (repeatable; VALUE as JSON, else a string) checked against the ppo
     learner's settings: the (key, value) pairs, sorted, in the types of :class:`PPOConfig`."""
@@ -126,9 +131,8 @@ def ppo_settings(given: list[str]) -> tuple[tuple[str, object], ...]:
         pairs[key.strip()] = value
     try:
         checked = PPOConfig(**pairs)
-    except ValueError as exc:
-        error = exc.errors()[0] if hasattr(exc, "errors") else {"loc": ("",), "msg": str(exc)}
-        raise ReproduceError(f"--ppo {error['loc'][0]}: {error['msg']}") from None
+    except ValidationError as exc:
+        raise ReproduceError(describe_validation_error(exc, PPO_FLAGS)[1]) from None
     return tuple(sorted((k, getattr(checked, k)) for k in pairs))
 
 
@@ -210,13 +214,13 @@ class GridArguments:
         args = cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
                    aggregators=chosen_aggregators, **values, **world, ppo=ppo_settings(ppo or []))
         if grid == "navigation":  # (another world's runs: what the run configuration refuses, refused before any run)
-            for c in args.configurations()[: len(args.configurations()) // args.seeds]:
+            configurations = args.configurations()
+            for c in configurations[: len(configurations) // args.seeds]:  # (the first seed's: the others differ only in it)
                 try:
                     c.run_config(transport)
-                except ValueError as exc:
-                    msg = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
-                    msg = msg.removeprefix("Value error, ")
-                    raise ReproduceError(f"--ppo {msg[4:]}" if msg.startswith("ppo.") else f"{c.name}: {msg}") from None
+                except ValidationError as exc:
+                    field, line = describe_validation_error(exc, {f"ppo.{k}": flag for k, flag in PPO_FLAGS.items()})
+                    raise ReproduceError(line if field.startswith("ppo.") else f"{c.name}: {line}") from None
         return args
 
     def flags(self) -> str:
