@@ -82,25 +82,32 @@ class _Local:
 
 
 class LocalExecutor:
-    """Runs side by side on this machine, ``jobs`` at a time, forked from a fork server started for
-    the study in ``out`` (its log ``OUT/logs/fork-server.log``) when ``fork`` and this process can
-    be a subreaper (module docstring)."""
+    """Runs side by side on this machine, ``jobs`` at a time, forked from a fork server for the
+    study in ``out`` (its log ``OUT/logs/fork-server.log``), started with the first run where this
+    process can be a subreaper (module docstring)."""
 
     remote = False
 
-    def __init__(self, jobs: int, error_line, out: Path | None = None, fork: bool = True) -> None:
+    def __init__(self, jobs: int, error_line, out: Path) -> None:
         self.capacity = jobs
         self._running: list[_Local] = []
         self._error_line = error_line
+        self._out = out
         self._server = None
-        if fork and out is not None:
+        self._forking = True  # until the server could not be started or is gone
+
+    def _fork_server(self):
+        """The study's fork server, started on first use (a study with nothing left to run starts none)."""
+        if self._server is None and self._forking:
             from coordinator.children import child_env, swarm_command
             from runtime.forkserver import ForkServer
             from runtime.lifecycle import become_subreaper
 
-            if become_subreaper():
-                self._server = ForkServer(swarm_command() + ["fork-server", "--state-dir", str(out.absolute())],
-                                          out / "logs" / "fork-server.log", child_env())
+            self._forking = become_subreaper()
+            if self._forking:
+                self._server = ForkServer(swarm_command() + ["fork-server", "--state-dir", str(self._out.absolute())],
+                                          self._out / "logs" / "fork-server.log", child_env())
+        return self._server
 
     def start(self, c: Configuration, config_path: Path, run_dir: Path, log_path: Path) -> None:
         from coordinator.children import launch
@@ -108,12 +115,12 @@ class LocalExecutor:
 
         command = run_command(config_path, run_dir)
         proc = None
-        if self._server is not None and command[:len(SWARM)] == SWARM:  # (another program starts fresh)
+        if command[:len(SWARM)] == SWARM and self._fork_server() is not None:  # (another program starts fresh)
             try:  # SIGTERM when this process dies: `swarm run` then stops its own children
                 proc = self._server.start(command[len(SWARM):], log_path, signal.SIGTERM, append=False)
             except ForkServerGone as exc:
                 print(f"warning: {exc}; starting the study's runs as fresh programs from now on", file=sys.stderr, flush=True)
-                self._server = None
+                self._server, self._forking = None, False
         if proc is None:
             proc = launch(command, log_path, signal.SIGTERM, append=False)
         self._running.append(_Local(c, proc, time.monotonic()))
