@@ -147,10 +147,9 @@ def test_experiments_packages_import_down_only(package):
     """experiments.store (records, data) imports no figure or report; running no report."""
     wrong = set()
     for path in sorted((ROOT / "experiments" / package).glob("*.py")):
-        used = {name.split(".")[1] for name in imported_modules(path) if name.startswith("experiments.")}
-        wrong |= {f"{path.name} -> {u}" for u in used - STUDY_LAYERS[package] - {package} if u in STUDY_LAYERS}
-        assert not any(name == "experiments" or name.split(".")[1] not in STUDY_LAYERS for name in imported_modules(path)
-                       if name.startswith("experiments")), f"{path.name} imports experiments' top level"
+        used = {(name.split(".") + [""])[1] for name in imported_modules(path) if name.split(".")[0] == "experiments"}
+        assert used <= set(STUDY_LAYERS), f"{path.name} imports experiments' top level"
+        wrong |= {f"{path.name} -> {u}" for u in used - STUDY_LAYERS[package] - {package}}
     assert not wrong, f"experiments.{package} imports above it: {sorted(wrong)}"
 
 
