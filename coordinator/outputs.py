@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.files import atomic_write
+from runtime.lifecycle import interrupt_deferred
 
 EPISODE_COLUMNS = [  # of a run on the grid: its measures (environment.grid.GRID_MEASURES) after terminated
     "episode",
@@ -288,7 +289,13 @@ class RunWriter:
 
     def episode(self, result) -> None:
         """Record one episode (a :class:`coordinator.results.EpisodeResult`): its rows of
-        episodes.csv and consensus.csv and, when saving trajectories, its arrays."""
+        episodes.csv and consensus.csv and, when saving trajectories, its arrays. Whole or not
+        at all: a Ctrl-C meanwhile is raised once the episode is in every file and in what the
+        summary counts."""
+        with interrupt_deferred():
+            self._episode(result)
+
+    def _episode(self, result) -> None:
         if self.save_trajectories:
             self._chunks.mkdir(exist_ok=True)
             arrays = {k: result.trajectory[k] for k in (*TRAJECTORY_KEYS, "scenery") if k in result.trajectory}

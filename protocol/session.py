@@ -89,6 +89,9 @@ def zenoh_config(
     if listen is not None:  # None: the endpoints of ``base``
         cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    # A child up before the hub listens tries again after 0.1 s (Zenoh's default: 1 s, then 2, 4).
+    cfg.insert_json5("connect/retry", json.dumps({"period_init_ms": 100, "period_max_ms": 1000,
+                                                  "period_increase_factor": 2}))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     # Shared memory would map a 16 MiB segment of every peer into every process (N^2 memory);
     # the swarm's messages are small, loopback TCP carries them well.

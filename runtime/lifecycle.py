@@ -5,13 +5,18 @@ parent's threads, Zenoh's among them, cannot leave a lock held in it): the paren
 signal and its own pid in the child's environment (:func:`parent_death_env`), and the child asks
 the kernel for that signal as its first act (:func:`adopt_parent_death`, from the ``swarm`` entry
 point).
+
+And a block that Ctrl-C does not cut in two (:func:`interrupt_deferred`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
+import threading
+from collections.abc import Iterator
 
 _PR_SET_PDEATHSIG = 1
 _PR_SET_CHILD_SUBREAPER = 36
@@ -63,3 +68,24 @@ def start_ticks(pid: int | None = None) -> int | None:
         return int(stat.rsplit(")", 1)[1].split()[19])  # field 22, counted after the command name
     except (OSError, ValueError, IndexError):
         return None
+
+
+@contextlib.contextmanager
+def interrupt_deferred() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) back until the block is done, then raise it (:class:`KeyboardInterrupt`).
+
+    For a block that must happen whole or not at all, such as recording an episode in every one
+    of a run's files and in what the run's summary counts. Outside the main thread, or where
+    SIGINT is not Python's default handler, the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is not \
+            signal.default_int_handler:
+        yield
+        return
+    held: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if held:
+        raise KeyboardInterrupt

@@ -27,6 +27,20 @@ class Swarm:
         return result
 
 
+# The files whose tests take longest (a run of `pytest --durations=0`), longest first. `--dist
+# loadfile` hands each worker a whole file, in collection order (pyproject's addopts turn off
+# xdist's own order, by number of tests): started first, they end together with the short files
+# instead of leaving one worker alone on a long file at the end.
+LONGEST_FILES = ("test_swarm.py", "test_experiments.py", "test_web.py", "test_unlike.py", "test_worlds.py",
+                 "test_faults.py", "test_golden.py", "test_training.py", "test_cli.py", "test_determinism.py",
+                 "test_ppo.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(LONGEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order kept
+
+
 @pytest.fixture
 def swarm() -> Swarm:
     return Swarm()

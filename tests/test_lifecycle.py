@@ -1,4 +1,5 @@
-"""Children started without running Python between fork and exec, that still die with their parent."""
+"""Children started without running Python between fork and exec, that still die with their parent;
+a block that Ctrl-C does not cut in two."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ import time
 from pathlib import Path
 
 from protocol.bus import free_port
-from runtime.lifecycle import PARENT_DEATH_ENV
+import pytest
+
+from runtime.lifecycle import PARENT_DEATH_ENV, interrupt_deferred
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,3 +92,27 @@ def test_a_child_that_dies_is_described_with_its_own_error_line(tmp_path):
     assert last_error_line(tmp_path / "missing.log") is None
     log.write_text("no error line here\n")
     assert "exited with code 1; see" in Child("agent/0", proc, log).describe_exit()
+
+
+def test_a_ctrl_c_inside_a_deferred_block_is_raised_once_the_block_is_done():
+    """Recording an episode (coordinator/outputs.py) must not stop between two of its files: the
+    Ctrl-C waits, then is raised as a KeyboardInterrupt; outside such a block it acts at once."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    done = []
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with interrupt_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # the handler has run by now: it held the signal back
+                done.append("whole")
+        assert done == ["whole"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        with interrupt_deferred():
+            done.append("no signal")  # nothing raised
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            done.append("not reached")
+        assert done == ["whole", "no signal"]
+    finally:
+        signal.signal(signal.SIGINT, before)

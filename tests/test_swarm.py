@@ -151,7 +151,7 @@ def test_ctrl_c_stops_everything_and_keeps_results(clean):
     assert proc.returncode == 130, err
     assert "interrupted after" in err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["episodes"] >= 2
+    assert summary["episodes"] == episodes_done(out, 3) >= 2  # the summary counts what episodes.csv holds
 
 
 @pytest.mark.long
