@@ -62,6 +62,10 @@ def reproduce(
         None, "--ppo", metavar="KEY=VALUE", help="navigation grid with --learner ppo: one of the ppo learner's settings "
         "(swarm run's --ppo-KEY, with _ for -: epochs=10, actor_lr=0.001); repeatable (default: the ppo defaults)"
     ),
+    malicious_agent: Optional[int] = typer.Option(
+        None, "--malicious-agent", metavar="ID", help="navigation grid: the agent each adversary kind makes malicious "
+        "(default 0, the paper's Agent 1)"
+    ),
     reward: Optional[list[str]] = typer.Option(
         None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"
     ),
@@ -121,7 +125,8 @@ def reproduce(
         args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
                                      step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator,
-                                     env=env, agents=agents, learner=learner, worlds=worlds, ppo=ppo)
+                                     env=env, agents=agents, learner=learner, worlds=worlds, ppo=ppo,
+                                     malicious_agent=malicious_agent)
         code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
                                                              address=address)
     except ReproduceError as exc:

@@ -154,7 +154,7 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         *report_head(f"Consensus and malicious agents in {', '.join(f'`{w}`' for w in view.worlds)}", results,
                      "{} episodes of up to {} steps",
                      f"; {' and '.join(map(str, view.sizes))} agents on the complete graph; episode schedule; the malicious "
-                     "agent is Agent 1 (id 0)."),
+                     f"agent is {' and '.join(f'Agent {i + 1} (id {i})' for i in view.bad or [0])}."),
         "Rewards and measures are over the last quarter of the episodes, once the agents have learned (see "
         "*Learning*). *Each agent alone* is the aggregator `none`: no consensus at all, every agent learns from its own reward.",
         "",

@@ -40,7 +40,7 @@ from topologies import load_topology
 PAPER_GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
 N_NORM = 5.0  # the paper's n of eq. (10)
 AGENTS = 5
-MALICIOUS_AGENT = 0  # 0-based: the paper's Agent 1
+MALICIOUS_AGENT = 0  # 0-based: the paper's Agent 1 (the navigation grid's default; --malicious-agent)
 TRANSPORTS = ("zenoh", "inproc")
 EPISODE_ENDS = {"fixed": ("fixed",), "consensus": ("consensus",), "both": ("fixed", "consensus")}
 ATTACK_TOPOLOGIES = ("complete-5", "ring-5")
@@ -74,6 +74,7 @@ class Configuration:
     learner: str = "paper"  # navigation grid: the learner, and under ppo its copies of the world per round
     worlds: int = 1
     ppo: tuple[tuple[str, object], ...] = ()  # navigation grid under ppo: its settings that are not the defaults
+    malicious_agent: int = MALICIOUS_AGENT  # navigation grid: which agent a malicious mode makes malicious
 
     @property
     def agents(self) -> int:
@@ -98,8 +99,8 @@ class Configuration:
         if self.grid == "navigation":
             return RunConfig(
                 env=self.env, agents=self.agents, episodes=self.episodes, steps=self.steps, seed=self.seed,
-                malicious=[] if self.mode == "cooperative" else [f"{MALICIOUS_AGENT}:{self.mode}"], save_trajectories=True,
-                transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM, learner=self.learner,
+                malicious=[] if self.mode == "cooperative" else [f"{self.malicious_agent}:{self.mode}"],
+                save_trajectories=True, transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM, learner=self.learner,
                 worlds=self.worlds, ppo=dict(self.ppo),
             ).resolved()
         return RunConfig(
@@ -156,6 +157,7 @@ class GridArguments:
     learner: str = "paper"
     worlds: int = 1
     ppo: tuple[tuple[str, object], ...] = ()  # (key, value) of the ppo settings given, sorted
+    malicious_agent: int = MALICIOUS_AGENT
 
     @classmethod
     def resolve(cls, *, grid: str = "paper", seeds: int | None = None, episodes: int | None = None,
@@ -164,7 +166,7 @@ class GridArguments:
                 episode_end: str | None = None, step_episodes: int | None = None,
                 step_steps: int | None = None, aggregators: list[str] | None = None, env: str | None = None,
                 agents: int | None = None, learner: str | None = None, worlds: int | None = None,
-                ppo: list[str] | None = None) -> "GridArguments":
+                ppo: list[str] | None = None, malicious_agent: int | None = None) -> "GridArguments":
         """The grid's defaults, or with ``quick`` its quick preset; flags given explicitly win."""
         if grid not in DEFAULTS:
             raise ReproduceError(f"--grid: unknown grid {grid!r}; choose one of {', '.join(DEFAULTS)}")
@@ -209,10 +211,17 @@ class GridArguments:
         if unknown:
             raise ReproduceError(f"--aggregator: unknown aggregator {unknown[0]!r}; choose from {', '.join(AGGREGATORS)}")
         chosen_aggregators = tuple(a for a in AGGREGATORS if a in aggregators) if aggregators else base["aggregators"]
+        if malicious_agent is not None and grid != "navigation":
+            raise ReproduceError("--malicious-agent belongs to --grid navigation (the other grids make the paper's Agent 1, "
+                                 "id 0, malicious)")
+        if malicious_agent is not None and not 0 <= malicious_agent < world["agents"]:
+            raise ReproduceError(f"--malicious-agent: {malicious_agent} is not an agent id of a run of {world['agents']} "
+                                 f"agents; choose 0 to {world['agents'] - 1}")
         if ppo and world["learner"] != "ppo":
             raise ReproduceError("--ppo: the ppo learner's settings belong to --grid navigation --learner ppo")
         args = cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
-                   aggregators=chosen_aggregators, **values, **world, ppo=ppo_settings(ppo or []))
+                   aggregators=chosen_aggregators, **values, **world, ppo=ppo_settings(ppo or []),
+                   malicious_agent=MALICIOUS_AGENT if malicious_agent is None else malicious_agent)
         if grid == "navigation":  # (another world's runs: what the run configuration refuses, refused before any run)
             configurations = args.configurations()
             for c in configurations[: len(configurations) // args.seeds]:  # (the first seed's: the others differ only in it)
@@ -238,6 +247,8 @@ class GridArguments:
             if self.learner != "paper":
                 text += f" --learner {self.learner} --worlds {self.worlds}"
                 text += "".join(f" --ppo {k}={json.dumps(v)}" for k, v in self.ppo)
+            if self.malicious_agent != MALICIOUS_AGENT:
+                text += f" --malicious-agent {self.malicious_agent}"
         return text + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
@@ -249,9 +260,9 @@ class GridArguments:
         names = {f.name for f in fields(cls)}
         # Manifests written before the resilience grid have no aggregators: they ran metropolis; before
         # the navigation grid, no world: the grid world of 5 agents; before the ppo learner, none: paper's.
-        # before ppo settings in grids: the ppo defaults.
+        # before ppo settings in grids: the ppo defaults; before --malicious-agent: agent 0.
         data = {"aggregators": ["metropolis"], "env": "grid", "agents": AGENTS, "learner": "paper", "worlds": 1, "ppo": {},
-                **data}
+                "malicious_agent": MALICIOUS_AGENT, **data}
         if set(data) != names or not isinstance(data["ppo"], dict):
             raise ValueError(f"fields {sorted(data)} are not {sorted(names)}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k != "ppo"},
@@ -275,7 +286,7 @@ class GridArguments:
                     for mode in modes if aggregator != "none" else ("cooperative",):
                         out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{self.agents}", seed,
                                                  self.episodes, self.steps, aggregator, self.env, self.agents,
-                                                 self.learner, self.worlds, self.ppo))
+                                                 self.learner, self.worlds, self.ppo, self.malicious_agent))
             elif self.grid == "resilience":
                 for topology in RESILIENCE_TOPOLOGIES:
                     for aggregator in self.aggregators:
@@ -295,7 +306,7 @@ class GridArguments:
 
     def describe(self) -> dict:
         """The grid's fixed settings, for the manifest."""
-        common = {"agents": AGENTS, "malicious_agent": MALICIOUS_AGENT, "n_norm": N_NORM,
+        common = {"agents": AGENTS, "malicious_agent": self.malicious_agent, "n_norm": N_NORM,
                   "modes": ["cooperative", *self.adversaries]}
         if self.grid == "paper":
             return {**common, "rewards": list(self.rewards), "topology": "complete-5", "schedule": "episode",
