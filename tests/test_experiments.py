@@ -311,6 +311,9 @@ BAD_ARGUMENTS = {
     "ppo minibatches": (["--grid", "navigation", "--env", "vmas:simple_spread", "--agents", "3", "--learner", "ppo", "--worlds",
                          "4", "--steps", "5", "--ppo", "minibatches=1000"], "--ppo minibatches", "at most 20"),
     "address without ray": (["--address", "auto"], "--address"),
+    "malicious agent out of range": (["--grid", "navigation", "--agents", "2", "--malicious-agent", "2"],
+                                     "--malicious-agent", "choose 0 to 1"),
+    "malicious agent on the paper grid": (["--malicious-agent", "1"], "--malicious-agent", "--grid navigation"),
 }
 
 
@@ -335,6 +338,22 @@ def test_a_navigation_grid_takes_the_ppo_settings_it_is_given():
     old = {k: v for k, v in args.to_json().items() if k != "ppo"}
     assert GridArguments.from_json(old).ppo == () and GridArguments.from_json(old).configurations()[0].run_config(
         "inproc").ppo.epochs == 4
+
+
+def test_a_navigation_grid_makes_the_agent_it_is_given_malicious():
+    """--malicious-agent 1: every malicious configuration's run makes agent 1 malicious (and no
+    other), in the manifest (and back) and in the flags; a manifest from before it: agent 0."""
+    args = GridArguments.resolve(grid="navigation", env="vmas:simple_speaker_listener", agents=2, learner="ppo", worlds=4,
+                                 adversaries=["byzantine"], malicious_agent=1)
+    runs = {c.mode: c.run_config("inproc") for c in args.configurations() if c.aggregator == "metropolis"}
+    assert runs["byzantine"].malicious == ["1:byzantine"] and runs["cooperative"].malicious == []
+    assert GridArguments.from_json(json.loads(json.dumps(args.to_json()))) == args
+    assert args.describe()["malicious_agent"] == 1 and " --malicious-agent 1 --transport" in args.flags()
+    old = {k: v for k, v in args.to_json().items() if k != "malicious_agent"}
+    assert GridArguments.from_json(old).malicious_agent == 0
+    before = [c for c in GridArguments.from_json(old).configurations() if c.mode == "byzantine"]
+    assert [c.run_config("inproc").malicious for c in before] == [["0:byzantine"]] * len(before)
+    assert "--malicious-agent" not in GridArguments.from_json(old).flags()
 
 
 def test_a_directory_of_other_runs_or_another_manifest_is_refused(tmp_path):
