@@ -10,9 +10,9 @@ import sys
 import time
 from pathlib import Path
 
-from protocol.bus import free_port
 import pytest
 
+from protocol.bus import free_port
 from runtime.lifecycle import PARENT_DEATH_ENV, interrupt_deferred
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -47,7 +47,7 @@ def score_tables(study: Path, yardsticks: Mapping[int, tuple[float, float]]) -> 
             for agg in view.aggregators:
                 d = diff(view.group("cooperative", agg, n), view.group(kind, agg, n), score(view.others(n)))
                 if d is not None:
-                    lead.append([str(n), f"a malicious agent ({kind}) under {agg}: the other agents' score, with minus without",
+                    lead.append([str(n), f"{view.malicious(kind)} under {agg}: the other agents' score, with minus without",
                                  fmt_diff(d, 3), verdict(d, "it lowers it", "it raises it")])
     return learning, lead
 

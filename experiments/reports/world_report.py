@@ -40,6 +40,11 @@ class WorldView:
     def group(self, mode: str, aggregator: str, agents: int) -> Group | None:
         return self.results.find(mode=mode, aggregator=self.labels.get(aggregator, aggregator), agents=agents)
 
+    def malicious(self, kind: str) -> str:
+        """``a malicious agent (KIND)``; with its id where that is not the paper's Agent 1 (id 0)."""
+        ids = "" if self.bad in ([], [0]) else f", id {' and '.join(map(str, self.bad))}"
+        return f"a malicious agent ({kind}{ids})"
+
     def others(self, agents: int) -> list[int]:
         return [i for i in range(agents) if i not in self.bad]
 
@@ -62,7 +67,7 @@ def lead_table(view: WorldView) -> Table:
             for agg in view.aggregators:
                 attack = diff(view.group("cooperative", agg, n), view.group(kind, agg, n), m.late_reward(view.others(n)))
                 if attack is not None:
-                    rows.append([str(n), f"a malicious agent ({kind}) under {agg}: the other agents' reward, with minus without",
+                    rows.append([str(n), f"{view.malicious(kind)} under {agg}: the other agents' reward, with minus without",
                                  fmt_diff(attack, 2), verdict(attack, "it lowers it", "it raises it")])
     return header, rows
 

@@ -100,8 +100,8 @@ class Configuration:
             return RunConfig(
                 env=self.env, agents=self.agents, episodes=self.episodes, steps=self.steps, seed=self.seed,
                 malicious=[] if self.mode == "cooperative" else [f"{self.malicious_agent}:{self.mode}"],
-                save_trajectories=True, transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM, learner=self.learner,
-                worlds=self.worlds, ppo=dict(self.ppo),
+                save_trajectories=True, transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM,
+                learner=self.learner, worlds=self.worlds, ppo=dict(self.ppo),
             ).resolved()
         return RunConfig(
             agents=self.agents, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
