@@ -214,11 +214,13 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
     rows = file_rows(out, "episodes.csv")
     assert {r["behaviour"] for r in rows if r["agent"] == "1" and int(r["episode"]) >= at} == {"byzantine"}
     assert {r["behaviour"] for r in rows if r["agent"] == "1" and int(r["episode"]) < at} == {"cooperative"}
-    # the same run with no page open, the injection scheduled in its configuration
+    # the same run with no page open, the injection scheduled in its configuration (in one process:
+    # the swarm's numbers, tests/test_swarm.py)
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     cfg["changes"] = [{"episode": at, "agent": 1, "behaviour": "byzantine"}]
     (clean / "again.yaml").write_text(yaml.safe_dump(cfg))
-    again = run("run", "--config", str(clean / "again.yaml"), "--out", str(clean / "again"), "--no-progress", timeout=180)
+    again = run("run", "--config", str(clean / "again.yaml"), "--out", str(clean / "again"), "--no-progress",
+                "--transport", "inproc", timeout=180)
     assert again.returncode == 0, again.stderr
     assert (clean / "again" / "episodes.csv").read_text() == (out / "episodes.csv").read_text()
 
