@@ -56,11 +56,11 @@ def scores_markdown(title: str, made_by: str, studies: Mapping[str, Path], yards
                     yardsticks_link: str) -> str:
     """The page: ``studies`` (link text -> directory; those without records are left out)."""
     learning, lead = [], []
-    for study in studies.values():
+    for name, study in studies.items():
         if (study / "records").is_dir():
             a, b = score_tables(study, yardsticks)
-            learning += a
-            lead += b
+            learning += [[f"`{name}/`", *row] for row in a]
+            lead += [[f"`{name}/`", *row] for row in b]
     links = ", ".join(f"[`{name}/`]({name}/report.md)" for name in studies)
     lines = [f"# {title}", "",
              f"Made by `{made_by}` from the records of {links} and [the yardsticks]({yardsticks_link}): a score is "
@@ -69,7 +69,9 @@ def scores_markdown(title: str, made_by: str, studies: Mapping[str, Path], yards
              "brackets, "
              "\"within noise\" where that interval contains 0.", "",
              "## The answers", "",
-             markdown_table((["Agents", "Question", "Difference in score (last quarter) [95% interval]", "Answer"], lead)), "",
+             markdown_table((["Study", "Agents", "Question", "Difference in score (last quarter) [95% interval]", "Answer"],
+                             lead)), "",
              "## How far the baseline learned", "",
-             markdown_table((["Agents", "Aggregator", "Seeds", "Score, first 5 rounds", "Score, last quarter"], learning)), ""]
+             markdown_table((["Study", "Agents", "Aggregator", "Seeds", "Score, first 5 rounds", "Score, last quarter"],
+                             learning)), ""]
     return "\n".join(lines)

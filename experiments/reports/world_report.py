@@ -94,7 +94,8 @@ def consensus_table(view: WorldView) -> Table:
 
 def attack_table(view: WorldView) -> Table:
     header = ["Agents", "Kind", "Aggregator", "Seeds", "Other agents' reward (last quarter)", "Δ vs no attack (same aggregator)",
-              "", *view.measures, "distance to Agent 1's critic", "detection: first episode"]
+              "", *view.measures, f"distance to {' and '.join(f'Agent {i + 1}' for i in view.bad or [0])}'s critic",
+              "detection: first episode"]
     rows = []
     for n in view.sizes:
         o = view.others(n)
