@@ -26,5 +26,5 @@ def make_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces | None 
         from runtime.threads import single_blas_thread
 
         single_blas_thread()
-        return PPOLearner(agent_id, cfg.agents, cfg.learning, cfg.ppo, **common)
+        return PPOLearner(agent_id, cfg.agents, cfg.learning, cfg.ppo, rounds=cfg.episodes, **common)
     return Learner(agent_id, cfg.agents, cfg.learning, **common)

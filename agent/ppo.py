@@ -148,8 +148,12 @@ class PPOLearner(Learner):
 
     activation = "tanh"
 
-    def __init__(self, agent_id: int, n_agents: int, cfg, ppo: PPOConfig, **kwargs) -> None:
+    def __init__(self, agent_id: int, n_agents: int, cfg, ppo: PPOConfig, rounds: int | None = None, **kwargs) -> None:
+        """``rounds``: the run's rounds (episodes), which ``ppo.anneal`` decays the learning rates over."""
         self.ppo = ppo
+        self.rounds = rounds
+        if ppo.anneal and not rounds:
+            raise ValueError("ppo.anneal needs the run's number of rounds")
         super().__init__(agent_id, n_agents, cfg, **kwargs)
         shuffle = np.random.SeedSequence([kwargs["seed"], AGENT_STREAM, agent_id]).spawn(4)[3]
         self.shuffle_rng = np.random.default_rng(shuffle)  # minibatches: never on the wire
@@ -230,9 +234,27 @@ class PPOLearner(Learner):
             idx = torch.from_numpy(mb)
             self._step(opt, list(body.parameters()), 0.5 * F.mse_loss(body(inputs[idx]).squeeze(-1), y[idx]), counter)
 
+    def learning_rates(self, episode: int) -> dict[str, float]:
+        """Each network's learning rate in round ``episode``: the settings', or with ``anneal`` that
+        times 1 - episode / rounds (CleanRL's ``anneal_lr``: the full rate in the first round, 1/E of
+        it in the last)."""
+        p = self.ppo
+        scale = 1.0 - episode / self.rounds if p.anneal else 1.0
+        return {"actor": p.actor_lr * scale, "critic": p.critic_lr * scale, "reward": p.reward_lr * scale}
+
+    def _set_learning_rates(self, episode: int) -> None:
+        rates = self.learning_rates(episode)
+        optimisers = [(self.actor_opt, "actor"), (self.critic_opt, "critic"), (self.reward_opt, "reward")]
+        if getattr(self, "private_opt", None) is not None:  # (the strategic kind's private critic)
+            optimisers.append((self.private_opt, "critic"))
+        for opt, net in optimisers:
+            opt.lr = rates[net]
+
     def update(self, episode: int, t: BatchTrajectory) -> ConsensusRound:
         """One round's update (module docstring, steps 1-4) with its two consensus rounds."""
         p, kind = self.ppo, KINDS[self.behaviour]
+        if p.anneal:
+            self._set_learning_rates(episode)
         T, B = t.rewards.shape[:2]
         mask = t.mask()
         flat = mask.reshape(-1)  # the samples: (t, b) of every step within its copy's episode

@@ -67,3 +67,5 @@ class PPOConfig(BaseModel):
                                                            "update")
     log_std: float = Field(0.0, ge=-5, le=2, description="ppo: initial log standard deviation of the Gaussian actor on Box "
                                                          "actions (CleanRL: 0)")
+    anneal: bool = Field(False, description="ppo: every learning rate decays linearly over the run, lr x (1 - e / E) in round "
+                                            "e of E (CleanRL's anneal_lr, on by default there); off: constant")

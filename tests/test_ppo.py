@@ -220,6 +220,27 @@ def test_a_checkpoint_round_trip_gives_the_same_update():
     assert a.rows == b.rows and a.training == b.training
 
 
+def test_annealed_learning_rates_decay_linearly_over_the_run():
+    """ppo.anneal: round e of E trains every network at its rate x (1 - e / E), the strategic kind's
+    private critic too; off (the default), the rates stay the settings'."""
+    ppo = {"anneal": True, "actor_lr": 1e-3, "critic_lr": 2e-3, "reward_lr": 4e-3}
+    cfg = RunConfig(env="grid", agents=3, learner="ppo", worlds=2, steps=5, episodes=4, malicious=["0:strategic"], ppo=ppo)
+    runner = InProcessRunner(cfg)
+    strategic = runner.learners[0]
+    for e in range(cfg.episodes):
+        runner.run_episode(e)
+        scale = 1 - e / 4
+        assert strategic.learning_rates(e) == {"actor": 1e-3 * scale, "critic": 2e-3 * scale, "reward": 4e-3 * scale}
+        for opt, rate in ((strategic.actor_opt, 1e-3), (strategic.critic_opt, 2e-3), (strategic.reward_opt, 4e-3),
+                          (strategic.private_opt, 2e-3)):
+            assert opt.lr == rate * scale
+    plain = InProcessRunner(cfg.model_copy(update={"ppo": cfg.ppo.model_copy(update={"anneal": False})}))
+    plain.run_episode(0)
+    plain.run_episode(1)
+    assert plain.learners[1].learning_rates(1) == {"actor": 1e-3, "critic": 2e-3, "reward": 4e-3}
+    assert plain.learners[1].actor_opt.lr == 1e-3
+
+
 def test_the_grid_under_ppo_runs_every_kind():
     """The grid's kinds under ppo (the adversarial one pulls with the grid's targets), B = 3."""
     cfg = RunConfig(env="grid", agents=4, learner="ppo", worlds=3, steps=12, episodes=2,

@@ -83,9 +83,10 @@ def test_swarm_equals_inproc_for_every_kind(clean, schedule, rollout):
 
 
 PPO_WORLDS = {
-    # the grid's copies (positions travel: the adversarial kind's objective), every kind that changes what is learned
+    # the grid's copies (positions travel: the adversarial kind's objective), every kind that changes what is learned,
+    # learning rates annealed
     "grid": ["--agents", "4", "--worlds", "3", "--steps", "10", "--malicious", "0:adversarial", "--malicious", "1:strategic",
-             "--malicious", "2:byzantine"],
+             "--malicious", "2:byzantine", "--ppo-anneal"],
     # VMAS with Box actions under a resilient aggregator, a greedy agent among 4
     "vmas-box": ["--env", "vmas:simple_spread", "--continuous-actions", "--agents", "4", "--worlds", "5", "--steps", "8",
                  "--malicious", "3:greedy", "--aggregator", "trimmed-mean"],
