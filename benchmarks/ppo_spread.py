@@ -14,6 +14,18 @@ spread within the run; the spread over seeds is a study's), the wall time, world
 spent inside the world's own step (the batched world's ``step``, timed around every call).
 The returns are those of the policy as it trains (sampled actions), not of a separate evaluation.
 Nothing is asserted: the figures are printed (and written as JSON with ``--json``).
+
+Probes of what limits the learner (each leaves the training's numbers as they are):
+
+* ``--evaluate-every K``: every K rounds (and after the last) the agents' actors also play 4
+  rounds of fresh copies (episodes ``e + 1000 + j``, beyond the run's) twice: sampling their
+  actions as in training (from generators of their own, seeded ``[99, j, agent]``) and *greedily*
+  (the most probable action; a Box actor's mean), each scored like the training curve.
+* ``--reward-fit``: each round, how well agent 0's reward network (after its consensus round)
+  predicts the reward it was fitted to on that round's samples: R^2, mean squared error, bias.
+* ``--malicious ID:KIND`` (repeatable), as ``swarm run``'s: for example every agent ``greedy``
+  learns from its own reward (in simple_spread the team's, exactly) with no consensus, instead of
+  the reward network's estimate of it.
 """
 
 from __future__ import annotations
@@ -29,20 +41,74 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 
+from agent.policy import layers_of, tanh_forward  # noqa: E402
 from config import RunConfig  # noqa: E402
 from coordinator.inproc import InProcessRunner  # noqa: E402
+from environment.batch import batch_rollout  # noqa: E402
 from experiments.store.stats import Stat  # noqa: E402
 
 STEPS = 25
 
 
+class Greedy:
+    """An actor acting without exploration: its most probable action (Discrete), its mean (Box)."""
+
+    def __init__(self, learner) -> None:
+        self.layers = layers_of(learner.actor_params())
+        self.continuous = learner.spaces.of(learner.id).continuous
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        out = tanh_forward(self.layers, obs)
+        return out if self.continuous else out.argmax(axis=1).astype(np.int64)
+
+
+def evaluate(runner: InProcessRunner, e: int, score, rounds: int = 4) -> dict[str, float]:
+    """The score of the actors after round ``e``, sampling and greedy, on ``rounds`` rounds of fresh copies."""
+    out = {}
+    for mode in ("sampled", "greedy"):
+        returns = []
+        for j in range(rounds):
+            policies = [learner.batch_policy(np.random.default_rng([99, j, i])) if mode == "sampled" else Greedy(learner)
+                        for i, learner in enumerate(runner.learners)]
+            played = batch_rollout(runner.world, policies, e + 1000 + j)
+            returns.append(float(played.rewards.sum(axis=0).mean()))
+        out[mode] = score(float(np.mean(returns)))
+    return out
+
+
+def reward_fit_probe(log: list[dict]):
+    """Wrap the ppo learner's update so that agent 0 logs its reward network's fit each round."""
+    import torch
+
+    from agent.ppo import PPOLearner
+
+    update = PPOLearner.update
+
+    def probed(self, episode, t):
+        yield from update(self, episode, t)
+        if self.id != 0:
+            return
+        mask = t.mask()
+        _, public = self.objectives(t.positions[1:], t.rewards)
+        with torch.no_grad():
+            r_hat = self.reward_net(torch.from_numpy(np.ascontiguousarray(t.states[1:], dtype=np.float32)))
+        y, q = public[mask], r_hat.squeeze(-1).numpy().astype(np.float64)[mask]
+        log.append({"round": episode + 1, "r2": float(1 - ((y - q) ** 2).mean() / y.var()),
+                    "mse": float(((y - q) ** 2).mean()), "bias": float((q - y).mean()), "variance": float(y.var())})
+
+    PPOLearner.update = probed
+
+
 def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, aggregator: str, ppo: dict | None = None,
-            every: int = 10) -> dict:
+            every: int = 10, evaluate_every: int = 0, reward_fit: bool = False, malicious: list[str] | None = None) -> dict:
     import yardsticks
 
     rounds = max(budget // (worlds * STEPS), 1)
     cfg = RunConfig(env=env, agents=3, steps=STEPS, episodes=rounds, learner="ppo", worlds=worlds, seed=seed,
-                    continuous_actions=continuous, aggregator=aggregator, ppo=ppo or {})
+                    continuous_actions=continuous, aggregator=aggregator, ppo=ppo or {}, malicious=malicious or [])
+    fits: list[dict] = []
+    if reward_fit:
+        reward_fit_probe(fits)
     runner = InProcessRunner(cfg)
     world, stepping = runner.world, [0.0]
     step = world.step
@@ -58,10 +124,18 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
     name = env + ("/continuous" if continuous else "")
     sticks = yardsticks.yardsticks(name, 1000, 0)
     random_, oracle = sticks["policies"]["random"]["mean"], sticks["policies"]["oracle"]["mean"]
-    curve, started = [], time.perf_counter()
+    def score(r: float) -> float:
+        return (r - random_) / (oracle - random_)
+
+    curve, evaluations, started = [], [], time.perf_counter()
     for e in range(rounds):
         result = runner.run_episode(e)
         curve.append(float(np.mean([row["reward"] for row in result.rows])))
+        if evaluate_every and ((e + 1) % evaluate_every == 0 or e == rounds - 1):
+            evaluations.append({"round": e + 1, "world_steps": (e + 1) * worlds * STEPS, "training": score(curve[-1]),
+                                **evaluate(runner, e, score)})
+            print(f"round {e + 1}: evaluated, sampled {evaluations[-1]['sampled']:.3f}, greedy "
+                  f"{evaluations[-1]['greedy']:.3f}", flush=True)
         if e % every == 0 or e == rounds - 1:
             print(f"round {e + 1}/{rounds}  {(e + 1) * worlds * STEPS:>9} steps  team reward {curve[-1]:9.3f}  "
                   f"normalised {(curve[-1] - random_) / (oracle - random_):6.3f}  {time.perf_counter() - started:7.1f} s",
@@ -88,6 +162,9 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
         "world_steps_per_second": rounds * worlds * STEPS / wall,
         "fraction_in_world_step": stepping[0] / wall,
         "curve": curve,
+        **({"malicious": list(malicious)} if malicious else {}),
+        **({"evaluations": evaluations} if evaluate_every else {}),
+        **({"reward_fit": fits} if reward_fit else {}),
     }
 
 
@@ -100,9 +177,14 @@ def main() -> None:
     ap.add_argument("--continuous", action="store_true", help="Box actions")
     ap.add_argument("--aggregator", default="metropolis")
     ap.add_argument("--ppo", type=json.loads, default={}, help='ppo settings as JSON, e.g. \'{"epochs": 10}\'')
+    ap.add_argument("--evaluate-every", type=int, default=0, metavar="K",
+                    help="every K rounds, the score of the actors sampling and acting greedily on fresh copies")
+    ap.add_argument("--reward-fit", action="store_true", help="agent 0's reward network's fit (R^2) every round")
+    ap.add_argument("--malicious", action="append", default=[], metavar="ID:KIND", help="as swarm run's; repeatable")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
-    out = measure(a.env, a.budget, a.worlds, a.seed, a.continuous, a.aggregator, a.ppo)
+    out = measure(a.env, a.budget, a.worlds, a.seed, a.continuous, a.aggregator, a.ppo, evaluate_every=a.evaluate_every,
+                  reward_fit=a.reward_fit, malicious=a.malicious)
     n = out["normalised_last_tenth"]
     print(f"{out['env']}: {out['budget_world_steps']} world steps in {out['wall_seconds']:.0f} s "
           f"({out['world_steps_per_second']:.0f} steps/s, {100 * out['fraction_in_world_step']:.1f} % in the world's step); "
