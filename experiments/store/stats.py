@@ -13,16 +13,20 @@ comparison is Welch's (unequal variances). One seed gives no interval: nothing i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
-from scipy import stats as st
 
 LEVEL = 0.95
 
 
+@cache
 def t_quantile(df: float) -> float:
-    """The two-sided 95% quantile of Student's t with ``df`` degrees of freedom."""
-    return float(st.t.ppf(0.5 + LEVEL / 2, df))
+    """The two-sided 95% quantile of Student's t with ``df`` degrees of freedom (scipy imported when
+    first needed: a second of start-up for every program that imports this module)."""
+    from scipy import stats
+
+    return float(stats.t.ppf(0.5 + LEVEL / 2, df))
 
 
 @dataclass(frozen=True)
