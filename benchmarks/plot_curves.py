@@ -4,7 +4,9 @@
 
 Each curve is the team reward of every round as ``ppo_spread.py`` recorded it, normalised with
 the yardsticks recorded beside it, against the world steps so far, smoothed by a moving mean of
-``--smooth`` rounds. Nothing is asserted; the figure is what it draws.
+``--smooth`` rounds; where the file holds evaluations (``--evaluate-every``), the greedy policy's
+scores as dots joined by a dashed line of the same colour. Nothing is asserted; the figure is
+what it draws.
 """
 
 from __future__ import annotations
@@ -36,7 +38,12 @@ def main() -> None:
         curve = (np.array(d["curve"]) - d["random"]) / (d["oracle"] - d["random"])
         smooth = np.convolve(curve, np.ones(a.smooth) / a.smooth, mode="valid")
         steps = (np.arange(len(smooth)) + a.smooth) * d["worlds"] * 25
-        ax.plot(steps / 1e6, smooth, label=a.labels[k] if a.labels else path.stem)
+        label = a.labels[k] if a.labels else path.stem
+        (line,) = ax.plot(steps / 1e6, smooth, label=label)
+        if d.get("evaluations"):
+            ev = d["evaluations"]
+            ax.plot([e["world_steps"] / 1e6 for e in ev], [e["greedy"] for e in ev], ls="--", marker="o", ms=2.5, lw=0.9,
+                    color=line.get_color(), label=f"{label}: greedy")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.axhline(0.9, color="grey", lw=0.8, ls=":")
     ax.set_xlabel("world steps (millions)")
