@@ -30,7 +30,7 @@ class Swarm:
 # The files whose tests take longest (a run of `pytest --durations=0`), longest first. `--dist
 # loadfile` hands each worker a whole file, in collection order (pyproject's addopts turn off
 # xdist's own order, by number of tests): started first, they end together with the short files
-# instead of leaving one worker alone on a long file at the end.
+# instead of leaving a worker alone on a long file at the end.
 LONGEST_FILES = ("test_swarm.py", "test_experiments.py", "test_web.py", "test_unlike.py", "test_worlds.py",
                  "test_faults.py", "test_golden.py", "test_training.py", "test_cli.py", "test_determinism.py",
                  "test_ppo.py")
