@@ -116,7 +116,9 @@ def test_a_run_outlives_its_fork_server(clean):
     """Kill the fork server, then an agent: the run restarts the agent as a fresh program, says so,
     and its numbers are those of the in-process runner."""
     out = clean / "zenoh"
-    args = ["--agents", "2", "--episodes", "6", "--steps", "60", "--no-progress", "--seed", "4"]
+    # (30 episodes: the agent is killed well before the run's end; with 6, a run that had started
+    # quickly could be done before the kill, and never need the fork server)
+    args = ["--agents", "2", "--episodes", "30", "--steps", "60", "--no-progress", "--seed", "4"]
     proc = start("run", "--out", str(out), *args)
     try:
         wait_for_episodes(out, 1, 2, proc)
