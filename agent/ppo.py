@@ -245,7 +245,7 @@ class PPOLearner(Learner):
     def _set_learning_rates(self, episode: int) -> None:
         rates = self.learning_rates(episode)
         optimisers = [(self.actor_opt, "actor"), (self.critic_opt, "critic"), (self.reward_opt, "reward")]
-        if getattr(self, "private_opt", None) is not None:  # (the strategic kind's private critic)
+        if self.private_opt is not None:  # (the strategic kind's private critic)
             optimisers.append((self.private_opt, "critic"))
         for opt, net in optimisers:
             opt.lr = rates[net]

@@ -124,7 +124,8 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
     name = env + ("/continuous" if continuous else "")
     sticks = yardsticks.yardsticks(name, 1000, 0)
     random_, oracle = sticks["policies"]["random"]["mean"], sticks["policies"]["oracle"]["mean"]
-    def score(r: float) -> float:
+
+    def score(r):  # a team reward (or an array of them), normalised: random 0, oracle 1
         return (r - random_) / (oracle - random_)
 
     curve, evaluations, started = [], [], time.perf_counter()
@@ -138,12 +139,11 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
                   f"{evaluations[-1]['greedy']:.3f}", flush=True)
         if e % every == 0 or e == rounds - 1:
             print(f"round {e + 1}/{rounds}  {(e + 1) * worlds * STEPS:>9} steps  team reward {curve[-1]:9.3f}  "
-                  f"normalised {(curve[-1] - random_) / (oracle - random_):6.3f}  {time.perf_counter() - started:7.1f} s",
+                  f"normalised {score(curve[-1]):6.3f}  {time.perf_counter() - started:7.1f} s",
                   flush=True)
     wall = time.perf_counter() - started
     tail = np.array(curve[-max(len(curve) // 10, 1):])
-    score = (tail - random_) / (oracle - random_)
-    stat = Stat.of(score)
+    stat = Stat.of(score(tail))
     hw = stat.half_width or 0.0
     mean, low, high = stat.mean, stat.mean - hw, stat.mean + hw
     return {

@@ -40,6 +40,11 @@ class WorldView:
     def group(self, mode: str, aggregator: str, agents: int) -> Group | None:
         return self.results.find(mode=mode, aggregator=self.labels.get(aggregator, aggregator), agents=agents)
 
+    def malicious_agents(self, ids: bool = False) -> str:
+        """The malicious agent (``Agent 1``, or ``Agent 1 (id 0)``), or ``and`` between them; the
+        paper's Agent 1 in a study without one."""
+        return " and ".join(f"Agent {i + 1}" + (f" (id {i})" if ids else "") for i in self.bad or [0])
+
     def malicious(self, kind: str) -> str:
         """``a malicious agent (KIND)``; with its id where that is not the paper's Agent 1 (id 0)."""
         ids = "" if self.bad in ([], [0]) else f", id {' and '.join(map(str, self.bad))}"
@@ -94,7 +99,7 @@ def consensus_table(view: WorldView) -> Table:
 
 def attack_table(view: WorldView) -> Table:
     header = ["Agents", "Kind", "Aggregator", "Seeds", "Other agents' reward (last quarter)", "Δ vs no attack (same aggregator)",
-              "", *view.measures, f"distance to {' and '.join(f'Agent {i + 1}' for i in view.bad or [0])}'s critic",
+              "", *view.measures, f"distance to {view.malicious_agents()}'s critic",
               "detection: first episode"]
     rows = []
     for n in view.sizes:
@@ -160,7 +165,7 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
         *report_head(f"Consensus and malicious agents in {', '.join(f'`{w}`' for w in view.worlds)}", results,
                      "{} episodes of up to {} steps",
                      f"; {' and '.join(map(str, view.sizes))} agents on the complete graph; episode schedule; the malicious "
-                     f"agent is {' and '.join(f'Agent {i + 1} (id {i})' for i in view.bad or [0])}."),
+                     f"agent is {view.malicious_agents(ids=True)}."),
         "Rewards and measures are over the last quarter of the episodes, once the agents have learned (see "
         "*Learning*). *Each agent alone* is the aggregator `none`: no consensus at all, every agent learns from its own reward.",
         "",

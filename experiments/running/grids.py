@@ -74,7 +74,7 @@ class Configuration:
     learner: str = "paper"  # navigation grid: the learner, and under ppo its copies of the world per round
     worlds: int = 1
     ppo: tuple[tuple[str, object], ...] = ()  # navigation grid under ppo: its settings that are not the defaults
-    malicious_agent: int = MALICIOUS_AGENT  # navigation grid: which agent a malicious mode makes malicious
+    malicious_agent: int = MALICIOUS_AGENT  # which agent a malicious mode makes malicious (other than 0: navigation)
 
     @property
     def agents(self) -> int:
@@ -106,7 +106,7 @@ class Configuration:
         return RunConfig(
             agents=self.agents, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
             reward=self.reward, n_norm=N_NORM, topology=self.topology,
-            malicious=[] if self.mode == "cooperative" else [f"{MALICIOUS_AGENT}:{self.mode}"],
+            malicious=[] if self.mode == "cooperative" else [f"{self.malicious_agent}:{self.mode}"],
             seed=self.seed, save_trajectories=True, transport=transport,
             learning=LearningConfig(schedule=self.schedule), aggregator=self.aggregator, trim=RESILIENCE_TRIM,
             round_timeout=ROUND_TIMEOUT if self.grid == "resilience" else None,
