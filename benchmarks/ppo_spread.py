@@ -23,6 +23,10 @@ Probes of what limits the learner (each leaves the training's numbers as they ar
   (the most probable action; a Box actor's mean), each scored like the training curve.
 * ``--reward-fit``: each round, how well agent 0's reward network (after its consensus round)
   predicts the reward it was fitted to on that round's samples: R^2, mean squared error, bias.
+* ``--scale-observations`` (VMAS, discrete actions): every agent's observation, and so the
+  state made of them, reaches the learners standardised per dimension, ``(o - mean) / std``, with
+  the mean and standard deviation of one uniform-random round (512 copies of 25 steps, VMAS seed
+  123) held fixed: what a running input normalisation converges to, without building one.
 * ``--malicious ID:KIND`` (repeatable), as ``swarm run``'s: for example every agent ``greedy``
   learns from its own reward (in simple_spread the team's, exactly) with no consensus, instead of
   the reward network's estimate of it.
@@ -99,9 +103,34 @@ def reward_fit_probe(log: list[dict]):
     PPOLearner.update = probed
 
 
+def scale_observations_probe() -> dict[str, list[float]]:
+    """Standardise VMAS simple_spread's observations with a uniform-random round's statistics, held
+    fixed (module docstring); returns them."""
+    import torch
+    import vmas
+
+    from environment.vmas import VmasWorld
+
+    env = vmas.make_env("simple_spread", num_envs=512, device="cpu", continuous_actions=False, seed=123, n_agents=3)
+    gen, seen, obs = torch.Generator().manual_seed(123), [], env.reset()
+    for _ in range(STEPS):
+        seen += [o.clone() for o in obs]
+        obs, *_ = env.step([torch.randint(0, 5, (512,), generator=gen) for _ in obs])
+    x = torch.cat(seen)
+    mean, std = x.mean(0), x.std(0, unbiased=False).clamp_min(1e-3)
+    take = VmasWorld._take
+    VmasWorld._take = lambda self, observations: take(self, [(o - mean) / std for o in observations])
+    return {"mean": mean.tolist(), "std": std.tolist()}
+
+
 def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, aggregator: str, ppo: dict | None = None,
-            every: int = 10, evaluate_every: int = 0, reward_fit: bool = False, malicious: list[str] | None = None) -> dict:
+            every: int = 10, evaluate_every: int = 0, reward_fit: bool = False, malicious: list[str] | None = None,
+            scale_observations: bool = False) -> dict:
     import yardsticks
+
+    if scale_observations and (env != "vmas:simple_spread" or continuous):
+        raise SystemExit("error: --scale-observations: VMAS's simple_spread with discrete actions only")
+    scaled = scale_observations_probe() if scale_observations else None
 
     rounds = max(budget // (worlds * STEPS), 1)
     cfg = RunConfig(env=env, agents=3, steps=STEPS, episodes=rounds, learner="ppo", worlds=worlds, seed=seed,
@@ -165,6 +194,7 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
         **({"malicious": list(malicious)} if malicious else {}),
         **({"evaluations": evaluations} if evaluate_every else {}),
         **({"reward_fit": fits} if reward_fit else {}),
+        **({"observation_scale": scaled} if scaled else {}),
     }
 
 
@@ -180,11 +210,13 @@ def main() -> None:
     ap.add_argument("--evaluate-every", type=int, default=0, metavar="K",
                     help="every K rounds, the score of the actors sampling and acting greedily on fresh copies")
     ap.add_argument("--reward-fit", action="store_true", help="agent 0's reward network's fit (R^2) every round")
+    ap.add_argument("--scale-observations", action="store_true",
+                    help="VMAS: standardise the observations with a random round's statistics, held fixed")
     ap.add_argument("--malicious", action="append", default=[], metavar="ID:KIND", help="as swarm run's; repeatable")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     out = measure(a.env, a.budget, a.worlds, a.seed, a.continuous, a.aggregator, a.ppo, evaluate_every=a.evaluate_every,
-                  reward_fit=a.reward_fit, malicious=a.malicious)
+                  reward_fit=a.reward_fit, malicious=a.malicious, scale_observations=a.scale_observations)
     n = out["normalised_last_tenth"]
     print(f"{out['env']}: {out['budget_world_steps']} world steps in {out['wall_seconds']:.0f} s "
           f"({out['world_steps_per_second']:.0f} steps/s, {100 * out['fraction_in_world_step']:.1f} % in the world's step); "
