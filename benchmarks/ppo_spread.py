@@ -115,7 +115,7 @@ def scale_observations_probe() -> dict[str, list[float]]:
     gen, seen, obs = torch.Generator().manual_seed(123), [], env.reset()
     for _ in range(STEPS):
         seen += [o.clone() for o in obs]
-        obs, *_ = env.step([torch.randint(0, 5, (512,), generator=gen) for _ in obs])
+        obs, *_ = env.step([torch.randint(0, space.n, (512,), generator=gen) for space in env.action_space])
     x = torch.cat(seen)
     mean, std = x.mean(0), x.std(0, unbiased=False).clamp_min(1e-3)
     take = VmasWorld._take
