@@ -7,9 +7,11 @@ scenario's ``N`` (where it has one), its ``steps`` the scenario's ``max_cycles``
 config's ``env_options`` the scenario's other arguments (``local_ratio``, ...).
 
 What this module adds to any PettingZoo env (:mod:`environment.parallel`): the agents' positions
-and the landmarks for the pictures, and for ``simple_spread`` the scenario's own benchmark data as
-the episode's measures: the mean, over the steps, of each landmark's distance to its nearest agent
-(``landmark_distance``), and each agent's collisions (``collisions``); for
+and the landmarks for the pictures, and for ``simple_spread`` the episode's measures of the scenario's
+own ``benchmark_data``: the mean, over the steps, of each landmark's distance to its nearest agent
+(``landmark_distance``), and each agent's collisions (``collisions``), computed here from the world
+once a step with the scenario's formulas (so the same values; mpe2's own ``benchmark_data=True``
+computes them once per agent in Python and cost a quarter of the world's step); for
 ``simple_speaker_listener`` (a speaker that sees the goal and cannot move, a listener that moves
 and cannot see it: agents of different kinds, 3 and 11 values observed, Discrete(3) and
 Discrete(5)) and ``simple_reference``, the mean over the steps of each goal's distance, the agent
@@ -52,8 +54,6 @@ def factory(name: str, agents: int, max_steps: int, options: dict):
     kwargs = {"max_cycles": max_steps, "continuous_actions": False, **options}
     if "N" in raw and "N" not in options:
         kwargs["N"] = agents
-    if name == "simple_spread":
-        kwargs["benchmark_data"] = True
     unknown = sorted(set(kwargs) - set(raw))
     if unknown:
         raise EnvError(f"env mpe:{name}: env_options {unknown} are not arguments of the scenario ({', '.join(sorted(raw))})")
@@ -69,11 +69,23 @@ def _landmarks(env) -> np.ndarray:
 
 
 def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
-    """(mean distance of a landmark to its nearest agent, each agent's collisions) at this step."""
-    names = list(env.possible_agents)
-    data = [infos[a]["benchmark_data"] for a in names]  # (reward, collisions, sum of min distances, occupied)
-    landmarks = len(env.unwrapped.world.landmarks)
-    return float(data[0][2]) / landmarks, [int(d[1]) for d in data]
+    """(mean distance of a landmark to its nearest agent, each agent's collisions) at this step:
+    the scenario's ``benchmark_data`` (its sum of min distances, its collisions), by its formulas,
+    in its order of summation."""
+    world = env.unwrapped.world
+    agents = world.agents
+    pos = np.array([a.state.p_pos for a in agents])  # (N, 2)
+    marks = np.array([lm.state.p_pos for lm in world.landmarks]).reshape(-1, pos.shape[1])  # (L, 2)
+    gaps = np.sqrt(np.square(pos[None, :, :] - marks[:, None, :]).sum(axis=-1))  # (L, N)
+    min_dists = 0
+    for d in gaps.min(axis=1):
+        min_dists += float(d)
+    apart = np.sqrt(np.square(pos[:, None, :] - pos[None, :, :]).sum(axis=-1))  # (N, N)
+    sizes = np.array([a.size for a in agents])
+    hit = (apart < sizes[:, None] + sizes[None, :]) & ~np.eye(len(agents), dtype=bool)
+    collide = np.array([a.collide for a in agents])
+    collisions = (hit & collide[:, None]).sum(axis=1)
+    return min_dists / len(world.landmarks), [int(c) for c in collisions]
 
 
 def goal_measures(note: str = "") -> tuple[Measure, ...]:

@@ -132,6 +132,26 @@ def test_simple_spreads_measures_are_its_benchmark_data(swarm, tmp_path):
             assert all(0 <= int(r[8]) <= 3 * T for r in rows if r[0] == str(e))
 
 
+def test_simple_spreads_measures_equal_the_scenarios_own_benchmark_data():
+    """The measures are computed from the world, not by mpe2's benchmark_data=True (a quarter of its
+    step): the same sum of min distances, bit for bit, and the same collisions, at every step."""
+    import mpe2.simple_spread.simple_spread as scenario
+
+    from environment.mpe import _spread_step
+
+    rng, collisions = np.random.default_rng(1), 0
+    for n in (3, 5):
+        env = scenario.parallel_env(N=n, max_cycles=25, continuous_actions=False, benchmark_data=True)
+        for episode in range(8):
+            env.reset(seed=episode)
+            for _ in range(25):
+                infos = env.step({a: int(rng.integers(0, 5)) for a in env.possible_agents})[4]
+                data = [infos[a]["benchmark_data"] for a in env.possible_agents]  # (reward, collisions, min dists, occupied)
+                assert _spread_step(env, infos) == (float(data[0][2]) / n, [int(d[1]) for d in data])
+                collisions += sum(int(d[1]) for d in data)
+    assert collisions > 0  # the comparison saw agents collide
+
+
 def test_off_the_grid_the_adversarial_kind_learns_minus_the_others_reward():
     from agent.behaviours import AdversarySettings
     from agent.learner import Learner
