@@ -34,8 +34,8 @@ def test_commands_against_ended_runs_and_wrong_directories(clean):
 
 @pytest.mark.long
 def test_status_watch_follows_the_run_to_its_end(clean):
-    out = clean / "run"
-    proc = start("run", "--out", str(out), "--episodes", "8", *BUDGET)
+    out = clean / "run"  # 40 episodes: under load 8 could end before the status process had started
+    proc = start("run", "--out", str(out), "--episodes", "40", *BUDGET)
     try:
         wait_for_episodes(out, 1, AGENTS, proc)
         r = run("status", "--run", str(out), "--watch", "0.3", timeout=120)
