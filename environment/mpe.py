@@ -72,10 +72,8 @@ def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     """(mean distance of a landmark to its nearest agent, each agent's collisions) at this step:
     the scenario's ``benchmark_data`` (its sum of min distances, its collisions), by its formulas,
     in its order of summation."""
-    world = env.unwrapped.world
-    agents = world.agents
-    pos = np.array([a.state.p_pos for a in agents])  # (N, 2)
-    marks = np.array([lm.state.p_pos for lm in world.landmarks]).reshape(-1, pos.shape[1])  # (L, 2)
+    agents = env.unwrapped.world.agents
+    pos, marks = _agents(env), _landmarks(env)  # (N, 2), (L, 2)
     gaps = np.sqrt(np.square(pos[None, :, :] - marks[:, None, :]).sum(axis=-1))  # (L, N)
     min_dists = 0
     for d in gaps.min(axis=1):
@@ -85,7 +83,7 @@ def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     hit = (apart < sizes[:, None] + sizes[None, :]) & ~np.eye(len(agents), dtype=bool)
     collide = np.array([a.collide for a in agents])
     collisions = (hit & collide[:, None]).sum(axis=1)
-    return min_dists / len(world.landmarks), [int(c) for c in collisions]
+    return min_dists / len(marks), [int(c) for c in collisions]
 
 
 def goal_measures(note: str = "") -> tuple[Measure, ...]:
