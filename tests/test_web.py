@@ -142,8 +142,8 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
     from playwright.sync_api import sync_playwright
 
     out = clean / "live"
-    # (the page is done by episode 9 or so, also on a loaded machine: 20 leave it a margin)
-    args = ["--agents", "3", "--episodes", "20", "--steps", "15", "--seed", "4", "--no-progress"]
+    # (the page is done by episode 9 or so when idle; on a slow machine 20 episodes ended before its first injection)
+    args = ["--agents", "3", "--episodes", "40", "--steps", "15", "--seed", "4", "--no-progress"]
     proc = start("run", "--out", str(out), *args, "--web")
     try:
         url = Lines(proc.stdout).url(60)
