@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Optional
@@ -27,6 +28,11 @@ from runtime.waits import wait_until
 
 class ControlError(RuntimeError):
     """A command that cannot reach or be carried out by the run; the message is one line."""
+
+
+# Opening a session changes the process's working directory for a moment (the run's certificate
+# paths are relative to its coordinator's): one thread at a time (``swarm web`` opens them on many).
+_CWD = threading.Lock()
 
 
 def coordinator_alive(info: dict) -> bool:
@@ -103,12 +109,13 @@ class Connection:
         access = BusAccess(creds, info["hub"], embedded=info.get("embedded_hub", True),
                            base=Path(base) if base else None)
         try:
-            here = os.getcwd()
-            os.chdir(info.get("cwd") or here)  # relative certificate paths resolve as for the coordinator
-            try:
-                self.session = access.client()
-            finally:
-                os.chdir(here)
+            with _CWD:
+                here = os.getcwd()
+                os.chdir(info.get("cwd") or here)  # relative certificate paths resolve as for the coordinator
+                try:
+                    self.session = access.client()
+                finally:
+                    os.chdir(here)
         except zenoh.ZError as exc:
             # it may be ending while we connect: its bus closes after it has logged the end of the run
             if last_event(run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(info), 2.0):
@@ -125,7 +132,13 @@ class Connection:
 
     def ask(self, command: Command, timeout: float = 10.0) -> dict:
         """Send ``command`` to the coordinator; return its reply's data."""
-        answer = ask(self.session, self.sealer, self.key, command, timeout)
+        try:
+            answer = ask(self.session, self.sealer, self.key, command, timeout)
+        except zenoh.ZError as exc:  # its bus closes once it has logged the end of the run
+            if last_event(self.run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(self.info), 2.0):
+                raise self.ended() from None
+            why = (str(exc).splitlines() or [type(exc).__name__])[0]
+            raise ControlError(f"--run {self.run_dir}: the query to the coordinator failed ({why})") from None
         if answer is not None:
             if not answer.ok:
                 raise ControlError(answer.error)

@@ -210,7 +210,7 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
     finally:
         if proc.poll() is None:
             proc.kill()
-            proc.communicate()
+            print("the run's standard error:", proc.communicate()[1])  # shown if the test failed (the page's tracebacks)
     rows = file_rows(out, "episodes.csv")
     assert {r["behaviour"] for r in rows if r["agent"] == "1" and int(r["episode"]) >= at} == {"byzantine"}
     assert {r["behaviour"] for r in rows if r["agent"] == "1" and int(r["episode"]) < at} == {"cooperative"}
@@ -327,3 +327,41 @@ def test_the_view_follows_a_rewritten_run(tmp_path, swarm):
     update = view.poll()
     assert [e["episode"] for e in update["episodes"]] == [1] and update["completed"] == 2
     view.close()
+
+
+def test_a_fault_of_the_server_is_one_line_and_its_traceback_is_logged(tmp_path, swarm, monkeypatch, caplog):
+    """A control that fails for a reason of ours (not a refusal) answers 500 with one line naming the
+    exception, and logs its traceback; the page goes on serving."""
+    import uvicorn
+
+    from coordinator import control
+    from runtime.waits import wait_until
+    from webview.server import create_app
+
+    out = tmp_path / "run"
+    swarm.ok("run", *TINY, "--out", out)
+
+    def broken(*args, **kwargs):
+        raise KeyError("episode")
+
+    monkeypatch.setattr(control, "inject_behaviour", broken)
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(create_app(out, "t0k"), log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    try:
+        assert wait_until(lambda: server.started, 20)
+        base = f"http://127.0.0.1:{sock.getsockname()[1]}"
+        with caplog.at_level("ERROR", logger="swarm.web"):
+            code, reply = post(f"{base}/api/inject", {"agent": 0, "behaviour": "greedy"}, "t0k")
+        assert code == 500 and reply["ok"] is False
+        assert reply["error"] == ("error: inject failed on the server (KeyError: 'episode'); its traceback is on the "
+                                  "server's standard error")
+        assert any(r.exc_info and r.exc_info[0] is KeyError for r in caplog.records)
+        code, reply = post(f"{base}/api/rollout", {"mode": "sideways"}, "t0k")  # still serving
+        assert code == 400 and reply["error"].startswith("error: --mode: unknown rollout")
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        sock.close()

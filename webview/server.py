@@ -17,6 +17,7 @@ import asyncio
 import contextlib
 import hmac
 import json
+import logging
 import re
 import secrets
 import tempfile
@@ -36,6 +37,8 @@ from webview.state import RunView
 STATIC = Path(__file__).resolve().parent / "static"
 MAX_UPLOAD = 64 * 1024  # bytes: the largest topology file the page takes (ring-20 is 300)
 POLL = 0.2  # seconds between two looks at the run's files
+
+log = logging.getLogger("swarm.web")
 
 
 def plotly_js() -> Path:
@@ -232,6 +235,12 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
             message = await run_in_threadpool(action, body)
         except control.Refused as exc:
             return JSONResponse({"ok": False, "error": f"error: {exc}"}, 400)
+        except Exception as exc:  # a fault of ours: its traceback on the server's standard error, one line on the page
+            log.exception("swarm web: /api/%s failed", request.path_params["action"])
+            line = (str(exc).splitlines() or [""])[0]
+            return JSONResponse({"ok": False, "error": f"error: {request.path_params['action']} failed on the server "
+                                                        f"({type(exc).__name__}: {line}); its traceback is on the "
+                                                        "server's standard error"}, 500)
         hub.wake.set()
         return JSONResponse({"ok": True, "message": message})
 
