@@ -119,9 +119,11 @@ def _spread_episode(steps: list, agents: int) -> dict[str, list]:
     return {"landmark_distance": [distance] * agents, "collisions": collisions}
 
 
-def wrap(name: str, env, *, max_steps: int, seed: int) -> ParallelWorld:
-    """The scenario's env (of :func:`factory`) as a world, with its pictures and measures."""
+def wrap(name: str, env, *, max_steps: int, seed: int, timed: bool = False) -> ParallelWorld:
+    """The scenario's env (of :func:`factory`) as a world, with its pictures and measures (``timed``:
+    :class:`~environment.parallel.ParallelWorld`'s)."""
     spread, goals = name == "simple_spread", name in GOAL_SCENARIOS
     step, episode = (_spread_step, _spread_episode) if spread else (_goal_step, _goal_episode) if goals else (None, None)
     return ParallelWorld(f"mpe:{name}", env, seed=seed, max_steps=max_steps, measures=measures(name),
-                         positions=_agents, scenery=_landmarks, step_measures=step, episode_measures=episode)
+                         positions=_agents, scenery=_landmarks, step_measures=step, episode_measures=episode,
+                         timed=timed)

@@ -17,7 +17,7 @@ observation, another number of agents than the run's, an agent set that changes 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -42,17 +42,23 @@ class ParallelWorld:
 
     ``positions`` (the env -> (N, d) agents' positions) and ``scenery`` (-> (L, d) or None) feed the
     pictures; ``step_measures`` (env, infos -> per-step values) and ``episode_measures`` (their
-    steps -> the episode's values) are a world's own measures (:mod:`environment.mpe` has some)."""
+    steps -> the episode's values) are a world's own measures (:mod:`environment.mpe` has some).
+    ``timed``: the state ends with one more value, the episode's elapsed fraction t / max_steps
+    (the ``ppo`` learner's copies, :func:`timed_spaces`; docs/algorithm.md, "The time in the state")."""
 
     def __init__(self, name: str, env, *, seed: int, max_steps: int, measures: tuple[Measure, ...] = (),
                  positions: Callable | None = None, scenery: Callable | None = None,
-                 step_measures: Callable | None = None, episode_measures: Callable | None = None) -> None:
+                 step_measures: Callable | None = None, episode_measures: Callable | None = None,
+                 timed: bool = False) -> None:
         self.name, self.env, self.seed, self.max_steps = name, env, seed, max_steps
         self.names = list(env.possible_agents)
         self.measures = measures
         self._positions, self._scenery = positions, scenery
         self._step_measures, self._episode_measures = step_measures, episode_measures
         self.spaces, self._has_state = describe(name, env)
+        self.timed = timed
+        if timed:
+            self.spaces = timed_spaces(self.spaces)
         self._obs: np.ndarray | None = None
         self._steps: list = []
         self.t = 0
@@ -98,9 +104,12 @@ class ParallelWorld:
             state = np.concatenate([self._obs[i, :a.observation] for i, a in enumerate(self.spaces.unlike)])
         else:
             state = self._obs.reshape(-1)
-        if state.size != self.spaces.state:
-            raise EnvError(f"env {self.name}: its state has {state.size} values at step {self.t}, {self.spaces.state} after "
+        size = self.spaces.state - self.timed
+        if state.size != size:
+            raise EnvError(f"env {self.name}: its state has {state.size} values at step {self.t}, {size} after "
                            "reset; this tool's critics need a state of one size for the whole run")
+        if self.timed:
+            return np.append(state, np.float32(self.t / self.max_steps))
         return state
 
     def observations(self) -> np.ndarray:
@@ -173,6 +182,11 @@ def agent_space(name: str, agent: str, observation, action) -> AgentSpace:
         return AgentSpace(agent, obs, int(action.shape[0]), True, tuple(float(x) for x in action.low),
                           tuple(float(x) for x in action.high))
     raise EnvError(f"env {name}: agent {agent}'s action space {action} is neither Discrete(n) nor a Box(k)")
+
+
+def timed_spaces(spaces: Spaces) -> Spaces:
+    """The spaces of a world whose state ends with the episode's elapsed fraction (one more value)."""
+    return replace(spaces, state=spaces.state + 1)
 
 
 def describe(name: str, env) -> tuple[Spaces, bool]:

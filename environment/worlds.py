@@ -21,7 +21,7 @@ import re
 import numpy as np
 
 from environment.batch import BatchWorld, Copies
-from environment.parallel import ENV_STREAM, EnvError, ParallelWorld, checked, random_actions
+from environment.parallel import ENV_STREAM, EnvError, ParallelWorld, checked, random_actions, timed_spaces
 from environment.world import Measure, Spaces, World
 from runtime.threads import single_blas_thread
 
@@ -54,17 +54,18 @@ def _factory(env: str, options: dict):
     return lambda: make(**options)
 
 
-def _make(cfg):
-    """``(name, make env, wrap env -> world)`` of a run's PettingZoo world."""
+def _make(cfg, timed: bool = False):
+    """``(name, make env, wrap env -> world)`` of a run's PettingZoo world (``timed``: its state
+    ends with the episode's elapsed fraction, as the ``ppo`` learner's copies have it)."""
     if kind(cfg.env) == "mpe":
         from environment import mpe
 
         name = cfg.env[4:]
         options = {"continuous_actions": cfg.continuous_actions, **cfg.env_options}
         return cfg.env, mpe.factory(name, cfg.agents, cfg.steps, options), lambda env: mpe.wrap(
-            name, env, seed=cfg.seed, max_steps=cfg.steps)
+            name, env, seed=cfg.seed, max_steps=cfg.steps, timed=timed)
     return cfg.env, _factory(cfg.env, dict(cfg.env_options)), lambda env: ParallelWorld(
-        cfg.env, env, seed=cfg.seed, max_steps=cfg.steps)
+        cfg.env, env, seed=cfg.seed, max_steps=cfg.steps, timed=timed)
 
 
 def make_world(cfg) -> World:
@@ -93,7 +94,7 @@ def make_batch(cfg) -> BatchWorld:
         from environment.grid import make_world as grid
 
         return Copies([grid(cfg) for _ in range(cfg.worlds)], cfg.seed)
-    _, make, wrap = _make(cfg)
+    _, make, wrap = _make(cfg, timed=True)  # (the time in the state: docs/algorithm.md)
     return Copies([wrap(make()) for _ in range(cfg.worlds)], cfg.seed)
 
 
@@ -125,7 +126,10 @@ def spaces_of(cfg) -> Spaces:
         from environment.grid import N_ACTIONS
 
         return Spaces(agents=cfg.agents, actions=N_ACTIONS, observation=cfg.agents, state=cfg.agents, shared=True)
-    return _spaces(_key(cfg), cfg)
+    spaces = _spaces(_key(cfg), cfg)
+    if cfg.learner == "ppo" and kind(cfg.env) != "vmas":  # a VMAS world's state has the time already
+        return timed_spaces(spaces)
+    return spaces
 
 
 def names_of(cfg) -> tuple[str, ...]:

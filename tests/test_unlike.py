@@ -53,15 +53,16 @@ def test_each_agent_has_its_own_space_and_actor_the_critics_share_the_state():
         (1, "Discrete(5)"),
         (2, "Box(1)"),
     ]
-    assert (spaces.observation, spaces.state, spaces.continuous, spaces.actions, spaces.mixed) == (3, 4, True, 1, True)
+    # the state: the world's 4 values, then the elapsed fraction (the ppo learner's copies)
+    assert (spaces.observation, spaces.state, spaces.continuous, spaces.actions, spaces.mixed) == (3, 4 + 1, True, 1, True)
     assert spaces.of(2).low == (-1.0,) and spaces.of(2).high == (1.0,)
-    assert spaces_of(config("worlds:unlike_stateless")).state == 3 + 1 + 2  # every observation, in agent order
+    assert spaces_of(config("worlds:unlike_stateless")).state == 3 + 1 + 2 + 1  # every observation, in agent order
     cfg = config()
     weights = metropolis_weights(3, [(0, 1), (1, 2), (0, 2)])
     learners = [make_learner(cfg, weights, i, spaces) for i in range(3)]
     assert [(l.actor[0].in_features, l.actor[4].out_features) for l in learners] == [(3, 3), (1, 5), (2, 1)]
     assert [l.log_std is None for l in learners] == [True, True, False]
-    assert {l.critic[0].in_features for l in learners} == {l.reward_net[0].in_features for l in learners} == {4}
+    assert {l.critic[0].in_features for l in learners} == {l.reward_net[0].in_features for l in learners} == {5}
     # what consensus averages is alike in every agent: the same names and shapes
     shapes = [{k: v.shape for k, v in l.shared_params().items()} for l in learners]
     assert shapes[0] == shapes[1] == shapes[2]
@@ -86,9 +87,11 @@ def test_a_round_pads_the_observations_and_gives_each_agent_its_own_arrays(env):
     assert mine[1].actions.dtype == np.int64 and mine[1].actions.max() <= 4
     assert mine[2].actions.dtype == np.float64 and mine[2].actions.shape == (T, B, 1)
     if env == "worlds:unlike_stateless":  # the state is every agent's own observation, unpadded, in agent order
-        np.testing.assert_array_equal(played.states, np.concatenate([t.observations for t in mine], axis=-1))
+        np.testing.assert_array_equal(played.states[..., :-1], np.concatenate([t.observations for t in mine], axis=-1))
     else:
-        assert played.states.shape == (T + 1, B, 4)
+        assert played.states.shape == (T + 1, B, 4 + 1)
+    # then the episode's elapsed fraction t / steps (a copy that ended keeps its last state)
+    np.testing.assert_array_equal(played.states[:, 0, -1], np.arange(T + 1, dtype=np.float32) / cfg.steps)
     joint = joint_actions(spaces, [own_actions(spaces, played.actions[0], i) for i in range(3)])
     np.testing.assert_array_equal(joint, played.actions[0])
 

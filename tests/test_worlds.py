@@ -42,7 +42,8 @@ def test_a_world_of_mpe_gives_its_spaces_state_and_positions():
 
     from environment.worlds import make_world, spaces_of
 
-    cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False)
+    cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
+                          learner="paper")
     spaces = spaces_of(cfg)
     assert (spaces.agents, spaces.actions, spaces.observation, spaces.state, spaces.shared) == (3, 5, 18, 54, False)
     world = make_world(cfg)
@@ -54,6 +55,30 @@ def test_a_world_of_mpe_gives_its_spaces_state_and_positions():
         np.testing.assert_array_equal(a, b)
     world.reset(1)
     assert not np.array_equal(first[1], world.agent_positions())
+
+
+def test_the_ppo_learners_copies_of_a_pettingzoo_world_have_the_time_in_their_state():
+    """Under ppo the state of an mpe (or any PettingZoo) world ends with t / steps, as a VMAS
+    world's does; the paper learner's state is the world's own."""
+    from types import SimpleNamespace
+
+    from environment.worlds import make_batch, make_world, spaces_of
+
+    cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
+                          learner="ppo", worlds=2)
+    assert spaces_of(cfg).state == 54 + 1
+    batch, alone = make_batch(cfg), make_world(SimpleNamespace(**{**vars(cfg), "learner": "paper"}))
+    batch.reset(0)
+    for t in range(25):
+        state = batch.state()
+        assert state.shape == (2, 55) and state.dtype == np.float32
+        np.testing.assert_array_equal(state[:, -1], np.float32(t / 25))
+        batch.step(np.zeros((2, 3), dtype=np.int64), np.ones(2, dtype=bool))
+    np.testing.assert_array_equal(batch.state()[:, -1], np.float32(1.0))
+    # the rest of the state is the world's own
+    batch.worlds[0].reset_seeded(7)
+    alone.reset_seeded(7)
+    np.testing.assert_array_equal(batch.worlds[0].state()[:-1], alone.state())
 
 
 def runs(tmp_path: Path, name: str, args: list[str], swarm_rollout: str, inproc_rollout: str) -> tuple[Path, Path]:
