@@ -126,10 +126,13 @@ def spaces_of(cfg) -> Spaces:
         from environment.grid import N_ACTIONS
 
         return Spaces(agents=cfg.agents, actions=N_ACTIONS, observation=cfg.agents, state=cfg.agents, shared=True)
-    spaces = _spaces(_key(cfg), cfg)
-    if cfg.learner == "ppo" and kind(cfg.env) != "vmas":  # a VMAS world's state has the time already
-        return timed_spaces(spaces)
-    return spaces
+    return _as_played(cfg, _spaces(_key(cfg), cfg))
+
+
+def _as_played(cfg, spaces: Spaces) -> Spaces:
+    """A PettingZoo world's spaces as the run plays it: the ``ppo`` learner's copies end their state
+    with the elapsed fraction (:func:`make_batch`; a VMAS world's state has it already)."""
+    return timed_spaces(spaces) if cfg.learner == "ppo" and kind(cfg.env) != "vmas" else spaces
 
 
 def names_of(cfg) -> tuple[str, ...]:
@@ -171,7 +174,7 @@ def check(cfg) -> Spaces:
             world.step(random_actions(world.spaces, rng, 2), np.ones(2, dtype=bool))
         return world.spaces
     name, make, _ = _make(cfg)
-    return checked(name, make, cfg.agents, cfg.steps, probe=True)
+    return _as_played(cfg, checked(name, make, cfg.agents, cfg.steps, probe=True))
 
 
 __all__ = ["ENV_STREAM", "EnvError", "check", "kind", "make_batch", "make_world", "measures_of", "names_of", "play_world",

@@ -288,3 +288,20 @@ def test_the_navigation_grid_and_its_report(tmp_path):
 
     small = GridArguments.resolve(grid="navigation", quick=True, agents=3, transport="inproc")
     assert {c.aggregator for c in small.configurations()} == {"none", "metropolis"}
+
+
+def test_the_checks_before_a_ppo_run_size_its_networks_with_the_time(tmp_path):
+    """A faulty agent's parameters for a ppo run on mpe are checked against networks of the state
+    the run plays (the world's 54 values and the time): 55 inputs pass, 54 are refused."""
+    from agent.behaviours import shared_shapes
+    from config import RunConfig
+
+    def cfg(inputs: int) -> RunConfig:
+        path = tmp_path / f"faulty-{inputs}.npz"
+        np.savez(path, **{k: np.zeros(s, np.float32) for k, s in shared_shapes(inputs, 64, True).items()})
+        return RunConfig(env="mpe:simple_spread", agents=3, steps=25, episodes=1, learner="ppo", worlds=2,
+                         malicious=["0:faulty"], faulty_params=str(path))
+
+    cfg(55).check_world()
+    with pytest.raises(ValueError, match="faulty_params"):
+        cfg(54).check_world()
