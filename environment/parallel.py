@@ -4,10 +4,12 @@ The env's agents (``possible_agents``, in that order) are agents 0..N-1. Each ac
 observation, a flattened ``Box``; its action space is ``Discrete`` or a bounded ``Box`` (the
 ``ppo`` learner's Gaussian actor; actions are clipped to it); the critics and reward
 networks see ``env.state()`` where the env has one, else every agent's observation concatenated
-in agent order. Episode ``e`` starts with ``env.reset(seed=...)`` of a seed drawn from the run's
-seed and ``e``, so a world has no random state to checkpoint and an episode replays exactly after
-a recovery. The episode ends when every agent is terminated or truncated at once, or after the
-run's ``steps``; an env whose agent set changes within an episode is refused.
+in agent order, and under the ``ppo`` learner then the episode's elapsed fraction t / steps
+(``timed``; docs/algorithm.md, "The time in the state"). Episode ``e`` starts with
+``env.reset(seed=...)`` of a seed drawn from the run's seed and ``e``, so a world has no random
+state to checkpoint and an episode replays exactly after a recovery. The episode ends when every
+agent is terminated or truncated at once, or after the run's ``steps``; an env whose agent set
+changes within an episode is refused.
 
 :func:`checked` refuses, with one line naming the env and the reason, what the tool cannot run:
 a factory that does not give a ``ParallelEnv``, an action space neither ``Discrete`` nor a bounded ``Box``, a non-``Box``

@@ -17,7 +17,7 @@ here (0.9 s for 512 copies, against 1 ms for all of them at once), so a copy's s
 What every agent is given: its own observation; the world's state is every agent's observation
 concatenated in agent order (VMAS has no global state), then the episode's elapsed fraction
 t / steps: the ppo learner does not bootstrap at the step budget, so its critic's target depends
-on the steps left, which no VMAS observation holds (docs/algorithm.md, "The time in VMAS's state").
+on the steps left, which no VMAS observation holds (docs/algorithm.md, "The time in the state").
 Positions are the agents' ``state.pos``;
 the pictures show copy 0 and its landmarks. ``vmas:simple_spread`` also measures, like
 ``mpe:simple_spread``, the mean over the steps of each landmark's distance to its nearest agent;

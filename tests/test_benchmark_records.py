@@ -1,0 +1,31 @@
+"""docs/benchmarks.md's side-by-side tables are rebuilt from their committed records
+(``benchmarks/side_by_side.py`` on docs/benchmarks/mpe2-2m/): every line the script prints is in the page."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+@pytest.mark.parametrize("ours", ["ours", "ours-t"])
+def test_the_side_by_side_tables_are_the_records_own(ours, capsys):
+    import side_by_side
+
+    side_by_side.main(["--dir", str(ROOT / "docs/benchmarks/mpe2-2m"), "--ours", ours])
+    page = (ROOT / "docs/benchmarks.md").read_text()
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
+    assert len(lines) >= 5
+    missing = [line for line in lines if line not in page]
+    assert not missing, f"docs/benchmarks.md lacks these lines of benchmarks/side_by_side.py --ours {ours}: {missing}"
+
+
+def test_a_directory_without_records_is_one_line(tmp_path):
+    import side_by_side
+
+    with pytest.raises(SystemExit, match="no seed with both"):
+        side_by_side.main(["--dir", str(tmp_path)])
