@@ -60,20 +60,21 @@ def factory(name: str, agents: int, max_steps: int, options: dict):
     return lambda: module.parallel_env(**kwargs)
 
 
-def _agents(env) -> np.ndarray:
-    return np.array([a.state.p_pos for a in env.unwrapped.world.agents], dtype=np.float64)
+def _agents(env, world=None) -> np.ndarray:
+    return np.array([a.state.p_pos for a in (world or env.unwrapped.world).agents], dtype=np.float64)
 
 
-def _landmarks(env) -> np.ndarray:
-    return np.array([lm.state.p_pos for lm in env.unwrapped.world.landmarks], dtype=np.float64).reshape(-1, 2)
+def _landmarks(env, world=None) -> np.ndarray:
+    return np.array([lm.state.p_pos for lm in (world or env.unwrapped.world).landmarks], dtype=np.float64).reshape(-1, 2)
 
 
 def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     """(mean distance of a landmark to its nearest agent, each agent's collisions) at this step:
     the scenario's ``benchmark_data`` (its sum of min distances, its collisions), by its formulas,
     in its order of summation."""
-    agents = env.unwrapped.world.agents
-    pos, marks = _agents(env), _landmarks(env)  # (N, 2), (L, 2)
+    world = env.unwrapped.world  # (once: every attribute of a wrapped env is a walk through its wrappers)
+    agents = world.agents
+    pos, marks = _agents(env, world), _landmarks(env, world)  # (N, 2), (L, 2)
     gaps = np.sqrt(np.square(pos[None, :, :] - marks[:, None, :]).sum(axis=-1))  # (L, N)
     min_dists = 0
     for d in gaps.min(axis=1):
@@ -126,4 +127,4 @@ def wrap(name: str, env, *, max_steps: int, seed: int, timed: bool = False) -> P
     step, episode = (_spread_step, _spread_episode) if spread else (_goal_step, _goal_episode) if goals else (None, None)
     return ParallelWorld(f"mpe:{name}", env, seed=seed, max_steps=max_steps, measures=measures(name),
                          positions=_agents, scenery=_landmarks, step_measures=step, episode_measures=episode,
-                         timed=timed)
+                         timed=timed, state_is_observations=True)

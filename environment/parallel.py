@@ -46,12 +46,16 @@ class ParallelWorld:
     pictures; ``step_measures`` (env, infos -> per-step values) and ``episode_measures`` (their
     steps -> the episode's values) are a world's own measures (:mod:`environment.mpe` has some).
     ``timed``: the state ends with one more value, the episode's elapsed fraction t / max_steps
-    (the ``ppo`` learner's copies, :func:`timed_spaces`; docs/algorithm.md, "The time in the state")."""
+    (the ``ppo`` learner's copies, :func:`timed_spaces`; docs/algorithm.md, "The time in the state").
+    ``state_is_observations``: the env's ``state()`` is its agents' observations concatenated in
+    ``possible_agents`` order, as the step has just returned them (mpe2's is): the state is made
+    from those instead of asking the env to compute them again, but after an episode's last step,
+    whose observations are not kept."""
 
     def __init__(self, name: str, env, *, seed: int, max_steps: int, measures: tuple[Measure, ...] = (),
                  positions: Callable | None = None, scenery: Callable | None = None,
                  step_measures: Callable | None = None, episode_measures: Callable | None = None,
-                 timed: bool = False) -> None:
+                 timed: bool = False, state_is_observations: bool = False) -> None:
         self.name, self.env, self.seed, self.max_steps = name, env, seed, max_steps
         self.names = list(env.possible_agents)
         self.measures = measures
@@ -59,6 +63,8 @@ class ParallelWorld:
         self._step_measures, self._episode_measures = step_measures, episode_measures
         self.spaces, self._has_state = describe(name, env)
         self.timed = timed
+        self._state_is_observations = state_is_observations
+        self._fresh = False  # self._obs are the observations of the world as it is now
         if timed:
             self.spaces = timed_spaces(self.spaces)
         self._obs: np.ndarray | None = None
@@ -74,6 +80,7 @@ class ParallelWorld:
         self._check_agents(obs, "after reset")
         self.t = 0
         self._obs = self._stack(obs)
+        self._fresh = True
         self._steps = []
 
     def _stack(self, obs: dict) -> np.ndarray:
@@ -100,7 +107,7 @@ class ParallelWorld:
                            "this tool runs envs whose agents all stay for the whole episode")
 
     def state(self) -> np.ndarray:
-        if self._has_state:
+        if self._has_state and not (self._state_is_observations and self._fresh):
             state = np.asarray(self.env.state(), dtype=np.float32).reshape(-1)
         elif self.spaces.unlike:  # every agent's own observation, unpadded, in agent order
             state = np.concatenate([self._obs[i, :a.observation] for i, a in enumerate(self.spaces.unlike)])
@@ -133,7 +140,8 @@ class ParallelWorld:
         if any(done) and not all(done):
             raise EnvError(f"env {self.name}: agents {[a for a, d in zip(self.names, done) if d]} left at step {self.t} "
                            "while others went on; this tool runs envs whose agents all stay for the whole episode")
-        if not all(done):
+        self._fresh = not all(done)
+        if self._fresh:
             self._check_agents(obs, f"at step {self.t}")
             self._obs = self._stack(obs)
         if self._step_measures is not None:

@@ -305,3 +305,26 @@ def test_the_checks_before_a_ppo_run_size_its_networks_with_the_time(tmp_path):
     cfg(55).check_world()
     with pytest.raises(ValueError, match="faulty_params"):
         cfg(54).check_world()
+
+
+@pytest.mark.parametrize("name,agents", [("simple_spread", 3), ("simple_speaker_listener", 2)])
+def test_an_mpe_worlds_state_is_mpe2s_own_at_every_step(name, agents):
+    """The state an mpe world gives (made from the step's observations) equals mpe2's ``state()``
+    to the bit at every step, the last included, with and without the time."""
+    from environment import mpe
+    from environment.parallel import random_actions
+
+    for timed in (False, True):
+        world = mpe.wrap(name, mpe.factory(name, agents, 25, {})(), max_steps=25, seed=1, timed=timed)
+        rng = np.random.default_rng(0)
+        for episode in range(3):
+            world.reset(episode)
+            for t in range(26):
+                want = np.asarray(world.env.state(), dtype=np.float32)
+                if timed:
+                    want = np.append(want, np.float32(t / 25))
+                got = world.state()
+                assert got.dtype == np.float32
+                np.testing.assert_array_equal(got, want)
+                if t < 25:
+                    world.step(random_actions(world.spaces, rng))
