@@ -116,14 +116,18 @@ class Connection:
                     self.session = access.client()
                 finally:
                     os.chdir(here)
-        except zenoh.ZError as exc:
-            # it may be ending while we connect: its bus closes after it has logged the end of the run
-            if last_event(run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(info), 2.0):
+        except zenoh.ZError as exc:  # it may be ending while we connect
+            if self._ending():
                 raise self.ended() from None
             raise ControlError(
                 f"--run {run_dir}: cannot reach the run's bus at {info['hub']} ({str(exc).splitlines()[0]})"
             ) from None
         self.sealer = Sealer(creds, incarnation=time.time_ns())
+
+    def _ending(self) -> bool:
+        """Whether the run has ended or is ending: its bus closes after it has logged the end of the
+        run, and its coordinator is gone within moments."""
+        return last_event(self.run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(self.info), 2.0)
 
     def ended(self) -> ControlError:
         done = (Path(self.run_dir) / "summary.json").exists() or last_event(self.run_dir) == "finish"
@@ -134,8 +138,8 @@ class Connection:
         """Send ``command`` to the coordinator; return its reply's data."""
         try:
             answer = ask(self.session, self.sealer, self.key, command, timeout)
-        except zenoh.ZError as exc:  # its bus closes once it has logged the end of the run
-            if last_event(self.run_dir) in ENDINGS or wait_until(lambda: not coordinator_alive(self.info), 2.0):
+        except zenoh.ZError as exc:  # it may have ended while we asked
+            if self._ending():
                 raise self.ended() from None
             why = (str(exc).splitlines() or [type(exc).__name__])[0]
             raise ControlError(f"--run {self.run_dir}: the query to the coordinator failed ({why})") from None

@@ -60,12 +60,17 @@ def factory(name: str, agents: int, max_steps: int, options: dict):
     return lambda: module.parallel_env(**kwargs)
 
 
-def _agents(env, world=None) -> np.ndarray:
-    return np.array([a.state.p_pos for a in (world or env.unwrapped.world).agents], dtype=np.float64)
+def _positions(bodies) -> np.ndarray:
+    """(K, 2) float64: the positions of a world's agents or landmarks."""
+    return np.array([b.state.p_pos for b in bodies], dtype=np.float64).reshape(-1, 2)
 
 
-def _landmarks(env, world=None) -> np.ndarray:
-    return np.array([lm.state.p_pos for lm in (world or env.unwrapped.world).landmarks], dtype=np.float64).reshape(-1, 2)
+def _agents(env) -> np.ndarray:
+    return _positions(env.unwrapped.world.agents)
+
+
+def _landmarks(env) -> np.ndarray:
+    return _positions(env.unwrapped.world.landmarks)
 
 
 def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
@@ -74,7 +79,7 @@ def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     in its order of summation."""
     world = env.unwrapped.world  # (once: every attribute of a wrapped env is a walk through its wrappers)
     agents = world.agents
-    pos, marks = _agents(env, world), _landmarks(env, world)  # (N, 2), (L, 2)
+    pos, marks = _positions(agents), _positions(world.landmarks)  # (N, 2), (L, 2)
     gaps = np.sqrt(np.square(pos[None, :, :] - marks[:, None, :]).sum(axis=-1))  # (L, N)
     min_dists = 0
     for d in gaps.min(axis=1):
