@@ -21,6 +21,8 @@ to bring to a landmark from it (``goal_distance``).
 from __future__ import annotations
 
 import numpy as np
+from gymnasium import spaces as gym_spaces
+from pettingzoo import ParallelEnv
 
 from environment.parallel import EnvError, ParallelWorld
 from environment.world import Measure
@@ -57,7 +59,77 @@ def factory(name: str, agents: int, max_steps: int, options: dict):
     unknown = sorted(set(kwargs) - set(raw))
     if unknown:
         raise EnvError(f"env mpe:{name}: env_options {unknown} are not arguments of the scenario ({', '.join(sorted(raw))})")
-    return lambda: module.parallel_env(**kwargs)
+    return lambda: CycledEnv(module.raw_env(**kwargs))
+
+
+class CycledEnv(ParallelEnv):
+    """An mpe2 scenario's own (AEC) env stepped as a ``ParallelEnv``: what mpe2's ``parallel_env``
+    gives (PettingZoo's ``aec_to_parallel`` over its action-check and order-enforcing wrappers), the
+    same observations, rewards, ends, infos and state to the bit (tests/test_worlds.py, every
+    scenario), without two costs of that conversion: at every agent's turn it asks for the agent's
+    observation (``last()``) and throws it away, and every attribute it reads walks the wrappers.
+    Together they were about 40 % of the world's step (docs/benchmarks.md). The wrappers' checks are
+    kept: a Discrete action must be an int in range (else AssertionError, as theirs), a Box action
+    outside its bounds is clipped to them."""
+
+    def __init__(self, raw) -> None:
+        self.aec_env = raw
+        self.possible_agents = list(raw.possible_agents)
+        self.metadata, self.render_mode = raw.metadata, raw.render_mode
+        self._actions = {a: raw.action_space(a) for a in self.possible_agents}
+        self._counts = {a: int(s.n) for a, s in self._actions.items() if isinstance(s, gym_spaces.Discrete)}
+        self.agents: list = []
+
+    def observation_space(self, agent):
+        return self.aec_env.observation_space(agent)
+
+    def action_space(self, agent):
+        return self._actions[agent]
+
+    @property
+    def unwrapped(self):
+        return self.aec_env
+
+    def state(self) -> np.ndarray:
+        return self.aec_env.state()
+
+    def render(self):
+        return self.aec_env.render()
+
+    def close(self) -> None:
+        self.aec_env.close()
+
+    def reset(self, seed=None, options=None):
+        env = self.aec_env
+        env.reset(seed=seed, options=options)
+        self.agents = env.agents[:]
+        obs = {a: env.observe(a) for a in env.agents if not (env.terminations[a] or env.truncations[a])}
+        return obs, dict(env.infos)
+
+    def step(self, actions: dict):
+        env = self.aec_env
+        rewards = dict.fromkeys(env.agents, 0)  # (summed over the agents' turns, as the conversion does)
+        for agent in env.agents:
+            if agent != env.agent_selection:
+                raise AssertionError(f"expected agent {agent} got agent {env.agent_selection}: the agents step in a cycle")
+            env.step(self._valid(agent, actions[agent]))
+            for other in env.agents:
+                rewards[other] += env.rewards[other]
+        ends = dict(env.terminations), dict(env.truncations), dict(env.infos)
+        obs = {a: env.observe(a) for a in env.agents}
+        while env.agents and (env.terminations[env.agent_selection] or env.truncations[env.agent_selection]):
+            env.step(None)  # (the episode's end: the agents leave)
+        self.agents = env.agents
+        return obs, rewards, *ends
+
+    def _valid(self, agent, action):
+        n = self._counts.get(agent)
+        if n is not None:
+            if not (isinstance(action, int | np.integer) and 0 <= action < n):
+                raise AssertionError(f"action {action!r} of agent {agent} is not in its action space Discrete({n})")
+            return action
+        space = self._actions[agent]
+        return action if space.contains(action) else np.clip(np.asarray(action), space.low, space.high)
 
 
 def _positions(bodies) -> np.ndarray:

@@ -328,3 +328,61 @@ def test_an_mpe_worlds_state_is_mpe2s_own_at_every_step(name, agents):
                 np.testing.assert_array_equal(got, want)
                 if t < 25:
                     world.step(random_actions(world.spaces, rng))
+
+
+def _scenarios() -> list[str]:
+    from mpe2.all_modules import mpe_environments
+
+    return sorted({k.split("/", 1)[1].rsplit("_v", 1)[0] for k in mpe_environments})
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_every_mpe_scenario_steps_as_mpe2s_parallel_env_does(continuous):
+    """``mpe.CycledEnv`` (the scenario's own env stepped without PettingZoo's conversion) gives what
+    mpe2's ``parallel_env`` gives: observations, rewards (and their types), ends, infos, state and
+    agents, to the bit, over whole episodes of random actions of every scenario."""
+    from environment import mpe
+
+    for name in _scenarios():
+        module = mpe._module(name)
+        kwargs = {"max_cycles": 8, "continuous_actions": continuous}
+        theirs, ours = module.parallel_env(**kwargs), mpe.CycledEnv(module.raw_env(**kwargs))
+        rng = np.random.default_rng(0)
+        for episode in range(2):
+            got, want = ours.reset(seed=episode), theirs.reset(seed=episode)
+            for _ in range(9):
+                assert list(got[0]) == list(want[0]) and got[1] == want[1], name
+                for a in want[0]:
+                    np.testing.assert_array_equal(got[0][a], want[0][a])
+                np.testing.assert_array_equal(ours.state(), theirs.state())
+                assert ours.agents == theirs.agents, name
+                if not theirs.agents:
+                    break
+                actions = {}
+                for a in theirs.agents:
+                    space = theirs.action_space(a)
+                    actions[a] = (rng.uniform(space.low, space.high).astype(space.dtype) if continuous
+                                  else int(rng.integers(space.n)))
+                got, want = ours.step(actions), theirs.step(actions)
+                for i in (1, 2, 3, 4):
+                    assert got[i] == want[i], (name, i)
+                assert [type(r) for r in got[1].values()] == [type(r) for r in want[1].values()], name
+            assert not theirs.agents and not ours.agents, name
+
+
+def test_an_mpe_worlds_action_outside_its_space_is_refused_or_clipped():
+    from environment import mpe
+
+    env = mpe.factory("simple_spread", 3, 25, {})()
+    env.reset(seed=0)
+    with pytest.raises(AssertionError, match=r"agent_0 is not in its action space Discrete\(5\)"):
+        env.step({a: 5 for a in env.possible_agents})
+    box = mpe.factory("simple_spread", 3, 25, {"continuous_actions": True})()
+    box.reset(seed=0)
+    wide = {a: np.full(5, 3.0, dtype=np.float32) for a in box.possible_agents}
+    clipped = mpe.CycledEnv(mpe._module("simple_spread").raw_env(max_cycles=25, continuous_actions=True))
+    clipped.reset(seed=0)
+    got = box.step(wide)
+    want = clipped.step({a: np.ones(5, dtype=np.float32) for a in box.possible_agents})
+    for a in box.possible_agents:
+        np.testing.assert_array_equal(got[0][a], want[0][a])
