@@ -24,6 +24,10 @@ the pictures show copy 0 and its landmarks. ``vmas:simple_spread`` also measures
 ``vmas:simple_speaker_listener`` and ``vmas:simple_reference``, like their MPE versions, the mean
 over the steps of each goal's distance (an agent to its goal landmark).
 
+``vmas:simple_speaker_listener`` is VMAS's scenario with the goal drawn per copy, where VMAS draws
+one for the whole batch (:mod:`environment.vmas_goals`; ``env_options`` ``{"shared_goal": true}``
+for VMAS's own).
+
 Agents of different kinds (simple_speaker_listener's speaker, 3 values observed and
 Discrete(27) actions with VMAS's discrete communication, and listener, 11 values and
 Discrete(9)) each get their own space (:class:`environment.world.Spaces`' ``unlike``).
@@ -76,6 +80,14 @@ def _takes_n_agents(name: str) -> bool:
         return True
 
 
+def _scenario(name: str):
+    """What VMAS is asked to make for ``vmas:NAME``: its own scenario, but simple_speaker_listener's
+    with a goal of its own in every copy (:mod:`environment.vmas_goals`)."""
+    from environment import vmas_goals
+
+    return vmas_goals.SpeakerListener() if name in vmas_goals.SCENARIOS else name
+
+
 class VmasWorld:
     """A VMAS scenario of B copies behind :class:`environment.batch.BatchWorld`."""
 
@@ -92,7 +104,7 @@ class VmasWorld:
         if _takes_n_agents(name):  # (a scenario of fixed agents, simple_speaker_listener's two, takes none)
             kwargs.setdefault("n_agents", agents)
         try:
-            self.env = vmas.make_env(name, num_envs=copies, device="cpu", continuous_actions=continuous, seed=seed, **kwargs)
+            self.env = vmas.make_env(_scenario(name), num_envs=copies, device="cpu", continuous_actions=continuous, seed=seed, **kwargs)
         except Exception as exc:  # noqa: BLE001 - the scenario's own code
             raise EnvError(f"env vmas:{name}: VMAS could not make it ({type(exc).__name__}: "
                            f"{str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
@@ -197,6 +209,8 @@ class VmasWorld:
 
     def _goal_distance(self) -> np.ndarray:
         """(B,): the mean over the goals of the distance between each goal's agent and its landmark."""
+        if hasattr(self.env.scenario, "goal_distance"):  # (a goal per copy: environment/vmas_goals.py)
+            return self.env.scenario.goal_distance().detach().numpy().astype(np.float64)
         d = [np.linalg.norm((a.goal_a.state.pos - a.goal_b.state.pos).detach().numpy().astype(np.float64), axis=-1)
              for a in self.env.agents if getattr(a, "goal_a", None) is not None and getattr(a, "goal_b", None) is not None]
         return np.mean(d, axis=0) if d else np.zeros(self.copies)
