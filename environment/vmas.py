@@ -104,7 +104,8 @@ class VmasWorld:
         if _takes_n_agents(name):  # (a scenario of fixed agents, simple_speaker_listener's two, takes none)
             kwargs.setdefault("n_agents", agents)
         try:
-            self.env = vmas.make_env(_scenario(name), num_envs=copies, device="cpu", continuous_actions=continuous, seed=seed, **kwargs)
+            self.env = vmas.make_env(_scenario(name), num_envs=copies, device="cpu", continuous_actions=continuous, seed=seed,
+                                     **kwargs)
         except Exception as exc:  # noqa: BLE001 - the scenario's own code
             raise EnvError(f"env vmas:{name}: VMAS could not make it ({type(exc).__name__}: "
                            f"{str(exc).splitlines()[0][:200] if str(exc) else ''})") from None

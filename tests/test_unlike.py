@@ -309,6 +309,55 @@ def test_vmas_speaker_listener_has_its_agents_spaces():
     assert [a.describe_actions() for a in box.unlike] == ["Box(5)", "Box(2)"] and box.actions == 5
 
 
+def _speaker_listener(copies: int, **options):
+    import vmas
+
+    from environment.vmas_goals import SpeakerListener
+
+    return vmas.make_env(SpeakerListener(), num_envs=copies, device="cpu", continuous_actions=False, seed=3, **options)
+
+
+def _play(env, rounds: int = 2, steps: int = 6) -> list:
+    import torch
+
+    g, out = torch.Generator().manual_seed(0), []
+    for r in range(rounds):
+        out.append([o.clone() for o in env.reset(seed=r)])
+        for _ in range(steps):
+            obs, rewards, _, _ = env.step([torch.randint(0, 27, (env.num_envs,), generator=g),
+                                          torch.randint(0, 9, (env.num_envs,), generator=g)])
+            out.append([o.clone() for o in (*obs, *rewards)])
+    return out
+
+
+def test_vmas_speaker_listener_draws_a_goal_per_copy_and_vmas_own_on_request():
+    """Every copy has its own goal: the speaker sees its copy's goal colour and both agents get -2 x
+    the listener's distance to that copy's goal landmark; ``shared_goal`` gives VMAS's scenario
+    (one goal for the whole batch) to the bit."""
+    vmas = pytest.importorskip("vmas")
+    import torch
+
+    env = _speaker_listener(64)
+    for r in range(2):
+        obs = env.reset(seed=r)
+        goal, marks = env.scenario.goal, env.world.landmarks
+        assert len(set(goal.tolist())) == 3  # (64 copies: all three landmarks are someone's goal)
+        assert torch.equal(obs[0], torch.stack([lm.color for lm in marks])[goal])
+        _, rewards, _, _ = env.step([torch.zeros(64, dtype=torch.long), torch.full((64,), 5)])
+        target = torch.stack([lm.state.pos for lm in marks], dim=1)[torch.arange(64), goal]
+        want = -2 * torch.linalg.vector_norm(env.agents[1].state.pos - target, dim=-1)
+        for reward in rewards:
+            torch.testing.assert_close(reward, want)
+    before = env.scenario.goal.clone()
+    env.reset_at(5)  # (one copy alone: only its goal is drawn again)
+    assert torch.equal(torch.cat([before[:5], before[6:]]), torch.cat([env.scenario.goal[:5], env.scenario.goal[6:]]))
+
+    theirs = vmas.make_env("simple_speaker_listener", num_envs=8, device="cpu", continuous_actions=False, seed=3)
+    for a, b in zip(_play(theirs), _play(_speaker_listener(8, shared_goal=True)), strict=True):
+        for x, y in zip(a, b, strict=True):
+            assert torch.equal(x, y)
+
+
 @pytest.mark.long
 def test_killed_children_of_unlike_agents_are_restarted_and_the_result_is_unchanged(clean):
     """The ppo learner over 3 copies of the Unlike world with a strategic Box agent (named): kill -9
