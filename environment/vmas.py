@@ -210,8 +210,10 @@ class VmasWorld:
 
     def _goal_distance(self) -> np.ndarray:
         """(B,): the mean over the goals of the distance between each goal's agent and its landmark."""
-        if hasattr(self.env.scenario, "goal_distance"):  # (a goal per copy: environment/vmas_goals.py)
-            return self.env.scenario.goal_distance().detach().numpy().astype(np.float64)
+        scenario = self.env.scenario
+        if hasattr(scenario, "goal_positions"):  # (a goal per copy: environment/vmas_goals.py; its listener's)
+            gap = (scenario.listener().state.pos - scenario.goal_positions()).detach().numpy().astype(np.float64)
+            return np.linalg.norm(gap, axis=-1)
         d = [np.linalg.norm((a.goal_a.state.pos - a.goal_b.state.pos).detach().numpy().astype(np.float64), axis=-1)
              for a in self.env.agents if getattr(a, "goal_a", None) is not None and getattr(a, "goal_b", None) is not None]
         return np.mean(d, axis=0) if d else np.zeros(self.copies)

@@ -49,9 +49,12 @@ class SpeakerListener(VmasSpeakerListener):
         marks = torch.stack([lm.state.pos for lm in self.world.landmarks], dim=1)  # (B, L, 2)
         return marks[torch.arange(self.world.batch_dim, device=self.world.device), self.goal]
 
+    def listener(self):
+        return self.world.agents[0].goal_a  # (VMAS's: the speaker's goal_a is the listener)
+
     def goal_distance(self) -> torch.Tensor:
-        """(B,): the listener's distance to its copy's goal (VMAS's formula)."""
-        return torch.sqrt(torch.sum(torch.square(self.world.agents[1].state.pos - self.goal_positions()), dim=-1))
+        """(B,): the listener's distance to its copy's goal (VMAS's formula, in float32)."""
+        return torch.sqrt(torch.sum(torch.square(self.listener().state.pos - self.goal_positions()), dim=-1))
 
     def reward(self, agent):
         if agent == self.world.agents[0]:  # (VMAS's sum: the distance once per agent, in float32)
