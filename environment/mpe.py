@@ -164,14 +164,14 @@ def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     return min_dists / len(marks), [int(c) for c in collisions]
 
 
-def goal_measures(note: str = "") -> tuple[Measure, ...]:
-    """The goal scenarios' measure (its description's parenthesis ends with ``note``)."""
+def goal_measures(note: str) -> tuple[Measure, ...]:
+    """The goal scenarios' measure (``note``: the parenthesis ending its description)."""
     return (Measure("goal_distance", float, per_agent=False,
                     description="mean over the steps and goals of the distance between a goal's agent and its goal "
-                                f"landmark (the scenario's reward is minus its square{note})"),)
+                                f"landmark ({note})"),)
 
 
-GOAL_MEASURES = goal_measures()
+GOAL_MEASURES = goal_measures("the reward: minus its square in simple_speaker_listener, minus it in simple_reference")
 GOAL_SCENARIOS = ("simple_speaker_listener", "simple_reference")  # an agent's goal: another agent (goal_a) to a landmark (goal_b)
 
 

@@ -46,7 +46,8 @@ SPREAD_MEASURES = (
     Measure("landmark_distance", float, per_agent=False,
             description="mean over the steps of each landmark's distance to its nearest agent (mean over the copies)"),
 )
-GOAL_MEASURES = goal_measures("; mean over the copies")
+GOAL_MEASURES = goal_measures("VMAS's reward: minus the goals' distances summed, twice in simple_speaker_listener; "
+                              "mean over the copies")
 
 
 def measures(name: str) -> tuple[Measure, ...]:
