@@ -24,9 +24,9 @@ the pictures show copy 0 and its landmarks. ``vmas:simple_spread`` also measures
 ``vmas:simple_speaker_listener`` and ``vmas:simple_reference``, like their MPE versions, the mean
 over the steps of each goal's distance (an agent to its goal landmark).
 
-``vmas:simple_speaker_listener`` is VMAS's scenario with the goal drawn per copy, where VMAS draws
-one for the whole batch (:mod:`environment.vmas_goals`; ``env_options`` ``{"shared_goal": true}``
-for VMAS's own).
+``vmas:simple_speaker_listener`` and ``vmas:simple_reference`` are VMAS's scenarios with their goals
+drawn per copy, where VMAS draws them for the whole batch (:mod:`environment.vmas_goals`;
+``env_options`` ``{"shared_goal": true}`` for VMAS's own).
 
 Agents of different kinds (simple_speaker_listener's speaker, 3 values observed and
 Discrete(27) actions with VMAS's discrete communication, and listener, 11 values and
@@ -83,10 +83,10 @@ def _takes_n_agents(name: str) -> bool:
 
 def _scenario(name: str):
     """What VMAS is asked to make for ``vmas:NAME``: its own scenario, but simple_speaker_listener's
-    with a goal of its own in every copy (:mod:`environment.vmas_goals`)."""
+    and simple_reference's with goals of their own in every copy (:mod:`environment.vmas_goals`)."""
     from environment import vmas_goals
 
-    return vmas_goals.SpeakerListener() if name in vmas_goals.SCENARIOS else name
+    return vmas_goals.SCENARIOS[name]() if name in vmas_goals.SCENARIOS else name
 
 
 class VmasWorld:
@@ -211,13 +211,8 @@ class VmasWorld:
 
     def _goal_distance(self) -> np.ndarray:
         """(B,): the mean over the goals of the distance between each goal's agent and its landmark."""
-        scenario = self.env.scenario
-        if hasattr(scenario, "goal_positions"):  # (a goal per copy: environment/vmas_goals.py; its listener's)
-            gap = (scenario.listener().state.pos - scenario.goal_positions()).detach().numpy().astype(np.float64)
-            return np.linalg.norm(gap, axis=-1)
-        d = [np.linalg.norm((a.goal_a.state.pos - a.goal_b.state.pos).detach().numpy().astype(np.float64), axis=-1)
-             for a in self.env.agents if getattr(a, "goal_a", None) is not None and getattr(a, "goal_b", None) is not None]
-        return np.mean(d, axis=0) if d else np.zeros(self.copies)
+        gaps = self.env.scenario.goal_gaps()  # (every goal scenario is one of environment/vmas_goals.py)
+        return np.mean([np.linalg.norm(g.detach().numpy().astype(np.float64), axis=-1) for g in gaps], axis=0)
 
     def get_rng_state(self) -> dict:
         return {}  # (every round is reseeded: there is no random state to checkpoint)

@@ -309,12 +309,12 @@ def test_vmas_speaker_listener_has_its_agents_spaces():
     assert [a.describe_actions() for a in box.unlike] == ["Box(5)", "Box(2)"] and box.actions == 5
 
 
-def _speaker_listener(copies: int, **options):
+def _goal_world(name: str, copies: int, **options):
     import vmas
 
-    from environment.vmas_goals import SpeakerListener
+    from environment.vmas_goals import SCENARIOS
 
-    return vmas.make_env(SpeakerListener(), num_envs=copies, device="cpu", continuous_actions=False, seed=3, **options)
+    return vmas.make_env(SCENARIOS[name](), num_envs=copies, device="cpu", continuous_actions=False, seed=3, **options)
 
 
 def _play(env, rounds: int = 2, steps: int = 6) -> list:
@@ -324,36 +324,45 @@ def _play(env, rounds: int = 2, steps: int = 6) -> list:
     for r in range(rounds):
         out.append([o.clone() for o in env.reset(seed=r)])
         for _ in range(steps):
-            obs, rewards, _, _ = env.step([torch.randint(0, 27, (env.num_envs,), generator=g),
-                                          torch.randint(0, 9, (env.num_envs,), generator=g)])
+            obs, rewards, _, _ = env.step([torch.randint(0, space.n, (env.num_envs,), generator=g)
+                                          for space in env.action_space])
             out.append([o.clone() for o in (*obs, *rewards)])
     return out
 
 
-def test_vmas_speaker_listener_draws_a_goal_per_copy_and_vmas_own_on_request():
-    """Every copy has its own goal: the speaker sees its copy's goal colour and both agents get -2 x
-    the listener's distance to that copy's goal landmark; ``shared_goal`` gives VMAS's scenario
-    (one goal for the whole batch) to the bit."""
+@pytest.mark.parametrize("name", ["simple_speaker_listener", "simple_reference"])
+def test_vmas_goal_worlds_draw_their_goals_per_copy_and_vmas_own_on_request(name):
+    """Every copy has its own goals: the agent holding a goal sees its copy's goal colour (the
+    speaker's whole observation; a reference agent's values 8:11) and everyone's reward is minus
+    the goals' distances (the speaker-listener's twice, VMAS's sum over its two agents);
+    ``shared_goal`` gives VMAS's scenario (one goal for the whole batch) to the bit."""
     vmas = pytest.importorskip("vmas")
     import torch
 
-    env = _speaker_listener(64)
+    env, copies = _goal_world(name, 64), 64
+    listener = name == "simple_speaker_listener"
     for r in range(2):
         obs = env.reset(seed=r)
-        goal, marks = env.scenario.goal, env.world.landmarks
-        assert len(set(goal.tolist())) == 3  # (64 copies: all three landmarks are someone's goal)
-        assert torch.equal(obs[0], torch.stack([lm.color for lm in marks])[goal])
-        _, rewards, _, _ = env.step([torch.zeros(64, dtype=torch.long), torch.full((64,), 5)])
-        target = torch.stack([lm.state.pos for lm in marks], dim=1)[torch.arange(64), goal]
-        want = -2 * torch.linalg.vector_norm(env.agents[1].state.pos - target, dim=-1)
+        scenario, marks = env.scenario, env.world.landmarks
+        colours = torch.stack([lm.color for lm in marks])
+        for k, goal in enumerate(scenario.goals):
+            assert len(set(goal.tolist())) == 3  # (64 copies: all three landmarks are someone's goal)
+            seen = obs[0] if listener else obs[k][:, 8:11]
+            assert torch.equal(seen, colours[goal])
+        _, rewards, _, _ = env.step([torch.randint(0, space.n, (copies,)) for space in env.action_space])
+        place = torch.stack([lm.state.pos for lm in marks], dim=1)
+        gone = [torch.linalg.vector_norm(env.agents[1 - k].state.pos - place[torch.arange(copies), goal], dim=-1)
+                for k, goal in enumerate(scenario.goals)]
+        want = -2 * gone[0] if listener else -(gone[0] + gone[1])
         for reward in rewards:
             torch.testing.assert_close(reward, want)
-    before = env.scenario.goal.clone()
-    env.reset_at(5)  # (one copy alone: only its goal is drawn again)
-    assert torch.equal(torch.cat([before[:5], before[6:]]), torch.cat([env.scenario.goal[:5], env.scenario.goal[6:]]))
+    before = env.scenario.goals.clone()
+    env.reset_at(5)  # (one copy alone: only its goals are drawn again)
+    keep = torch.arange(copies) != 5
+    assert torch.equal(before[:, keep], env.scenario.goals[:, keep])
 
-    theirs = vmas.make_env("simple_speaker_listener", num_envs=8, device="cpu", continuous_actions=False, seed=3)
-    for a, b in zip(_play(theirs), _play(_speaker_listener(8, shared_goal=True)), strict=True):
+    theirs = vmas.make_env(name, num_envs=8, device="cpu", continuous_actions=False, seed=3)
+    for a, b in zip(_play(theirs), _play(_goal_world(name, 8, shared_goal=True)), strict=True):
         for x, y in zip(a, b, strict=True):
             assert torch.equal(x, y)
 
