@@ -1,6 +1,7 @@
-"""Yardsticks for VMAS's simple_speaker_listener: what random, still, guessing and scripted-oracle pairs score.
+"""Yardsticks for simple_speaker_listener: what random, still, guessing and scripted-oracle pairs score.
 
-    python benchmarks/yardsticks_sl.py [--episodes 1000] [--seed 0] [--json FILE]
+    python benchmarks/yardsticks_sl.py [--world vmas:simple_speaker_listener | mpe:simple_speaker_listener]
+                                       [--episodes 1000] [--seed 0] [--json FILE]
 
 The world (``vmas.make_env("simple_speaker_listener", continuous_actions=False, max_steps=25)``, as
 ``--env vmas:simple_speaker_listener`` makes it): a speaker that sees the goal landmark's colour (3
@@ -29,6 +30,15 @@ Policies (the team return per episode of each, with its 95 % Student-t interval 
   of benchmarks/yardsticks.py (desired force kp * offset - kd * velocity, each axis's 3-way choice by
   its sign past a dead band); the gains were tuned on the episodes of seed 7.
 
+``--world mpe:simple_speaker_listener``: mpe2's version (``--env mpe:simple_speaker_listener``, 25
+steps), one episode at a time (episode k: ``reset(seed=seed * 10**6 + k)``, a goal of its own each).
+The speaker's action is Discrete(3), the message itself; the listener's Discrete(5): no force, -x,
++x, -y, +y, each a force of 5. Its observation is laid out as VMAS's (velocity 0:2, the three
+landmarks relative to it 2:8, the message 8:11); the reward is minus the squared distance to the
+goal, every agent's. The same five policies, the listener's steering being
+``benchmarks/yardsticks.py``'s for mpe2's simple_spread (the nearest of the five forces to kp x
+offset - kd x velocity, kp 100, kd 20: its world's physics are these).
+
 A normalised score is (R - R_random) / (R_oracle - R_random): random 0, oracle 1. Nothing is asserted.
 """
 
@@ -43,13 +53,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from yardsticks import normalised, summary  # noqa: E402
+sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parent.parent)]
+from yardsticks import ORACLE_GAINS, encode_force, normalised, spec_of, summary  # noqa: E402
 
 STEPS = 25
 BATCH = 50
 SEED_STRIDE = 10**6
 POLICIES = ("random", "still", "guess", "centre", "oracle")
+WORLDS = ("vmas:simple_speaker_listener", "mpe:simple_speaker_listener")
 GAINS = {"kp": 100.0, "kd": 15.0, "dead_band": 0.3}  # tuned on 200 episodes of seed 7: any gains tried within 0.3 of these
 
 
@@ -59,13 +70,55 @@ def axis_choice(force: np.ndarray, dead_band: float) -> np.ndarray:
     return 3 * i[..., 0] + i[..., 1]
 
 
-def steer(obs: np.ndarray, target: np.ndarray | None, gains: dict) -> np.ndarray:
-    """The listener's action towards landmark ``target`` (B,) from its observations (B, 11); None:
-    towards the centre of the landmarks."""
+def desired_force(obs: np.ndarray, target: np.ndarray | None, gains: dict) -> np.ndarray:
+    """(B, 2): kp x the offset to landmark ``target`` (B,) - kd x the velocity, from the listener's
+    observations (B, 11); None: towards the centre of the landmarks."""
     vel = obs[:, 0:2]
     offsets = obs[:, 2:8].reshape(-1, 3, 2)
     offset = offsets.mean(axis=1) if target is None else offsets[np.arange(len(obs)), target]
-    return axis_choice(gains["kp"] * offset - gains["kd"] * vel, gains["dead_band"])
+    return gains["kp"] * offset - gains["kd"] * vel
+
+
+def steer(obs: np.ndarray, target: np.ndarray | None, gains: dict) -> np.ndarray:
+    """VMAS's listener's Discrete(9) action towards landmark ``target`` (or the centre: None)."""
+    return axis_choice(desired_force(obs, target, gains), gains["dead_band"])
+
+
+MPE_GAINS = {k: ORACLE_GAINS["mpe:simple_spread"][k] for k in ("kp", "kd")}
+MPE_SPEC = spec_of("mpe:simple_spread")  # (mpe2's discrete forces: the same five in both scenarios)
+
+
+def steer_mpe(obs: np.ndarray, target: np.ndarray | None, gains: dict) -> np.ndarray:
+    """mpe2's listener's Discrete(5) action: the nearest of its five forces to the desired one."""
+    return encode_force(MPE_SPEC, desired_force(obs, target, gains)[:, None, :])[:, 0]
+
+
+def run_mpe(policy: str, episodes: int, seed: int, rng: np.random.Generator, gains: dict) -> np.ndarray:
+    """Team returns (episodes,) of mpe2's simple_speaker_listener, episode k reset with ``seed * 10**6 + k``."""
+    from environment.mpe import factory
+
+    env = factory("simple_speaker_listener", 2, STEPS, {})()  # (mpe2's own env, stepped as its parallel_env)
+    out = np.zeros(episodes)
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed * SEED_STRIDE + k)
+        guess = rng.integers(0, 3, size=1)
+        for _ in range(STEPS):
+            speaker, listener = (np.asarray(obs[a], dtype=np.float64)[None] for a in env.possible_agents)
+            goal, heard = speaker.argmax(axis=1), listener[:, 8:11]
+            if policy == "random":
+                speak, move = rng.integers(0, 3, size=1), rng.integers(0, 5, size=1)
+            elif policy == "still":
+                speak, move = goal, np.zeros(1, dtype=np.int64)
+            elif policy in ("guess", "centre"):
+                speak, move = goal, steer_mpe(listener, guess if policy == "guess" else None, gains)
+            else:
+                speak = goal
+                move = steer_mpe(listener, heard.argmax(axis=1), gains) if heard.sum() > 0 else np.zeros(1, dtype=np.int64)
+            obs, rewards, _, _, _ = env.step(dict(zip(env.possible_agents, (int(speak[0]), int(move[0])), strict=True)))
+            out[k] += np.mean([rewards[a] for a in env.possible_agents])
+            if not env.agents:
+                break
+    return out
 
 
 def run_batch(policy: str, b: int, seed: int, rng: np.random.Generator, gains: dict) -> np.ndarray:
@@ -97,9 +150,13 @@ def run_batch(policy: str, b: int, seed: int, rng: np.random.Generator, gains: d
     return total
 
 
-def episode_returns(policy: str, episodes: int, seed: int, gains: dict = GAINS) -> np.ndarray:
+def episode_returns(policy: str, episodes: int, seed: int, gains: dict | None = None,
+                    world: str = WORLDS[0]) -> np.ndarray:
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, POLICIES.index(policy)])
+    if world == "mpe:simple_speaker_listener":
+        return run_mpe(policy, episodes, seed, rng, gains or MPE_GAINS)
+    gains = gains or GAINS
     out, j = [], 0
     while sum(len(r) for r in out) < episodes:
         b = min(BATCH, episodes - sum(len(r) for r in out))
@@ -108,31 +165,32 @@ def episode_returns(policy: str, episodes: int, seed: int, gains: dict = GAINS) 
     return np.concatenate(out)
 
 
-def yardsticks(episodes: int = 1000, seed: int = 0) -> dict:
+def yardsticks(episodes: int = 1000, seed: int = 0, world: str = WORLDS[0]) -> dict:
     seconds, raw = {}, {}
     for name in POLICIES:
         t0 = time.perf_counter()
-        raw[name] = episode_returns(name, episodes, seed)
+        raw[name] = episode_returns(name, episodes, seed, world=world)
         seconds[name] = time.perf_counter() - t0
     stats = {name: summary(r) for name, r in raw.items()}
     r_rand, r_orc = stats["random"]["mean"], stats["oracle"]["mean"]
-    return {"world": "vmas:simple_speaker_listener", "episodes": episodes, "seed": seed, "steps": STEPS, "agents": 2,
+    return {"world": world, "episodes": episodes, "seed": seed, "steps": STEPS, "agents": 2,
             "team_return": "per episode: mean over agents of each agent's reward summed over the steps",
             "policies": stats,
             "normalised": {name: normalised(stats[name]["mean"], r_rand, r_orc) for name in POLICIES},
-            "oracle": {"constants": GAINS}, "seconds": seconds}
+            "oracle": {"constants": GAINS if world == WORLDS[0] else MPE_GAINS}, "seconds": seconds}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--world", choices=WORLDS, default=WORLDS[0])
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     args = ap.parse_args(argv)
     if args.episodes < 2:
         raise SystemExit(f"--episodes: {args.episodes} must be 2 or more (an interval needs two)")
-    res = yardsticks(args.episodes, args.seed)
-    print("vmas:simple_speaker_listener, team return per episode (mean over the 2 agents of each one's summed reward), "
+    res = yardsticks(args.episodes, args.seed, args.world)
+    print(f"{args.world}, team return per episode (mean over the 2 agents of each one's summed reward), "
           f"{STEPS} steps, seed {args.seed}")
     print(f"{'policy':7s} {'mean':>9s} {'std':>7s} {'95% CI of mean':>21s} {'n':>6s} {'norm':>6s} {'s':>6s}")
     for name in POLICIES:

@@ -50,3 +50,19 @@ def test_the_speaker_listener_oracle_beats_guessing_and_random():
 
     r = {p: y.episode_returns(p, 50, seed=1).mean() for p in ("random", "guess", "oracle")}
     assert r["oracle"] > r["guess"] > r["random"], r
+
+
+def test_the_speaker_listener_yardsticks_on_mpe2_read_and_move_as_their_docstring_says():
+    """mpe:simple_speaker_listener: the listener's Discrete(5) action is the nearest of mpe2's five
+    forces (no force, -x, +x, -y, +y) to the PD rule's, and on a few episodes the oracle beats the
+    deaf listener heading for the centre, which beats random."""
+    pytest.importorskip("mpe2")
+    import yardsticks_sl as y
+
+    still, right, down = np.zeros((1, 11)), np.zeros((1, 11)), np.zeros((1, 11))
+    right[0, 2:8] = [1.0, 0.1] * 3  # every landmark to its right
+    down[0, 2:8] = [0.1, -1.0] * 3
+    assert [int(y.steer_mpe(o, None, y.MPE_GAINS)[0]) for o in (still, right, down)] == [0, 2, 3]
+    r = {p: y.episode_returns(p, 40, seed=1, world="mpe:simple_speaker_listener").mean()
+         for p in ("random", "centre", "oracle")}
+    assert r["oracle"] > r["centre"] > r["random"], r
