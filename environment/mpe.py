@@ -6,6 +6,8 @@ how close the nearest agent is to each landmark, minus its collisions. The run's
 scenario's ``N`` (where it has one), its ``steps`` the scenario's ``max_cycles``, and the
 config's ``env_options`` the scenario's other arguments (``local_ratio``, ...).
 
+The scenario's own env is stepped by :class:`CycledEnv`, as mpe2's ``parallel_env`` steps it but
+without the observations PettingZoo's conversion computes and throws away (the same numbers).
 What this module adds to any PettingZoo env (:mod:`environment.parallel`): the agents' positions
 and the landmarks for the pictures, and for ``simple_spread`` the episode's measures of the scenario's
 own ``benchmark_data``: the mean, over the steps, of each landmark's distance to its nearest agent
