@@ -3,8 +3,9 @@
     python benchmarks/yardsticks_sl.py [--world vmas:simple_speaker_listener | mpe:simple_speaker_listener]
                                        [--episodes 1000] [--seed 0] [--json FILE]
 
-The world (``vmas.make_env("simple_speaker_listener", continuous_actions=False, max_steps=25)``, as
-``--env vmas:simple_speaker_listener`` makes it): a speaker that sees the goal landmark's colour (3
+The world (``vmas.make_env("simple_speaker_listener", continuous_actions=False, max_steps=25)``, VMAS's
+own scenario; ``--env vmas:simple_speaker_listener`` is it with a goal per copy, which changes no
+scripted policy's expected return): a speaker that sees the goal landmark's colour (3
 values) and cannot move, and a listener that moves, sees its velocity, the three landmarks relative to
 itself and the speaker's last message (11 values), and cannot see the goal. The speaker's action is
 Discrete(27), the flattened product of a 3 x 3 movement it cannot use and a 3-way message: message
@@ -14,7 +15,8 @@ the goal, so the team return (the tool's team reward: the mean over the agents o
 reward) is -2 x the summed distance over the 25 steps. VMAS draws the goal landmark once per batch
 of copies (``reset_world_at`` with no index), so every copy of a batch shares its goal; the
 episodes are run in batches of ``BATCH`` (batch j: ``seed=seed * 10**6 + j``) so that the goal
-varies across them.
+varies across them (an episode's goal is then shared with its batch: the intervals, which take the
+episodes as independent, are somewhat narrow).
 
 Policies (the team return per episode of each, with its 95 % Student-t interval of the mean):
 
