@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parent.parent)]
 
-from experiments.store.stats import Stat  # noqa: E402
+from side_by_side import interval  # noqa: E402
 
 
 def runs(directory: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
@@ -68,10 +68,7 @@ def main(argv: list[str] | None = None) -> None:
         last.append(float(score(team[start:].mean())))
         distance = distances[start:].mean()
         print(f"| {s} | {', '.join(f'{t:.3f}' for t in tenths)} | {last[-1]:.3f} | {distance:.3f} |")
-    stat = Stat.of(last)
-    hw = stat.half_width
-    spread = "" if hw is None else f" [{stat.mean - hw:.3f}, {stat.mean + hw:.3f}]"
-    print(f"| mean, 95 % over {len(last)} seeds | | {stat.mean:.3f}{spread} | |")
+    print(f"| mean, 95 % over {len(last)} seeds | | {interval(last)} | |")
     print(f"\n{sticks['world']}: the deaf listener heading for the landmarks' centre scores "
           f"{sticks['normalised']['centre']:.3f}, the scripted oracle 1")
 

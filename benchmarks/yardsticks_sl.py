@@ -86,6 +86,24 @@ def steer(obs: np.ndarray, target: np.ndarray | None, gains: dict) -> np.ndarray
     return axis_choice(desired_force(obs, target, gains), gains["dead_band"])
 
 
+def pair_actions(policy: str, speaker_obs: np.ndarray, listener_obs: np.ndarray, guess: np.ndarray,
+                 rng: np.random.Generator, counts: tuple[int, int], steer_with, gains: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The speaker's and the listener's actions, (B,) each, under ``policy`` (the module docstring's),
+    from their observations (B, 3) and (B, 11): ``counts`` the two agents' numbers of actions (for
+    ``random``), ``steer_with`` the world's steering (:func:`steer` or :func:`steer_mpe`). The speaker
+    names the goal: its colour's largest channel is the goal landmark's index, which is the message
+    (VMAS's message is its action % 3, mpe2's its action)."""
+    b = len(speaker_obs)
+    goal, heard = speaker_obs.argmax(axis=1), listener_obs[:, 8:11]
+    if policy == "random":
+        return rng.integers(0, counts[0], size=b), rng.integers(0, counts[1], size=b)
+    if policy == "still":
+        return goal, np.zeros(b, dtype=np.int64)
+    if policy in ("guess", "centre"):
+        return goal, steer_with(listener_obs, guess if policy == "guess" else None, gains)
+    return goal, np.where(heard.sum(axis=1) > 0, steer_with(listener_obs, heard.argmax(axis=1), gains), 0)
+
+
 MPE_GAINS = {k: ORACLE_GAINS["mpe:simple_spread"][k] for k in ("kp", "kd")}
 MPE_SPEC = spec_of("mpe:simple_spread")  # (mpe2's discrete forces: the same five in both scenarios)
 
@@ -106,16 +124,7 @@ def run_mpe(policy: str, episodes: int, seed: int, rng: np.random.Generator, gai
         guess = rng.integers(0, 3, size=1)
         for _ in range(STEPS):
             speaker, listener = (np.asarray(obs[a], dtype=np.float64)[None] for a in env.possible_agents)
-            goal, heard = speaker.argmax(axis=1), listener[:, 8:11]
-            if policy == "random":
-                speak, move = rng.integers(0, 3, size=1), rng.integers(0, 5, size=1)
-            elif policy == "still":
-                speak, move = goal, np.zeros(1, dtype=np.int64)
-            elif policy in ("guess", "centre"):
-                speak, move = goal, steer_mpe(listener, guess if policy == "guess" else None, gains)
-            else:
-                speak = goal
-                move = steer_mpe(listener, heard.argmax(axis=1), gains) if heard.sum() > 0 else np.zeros(1, dtype=np.int64)
+            speak, move = pair_actions(policy, speaker, listener, guess, rng, (3, 5), steer_mpe, gains)
             obs, rewards, _, _, _ = env.step(dict(zip(env.possible_agents, (int(speak[0]), int(move[0])), strict=True)))
             out[k] += np.mean([rewards[a] for a in env.possible_agents])
             if not env.agents:
@@ -133,19 +142,7 @@ def run_batch(policy: str, b: int, seed: int, rng: np.random.Generator, gains: d
     guess = rng.integers(0, 3, size=b)
     total = np.zeros(b)
     for _ in range(STEPS):
-        goal = speaker_obs.argmax(axis=1)  # the goal's colour: its landmark's channel is the largest
-        heard = listener_obs[:, 8:11]
-        if policy == "random":
-            speak, move = rng.integers(0, 27, size=b), rng.integers(0, 9, size=b)
-        elif policy == "still":
-            speak, move = goal, np.zeros(b, dtype=np.int64)
-        elif policy == "guess":
-            speak, move = goal, steer(listener_obs, guess, gains)
-        elif policy == "centre":
-            speak, move = goal, steer(listener_obs, None, gains)
-        else:
-            speak = goal
-            move = np.where(heard.sum(axis=1) > 0, steer(listener_obs, heard.argmax(axis=1), gains), 0)
+        speak, move = pair_actions(policy, speaker_obs, listener_obs, guess, rng, (27, 9), steer, gains)
         obs, rewards, _, _ = env.step([torch.as_tensor(speak, dtype=torch.long), torch.as_tensor(move, dtype=torch.long)])
         speaker_obs, listener_obs = (o.double().numpy() for o in obs)
         total += torch.stack(rewards, dim=1).double().mean(dim=1).numpy()

@@ -151,7 +151,7 @@ def _spread_step(env, infos: dict) -> tuple[float, list[int]]:
     """(mean distance of a landmark to its nearest agent, each agent's collisions) at this step:
     the scenario's ``benchmark_data`` (its sum of min distances, its collisions), by its formulas,
     in its order of summation."""
-    world = env.unwrapped.world  # (once: every attribute of a wrapped env is a walk through its wrappers)
+    world = env.unwrapped.world
     agents = world.agents
     pos, marks = _positions(agents), _positions(world.landmarks)  # (N, 2), (L, 2)
     gaps = np.sqrt(np.square(pos[None, :, :] - marks[:, None, :]).sum(axis=-1))  # (L, N)

@@ -72,8 +72,9 @@ class SpeakerListener(_GoalPerCopy, VmasSpeakerListener):
     def reward(self, agent):
         if agent == self.world.agents[0]:  # (VMAS's: the listener's distance, once per agent)
             self.rew = torch.zeros(self.world.batch_dim, device=self.world.device)
+            distance = _distance(self.goal_gaps()[0])
             for _ in self.world.agents:
-                self.rew += -_distance(self.goal_gaps()[0])
+                self.rew += -distance
         return self.rew
 
     def observation(self, agent):
