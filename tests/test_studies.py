@@ -64,6 +64,24 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
             np.testing.assert_array_equal(values[:30], grid.measures[name], err_msg=f"seed {run.seed}: {name}")
 
 
+@pytest.mark.parametrize("listener,speaker", [("goal-per-copy-listener", "goal-per-copy"), ("ppo-vmas-listener", "ppo-vmas")])
+def test_the_malicious_listener_studys_cooperative_runs_are_the_speaker_studys(listener, speaker):
+    """docs/speaker-listener's malicious-listener grids (``--malicious-agent 1``) run the same
+    cooperative configurations as the malicious-speaker grids beside them: their records must be the
+    same in every column but the two distances to the malicious agent's networks (to agent 1's there,
+    to agent 0's here), or the two studies do not share a baseline as their README says."""
+    import pyarrow.parquet as pq
+
+    base = ROOT / "docs" / "speaker-listener"
+    names = sorted(p.name for p in (base / listener / "records").glob("cooperative__metropolis__*.parquet"))
+    assert len(names) == 5, names
+    for name in names:
+        ours, theirs = pq.read_table(base / listener / "records" / name), pq.read_table(base / speaker / "records" / name)
+        assert ours.column_names == theirs.column_names, name
+        differ = [c for c in ours.column_names if not ours[c].equals(theirs[c])]
+        assert differ == ["to_malicious_critic", "to_malicious_reward"], (name, differ)
+
+
 def readme_report_commands() -> list[tuple[str, str]]:
     """``(README, directory)`` of every ``swarm report DIR`` a study README gives for a directory
     shipped in the tree (a command for a directory that ``swarm reproduce`` makes first, such as
