@@ -203,10 +203,10 @@ def _execute_writing(cfg: RunConfig, out: Path, show_progress: bool, *, resume: 
         except OSError as exc:
             typer.echo(f"error: cannot write {exc.filename or out}: {exc.strerror or exc}", err=True)
             return 1
-    typer.echo(
-        f"team reward {summary['team']['mean_reward']:.2f} (normalised {summary['team']['mean_normalized_reward']:.4f}) "
-        f"over {summary['episodes']} episodes in {summary['wall_time_seconds']:.1f} s -> {out}"
-    )
+    # the paper's eq. (35) normalisation is the grid's (its Tables III/IV); elsewhere it would read as a score
+    paper = f" (normalised {summary['team']['mean_normalized_reward']:.4f})" if cfg.env == "grid" else ""
+    typer.echo(f"team reward {summary['team']['mean_reward']:.2f}{paper} over {summary['episodes']} episodes in "
+               f"{summary['wall_time_seconds']:.1f} s -> {out}")
     return 0
 
 
