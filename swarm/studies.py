@@ -66,6 +66,10 @@ def reproduce(
         None, "--malicious-agent", metavar="ID", help="navigation grid: the agent each adversary kind makes malicious "
         "(default 0, the paper's Agent 1)"
     ),
+    attack_alone: bool = typer.Option(
+        False, "--attack-alone", help="navigation grid with --aggregator none: each --adversary kind under none too (no "
+        "consensus: the harm a malicious agent does through the world alone, against what it does with consensus)"
+    ),
     reward: Optional[list[str]] = typer.Option(
         None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"
     ),
@@ -126,7 +130,7 @@ def reproduce(
                                      quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
                                      step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator,
                                      env=env, agents=agents, learner=learner, worlds=worlds, ppo=ppo,
-                                     malicious_agent=malicious_agent)
+                                     malicious_agent=malicious_agent, attack_alone=attack_alone)
         code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
                                                              address=address)
     except ReproduceError as exc:

@@ -314,6 +314,9 @@ BAD_ARGUMENTS = {
     "malicious agent out of range": (["--grid", "navigation", "--agents", "2", "--malicious-agent", "2"],
                                      "--malicious-agent", "choose 0 to 1"),
     "malicious agent on the paper grid": (["--malicious-agent", "1"], "--malicious-agent", "--grid navigation"),
+    "attack alone on the paper grid": (["--attack-alone"], "--attack-alone", "--grid navigation"),
+    "attack alone without none": (["--grid", "navigation", "--aggregator", "metropolis", "--attack-alone"], "--attack-alone",
+                                  "--aggregator none"),
 }
 
 
@@ -354,6 +357,25 @@ def test_a_navigation_grid_makes_the_agent_it_is_given_malicious():
     before = [c for c in GridArguments.from_json(old).configurations() if c.mode == "byzantine"]
     assert [c.run_config("inproc").malicious for c in before] == [["0:byzantine"]] * len(before)
     assert "--malicious-agent" not in GridArguments.from_json(old).flags()
+
+
+def test_a_navigation_grid_attacks_alone_on_request():
+    """--attack-alone: each adversary kind under the aggregator none as well (the harm without
+    consensus), in the flags and the manifest (and back); without it, and in a manifest from before
+    it, only the cooperative agents run under none, and the manifest is as it was."""
+    given = dict(grid="navigation", env="vmas:simple_speaker_listener", agents=2, learner="ppo", worlds=4,
+                 adversaries=["adversarial"], aggregators=["none", "metropolis"], seeds=1)
+    plain, alone = GridArguments.resolve(**given), GridArguments.resolve(**given, attack_alone=True)
+    assert sorted(tuple(c.name.split("__")[:2]) for c in plain.configurations()) == [
+        ("adversarial", "metropolis"), ("cooperative", "metropolis"), ("cooperative", "none")]
+    assert sorted(tuple(c.name.split("__")[:2]) for c in alone.configurations()) == [
+        ("adversarial", "metropolis"), ("adversarial", "none"), ("cooperative", "metropolis"), ("cooperative", "none")]
+    run = next(c for c in alone.configurations() if c.name.startswith("adversarial__none")).run_config("inproc")
+    assert (run.aggregator, run.malicious) == ("none", ["0:adversarial"])
+    assert alone.flags().endswith(" --attack-alone --transport zenoh") and "--attack-alone" not in plain.flags()
+    assert GridArguments.from_json(json.loads(json.dumps(alone.to_json()))) == alone
+    assert "attack_alone" not in plain.to_json() and GridArguments.from_json(plain.to_json()) == plain
+    assert alone.describe()["attack_alone"] is True and "attack_alone" not in plain.describe()
 
 
 def test_a_directory_of_other_runs_or_another_manifest_is_refused(tmp_path):

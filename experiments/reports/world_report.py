@@ -140,8 +140,8 @@ def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
             (agg, view.group("cooperative", agg, n), {"field": "rewards", "colour": AGGREGATOR_COLOURS.get(agg, "tab:green")})
             for agg in view.aggregators])]
         for agg in view.aggregators:
-            if agg == "none":
-                continue
+            if agg == "none" and not any(view.group(kind, agg, n) for kind in view.kinds):
+                continue  # (no consensus and no attack under it: the first panel has its curve)
             panels.append((f"{n} agents, {agg}", "the other agents' reward per episode", [
                 (mode, view.group(mode, agg, n), {"field": "rewards", "agents": view.others(n), "colour": mode_colour(mode)})
                 for mode in view.modes]))

@@ -18,8 +18,9 @@
   consensus (aggregator ``none``: each learns alone) and with it, and a malicious agent of each
   ``--adversary`` kind (default ``adversarial`` and ``byzantine``) under every other
   ``--aggregator`` (default ``metropolis`` and ``trimmed-mean``, H = 1, which needs N >= 4: with
-  fewer agents its configurations are left out); with ``--learner ppo --worlds B`` the ppo
-  learner over B copies per round. Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``.
+  fewer agents its configurations are left out); with ``--attack-alone`` each kind under ``none``
+  too (no consensus: the harm a malicious agent does through the world alone); with ``--learner
+  ppo --worlds B`` the ppo learner over B copies per round. Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``.
 
 Every run is an ordinary ``swarm run`` configuration; the grid only names and lists them.
 """
@@ -158,6 +159,7 @@ class GridArguments:
     worlds: int = 1
     ppo: tuple[tuple[str, object], ...] = ()  # (key, value) of the ppo settings given, sorted
     malicious_agent: int = MALICIOUS_AGENT
+    attack_alone: bool = False  # navigation: the adversary kinds under the aggregator none too
 
     @classmethod
     def resolve(cls, *, grid: str = "paper", seeds: int | None = None, episodes: int | None = None,
@@ -166,7 +168,8 @@ class GridArguments:
                 episode_end: str | None = None, step_episodes: int | None = None,
                 step_steps: int | None = None, aggregators: list[str] | None = None, env: str | None = None,
                 agents: int | None = None, learner: str | None = None, worlds: int | None = None,
-                ppo: list[str] | None = None, malicious_agent: int | None = None) -> "GridArguments":
+                ppo: list[str] | None = None, malicious_agent: int | None = None,
+                attack_alone: bool = False) -> "GridArguments":
         """The grid's defaults, or with ``quick`` its quick preset; flags given explicitly win."""
         if grid not in DEFAULTS:
             raise ReproduceError(f"--grid: unknown grid {grid!r}; choose one of {', '.join(DEFAULTS)}")
@@ -217,11 +220,15 @@ class GridArguments:
         if malicious_agent is not None and not 0 <= malicious_agent < world["agents"]:
             raise ReproduceError(f"--malicious-agent: {malicious_agent} is not an agent id of a run of {world['agents']} "
                                  f"agents; choose 0 to {world['agents'] - 1}")
+        if attack_alone and (grid != "navigation" or "none" not in chosen_aggregators):
+            raise ReproduceError("--attack-alone: the adversary kinds under the aggregator none belong to --grid navigation "
+                                 "with --aggregator none among its aggregators")
         if ppo and world["learner"] != "ppo":
             raise ReproduceError("--ppo: the ppo learner's settings belong to --grid navigation --learner ppo")
         args = cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
                    aggregators=chosen_aggregators, **values, **world, ppo=ppo_settings(ppo or []),
-                   malicious_agent=MALICIOUS_AGENT if malicious_agent is None else malicious_agent)
+                   malicious_agent=MALICIOUS_AGENT if malicious_agent is None else malicious_agent,
+                   attack_alone=attack_alone)
         if grid == "navigation":  # (another world's runs: what the run configuration refuses, refused before any run)
             configurations = args.configurations()
             for c in configurations[: len(configurations) // args.seeds]:  # (the first seed's: the others differ only in it)
@@ -249,10 +256,14 @@ class GridArguments:
                 text += "".join(f" --ppo {k}={json.dumps(v)}" for k, v in self.ppo)
             if self.malicious_agent != MALICIOUS_AGENT:
                 text += f" --malicious-agent {self.malicious_agent}"
+            if self.attack_alone:
+                text += " --attack-alone"
         return text + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
         data = {**asdict(self), "ppo": dict(self.ppo)}
+        if not self.attack_alone:
+            del data["attack_alone"]  # (the manifests written before it, unchanged)
         return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}
 
     @classmethod
@@ -260,9 +271,10 @@ class GridArguments:
         names = {f.name for f in fields(cls)}
         # Manifests written before the resilience grid have no aggregators: they ran metropolis; before
         # the navigation grid, no world: the grid world of 5 agents; before the ppo learner, none: paper's.
-        # before ppo settings in grids: the ppo defaults; before --malicious-agent: agent 0.
+        # before ppo settings in grids: the ppo defaults; before --malicious-agent: agent 0; before
+        # --attack-alone: no adversary under none.
         data = {"aggregators": ["metropolis"], "env": "grid", "agents": AGENTS, "learner": "paper", "worlds": 1, "ppo": {},
-                "malicious_agent": MALICIOUS_AGENT, **data}
+                "malicious_agent": MALICIOUS_AGENT, "attack_alone": False, **data}
         if set(data) != names or not isinstance(data["ppo"], dict):
             raise ValueError(f"fields {sorted(data)} are not {sorted(names)}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k != "ppo"},
@@ -283,7 +295,7 @@ class GridArguments:
                 for aggregator in self.aggregators:
                     if aggregator in TRIMMING and self.agents < 2 * RESILIENCE_TRIM + 2:
                         continue  # (H = 1 needs every agent to have 3 neighbours)
-                    for mode in modes if aggregator != "none" else ("cooperative",):
+                    for mode in modes if aggregator != "none" or self.attack_alone else ("cooperative",):
                         out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{self.agents}", seed,
                                                  self.episodes, self.steps, aggregator, self.env, self.agents,
                                                  self.learner, self.worlds, self.ppo, self.malicious_agent))
@@ -313,6 +325,7 @@ class GridArguments:
                     "episode_ends": list(EPISODE_ENDS[self.episode_end])}
         if self.grid == "navigation":
             extra = {"learner": self.learner, "worlds": self.worlds} if self.learner != "paper" else {}
+            extra |= {"attack_alone": True} if self.attack_alone else {}
             return {**common, "agents": self.agents, "env": self.env, "topologies": [f"complete-{self.agents}"],
                     "schedules": ["episode"], "aggregators": list(self.aggregators), "trim": RESILIENCE_TRIM, **extra}
         if self.grid == "resilience":
