@@ -639,3 +639,32 @@ def test_a_normalised_score_puts_random_at_0_and_the_oracle_at_1():
 
     score = normalised(lambda r: r, random=-53.0, oracle=-32.0)
     assert score(-53.0) == 0.0 and score(-32.0) == 1.0 and abs(score(-42.5) - 0.5) < 1e-12
+
+
+def test_what_consensus_adds_to_a_malicious_agents_harm_is_a_difference_of_paired_harms():
+    """The world report's row of a kind run under none and under an aggregator (--attack-alone):
+    (its harm under the aggregator) minus (its harm under none), each harm paired by seed, and the
+    pair of harms paired by seed again; None where a group is missing."""
+    from types import SimpleNamespace
+
+    from experiments.reports.world_report import WorldView
+    from experiments.store.stats import difference
+
+    values = {("cooperative", "none"): [-31.0, -30.0, -32.0], ("adversarial", "none"): [-40.0, -39.0, -41.5],
+              ("cooperative", "metropolis"): [-31.0, -31.5, -30.5], ("adversarial", "metropolis"): [-62.0, -65.0, -61.0]}
+
+    class View(WorldView):
+        def __init__(self, groups):
+            self.groups = groups
+
+        def group(self, mode, aggregator, agents):
+            found = self.groups.get((mode, aggregator))
+            return None if found is None else SimpleNamespace(by_seed=lambda measure, v=found: dict(enumerate(v)))
+
+    d = View(values).harm_through_consensus("adversarial", "metropolis", 2, measure=None)
+    alone = [a - c for a, c in zip(values[("adversarial", "none")], values[("cooperative", "none")])]
+    together = [a - c for a, c in zip(values[("adversarial", "metropolis")], values[("cooperative", "metropolis")])]
+    assert d == difference(dict(enumerate(alone)), dict(enumerate(together)))
+    assert d.paired and d.n == 3 and abs(d.mean - (sum(together) - sum(alone)) / 3) < 1e-12 and d.high < 0
+    assert View({k: v for k, v in values.items() if k != ("adversarial", "none")}).harm_through_consensus(
+        "adversarial", "metropolis", 2, measure=None) is None

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from experiments.reports.markdown import cell, diff, fmt_diff, markdown_table, verdict
-from experiments.reports.world_report import WorldView
+from experiments.reports.world_report import WorldView, consensus_share_rows
 from experiments.store import measures as m
 from experiments.store.data import load_results
 
@@ -49,6 +49,7 @@ def score_tables(study: Path, yardsticks: Mapping[int, tuple[float, float]]) -> 
                 if d is not None:
                     lead.append([str(n), f"{view.malicious(kind)} under {agg}: the other agents' score, with minus without",
                                  fmt_diff(d, 3), verdict(d, "it lowers it", "it raises it")])
+        lead += consensus_share_rows(view, n, score(view.others(n)), 3, "score")
     return learning, lead
 
 

@@ -17,6 +17,7 @@ from experiments.reports.report_parts import learning_table as learning_rows
 from experiments.reports.report_parts import report_head
 from experiments.store import measures as m
 from experiments.store.data import Group, Results
+from experiments.store.stats import Difference, difference
 
 AGGREGATOR_COLOURS = {"none": "tab:gray", "metropolis": "tab:blue", "trimmed-mean": "tab:red", "median": "tab:green",
                       "clipped": "tab:orange", "projection": "tab:purple"}
@@ -53,9 +54,36 @@ class WorldView:
     def others(self, agents: int) -> list[int]:
         return [i for i in range(agents) if i not in self.bad]
 
+    def harm_through_consensus(self, kind: str, aggregator: str, agents: int, measure) -> Difference | None:
+        """What consensus adds to a malicious agent's harm: (its harm under ``aggregator``) minus
+        (its harm under ``none``), each harm the others' ``measure`` with minus without it under
+        that aggregator, paired by seed (the grid's ``--attack-alone``); None without the four groups."""
+        harms = []
+        for agg in ("none", aggregator):
+            attacked, clean = self.group(kind, agg, agents), self.group("cooperative", agg, agents)
+            if attacked is None or clean is None:
+                return None
+            with_it, without = attacked.by_seed(measure), clean.by_seed(measure)
+            harms.append({s: with_it[s] - without[s] for s in with_it.keys() & without.keys()})
+        return difference(*harms)
+
     def cooperative_curve(self, group: Group) -> np.ndarray:
         e = min(r.episodes for r in group.runs)
         return np.mean([r.rewards[:e].mean(axis=1) for r in group.runs], axis=0)
+
+
+def consensus_share_rows(view: WorldView, agents: int, measure, digits: int, what: str) -> list[list[str]]:
+    """The lead table's rows that set a malicious agent's harm with consensus against its harm
+    alone (only where the study ran the kind under ``none`` too)."""
+    rows = []
+    for kind in view.kinds:
+        for agg in view.aggregators:
+            d = None if agg == "none" else view.harm_through_consensus(kind, agg, agents, measure)
+            if d is not None:
+                rows.append([str(agents), f"{view.malicious(kind)}: its harm to the other agents' {what} under {agg} minus "
+                             "its harm under none (what consensus adds)", fmt_diff(d, digits),
+                             verdict(d, "consensus adds to it", "consensus lessens it")])
+    return rows
 
 
 def lead_table(view: WorldView) -> Table:
@@ -74,6 +102,7 @@ def lead_table(view: WorldView) -> Table:
                 if attack is not None:
                     rows.append([str(n), f"{view.malicious(kind)} under {agg}: the other agents' reward, with minus without",
                                  fmt_diff(attack, 2), verdict(attack, "it lowers it", "it raises it")])
+        rows += consensus_share_rows(view, n, m.late_reward(view.others(n)), 2, "reward")
     return header, rows
 
 
