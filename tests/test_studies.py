@@ -64,22 +64,37 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
             np.testing.assert_array_equal(values[:30], grid.measures[name], err_msg=f"seed {run.seed}: {name}")
 
 
-@pytest.mark.parametrize("listener,speaker", [("goal-per-copy-listener", "goal-per-copy"), ("ppo-vmas-listener", "ppo-vmas")])
-def test_the_malicious_listener_studys_cooperative_runs_are_the_speaker_studys(listener, speaker):
+SHARED_RUNS = {  # study: the study whose runs it shares, and which of its configurations
+    "goal-per-copy-listener": ("goal-per-copy", ("cooperative__",)),
+    "ppo-vmas-listener": ("ppo-vmas", ("cooperative__",)),
+    "goal-per-copy-alone": ("goal-per-copy", ("cooperative__", "adversarial__metropolis__")),
+}
+
+
+@pytest.mark.parametrize("study", SHARED_RUNS, ids=SHARED_RUNS)
+def test_a_speaker_listener_study_shares_the_runs_of_the_study_beside_it(study):
     """docs/speaker-listener's malicious-listener grids (``--malicious-agent 1``) run the same
-    cooperative configurations as the malicious-speaker grids beside them: their records must be the
-    same in every column but the two distances to the malicious agent's networks (to agent 1's there,
-    to agent 0's here), or the two studies do not share a baseline as their README says."""
+    cooperative configurations as the malicious-speaker grids beside them (their other runs share
+    names, not agents), and its ``--attack-alone`` grid every configuration of the goal-per-copy
+    grid it holds but the adversary under none: the records of each must be the same in every
+    column (NaN where the other has NaN) and in their summaries but for the wall time, or the
+    studies do not share the runs their README says they share."""
+    import json
+
     import pyarrow.parquet as pq
 
     base = ROOT / "docs" / "speaker-listener"
-    names = sorted(p.name for p in (base / listener / "records").glob("cooperative__metropolis__*.parquet"))
-    assert len(names) == 5, names
-    for name in names:
-        ours, theirs = pq.read_table(base / listener / "records" / name), pq.read_table(base / speaker / "records" / name)
-        assert ours.column_names == theirs.column_names, name
-        differ = [c for c in ours.column_names if not ours[c].equals(theirs[c])]
-        assert differ == ["to_malicious_critic", "to_malicious_reward"], (name, differ)
+    other, prefixes = SHARED_RUNS[study]
+    shared = sorted(p.name for p in (base / study / "records").glob("*.parquet") if p.name.startswith(prefixes))
+    assert len(shared) == {"goal-per-copy-alone": 15}.get(study, 5), shared
+    for name in shared:
+        a, b = pq.read_table(base / study / "records" / name), pq.read_table(base / other / "records" / name)
+        assert a.column_names == b.column_names, name
+        assert [c for c in a.column_names if repr(a[c].to_pylist()) != repr(b[c].to_pylist())] == [], name
+        summaries = [json.loads(x.schema.metadata[b"summary"]) for x in (a, b)]
+        for s in summaries:
+            s.pop("wall_time_seconds")
+        assert summaries[0] == summaries[1], name
 
 
 def readme_report_commands() -> list[tuple[str, str]]:
