@@ -67,7 +67,6 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
 SHARED_RUNS = {  # study: the study whose runs it shares, and which of its configurations
     "goal-per-copy-listener": ("goal-per-copy", ("cooperative__",)),
     "ppo-vmas-listener": ("ppo-vmas", ("cooperative__",)),
-    "goal-per-copy-alone": ("goal-per-copy", ("cooperative__", "adversarial__metropolis__")),
 }
 
 
@@ -75,10 +74,9 @@ SHARED_RUNS = {  # study: the study whose runs it shares, and which of its confi
 def test_a_speaker_listener_study_shares_the_runs_of_the_study_beside_it(study):
     """docs/speaker-listener's malicious-listener grids (``--malicious-agent 1``) run the same
     cooperative configurations as the malicious-speaker grids beside them (their other runs share
-    names, not agents), and its ``--attack-alone`` grid every configuration of the goal-per-copy
-    grid it holds but the adversary under none: the records of each must be the same in every
-    column (NaN where the other has NaN) and in their summaries but for the wall time, or the
-    studies do not share the runs their README says they share."""
+    names, not agents): the records of each must be the same in every column (NaN where the other
+    has NaN) and in their summaries but for the wall time, or the studies do not share the runs
+    their README says they share."""
     import json
 
     import pyarrow.parquet as pq
@@ -86,7 +84,7 @@ def test_a_speaker_listener_study_shares_the_runs_of_the_study_beside_it(study):
     base = ROOT / "docs" / "speaker-listener"
     other, prefixes = SHARED_RUNS[study]
     shared = sorted(p.name for p in (base / study / "records").glob("*.parquet") if p.name.startswith(prefixes))
-    assert len(shared) == {"goal-per-copy-alone": 15}.get(study, 5), shared
+    assert len(shared) == 5, shared
     for name in shared:
         a, b = pq.read_table(base / study / "records" / name), pq.read_table(base / other / "records" / name)
         assert a.column_names == b.column_names, name

@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from experiments.reports.scores import scores_markdown  # noqa: E402
 
-STUDIES = ("goal-per-copy", "goal-per-copy-listener", "goal-per-copy-alone", "ppo-vmas", "ppo-vmas-listener")
+STUDIES = ("goal-per-copy", "goal-per-copy-listener", "ppo-vmas", "ppo-vmas-listener")
 
 
 def build() -> str:
