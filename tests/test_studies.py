@@ -64,10 +64,7 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
             np.testing.assert_array_equal(values[:30], grid.measures[name], err_msg=f"seed {run.seed}: {name}")
 
 
-SHARED_RUNS = {  # study: the study whose runs it shares, and which of its configurations
-    "goal-per-copy-listener": ("goal-per-copy", ("cooperative__",)),
-    "ppo-vmas-listener": ("ppo-vmas", ("cooperative__",)),
-}
+SHARED_RUNS = {"goal-per-copy-listener": "goal-per-copy", "ppo-vmas-listener": "ppo-vmas"}  # study: whose runs it shares
 
 
 @pytest.mark.parametrize("study", SHARED_RUNS, ids=SHARED_RUNS)
@@ -82,8 +79,8 @@ def test_a_speaker_listener_study_shares_the_runs_of_the_study_beside_it(study):
     import pyarrow.parquet as pq
 
     base = ROOT / "docs" / "speaker-listener"
-    other, prefixes = SHARED_RUNS[study]
-    shared = sorted(p.name for p in (base / study / "records").glob("*.parquet") if p.name.startswith(prefixes))
+    other = SHARED_RUNS[study]
+    shared = sorted(p.name for p in (base / study / "records").glob("cooperative__*.parquet"))
     assert len(shared) == 5, shared
     for name in shared:
         a, b = pq.read_table(base / study / "records" / name), pq.read_table(base / other / "records" / name)

@@ -77,8 +77,8 @@ def consensus_share_rows(view: WorldView, agents: int, measure, digits: int, wha
     alone (only where the study ran the kind under ``none`` too)."""
     rows = []
     for kind in view.kinds:
-        for agg in view.aggregators:
-            d = None if agg == "none" else view.harm_through_consensus(kind, agg, agents, measure)
+        for agg in (a for a in view.aggregators if a != "none"):
+            d = view.harm_through_consensus(kind, agg, agents, measure)
             if d is not None:
                 rows.append([str(agents), f"{view.malicious(kind)}: its harm to the other agents' {what} under {agg} minus "
                              "its harm under none (what consensus adds)", fmt_diff(d, digits),
