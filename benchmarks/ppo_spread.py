@@ -27,6 +27,11 @@ Probes of what limits the learner (each leaves the training's numbers as they ar
   state made of them, reaches the learners standardised per dimension, ``(o - mean) / std``, with
   the mean and standard deviation of one uniform-random round (512 copies of 25 steps, VMAS seed
   123) held fixed: what a running input normalisation converges to, without building one.
+* ``--share-actors``: a policy shared by the agents, which the paper's structure rules out (its
+  actors are private): every agent's actor starts as agent 0's, and after each round's update every
+  actor is set to the mean of all of them (the parameters and a Box actor's log-std; each keeps its
+  own Adam moments): each agent still trains on its own observations, as federated averaging. It
+  measures how much of a plateau the private actors cost, against learners that pool their actors.
 * ``--malicious ID:KIND`` (repeatable), as ``swarm run``'s: for example every agent ``greedy``
   learns from its own reward (in simple_spread the team's, exactly) with no consensus, instead of
   the reward network's estimate of it.
@@ -103,6 +108,21 @@ def reward_fit_probe(log: list[dict]):
     PPOLearner.update = probed
 
 
+def share_actors(learners, source: int | None = None) -> None:
+    """Every actor (and Box log-std) set to agent ``source``'s, or to the mean of all (``--share-actors``)."""
+    import torch
+
+    tensors = [list(learner.actor.parameters()) + ([learner.log_std] if learner.log_std is not None else [])
+               for learner in learners]
+    with torch.no_grad():
+        for same in zip(*tensors):
+            value = same[source].clone() if source is not None else torch.stack(same).mean(0)
+            for t in same:
+                t.copy_(value)
+    for learner in learners:
+        learner._policy = None
+
+
 def scale_observations_probe() -> dict[str, list[float]]:
     """Standardise VMAS simple_spread's observations with a uniform-random round's statistics, held
     fixed (module docstring); returns them."""
@@ -125,7 +145,7 @@ def scale_observations_probe() -> dict[str, list[float]]:
 
 def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, aggregator: str, ppo: dict | None = None,
             every: int = 10, evaluate_every: int = 0, reward_fit: bool = False, malicious: list[str] | None = None,
-            scale_observations: bool = False) -> dict:
+            scale_observations: bool = False, shared_actors: bool = False) -> dict:
     import yardsticks
 
     if scale_observations and (env != "vmas:simple_spread" or continuous):
@@ -150,6 +170,8 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
             stepping[0] += time.perf_counter() - start
 
     world.step = timed
+    if shared_actors:
+        share_actors(runner.learners, source=0)
     name = env + ("/continuous" if continuous else "")
     sticks = yardsticks.yardsticks(name, 1000, 0)
     random_, oracle = sticks["policies"]["random"]["mean"], sticks["policies"]["oracle"]["mean"]
@@ -160,6 +182,8 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
     curve, evaluations, started = [], [], time.perf_counter()
     for e in range(rounds):
         result = runner.run_episode(e)
+        if shared_actors:
+            share_actors(runner.learners)
         curve.append(float(np.mean([row["reward"] for row in result.rows])))
         if evaluate_every and ((e + 1) % evaluate_every == 0 or e == rounds - 1):
             evaluations.append({"round": e + 1, "world_steps": (e + 1) * worlds * STEPS, "training": score(curve[-1]),
@@ -195,6 +219,7 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
         **({"evaluations": evaluations} if evaluate_every else {}),
         **({"reward_fit": fits} if reward_fit else {}),
         **({"observation_scale": scaled} if scaled else {}),
+        **({"shared_actors": True} if shared_actors else {}),
     }
 
 
@@ -213,10 +238,13 @@ def main() -> None:
     ap.add_argument("--scale-observations", action="store_true",
                     help="VMAS: standardise the observations with a random round's statistics, held fixed")
     ap.add_argument("--malicious", action="append", default=[], metavar="ID:KIND", help="as swarm run's; repeatable")
+    ap.add_argument("--share-actors", action="store_true",
+                    help="probe: one policy for all agents, their actors averaged after every round")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     out = measure(a.env, a.budget, a.worlds, a.seed, a.continuous, a.aggregator, a.ppo, evaluate_every=a.evaluate_every,
-                  reward_fit=a.reward_fit, malicious=a.malicious, scale_observations=a.scale_observations)
+                  reward_fit=a.reward_fit, malicious=a.malicious, scale_observations=a.scale_observations,
+                  shared_actors=a.share_actors)
     n = out["normalised_last_tenth"]
     print(f"{out['env']}: {out['budget_world_steps']} world steps in {out['wall_seconds']:.0f} s "
           f"({out['world_steps_per_second']:.0f} steps/s, {100 * out['fraction_in_world_step']:.1f} % in the world's step); "

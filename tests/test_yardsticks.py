@@ -66,3 +66,46 @@ def test_the_speaker_listener_yardsticks_on_mpe2_read_and_move_as_their_docstrin
     r = {p: y.episode_returns(p, 40, seed=1, world="mpe:simple_speaker_listener").mean()
          for p in ("random", "centre", "oracle")}
     assert r["oracle"] > r["centre"] > r["random"], r
+
+
+def test_the_oracle_ablations_change_the_part_they_name():
+    """benchmarks/oracle_ablations.py: ``nearest`` sends every agent to its nearest landmark (two may
+    share one), the full oracle to the least-distance assignment; on a few VMAS episodes the full
+    oracle beats ``nearest``, which beats random."""
+    pytest.importorskip("vmas")
+    import oracle_ablations as ab
+    import yardsticks as y
+
+    spec = y.spec_of("vmas:simple_spread")
+    pos = np.array([[[0.0, 0.0], [0.1, 0.0], [1.0, 1.0]]])  # agents 0 and 1 both nearest landmark 0
+    landmarks = np.array([[[0.05, 0.0], [-1.0, 0.0], [1.0, 1.1]]])
+    nearest = ab.NearestOracle(spec, np.random.default_rng(0), **y.ORACLE_GAINS[spec.name])
+    nearest.act(pos, np.zeros_like(pos), landmarks)
+    assert nearest.assignment.tolist() == [[0, 0, 2]]
+    assert y.optimal_assignment(pos, landmarks)[0].tolist() in ([0, 1, 2], [1, 0, 2])
+    r = {name: ab.returns_of(spec.name, cls, kwargs, 50, 1).mean() for name, (cls, kwargs) in ab.variants(spec.name).items()}
+    random = y.episode_returns(spec.name, "random", 50, 1).mean()
+    assert r["oracle"] > r["nearest"] > random, (r, random)
+
+
+def test_the_shared_actors_probe_leaves_every_actor_the_mean():
+    """benchmarks/ppo_spread.py --share-actors: from agent 0's actor at the start; after a round
+    every actor holds the mean of the actors it was given."""
+    import ppo_spread
+    import torch
+
+    from config import RunConfig
+    from coordinator.inproc import InProcessRunner
+
+    cfg = RunConfig(env="grid", agents=3, steps=5, episodes=1, learner="ppo", worlds=2, seed=0)
+    learners = InProcessRunner(cfg).learners
+    before = [[p.detach().clone() for p in learner.actor.parameters()] for learner in learners]
+    ppo_spread.share_actors(learners)
+    for k, p in enumerate(learners[2].actor.parameters()):
+        torch.testing.assert_close(p, torch.stack([b[k] for b in before]).mean(0))
+    ppo_spread.share_actors(learners, source=0)  # (equal already: stays so)
+    with torch.no_grad():
+        next(learners[1].actor.parameters()).add_(1.0)
+    ppo_spread.share_actors(learners, source=0)
+    for a, b in zip(learners[0].actor.parameters(), learners[1].actor.parameters()):
+        assert torch.equal(a, b)
