@@ -15,6 +15,9 @@ same initial configurations). The variants:
   not, as ``yardsticks.py`` chose on its tuning episodes);
 * ``nearest``: no assignment at all: every agent heads for its nearest landmark (no coordination: two
   agents may share a landmark and leave one uncovered), with the oracle's separation and controller;
+* ``by-index``: agent i always heads for landmark i (a convention that needs no coordination and
+  never sends two agents to one landmark, but ignores where they start), with the oracle's separation
+  and controller;
 * ``greedy-pd``: the full plan, but the controller without its damping term (kd 0): it overshoots.
 
 It says how much of the oracle's score comes from coordinating who goes where and how much from
@@ -48,6 +51,15 @@ class NearestOracle(y.OraclePolicy):
         return super().act(pos, vel, landmarks)
 
 
+class ByIndexOracle(y.OraclePolicy):
+    """The oracle's controller and separation, agent i always assigned landmark i."""
+
+    def act(self, pos, vel, landmarks):
+        self.assignment = np.broadcast_to(np.arange(pos.shape[1]), pos.shape[:2]).copy()
+        self.mode = "fixed"
+        return super().act(pos, vel, landmarks)
+
+
 def variants(world: str) -> dict[str, tuple[type, dict]]:
     """Name -> (policy class, its OraclePolicy keywords) for ``world``; ``oracle`` is yardsticks.py's own."""
     gains = dict(y.ORACLE_GAINS[world])
@@ -57,6 +69,7 @@ def variants(world: str) -> dict[str, tuple[type, dict]]:
         "no-separation": (y.OraclePolicy, dict(gains, mode=mode, separation=0.0)),
         "fixed": (y.OraclePolicy, dict(gains, mode="fixed")),
         "nearest": (NearestOracle, dict(gains, mode="per_step")),
+        "by-index": (ByIndexOracle, dict(gains, mode="per_step")),
         "greedy-pd": (y.OraclePolicy, dict(gains, mode=mode, kd=0.0)),
     }
 

@@ -27,6 +27,11 @@ Probes of what limits the learner (each leaves the training's numbers as they ar
   state made of them, reaches the learners standardised per dimension, ``(o - mean) / std``, with
   the mean and standard deviation of one uniform-random round (512 copies of 25 steps, VMAS seed
   123) held fixed: what a running input normalisation converges to, without building one.
+* ``--sort-landmarks`` (mpe2): every agent sees the landmarks nearest first (the observation's
+  landmark block, values 4:10, sorted by distance from the agent; the critics' state is the agents'
+  observations so transformed, as mpe2's own state is the observations), so no agent can tell one
+  landmark from another by its place in the observation: a team cannot settle who goes where by a
+  convention of index (``spread_gap.py`` finds the agents do, on the world as it is).
 * ``--share-actors``: a policy shared by the agents, which the paper's structure rules out (its
   actors are private): every agent's actor starts as agent 0's, and after each round's update every
   actor is set to the mean of all of them (the parameters and a Box actor's log-std; each keeps its
@@ -108,6 +113,27 @@ def reward_fit_probe(log: list[dict]):
     PPOLearner.update = probed
 
 
+def sort_landmarks_probe() -> None:
+    """mpe2's simple_spread: each agent's landmarks nearest first, in its observation and the state
+    (module docstring)."""
+    from environment.parallel import ParallelWorld
+
+    stack = ParallelWorld._stack
+
+    def nearest_first(self, obs):
+        out = stack(self, obs)
+        rel = out[:, 4:10].reshape(-1, 3, 2)
+        order = np.argsort(np.linalg.norm(rel, axis=-1), axis=1, kind="stable")
+        out[:, 4:10] = np.take_along_axis(rel, order[..., None], axis=1).reshape(-1, 6)
+        return out
+
+    def observed_state(self):
+        state = self._obs.reshape(-1)
+        return np.append(state, np.float32(self.t / self.max_steps)) if self.timed else state
+
+    ParallelWorld._stack, ParallelWorld.state = nearest_first, observed_state
+
+
 def share_actors(learners, source: int | None = None) -> None:
     """Every actor (and Box log-std) set to agent ``source``'s, or to the mean of all (``--share-actors``)."""
     import torch
@@ -145,12 +171,16 @@ def scale_observations_probe() -> dict[str, list[float]]:
 
 def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, aggregator: str, ppo: dict | None = None,
             every: int = 10, evaluate_every: int = 0, reward_fit: bool = False, malicious: list[str] | None = None,
-            scale_observations: bool = False, shared_actors: bool = False) -> dict:
+            scale_observations: bool = False, shared_actors: bool = False, sort_landmarks: bool = False) -> dict:
     import yardsticks
 
     if scale_observations and (env != "vmas:simple_spread" or continuous):
         raise SystemExit("error: --scale-observations: VMAS's simple_spread with discrete actions only")
     scaled = scale_observations_probe() if scale_observations else None
+    if sort_landmarks:
+        if env != "mpe:simple_spread":
+            raise SystemExit("error: --sort-landmarks: mpe2's simple_spread only")
+        sort_landmarks_probe()
 
     rounds = max(budget // (worlds * STEPS), 1)
     cfg = RunConfig(env=env, agents=3, steps=STEPS, episodes=rounds, learner="ppo", worlds=worlds, seed=seed,
@@ -220,6 +250,7 @@ def measure(env: str, budget: int, worlds: int, seed: int, continuous: bool, agg
         **({"reward_fit": fits} if reward_fit else {}),
         **({"observation_scale": scaled} if scaled else {}),
         **({"shared_actors": True} if shared_actors else {}),
+        **({"sorted_landmarks": True} if sort_landmarks else {}),
     }
 
 
@@ -240,11 +271,13 @@ def main() -> None:
     ap.add_argument("--malicious", action="append", default=[], metavar="ID:KIND", help="as swarm run's; repeatable")
     ap.add_argument("--share-actors", action="store_true",
                     help="probe: one policy for all agents, their actors averaged after every round")
+    ap.add_argument("--sort-landmarks", action="store_true",
+                    help="probe (mpe2): every agent sees the landmarks nearest first")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     out = measure(a.env, a.budget, a.worlds, a.seed, a.continuous, a.aggregator, a.ppo, evaluate_every=a.evaluate_every,
                   reward_fit=a.reward_fit, malicious=a.malicious, scale_observations=a.scale_observations,
-                  shared_actors=a.share_actors)
+                  shared_actors=a.share_actors, sort_landmarks=a.sort_landmarks)
     n = out["normalised_last_tenth"]
     print(f"{out['env']}: {out['budget_world_steps']} world steps in {out['wall_seconds']:.0f} s "
           f"({out['world_steps_per_second']:.0f} steps/s, {100 * out['fraction_in_world_step']:.1f} % in the world's step); "

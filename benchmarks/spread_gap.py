@@ -13,7 +13,12 @@ both: the team return (the mean over agents and copies of the episode's summed r
 reward at every step, each copy's landmark distances to their nearest agent after the last step
 (sorted, the mean over the copies), the fraction of copies whose worst-covered landmark is more
 than 0.3 from every agent, and the agent pairs in contact (closer than the sum of their sizes,
-0.3) per copy at every step. Nothing is asserted.
+0.3) per copy at every step. Who goes where: after the last step, each agent's nearest landmark (a
+landmark's index is its place in every agent's observation, the same for all), as the fraction
+of copies in which agent i ends nearest landmark k (a 3 x 3 table; a team without a convention
+of index spreads it evenly), the fraction in which every agent ends nearest the landmark of its
+own index (agent i, landmark i), and the fraction in which the agents' final landmarks are the
+least-distance assignment of where they started. Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -57,8 +62,21 @@ class ObservedOracle:
         return self.policy.act(everyone, velocities, landmarks)[:, self.i]
 
 
+def who_goes_where(start: np.ndarray, end: np.ndarray, marks: np.ndarray) -> dict:
+    """From every agent's position at the start and the end (B, N, 2) and the landmarks (B, N, 2): the
+    fraction of copies in which agent i ends nearest landmark k (N x N, rows the agents), in which every
+    agent ends nearest the landmark of its index, and in which the landmarks they end nearest are the
+    least-distance assignment of where they started."""
+    ends = np.linalg.norm(end[:, :, None] - marks[:, None], axis=-1).argmin(axis=2)  # (B, N): agent -> landmark
+    best = yardsticks.optimal_assignment(start.astype(np.float64), marks.astype(np.float64))
+    n = ends.shape[1]
+    return {"agent_ends_nearest_landmark": np.stack([(ends == k).mean(axis=0) for k in range(n)], axis=1).round(3).tolist(),
+            "copies_each_agent_at_its_index": float((ends == np.arange(n)).all(axis=1).mean()),
+            "copies_at_the_starts_least_distance_assignment": float((ends == best).all(axis=1).mean())}
+
+
 def play(runner: InProcessRunner, actors: list) -> dict:
-    per_step, final, contacts, returns = [], [], [], []
+    per_step, final, contacts, returns, starts, ends, landmarks = [], [], [], [], [], [], []
     for j in range(4):
         played = batch_rollout(runner.world, actors, 5000 + j)
         rewards = np.asarray(played.rewards)  # (T, B, N)
@@ -68,6 +86,9 @@ def play(runner: InProcessRunner, actors: list) -> dict:
         marks = np.stack([w.scenery() for w in runner.world.worlds])  # (B, L, 2)
         gaps = np.linalg.norm(pos[-1][:, None] - marks[:, :, None], axis=-1).min(axis=2)  # (B, L)
         final.append(np.sort(gaps, axis=1))
+        starts.append(pos[0])
+        ends.append(pos[-1])
+        landmarks.append(marks)
         apart = np.linalg.norm(pos[1:, :, :, None] - pos[1:, :, None, :], axis=-1)  # (T, B, N, N)
         n = pos.shape[2]
         contacts.append(((apart < CONTACT).sum(axis=(2, 3)) - n).mean(axis=1) / 2)
@@ -75,7 +96,8 @@ def play(runner: InProcessRunner, actors: list) -> dict:
     return {"team_return": float(np.mean(returns)), "team_reward_per_step": np.mean(per_step, axis=0).round(3).tolist(),
             "final_landmark_distances_sorted": final.mean(axis=0).round(3).tolist(),
             "copies_with_a_landmark_uncovered": float((final[:, -1] > CONTACT).mean()),
-            "contacts_per_step": np.mean(contacts, axis=0).round(3).tolist()}
+            "contacts_per_step": np.mean(contacts, axis=0).round(3).tolist(),
+            **who_goes_where(np.concatenate(starts), np.concatenate(ends), np.concatenate(landmarks))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['copies_with_a_landmark_uncovered']:.3f}")
         print(f"  team reward per step: {r['team_reward_per_step']}")
         print(f"  contacts per step: {r['contacts_per_step']}")
+        print(f"  agent i ends nearest landmark k (rows i): {r['agent_ends_nearest_landmark']}; every agent at its "
+              f"index {r['copies_each_agent_at_its_index']:.3f}; at the start's least-distance assignment "
+              f"{r['copies_at_the_starts_least_distance_assignment']:.3f}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1) + "\n")
     return 0

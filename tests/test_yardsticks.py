@@ -70,8 +70,8 @@ def test_the_speaker_listener_yardsticks_on_mpe2_read_and_move_as_their_docstrin
 
 def test_the_oracle_ablations_change_the_part_they_name():
     """benchmarks/oracle_ablations.py: ``nearest`` sends every agent to its nearest landmark (two may
-    share one), the full oracle to the least-distance assignment; on a few VMAS episodes the full
-    oracle beats ``nearest``, which beats random."""
+    share one), ``by-index`` agent i to landmark i, the full oracle to the least-distance assignment;
+    on a few VMAS episodes the full oracle beats ``nearest``, which beats random."""
     pytest.importorskip("vmas")
     import oracle_ablations as ab
     import yardsticks as y
@@ -82,6 +82,9 @@ def test_the_oracle_ablations_change_the_part_they_name():
     nearest = ab.NearestOracle(spec, np.random.default_rng(0), **y.ORACLE_GAINS[spec.name])
     nearest.act(pos, np.zeros_like(pos), landmarks)
     assert nearest.assignment.tolist() == [[0, 0, 2]]
+    by_index = ab.ByIndexOracle(spec, np.random.default_rng(0), **y.ORACLE_GAINS[spec.name])
+    by_index.act(pos, np.zeros_like(pos), landmarks)
+    assert by_index.assignment.tolist() == [[0, 1, 2]]
     assert y.optimal_assignment(pos, landmarks)[0].tolist() in ([0, 1, 2], [1, 0, 2])
     r = {name: ab.returns_of(spec.name, cls, kwargs, 50, 1).mean() for name, (cls, kwargs) in ab.variants(spec.name).items()}
     random = y.episode_returns(spec.name, "random", 50, 1).mean()
@@ -109,3 +112,46 @@ def test_the_shared_actors_probe_leaves_every_actor_the_mean():
     ppo_spread.share_actors(learners, source=0)
     for a, b in zip(learners[0].actor.parameters(), learners[1].actor.parameters()):
         assert torch.equal(a, b)
+
+
+def test_who_goes_where_reads_the_landmark_each_agent_ends_at():
+    """benchmarks/spread_gap.py: copy 0's agents end at the landmarks of their index, which is also
+    the least-distance assignment of their start; copy 1's end swapped (agents 0 and 1), against it."""
+    import spread_gap
+
+    marks = np.array([[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]] * 2)
+    start = marks + 0.1
+    end = np.stack([marks[0] + 0.01, marks[0][[1, 0, 2]]])
+    out = spread_gap.who_goes_where(start, end, marks)
+    assert out["agent_ends_nearest_landmark"] == [[0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, 1.0]]
+    assert out["copies_each_agent_at_its_index"] == 0.5
+    assert out["copies_at_the_starts_least_distance_assignment"] == 0.5
+
+
+def test_the_sorted_landmarks_probe_shows_each_agent_its_nearest_first(monkeypatch):
+    """benchmarks/ppo_spread.py --sort-landmarks: every agent's landmark block (values 4:10) holds the
+    same landmarks as mpe2 gives it, nearest first, and the state is those observations (mpe2's own
+    state is its observations, as unsorted)."""
+    pytest.importorskip("mpe2")
+    import ppo_spread
+
+    from config import RunConfig
+    from environment.parallel import ParallelWorld
+    from environment.worlds import make_batch
+
+    cfg = RunConfig(env="mpe:simple_spread", agents=3, steps=5, episodes=1, learner="ppo", worlds=1, seed=0)
+    world = make_batch(cfg).worlds[0]
+    world.reset(0)
+    raw, raw_state = world.observations().copy(), world.state()
+    np.testing.assert_array_equal(raw_state[:-1], raw.reshape(-1))  # (the last value: the time)
+    for name in ("_stack", "state"):
+        monkeypatch.setattr(ParallelWorld, name, getattr(ParallelWorld, name))
+    ppo_spread.sort_landmarks_probe()
+    world.reset(0)
+    seen = world.observations()
+    for i in range(3):
+        got, was = seen[i, 4:10].reshape(3, 2), raw[i, 4:10].reshape(3, 2)
+        assert sorted(map(tuple, got.tolist())) == sorted(map(tuple, was.tolist()))
+        assert np.all(np.diff(np.linalg.norm(got, axis=1)) >= 0)
+    np.testing.assert_array_equal(np.delete(seen, np.s_[4:10], axis=1), np.delete(raw, np.s_[4:10], axis=1))
+    np.testing.assert_array_equal(world.state()[:-1], seen.reshape(-1))
