@@ -142,8 +142,10 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
     from playwright.sync_api import sync_playwright
 
     out = clean / "live"
-    # (the page is done by episode 9 or so when idle; on a slow machine 20 episodes ended before its first injection)
-    args = ["--agents", "3", "--episodes", "40", "--steps", "15", "--seed", "4", "--no-progress"]
+    # (the page is done by episode 9 or so when idle on one machine; on a slow one 20 episodes ended before its first
+    # injection, and on an AMD EPYC its first injection landed at episode 26 and the run of 40 ended under its second:
+    # HTTP 500, the page's server stopped with the run; 80 episodes, about 0.5 s each there)
+    args = ["--agents", "3", "--episodes", "80", "--steps", "15", "--seed", "4", "--no-progress"]
     proc = start("run", "--out", str(out), *args, "--web")
     try:
         url = Lines(proc.stdout).url(60)
