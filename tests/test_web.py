@@ -144,8 +144,8 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
     out = clean / "live"
     # (the page is done by episode 9 or so when idle on one machine; on a slow one 20 episodes ended before its first
     # injection, and on an AMD EPYC its first injection landed at episode 26 and the run of 40 ended under its second:
-    # HTTP 500, the page's server stopped with the run; 80 episodes, about 0.5 s each there)
-    args = ["--agents", "3", "--episodes", "80", "--steps", "15", "--seed", "4", "--no-progress"]
+    # HTTP 500, the page's server stopped with the run; 120 episodes, about 0.5 s each there alone)
+    args = ["--agents", "3", "--episodes", "120", "--steps", "15", "--seed", "4", "--no-progress"]
     proc = start("run", "--out", str(out), *args, "--web")
     try:
         url = Lines(proc.stdout).url(60)
@@ -157,38 +157,38 @@ def test_the_page_of_a_live_swarm_in_a_browser(clean):
                 page = browser.new_page()
                 errors: list[str] = []
                 page.on("pageerror", lambda exc: errors.append(str(exc)))
-                page.goto(url)
-                page.wait_for_function("window.swarmState && window.swarmState.updates > 0", timeout=20000)
-                page.wait_for_function("document.querySelectorAll('#agents .agent').length === 3", timeout=20000)
+                page.goto(url, wait_until="domcontentloaded", timeout=90000)  # (over 30 s beside the suite on an AMD EPYC)
+                page.wait_for_function("window.swarmState && window.swarmState.updates > 0", timeout=40000)
+                page.wait_for_function("document.querySelectorAll('#agents .agent').length === 3", timeout=40000)
                 assert page.locator("#agents .agent").count() == 3
-                page.wait_for_function("Number(document.getElementById('completed').textContent) >= 1", timeout=30000)
+                page.wait_for_function("Number(document.getElementById('completed').textContent) >= 1", timeout=60000)
                 first = int(page.text_content("#completed"))
-                page.wait_for_function(f"Number(document.getElementById('completed').textContent) > {first}", timeout=30000)
-                page.wait_for_function("window.swarmState.status.running === true", timeout=20000)
+                page.wait_for_function(f"Number(document.getElementById('completed').textContent) > {first}", timeout=60000)
+                page.wait_for_function("window.swarmState.status.running === true", timeout=40000)
                 assert page.locator("#processes tr.process").count() == 4  # env and the 3 agents
                 # inject from the page: the CLI's own answer, naming the episode
                 page.select_option("#inject-agent", "1")
                 page.select_option("#inject-behaviour", "byzantine")
                 page.click("#inject-button")
-                page.wait_for_function("document.getElementById('answer').textContent.includes('becomes')", timeout=20000)
+                page.wait_for_function("document.getElementById('answer').textContent.includes('becomes')", timeout=40000)
                 answer = page.text_content("#answer")
                 m = re.fullmatch(r"agent 1 becomes byzantine at episode (\d+) \(consensus round (\d+)\)", answer.strip())
                 assert m, answer
                 at = int(m.group(1))
                 page.wait_for_function(
-                    "document.querySelector('#events tr.event[data-event=\"inject\"]') !== null", timeout=20000
+                    "document.querySelector('#events tr.event[data-event=\"inject\"]') !== null", timeout=40000
                 )
                 # a bad input gets the CLI's own message
                 page.select_option("#inject-behaviour", "cooperative")
                 page.fill("#inject-form input[name=at_episode]", "0")
                 page.click("#inject-button")
-                page.wait_for_function("document.getElementById('answer').className.includes('error')", timeout=20000)
+                page.wait_for_function("document.getElementById('answer').className.includes('error')", timeout=40000)
                 assert "--at-episode 0: episode 0 has already started" in page.text_content("#answer")
                 # the page follows the run past the injection, with the files' own numbers
-                page.wait_for_function(f"window.swarmState.episodes.length > {at}", timeout=40000)
+                page.wait_for_function(f"window.swarmState.episodes.length > {at}", timeout=80000)
                 page.wait_for_function("document.querySelector('#agents .agent[data-agent=\"1\"]').dataset.behaviour === "
                                        "'byzantine'",
-                                       timeout=20000)
+                                       timeout=40000)
                 shown = page.evaluate("window.swarmState.episodes")
                 assert_page_equals_files(shown, out, 3)
                 assert errors == []
