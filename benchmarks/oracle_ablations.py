@@ -44,20 +44,16 @@ import yardsticks as y  # noqa: E402
 class NearestOracle(y.OraclePolicy):
     """The oracle's controller and separation, but every agent picks its own nearest landmark."""
 
-    def act(self, pos, vel, landmarks):
+    def assign(self, pos, landmarks):
         d = np.linalg.norm(pos[:, :, None, :] - landmarks[:, None, :, :], axis=-1)  # (B, agents, landmarks)
-        self.assignment = d.argmin(-1)
-        self.mode = "fixed"  # (so the parent keeps this assignment for the step)
-        return super().act(pos, vel, landmarks)
+        return d.argmin(-1)
 
 
 class ByIndexOracle(y.OraclePolicy):
     """The oracle's controller and separation, agent i always assigned landmark i."""
 
-    def act(self, pos, vel, landmarks):
-        self.assignment = np.broadcast_to(np.arange(pos.shape[1]), pos.shape[:2]).copy()
-        self.mode = "fixed"
-        return super().act(pos, vel, landmarks)
+    def assign(self, pos, landmarks):
+        return np.broadcast_to(np.arange(pos.shape[1]), pos.shape[:2]).copy()
 
 
 def variants(world: str) -> dict[str, tuple[type, dict]]:

@@ -228,9 +228,13 @@ class OraclePolicy(Policy):
     def reset(self, batch):
         self.assignment = None
 
+    def assign(self, pos: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+        """Each agent's landmark (B, N): the least summed distance (oracle_ablations.py's variants change it)."""
+        return optimal_assignment(pos, landmarks)
+
     def act(self, pos, vel, landmarks):
         if self.mode == "per_step" or self.assignment is None:
-            self.assignment = optimal_assignment(pos, landmarks)
+            self.assignment = self.assign(pos, landmarks)
         targets = np.take_along_axis(landmarks, self.assignment[:, :, None], axis=1)
         if self.separation > 0:
             targets = separated_targets(targets, self.separation)
