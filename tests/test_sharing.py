@@ -239,7 +239,7 @@ def test_bad_sharing_is_one_line(swarm, tmp_path, monkeypatch, args, needles):
 @pytest.mark.parametrize("args, needles", [
     (["--grid", "navigation", "--share", "actor,nope"], ["--share", "'nope'"]),
     (["--grid", "resilience", "--share", ALL], ["--share", "--grid navigation"]),
-    (["--grid", "navigation", "--agent-index"], ["--agent-index", "every --share needs actor"]),
+    (["--grid", "navigation", "--agent-index"], ["--agent-index", "add a --share with actor"]),
 ])
 def test_bad_sharing_in_reproduce_is_one_line(swarm, tmp_path, args, needles):
     result = swarm("reproduce", *args, "--quick", "--transport", "inproc", "--out", tmp_path / "study")
@@ -260,6 +260,12 @@ def test_reproduce_takes_sharing_as_an_axis():
                      "cooperative__none__mpe-simple_spread-3__seed0"]  # (none: sharing is moot, once)
     assert GridArguments.from_json(args.to_json()) == args
     assert "--share critic,reward --share actor,critic,reward" in args.flags()
+    indexed = GridArguments.resolve(grid="navigation", quick=True, aggregators=["none", "metropolis"],
+                                    shares=[sharing.DEFAULT, ALL], agents=3, agent_index=True)
+    assert {c.name: c.agent_index for c in indexed.configurations() if c.seed == 0 and c.mode == "cooperative"} == {
+        "cooperative__metropolis__mpe-simple_spread-3__seed0": False,  # (a private actor: no index)
+        "cooperative__metropolis__actor-critic-reward-index__mpe-simple_spread-3__seed0": True,
+        "cooperative__none__mpe-simple_spread-3__seed0": False}
     plain = GridArguments.resolve(grid="navigation", quick=True)
     assert "shares" not in plain.to_json() and "--share" not in plain.flags()  # (manifests as before)
 

@@ -23,7 +23,7 @@
   ppo --worlds B`` the ppo learner over B copies per round; with ``--share`` (repeatable) each
   set of shared networks (:mod:`agent.sharing`) as an axis of its own, the aggregator ``none``
   (no consensus, where sharing is moot) run once, with the first; ``--agent-index`` appends every
-  agent's index to its actor's input. Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``, with
+  agent's index to its actor's input where the actor is shared (a private actor's index is a constant). Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``, with
   ``__SHARE`` after the aggregator (``actor-critic-reward``) and ``-index`` after it for the
   sets of networks other than the paper's.
 
@@ -253,9 +253,9 @@ class GridArguments:
             chosen_shares = tuple(dict.fromkeys(sharing.parse(v) for v in shares)) if shares else (sharing.DEFAULT,)
         except ValueError as exc:
             raise ReproduceError(f"--share: {exc}") from None
-        if agent_index and any("actor" not in sharing.networks(v) for v in chosen_shares):
-            raise ReproduceError("--agent-index: it tells a shared actor which agent it acts for; every --share needs actor "
-                                 "with it (run the private actors as a study of their own)")
+        if agent_index and not any("actor" in sharing.networks(v) for v in chosen_shares):
+            raise ReproduceError("--agent-index: it tells a shared actor which agent it acts for; add a --share with actor "
+                                 "(it applies to the configurations that share the actor)")
         args = cls(grid=grid, transport=transport, adversaries=kinds, rewards=chosen, episode_end=end,
                    aggregators=chosen_aggregators, **values, **world, ppo=ppo_settings(ppo or []),
                    malicious_agent=MALICIOUS_AGENT if malicious_agent is None else malicious_agent,
@@ -337,7 +337,7 @@ class GridArguments:
                             out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{self.agents}",
                                                      seed, self.episodes, self.steps, aggregator, self.env, self.agents,
                                                      self.learner, self.worlds, self.ppo, self.malicious_agent, share,
-                                                     self.agent_index))
+                                                     self.agent_index and "actor" in sharing.networks(share)))
             elif self.grid == "resilience":
                 for topology in RESILIENCE_TOPOLOGIES:
                     for aggregator in self.aggregators:
