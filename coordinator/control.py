@@ -22,7 +22,7 @@ from protocol.defence import Defence
 from protocol.keys import Keys
 from protocol.messages import Command
 from protocol.session import ask
-from runtime.lifecycle import start_ticks
+from runtime.lifecycle import is_zombie, start_ticks
 from runtime.waits import wait_until
 
 
@@ -37,7 +37,8 @@ _CWD = threading.Lock()
 
 def coordinator_alive(info: dict) -> bool:
     """Whether the coordinator ``run.json`` names is still running: its pid is alive and started
-    when the run's did (a pid reused by any other process does not count)."""
+    when the run's did (a pid reused by any other process does not count, nor one that has exited
+    and was never reaped)."""
     pid = info.get("coordinator_pid")
     if not isinstance(pid, int) or pid <= 0:
         return False
@@ -47,6 +48,8 @@ def coordinator_alive(info: dict) -> bool:
         return False
     except PermissionError:
         pass
+    if is_zombie(pid):
+        return False
     started = info.get("coordinator_started")
     return started is None or start_ticks(pid) in (None, started)
 

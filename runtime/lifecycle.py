@@ -60,6 +60,15 @@ def adopt_parent_death() -> None:
         os.kill(os.getpid(), sig)
 
 
+def is_zombie(pid: int) -> bool:
+    """Whether ``pid`` has exited and waits for its parent to reap it (Linux): the pid answers
+    signals but no program runs, as when its parent was killed too and nothing reaps orphans."""
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z"
+    except (OSError, IndexError):
+        return False
+
+
 def start_ticks(pid: int | None = None) -> int | None:
     """When process ``pid`` (this one by default) started, in clock ticks since boot (Linux), so a
     pid reused by another process is told apart; None where ``/proc`` does not say."""

@@ -45,8 +45,11 @@ EXECUTORS = ("local", "ray")
 SWARM = [sys.executable, "-m", "swarm"]
 
 
-def run_command(config_path: Path, run_dir: Path) -> list[str]:
-    """How one configuration runs: ``swarm run`` (as a fresh program, this command line)."""
+def run_command(config_path: Path, run_dir: Path, resume: bool = False) -> list[str]:
+    """How one configuration runs: ``swarm run`` (as a fresh program, this command line), or
+    ``swarm resume`` of its interrupted swarm run."""
+    if resume:
+        return [*SWARM, "resume", str(run_dir), "--no-progress"]
     return [*SWARM, "run", "--config", str(config_path), "--out", str(run_dir), "--no-progress"]
 
 
@@ -109,20 +112,21 @@ class LocalExecutor:
                                           self._out / "logs" / "fork-server.log", child_env())
         return self._server
 
-    def start(self, c: Configuration, config_path: Path, run_dir: Path, log_path: Path) -> None:
+    def start(self, c: Configuration, config_path: Path, run_dir: Path, log_path: Path, resume: bool = False) -> None:
+        """Start a run (``resume``: go on with its interrupted swarm run, its log appended to)."""
         from coordinator.children import launch
         from runtime.forkserver import ForkServerGone
 
-        command = run_command(config_path, run_dir)
+        command = run_command(config_path, run_dir, resume)
         proc = None
         if command[:len(SWARM)] == SWARM and self._fork_server() is not None:  # (another program starts fresh)
             try:  # SIGTERM when this process dies: `swarm run` then stops its own children
-                proc = self._server.start(command[len(SWARM):], log_path, signal.SIGTERM, append=False)
+                proc = self._server.start(command[len(SWARM):], log_path, signal.SIGTERM, append=resume)
             except ForkServerGone as exc:
                 print(f"warning: {exc}; starting the study's runs as fresh programs from now on", file=sys.stderr, flush=True)
                 self._server, self._forking = None, False
         if proc is None:
-            proc = launch(command, log_path, signal.SIGTERM, append=False)
+            proc = launch(command, log_path, signal.SIGTERM, append=resume)
         self._running.append(_Local(c, proc, time.monotonic()))
 
     def running(self) -> list[tuple[Configuration, float]]:

@@ -23,9 +23,9 @@
   ppo --worlds B`` the ppo learner over B copies per round; with ``--share`` (repeatable) each
   set of shared networks (:mod:`agent.sharing`) as an axis of its own, the aggregator ``none``
   (no consensus, where sharing is moot) run once, with the first; ``--agent-index`` appends every
-  agent's index to its actor's input where the actor is shared (a private actor's index is a constant). Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``, with
-  ``__SHARE`` after the aggregator (``actor-critic-reward``) and ``-index`` after it for the
-  sets of networks other than the paper's.
+  agent's index to its actor's input where the actor is shared (to a private actor it is a
+  constant). Runs are ``MODE__AGGREGATOR__WORLD-N__seedS``, with ``__SHARE`` after the aggregator
+  (``actor-critic-reward``) and ``-index`` after it for the sets of networks other than the paper's.
 
 Every run is an ordinary ``swarm run`` configuration; the grid only names and lists them.
 """

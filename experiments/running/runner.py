@@ -7,9 +7,11 @@ when it completes its record goes to ``DIR/records/<name>.parquet`` (:mod:`exper
 what ``swarm report`` reads, small enough to commit). ``DIR/reproduce.json`` records the
 arguments. Running reproduce again with the same arguments skips every configuration that is
 complete (its ``summary.json`` holds all its episodes, or its record is there), writes the
-records that are missing, deletes and reruns the incomplete runs, and refuses a directory made
-with different arguments. ``--part K/M`` runs every M-th configuration from the K-th on (a study
-split over machines: each part's records, copied into one ``records/``, make the whole).
+records that are missing, resumes an interrupted swarm run from its last checkpoint (``swarm
+resume``: the numbers of a run never stopped), deletes and reruns the other incomplete runs (in
+one process a run keeps no checkpoints), and refuses a directory made with different arguments.
+``--part K/M`` runs every M-th configuration from the K-th on (a study split over machines: each
+part's records, copied into one ``records/``, make the whole).
 """
 
 from __future__ import annotations
@@ -44,6 +46,26 @@ def completed_episodes(run_dir: Path) -> int | None:
         return int(json.loads((run_dir / "summary.json").read_text())["episodes"])
     except (OSError, ValueError, KeyError, TypeError):
         return None
+
+
+def resumable(run_dir: Path, config_text: str) -> int | None:
+    """The episode an interrupted swarm run of this configuration goes on from (``swarm resume``:
+    its coordinator checkpointed at that episode boundary, the same numbers as a run that was never
+    stopped), or None: no such run, a run in one process (it keeps no checkpoints) or of another
+    configuration, or one that is still going."""
+    from coordinator.control import ControlError, coordinator_alive, run_info
+    from runtime import checkpoint, roles
+
+    try:
+        if (run_dir / "config.yaml").read_text() != config_text:
+            return None
+        info = run_info(run_dir)
+    except (OSError, ControlError):
+        return None
+    episodes = checkpoint.episodes(run_dir, roles.COORDINATOR, "json")
+    if not episodes or coordinator_alive(info):
+        return None
+    return episodes[-1]
 
 
 def parse_part(text: str | None) -> tuple[int, int]:
@@ -277,6 +299,12 @@ class _GridRun:
     def _launch(self, c: Configuration) -> None:
         grid = self.grid
         run_dir = grid.run_dir(c)
+        config_text = c.run_config(grid.args.transport).to_yaml()
+        episode = None if self.pool.remote else resumable(run_dir, config_text)
+        if episode is not None:
+            self.say(f"resume {c.name} at episode {episode + 1} of {c.episodes}: its checkpoints are kept")
+            self.pool.start(c, grid.config_path(c), run_dir, grid.log_path(c), resume=True)
+            return
         if run_dir.exists():
             self.say(f"rerun {c.name}: incomplete run directory deleted")
             shutil.rmtree(run_dir)
@@ -284,7 +312,7 @@ class _GridRun:
             self.say(f"rerun {c.name}: {grid.unreadable[c.name]}")
         grid.record_path(c).unlink(missing_ok=True)  # (the record of an earlier pass: it is made again)
         config_path = grid.config_path(c)
-        atomic_write(config_path, c.run_config(grid.args.transport).to_yaml())
+        atomic_write(config_path, config_text)
         self.pool.start(c, config_path, run_dir, grid.log_path(c))
 
     def _reap(self) -> None:
