@@ -14,8 +14,8 @@ from environment.world import Spaces
 
 def make_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces | None = None) -> Learner:
     """Agent ``agent_id`` of the run configured by ``cfg`` (a ``config.RunConfig``), its networks
-    sized by its world's ``spaces`` (:func:`environment.worlds.spaces_of`)."""
-    from environment.worlds import spaces_of
+    sized by its world's ``spaces`` (:func:`environment.registry.spaces_of`)."""
+    from environment.registry import spaces_of
 
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
     common = {"weights": weights, "behaviour": cfg.behaviours()[agent_id], "adversary": adversary_settings(cfg),

@@ -31,10 +31,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from floor import floor  # noqa: E402
+from floor import floor
 
 SWARM = [sys.executable, "-m", "swarm"]
 

@@ -28,11 +28,8 @@ import json
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def _session(listen: list[str], connect: list[str], mode: str = "peer"):

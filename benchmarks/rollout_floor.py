@@ -16,17 +16,14 @@ import argparse
 import json
 import math
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from agent.policy import Policy, forward, softmax  # noqa: E402
-from environment.grid import GridWorld, move, observe  # noqa: E402
-from environment.rollout import RolloutActor, rollout  # noqa: E402
+from agent.policy import Policy, forward, softmax
+from environment.grid import GridWorld, move, observe
+from environment.rollout import RolloutActor, rollout
 
 
 def actors(n: int, hidden: int = 30, seed: int = 0) -> list[list[tuple[np.ndarray, np.ndarray]]]:

@@ -20,8 +20,8 @@ from agent.settings import Learner as LearnerName
 from agent.settings import LearningConfig, PPOConfig
 from config.changes import Change, InlineTopology, check_aggregator, inline, topology_spec
 from config.files import ConfigError, check_endpoint, describe_validation_error, load_config_file
+from environment.registry import check, kind, spaces_of
 from environment.rewards import REWARDS
-from environment.worlds import check, kind, spaces_of
 from protocol.defence import AGGREGATOR_HELP, CLIP_HELP, TRIM_HELP, AggregatorName, Clip, Defence, Trim
 from protocol.messages import MAX_FRAME
 from runtime.arithmetic import Arithmetic
@@ -307,7 +307,7 @@ class RunConfig(BaseModel):
             raise ValueError(f"faulty_params: {exc}") from None
 
     def check_world(self) -> None:
-        """Make the run's env and play one episode of random actions (``environment.worlds.check``):
+        """Make the run's env and play one episode of random actions (``environment.registry.check``):
         an env the tool cannot run is refused here, before any process starts (EnvError, one line)."""
         spaces = check(self)
         if spaces.mixed and self.learner == "paper":

@@ -6,5 +6,5 @@ same way for both, :mod:`coordinator.outputs` writes the run directory, :mod:`co
 its progress bar, :mod:`coordinator.tensorboard` optional event files. On the swarm:
 :mod:`coordinator.children` (the child processes), :mod:`coordinator.recovery` (when one dies),
 :mod:`coordinator.commands` (answering ``swarm status``, ``inject``, ``topology apply``) and
-:mod:`coordinator.control` (asking them). The ``swarm`` command line is the :mod:`swarm` package.
+:mod:`coordinator.client` (asking them). The ``swarm`` command line is the :mod:`swarm` package.
 """

@@ -23,8 +23,8 @@ from config.plan import Plan
 from coordinator.results import EpisodeResult, after_episode, episode_result
 from environment.batch import batch_rollout
 from environment.driver import finish, serve
+from environment.registry import play_world, spaces_of
 from environment.rollout import RolloutActor, rollout
-from environment.worlds import play_world, spaces_of
 from protocol.messages import AgentReport
 from topologies.weights import neighbours
 

@@ -40,7 +40,7 @@ from coordinator.children import Child, ChildLost, SwarmError, child_env, launch
 from coordinator.commands import CommandHandling, describe, requester
 from coordinator.recovery import Recovery
 from coordinator.results import EpisodeResult, after_episode, episode_result
-from environment.worlds import measures_of, spaces_of
+from environment.registry import measures_of, spaces_of
 from protocol.auth import Credentials, SecretError, load_secret, new_secret
 from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
 from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, Phase, ProtocolError, Release

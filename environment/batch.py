@@ -24,7 +24,7 @@ from typing import Protocol
 
 import numpy as np
 
-from environment.parallel import ENV_STREAM, EnvError
+from environment.parallel_world import ENV_STREAM, EnvError
 from environment.world import Spaces, World
 from runtime import watchdog
 

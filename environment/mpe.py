@@ -9,7 +9,7 @@ config's ``env_options`` the scenario's other arguments (``local_ratio``, ...).
 
 The scenario's own env is stepped by :class:`CycledEnv`, as mpe2's ``parallel_env`` steps it but
 without the observations PettingZoo's conversion computes and throws away (the same numbers).
-What this module adds to any PettingZoo env (:mod:`environment.parallel`): the agents' positions
+What this module adds to any PettingZoo env (:mod:`environment.parallel_world`): the agents' positions
 and the landmarks for the pictures, and for ``simple_spread`` the episode's measures of the scenario's
 own ``benchmark_data``: the mean, over the steps, of each landmark's distance to its nearest agent
 (``landmark_distance``), and each agent's collisions (``collisions``), computed here from the world
@@ -29,7 +29,7 @@ import numpy as np
 from gymnasium import spaces as gym_spaces
 from pettingzoo import ParallelEnv
 
-from environment.parallel import EnvError, ParallelWorld
+from environment.parallel_world import EnvError, ParallelWorld
 from environment.world import Measure
 
 SPREAD_MEASURES = (
@@ -215,7 +215,7 @@ def _spread_episode(steps: list, agents: int) -> dict[str, list]:
 
 def wrap(name: str, env, *, max_steps: int, seed: int, timed: bool = False) -> ParallelWorld:
     """The scenario's env (of :func:`factory`) as a world, with its pictures and measures (``timed``:
-    :class:`~environment.parallel.ParallelWorld`'s)."""
+    :class:`~environment.parallel_world.ParallelWorld`'s)."""
     spread, goals = name == "simple_spread", name in GOAL_SCENARIOS
     step, episode = (_spread_step, _spread_episode) if spread else (_goal_step, _goal_episode) if goals else (None, None)
     return ParallelWorld(f"mpe:{name}", env, seed=seed, max_steps=max_steps, measures=measures(name),

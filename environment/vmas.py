@@ -39,7 +39,7 @@ import numpy as np
 
 from environment.batch import BatchStep, own_actions, step_rewards
 from environment.mpe import GOAL_SCENARIOS, goal_measures
-from environment.parallel import ENV_STREAM, EnvError, agent_count_error
+from environment.parallel_world import ENV_STREAM, EnvError, agent_count_error
 from environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
 
 SPREAD_MEASURES = (

@@ -1,7 +1,7 @@
 """What the environment process hosts: a world of N agents that act together, step by step.
 
 A :class:`World` is the grid of the paper (:mod:`environment.grid`), an MPE scenario
-(:mod:`environment.mpe`) or any PettingZoo ``ParallelEnv`` (:mod:`environment.parallel`). The rest
+(:mod:`environment.mpe`) or any PettingZoo ``ParallelEnv`` (:mod:`environment.parallel_world`). The rest
 of the tool sees only this interface: the episode drivers (:mod:`environment.driver`,
 :mod:`environment.rollout`), the learner's network sizes (:class:`Spaces`), the measures of an
 episode and the pictures of it.

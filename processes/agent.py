@@ -27,8 +27,8 @@ from agent.policy import rng_state, set_rng_state
 from config import RunConfig
 from environment.batch import BatchTrajectory
 from environment.driver import Observation
+from environment.registry import spaces_of
 from environment.rollout import Trajectory
-from environment.worlds import spaces_of
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
 from protocol.messages import (

@@ -26,8 +26,8 @@ from config import RunConfig
 from environment.batch import batch_rollout
 from environment.driver import finish
 from environment.driver import serve as serve_episode
+from environment.registry import play_world, spaces_of
 from environment.rollout import RolloutActor, rollout
-from environment.worlds import play_world, spaces_of
 from protocol.bus import Bus, BusAccess
 from protocol.membership import episode_loop, join_run, take_part
 from protocol.messages import (

@@ -7,7 +7,7 @@ import sys
 import typer
 
 from runtime.lifecycle import adopt_parent_death
-from swarm import control, evaluating, nodes, running, studies, web  # noqa: F401, I001  (each registers its commands, in this order)
+from swarm import controlling, evaluating, nodes, running, studies, web  # noqa: F401, I001  (each registers its commands, in this order)
 from swarm.app import app
 
 

@@ -46,7 +46,7 @@ def load_agents(cfg, run_dir: Path):
     """The run's learners with their latest networks: (episode, learners)."""
     from agent.learners import make_learner
     from config.plan import Plan
-    from environment.worlds import spaces_of
+    from environment.registry import spaces_of
     from processes.agent import load_checkpoint
     from runtime.checkpoint import CheckpointError
 
@@ -82,8 +82,8 @@ def play(cfg, learners, episodes: int, greedy: bool, seed: int):
     positions of the first episode (T+1, N, ...), its scenery)."""
     from agent.policy import BatchPolicy, GreedyBatchPolicy, GreedyPolicy
     from environment.batch import batch_rollout
+    from environment.registry import play_world
     from environment.rollout import RolloutActor, rollout
-    from environment.worlds import play_world
 
     world_seed = evaluation_seed(seed)
     played_cfg = cfg.model_copy(update={"seed": world_seed, "worlds": episodes if cfg.learner == "ppo" else 1})
@@ -122,7 +122,7 @@ def interval(values: np.ndarray, digits: int) -> str:
 
 def write_gif(cfg, path: Path, positions: np.ndarray, scenery, kinds: list[str], title: str) -> None:
     """One episode's paths as an animated GIF (the grid's cells drawn as points of the plane)."""
-    from experiments.reports.pictures import gif_paths
+    from experiments.reports.trajectories import gif_paths
 
     bounds = None
     if cfg.env == "grid":  # cell -> (column, row from the bottom); the consensus cell is the last
@@ -169,8 +169,8 @@ def evaluate(
     agents), mpe:simple_spread (3) and vmas: and mpe:simple_speaker_listener (random and a scripted oracle, recorded:
     experiments/store/yardsticks.csv). Writes nothing into the run."""
     from config import ConfigError
-    from environment.worlds import names_of
-    from experiments.store.yardsticks import yardstick
+    from environment.registry import names_of
+    from experiments.evaluation.scoring import yardstick
     from swarm.running import run_config
 
     if episodes < 1:

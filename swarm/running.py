@@ -14,7 +14,7 @@ import typer
 from agent.settings import PPOConfig
 from config import ConfigError, RunConfig, build_config, load_config_file
 from config.deployment import Deployment, build
-from environment.worlds import measures_of, names_of
+from environment.registry import measures_of, names_of
 from runtime.files import DirectoryLocked, lock_directory
 from swarm.app import app, fail
 from swarm.helpformat import panelled
@@ -257,7 +257,7 @@ def resume(
     web: bool = typer.Option(False, "--web", help="also serve the run's live page (as swarm run --web)"),
 ) -> None:
     """Continue a swarm run from its last completed episode (after its coordinator died)."""
-    from coordinator.control import ControlError, coordinator_alive, run_info
+    from coordinator.client import ControlError, coordinator_alive, run_info
 
     try:
         info = run_info(run_dir)

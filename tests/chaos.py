@@ -27,10 +27,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from swarmtools import SWARM, episodes_done, events, processes_mentioning  # noqa: E402
+from swarmtools import SWARM, episodes_done, events, processes_mentioning
 
 KINDS = ("kill-agent", "kill-env", "stop-agent", "stop-env")
 

@@ -72,6 +72,21 @@ def _one_torch_thread():
     torch.set_num_threads(1)
 
 
+def probe(name: str):
+    """The script ``benchmarks/probes/NAME.py`` as a module: the probes are scripts, no package, so a
+    test loads one from its file (under the name ``probes.NAME``)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "probes" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"probes.{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # (what dataclasses and pickling look a module up by)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.fixture
 def clean(tmp_path):
     """Fail the test if any process started for it outlives it (and kill such processes)."""

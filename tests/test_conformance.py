@@ -122,7 +122,7 @@ def test_a_vmas_worlds_rewards_are_read_as_one_number_a_copy():
     import numpy as np
 
     from environment.batch import step_rewards
-    from environment.parallel import EnvError
+    from environment.parallel_world import EnvError
 
     column, flat = np.arange(3.0).reshape(3, 1), np.arange(3.0)
     assert (step_rewards("vmas:wheel", ("a", "b"), [column, flat], 3) == np.stack([flat, flat], axis=1)).all()

@@ -14,7 +14,7 @@ import pytest
 from conftest import TINY, Swarm, assert_one_line_error
 
 from config import RunConfig
-from experiments.store.yardsticks import grid_values, recorded, yardstick
+from experiments.evaluation.scoring import grid_values, recorded, yardstick
 
 SWARM_TINY = ["--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]
 

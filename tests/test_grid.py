@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from environment.grid import DOWN, LEFT, RIGHT, STAY, UP, GridWorld, manhattan_distance, move, observation_scale, observe
+from environment.grid_parallel_env import GridWorldParallelEnv
 from environment.metrics import EpisodeRecord, episode_rows
-from environment.parallel_env import GridWorldParallelEnv
 
 G = 6
 

@@ -138,13 +138,15 @@ def test_no_modules_import_each_other_in_a_circle():
     assert not found, f"modules that import each other in a circle: {found}"
 
 
-# experiments/'s packages and the ones of them each may import: storage below running, reports on top.
-STUDY_LAYERS = {"store": set(), "running": {"store"}, "reports": {"store", "running"}}
+# experiments/'s packages and the ones of them each may import: storage at the bottom, the yardsticks
+# (evaluation) and the grids (running) on it, reports on top.
+STUDY_LAYERS = {"store": set(), "evaluation": {"store"}, "running": {"store"}, "reports": {"store", "running", "evaluation"}}
 
 
 @pytest.mark.parametrize("package", sorted(STUDY_LAYERS))
 def test_experiments_packages_import_down_only(package):
-    """experiments.store (records, data) imports no figure or report; running no report."""
+    """experiments.store (records, data) imports no figure, yardstick or report; evaluation and running no
+    report, nor each other."""
     wrong = set()
     for path in sorted((ROOT / "experiments" / package).glob("*.py")):
         used = {(name.split(".") + [""])[1] for name in imported_modules(path) if name.split(".")[0] == "experiments"}

@@ -17,8 +17,8 @@ from agent.ppo import PPOLearner, gae, value_net
 from config import RunConfig
 from coordinator.inproc import InProcessRunner
 from environment.batch import Copies, batch_rollout, copy_seed
-from environment.parallel import EnvError
-from environment.worlds import make_batch
+from environment.parallel_world import EnvError
+from environment.registry import make_batch
 from topologies.weights import metropolis_weights
 
 

@@ -207,7 +207,7 @@ def test_a_config_file_takes_share_as_text_or_a_list(swarm, tmp_path, written):
 
 
 def test_status_and_the_page_show_what_is_shared(swarm, tmp_path):
-    from swarm.control import status_text
+    from swarm.controlling import status_text
     from webview.state import RunView
 
     swarm.ok("run", *TINY, "--share", "reward,actor,critic", "--agent-index", "--out", tmp_path / "run")

@@ -27,7 +27,7 @@ from agent.learners import make_learner
 from config import RunConfig
 from coordinator.inproc import InProcessRunner
 from environment.batch import batch_rollout, joint_actions, own_actions
-from environment.worlds import make_batch, spaces_of
+from environment.registry import make_batch, spaces_of
 from topologies.weights import metropolis_weights
 
 HERE = Path(__file__).parent
@@ -120,7 +120,7 @@ def test_every_kind_and_aggregator_runs_with_unlike_agents(kind, aggregator):
 def test_a_name_is_the_agent_it_names(tmp_path):
     """--malicious pusher:byzantine is --malicious 2:byzantine; episodes.csv names every agent; swarm
     inject resolves a name from the run's config."""
-    from swarm.control import agent_of_run
+    from swarm.controlling import agent_of_run
 
     swarm = Swarm()
     common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--env", "worlds:unlike", "--agents", "3",
@@ -229,7 +229,7 @@ def test_a_record_keeps_the_agents_names_and_its_figures_show_them_as_the_run_di
     pytest.importorskip("mpe2")
     import pyarrow.parquet as pq
 
-    from experiments.reports import pictures
+    from experiments.reports import trajectories
     from experiments.store.data import Group, load_recorded, load_run
     from experiments.store.records import write_record
 
@@ -242,9 +242,9 @@ def test_a_record_keeps_the_agents_names_and_its_figures_show_them_as_the_run_di
     assert run.names == record.names == ("speaker_0", "listener_0")
     assert [record.agent_label(i) for i in range(2)] == ["Agent 1 (speaker_0)", "Agent 2 (listener_0)"]
     drawn = []
-    monkeypatch.setattr(pictures, "save", lambda fig, path: drawn.append(fig) or path)
+    monkeypatch.setattr(trajectories, "save", lambda fig, path: drawn.append(fig) or path)
     for made_from in (run, record):
-        pictures.figure_paths([("sl", Group(made_from.setting, [made_from]))], "paths", tmp_path / "paths.png")
+        trajectories.figure_paths([("sl", Group(made_from.setting, [made_from]))], "paths", tmp_path / "paths.png")
     legends = [[t.get_text() for t in fig.axes[-1].get_legend().get_texts()] for fig in drawn]
     assert legends[0] == legends[1] and {"Agent 1 (speaker_0)", "Agent 2 (listener_0) (malicious)"} <= set(legends[0])
     table = pq.read_table(tmp_path / "records" / "sl.parquet")

@@ -322,7 +322,7 @@ def test_a_fault_of_the_server_is_one_line_and_its_traceback_is_logged(tmp_path,
     exception, and logs its traceback; the page goes on serving. A control sent or waiting as the
     run ends (its end logged, its coordinator, which answers no more, still there) answers that the
     run has ended, in one line, at once: not after its timeout, nor 500."""
-    from coordinator import control
+    from coordinator import client
 
     out = tmp_path / "run"
     swarm.ok("run", *TINY, "--out", out)
@@ -330,7 +330,7 @@ def test_a_fault_of_the_server_is_one_line_and_its_traceback_is_logged(tmp_path,
     def broken(*args, **kwargs):
         raise KeyError("episode")
 
-    monkeypatch.setattr(control, "inject_behaviour", broken)
+    monkeypatch.setattr(client, "inject_behaviour", broken)
     with served(out, "t0k") as base:
         with caplog.at_level("ERROR", logger="swarm.web"):
             code, reply = post(f"{base}/api/inject", {"agent": 0, "behaviour": "greedy"}, "t0k")
@@ -344,8 +344,8 @@ def test_a_fault_of_the_server_is_one_line_and_its_traceback_is_logged(tmp_path,
         (out / "run.json").write_text(json.dumps({"run_id": "r", "hub": "tcp/127.0.0.1:9", "coordinator_pid": os.getpid()}))
         with open(out / "events.jsonl", "a") as f:
             f.write(json.dumps({"event": "finish", "episode": 2}) + "\n")
-        monkeypatch.setattr(control, "inject_behaviour", lambda *a, **k: time.sleep(5))  # (no answer comes)
-        monkeypatch.setattr(control, "switch_rollout", broken)
+        monkeypatch.setattr(client, "inject_behaviour", lambda *a, **k: time.sleep(5))  # (no answer comes)
+        monkeypatch.setattr(client, "switch_rollout", broken)
         started = time.monotonic()
         code, reply = post(f"{base}/api/inject", {"agent": 0, "behaviour": "greedy"}, "t0k")
         assert code == 409 and reply["error"] == f"error: --run {out}: the run has ended; a control can no longer change it"
@@ -360,18 +360,18 @@ def test_a_session_kept_open_renews_its_sealer_within_the_coordinators_window(mo
     takes commands in (else its questions were dropped as replays after a minute)."""
     from types import SimpleNamespace
 
-    from coordinator import control
+    from coordinator import client
     from coordinator.commands import COMMAND_WINDOW_NS
     from protocol.messages import Command
 
     made: list[int] = []
-    monkeypatch.setattr(control, "Sealer", lambda creds, incarnation: made.append(incarnation) or object())
-    monkeypatch.setattr(control, "ask", lambda *args: SimpleNamespace(ok=True, data={"asked": len(made)}))
-    connection = control.Connection.__new__(control.Connection)  # (its session is not needed here)
+    monkeypatch.setattr(client, "Sealer", lambda creds, incarnation: made.append(incarnation) or object())
+    monkeypatch.setattr(client, "ask", lambda *args: SimpleNamespace(ok=True, data={"asked": len(made)}))
+    connection = client.Connection.__new__(client.Connection)  # (its session is not needed here)
     connection.creds, connection.session, connection.key = None, None, "k"
     connection._new_sealer()
     connection._asking = threading.Lock()
     assert connection.ask(Command(op="status")) == {"asked": 1}
-    connection._sealed_since -= control.Connection.SEALER_LIFE + 1
+    connection._sealed_since -= client.Connection.SEALER_LIFE + 1
     assert connection.ask(Command(op="status")) == {"asked": 2}
-    assert control.Connection.SEALER_LIFE < COMMAND_WINDOW_NS / 1e9 / 2
+    assert client.Connection.SEALER_LIFE < COMMAND_WINDOW_NS / 1e9 / 2

@@ -40,7 +40,7 @@ def test_pettingzoo_parallel_api_of_every_world_wrapped():
 def test_a_world_of_mpe_gives_its_spaces_state_and_positions():
     from types import SimpleNamespace
 
-    from environment.worlds import make_world, spaces_of
+    from environment.registry import make_world, spaces_of
 
     cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
                           learner="paper")
@@ -62,7 +62,7 @@ def test_the_ppo_learners_copies_of_a_pettingzoo_world_have_the_time_in_their_st
     world's does; the paper learner's state is the world's own."""
     from types import SimpleNamespace
 
-    from environment.worlds import make_batch, make_world, spaces_of
+    from environment.registry import make_batch, make_world, spaces_of
 
     cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
                           learner="ppo", worlds=2)
@@ -312,7 +312,7 @@ def test_an_mpe_worlds_state_is_mpe2s_own_at_every_step(name, agents):
     """The state an mpe world gives (made from the step's observations) equals mpe2's ``state()``
     to the bit at every step, the last included, with and without the time."""
     from environment import mpe
-    from environment.parallel import random_actions
+    from environment.parallel_world import random_actions
 
     for timed in (False, True):
         world = mpe.wrap(name, mpe.factory(name, agents, 25, {})(), max_steps=25, seed=1, timed=timed)

@@ -1,15 +1,12 @@
-"""The facts the scripted oracles of benchmarks/ rely on, checked against the worlds themselves
-(the figures the benchmarks print are measured, never asserted)."""
+"""The facts the scripted oracles of experiments/evaluation/ rely on, checked against the worlds
+themselves (the figures the benchmarks print are measured, never asserted), and the probes of
+benchmarks/probes/ that reuse them."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from conftest import probe
 
 
 def test_the_speaker_listener_oracle_reads_and_moves_as_its_docstring_says():
@@ -20,7 +17,8 @@ def test_the_speaker_listener_oracle_reads_and_moves_as_its_docstring_says():
     pytest.importorskip("vmas")
     import torch
     import vmas
-    import yardsticks_sl as y
+
+    from experiments.evaluation import speaker_listener as y
 
     env = vmas.make_env("simple_speaker_listener", num_envs=4, device="cpu", continuous_actions=False, seed=3,
                         max_steps=y.STEPS)
@@ -46,7 +44,7 @@ def test_the_speaker_listener_oracle_reads_and_moves_as_its_docstring_says():
 def test_the_speaker_listener_oracle_beats_guessing_and_random():
     """On a few episodes (the benchmark's own seeds): oracle above guess above random."""
     pytest.importorskip("vmas")
-    import yardsticks_sl as y
+    from experiments.evaluation import speaker_listener as y
 
     r = {p: y.episode_returns(p, 50, seed=1).mean() for p in ("random", "guess", "oracle")}
     assert r["oracle"] > r["guess"] > r["random"], r
@@ -57,7 +55,7 @@ def test_the_speaker_listener_yardsticks_on_mpe2_read_and_move_as_their_docstrin
     forces (no force, -x, +x, -y, +y) to the PD rule's, and on a few episodes the oracle beats the
     deaf listener heading for the centre, which beats random."""
     pytest.importorskip("mpe2")
-    import yardsticks_sl as y
+    from experiments.evaluation import speaker_listener as y
 
     still, right, down = np.zeros((1, 11)), np.zeros((1, 11)), np.zeros((1, 11))
     right[0, 2:8] = [1.0, 0.1] * 3  # every landmark to its right
@@ -69,12 +67,13 @@ def test_the_speaker_listener_yardsticks_on_mpe2_read_and_move_as_their_docstrin
 
 
 def test_the_oracle_ablations_change_the_part_they_name():
-    """benchmarks/oracle_ablations.py: ``nearest`` sends every agent to its nearest landmark (two may
+    """benchmarks/probes/oracle_ablations.py: ``nearest`` sends every agent to its nearest landmark (two may
     share one), ``by-index`` agent i to landmark i, the full oracle to the least-distance assignment;
     on a few VMAS episodes the full oracle beats ``nearest``, which beats random."""
     pytest.importorskip("vmas")
-    import oracle_ablations as ab
-    import yardsticks as y
+    from experiments.evaluation import spread as y
+
+    ab = probe("oracle_ablations")
 
     spec = y.spec_of("vmas:simple_spread")
     pos = np.array([[[0.0, 0.0], [0.1, 0.0], [1.0, 1.0]]])  # agents 0 and 1 both nearest landmark 0
@@ -94,11 +93,11 @@ def test_the_oracle_ablations_change_the_part_they_name():
 def test_the_shared_actors_probe_leaves_every_actor_the_mean():
     """benchmarks/ppo_spread.py --share-actors: from agent 0's actor at the start; after a round
     every actor holds the mean of the actors it was given."""
-    import ppo_spread
     import torch
 
     from config import RunConfig
     from coordinator.inproc import InProcessRunner
+    from experiments.evaluation import learning as ppo_spread
 
     cfg = RunConfig(env="grid", agents=3, steps=5, episodes=1, learner="ppo", worlds=2, seed=0)
     learners = InProcessRunner(cfg).learners
@@ -115,9 +114,9 @@ def test_the_shared_actors_probe_leaves_every_actor_the_mean():
 
 
 def test_who_goes_where_reads_the_landmark_each_agent_ends_at():
-    """benchmarks/spread_gap.py: copy 0's agents end at the landmarks of their index, which is also
-    the least-distance assignment of their start; copy 1's end swapped (agents 0 and 1), against it."""
-    import spread_gap
+    """benchmarks/probes/spread_gap.py: copy 0's agents end at the landmarks of their index, which is
+    also the least-distance assignment of their start; copy 1's end swapped (agents 0 and 1), against it."""
+    spread_gap = probe("spread_gap")
 
     marks = np.array([[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]] * 2)
     start = marks + 0.1
@@ -129,15 +128,13 @@ def test_who_goes_where_reads_the_landmark_each_agent_ends_at():
 
 
 def test_the_sorted_landmarks_probe_shows_each_agent_its_nearest_first(monkeypatch):
-    """benchmarks/ppo_spread.py --sort-landmarks: every agent's landmark block (values 4:10) holds the
+    """benchmarks/probes/ppo_spread_probes.py --sort-landmarks: every agent's landmark block (values 4:10) holds the
     same landmarks as mpe2 gives it, nearest first, and the state is those observations (mpe2's own
     state is its observations, as unsorted)."""
     pytest.importorskip("mpe2")
-    import ppo_spread
-
     from config import RunConfig
-    from environment.parallel import ParallelWorld
-    from environment.worlds import make_batch
+    from environment.parallel_world import ParallelWorld
+    from environment.registry import make_batch
 
     cfg = RunConfig(env="mpe:simple_spread", agents=3, steps=5, episodes=1, learner="ppo", worlds=1, seed=0)
     world = make_batch(cfg).worlds[0]
@@ -146,7 +143,7 @@ def test_the_sorted_landmarks_probe_shows_each_agent_its_nearest_first(monkeypat
     np.testing.assert_array_equal(raw_state[:-1], raw.reshape(-1))  # (the last value: the time)
     for name in ("_stack", "state"):
         monkeypatch.setattr(ParallelWorld, name, getattr(ParallelWorld, name))
-    ppo_spread.sort_landmarks_probe()
+    probe("ppo_spread_probes").sort_landmarks_probe()
     world.reset(0)
     seen = world.observations()
     for i in range(3):
@@ -155,3 +152,28 @@ def test_the_sorted_landmarks_probe_shows_each_agent_its_nearest_first(monkeypat
         assert np.all(np.diff(np.linalg.norm(got, axis=1)) >= 0)
     np.testing.assert_array_equal(np.delete(seen, np.s_[4:10], axis=1), np.delete(raw, np.s_[4:10], axis=1))
     np.testing.assert_array_equal(world.state()[:-1], seen.reshape(-1))
+
+
+def test_the_evaluation_module_remakes_the_recorded_yardsticks():
+    """experiments.evaluation on VMAS's worlds, 1000 episodes of seed 0 (a few seconds): simple_spread
+    with 3 agents gives docs/navigation/yardsticks.json's figures to the last digit (means, spreads,
+    intervals, normalised scores), which experiments/store/yardsticks.csv copies; simple_speaker_listener's
+    random and oracle teams give docs/speaker-listener/yardsticks.json's to 1e-6 (VMAS sums its rewards
+    in float32, and these differ from the record in the ninth digit)."""
+    pytest.importorskip("vmas")
+    import json
+    from pathlib import Path
+
+    from experiments.evaluation import speaker_listener, spread
+    from experiments.evaluation.scoring import recorded
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    record = json.loads((docs / "navigation/yardsticks.json").read_text())["3"]
+    remade = spread.yardsticks("vmas:simple_spread", 1000, 0)
+    assert (remade["policies"], remade["normalised"]) == (record["policies"], record["normalised"])
+    random, oracle, _ = recorded()[("vmas:simple_spread", 3, 25, False)]
+    assert (random, oracle) == (remade["policies"]["random"]["mean"], remade["policies"]["oracle"]["mean"])
+    record = json.loads((docs / "speaker-listener/yardsticks.json").read_text())
+    for policy in ("random", "oracle"):
+        mean = speaker_listener.episode_returns(policy, 1000, 0).mean()
+        assert mean == pytest.approx(record["policies"][policy]["mean"], rel=1e-6), policy

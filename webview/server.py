@@ -4,7 +4,7 @@ The page (``static/``) and Plotly's ``plotly.min.js`` (served from the installed
 come from installed packages alone: nothing is fetched from another host. A watcher thread
 follows the run (:class:`webview.state.RunView`) and pushes what changed to every open page as
 server-sent events: a ``snapshot`` when a page connects (or when the run's files were rewritten by
-a resume), then ``update``s. The controls call the CLI's own functions (:mod:`swarm.control`):
+a resume), then ``update``s. The controls call the CLI's own functions (:mod:`swarm.controlling`):
 the same operator credentials, the same checks and the same one-line answers and refusals.
 
 Every request but the static assets needs the token printed with the URL: without one it gets
@@ -106,7 +106,7 @@ class Hub:
 
 def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> Starlette:
     """The web application of the run in ``run_dir``; ``token`` guards every request but the assets."""
-    from coordinator import control
+    from coordinator import client
 
     view = RunView(run_dir, credentials)
     hub = Hub(view)
@@ -167,7 +167,7 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
                 raise ValueError
             return int(float(value))
         except (TypeError, ValueError):
-            raise control.Refused(f"{flag}: {value!r} is not an integer") from None
+            raise client.Refused(f"{flag}: {value!r} is not an integer") from None
 
     def optional_float(body: dict, name: str, flag: str) -> float | None:
         value = body.get(name)
@@ -176,42 +176,42 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
         try:
             return float(value)
         except (TypeError, ValueError):
-            raise control.Refused(f"{flag}: {value!r} is not a number") from None
+            raise client.Refused(f"{flag}: {value!r} is not a number") from None
 
     def required(value, flag: str):
         if value is None:
-            raise control.Refused(f"Missing option '{flag}'")
+            raise client.Refused(f"Missing option '{flag}'")
         return value
 
     def do_topology(body: dict) -> str:
         at = optional_int(body, "at_episode", "--at-episode")
         if body.get("text") is None:
-            return control.apply_topology(run_dir, str(required(body.get("name") or None, "FILE")), at, credentials,
+            return client.apply_topology(run_dir, str(required(body.get("name") or None, "FILE")), at, credentials,
                                           view.connection())
         name = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(str(body.get("filename") or "uploaded.yaml")).name)[:100] or "uploaded.yaml"
         with tempfile.TemporaryDirectory(prefix="swarm-web-") as tmp:
             path = Path(tmp) / name
             path.write_text(str(body["text"]))
             try:
-                return control.apply_topology(run_dir, str(path), at, credentials, view.connection())
-            except control.Refused as exc:  # name the file as uploaded, not where it was kept
-                raise control.Refused(str(exc).replace(str(path), name)) from None
+                return client.apply_topology(run_dir, str(path), at, credentials, view.connection())
+            except client.Refused as exc:  # name the file as uploaded, not where it was kept
+                raise client.Refused(str(exc).replace(str(path), name)) from None
 
     def run_state() -> str:
         """``running``; ``ending``: the run has logged its end and its coordinator, which answers no
         more, is seeing its processes out; ``gone``: no coordinator (a control says so at once)."""
         try:
-            if not control.coordinator_alive(control.run_info(run_dir)):
+            if not client.coordinator_alive(client.run_info(run_dir)):
                 return "gone"
-        except control.ControlError:
+        except client.ControlError:
             return "gone"
-        return "ending" if control.last_event(run_dir) in control.ENDINGS else "running"
+        return "ending" if client.last_event(run_dir) in client.ENDINGS else "running"
 
     def ended_line() -> str:
         return f"error: --run {run_dir}: the run has ended; a control can no longer change it"
 
     actions = {
-        "inject": lambda b: control.inject_behaviour(
+        "inject": lambda b: client.inject_behaviour(
             run_dir,
             required(optional_int(b, "agent", "--agent"), "--agent"),
             str(required(b.get("behaviour") or None, "--behaviour")),
@@ -219,7 +219,7 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
             credentials,
             view.connection(),
         ),
-        "defend": lambda b: control.change_aggregator(
+        "defend": lambda b: client.change_aggregator(
             run_dir,
             str(required(b.get("aggregator") or None, "--aggregator")),
             optional_int(b, "trim", "--trim"),
@@ -228,7 +228,7 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
             credentials,
             view.connection(),
         ),
-        "rollout": lambda b: control.switch_rollout(
+        "rollout": lambda b: client.switch_rollout(
             run_dir, str(required(b.get("mode") or None, "--mode")), optional_int(b, "at_episode", "--at-episode"), credentials,
             view.connection(),
         ),
@@ -259,7 +259,7 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
                     work.add_done_callback(lambda done: done.cancelled() or done.exception())  # (its late answer)
                     return JSONResponse({"ok": False, "error": ended_line()}, 409)
             message = work.result()
-        except control.Refused as exc:
+        except client.Refused as exc:
             return JSONResponse({"ok": False, "error": f"error: {exc}"}, 400)
         except Exception as exc:  # a fault of ours: its traceback on the server's standard error, one line on the page
             if run_state() == "ending":  # (what a control meets as the run ends, not a fault of ours)

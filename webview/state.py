@@ -195,7 +195,7 @@ class RunView:
         and the controls alike (opened on first use, and again for a new coordinator after a resume):
         a control then costs one query, not a session. None when the run is not running or cannot be
         reached (a control then opens a session of its own, whose error says why)."""
-        from coordinator.control import Connection, ControlError, coordinator_alive, run_info
+        from coordinator.client import Connection, ControlError, coordinator_alive, run_info
 
         try:
             info = run_info(self.run_dir)
@@ -216,7 +216,7 @@ class RunView:
 
     def _ask_status(self) -> dict | None:
         """The running coordinator's status, or None if it is not running."""
-        from coordinator.control import ControlError
+        from coordinator.client import ControlError
         from protocol.messages import Command
 
         connection = self.connection()
@@ -241,7 +241,7 @@ class RunView:
 
     def _from_files(self) -> dict:
         """The graph and settings in force for a run whose coordinator is not running."""
-        from coordinator.control import last_event
+        from coordinator.client import last_event
 
         plan, suspected = latest_plan(self.run_dir, self.cfg)
         if self.episodes:  # what the last recorded episode ran under

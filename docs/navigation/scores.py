@@ -12,14 +12,11 @@ the committed ``scores.md``.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(ROOT))
+from experiments.reports.scores import scores_markdown
 
-from experiments.reports.scores import scores_markdown  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 STUDIES = ("ppo-vmas3", "ppo-vmas5")
 

@@ -11,14 +11,11 @@ From the committed records of the study and the yardsticks of its world in ``yar
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(ROOT))
+from experiments.reports.scores import scores_markdown
 
-from experiments.reports.scores import scores_markdown  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 STUDIES = ("goal-per-copy", "goal-per-copy-listener", "ppo-vmas", "ppo-vmas-listener")
 

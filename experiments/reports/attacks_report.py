@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from experiments.reports.figures import figure_curves, figure_positions, mode_colour
+from experiments.reports.charts import figure_curves, figure_positions, mode_colour
 from experiments.reports.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, outcome, section, stat, verdict
 from experiments.reports.report_parts import learning_table as learning_rows
 from experiments.reports.report_parts import report_head

@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments.reports import paper_findings as f
-from experiments.reports.figures import agent_colour, figure_curves, figure_positions, mode_colour, save
+from experiments.reports.charts import agent_colour, figure_curves, figure_positions, mode_colour, save
 from experiments.reports.markdown import NA, NO_PAPER, figure, markdown_table, stat
 from experiments.reports.paper_tables import (
     END_LABELS,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.reports.figures import figure_curves
+from experiments.reports.charts import figure_curves
 from experiments.reports.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, outcome, section, verdict
 from experiments.reports.report_parts import learning_table as learning_rows
 from experiments.reports.report_parts import report_head

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.reports.figures import figure_curves, mode_colour
+from experiments.reports.charts import figure_curves, mode_colour
 from experiments.reports.markdown import Table, cell, diff, figure, fmt_diff, section, verdict
-from experiments.reports.pictures import figure_paths, gif_episode
 from experiments.reports.report_parts import learning_table as learning_rows
 from experiments.reports.report_parts import report_head
+from experiments.reports.trajectories import figure_paths, gif_episode
 from experiments.store import measures as m
 from experiments.store.data import Group, Results
 from experiments.store.stats import Difference, difference

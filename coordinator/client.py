@@ -196,11 +196,11 @@ def send(run_dir: Path, command: Command, timeout: float = 10.0, credentials: Pa
         return connection.ask(command, timeout)
 
 
-# The control commands as functions: the CLI's commands (swarm/control.py) and the web page
+# The control commands as functions: the CLI's commands (swarm/controlling.py) and the web page
 # (webview/server.py) call these, so both refuse the same input with the same line and say the
 # same thing when it is done.
 
-# A bad value of swarm defend is named by its option, as swarm/control.py's DEFEND_FLAGS makes them.
+# A bad value of swarm defend is named by its option, as swarm/controlling.py's DEFEND_FLAGS makes them.
 DEFEND_OPTIONS = {name: "--" + name.replace("_", "-") for name in Defence.model_fields}
 
 

@@ -1,12 +1,12 @@
 """Where the ppo learner loses to the scripted oracle on mpe2's simple_spread, step by step.
 
-    python benchmarks/spread_gap.py [--rounds 125] [--seed 0] [--json FILE]
+    python benchmarks/probes/spread_gap.py [--rounds 125] [--seed 0] [--json FILE]
 
 Trains ``--learner ppo`` on ``mpe:simple_spread`` (3 agents, 25-step episodes, 128 copies a round,
 the setting of docs/benchmarks.md's side by side: 10 epochs, twice the learning rates) for
 ``--rounds`` rounds in one process, then plays 4 rounds of 128 fresh copies (episodes 5000-5003)
 twice on the same copies: with the trained actors acting greedily (each one's most probable
-action) and with the scripted oracle of ``yardsticks.py`` (optimal landmark assignment, separated
+action) and with the scripted oracle of ``benchmarks/yardsticks.py`` (optimal landmark assignment, separated
 targets, its PD steering), each agent computing the oracle's move from its own observation (which
 holds every landmark and every other agent, so each agent finds the same assignment). Printed for
 both: the team return (the mean over agents and copies of the episode's summed reward), the team
@@ -29,20 +29,15 @@ pin_from_environment()  # before numpy and torch: the arithmetic a swarm run com
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
-
-import yardsticks  # noqa: E402
-from ppo_spread import STEPS, Greedy  # noqa: E402
-
-from config import RunConfig  # noqa: E402
-from coordinator.inproc import InProcessRunner  # noqa: E402
-from environment.batch import batch_rollout  # noqa: E402
+from config import RunConfig
+from coordinator.inproc import InProcessRunner
+from environment.batch import batch_rollout
+from experiments.evaluation import spread as yardsticks
+from experiments.evaluation.learning import STEPS, Greedy
 
 SETTING = {"epochs": 10, "actor_lr": 0.001, "critic_lr": 0.002, "reward_lr": 0.002}
 CONTACT = 0.3  # two agents of size 0.15 touch closer than this (the scenario's is_collision)

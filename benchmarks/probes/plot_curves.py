@@ -1,8 +1,8 @@
-"""Learning curves of ``ppo_spread.py --json`` files, normalised (random 0, scripted oracle 1), in one PNG.
+"""Learning curves of ``benchmarks/ppo_spread.py --json`` files, normalised (random 0, scripted oracle 1), in one PNG.
 
-    python benchmarks/plot_curves.py A.json B.json ... --png OUT.png [--labels "a" "b" ...] [--smooth 10]
+    python benchmarks/probes/plot_curves.py A.json B.json ... --png OUT.png [--labels "a" "b" ...] [--smooth 10]
 
-Each curve is the team reward of every round as ``ppo_spread.py`` recorded it, normalised with
+Each curve is the team reward of every round as ``benchmarks/ppo_spread.py`` recorded it, normalised with
 the yardsticks recorded beside it, against the world steps so far, smoothed by a moving mean of
 ``--smooth`` rounds; where the file holds evaluations (``--evaluate-every``), the greedy policy's
 scores as dots joined by a dashed line of the same colour. Nothing is asserted; the figure is

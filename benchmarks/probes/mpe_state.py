@@ -1,11 +1,11 @@
 """What making an mpe world's state from its step's observations saves, against asking mpe2's ``state()``.
 
-    python benchmarks/mpe_state.py [--copies 128] [--blocks 6]
+    python benchmarks/probes/mpe_state.py [--copies 128] [--blocks 6]
 
 The ``ppo`` learner's copies of ``mpe:simple_spread`` (3 agents, 25 steps, the time in the state), stepped
 with uniform random actions; in alternating blocks of 2 episodes (50 steps) each copy's state is made
 either from the observations its step returned (what the world does) or by mpe2's ``state()``, which
-computes every observation again (what it did before). Prints the median over the blocks of the time of
+computes every observation again. Prints the median over the blocks of the time of
 the copies' ``state()`` and ``step()`` per step, in ms. Nothing is asserted.
 """
 
@@ -17,8 +17,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from environment.parallel import random_actions
-from environment.worlds import make_batch
+from environment.parallel_world import random_actions
+from environment.registry import make_batch
 
 
 def main(argv: list[str] | None = None) -> None:

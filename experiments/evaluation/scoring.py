@@ -8,9 +8,10 @@ return can be read as a normalised score, (R - R_random) / (R_best - R_random): 
   ``episode_end consensus`` the best return is the same (rewards are never positive, and 0 on the
   consensus cell), but a random team's is not: there the score is not given.
 * Other worlds: the team return per episode of a uniform-random team and of a scripted oracle,
-  recorded over 1000 episodes (``yardsticks.csv``, made by ``benchmarks/yardsticks.py`` and
-  ``benchmarks/yardsticks_sl.py``), for the settings they were measured in; in these worlds
-  every agent gets the same reward each step, so they stand for any set of its agents.
+  recorded over 1000 episodes (``experiments/store/yardsticks.csv``, measured by
+  :mod:`experiments.evaluation.spread` and :mod:`experiments.evaluation.speaker_listener`), for the
+  settings they were measured in; in these worlds every agent gets the same reward each step, so
+  they stand for any set of its agents.
 """
 
 from __future__ import annotations

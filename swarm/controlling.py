@@ -11,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from coordinator.control import Refused, apply_topology, change_aggregator, inject_behaviour, switch_rollout  # noqa: F401
+from coordinator.client import Refused, apply_topology, change_aggregator, inject_behaviour, switch_rollout  # noqa: F401
 from protocol.defence import Defence
 from swarm.app import app, fail, topology_app
 from swarm.options import command, model_flags
@@ -27,7 +27,7 @@ OPERATOR_CREDENTIALS = typer.Option(
 
 
 def _control(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
-    from coordinator.control import ControlError, send
+    from coordinator.client import ControlError, send
 
     try:
         return send(run_dir, command, credentials=credentials)
@@ -42,7 +42,7 @@ def agent_of_run(run: Path, agent: str) -> int:
     import yaml
 
     from config import RunConfig
-    from environment.worlds import spaces_of
+    from environment.registry import spaces_of
 
     try:
         cfg = RunConfig.model_validate(yaml.safe_load((run / "config.yaml").read_text()))
@@ -117,7 +117,7 @@ def status(
     from rich.live import Live
     from rich.text import Text
 
-    from coordinator.control import ControlError, send
+    from coordinator.client import ControlError, send
 
     console = Console()
     text = status_text(_control(run, Command(op="status"), credentials))

@@ -1,6 +1,6 @@
 """The grid under both learners: how many environment steps each needs to reach the paper learner's plateau.
 
-    python benchmarks/grid_ppo.py [--seeds 3] [--paper-episodes 40] [--ppo-rounds 40] [--worlds 4] [--json FILE]
+    python benchmarks/probes/grid_ppo.py [--seeds 3] [--paper-episodes 40] [--ppo-rounds 40] [--worlds 4] [--json FILE]
 
 What is measured. The paper's setting (5 agents, complete graph, Manhattan reward, 1000-step
 episodes), in one process, per seed: the ``paper`` learner for ``--paper-episodes`` episodes and the
@@ -20,17 +20,13 @@ pin_from_environment()  # before numpy and torch: the arithmetic a swarm run com
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from config import RunConfig  # noqa: E402
-from coordinator.inproc import InProcessRunner  # noqa: E402
+from config import RunConfig
+from coordinator.inproc import InProcessRunner
 
 STEPS = 1000
 

@@ -1,7 +1,7 @@
 """The speaker-listener baselines of docs/benchmarks.md from their records: each seed's learning curve and
 last quarter, normalised with the world's yardsticks, and the mean over the seeds (95 %, Student t).
 
-    python benchmarks/sl_seeds.py --dir docs/benchmarks/sl-mpe2 --yardsticks docs/speaker-listener/yardsticks-mpe.json
+    python benchmarks/probes/sl_seeds.py --dir docs/benchmarks/sl-mpe2 --yardsticks docs/speaker-listener/yardsticks-mpe.json
 
 It reads every ``DIR/sS-episodes.csv.gz`` (a run's ``episodes.csv``, gzipped) and prints a Markdown table:
 per seed the team reward (the mean over the agents of each one's episode reward) of the rounds' tenths and of
@@ -17,14 +17,11 @@ import csv
 import gzip
 import json
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parent.parent)]
-
-from side_by_side import interval  # noqa: E402
+from experiments.evaluation.returns import interval
 
 
 def runs(directory: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:

@@ -1,6 +1,6 @@
 """Episodes as pictures, for worlds whose agents move in a plane (MPE: ``(x, y)`` positions): every
 agent's path over an episode with the landmarks, and an animated GIF of one episode. (The grid's
-picture is the paper's Fig. 3, cells over steps: :func:`experiments.reports.figures.figure_positions`.)"""
+picture is the paper's Fig. 3, cells over steps: :func:`experiments.reports.charts.figure_positions`.)"""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments.reports.figures import NA, agent_colour, empty, save
+from experiments.reports.charts import NA, agent_colour, empty, save
 from experiments.store.data import Group, RunData
 from experiments.store.records import figure_episodes
 

@@ -4,7 +4,7 @@
 * ``mpe:NAME``: a multi-agent particle environment of ``mpe2`` (:mod:`environment.mpe`);
 * ``vmas:NAME``: a VMAS scenario (:mod:`environment.vmas`), which batches its copies itself;
 * ``PACKAGE.MODULE:FACTORY``: any importable callable that returns a PettingZoo ``ParallelEnv``
-  (:mod:`environment.parallel`), called with the configuration's ``env_options``.
+  (:mod:`environment.parallel_world`), called with the configuration's ``env_options``.
 
 :func:`make_world` builds the world of a run (the environment process, the in-process runner):
 one world for the ``paper`` learner, B copies (:mod:`environment.batch`, ``--worlds B``) for ``ppo``;
@@ -21,7 +21,7 @@ import re
 import numpy as np
 
 from environment.batch import BatchWorld, Copies
-from environment.parallel import ENV_STREAM, EnvError, ParallelWorld, checked, random_actions, timed_spaces
+from environment.parallel_world import ENV_STREAM, EnvError, ParallelWorld, checked, random_actions, timed_spaces
 from environment.world import Measure, Spaces, World
 from runtime.threads import single_blas_thread
 

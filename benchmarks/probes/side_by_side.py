@@ -1,7 +1,7 @@
-"""The side-by-side table of docs/benchmarks.md from its records: ours (``ppo_spread.py --json``) against the peer
-(``peer_sb3.py --json``), seed by seed, with the mean over seeds and the paired difference (95 %, Student t).
+"""The side-by-side table of docs/benchmarks.md from its records: ours (``benchmarks/ppo_spread.py --json``) against
+the peer (``benchmarks/peer_sb3.py --json``), seed by seed, with the mean over seeds and the paired difference (95 %, Student t).
 
-    python benchmarks/side_by_side.py [--dir docs/benchmarks/mpe2-2m] [--ours ours-t] [--peer peer]
+    python benchmarks/probes/side_by_side.py [--dir docs/benchmarks/mpe2-2m] [--ours ours-t] [--peer peer]
 
 It reads ``DIR/{ours}-s{S}.json`` and ``DIR/{peer}-s{S}.json`` for every seed S that has both, and prints a
 Markdown table: ours' greedy evaluation after the last round, the last tenth of its training rounds (sampled
@@ -14,19 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from experiments.store.stats import Stat, difference  # noqa: E402
-
-
-def interval(values: list[float]) -> str:
-    """``mean [low, high]``: the 95 % Student-t interval over the values (seeds)."""
-    stat = Stat.of(values)
-    hw = stat.half_width
-    return f"{stat.mean:.3f}" + ("" if hw is None else f" [{stat.mean - hw:.3f}, {stat.mean + hw:.3f}]")
+from experiments.evaluation.returns import interval
+from experiments.store.stats import difference
 
 
 def seeds(directory: Path, prefix: str) -> dict[int, dict]:

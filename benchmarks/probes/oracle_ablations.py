@@ -1,10 +1,10 @@
 """What each part of the scripted oracle is worth on simple_spread: the oracle with a part taken away.
 
-    python benchmarks/oracle_ablations.py [--world mpe:simple_spread] [--episodes 1000] [--seed 0] [--json FILE]
+    python benchmarks/probes/oracle_ablations.py [--world mpe:simple_spread] [--episodes 1000] [--seed 0] [--json FILE]
 
-What is measured. The team return per episode (``yardsticks.py``'s: the mean over the agents of each
-one's summed reward) of the scripted oracle of ``yardsticks.py`` and of variants of it, each with one
-part changed, all on the same ``--episodes`` episodes (the reported seeds of ``yardsticks.py``, so the
+What is measured. The team return per episode (``benchmarks/yardsticks.py``'s: the mean over the agents of each
+one's summed reward) of the scripted oracle of ``benchmarks/yardsticks.py`` and of variants of it, each with one
+part changed, all on the same ``--episodes`` episodes (the reported seeds of ``benchmarks/yardsticks.py``, so the
 full oracle's figure is the one every score is normalised by), and of the uniform-random team. Each is
 given normalised (random 0, full oracle 1) with a paired bootstrap 95 % interval (the policies meet the
 same initial configurations). The variants:
@@ -12,7 +12,7 @@ same initial configurations). The variants:
 * ``no-separation``: two assigned landmarks closer than the agents' overlap are not given targets
   pushed apart: both agents go for their landmark and may sit on each other;
 * ``fixed``: the assignment made at the first step and kept (the oracle recomputes it every step, or
-  not, as ``yardsticks.py`` chose on its tuning episodes);
+  not, as ``benchmarks/yardsticks.py`` chose on its tuning episodes);
 * ``nearest``: no assignment at all: every agent heads for its nearest landmark (no coordination: two
   agents may share a landmark and leave one uncovered), with the oracle's separation and controller;
 * ``by-index``: agent i always heads for landmark i (a convention that needs no coordination and
@@ -34,15 +34,14 @@ pin_from_environment()  # before numpy and torch: the arithmetic a swarm run com
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import yardsticks as y  # noqa: E402
+from experiments.evaluation import spread as y
+from experiments.evaluation.returns import bootstrap_normalised, normalised
 
 
 class NearestOracle(y.OraclePolicy):
@@ -61,7 +60,7 @@ class ByIndexOracle(y.OraclePolicy):
 
 
 def variants(world: str) -> dict[str, tuple[type, dict]]:
-    """Name -> (policy class, its OraclePolicy keywords) for ``world``; ``oracle`` is yardsticks.py's own."""
+    """Name -> (policy class, its OraclePolicy keywords) for ``world``; ``oracle`` is benchmarks/yardsticks.py's own."""
     gains = dict(y.ORACLE_GAINS[world])
     mode = chosen_mode(world)
     return {
@@ -75,7 +74,7 @@ def variants(world: str) -> dict[str, tuple[type, dict]]:
 
 
 def chosen_mode(world: str, seed: int = 0) -> str:
-    """The oracle's assignment mode as ``yardsticks.py`` picks it: the better on its tuning episodes."""
+    """The oracle's assignment mode as ``benchmarks/yardsticks.py`` picks it: the better on its tuning episodes."""
     engine = y.spec_of(world).engine
     tuning = {m: y.episode_returns(world, "oracle", y.TUNING_EPISODES[engine], seed, mode=m, tuning=True).mean()
               for m in ("per_step", "fixed")}
@@ -97,6 +96,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
+    torch.set_num_threads(1)  # as the yardsticks are measured (experiments.evaluation.spread.main)
 
     t0 = time.time()
     random = y.episode_returns(args.world, "random", args.episodes, args.seed)
@@ -108,8 +108,8 @@ def main() -> None:
     print(f"{args.world}, {args.episodes} episodes, seed {args.seed}: random {r_random:.3f}, oracle {r_oracle:.3f}")
     out = {"world": args.world, "episodes": args.episodes, "seed": args.seed, "random": float(r_random), "policies": {}}
     for name, r in table.items():
-        lo, hi = y.bootstrap_normalised(r, random, oracle, args.seed)
-        score = y.normalised(r.mean(), r_random, r_oracle)
+        lo, hi = bootstrap_normalised(r, random, oracle, args.seed)
+        score = normalised(r.mean(), r_random, r_oracle)
         out["policies"][name] = {"team_return": float(r.mean()), "normalised": score, "normalised_95": [lo, hi]}
         print(f"  {name:14s} team return {r.mean():8.3f}   normalised {score:6.3f} [{lo:.3f}, {hi:.3f}]")
     out["wall_seconds"] = time.time() - t0
