@@ -40,9 +40,9 @@ from collections.abc import Mapping
 import numpy as np
 
 from agent.consensus import Params, consensus_average
-from protocol.defence import AGGREGATORS, TRIMMING, Defence  # noqa: F401 - (AGGREGATORS, TRIMMING: their old home)
+from protocol.defence import AGGREGATORS, TRIMMING, Defence  # noqa: F401 - (AGGREGATORS, TRIMMING: importable beside the aggregators they name)
 
-Aggregator = Defence  # (the name this module gave it before protocol.defence held it)
+Aggregator = Defence  # the defence under the name of what it chooses: the aggregator and its parameters
 
 
 def _stack(own: Params, received: Mapping[int, Params], name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -15,7 +15,7 @@ learner all take their names from :data:`KINDS`. A kind fixes four things:
 Under a shared actor (``share`` with ``actor``: not in the paper, :mod:`agent.sharing`) the actor
 is one more network a kind publishes and averages, by the same three fields: it averages the actor
 where it averages the critic, publishes it as it publishes the critic (held, corrupted, nothing),
-and a kind that does not train what it shares (faulty) no longer trains its actor either. Each
+and a kind that does not train what it shares (faulty) does not train its actor either. Each
 kind's ``actor`` says what that makes of it; the strategic kind has no public actor of its own
 (its published actor is the one it acts with).
 
@@ -97,11 +97,11 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
 BEHAVIOURS: tuple[str, ...] = tuple(KINDS)
 ADVERSARIES: tuple[str, ...] = tuple(k for k in KINDS if k != "cooperative")
 DEFAULT_ADVERSARY = "greedy"
-ALIASES = {"malicious": DEFAULT_ADVERSARY}  # the name of the only adversary before the kinds existed
+ALIASES = {"malicious": DEFAULT_ADVERSARY}  # ``ID:malicious``: an adversary of the default kind
 
 
 def canonical(name: str) -> str:
-    """The kind called ``name`` (``malicious`` is the old name of ``greedy``); ValueError if none."""
+    """The kind called ``name`` (``malicious`` is another name of ``greedy``, the default adversary); ValueError if none."""
     name = ALIASES.get(name, name)
     if name not in KINDS:
         raise ValueError(f"unknown behaviour {name!r}; choose one of {', '.join(BEHAVIOURS)}")

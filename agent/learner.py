@@ -33,7 +33,7 @@ from agent.detection import Detection, Suspicion
 from agent.networks import mlp
 from agent.optim import Adam
 from agent.policy import Policy, layers_of
-from agent.rounds import ConsensusRound, SharedNetworks, within_limit  # noqa: F401 - (within_limit: its old home)
+from agent.rounds import ConsensusRound, SharedNetworks, within_limit  # noqa: F401 - (within_limit: importable beside the learner that checks with it)
 from agent.settings import LearningConfig
 from agent.sharing import DEFAULT, indexed, networks
 from environment.world import Spaces
@@ -115,7 +115,7 @@ class Learner(SharedNetworks):
         self.cfg = cfg
         self.adversary = adversary
         seq = np.random.SeedSequence([seed, AGENT_STREAM, agent_id])
-        init_seq, act_seq, noise_seq = seq.spawn(3)  # the first two as before the third existed
+        init_seq, act_seq, noise_seq = seq.spawn(3)  # children by index: the first two do not depend on the third
         gen = torch.Generator().manual_seed(int(init_seq.generate_state(1, np.uint64)[0] >> 1))
         # the actor sees the agent's own observation, the critic and reward network the world's state
         # (on the grid both are the N scaled cells: N inputs, 5 actions)
@@ -445,7 +445,7 @@ class Learner(SharedNetworks):
         self.behaviours = list(state["behaviours"])
         self.behaviour = self.behaviours[self.id]
         self.update_counts = dict(state["update_counts"])
-        self.suspicion.load(state.get("suspicion", {"streak": {}, "suspected": []}))  # (checkpoints before detection)
+        self.suspicion.load(state.get("suspicion", {"streak": {}, "suspected": []}))  # (a checkpoint without it: none suspected)
         self.rounds_as_kind = int(state.get("rounds_as_kind", 0))
         if state["private_critic"] is None:
             self.private_critic = self.private_opt = None

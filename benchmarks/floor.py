@@ -15,8 +15,9 @@ and opens N ``Action`` frames, each agent opens the state and seals its action
 (:class:`protocol.auth.Sealer`), and nothing else of the swarm (no bus, no learner, no
 membership). The difference to the bare floor is what the message layer costs in a lockstep
 step; the difference to the swarm, everything else. ``--layout`` chooses the message layer:
-``lockstep`` (today's: the binary layout of protocol/lockstep.py, one keyed BLAKE2b of the frame
-per reader), ``msgpack`` (before it: msgpack and pydantic, SHA-256 then a BLAKE2b tag per reader),
+``lockstep`` (the swarm's for states and actions: the binary layout of protocol/lockstep.py, one keyed
+BLAKE2b of the frame per reader), ``msgpack`` (the layer of every other message: msgpack and pydantic,
+SHA-256 then a BLAKE2b tag per reader),
 or ``unsealed`` (the binary layout with no tag and no check of one: what would be left in Python
 if the transport authenticated the roles, a router's per-role access control).
 """

@@ -103,7 +103,7 @@ def main() -> None:
                     print(f"click {k + 1:2d} at episode {got['episodes']:4d}: {total:5.0f} ms to the answer (the click "
                           f"waited {queued:.0f} ms for the page, {before:.0f} ms to send, HTTP {got['http']:.0f} ms, "
                           f"{after:.0f} ms to show): {got['answer']}", flush=True)
-                cost = page.evaluate("window.swarmPlots ? window.swarmPlots.cost : null")  # (null: a page before it)
+                cost = page.evaluate("window.swarmPlots ? window.swarmPlots.cost : null")  # (null: a page without the counter)
                 browser.close()
         finally:
             proc.terminate()

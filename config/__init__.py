@@ -12,7 +12,8 @@ packages' own settings (the learner's :class:`agent.settings.LearningConfig`, th
 * :mod:`config.plan`: what is in force when (the coordinator's :class:`config.plan.Plan`);
 * :mod:`config.deployment`: where a swarm's processes are and how they meet.
 
-The names below are importable from ``config`` itself, as before these modules were apart.
+The names below are importable from ``config`` itself, so that code using a configuration need
+not know which module defines each.
 """
 
 from agent.settings import LearningConfig, PPOConfig

@@ -186,7 +186,7 @@ class RunConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "RunConfig":
-        if "liveness" not in self.model_fields_set and self.agents > 20:  # 100 agents on 2 cores: 5 s was too short
+        if "liveness" not in self.model_fields_set and self.agents > 20:  # 100 agents on 2 cores: 5 s is too short
             self.liveness = self.agents / 4
         if self.listen is not None:
             check_endpoint(self.listen, "listen")

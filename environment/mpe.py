@@ -84,7 +84,7 @@ class CycledEnv(ParallelEnv):
     same observations, rewards, ends, infos and state to the bit (tests/test_worlds.py, every
     scenario), without two costs of that conversion: at every agent's turn it asks for the agent's
     observation (``last()``) and throws it away, and every attribute it reads walks the wrappers.
-    Together they were about 40 % of the world's step (docs/benchmarks.md). The wrappers' checks are
+    Together they cost about 40 % of the world's step (docs/benchmarks.md). The wrappers' checks are
     kept: a Discrete action must be an int in range (else AssertionError, as theirs), a Box action
     outside its bounds is clipped to them."""
 

@@ -137,7 +137,7 @@ def _as_played(cfg, spaces: Spaces) -> Spaces:
 
 def names_of(cfg) -> tuple[str, ...]:
     """The world's names of its agents where they are unlike (``episodes.csv``'s ``name`` column);
-    empty for a world of like agents, whose files keep the columns they always had."""
+    empty for a world of like agents, whose files have no such column."""
     if cfg.env == "grid":
         return ()
     spaces = spaces_of(cfg)

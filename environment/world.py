@@ -95,7 +95,7 @@ class Spaces:
 
 def joint_space(name: str, agents: list[AgentSpace], state: int) -> Spaces:
     """The :class:`Spaces` of a world whose agents have these spaces: the homogeneous fields
-    where they are all alike (``unlike`` empty, as before), else padded widths and ``unlike``."""
+    where they are all alike (``unlike`` empty), else padded widths and ``unlike``."""
     first = agents[0]
     names = tuple(a.name for a in agents)
     alike = all((a.observation, a.actions, a.continuous, a.low, a.high) ==

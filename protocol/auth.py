@@ -267,7 +267,8 @@ class Sealer:
     def __init__(self, credentials: Credentials, incarnation: int = 0, *, lockstep_layout: bool = True) -> None:
         self.credentials = c = credentials
         self.run_id, self.sender, self.incarnation = c.run_id, c.role, incarnation
-        # State and Action in the binary layout of protocol/lockstep.py (False: msgpack, as before it; benchmarks)
+        # State and Action in the binary layout of protocol/lockstep.py (False: in msgpack, as every other
+        # message, which benchmarks/floor.py --layout msgpack measures against it)
         self.lockstep_layout = lockstep_layout
         self._code = lockstep.code(c.role)
         self.keys = Keys(c.run_id)

@@ -31,8 +31,8 @@ CLIP_HELP = "clipped: tau, the L2 distance (per network) by which a neighbour ca
 
 class Defence(BaseModel):
     """An aggregator and its parameters: ``trim`` (H) for trimmed-mean and projection, ``clip``
-    (tau) for clipped. On the wire and in checkpoints a map ``{aggregator, trim, clip}``; the map
-    ``{name, trim, clip}`` that earlier versions wrote is read too."""
+    (tau) for clipped. On the wire and in checkpoints a map ``{aggregator, trim, clip}``; a map
+    ``{name, trim, clip}`` is read as the same (run files and checkpoints that hold that form)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -42,8 +42,8 @@ class Defence(BaseModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _earlier_form(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "name" in data and "aggregator" not in data:  # (written before this model)
+    def _name_form(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "name" in data and "aggregator" not in data:  # ``name`` for ``aggregator``
             data = {("aggregator" if k == "name" else k): v for k, v in data.items()}
         return data
 

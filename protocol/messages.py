@@ -120,7 +120,7 @@ class Release(Message):
     @field_validator("aggregator", mode="before")
     @classmethod
     def _no_defence(cls, value):
-        return None if value == {} else value  # (earlier versions' "no defence given")
+        return None if value == {} else value  # ({}: no defence given, as None)
 
 
 class State(Message):
