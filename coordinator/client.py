@@ -1,4 +1,5 @@
-"""Talking to a running coordinator: ``swarm status``, ``swarm inject``, ``swarm topology apply``.
+"""The client of a running coordinator: what ``swarm status``, ``swarm inject``, ``swarm topology
+apply`` (:mod:`swarm.controlling`, the commands) and the live page's controls send it, and how.
 
 The run directory's ``run.json`` says where the run's bus listens and where the operator's
 credentials are (``credentials/operator.cred``); the command travels, sealed with them, as a Zenoh query to the coordinator's

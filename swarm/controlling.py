@@ -1,5 +1,7 @@
-"""Commands that act on a running swarm (``status``, ``inject``, ``topology apply``) and on graph
-files (``topology show``, ``topology generate``)."""
+"""The command line's commands that act on a running swarm (``status``, ``inject``, ``defend``,
+``rollout``, ``topology apply``) and on graph files (``topology show``, ``topology generate``):
+their options and what they print. What they send, and how, is :mod:`coordinator.client`'s,
+which the live page (:mod:`webview.server`) uses too."""
 
 from __future__ import annotations
 
