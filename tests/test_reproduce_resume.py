@@ -89,7 +89,7 @@ def test_a_study_killed_mid_run_resumes_it_to_the_numbers_of_one_never_stopped(t
 def test_a_coordinator_that_exited_unreaped_is_not_going():
     """A killed coordinator whose parent died too stays a zombie where nothing reaps orphans: its
     pid answers signals, but the run is not going (``swarm resume`` and the study resume it)."""
-    from coordinator.control import coordinator_alive
+    from coordinator.client import coordinator_alive
 
     child = subprocess.Popen(["true"])
     try:

@@ -53,7 +53,7 @@ def resumable(run_dir: Path, config_text: str) -> int | None:
     its coordinator checkpointed at that episode boundary, the same numbers as a run that was never
     stopped), or None: no such run, a run in one process (it keeps no checkpoints) or of another
     configuration, or one that is still going."""
-    from coordinator.control import ControlError, coordinator_alive, run_info
+    from coordinator.client import ControlError, coordinator_alive, run_info
     from runtime import checkpoint, roles
 
     try:
