@@ -1,7 +1,7 @@
 """What the environment process hosts: a world of N agents that act together, step by step.
 
 A :class:`World` is the grid of the paper (:mod:`environment.grid`), an MPE scenario
-(:mod:`environment.mpe`) or any PettingZoo ``ParallelEnv`` (:mod:`environment.parallel`). The rest
+(:mod:`environment.mpe`) or any PettingZoo ``ParallelEnv`` (:mod:`environment.parallel_world`). The rest
 of the tool sees only this interface: the episode drivers (:mod:`environment.driver`,
 :mod:`environment.rollout`), the learner's network sizes (:class:`Spaces`), the measures of an
 episode and the pictures of it.
@@ -95,7 +95,7 @@ class Spaces:
 
 def joint_space(name: str, agents: list[AgentSpace], state: int) -> Spaces:
     """The :class:`Spaces` of a world whose agents have these spaces: the homogeneous fields
-    where they are all alike (``unlike`` empty, as before), else padded widths and ``unlike``."""
+    where they are all alike (``unlike`` empty), else padded widths and ``unlike``."""
     first = agents[0]
     names = tuple(a.name for a in agents)
     alike = all((a.observation, a.actions, a.continuous, a.low, a.high) ==
