@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Optional
 
@@ -10,92 +11,92 @@ import typer
 from swarm.app import app, fail
 from swarm.options import out_path
 
+# The flags swarm reproduce took before studies were files, and the study key each sets (the
+# command lines of the shipped reports' "Made by" lines, which still run): flag -> (key, takes a value).
+LEGACY = {
+    "--seeds": ("seeds", True), "--episodes": ("episodes", True), "--steps": ("steps", True),
+    "--transport": ("transport", True), "--env": ("env", True), "--agents": ("agents", True),
+    "--learner": ("learner", True), "--worlds": ("worlds", True), "--step-episodes": ("step-schedule.episodes", True),
+    "--step-steps": ("step-schedule.steps", True), "--adversary": ("malicious", True), "--malicious-agent": ("malicious", True),
+    "--aggregator": ("aggregator", True), "--share": ("share", True), "--reward": ("reward", True),
+    "--episode-end": ("episode-end", True), "--ppo": ("ppo", True), "--attack-alone": ("attack-alone", False),
+    "--agent-index": ("agent-index", False),
+}
 
-@app.command()
+
+def _words(words: list[str]) -> tuple[Path | None, list[tuple[str, str]]]:
+    """The study file among the command's other words, and the old flags given, (flag, value) in order."""
+    study, old = None, []
+    items = iter(words)
+    for word in items:
+        if not word.startswith("-"):
+            if study is not None:
+                fail(f"STUDY: one study file, not {study} and {word}")
+            study = Path(word)
+            continue
+        flag, eq, value = word.partition("=")
+        if flag not in LEGACY:
+            fail(f"{flag}: no such option of swarm reproduce; a study's settings are --set KEY=VALUE (swarm reproduce --help)")
+        if LEGACY[flag][1] and not eq:
+            value = next(items, None)
+            if value is None:
+                fail(f"{flag}: needs a value")
+        old.append((flag, value))
+    return study, old
+
+
+def _old_sets(old: list[tuple[str, str]], base: dict) -> list[tuple[str, object, str]]:
+    """The old flags as the ``--set`` of the same keys (repeated flags make one axis, in the order
+    the old command gave them)."""
+    from experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS
+    from experiments.running.study import parse_value
+    from protocol.defence import AGGREGATORS
+
+    lists: dict[str, list] = {}
+    sets = []
+    for flag, value in old:
+        key = LEGACY[flag][0]
+        if flag in ("--adversary", "--aggregator", "--share", "--reward"):
+            lists.setdefault(flag, []).append(value)
+        elif flag == "--episode-end":
+            sets.append((key, list(EPISODE_ENDS.get(value, [value])), flag))
+        elif flag == "--ppo":
+            name, _, text = value.partition("=")
+            sets.append(("ppo-" + name.strip().replace("_", "-"), parse_value(text), f"{flag} {name.strip()}"))
+        elif flag != "--malicious-agent":
+            sets.append((key, True if not LEGACY[flag][1] else parse_value(value), flag))
+    order = {"--aggregator": AGGREGATORS, "--reward": PAPER_GRID_REWARDS}  # (the old flags' values went in this order)
+    for flag, values in lists.items():
+        if flag in order:
+            values = [v for v in order[flag] if v in values] + [v for v in values if v not in order[flag]]
+        if flag != "--adversary":
+            sets.append((LEGACY[flag][0], list(dict.fromkeys(values)), flag))
+    agent = next((v for f, v in reversed(old) if f == "--malicious-agent"), None)
+    if "--adversary" in lists or agent is not None:
+        kinds = lists.get("--adversary") or [str(m).partition(":")[2] for m in base.get("axes", {}).get("malicious", [])]
+        sets.append(("malicious", [f"{agent or 0}:{k}" for k in dict.fromkeys(kinds)], "--adversary"))
+    return sets
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 def reproduce(
+    words: Optional[list[str]] = typer.Argument(
+        None, metavar="[STUDY]", show_default=False,
+        help="the study file (YAML: its grid, seeds, run: settings and axes:, docs/reproducing.md); default: --grid's, or, "
+             "to continue it, the study of --out's reproduce.json, else the paper's grid",
+    ),
     out: Path = typer.Option(
         ..., "--out", parser=out_path, help="directory of the study: runs/, records/, configs/, logs/, reproduce.json"
     ),
-    grid: str = typer.Option(
-        "paper",
-        "--grid",
-        help="paper: the paper's rewards x with/without a malicious agent | attacks: "
-        "every adversary kind x both schedules x complete and ring graphs | "
-        "resilience: every adversary kind x every aggregator x complete-5 and "
-        "circulant-10 | navigation: another world (--env), no consensus vs "
-        "consensus, and malicious agents under every aggregator",
+    grid: Optional[str] = typer.Option(
+        None, "--grid", metavar="NAME",
+        help="a shipped study by name: paper | attacks | resilience | navigation (each grid's own study, "
+             "experiments/running/studies/) or a study of docs/ (navigation/ppo-vmas5: docs/navigation/ppo-vmas5/study.yaml)",
     ),
-    seeds: Optional[int] = typer.Option(None, "--seeds", help="seeds 0..K-1 of every configuration (default 5; --quick: 2)"),
-    episodes: Optional[int] = typer.Option(
-        None, "--episodes", help="episodes per run (default 200, resilience 60, navigation 1000; --quick: 6)"
-    ),
-    steps: Optional[int] = typer.Option(
-        None, "--steps", help="steps per episode (default 1000, navigation 25; --quick: 60, navigation 25)"
-    ),
-    adversary: Optional[list[str]] = typer.Option(
-        None,
-        "--adversary",
-        metavar="KIND",
-        help="kind of the malicious agent; repeatable (default paper: greedy and adversarial; attacks: every kind but "
-        "silent; resilience: every kind)",
-    ),
-    aggregator: Optional[list[str]] = typer.Option(
-        None,
-        "--aggregator",
-        metavar="NAME",
-        help="resilience grid: only these aggregators (default: the five defences); navigation grid: these (default none, "
-        "metropolis, trimmed-mean); repeatable",
-    ),
-    env: Optional[str] = typer.Option(
-        None, "--env", help="navigation grid: the world (default mpe:simple_spread; any --env of swarm run)"
-    ),
-    agents: Optional[int] = typer.Option(
-        None, "--agents", help="navigation grid: the number of agents, on the complete graph (default 5)"
-    ),
-    learner: Optional[str] = typer.Option(
-        None, "--learner", help="navigation grid: paper (default) | ppo (the ppo learner, over --worlds copies per round)"
-    ),
-    worlds: Optional[int] = typer.Option(
-        None, "--worlds", help="navigation grid with --learner ppo: copies of the world per round (default 1)"
-    ),
-    ppo: Optional[list[str]] = typer.Option(
-        None, "--ppo", metavar="KEY=VALUE", help="navigation grid with --learner ppo: one of the ppo learner's settings "
-        "(swarm run's --ppo-KEY, with _ for -: epochs=10, actor_lr=0.001); repeatable (default: the ppo defaults)"
-    ),
-    malicious_agent: Optional[int] = typer.Option(
-        None, "--malicious-agent", metavar="ID", help="navigation grid: the agent each adversary kind makes malicious "
-        "(default 0, the paper's Agent 1)"
-    ),
-    attack_alone: bool = typer.Option(
-        False, "--attack-alone", help="navigation grid with --aggregator none: each --adversary kind under none too (no "
-        "consensus: the harm a malicious agent does through the world alone, against what it does with consensus)"
-    ),
-    share: Optional[list[str]] = typer.Option(
-        None, "--share", metavar="NETWORKS", help="navigation grid: the networks that go through consensus, as swarm run's "
-        "--share (critic,reward, the paper's and the default; actor,critic,reward: the actors too); repeatable, an axis "
-        "(the aggregator none, where it is moot, runs once, with the first)"
-    ),
-    agent_index: bool = typer.Option(
-        False, "--agent-index", help="navigation grid: every agent's index in its actor's input (swarm run's "
-        "--agent-index; every --share with actor)"
-    ),
-    reward: Optional[list[str]] = typer.Option(
-        None, "--reward", metavar="NAME", help="paper grid: only these rewards; repeatable (default: all six)"
-    ),
-    episode_end: Optional[str] = typer.Option(
-        None,
-        "--episode-end",
-        help="paper grid: fixed (the paper's, default) | consensus | both (the same runs with each rule, to measure early "
-        "ending)",
-    ),
-    step_episodes: Optional[int] = typer.Option(
-        None, "--step-episodes", help="attacks grid: episodes of the step-schedule runs (default 30; --quick: 2)"
-    ),
-    step_steps: Optional[int] = typer.Option(
-        None, "--step-steps", help="attacks grid: steps per episode of the step-schedule runs (default 200; --quick: 30)"
-    ),
-    transport: str = typer.Option(
-        "zenoh", "--transport", help="zenoh: every run a swarm of processes | inproc: every run one process (same numbers)"
+    settings: Optional[list[str]] = typer.Option(
+        None, "--set", metavar="KEY=VALUE",
+        help="one key of the study, as in its file (seeds=3, episodes=50, ppo-epochs=10, aggregator=[none,metropolis], "
+             "step-schedule.episodes=10; VALUE as JSON or YAML); repeatable, the last of a key wins",
     ),
     jobs: Optional[int] = typer.Option(
         None,
@@ -124,28 +125,62 @@ def reproduce(
         "whose records together make the whole",
     ),
     quick: bool = typer.Option(
-        False, "--quick", help="a quick preset to try it out: 2 seeds of 6 episodes x 60 steps (flags given override it)"
+        False, "--quick", help="the study's quick preset, to try it out (its quick: keys; the paper's: 2 seeds of 6 episodes "
+        "x 60 steps); --set overrides it"
     ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress view"),
 ) -> None:
-    """Run a study's grid of configurations, each an ordinary run directory; rerun to continue."""
-    from experiments.running.grids import GridArguments, ReproduceError
+    """Run a study: the grid of configurations of a study file, each an ordinary run directory; rerun to continue."""
+    from experiments.running.grids import ReproduceError
     from experiments.running.runner import Reproduction, parse_part
 
     if not str(out).strip():
         fail("--out: an empty path; name a directory")
     try:
-        args = GridArguments.resolve(grid=grid, seeds=seeds, episodes=episodes, steps=steps, transport=transport,
-                                     quick=quick, adversaries=adversary, rewards=reward, episode_end=episode_end,
-                                     step_episodes=step_episodes, step_steps=step_steps, aggregators=aggregator,
-                                     env=env, agents=agents, learner=learner, worlds=worlds, ppo=ppo,
-                                     malicious_agent=malicious_agent, attack_alone=attack_alone, shares=share,
-                                     agent_index=agent_index)
+        args = study_arguments(words or [], out, grid, settings or [], quick)
         code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
                                                              address=address)
     except ReproduceError as exc:
         fail(str(exc))
     raise typer.Exit(code)
+
+
+def study_arguments(words: list[str], out: Path | None, grid: str | None, settings: list[str], quick: bool = False):
+    """The :class:`experiments.running.grids.GridArguments` of a ``swarm reproduce`` command line:
+    its study (a file, ``--grid NAME``, the study of ``OUT/reproduce.json``, else the paper's grid),
+    its ``--quick``, its ``--set KEY=VALUE`` and the old flags, in that order."""
+    from experiments.running import study as studies
+    from experiments.running.grids import GridArguments
+    from experiments.running.runner import MANIFEST
+    from swarm.options import flag_names
+    from swarm.running import RUN_FLAGS
+
+    spelling = studies.Spelling(flag_names(RUN_FLAGS))
+    path, old = _words(words)
+    if path is not None and grid is not None:
+        fail(f"--grid {grid} and {path}: give one study, a file or a name")
+    base = None
+    if path is None:
+        path = studies.grid_file(grid) if grid is not None else None
+    if path is None and out is not None:
+        try:
+            manifest = json.loads((Path(out) / MANIFEST).read_text())
+            base = studies.to_study(GridArguments.from_json(manifest["arguments"]), spelling)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            base = None  # (none, or not one this version reads: the runner says which)
+    if path is None and base is None:
+        path = studies.grid_file("paper")
+    sets = []
+    for item in settings:
+        key, eq, text = item.partition("=")
+        if not eq or not key.strip():
+            fail(f"--set: {item!r} is not KEY=VALUE (seeds=3, episodes=50, ppo-epochs=10)")
+        sets.append((key.strip(), studies.parse_value(text), f"--set {key.strip()}"))
+    current = base if base is not None else studies.read_yaml(path)
+    if not (current.get("axes") or {}).get("malicious") and current.get("grid") in studies.GRIDS:
+        current = studies.read_yaml(studies.grid_file(current["grid"]))  # (the kinds --malicious-agent alone makes malicious)
+    sets += _old_sets(old, current)
+    return studies.load(path, sets, quick=quick, spelling=spelling, base=base)
 
 
 @app.command()

@@ -1,14 +1,14 @@
-"""``swarm reproduce``: run a grid of experiments (:mod:`experiments.running.grids`), each configuration an
-ordinary run directory, and keep every run's compact record.
+"""``swarm reproduce``: run a study (:mod:`experiments.running.study`; its grid, :mod:`experiments.running.grids`),
+each configuration an ordinary run directory, and keep every run's compact record.
 
 Every configuration runs as its own ``swarm run --config ... --out ... --no-progress``, on this
 machine J at a time or as Ray tasks (:mod:`experiments.running.executors`), into ``DIR/runs/<name>``;
 when it completes its record goes to ``DIR/records/<name>.parquet`` (:mod:`experiments.store.records`:
 what ``swarm report`` reads, small enough to commit). ``DIR/reproduce.json`` records the
-arguments. Running reproduce again with the same arguments skips every configuration that is
+study's arguments. Running reproduce again with the same study skips every configuration that is
 complete (its ``summary.json`` holds all its episodes, or its record is there), writes the
 records that are missing, deletes and reruns the incomplete runs, and refuses a directory made
-with different arguments. ``--part K/M`` runs every M-th configuration from the K-th on (a study
+with a different study. ``--part K/M`` runs every M-th configuration from the K-th on (a study
 split over machines: each part's records, copied into one ``records/``, make the whole).
 """
 
@@ -164,15 +164,22 @@ class Reproduction:
                 f"rerun with those arguments to continue it, or choose a new --out"
             )
 
+    def manifest(self, jobs: int) -> dict:
+        """What ``reproduce.json`` holds: the arguments as a manifest of the directory already
+        spells them (one written before a field existed keeps its spelling), else as this version does."""
+        arguments = self.args.to_json()
+        try:
+            previous = json.loads((self.out / MANIFEST).read_text())["arguments"]
+            if GridArguments.from_json(previous) == self.args:
+                arguments = previous
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            pass
+        return {"version": MANIFEST_VERSION, "arguments": arguments, "jobs": jobs, "grid": self.args.describe(),
+                "configurations": [c.name for c in self.grid]}
+
     def write_manifest(self, jobs: int) -> None:
+        manifest = self.manifest(jobs)
         self.out.mkdir(parents=True, exist_ok=True)
-        manifest = {
-            "version": MANIFEST_VERSION,
-            "arguments": self.args.to_json(),
-            "jobs": jobs,
-            "grid": self.args.describe(),
-            "configurations": [c.name for c in self.grid],
-        }
         atomic_write(self.out / MANIFEST, json.dumps(manifest, indent=2) + "\n")
 
     # ------------------------------------------------------------------ run
