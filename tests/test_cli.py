@@ -258,7 +258,7 @@ def test_an_empty_out_path_is_refused(swarm, tmp_path, monkeypatch):
     """``--out ''`` would otherwise write the run into the current directory."""
     monkeypatch.chdir(tmp_path)
     for command in (["run", "--transport", "inproc", "--no-progress", "--episodes", "1", "--steps", "5"],
-                    ["reproduce", "--quick", "--transport", "inproc"]):
+                    ["reproduce", "--quick", "--set", "transport=inproc"]):
         assert_one_line_error(swarm(*command, "--out", ""), "--out", "empty path")
     assert list(tmp_path.iterdir()) == []
 

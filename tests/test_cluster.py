@@ -18,7 +18,7 @@ from experiments.running import executors
 
 pytest.importorskip("ray")
 
-GRID = ["--quick", "--transport", "inproc", "--reward", "chebyshev", "--adversary", "greedy", "--no-progress"]
+GRID = ["--quick", "--set", "transport=inproc", "--set", "reward=[chebyshev]", "--set", "malicious=[0:greedy]", "--no-progress"]
 TABLES = ("episodes.csv", "consensus.csv", "training.csv", "suspicion.csv")
 
 
@@ -38,9 +38,9 @@ def same_runs(a: Path, b: Path) -> list[str]:
 
 @pytest.mark.long
 def test_a_grid_on_ray_gives_the_numbers_of_the_local_executor(tmp_path):
-    local = reproduce(tmp_path / "local", "--episodes", "3", "--steps", "20", "--jobs", "2")
+    local = reproduce(tmp_path / "local", "--set", "episodes=3", "--set", "steps=20", "--jobs", "2")
     assert local.returncode == 0, local.stderr
-    ray = reproduce(tmp_path / "ray", "--episodes", "3", "--steps", "20", "--executor", "ray")
+    ray = reproduce(tmp_path / "ray", "--set", "episodes=3", "--set", "steps=20", "--executor", "ray")
     assert ray.returncode == 0, ray.stderr
     names = same_runs(tmp_path / "local", tmp_path / "ray")
     assert len(names) == 4
@@ -55,7 +55,7 @@ def ray_workers_running_a_run() -> list[int]:
 
 @pytest.mark.long
 def test_a_killed_ray_worker_has_its_run_retried_with_the_same_numbers(tmp_path):
-    budget = ["--seeds", "1", "--episodes", "12", "--steps", "100"]
+    budget = ["--set", "seeds=1", "--set", "episodes=12", "--set", "steps=100"]
     local = reproduce(tmp_path / "local", *budget, "--jobs", "2")
     assert local.returncode == 0, local.stderr
     out = tmp_path / "ray"

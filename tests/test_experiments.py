@@ -23,8 +23,8 @@ from reports import INTERVAL, check_figures, section, table_rows
 from config import RunConfig, load_config_file
 from experiments.running.runner import MANIFEST
 
-BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
-PAPER = [*BUDGET, "--reward", "chebyshev", "--reward", "combined", "--adversary", "greedy"]
+BUDGET = ["--quick", "--set", "transport=inproc", "--set", "episodes=2", "--set", "steps=10", "--no-progress"]
+PAPER = [*BUDGET, "--set", "reward=[chebyshev, combined]", "--set", "malicious=[0:greedy]"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -187,7 +187,7 @@ def test_a_damaged_record_is_named_unreadable_and_run_again(paper_grid, tmp_path
     assert "Runs not used" not in (copy / "report.md").read_text()
 
 
-@pytest.mark.parametrize("change", [["--episodes", "3"], ["--transport", "zenoh"], ["--seeds", "3"], ["--episode-end", "both"]])
+@pytest.mark.parametrize("change", [["episodes=3"], ["transport=zenoh"], ["seeds=3"], ["episode-end=[fixed, consensus]"]])
 def test_different_arguments_are_refused_with_one_line(paper_grid, change):
-    result = Swarm()("reproduce", *PAPER, *change, "--out", paper_grid)  # typer takes the last of a repeated option
+    result = Swarm()("reproduce", *PAPER, "--set", *change, "--out", paper_grid)  # (the last --set of a key wins)
     assert_one_line_error(result, MANIFEST, "--episodes 2 --steps 10", "--out", "--seeds 2")

@@ -28,8 +28,16 @@ from experiments.running.runner import MANIFEST
 from experiments.store.data import load_results
 from experiments.store.paper import PAPER_REWARDS, load_paper_results
 from experiments.store.stats import Stat, difference
+from swarm.studies import study_arguments
 
-ATTACKS = [*BUDGET, "--grid", "attacks", "--seeds", "1", "--adversary", "byzantine", "--step-episodes", "2", "--step-steps", "10"]
+
+def grid(name: str, *sets: str, quick: bool = False):
+    """The arguments of ``swarm reproduce --grid NAME --set KEY=VALUE ...``."""
+    return study_arguments([], None, name, list(sets), quick)
+
+
+ATTACKS = [*BUDGET, "--grid", "attacks", "--set", "seeds=1", "--set", "malicious=[0:byzantine]",
+           "--set", "step-schedule.episodes=2", "--set", "step-schedule.steps=10"]
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +91,7 @@ def test_the_first_runs_of_a_study_get_its_own_report(attack_grid, tmp_path):
 def test_runs_forked_from_the_fork_server_give_the_bytes_of_fresh_programs(tmp_path, monkeypatch):
     """--executor local forks every run from a fork server that imported torch once; where this
     process cannot be a subreaper, the runs start as fresh programs: the same files either way."""
-    args = [*BUDGET, "--reward", "manhattan", "--seeds", "1", "--adversary", "greedy", "--jobs", "2"]
+    args = [*BUDGET, "--set", "reward=[manhattan]", "--set", "seeds=1", "--set", "malicious=[0:greedy]", "--jobs", "2"]
     Swarm().ok("reproduce", *args, "--out", tmp_path / "forked")
     monkeypatch.setattr("runtime.lifecycle.become_subreaper", lambda: False)
     Swarm().ok("reproduce", *args, "--out", tmp_path / "fresh")
@@ -113,7 +121,7 @@ def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkey
 
     monkeypatch.setattr(executors, "run_command", fake)
     out = tmp_path / "failing"
-    result = Swarm()("reproduce", *BUDGET, "--reward", "manhattan", "--jobs", "3", "--out", out)
+    result = Swarm()("reproduce", *BUDGET, "--set", "reward=[manhattan]", "--jobs", "3", "--out", out)
     assert result.exit_code == 1
     errors = [l for l in result.stderr.splitlines() if l.startswith("error:")]
     assert errors == [
@@ -123,32 +131,37 @@ def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkey
     assert result.stderr.count("done  ") == 2 * 3 - 1
 
 
+NAV = ["--grid", "navigation"]
+PPO = [*NAV, "--set", "env=vmas:simple_spread", "--set", "agents=3", "--set", "learner=ppo", "--set", "worlds=4"]
 BAD_ARGUMENTS = {
-    "transport": (["--transport", "carrier-pigeon"], "--transport"),
+    "transport": (["--set", "transport=carrier-pigeon"], "--set transport"),
     "jobs": (["--jobs", "0"], "--jobs"),
-    "seeds": (["--seeds", "0"], "--seeds"),
+    "seeds": (["--set", "seeds=0"], "--set seeds"),
     "grid": (["--grid", "everything"], "--grid"),
-    "adversary": (["--adversary", "sneaky"], "--adversary"),
-    "adversary cooperative": (["--adversary", "cooperative"], "--adversary"),
-    "reward": (["--reward", "hamming"], "--reward"),
-    "episode end": (["--episode-end", "sometimes"], "--episode-end"),
-    "reward on attacks": (["--grid", "attacks", "--reward", "manhattan"], "--reward"),
-    "step steps": (["--step-steps", "0"], "--step-steps"),
+    "adversary": (["--set", "malicious=[0:sneaky]"], "--set malicious", "'sneaky'"),
+    "adversary cooperative": (["--set", "malicious=[0:cooperative]"], "--set malicious", "not an adversary kind"),
+    "reward": (["--set", "reward=[hamming]"], "--set reward", "'hamming'"),
+    "episode end": (["--set", "episode-end=[sometimes]"], "--set episode-end"),
+    "reward on attacks": (["--grid", "attacks", "--set", "reward=[manhattan]"], "--set reward", "(got ['manhattan'])"),
+    "step steps": (["--grid", "attacks", "--set", "step-schedule.steps=0"], "--set step-schedule.steps"),
     "part 3 of 2": (["--part", "3/2"], "--part"),
     "part not a fraction": (["--part", "half"], "--part"),
     "executor": (["--executor", "slurm"], "--executor"),
-    "ppo key": (["--grid", "navigation", "--learner", "ppo", "--ppo", "epoch=10"], "--ppo", "'epoch=10'", "epochs"),
-    "ppo value": (["--grid", "navigation", "--learner", "ppo", "--ppo", "epochs=0"], "--ppo epochs"),
-    "ppo without ppo": (["--grid", "navigation", "--ppo", "epochs=10"], "--ppo", "--learner ppo"),
-    "ppo minibatches": (["--grid", "navigation", "--env", "vmas:simple_spread", "--agents", "3", "--learner", "ppo", "--worlds",
-                         "4", "--steps", "5", "--ppo", "minibatches=1000"], "--ppo minibatches", "at most 20"),
+    "ppo key": ([*PPO, "--set", "ppo-epoch=10"], "--set ppo-epoch", "not a setting of the navigation grid"),
+    "ppo value": ([*PPO, "--set", "ppo-epochs=0"], "--set ppo-epochs"),
+    "ppo without ppo": ([*NAV, "--set", "ppo-epochs=10"], "--set ppo-epochs", "learner: ppo"),
+    "ppo minibatches": ([*PPO, "--set", "steps=5", "--set", "ppo-minibatches=1000"], "--set ppo-minibatches", "at most 20"),
     "address without ray": (["--address", "auto"], "--address"),
-    "malicious agent out of range": (["--grid", "navigation", "--agents", "2", "--malicious-agent", "2"],
-                                     "--malicious-agent", "choose 0 to 1"),
-    "malicious agent on the paper grid": (["--malicious-agent", "1"], "--malicious-agent", "--grid navigation"),
-    "attack alone on the paper grid": (["--attack-alone"], "--attack-alone", "--grid navigation"),
-    "attack alone without none": (["--grid", "navigation", "--aggregator", "metropolis", "--attack-alone"], "--attack-alone",
-                                  "--aggregator none"),
+    "malicious agent out of range": ([*NAV, "--set", "agents=2", "--set", "malicious=[2:byzantine]"], "--set malicious",
+                                     "choose 0 to 1"),
+    "malicious agent on the paper grid": (["--set", "malicious=[1:greedy]"], "--set malicious", "agent 0"),
+    "attack alone on the paper grid": (["--set", "attack-alone=true"], "--set attack-alone", "paper grid has no attack-alone"),
+    "attack alone without none": ([*NAV, "--set", "aggregator=[metropolis]", "--set", "attack-alone=true"],
+                                  "--set attack-alone", "aggregator none"),
+    # the old flags: the key they set is named by the flag
+    "old seeds": (["--seeds", "0"], "--seeds"),
+    "old ppo key": ([*NAV, "--learner", "ppo", "--ppo", "epoch=10"], "--ppo epoch", "not a setting"),
+    "old malicious agent": ([*NAV, "--agents", "2", "--malicious-agent", "2"], "choose 0 to 1"),
 }
 
 
@@ -161,10 +174,10 @@ def test_bad_reproduce_arguments_are_one_line_errors(tmp_path, case):
 
 
 def test_a_navigation_grid_takes_the_ppo_settings_it_is_given():
-    """--ppo KEY=VALUE: in the manifest (and back), in the flags that remake the grid, in every
+    """ppo-KEY: VALUE: in the manifest (and back), in the flags that remake the grid, in every
     run's configuration; a manifest from before it has the ppo defaults."""
-    args = GridArguments.resolve(grid="navigation", env="vmas:simple_spread", agents=3, learner="ppo", worlds=4,
-                                 ppo=["epochs=10", "actor_lr=1e-3", "normalise=false"])
+    args = grid("navigation", "env=vmas:simple_spread", "agents=3", "learner=ppo", "worlds=4", "ppo-epochs=10",
+                "ppo-actor-lr=1e-3", "ppo-normalise=false")
     assert args.ppo == (("actor_lr", 0.001), ("epochs", 10), ("normalise", False))
     assert GridArguments.from_json(json.loads(json.dumps(args.to_json()))) == args
     assert args.flags().endswith("--ppo actor_lr=0.001 --ppo epochs=10 --ppo normalise=false --transport zenoh")
@@ -176,10 +189,10 @@ def test_a_navigation_grid_takes_the_ppo_settings_it_is_given():
 
 
 def test_a_navigation_grid_makes_the_agent_it_is_given_malicious():
-    """--malicious-agent 1: every malicious configuration's run makes agent 1 malicious (and no
+    """malicious: [1:KIND]: every malicious configuration's run makes agent 1 malicious (and no
     other), in the manifest (and back) and in the flags; a manifest from before it: agent 0."""
-    args = GridArguments.resolve(grid="navigation", env="vmas:simple_speaker_listener", agents=2, learner="ppo", worlds=4,
-                                 adversaries=["byzantine"], malicious_agent=1)
+    args = grid("navigation", "env=vmas:simple_speaker_listener", "agents=2", "learner=ppo", "worlds=4",
+                "malicious=[1:byzantine]")
     runs = {c.mode: c.run_config("inproc") for c in args.configurations() if c.aggregator == "metropolis"}
     assert runs["byzantine"].malicious == ["1:byzantine"] and runs["cooperative"].malicious == []
     assert GridArguments.from_json(json.loads(json.dumps(args.to_json()))) == args
@@ -192,12 +205,12 @@ def test_a_navigation_grid_makes_the_agent_it_is_given_malicious():
 
 
 def test_a_navigation_grid_attacks_alone_on_request():
-    """--attack-alone: each adversary kind under the aggregator none as well (the harm without
+    """attack-alone: each adversary kind under the aggregator none as well (the harm without
     consensus), in the flags and the manifest (and back); without it, and in a manifest from before
     it, only the cooperative agents run under none, and the manifest is as it was."""
-    given = dict(grid="navigation", env="vmas:simple_speaker_listener", agents=2, learner="ppo", worlds=4,
-                 adversaries=["adversarial"], aggregators=["none", "metropolis"], seeds=1)
-    plain, alone = GridArguments.resolve(**given), GridArguments.resolve(**given, attack_alone=True)
+    given = ["env=vmas:simple_speaker_listener", "agents=2", "learner=ppo", "worlds=4", "malicious=[0:adversarial]",
+             "aggregator=[metropolis, none]", "seeds=1"]
+    plain, alone = grid("navigation", *given), grid("navigation", *given, "attack-alone=true")
     assert sorted(tuple(c.name.split("__")[:2]) for c in plain.configurations()) == [
         ("adversarial", "metropolis"), ("cooperative", "metropolis"), ("cooperative", "none")]
     assert sorted(tuple(c.name.split("__")[:2]) for c in alone.configurations()) == [
@@ -226,24 +239,24 @@ def test_report_refuses_a_directory_without_runs(tmp_path):
 
 
 def test_presets_and_explicit_flags():
-    paper = GridArguments.resolve(transport="zenoh")
+    paper = grid("paper")
     assert (paper.seeds, paper.episodes, paper.steps, paper.episode_end) == (5, 200, 1000, "fixed")
     assert paper.adversaries == ("greedy", "adversarial") and len(paper.configurations()) == 6 * 3 * 5
-    quick = GridArguments.resolve(transport="inproc", quick=True, seeds=3)
+    quick = grid("paper", "transport=inproc", "seeds=3", quick=True)
     assert (quick.seeds, quick.episodes, quick.steps) == (3, 6, 60)
-    both = GridArguments.resolve(episode_end="both", rewards=["euclidean"], adversaries=["malicious"])
+    both = grid("paper", "episode-end=[fixed, consensus]", "reward=[euclidean]", "malicious=[0:malicious]")
     assert both.adversaries == ("greedy",) and len(both.configurations()) == 2 * 2 * 5
-    attacks = GridArguments.resolve(grid="attacks")
+    attacks = grid("attacks")
     assert (attacks.seeds, attacks.episodes, attacks.steps) == (5, 200, 1000)  # the shipped studies' sizes
     assert len(attacks.configurations()) == 6 * 2 * 2 * 5
-    resilience = GridArguments.resolve(grid="resilience")
+    resilience = grid("resilience")
     assert (resilience.seeds, resilience.episodes, resilience.steps) == (5, 60, 1000)
     assert len(resilience.configurations()) == 7 * 5 * 2 * 5
     step = [c for c in attacks.configurations() if c.schedule == "step"][0]
     assert (step.episodes, step.steps) == (30, 200)
     assert GridArguments.from_json(json.loads(json.dumps(attacks.to_json()))) == attacks
-    with pytest.raises(ReproduceError, match="--steps"):
-        GridArguments.resolve(steps=0, quick=True)
+    with pytest.raises(ReproduceError, match="--set steps"):
+        grid("paper", "steps=0", quick=True)
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -436,7 +449,7 @@ def test_report_names_the_reproduce_command_of_every_study_below_it(tmp_path):
 
     made = {}
     for name, end in (("fixed", "fixed"), ("early", "consensus")):
-        args = GridArguments.resolve(grid="paper", seeds=3, episode_end=end, transport="inproc")
+        args = grid("paper", "seeds=3", f"episode-end=[{end}]", "transport=inproc")
         (tmp_path / name).mkdir()
         (tmp_path / name / MANIFEST).write_text(json.dumps({"arguments": args.to_json()}))
         made[name] = f"`swarm reproduce --out {tmp_path / name} {args.flags()}`"
@@ -448,7 +461,7 @@ def test_report_names_the_reproduce_command_of_every_study_below_it(tmp_path):
 
 
 def test_a_manifest_from_before_the_aggregators_reads_as_metropolis():
-    args = GridArguments.resolve(grid="attacks", quick=True, transport="inproc")
+    args = grid("attacks", "transport=inproc", quick=True)
     old = {k: v for k, v in args.to_json().items() if k != "aggregators"}
     assert GridArguments.from_json(old) == args
     with pytest.raises(ValueError, match="fields"):

@@ -246,7 +246,7 @@ def test_aggregator_labels_in_episodes_csv():
     )
 
 
-BUDGET = ["--quick", "--transport", "inproc", "--episodes", "2", "--steps", "10", "--no-progress"]
+BUDGET = ["--quick", "--set", "transport=inproc", "--set", "episodes=2", "--set", "steps=10", "--no-progress"]
 
 
 @pytest.mark.long
@@ -254,8 +254,8 @@ def test_resilience_grid_and_its_report(tmp_path):
     """The resilience grid cut to one seed of byzantine vs no attack, metropolis vs trimmed-mean,
     on both graphs; its report says per graph whether each aggregator holds, and detection."""
     out = tmp_path / "resilience"
-    Swarm().ok("reproduce", *BUDGET, "--grid", "resilience", "--seeds", "1", "--adversary", "byzantine",
-               "--aggregator", "metropolis", "--aggregator", "trimmed-mean", "--jobs", "2", "--out", out)
+    Swarm().ok("reproduce", *BUDGET, "--grid", "resilience", "--set", "seeds=1", "--set", "malicious=[0:byzantine]",
+               "--set", "aggregator=[metropolis, trimmed-mean]", "--jobs", "2", "--out", out)
     names = json.loads((out / MANIFEST).read_text())["configurations"]
     assert len(names) == 2 * 2 * 2 and "byzantine__trimmed-mean__circulant-10__seed0" in names
     cfg = RunConfig.model_validate(

@@ -237,21 +237,22 @@ def test_bad_sharing_is_one_line(swarm, tmp_path, monkeypatch, args, needles):
 
 
 @pytest.mark.parametrize("args, needles", [
-    (["--grid", "navigation", "--share", "actor,nope"], ["--share", "'nope'"]),
-    (["--grid", "resilience", "--share", ALL], ["--share", "--grid navigation"]),
-    (["--grid", "navigation", "--agent-index"], ["--agent-index", "add a --share with actor"]),
+    (["--grid", "navigation", "--set", "share=[actor,nope]"], ["--set share", "'nope'"]),
+    (["--grid", "resilience", "--set", f"share=[{ALL!r}]"], ["--set share", "not an axis of the resilience grid"]),
+    (["--grid", "navigation", "--set", "agent-index=true"], ["--set agent-index", "add a share with actor"]),
 ])
 def test_bad_sharing_in_reproduce_is_one_line(swarm, tmp_path, args, needles):
-    result = swarm("reproduce", *args, "--quick", "--transport", "inproc", "--out", tmp_path / "study")
+    result = swarm("reproduce", *args, "--quick", "--set", "transport=inproc", "--out", tmp_path / "study")
     assert result.exit_code == 2
     assert_one_line_error(result, *needles)
 
 
 def test_reproduce_takes_sharing_as_an_axis():
     from experiments.running.grids import GridArguments
+    from swarm.studies import study_arguments
 
-    args = GridArguments.resolve(grid="navigation", quick=True, aggregators=["none", "metropolis"], shares=[sharing.DEFAULT, ALL],
-                                 adversaries=["byzantine"], agents=3)
+    axes = ["aggregator=[metropolis, none]", f"share=[{sharing.DEFAULT!r}, {ALL!r}]", "agents=3"]
+    args = study_arguments([], None, "navigation", [*axes, "malicious=[0:byzantine]"], quick=True)
     names = [c.name for c in args.configurations() if c.seed == 0]
     assert names == ["cooperative__metropolis__mpe-simple_spread-3__seed0",
                      "byzantine__metropolis__mpe-simple_spread-3__seed0",
@@ -260,13 +261,12 @@ def test_reproduce_takes_sharing_as_an_axis():
                      "cooperative__none__mpe-simple_spread-3__seed0"]  # (none: sharing is moot, once)
     assert GridArguments.from_json(args.to_json()) == args
     assert "--share critic,reward --share actor,critic,reward" in args.flags()
-    indexed = GridArguments.resolve(grid="navigation", quick=True, aggregators=["none", "metropolis"],
-                                    shares=[sharing.DEFAULT, ALL], agents=3, agent_index=True)
+    indexed = study_arguments([], None, "navigation", [*axes, "agent-index=true"], quick=True)
     assert {c.name: c.agent_index for c in indexed.configurations() if c.seed == 0 and c.mode == "cooperative"} == {
         "cooperative__metropolis__mpe-simple_spread-3__seed0": False,  # (a private actor: no index)
         "cooperative__metropolis__actor-critic-reward-index__mpe-simple_spread-3__seed0": True,
         "cooperative__none__mpe-simple_spread-3__seed0": False}
-    plain = GridArguments.resolve(grid="navigation", quick=True)
+    plain = study_arguments([], None, "navigation", [], quick=True)
     assert "shares" not in plain.to_json() and "--share" not in plain.flags()  # (manifests as before)
 
 

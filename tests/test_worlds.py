@@ -259,8 +259,8 @@ def test_the_navigation_grid_and_its_report(tmp_path):
     from reports import section, table_rows
 
     out = tmp_path / "navigation"
-    Swarm().ok("reproduce", "--grid", "navigation", "--quick", "--agents", "4", "--episodes", "3", "--steps", "8",
-               "--adversary", "adversarial", "--transport", "inproc", "--jobs", "2", "--no-progress", "--out", out)
+    Swarm().ok("reproduce", "--grid", "navigation", "--quick", "--set", "agents=4", "--set", "episodes=3", "--set", "steps=8",
+               "--set", "malicious=[0:adversarial]", "--set", "transport=inproc", "--jobs", "2", "--no-progress", "--out", out)
     names = sorted(p.stem for p in (out / "records").glob("*.parquet"))
     assert names == sorted(
         f"{mode}__{agg}__mpe-simple_spread-4__seed{s}"
@@ -284,9 +284,9 @@ def test_the_navigation_grid_and_its_report(tmp_path):
     assert {"learning_4.png", "paths_4.png", "episode_4.gif"} <= {p.name for p in (out / "figures").iterdir()}
     assert (out / "figures" / "episode_4.gif").read_bytes()[:6] == b"GIF89a"
     # three agents: trimmed-mean (H = 1 needs 3 neighbours) is left out of the grid
-    from experiments.running.grids import GridArguments
+    from swarm.studies import study_arguments
 
-    small = GridArguments.resolve(grid="navigation", quick=True, agents=3, transport="inproc")
+    small = study_arguments([], None, "navigation", ["agents=3", "transport=inproc"], quick=True)
     assert {c.aggregator for c in small.configurations()} == {"none", "metropolis"}
 
 

@@ -211,8 +211,8 @@ def _refuse_foreign(given: _Given, layout: dict, spelling: Spelling) -> None:
             if section == "run" and not known and field.startswith("ppo-") and "learner" in layout["run"]:
                 known = spelling.path(field) is not None  # (the ppo learner's settings: any of them)
             if not known:
-                what = {"run": "setting", "axes": "axis", "step-schedule": "field"}[section]
-                raise ReproduceError(f"{given.where(f'{section}.{field}')}: not a {what} of the {grid} grid; its "
+                what = {"run": "a setting", "axes": "an axis", "step-schedule": "a field"}[section]
+                raise ReproduceError(f"{given.where(f'{section}.{field}')}: not {what} of the {grid} grid; its "
                                      f"{section}: {', '.join(layout.get(section) or {})}")
 
 
@@ -236,7 +236,7 @@ def _run_values(study: Study, given: _Given, spelling: Spelling) -> dict[str, ob
             values[path] = _field_type(path).validate_python(value)
         except ValidationError as exc:
             _, line = describe_validation_error(exc)
-            raise ReproduceError(f"{given.where(f'run.{key}')}: {line} ") from None
+            raise ReproduceError(f"{given.where(f'run.{key}')}: {line}") from None
     return values
 
 
