@@ -80,8 +80,8 @@ def _old_sets(old: list[tuple[str, str]], base: dict) -> list[tuple[str, object,
 
 @app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 def reproduce(
-    words: Optional[list[str]] = typer.Argument(
-        None, metavar="[STUDY]", show_default=False,
+    study: Optional[list[str]] = typer.Argument(
+        None, metavar="STUDY", show_default=False,
         help="the study file (YAML: its grid, seeds, run: settings and axes:, docs/reproducing.md); default: --grid's, or, "
              "to continue it, the study of --out's reproduce.json, else the paper's grid",
     ),
@@ -95,8 +95,8 @@ def reproduce(
     ),
     settings: Optional[list[str]] = typer.Option(
         None, "--set", metavar="KEY=VALUE",
-        help="one key of the study, as in its file (seeds=3, episodes=50, ppo-epochs=10, aggregator=[none,metropolis], "
-             "step-schedule.episodes=10; VALUE as JSON or YAML); repeatable, the last of a key wins",
+        help="one key of the study, as in its file (seeds=3, episodes=50, ppo-epochs=10, step-schedule.episodes=10; VALUE "
+             "as JSON or YAML, an axis a list in brackets); repeatable, the last of a key wins",
     ),
     jobs: Optional[int] = typer.Option(
         None,
@@ -137,7 +137,7 @@ def reproduce(
     if not str(out).strip():
         fail("--out: an empty path; name a directory")
     try:
-        args = study_arguments(words or [], out, grid, settings or [], quick)
+        args = study_arguments(study or [], out, grid, settings or [], quick)
         code = Reproduction(out, args, parse_part(part)).run(jobs=jobs, show_progress=progress, executor=executor,
                                                              address=address)
     except ReproduceError as exc:

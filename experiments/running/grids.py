@@ -90,34 +90,16 @@ class Configuration:
 
     @property
     def name(self) -> str:
-        if self.grid == "attacks":
-            return f"{self.mode}__{self.schedule}__{self.topology}__seed{self.seed}"
-        if self.grid == "resilience":
-            return f"{self.mode}__{self.aggregator}__{self.topology}__seed{self.seed}"
-        if self.grid == "navigation":
-            return f"{self.mode}__{self.aggregator}{self.sharing_tag}__{self.world}__seed{self.seed}"
-        return f"{self.reward}__{self.mode}__{self.episode_end}__seed{self.seed}"
+        return GRIDS[self.grid].name(self)
+
+    @property
+    def malicious(self) -> list[str]:
+        return [] if self.mode == "cooperative" else [f"{self.malicious_agent}:{self.mode}"]
 
     def run_config(self, transport: str) -> RunConfig:
         """The ``swarm run`` configuration, trajectories saved (Fig. 3 needs them), in the arithmetic
         this study computes with (``swarm reproduce``'s own, runtime/arithmetic.py)."""
-        arithmetic = in_force()
-        if self.grid == "navigation":
-            return RunConfig(
-                env=self.env, agents=self.agents, episodes=self.episodes, steps=self.steps, seed=self.seed,
-                malicious=[] if self.mode == "cooperative" else [f"{self.malicious_agent}:{self.mode}"],
-                save_trajectories=True, transport=transport, aggregator=self.aggregator, trim=RESILIENCE_TRIM,
-                learner=self.learner, worlds=self.worlds, ppo=dict(self.ppo), share=self.share, agent_index=self.agent_index,
-                arithmetic=arithmetic,
-            ).resolved()
-        return RunConfig(
-            agents=self.agents, episodes=self.episodes, steps=self.steps, episode_end=self.episode_end,
-            reward=self.reward, n_norm=N_NORM, topology=self.topology,
-            malicious=[] if self.mode == "cooperative" else [f"{self.malicious_agent}:{self.mode}"],
-            seed=self.seed, save_trajectories=True, transport=transport,
-            learning=LearningConfig(schedule=self.schedule), aggregator=self.aggregator, trim=RESILIENCE_TRIM,
-            round_timeout=ROUND_TIMEOUT if self.grid == "resilience" else None, arithmetic=arithmetic,
-        ).resolved()
+        return GRIDS[self.grid].run_config(self, transport, in_force()).resolved()
 
 
 @dataclass(frozen=True)
@@ -149,26 +131,7 @@ class GridArguments:
         """The command-line flags that give these arguments."""
         text = f"--grid {self.grid} --seeds {self.seeds} --episodes {self.episodes} --steps {self.steps}"
         text += "".join(f" --adversary {k}" for k in self.adversaries)
-        if self.grid == "paper":
-            text += "".join(f" --reward {r}" for r in self.rewards) + f" --episode-end {self.episode_end}"
-        elif self.grid == "attacks":
-            text += f" --step-episodes {self.step_episodes} --step-steps {self.step_steps}"
-        else:
-            text += "".join(f" --aggregator {a}" for a in self.aggregators)
-        if self.grid == "navigation":
-            text += f" --env {self.env} --agents {self.agents}"
-            if self.learner != "paper":
-                text += f" --learner {self.learner} --worlds {self.worlds}"
-                text += "".join(f" --ppo {k}={json.dumps(v)}" for k, v in self.ppo)
-            if self.malicious_agent != MALICIOUS_AGENT:
-                text += f" --malicious-agent {self.malicious_agent}"
-            if self.attack_alone:
-                text += " --attack-alone"
-            if self.shares != (sharing.DEFAULT,):
-                text += "".join(f" --share {v}" for v in self.shares)
-            if self.agent_index:
-                text += " --agent-index"
-        return text + f" --transport {self.transport}"
+        return text + GRIDS[self.grid].flags(self) + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
         data = {**asdict(self), "ppo": dict(self.ppo)}
@@ -195,58 +158,131 @@ class GridArguments:
     def configurations(self) -> list[Configuration]:
         """The grid, seed by seed, so that an early stop leaves whole seeds of every configuration."""
         modes = ("cooperative", *self.adversaries)
-        out = []
-        for seed in range(self.seeds):
-            if self.grid == "paper":
-                for end in EPISODE_ENDS[self.episode_end]:
-                    for reward in self.rewards:
-                        for mode in modes:
-                            out.append(Configuration("paper", reward, mode, end, "episode", "complete-5", seed,
-                                                     self.episodes, self.steps))
-            elif self.grid == "navigation":
-                for aggregator in self.aggregators:
-                    if aggregator in TRIMMING and self.agents < 2 * RESILIENCE_TRIM + 2:
-                        continue  # (H = 1 needs every agent to have 3 neighbours)
-                    for share in self.shares if aggregator != "none" else self.shares[:1]:  # (none: sharing is moot)
-                        for mode in modes if aggregator != "none" or self.attack_alone else ("cooperative",):
-                            out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{self.agents}",
-                                                     seed, self.episodes, self.steps, aggregator, self.env, self.agents,
-                                                     self.learner, self.worlds, self.ppo, self.malicious_agent, share,
-                                                     self.agent_index and "actor" in sharing.networks(share)))
-            elif self.grid == "resilience":
-                for topology in RESILIENCE_TOPOLOGIES:
-                    for aggregator in self.aggregators:
-                        for mode in modes:
-                            out.append(Configuration("resilience", self.rewards[0], mode, "fixed", "episode", topology, seed,
-                                                     self.episodes, self.steps, aggregator))
-            else:
-                for schedule in ATTACK_SCHEDULES:
-                    episodes, steps = (
-                        (self.episodes, self.steps) if schedule == "episode" else (self.step_episodes, self.step_steps)
-                    )
-                    for topology in ATTACK_TOPOLOGIES:
-                        for mode in modes:
-                            out.append(Configuration("attacks", self.rewards[0], mode, "fixed", schedule, topology, seed,
-                                                     episodes, steps))
-        return out
+        return [c for seed in range(self.seeds) for c in GRIDS[self.grid].runs(self, seed, modes)]
 
     def describe(self) -> dict:
         """The grid's fixed settings, for the manifest."""
         common = {"agents": AGENTS, "malicious_agent": self.malicious_agent, "n_norm": N_NORM,
                   "modes": ["cooperative", *self.adversaries]}
-        if self.grid == "paper":
-            return {**common, "rewards": list(self.rewards), "topology": "complete-5", "schedule": "episode",
-                    "episode_ends": list(EPISODE_ENDS[self.episode_end])}
-        if self.grid == "navigation":
-            extra = {"learner": self.learner, "worlds": self.worlds} if self.learner != "paper" else {}
-            extra |= {"attack_alone": True} if self.attack_alone else {}
-            extra |= {"shares": list(self.shares)} if self.shares != (sharing.DEFAULT,) else {}
-            extra |= {"agent_index": True} if self.agent_index else {}
-            return {**common, "agents": self.agents, "env": self.env, "topologies": [f"complete-{self.agents}"],
-                    "schedules": ["episode"], "aggregators": list(self.aggregators), "trim": RESILIENCE_TRIM, **extra}
-        if self.grid == "resilience":
-            return {**common, "agents": {t: load_topology(t).n_agents for t in RESILIENCE_TOPOLOGIES},
-                    "rewards": list(self.rewards), "topologies": list(RESILIENCE_TOPOLOGIES), "schedules": ["episode"],
-                    "aggregators": list(self.aggregators), "trim": RESILIENCE_TRIM, "round_timeout": ROUND_TIMEOUT}
-        return {**common, "rewards": list(self.rewards), "topologies": list(ATTACK_TOPOLOGIES),
-                "schedules": list(ATTACK_SCHEDULES), "episode_ends": ["fixed"]}
+        return {**common, **GRIDS[self.grid].describe(self)}
+
+
+class _GridWorld:
+    """A grid of the paper's world: its runs' configuration (the others name and list them)."""
+
+    round_timeout: float | None = None
+
+    def run_config(self, c: Configuration, transport: str, arithmetic: str) -> RunConfig:
+        return RunConfig(
+            agents=c.agents, episodes=c.episodes, steps=c.steps, episode_end=c.episode_end, reward=c.reward, n_norm=N_NORM,
+            topology=c.topology, malicious=c.malicious, seed=c.seed, save_trajectories=True, transport=transport,
+            learning=LearningConfig(schedule=c.schedule), aggregator=c.aggregator, trim=RESILIENCE_TRIM,
+            round_timeout=self.round_timeout, arithmetic=arithmetic,
+        )
+
+
+class _Paper(_GridWorld):
+    """Every episode end x reward x mode on the complete graph of 5, the episode schedule."""
+
+    def name(self, c: Configuration) -> str:
+        return f"{c.reward}__{c.mode}__{c.episode_end}__seed{c.seed}"
+
+    def runs(self, a: GridArguments, seed: int, modes: tuple[str, ...]) -> list[Configuration]:
+        return [Configuration("paper", reward, mode, end, "episode", "complete-5", seed, a.episodes, a.steps)
+                for end in EPISODE_ENDS[a.episode_end] for reward in a.rewards for mode in modes]
+
+    def describe(self, a: GridArguments) -> dict:
+        return {"rewards": list(a.rewards), "topology": "complete-5", "schedule": "episode",
+                "episode_ends": list(EPISODE_ENDS[a.episode_end])}
+
+    def flags(self, a: GridArguments) -> str:
+        return "".join(f" --reward {r}" for r in a.rewards) + f" --episode-end {a.episode_end}"
+
+
+class _Attacks(_GridWorld):
+    """Both schedules (the step schedule with its own budget) x the complete graph and the ring of 5 x mode."""
+
+    def name(self, c: Configuration) -> str:
+        return f"{c.mode}__{c.schedule}__{c.topology}__seed{c.seed}"
+
+    def runs(self, a: GridArguments, seed: int, modes: tuple[str, ...]) -> list[Configuration]:
+        budget = {"episode": (a.episodes, a.steps), "step": (a.step_episodes, a.step_steps)}
+        return [Configuration("attacks", a.rewards[0], mode, "fixed", schedule, topology, seed, *budget[schedule])
+                for schedule in ATTACK_SCHEDULES for topology in ATTACK_TOPOLOGIES for mode in modes]
+
+    def describe(self, a: GridArguments) -> dict:
+        return {"rewards": list(a.rewards), "topologies": list(ATTACK_TOPOLOGIES), "schedules": list(ATTACK_SCHEDULES),
+                "episode_ends": ["fixed"]}
+
+    def flags(self, a: GridArguments) -> str:
+        return f" --step-episodes {a.step_episodes} --step-steps {a.step_steps}"
+
+
+class _Resilience(_GridWorld):
+    """The complete graph of 5 and circulant-10 x aggregator x mode; a round timeout for the silent kind."""
+
+    round_timeout = ROUND_TIMEOUT
+
+    def name(self, c: Configuration) -> str:
+        return f"{c.mode}__{c.aggregator}__{c.topology}__seed{c.seed}"
+
+    def runs(self, a: GridArguments, seed: int, modes: tuple[str, ...]) -> list[Configuration]:
+        return [Configuration("resilience", a.rewards[0], mode, "fixed", "episode", topology, seed, a.episodes, a.steps,
+                              aggregator)
+                for topology in RESILIENCE_TOPOLOGIES for aggregator in a.aggregators for mode in modes]
+
+    def describe(self, a: GridArguments) -> dict:
+        return {"agents": {t: load_topology(t).n_agents for t in RESILIENCE_TOPOLOGIES}, "rewards": list(a.rewards),
+                "topologies": list(RESILIENCE_TOPOLOGIES), "schedules": ["episode"], "aggregators": list(a.aggregators),
+                "trim": RESILIENCE_TRIM, "round_timeout": ROUND_TIMEOUT}
+
+    def flags(self, a: GridArguments) -> str:
+        return "".join(f" --aggregator {g}" for g in a.aggregators)
+
+
+class _Navigation:
+    """Another world's N agents on the complete graph: aggregator x share x mode (see the module's text)."""
+
+    def name(self, c: Configuration) -> str:
+        return f"{c.mode}__{c.aggregator}{c.sharing_tag}__{c.world}__seed{c.seed}"
+
+    def runs(self, a: GridArguments, seed: int, modes: tuple[str, ...]) -> list[Configuration]:
+        out = []
+        for aggregator in a.aggregators:
+            if aggregator in TRIMMING and a.agents < 2 * RESILIENCE_TRIM + 2:
+                continue  # (H = 1 needs every agent to have 3 neighbours)
+            for share in a.shares if aggregator != "none" else a.shares[:1]:  # (none: sharing is moot)
+                for mode in modes if aggregator != "none" or a.attack_alone else ("cooperative",):
+                    out.append(Configuration("navigation", "", mode, "fixed", "episode", f"complete-{a.agents}", seed,
+                                             a.episodes, a.steps, aggregator, a.env, a.agents, a.learner, a.worlds, a.ppo,
+                                             a.malicious_agent, share, a.agent_index and "actor" in sharing.networks(share)))
+        return out
+
+    def run_config(self, c: Configuration, transport: str, arithmetic: str) -> RunConfig:
+        return RunConfig(
+            env=c.env, agents=c.agents, episodes=c.episodes, steps=c.steps, seed=c.seed, malicious=c.malicious,
+            save_trajectories=True, transport=transport, aggregator=c.aggregator, trim=RESILIENCE_TRIM, learner=c.learner,
+            worlds=c.worlds, ppo=dict(c.ppo), share=c.share, agent_index=c.agent_index, arithmetic=arithmetic,
+        )
+
+    def describe(self, a: GridArguments) -> dict:
+        extra = {"learner": a.learner, "worlds": a.worlds} if a.learner != "paper" else {}
+        extra |= {"attack_alone": True} if a.attack_alone else {}
+        extra |= {"shares": list(a.shares)} if a.shares != (sharing.DEFAULT,) else {}
+        extra |= {"agent_index": True} if a.agent_index else {}
+        return {"agents": a.agents, "env": a.env, "topologies": [f"complete-{a.agents}"], "schedules": ["episode"],
+                "aggregators": list(a.aggregators), "trim": RESILIENCE_TRIM, **extra}
+
+    def flags(self, a: GridArguments) -> str:
+        text = "".join(f" --aggregator {g}" for g in a.aggregators) + f" --env {a.env} --agents {a.agents}"
+        if a.learner != "paper":
+            text += f" --learner {a.learner} --worlds {a.worlds}" + "".join(f" --ppo {k}={json.dumps(v)}" for k, v in a.ppo)
+        if a.malicious_agent != MALICIOUS_AGENT:
+            text += f" --malicious-agent {a.malicious_agent}"
+        text += " --attack-alone" if a.attack_alone else ""
+        if a.shares != (sharing.DEFAULT,):
+            text += "".join(f" --share {v}" for v in a.shares)
+        return text + (" --agent-index" if a.agent_index else "")
+
+
+GRIDS = {"paper": _Paper(), "attacks": _Attacks(), "resilience": _Resilience(), "navigation": _Navigation()}

@@ -29,9 +29,10 @@ from agent import sharing
 from agent.behaviours import ADVERSARIES, canonical
 from config import RunConfig, describe_validation_error
 from config.files import describe_yaml_error
+from experiments.running import grids
 from experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS, GridArguments, ReproduceError
 
-GRIDS = ("paper", "attacks", "resilience", "navigation")
+GRIDS = tuple(grids.GRIDS)
 LAYOUTS = Path(__file__).resolve().parent / "studies"  # each grid's own study: its axes, settings, defaults
 DOCS = Path(__file__).resolve().parents[2] / "docs"  # the shipped studies, docs/<study>/study.yaml (in a checkout)
 STUDY_FILE = "study.yaml"
