@@ -119,7 +119,7 @@ BAD = {
     "run refuses it": (["grid: navigation", "run: {env: 'vmas:simple_spread', agents: 3, learner: ppo, worlds: 4, steps: 5}"],
                        ["ppo-minibatches=1000"], "--set ppo-minibatches", "at most 20"),
     "the grid is the file's": (["grid: paper"], ["grid=attacks"], "--set grid", "--grid"),
-    "not a mapping": (["[1, 2]"], [], "a study is a mapping"),
+    "not a mapping": (["[1, 2]"], [], "must be a mapping", "a study file"),
 }
 
 
@@ -145,3 +145,26 @@ def test_the_command_line_refuses_in_one_line(tmp_path):
         result = swarm("reproduce", *args, "--out", tmp_path / "out")
         assert_one_line_error(result, named)
         assert result.exit_code == 2, args
+
+
+def test_the_commands_the_shipped_studies_were_made_with_make_their_manifests():
+    """Every ``swarm reproduce`` of a study's README (the old flags) makes one shipped study's arguments."""
+    import re
+    import shlex
+
+    manifests = [GridArguments.from_json(json.loads((ROOT / s / MANIFEST).read_text())["arguments"]) for s in SHIPPED]
+    checked = 0
+    for readme in sorted((ROOT / "docs").glob("*/**/README.md")):
+        if readme.parent.name == "reproduction":  # (the first study of the paper's grid: no records, no manifest)
+            continue
+        for block in re.findall(r"```bash\n(.*?)```", readme.read_text(), re.DOTALL):
+            for line in block.replace("\\\n", " ").splitlines():
+                words = shlex.split(line.split("#")[0])
+                if words[:2] != ["swarm", "reproduce"]:
+                    continue
+                grid = words[words.index("--grid") + 1] if "--grid" in words else None
+                kept = [w for i, w in enumerate(words[2:], 2)
+                        if w not in ("--out", "--jobs", "--grid") and words[i - 1] not in ("--out", "--jobs", "--grid")]
+                assert study_arguments(kept, None, grid, []) in manifests, (readme, line)
+                checked += 1
+    assert checked >= len(SHIPPED)

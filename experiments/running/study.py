@@ -27,8 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from agent import sharing
 from agent.behaviours import ADVERSARIES, canonical
-from config import RunConfig, describe_validation_error
-from config.files import describe_yaml_error
+from config import ConfigError, RunConfig, describe_validation_error, load_config_file
 from experiments.running import grids
 from experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS, GridArguments, ReproduceError
 
@@ -86,14 +85,9 @@ class Spelling:
 def read_yaml(path: Path) -> dict:
     """A study file as a mapping; a one-line error naming the file."""
     try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise ReproduceError(f"{path}: cannot read the study ({exc.strerror or exc}); name a study file") from None
-    except yaml.YAMLError as exc:
-        raise ReproduceError(f"{path}: {describe_yaml_error(exc)}") from None
-    if not isinstance(data, dict):
-        raise ReproduceError(f"{path}: a study is a mapping (grid:, seeds:, run:, axes:), not {type(data).__name__}")
-    return data
+        return load_config_file(path)
+    except ConfigError as exc:
+        raise ReproduceError(f"{exc} (a study file: grid:, seeds:, run:, axes:)") from None
 
 
 def shipped() -> dict[str, Path]:
