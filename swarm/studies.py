@@ -46,8 +46,9 @@ def _words(words: list[str]) -> tuple[Path | None, list[tuple[str, str]]]:
 
 
 def _old_sets(old: list[tuple[str, str]], base: dict) -> list[tuple[str, object, str]]:
-    """The old flags as the ``--set`` of the same keys (repeated flags make one axis, in the order
-    the old command gave them)."""
+    """The old flags as the ``--set`` of the same keys: a repeated flag makes one axis (the aggregators
+    and the rewards in their registries' order, as the old command put them; the others as given),
+    ``--adversary KIND`` with ``--malicious-agent ID`` the axis ``malicious: [ID:KIND, ...]``."""
     from experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS
     from experiments.running.study import parse_value
     from protocol.defence import AGGREGATORS
