@@ -179,25 +179,19 @@ def team_reward_of(rewards: np.ndarray, cooperative: list[int]) -> np.ndarray:
     return rewards[..., cooperative].mean(axis=-1)
 
 
-NORM_STATISTICS = ("mean", "mean_sq", "count")  # the ppo learner's standardised output (agent.ppo.Standardise), layer 5
-
-
-def shared_shapes(inputs: int, hidden: int, normalised: bool = False) -> dict[str, tuple[int, ...]]:
-    """Names and shapes of the tensors an agent publishes: its reward network and critic, each
-    the world's state (``inputs`` values; the grid's: one per agent) -> Dense(hidden) ->
-    Dense(hidden) -> Dense(1) (``agent.networks.mlp``), and with ``normalised`` (the ppo learner)
-    the running statistics of its standardised output."""
+def shared_shapes(inputs: int, hidden: int) -> dict[str, tuple[int, ...]]:
+    """Names and shapes of the tensors an agent of the paper learner publishes: its reward network
+    and critic, each the world's state (``inputs`` values; the grid's: one per agent) ->
+    Dense(hidden) -> Dense(hidden) -> Dense(1) (``agent.networks.mlp``). Another learner's are its
+    description's (``agent.learners.LearnerKind.published``)."""
     layer = {"0.weight": (hidden, inputs), "0.bias": (hidden,), "2.weight": (hidden, hidden), "2.bias": (hidden,),
              "4.weight": (1, hidden), "4.bias": (1,)}
-    if normalised:
-        layer |= {f"5.{name}": (1,) for name in NORM_STATISTICS}
     return {f"{net}/{name}": shape for net in ("reward", "critic") for name, shape in layer.items()}
 
 
-def check_faulty_params(path: str, inputs: int, hidden: int, normalised: bool = False) -> None:
-    """Refuse a ``faulty_params`` file that does not hold finite tensors of the published shapes
-    (networks of ``inputs`` inputs, the world's state)."""
-    want = shared_shapes(inputs, hidden, normalised)
+def check_faulty_params(path: str, want: dict[str, tuple[int, ...]]) -> None:
+    """Refuse a ``faulty_params`` file that does not hold finite tensors of the published names and
+    shapes ``want`` (its learner's, :meth:`agent.learners.LearnerKind.published`)."""
     try:
         with np.load(path, allow_pickle=False) as data:
             got = {k: data[k] for k in data.files}

@@ -22,8 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.base import Learner
 from agent.consensus import Params
-from agent.learner import ConsensusRound, Learner
+from agent.rounds import ConsensusRound
 from environment.driver import Observation
 from environment.rollout import Trajectory
 

@@ -172,21 +172,6 @@ class GreedyBatchPolicy(BatchPolicy):
         return out if self.continuous else out.argmax(axis=1).astype(np.int64)
 
 
-def actor_tensors(cfg, spaces, agent: int = 0) -> dict[str, tuple[int, ...]]:
-    """Names and shapes of the tensors of agent ``agent``'s ``Actor`` messages in a run (``cfg`` a
-    RunConfig) whose world gives ``spaces``: its actor's, on its own observation and action
-    space (with ``agent_index``, a one-hot of the agent's index after its observation), and under
-    ``ppo`` with Box actions its ``log_std``."""
-    own = spaces.of(agent)
-    inputs = own.observation + (cfg.agents if cfg.agent_index else 0)
-    if cfg.learner != "ppo":
-        return actor_shapes(inputs, cfg.learning.hidden, own.actions)
-    shapes = actor_shapes(inputs, cfg.ppo.hidden, own.actions)
-    if own.continuous:
-        shapes["log_std"] = (own.actions,)
-    return shapes
-
-
 # ------------------------------------------------------------ random state on the wire
 def rng_state(rng: np.random.Generator) -> dict:
     """The state of a PCG64 generator as plain, msgpack-able data (128-bit words as 16 bytes)."""

@@ -1,6 +1,6 @@
 """The ``ppo`` learner: the paper's networked actor-critic structure with the update the field uses.
 
-What stays the paper's (section III; :mod:`agent.learner`): every agent has its own actor on its
+What stays the paper's (section III; :mod:`agent.paper`): every agent has its own actor on its
 own observation, not shared (unless the run shares it, :mod:`agent.sharing`), and a critic and a
 reward network on the world's state, which it averages with its neighbours (eq. 4, or the
 aggregator in force) in two consensus rounds per update; the reward network estimates the
@@ -31,8 +31,9 @@ Box actions the actor is a diagonal Gaussian with a state-independent log standa
 the world gets the action clipped to its Box, the learner the action as drawn.
 
 What a kind does (:mod:`agent.behaviours`) is the same as under the paper learner, from the same
-definitions: its objectives (:meth:`agent.learner.Learner.objectives`), whether it averages, what
-it publishes, whether it trains its shared networks and whether its actor has a private critic.
+code (:class:`agent.base.Learner`, which both learners are): its objectives
+(:meth:`agent.base.Learner.objectives`), whether it averages, what it publishes, whether it trains
+its shared networks and whether its actor has a private critic.
 """
 
 from __future__ import annotations
@@ -44,11 +45,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from agent.base import AGENT_STREAM, Learner
 from agent.behaviours import KINDS
-from agent.learner import AGENT_STREAM, ConsensusRound, Learner
 from agent.networks import get_params
 from agent.optim import Adam
 from agent.policy import BatchPolicy
+from agent.rounds import ConsensusRound
 from agent.settings import PPOConfig
 from environment.batch import BatchTrajectory
 from environment.world import Spaces
@@ -64,7 +66,7 @@ def ppo_mlp(in_dim: int, hidden: int, out_dim: int, out_gain: float, generator: 
     named as :func:`agent.networks.mlp`'s, so consensus and the faulty kind's file treat both alike."""
     net = nn.Sequential(nn.Linear(in_dim, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, out_dim))
     with torch.no_grad():
-        for layer, gain in ((net[0], math.sqrt(2)), (net[2], math.sqrt(2)), (net[4], out_gain)):
+        for layer, gain in zip((m for m in net if isinstance(m, nn.Linear)), (math.sqrt(2), math.sqrt(2), out_gain)):
             nn.init.orthogonal_(layer.weight, gain=gain, generator=generator)
             layer.bias.zero_()
     return net
@@ -106,17 +108,30 @@ class Standardise(nn.Module):
         return (targets - self.mean) / self.std()
 
 
-def value_net(in_dim: int, hidden: int, normalise: bool, generator: torch.Generator) -> nn.Sequential:
+class ValueNet(nn.Sequential):
+    """A critic or reward network: :func:`ppo_mlp`'s layers with one output, then, where it learns
+    standardised targets, a :class:`Standardise` (its tensors named as the layers' positions, as
+    every network's that consensus averages)."""
+
+    def statistics(self) -> Standardise | None:
+        """Its standardised output (None: it has none)."""
+        return next((m for m in self if isinstance(m, Standardise)), None)
+
+    def last(self) -> nn.Linear:
+        """Its last Dense layer (the one :meth:`Standardise.rescale` changes with the statistics)."""
+        return [m for m in self if isinstance(m, nn.Linear)][-1]
+
+    def body(self) -> nn.Module:
+        """The network before its standardised output, sharing its layers (itself without one)."""
+        return self if self.statistics() is None else nn.Sequential(*(m for m in self if not isinstance(m, Standardise)))
+
+
+def value_net(in_dim: int, hidden: int, normalise: bool, generator: torch.Generator) -> ValueNet:
     """A critic or reward network: :func:`ppo_mlp` with one output, standardised with ``normalise``."""
-    net = ppo_mlp(in_dim, hidden, 1, 1.0, generator)
+    net = ValueNet(*ppo_mlp(in_dim, hidden, 1, 1.0, generator))
     if normalise:
         net.append(Standardise())
     return net
-
-
-def raw(net: nn.Sequential) -> nn.Module:
-    """The network before its standardised output (the network itself without one)."""
-    return net[:5] if len(net) > 5 else net
 
 
 def gae(rewards: np.ndarray, values: np.ndarray, lengths: np.ndarray, terminals: np.ndarray, gamma: float,
@@ -147,17 +162,18 @@ def clip_grad(net_params, max_norm: float) -> None:
 
 class PPOLearner(Learner):
     """Agent ``agent_id``'s ``ppo`` learner (module docstring). Its consensus, publishing,
-    detection, objectives and checkpoints are :class:`~agent.learner.Learner`'s."""
+    detection, objectives and checkpoints are :class:`~agent.base.Learner`'s."""
 
     activation = "tanh"
 
-    def __init__(self, agent_id: int, n_agents: int, cfg, ppo: PPOConfig, rounds: int | None = None, **kwargs) -> None:
-        """``rounds``: the run's rounds (episodes), which ``ppo.anneal`` decays the learning rates over."""
+    def __init__(self, agent_id: int, n_agents: int, ppo: PPOConfig, rounds: int | None = None, **kwargs) -> None:
+        """``ppo``: its settings (the run configuration's ``ppo`` section); ``rounds``: the run's rounds
+        (episodes), which ``ppo.anneal`` decays the learning rates over; ``kwargs``: :class:`agent.base.Learner`'s."""
         self.ppo = ppo
         self.rounds = rounds
         if ppo.anneal and not rounds:
             raise ValueError("ppo.anneal needs the run's number of rounds")
-        super().__init__(agent_id, n_agents, cfg, **kwargs)
+        super().__init__(agent_id, n_agents, **kwargs)
         shuffle = np.random.SeedSequence([kwargs["seed"], AGENT_STREAM, agent_id]).spawn(4)[3]
         self.shuffle_rng = np.random.default_rng(shuffle)  # minibatches: never on the wire
         self.predicted_rewards = np.zeros(0)
@@ -235,14 +251,15 @@ class PPOLearner(Learner):
         with torch.no_grad():
             return critic(states).squeeze(-1).numpy().astype(np.float64)
 
-    def _fit(self, net: nn.Sequential, opt: Adam, inputs: torch.Tensor, targets: np.ndarray, epochs: int, counter: str) -> None:
+    def _fit_values(self, net: ValueNet, opt: Adam, inputs: torch.Tensor, targets: np.ndarray, epochs: int,
+                    counter: str) -> None:
         """Minibatch epochs of ``0.5 (f(x) - y)^2`` on standardised targets where the network has a
         standardised output (its statistics first take in the targets), else on the targets."""
         y = torch.from_numpy(np.asarray(targets, dtype=np.float32))
-        body = raw(net)
-        if body is not net:
-            net[5].rescale(net[4], y, self.ppo.norm_rate)
-            y = net[5].standardised(y)
+        body, statistics = net.body(), net.statistics()
+        if statistics is not None:
+            statistics.rescale(net.last(), y, self.ppo.norm_rate)
+            y = statistics.standardised(y)
         for mb in self._minibatches(len(y), epochs):
             idx = torch.from_numpy(mb)
             self._step(opt, list(body.parameters()), 0.5 * F.mse_loss(body(inputs[idx]).squeeze(-1), y[idx]), counter)
@@ -283,7 +300,7 @@ class PPOLearner(Learner):
 
         # 1. Reward network: r_hat(s_{t+1}) ~ the public objective r_{t+1}; consensus round on it.
         if kind.trains_shared:
-            self._fit(self.reward_net, self.reward_opt, s_next, take(public), p.reward_epochs, "reward")
+            self._fit_values(self.reward_net, self.reward_opt, s_next, take(public), p.reward_epochs, "reward")
         yield from self._consensus(("reward",), take(states[:T]))
         with torch.no_grad():
             r_hat = self.reward_net(torch.from_numpy(states[1:])).squeeze(-1).numpy().astype(np.float64)
@@ -299,11 +316,11 @@ class PPOLearner(Learner):
         if kind.private_critic:  # its actor's advantages from its private critic, on its own objective
             private_values = self._values(self.private_critic, all_states).reshape(T + 1, B)
             advantages, private_returns = gae(own, private_values, t.lengths, ends, p.gamma, p.gae_lambda)
-            self._fit(self.private_critic, self.private_opt, s, take(private_returns), p.epochs, "critic")
+            self._fit_values(self.private_critic, self.private_opt, s, take(private_returns), p.epochs, "critic")
 
         # 3. Critic: minibatch epochs on the normalised returns.
         if kind.trains_shared:
-            self._fit(self.critic, self.critic_opt, s, take(returns), p.epochs, "critic")
+            self._fit_values(self.critic, self.critic_opt, s, take(returns), p.epochs, "critic")
 
         # 4. Actor: clipped surrogate, advantages normalised per minibatch, entropy bonus (its
         # advantages are the critic's before step 3, so the critic's round can come after it).
@@ -349,4 +366,4 @@ class PPOLearner(Learner):
         self.shuffle_rng.bit_generator.state = state["shuffle_rng"]
 
 
-__all__ = ["PPOLearner", "Standardise", "gae", "ppo_mlp", "value_net"]
+__all__ = ["PPOLearner", "Standardise", "ValueNet", "gae", "ppo_mlp", "value_net"]

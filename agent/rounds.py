@@ -27,8 +27,8 @@ ConsensusRound = Generator[Params, dict[int, Params], None]
 
 
 class SharedNetworks:
-    """The consensus part of :class:`agent.learner.Learner` (its attributes: ``actor``, ``critic``,
-    ``reward_net``, ``share``, ``behaviour``, ``weights``, ``aggregator``, ``suspicion``, ...)."""
+    """The consensus part of every learner, :class:`agent.base.Learner` (its attributes: ``actor``,
+    ``critic``, ``reward_net``, ``share``, ``behaviour``, ``weights``, ``aggregator``, ``suspicion``, ...)."""
 
     def _network(self, name: str) -> torch.nn.Module:
         return {"reward": self.reward_net, "critic": self.critic, "actor": self.actor}[name]

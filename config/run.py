@@ -15,8 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agent import sharing
 from agent.behaviours import ADVERSARIES, DEFAULT_ADVERSARY, check_faulty_params, parse_malicious
-from agent.policy import actor_tensors
-from agent.settings import Learner as LearnerName
+from agent.learners import LEARNERS, LearnerKind, learner_help, learner_kind, names_where
 from agent.settings import LearningConfig, PPOConfig
 from config.changes import Change, InlineTopology, check_aggregator, inline, topology_spec
 from config.files import ConfigError, check_endpoint, describe_validation_error, load_config_file
@@ -50,7 +49,7 @@ _FlowPairsDumper.add_representer(
     ),
 )
 
-SECTIONS = ("learning", "ppo")  # the nested models of a run configuration
+SECTIONS = tuple(dict.fromkeys(k.section for k in LEARNERS.values() if k.section))  # its nested models: the learners' settings
 GRID_FIELDS = frozenset({"grid_size", "reward", "n_norm", "episode_end", "adversary_targets"})  # the grid world's own settings
 
 
@@ -76,8 +75,9 @@ class RunConfig(BaseModel):
                                                      "cell")
     episodes: int = Field(200, ge=1, description="episodes per run")
     steps: int = Field(1000, ge=1, description="steps per episode (the most, with episode_end consensus)")
-    worlds: int = Field(1, ge=1, le=65536, description="ppo learner: copies of the world played in every round (episode), each "
-                                                       "seeded from (seed, episode, copy); episodes.csv holds their means")
+    worlds: int = Field(1, ge=1, le=65536, description="a learner of rounds (ppo): copies of the world played in every round "
+                                                       "(episode), each seeded from (seed, episode, copy); episodes.csv holds "
+                                                       "their means")
     episode_end: EpisodeEnd = Field("fixed", description="grid: fixed, every episode runs all its steps, as the paper's; "
                                                          "consensus, it ends once every agent is on the consensus cell")
     reward: RewardName = Field("manhattan", description="grid: the immediate reward, (8) manhattan, (9) euclidean, (10) "
@@ -162,12 +162,12 @@ class RunConfig(BaseModel):
                                                  "shared actor (share with actor) can still give agents different roles "
                                                  "(EPyMARL's and MAPPO's for a shared policy)")
     # ---- the learner
-    learner: LearnerName = Field("paper", description="paper: the paper's actor-critic with the reference code's per-episode "
-                                                      "updates (the grid's settings); ppo: the same structure (own actor; "
-                                                      "critic and reward network on the state, averaged) with PPO's update "
-                                                      "over batched worlds, discrete or Box actions")
+    learner: str = Field("paper", description=learner_help())
     learning: LearningConfig = Field(default_factory=LearningConfig)
     ppo: PPOConfig = Field(default_factory=PPOConfig)
+    learner_options: dict[str, Any] = Field(default_factory=dict,
+            description="PACKAGE.MODULE:FACTORY: the outside learner's settings (validated by its settings model); config "
+                        "file only")
     # ---- changes scheduled by episode
     changes: list[Change] = Field(default_factory=list, description="behaviour and topology changes scheduled by episode")
 
@@ -178,6 +178,12 @@ class RunConfig(BaseModel):
             return value
         items = [parse_malicious(item) for item in value]
         return [f"{agent}:{kind}" for agent, kind in items]
+
+    @field_validator("learner")
+    @classmethod
+    def _learner(cls, value: str) -> str:
+        learner_kind(value)  # (ValueError: one line naming the forms, or what failed)
+        return value
 
     @field_validator("share", mode="before")
     @classmethod
@@ -222,7 +228,7 @@ class RunConfig(BaseModel):
             if not Path(self.faulty_params).is_file():
                 raise ValueError(f"faulty_params: {self.faulty_params}: no such file")
             if world == "grid":  # (another world's sizes are known once its env is made: check_world)
-                self.check_faulty(self.agents)
+                self.check_faulty(spaces_of(self))
         for c in self.changes:
             for who in (c.agent, c.isolate):  # (agents given by name: checked in with_agent_ids)
                 if isinstance(who, int) and who >= self.agents:
@@ -246,33 +252,51 @@ class RunConfig(BaseModel):
                              "round_timeout (e.g. --round-timeout 1) to go on without it")
         return self
 
+    def learner_kind(self) -> LearnerKind:
+        """The description of the run's learner (:mod:`agent.learners`)."""
+        return learner_kind(self.learner)
+
+    def batched(self) -> bool:
+        """Whether the run's learner plays rounds of ``worlds`` copies whole (:mod:`environment.batch`)."""
+        return self.learner_kind().rounds
+
     def _check_learner(self, world: str) -> None:
-        """What each learner can run: ppo plays whole rounds of batched worlds in the environment,
-        the paper learner one world per episode."""
+        """What the run's learner can run (its description, :mod:`agent.learners`): a learner of rounds
+        plays whole rounds of batched worlds in the environment, another one world per episode; then
+        its settings and its own checks."""
         if self.continuous_actions and world not in ("mpe", "vmas"):
             raise ValueError(f"continuous_actions: a setting of mpe:NAME and vmas:NAME worlds, not of env {self.env}; "
                              "drop it (a factory's env has its own action space)")
-        if self.learner == "paper":
+        learner = self.learner_kind()
+        by_rounds, by_episodes = names_where(lambda k: k.rounds), names_where(lambda k: not k.rounds)
+        if not learner.rounds:
             if self.worlds > 1:
-                raise ValueError(f"worlds: the paper learner learns from one episode of one world at a time; "
-                                 f"--worlds {self.worlds} needs --learner ppo")
+                raise ValueError(f"worlds: the {learner.name} learner learns from one episode of one world at a time; "
+                                 f"--worlds {self.worlds} needs {by_rounds}")
             if world == "vmas":
-                raise ValueError(f"learner: {self.env} is a batched VMAS world, played by the ppo learner; add --learner ppo")
-            return
-        if self.learning.schedule == "step":
-            raise ValueError("schedule: the ppo learner updates once per round of its batched worlds; the step schedule "
-                             "(a consensus round per step) is the paper learner's: drop --schedule step or use --learner paper")
-        if "lockstep" in (self.rollout, *(c.rollout for c in self.changes)):
-            raise ValueError("rollout: the ppo learner's rounds are played whole in the environment; lockstep rollouts "
-                             "are the paper learner's: use --rollout auto or environment")
-        samples = self.worlds * self.steps
-        if self.ppo.minibatches > samples:
-            raise ValueError(f"ppo.minibatches: {self.ppo.minibatches} minibatches of a round of at most {samples} samples "
-                             f"(--worlds x --steps); use at most {samples}")
+                raise ValueError(f"learner: {self.env} is a batched VMAS world, played by a learner of rounds; add {by_rounds}")
+        else:
+            if self.learning.schedule == "step":
+                raise ValueError(f"schedule: the {learner.name} learner updates once per round of its batched worlds; the "
+                                 "step schedule (a consensus round per step) is the paper learner's: drop --schedule step or "
+                                 f"use {by_episodes}")
+            if "lockstep" in (self.rollout, *(c.rollout for c in self.changes)):
+                raise ValueError(f"rollout: the {learner.name} learner's rounds are played whole in the environment; lockstep "
+                                 "rollouts are the paper learner's: use --rollout auto or environment")
+        if self.learner_options and learner.section is not None:
+            raise ValueError(f"learner_options: the {learner.name} learner's settings are its {learner.section} section; "
+                             "drop learner_options")
+        try:
+            settings = learner.settings_of(self)
+        except ValidationError as exc:
+            field, line = describe_validation_error(exc, {})
+            raise ValueError(f"learner_options.{line}") from None
+        if learner.check is not None:
+            learner.check(self, settings)
 
     def check_frames(self, spaces) -> None:
-        """Under ppo a round's trajectory travels to every agent in one frame: refuse a round too large for it."""
-        if self.learner != "ppo":
+        """Under a learner of rounds a round's trajectory travels to every agent in one frame: refuse a round too large for it."""
+        if not self.batched():
             return
         action = 8 * (spaces.actions if spaces.continuous else 1)
         per_step = 4 * (spaces.state + (0 if spaces.shared else spaces.observation)) + 8 * spaces.agents + action
@@ -285,24 +309,16 @@ class RunConfig(BaseModel):
                              f"of {size / 2**20:.1f} MiB, more than the {MAX_FRAME >> 20} MiB a process accepts; "
                              f"use at most --worlds {most} for {self.steps} steps")
 
-    def hidden(self) -> int:
-        """The width of the hidden layers of every agent's networks under the run's learner."""
-        return self.ppo.hidden if self.learner == "ppo" else self.learning.hidden
-
-    def normalised(self) -> bool:
-        """Whether the published networks carry the statistics of a standardised output (ppo's ``normalise``)."""
-        return self.learner == "ppo" and self.ppo.normalise
-
     def rollout_mode(self) -> str:
         """The rollout the run starts with: ``auto`` resolved by the schedule."""
         if self.rollout != "auto":
             return self.rollout
         return "lockstep" if self.learning.schedule == "step" else "environment"
 
-    def check_faulty(self, inputs: int) -> None:
-        """The faulty_params file against networks of ``inputs`` inputs (the world's state)."""
+    def check_faulty(self, spaces) -> None:
+        """The faulty_params file against the networks the run's learner publishes in a world of ``spaces``."""
         try:
-            check_faulty_params(self.faulty_params, inputs, self.hidden(), self.normalised())
+            check_faulty_params(self.faulty_params, self.learner_kind().published(self, spaces))
         except ValueError as exc:
             raise ValueError(f"faulty_params: {exc}") from None
 
@@ -310,21 +326,22 @@ class RunConfig(BaseModel):
         """Make the run's env and play one episode of random actions (``environment.worlds.check``):
         an env the tool cannot run is refused here, before any process starts (EnvError, one line)."""
         spaces = check(self)
-        if spaces.mixed and self.learner == "paper":
-            raise ValueError(f"learner: env {self.env} has Discrete and Box agents ({spaces.describe_actions()}); the paper "
-                             "learner chooses among discrete actions: use --learner ppo")
-        if spaces.continuous and self.learner == "paper":
-            raise ValueError(f"learner: env {self.env} has Box actions ({spaces.actions} values); the paper learner chooses "
-                             "among discrete actions: use --learner ppo")
+        learner, box = self.learner_kind(), names_where(lambda k: k.box_actions)
+        if spaces.mixed and not learner.box_actions:
+            raise ValueError(f"learner: env {self.env} has Discrete and Box agents ({spaces.describe_actions()}); the "
+                             f"{learner.name} learner chooses among discrete actions: use {box}")
+        if spaces.continuous and not learner.box_actions:
+            raise ValueError(f"learner: env {self.env} has Box actions ({spaces.actions} values); the {learner.name} learner "
+                             f"chooses among discrete actions: use {box}")
         self.check_frames(spaces)
         if "actor" in sharing.networks(self.share):
-            why = sharing.unlike_actors([actor_tensors(self, spaces, i) for i in range(self.agents)],
+            why = sharing.unlike_actors([learner.actor_tensors(self, spaces, i) for i in range(self.agents)],
                                         [spaces.name(i) for i in range(self.agents)],
                                         [spaces.of(i).describe_actions() for i in range(self.agents)])
             if why is not None:
                 raise ValueError(f"share: {why}")
         if self.faulty_params is not None and self.env != "grid":
-            self.check_faulty(spaces.state)
+            self.check_faulty(spaces)
 
     def defence(self) -> Defence:
         """The defence the run starts with."""
@@ -406,7 +423,9 @@ class RunConfig(BaseModel):
         return self.model_copy(update={"topology": inline(self.resolve_topology()), "changes": changes, "faulty_params": faulty})
 
     def to_yaml(self) -> str:
-        return yaml.dump(self.model_dump(mode="json"), Dumper=_FlowPairsDumper, sort_keys=False)
+        """The configuration as YAML (``learner_options`` only where an outside learner has them)."""
+        data = self.model_dump(mode="json", exclude=set() if self.learner_options else {"learner_options"})
+        return yaml.dump(data, Dumper=_FlowPairsDumper, sort_keys=False)
 
 
 def build_config(file: Path | None, overrides: dict, flags: dict[str, str] | None = None) -> RunConfig:

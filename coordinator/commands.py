@@ -147,9 +147,9 @@ class CommandHandling:
             elif command.op == "defend":
                 change = Change(episode=at, aggregator=command.aggregator, trim=command.trim, clip=command.clip)
             elif command.op == "rollout":
-                if command.rollout == "lockstep" and cfg.learner == "ppo":
-                    raise ValueError("--mode lockstep: this run's ppo learner plays whole rounds of its batched worlds "
-                                     "in the environment; lockstep rollouts are the paper learner's")
+                if command.rollout == "lockstep" and cfg.batched():
+                    raise ValueError(f"--mode lockstep: this run's {cfg.learner} learner plays whole rounds of its batched "
+                                     "worlds in the environment; lockstep rollouts are the paper learner's")
                 if command.rollout == "environment" and cfg.learning.schedule == "step":
                     raise ValueError("--mode environment: this run learns on the step schedule, whose actor changes at "
                                      "every step; it needs lockstep rollouts")

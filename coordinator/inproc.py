@@ -16,7 +16,6 @@ from collections.abc import Callable
 import numpy as np
 
 from agent.driver import Act, AgentEpisode, Publish, learn, play
-from agent.learner import epsilon
 from agent.learners import make_learner
 from config import RunConfig
 from config.plan import Plan
@@ -86,7 +85,7 @@ class InProcessRunner:
         for learner in learners:
             learner.configure(self.plan.behaviours, self.weights, self.plan.aggregator)
         self.last_timing = {"rollout": 0.0, "training": 0.0}
-        if cfg.learner == "ppo":  # B copies, played whole (the swarm's environment process does the same)
+        if cfg.batched():  # a learner of rounds: B copies, played whole (the swarm's environment process does the same)
             start = time.perf_counter()
             played = batch_rollout(self.world, [l.batch_policy() for l in learners], e)
             self.last_timing["rollout"] = time.perf_counter() - start
@@ -96,7 +95,7 @@ class InProcessRunner:
             measures, scenery = played.measures, played.scenery
         elif self.plan.rollout == "environment":
             start = time.perf_counter()
-            actors = [RolloutActor(l.current_policy(), l.rng, epsilon(cfg.learning, e)) for l in learners]
+            actors = [RolloutActor(l.current_policy(), l.rng, l.exploration(e)) for l in learners]
             played = rollout(self.world, actors, e)
             self.last_timing["rollout"] = time.perf_counter() - start
             agents = [learn(l, e, played.trajectory(i)) for i, l in enumerate(learners)]

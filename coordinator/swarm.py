@@ -31,8 +31,7 @@ import numpy as np
 import zenoh
 
 from agent import sharing
-from agent.behaviours import KINDS, shared_shapes
-from agent.policy import actor_tensors
+from agent.behaviours import KINDS
 from config import RunConfig
 from config.deployment import STAR_ABOVE, Deployment
 from config.plan import Plan
@@ -127,9 +126,9 @@ class SwarmRunner(CommandHandling, Recovery):
         self.released = self.first_episode - 1  # the last episode released
         self.bus: Bus | None = None
         self.spaces = spaces_of(cfg)
-        self.shapes = shared_shapes(self.spaces.state, cfg.hidden(), cfg.normalised())
+        self.shapes = cfg.learner_kind().published(cfg, self.spaces)
         if "actor" in sharing.networks(cfg.share):  # (agents of one actor shape: the config refuses others)
-            self.shapes |= {f"actor/{k}": v for k, v in actor_tensors(cfg, self.spaces).items()}
+            self.shapes |= {f"actor/{k}": v for k, v in cfg.learner_kind().actor_tensors(cfg, self.spaces).items()}
         self.measure_names = [m.name for m in measures_of(cfg)]
 
     # ---------------------------------------------------------- credentials

@@ -99,8 +99,9 @@ def make_batch(cfg) -> BatchWorld:
 
 
 def play_world(cfg) -> "World | BatchWorld":
-    """What the run's environment plays: :func:`make_world` (``paper``) or :func:`make_batch` (``ppo``)."""
-    return make_batch(cfg) if cfg.learner == "ppo" else make_world(cfg)
+    """What the run's environment plays: :func:`make_batch` for a learner of rounds (``cfg.batched()``:
+    ``ppo``), else :func:`make_world`."""
+    return make_batch(cfg) if cfg.batched() else make_world(cfg)
 
 
 def _key(cfg) -> tuple:
@@ -130,9 +131,9 @@ def spaces_of(cfg) -> Spaces:
 
 
 def _as_played(cfg, spaces: Spaces) -> Spaces:
-    """A PettingZoo world's spaces as the run plays it: the ``ppo`` learner's copies end their state
-    with the elapsed fraction (:func:`make_batch`; a VMAS world's state has it already)."""
-    return timed_spaces(spaces) if cfg.learner == "ppo" and kind(cfg.env) != "vmas" else spaces
+    """A PettingZoo world's spaces as the run plays it: a learner of rounds' copies (``ppo``'s) end their
+    state with the elapsed fraction (:func:`make_batch`; a VMAS world's state has it already)."""
+    return timed_spaces(spaces) if cfg.batched() and kind(cfg.env) != "vmas" else spaces
 
 
 def names_of(cfg) -> tuple[str, ...]:

@@ -5,7 +5,7 @@ rollout it sends the environment its ``Actor`` (actor parameters, exploration ra
 and hands :func:`agent.driver.learn` the trajectory that comes back; in a lockstep rollout it turns
 each action of :func:`agent.driver.play` into an ``Action`` message and hands it the environment's
 states. Either way each consensus round becomes its ``Parameters`` to and from its neighbours. All
-the learning is in :mod:`agent.learner`, the very code the in-process runner calls.
+the learning is in its learner (:mod:`agent.learners`), the very code the in-process runner calls.
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ from pathlib import Path
 import torch
 
 from agent import sharing
+from agent.base import Learner
 from agent.behaviours import KINDS
 from agent.consensus import Params
 from agent.driver import Act, learn, play
-from agent.learner import Learner, epsilon
 from agent.learners import make_learner
 from agent.policy import rng_state, set_rng_state
 from config import RunConfig
@@ -121,7 +121,7 @@ class AgentShell:
     def check_trajectory(self, message: Message) -> None:
         """Refuse a trajectory that is not one episode of this agent in this run."""
         assert isinstance(message, AgentTrajectory)
-        if self.cfg.learner == "ppo":
+        if self.cfg.batched():
             return self.check_round(message)
         n, steps, spaces = self.cfg.agents, len(message.actions), self.spaces
         shapes = {"states": (steps + 1, spaces.state), "positions": (steps + 1, n), "actions": (steps,), "rewards": (steps, n)}
@@ -200,10 +200,9 @@ class AgentShell:
     def trajectory(self, episode: int) -> Trajectory:
         """An environment rollout: send the environment this agent's actor, take its trajectory back."""
         learner, bus = self.learner, self.bus
-        ppo = self.cfg.learner == "ppo"
         bus.send(bus.keys.actor(self.id), Actor(
             epoch=bus.epoch, agent=self.id, episode=episode, params=learner.actor_params(),
-            epsilon=0.0 if ppo else epsilon(learner.cfg, episode), rng=RandomState(**rng_state(learner.rng))))
+            epsilon=learner.exploration(episode), rng=RandomState(**rng_state(learner.rng))))
         start = time.perf_counter()
         # the environment gathers every agent's actor (each within --timeout), then plays the episode
         m = bus.take(lambda m: isinstance(m, AgentTrajectory) and m.episode == episode, 2 * self.timeout,
@@ -230,7 +229,7 @@ class AgentShell:
         learner.configure(release.behaviours, weights, release.aggregator)
         self.neighbours = frozenset(neighbours(weights, self.id))
         # phases of every consensus round, but on the step schedule (a round per step: its rollout is all)
-        phases = learner.cfg.schedule == "episode"
+        phases = self.cfg.learning.schedule == "episode"
         self.phase(e, "rollout")
         if release.rollout == "environment":
             episode = learn(learner, e, self.trajectory(e))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.policy import BatchPolicy, Policy, actor_tensors, generator_from, layers_of, rng_state
+from agent.policy import BatchPolicy, Policy, generator_from, layers_of, rng_state
 from config import RunConfig
 from environment.batch import batch_rollout
 from environment.driver import finish
@@ -57,7 +57,8 @@ class EnvironmentShell:
         bus.subscribe(bus.keys.action("*"), check=self.check_action)
         bus.subscribe(bus.keys.actor("*"), check=self.check_actor)
         self.spaces = spaces = spaces_of(cfg)
-        self.actor_shapes = [actor_tensors(cfg, spaces, i) for i in range(cfg.agents)]  # (each agent's own actor)
+        learner = cfg.learner_kind()
+        self.actor_shapes = [learner.actor_tensors(cfg, spaces, i) for i in range(cfg.agents)]  # (each agent's own actor)
         if first_episode == 0:
             self.save(0)
         else:
@@ -99,7 +100,7 @@ class EnvironmentShell:
         return Hello(role="env", pid=os.getpid(), epoch=self.bus.epoch)
 
     def play(self, release: Release) -> None:
-        if self.cfg.learner == "ppo":
+        if self.cfg.batched():
             self.play_round(release)
         elif release.rollout == "environment":
             self.play_whole(release)
@@ -112,7 +113,7 @@ class EnvironmentShell:
                           f"actors of episode {e}")
 
     def play_round(self, release: Release) -> None:
-        """A round of the ppo learner: every agent's actor in, B copies played whole, each agent's
+        """A round of a learner of rounds (ppo): every agent's actor in, B copies played whole, each agent's
         trajectory of them out (one frame each way per agent)."""
         bus, cfg = self.bus, self.cfg
         e, agents = release.episode, range(cfg.agents)

@@ -3,7 +3,7 @@
 On these 2-core machines OpenBLAS splits a (128, 64) x (64, 64) product over two threads and, with
 the other core busy (another process of the swarm), waits for it: measured 8 ms for a product that
 takes 33 us on one thread. Every process of a swarm already keeps torch to one thread for the same
-reason (:func:`agent.learner.make_learner`); this does the same for numpy's BLAS.
+reason (:func:`agent.learners.make_learner`); this does the same for numpy's BLAS.
 """
 
 from __future__ import annotations

@@ -86,10 +86,10 @@ def play(cfg, learners, episodes: int, greedy: bool, seed: int):
     from environment.worlds import play_world
 
     world_seed = evaluation_seed(seed)
-    played_cfg = cfg.model_copy(update={"seed": world_seed, "worlds": episodes if cfg.learner == "ppo" else 1})
+    played_cfg = cfg.model_copy(update={"seed": world_seed, "worlds": episodes if cfg.batched() else 1})
     draws = [np.random.default_rng([world_seed, 1, i]) for i in range(len(learners))]
     world = play_world(played_cfg)
-    if cfg.learner == "ppo":
+    if cfg.batched():  # (a learner of rounds: the K episodes are K copies of one round)
         policies = [(GreedyBatchPolicy if greedy else BatchPolicy)(l.actor_params(), draws[i], l.spaces.of(i).continuous,
                                                                     l.index())  # (with --agent-index: its one-hot folded in)
                     for i, l in enumerate(learners)]

@@ -11,7 +11,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from agent.settings import PPOConfig
+from agent.learners import LEARNERS
 from config import ConfigError, RunConfig, build_config, load_config_file
 from config.deployment import Deployment, build
 from environment.worlds import measures_of, names_of
@@ -22,12 +22,12 @@ from swarm.options import command, flag_names, model_flags, out_path
 from topologies import TopologyError
 
 # The help panels of swarm run, and the panel of every configuration field's option (a nested
-# model's name, "ppo", covers its fields; a more specific path wins).
+# model's name, a learner's section, covers its fields; a more specific path wins).
 WORLD, LEARNER, DEFENCE, ADVERSARY = "World", "Learner", "Consensus and defence", "Adversary"
 SCHEDULE, OUTPUT, PROCESSES = "Schedule and rollout", "Run and output", "Processes and hosts"
 RUN_PANELS = {
     **dict.fromkeys(("env", "continuous_actions", "agents", "grid_size", "reward", "n_norm", "episode_end"), WORLD),
-    **dict.fromkeys(("learner", "learning", "ppo", "agent_index"), LEARNER),
+    **dict.fromkeys(("learner", "agent_index", *(k.section for k in LEARNERS.values() if k.section)), LEARNER),
     **dict.fromkeys(("share", "topology", "aggregator", "trim", "clip", "detect", "detect_threshold", "detect_rounds", "isolate",
                      "round_timeout", "param_limit"), DEFENCE),
     **dict.fromkeys(("malicious", "adversary_targets", "adversary_consensus", "byzantine_scale", "byzantine_noise",
@@ -36,14 +36,17 @@ RUN_PANELS = {
     **dict.fromkeys(("seed", "arithmetic", "save_trajectories"), OUTPUT),
     **dict.fromkeys(("transport", "listen", "timeout", "liveness", "hang_timeout"), PROCESSES),
 }
-PPO_RENAMES = {
-    f"ppo.{name}": "--ppo-" + name.replace("_", "-") for name in PPOConfig.model_fields
-}  # (--ppo-hidden beside --hidden)
-RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule", **PPO_RENAMES}, exclude={"changes", "env_options"},
+# A learner's own section but the paper's (learning, whose flags are bare: --hidden) names its flags
+# after it: --ppo-hidden beside --hidden.
+SECTION_RENAMES = {f"{k.section}.{name}": f"--{k.section}-{name}".replace("_", "-") for k in LEARNERS.values()
+                   if k.section not in (None, "learning") for name in k.settings.model_fields}
+RUN_FLAGS = model_flags(RunConfig, rename={"learning.schedule": "--schedule", **SECTION_RENAMES},
+                        exclude={"changes", "env_options", "learner_options"},
                         defaults={"liveness": "5, or N/4 for more than 20 agents"}, panels=RUN_PANELS)
 DEPLOY_FLAGS = model_flags(Deployment, panels={"": PROCESSES})
 METAVARS = {
     "env": "grid|mpe:NAME|vmas:NAME|MODULE:FACTORY",
+    "learner": "|".join([*LEARNERS, "MODULE:FACTORY"]),
     "malicious": "ID|NAME[:KIND]",
     "adversary_targets": "CELL",
     "topology": "FILE|NAME",
@@ -60,7 +63,7 @@ def default_out(cfg: RunConfig) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     mode = "-".join(dict.fromkeys(cfg.malicious_kinds().values())) or "cooperative"
     world = cfg.reward if cfg.env == "grid" else cfg.env.replace(":", "-")
-    schedule = "ppo" if cfg.learner == "ppo" else cfg.learning.schedule
+    schedule = cfg.learner_kind().run_label(cfg)
     return Path("runs") / f"{world}__{mode}__{schedule}__seed{cfg.seed}__{stamp}"
 
 

@@ -14,10 +14,18 @@ import numpy as np
 import pytest
 from conftest import TINY, assert_one_line_error
 
-from agent.behaviours import ADVERSARIES, adversarial_reward, canonical, default_targets, parse_malicious, shared_shapes
+from agent.behaviours import (
+    ADVERSARIES,
+    AdversarySettings,
+    adversarial_reward,
+    canonical,
+    default_targets,
+    parse_malicious,
+    shared_shapes,
+)
 from agent.consensus import consensus_measures
-from agent.learner import AdversarySettings, Learner
 from agent.networks import get_params
+from agent.paper import PaperLearner
 from agent.settings import LearningConfig
 from config import RunConfig
 from coordinator.inproc import InProcessRunner
@@ -37,10 +45,10 @@ def trajectory(seed: int = 0):
     return observe(positions, 6), positions, actions, rewards
 
 
-def learner(kind: str, schedule: str = "episode", agent: int = 0, **adversary) -> Learner:
+def learner(kind: str, schedule: str = "episode", agent: int = 0, **adversary) -> PaperLearner:
     behaviours = ["cooperative"] * N
     behaviours[agent] = kind
-    l = Learner(agent, N, LearningConfig(schedule=schedule, **QUICK), seed=5, weights=complete(N).weights,
+    l = PaperLearner(agent, N, LearningConfig(schedule=schedule, **QUICK), seed=5, weights=complete(N).weights,
                 behaviour=kind, adversary=AdversarySettings(**adversary))
     l.configure(behaviours, complete(N).weights)
     return l
@@ -53,7 +61,7 @@ def neighbours_params(seed: int = 1) -> dict[int, dict[str, np.ndarray]]:
     return {j: {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()} for j in (1, 2)}
 
 
-def update(l: Learner, traj, rewards=None) -> list[dict]:
+def update(l: PaperLearner, traj, rewards=None) -> list[dict]:
     """Run one episode (or, on the step schedule, one step) of ``l``'s update alone, answering
     every round with the same made-up neighbours; returns what it published at each round."""
     states, positions, actions, own_rewards = traj
@@ -78,7 +86,7 @@ def same(a: dict, b: dict) -> bool:
     return list(a) == list(b) and all(a[k].tobytes() == b[k].tobytes() for k in a)
 
 
-def nets(l: Learner) -> dict[str, dict]:
+def nets(l: PaperLearner) -> dict[str, dict]:
     return {name: get_params(getattr(l, name)) for name in ("actor", "critic", "reward_net")}
 
 

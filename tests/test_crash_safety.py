@@ -114,16 +114,16 @@ def test_an_agent_checkpoint_cannot_run_code_when_loaded(tmp_path, monkeypatch):
 
 
 def test_an_agent_checkpoint_of_every_kind_loads_with_weights_only(tmp_path):
-    from agent.learner import Learner
+    from agent.paper import PaperLearner
     from config import LearningConfig
     from topologies import complete
 
     for kind in ("cooperative", "strategic", "faulty", "byzantine", "adversarial"):
-        learner = Learner(0, 5, LearningConfig(), seed=5, weights=complete(5).weights, behaviour=kind)
+        learner = PaperLearner(0, 5, LearningConfig(), seed=5, weights=complete(5).weights, behaviour=kind)
         path = tmp_path / f"{kind}.pt"
         torch.save({"learner": learner.state_dict(), "round": 3, "episode": 1}, path)
         state = load_checkpoint(path)
-        twin = Learner(0, 5, LearningConfig(), seed=6, weights=complete(5).weights, behaviour=kind)
+        twin = PaperLearner(0, 5, LearningConfig(), seed=6, weights=complete(5).weights, behaviour=kind)
         twin.load_state_dict(state["learner"])
         for a, b in zip(learner.critic.parameters(), twin.critic.parameters()):
             assert torch.equal(a, b)

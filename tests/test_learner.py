@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from agent.consensus import consensus_average, consensus_row
-from agent.learner import Learner, actor_steps, critic_steps, discounted_returns, epsilon, standardise, td_error
 from agent.networks import get_params
+from agent.paper import PaperLearner, actor_steps, critic_steps, discounted_returns, epsilon, standardise, td_error
 from agent.settings import LearningConfig
 from environment.grid import observe
 from topologies import complete, ring
@@ -35,7 +35,7 @@ def make_learners(cfg=None, topo=None, behaviours=None, seed=0):
     topo = topo or complete(N)
     behaviours = behaviours or ["cooperative"] * topo.n_agents
     return [
-        Learner(i, topo.n_agents, cfg, seed=seed, weights=topo.weights, behaviour=behaviours[i])
+        PaperLearner(i, topo.n_agents, cfg, seed=seed, weights=topo.weights, behaviour=behaviours[i])
         for i in range(topo.n_agents)
     ]
 
@@ -282,10 +282,10 @@ def test_epsilon_schedule():
 
 def test_epsilon_one_gives_uniform_actions_and_zero_follows_the_actor():
     obs = observe(np.array([0, 10, 20]), 6)
-    explore = Learner(0, N, LearningConfig(epsilon_start=1.0, epsilon_episodes=5), seed=0, weights=complete(N).weights)
+    explore = PaperLearner(0, N, LearningConfig(epsilon_start=1.0, epsilon_episodes=5), seed=0, weights=complete(N).weights)
     counts = np.bincount([explore.act(obs, 0) for _ in range(5000)], minlength=5)
     assert np.all(np.abs(counts / 5000 - 0.2) < 0.03)
-    greedy = Learner(0, N, LearningConfig(epsilon_final=0.0, epsilon_episodes=0), seed=0, weights=complete(N).weights)
+    greedy = PaperLearner(0, N, LearningConfig(epsilon_final=0.0, epsilon_episodes=0), seed=0, weights=complete(N).weights)
     pi = greedy.policy(obs)
     assert pi.sum() == pytest.approx(1.0)
     counts = np.bincount([greedy.act(obs, 3) for _ in range(5000)], minlength=5)

@@ -285,7 +285,7 @@ def test_resilience_grid_and_its_report(tmp_path):
 def test_a_parameter_set_beyond_the_limit_is_dropped_like_a_missing_one(swarm, tmp_path):
     """Finite values pass every message check; 3e38 would still make an honest network's outputs
     inf. A set with any value beyond --param-limit is dropped and counted as missing."""
-    from agent.learner import within_limit
+    from agent.rounds import within_limit
 
     small = {"critic/w": np.ones((2, 2), np.float32)}
     assert within_limit(small, 1.0) and not within_limit(small, 0.5)

@@ -179,11 +179,11 @@ def test_simple_spreads_measures_equal_the_scenarios_own_benchmark_data():
 
 def test_off_the_grid_the_adversarial_kind_learns_minus_the_others_reward():
     from agent.behaviours import AdversarySettings
-    from agent.learner import Learner
+    from agent.paper import PaperLearner
     from agent.settings import LearningConfig
     from environment.world import Spaces
 
-    learner = Learner(1, 3, LearningConfig(), seed=0, weights=np.full((3, 3), 1 / 3), behaviour="adversarial",
+    learner = PaperLearner(1, 3, LearningConfig(), seed=0, weights=np.full((3, 3), 1 / 3), behaviour="adversarial",
                       adversary=AdversarySettings(grid=False), spaces=Spaces(3, 5, 2, 6))
     rewards = np.array([[-1.0, -5.0, -3.0], [0.0, 2.0, -4.0]])
     np.testing.assert_array_equal(learner.objective(np.zeros((2, 3, 2)), rewards), [2.0, 2.0])

@@ -39,6 +39,7 @@ from pydantic import ValidationError
 
 from agent import sharing
 from agent.behaviours import ADVERSARIES, canonical
+from agent.learners import LEARNERS, names_where
 from agent.settings import LearningConfig, PPOConfig
 from config import RunConfig, describe_validation_error
 from protocol.defence import AGGREGATORS, TRIMMING
@@ -133,6 +134,7 @@ class Configuration:
         ).resolved()
 
 
+DEFAULT_LEARNER = RunConfig.model_fields["learner"].default  # (its manifests name no learner)
 PPO_FLAGS = {k: f"--ppo {k}" for k in PPOConfig.model_fields}  # (how a ppo setting is named in errors)
 
 
@@ -223,10 +225,10 @@ class GridArguments:
             raise ReproduceError("--env and --agents belong to --grid navigation (the other grids are the paper's grid world)")
         if (learner is not None or worlds is not None) and grid != "navigation":
             raise ReproduceError("--learner and --worlds belong to --grid navigation (the other grids are the paper learner's)")
-        if learner not in (None, "paper", "ppo"):
-            raise ReproduceError(f"--learner: unknown learner {learner!r}; choose paper or ppo")
-        if worlds is not None and (worlds < 1 or learner != "ppo"):
-            raise ReproduceError(f"--worlds: {worlds} copies need --learner ppo and at least 1")
+        if learner is not None and learner not in LEARNERS:
+            raise ReproduceError(f"--learner: unknown learner {learner!r}; choose {' or '.join(LEARNERS)}")
+        if worlds is not None and (worlds < 1 or learner is None or not LEARNERS[learner].rounds):
+            raise ReproduceError(f"--worlds: {worlds} copies need {names_where(lambda k: k.rounds)} and at least 1")
         world = {"env": env or base["env"], "agents": base["agents"] if agents is None else agents,
                  "learner": learner or "paper", "worlds": worlds or 1}
         if world["agents"] < 2:
@@ -244,7 +246,7 @@ class GridArguments:
         if attack_alone and (grid != "navigation" or "none" not in chosen_aggregators):
             raise ReproduceError("--attack-alone: the adversary kinds under the aggregator none belong to --grid navigation "
                                  "with --aggregator none among its aggregators")
-        if ppo and world["learner"] != "ppo":
+        if ppo and LEARNERS[world["learner"]].section != "ppo":  # (--ppo KEY=VALUE: the ppo section's settings)
             raise ReproduceError("--ppo: the ppo learner's settings belong to --grid navigation --learner ppo")
         if (shares or agent_index) and grid != "navigation":
             raise ReproduceError("--share and --agent-index belong to --grid navigation (the other grids are the paper's, "
@@ -282,7 +284,7 @@ class GridArguments:
             text += "".join(f" --aggregator {a}" for a in self.aggregators)
         if self.grid == "navigation":
             text += f" --env {self.env} --agents {self.agents}"
-            if self.learner != "paper":
+            if self.learner != DEFAULT_LEARNER:
                 text += f" --learner {self.learner} --worlds {self.worlds}"
                 text += "".join(f" --ppo {k}={json.dumps(v)}" for k, v in self.ppo)
             if self.malicious_agent != MALICIOUS_AGENT:
@@ -363,7 +365,7 @@ class GridArguments:
             return {**common, "rewards": list(self.rewards), "topology": "complete-5", "schedule": "episode",
                     "episode_ends": list(EPISODE_ENDS[self.episode_end])}
         if self.grid == "navigation":
-            extra = {"learner": self.learner, "worlds": self.worlds} if self.learner != "paper" else {}
+            extra = {"learner": self.learner, "worlds": self.worlds} if self.learner != DEFAULT_LEARNER else {}
             extra |= {"attack_alone": True} if self.attack_alone else {}
             extra |= {"shares": list(self.shares)} if self.shares != (sharing.DEFAULT,) else {}
             extra |= {"agent_index": True} if self.agent_index else {}
