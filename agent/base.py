@@ -22,7 +22,7 @@ from agent.behaviours import KINDS, AdversarySettings, adversarial_reward, defau
 from agent.consensus import Params
 from agent.detection import Detection, Suspicion
 from agent.optim import Adam
-from agent.policy import Policy
+from agent.policy import Policy, layers_of
 from agent.rounds import ConsensusRound, SharedNetworks
 from agent.sharing import DEFAULT, indexed, networks
 from environment.world import Spaces
@@ -175,6 +175,27 @@ class Learner(SharedNetworks):
         team = [j for j, b in enumerate(self.behaviours) if b == "cooperative"]
         return -team_reward_of(rewards, team or [j for j in range(self.n_agents) if j != self.id])
 
+
+    # ------------------------------------------------------------------ acting
+    def current_policy(self) -> Policy:
+        """The actor as it is now, as the numpy policy it acts with (:mod:`agent.policy`: softmax over
+        the actions of a :func:`agent.networks.mlp` actor)."""
+        if self._policy is None:
+            self._policy = Policy(layers_of(self.actor_params(), self.index()))
+        return self._policy
+
+    def policy(self, obs: np.ndarray) -> np.ndarray:
+        """The actor's softmax ``pi_i(. | s)`` for one observation (float64)."""
+        return self.current_policy()(obs)
+
+    def act(self, obs: np.ndarray, episode: int) -> int:
+        """Epsilon-greedy over the actor (a lockstep rollout's action): a uniform action with
+        probability :meth:`exploration`, else a sample of pi."""
+        return self.current_policy().act(self.rng, self.exploration(episode), obs)
+
+    def note_entropy(self, obs: np.ndarray) -> None:
+        """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
+        self.entropies.append(self.current_policy().entropy(obs))
 
     def predict_rewards(self, states: np.ndarray) -> np.ndarray:
         """The reward network's estimate ``r_hat(s)`` of the team-average reward, per state."""

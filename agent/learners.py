@@ -7,8 +7,9 @@
   that returns a :class:`LearnerKind` (its learner a subclass of :class:`agent.base.Learner`).
 
 A description says what a learner is called, where its settings are and their model, how its
-episodes are played (one world per episode, by an environment or a lockstep rollout, or rounds of
-``worlds`` copies played whole: ``rounds``), which actions it can take, the tensors it sends
+episodes are played (one world per episode, by an environment or a lockstep rollout, with a
+consensus round per step where it has a step schedule; or rounds of ``worlds`` copies played
+whole: ``rounds``), which actions it can take, the tensors it sends
 (its actor's, to the environment; its critic's and reward network's, to its neighbours) and its
 own checks of the configuration. :func:`make_learner` makes a run's agent with it.
 """
@@ -53,6 +54,7 @@ class LearnerKind:
     section: str | None = None  # the RunConfig field that holds them (None: the config's ``learner_options``)
     rounds: bool = False  # plays rounds of ``worlds`` copies whole in the environment and learns once per round
     box_actions: bool = False  # acts on Box actions too (else on discrete ones only)
+    step_schedule: bool = False  # learns at every step under ``schedule: step`` (``step_update``, in lockstep)
     check: Callable[[Any, BaseModel | None], None] | None = None  # its own checks: ValueError "field: why; fix"
     actors: Callable[[Any, Spaces, int], Shapes] | None = None  # (cfg, spaces, agent) -> its actor's tensors
     shared: Callable[[Any, Spaces], Shapes] | None = None  # (cfg, spaces) -> its critic's and reward network's
@@ -93,7 +95,7 @@ def _paper(cfg, settings: LearningConfig, agent_id: int, common: dict) -> Learne
 
 
 PAPER = LearnerKind(
-    name="paper", make=_paper, settings=LearningConfig, section="learning",
+    name="paper", make=_paper, settings=LearningConfig, section="learning", step_schedule=True,
     help="the paper's actor-critic with the reference code's per-episode updates (the grid's settings)",
     actors=lambda cfg, spaces, i: actor_shapes(_actor_inputs(cfg, spaces, i), cfg.learning.hidden, spaces.of(i).actions),
     shared=lambda cfg, spaces: shared_shapes(spaces.state, cfg.learning.hidden),

@@ -26,7 +26,6 @@ from agent.base import Learner
 from agent.behaviours import KINDS
 from agent.networks import mlp
 from agent.optim import Adam
-from agent.policy import Policy, layers_of
 from agent.rounds import ConsensusRound
 from agent.settings import LearningConfig
 from environment.world import Spaces
@@ -102,20 +101,6 @@ class PaperLearner(Learner):
         return Adam(critic.parameters(), lr=self.cfg.critic_lr)
 
     # ------------------------------------------------------------------ acting
-    def current_policy(self) -> Policy:
-        """The actor as it is now, as the numpy policy it acts with (:mod:`agent.policy`)."""
-        if self._policy is None:
-            self._policy = Policy(layers_of(self.actor_params(), self.index()))
-        return self._policy
-
-    def policy(self, obs: np.ndarray) -> np.ndarray:
-        """The actor's softmax ``pi_i(. | s)`` for one observation (float64)."""
-        return self.current_policy()(obs)
-
-    def act(self, obs: np.ndarray, episode: int) -> int:
-        """Epsilon-greedy over the actor: a uniform action with probability epsilon, else a sample of pi."""
-        return self.current_policy().act(self.rng, epsilon(self.cfg, episode), obs)
-
     def exploration(self, episode: int) -> float:
         return epsilon(self.cfg, episode)
 
@@ -141,10 +126,6 @@ class PaperLearner(Learner):
         """The learner's update after an environment rollout (the episode schedule's, steps 1-7)."""
         t = trajectory
         return self.episode_update(episode, t.states, t.positions, t.actions, t.rewards, t.observations)
-
-    def note_entropy(self, obs: np.ndarray) -> None:
-        """Record the entropy of the policy the agent acts on in ``obs`` (no random number is drawn)."""
-        self.entropies.append(self.current_policy().entropy(obs))
 
     def episode_update(
         self, episode: int, states: np.ndarray, positions: np.ndarray, actions: np.ndarray, rewards: np.ndarray,

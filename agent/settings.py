@@ -33,9 +33,6 @@ class LearningConfig(BaseModel):
                                                                "epsilon_episodes episodes")
 
 
-Learner = Literal["paper", "ppo"]
-
-
 class PPOConfig(BaseModel):
     """The ``ppo`` learner's settings (the run configuration's ``ppo`` section; docs/algorithm.md,
     "The ppo learner"). Defaults follow CleanRL's ``ppo.py`` and JaxMARL's IPPO for MPE, as named."""

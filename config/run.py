@@ -268,28 +268,31 @@ class RunConfig(BaseModel):
             raise ValueError(f"continuous_actions: a setting of mpe:NAME and vmas:NAME worlds, not of env {self.env}; "
                              "drop it (a factory's env has its own action space)")
         learner = self.learner_kind()
-        by_rounds, by_episodes = names_where(lambda k: k.rounds), names_where(lambda k: not k.rounds)
+        by_rounds = names_where(lambda k: k.rounds)
         if not learner.rounds:
             if self.worlds > 1:
                 raise ValueError(f"worlds: the {learner.name} learner learns from one episode of one world at a time; "
                                  f"--worlds {self.worlds} needs {by_rounds}")
             if world == "vmas":
                 raise ValueError(f"learner: {self.env} is a batched VMAS world, played by a learner of rounds; add {by_rounds}")
-        else:
-            if self.learning.schedule == "step":
+        by_steps = names_where(lambda k: k.step_schedule)
+        if self.learning.schedule == "step" and not learner.step_schedule:
+            if learner.rounds:
                 raise ValueError(f"schedule: the {learner.name} learner updates once per round of its batched worlds; the "
                                  "step schedule (a consensus round per step) is the paper learner's: drop --schedule step or "
-                                 f"use {by_episodes}")
-            if "lockstep" in (self.rollout, *(c.rollout for c in self.changes)):
-                raise ValueError(f"rollout: the {learner.name} learner's rounds are played whole in the environment; lockstep "
-                                 "rollouts are the paper learner's: use --rollout auto or environment")
+                                 f"use {by_steps}")
+            raise ValueError(f"schedule: the {learner.name} learner learns once per episode; the step schedule (a consensus "
+                             f"round per step) is the paper learner's: drop --schedule step or use {by_steps}")
+        if learner.rounds and "lockstep" in (self.rollout, *(c.rollout for c in self.changes)):
+            raise ValueError(f"rollout: the {learner.name} learner's rounds are played whole in the environment; lockstep "
+                             "rollouts are the paper learner's: use --rollout auto or environment")
         if self.learner_options and learner.section is not None:
             raise ValueError(f"learner_options: the {learner.name} learner's settings are its {learner.section} section; "
                              "drop learner_options")
         try:
             settings = learner.settings_of(self)
         except ValidationError as exc:
-            field, line = describe_validation_error(exc, {})
+            _, line = describe_validation_error(exc, {})
             raise ValueError(f"learner_options.{line}") from None
         if learner.check is not None:
             learner.check(self, settings)

@@ -6,8 +6,9 @@
 * ``PACKAGE.MODULE:FACTORY``: any importable callable that returns a PettingZoo ``ParallelEnv``
   (:mod:`environment.parallel`), called with the configuration's ``env_options``.
 
-:func:`make_world` builds the world of a run (the environment process, the in-process runner):
-one world for the ``paper`` learner, B copies (:mod:`environment.batch`, ``--worlds B``) for ``ppo``;
+:func:`play_world` builds the world of a run (the environment process, the in-process runner):
+one world (:func:`make_world`), or B copies (:func:`make_batch`, :mod:`environment.batch`,
+``--worlds B``) for a learner of rounds (``ppo``; the configuration's ``batched()``);
 :func:`spaces_of` gives every process the sizes of its networks; :func:`check` refuses, before any
 process starts, an env the tool cannot run (one line naming it and the reason).
 """
@@ -69,7 +70,7 @@ def _make(cfg, timed: bool = False):
 
 
 def make_world(cfg) -> World:
-    """The world of a run (``cfg`` a ``config.RunConfig``) for the ``paper`` learner, seeded from the run's seed."""
+    """The world of a run (``cfg`` a ``config.RunConfig``) for a learner of one world per episode, seeded from the run's seed."""
     if cfg.env == "grid":
         from environment.grid import make_world as grid
 
@@ -86,7 +87,7 @@ def _vmas(cfg, copies: int):
 
 
 def make_batch(cfg) -> BatchWorld:
-    """The ``cfg.worlds`` copies of the run's world that the ``ppo`` learner plays (:mod:`environment.batch`)."""
+    """The ``cfg.worlds`` copies of the run's world that a learner of rounds (``ppo``) plays (:mod:`environment.batch`)."""
     single_blas_thread()
     if kind(cfg.env) == "vmas":
         return _vmas(cfg, cfg.worlds)

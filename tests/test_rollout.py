@@ -179,7 +179,7 @@ def test_what_the_environment_and_an_agent_refuse_of_a_rollout():
     with pytest.raises(ValueError):
         RandomState(state=bytes(15), inc=bytes(16), has_uint32=0, uinteger=0)
     agent = SimpleNamespace(
-        cfg=SimpleNamespace(agents=3, steps=10, learner="paper"), id=1, spaces=Spaces(3, 5, 3, 3, shared=True)
+        cfg=SimpleNamespace(agents=3, steps=10, batched=lambda: False), id=1, spaces=Spaces(3, 5, 3, 3, shared=True)
     )
     trajectory = AgentTrajectory(epoch=0, agent=1, episode=0, states=np.zeros((5, 3), dtype=np.float32),
                                  positions=np.zeros((5, 3), dtype=np.int64), actions=np.zeros(4, dtype=np.int64),

@@ -43,7 +43,7 @@ def test_a_world_of_mpe_gives_its_spaces_state_and_positions():
     from environment.worlds import make_world, spaces_of
 
     cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
-                          learner="paper")
+                          batched=lambda: False)  # (the paper learner's: one world per episode)
     spaces = spaces_of(cfg)
     assert (spaces.agents, spaces.actions, spaces.observation, spaces.state, spaces.shared) == (3, 5, 18, 54, False)
     world = make_world(cfg)
@@ -65,9 +65,9 @@ def test_the_ppo_learners_copies_of_a_pettingzoo_world_have_the_time_in_their_st
     from environment.worlds import make_batch, make_world, spaces_of
 
     cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
-                          learner="ppo", worlds=2)
+                          batched=lambda: True, worlds=2)  # (ppo's: rounds of copies)
     assert spaces_of(cfg).state == 54 + 1
-    batch, alone = make_batch(cfg), make_world(SimpleNamespace(**{**vars(cfg), "learner": "paper"}))
+    batch, alone = make_batch(cfg), make_world(SimpleNamespace(**{**vars(cfg), "batched": lambda: False}))
     batch.reset(0)
     for t in range(25):
         state = batch.state()
@@ -294,11 +294,21 @@ def test_the_checks_before_a_ppo_run_size_its_networks_with_the_time(tmp_path):
     """A faulty agent's parameters for a ppo run on mpe are checked against networks of the state
     the run plays (the world's 54 values and the time): 55 inputs pass, 54 are refused."""
     from agent.behaviours import shared_shapes
+    from agent.learners import PPO
     from config import RunConfig
+    from environment.world import Spaces
+
+    def published(inputs: int) -> dict:
+        return PPO.published(RunConfig(learner="ppo"), Spaces(agents=3, actions=5, observation=inputs, state=inputs,
+                                                              shared=True))
+
+    # (the paper learner's tensors, and the statistics of the standardised output, Standardise, after them)
+    assert list(published(55)) == [f"{net}/{k}" for net in ("reward", "critic") for k in (
+        *(k.split("/", 1)[1] for k in shared_shapes(55, 64) if k.startswith("reward/")), "5.mean", "5.mean_sq", "5.count")]
 
     def cfg(inputs: int) -> RunConfig:
         path = tmp_path / f"faulty-{inputs}.npz"
-        np.savez(path, **{k: np.zeros(s, np.float32) for k, s in shared_shapes(inputs, 64, True).items()})
+        np.savez(path, **{k: np.zeros(s, np.float32) for k, s in published(inputs).items()})
         return RunConfig(env="mpe:simple_spread", agents=3, steps=25, episodes=1, learner="ppo", worlds=2,
                          malicious=["0:faulty"], faulty_params=str(path))
 
