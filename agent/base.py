@@ -110,6 +110,10 @@ class Learner(SharedNetworks):
         """The epsilon of its epsilon-greedy actions in ``episode`` (what an ``Actor`` message carries); 0: none."""
         return 0.0
 
+    def learns_every_step(self) -> bool:
+        """Whether it learns at every step of a lockstep rollout (``step_update``), else after the episode (``update``)."""
+        return False
+
     def actor_inputs(self, observation: int) -> int:
         """The size of the actor's input: the agent's observation, and with ``agent_index`` its one-hot."""
         return observation + (self.n_agents if self.agent_index else 0)

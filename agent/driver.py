@@ -61,7 +61,7 @@ def play(learner: Learner, episode: int, first: Observation) -> AgentEpisode:
     """One episode of ``learner`` from the start observation ``first``: act in lockstep, learn
     (every step on the ``step`` schedule, after the episode on the ``episode`` schedule, with its
     consensus rounds), and return the report of the episode."""
-    step_schedule = learner.cfg.schedule == "step"
+    step_schedule = learner.learns_every_step()
     me = learner.id
     width = learner.spaces.of(me).observation if learner.spaces.unlike else None  # (rows padded: its own values)
     own = (lambda o: o.of(me)) if width is None or first.observations is None else (lambda o: o.of(me)[:width])

@@ -104,6 +104,9 @@ class PaperLearner(Learner):
     def exploration(self, episode: int) -> float:
         return epsilon(self.cfg, episode)
 
+    def learns_every_step(self) -> bool:
+        return self.cfg.schedule == "step"
+
     # -------------------------------------------------------- episode schedule
     def _fit(self, opt: Adam, loss_fn, steps: int, counter: str) -> None:
         """``steps`` Adam steps on ``loss_fn``; each step's loss goes to the episode's diagnostics."""

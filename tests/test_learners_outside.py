@@ -1,6 +1,6 @@
 """A learner defined outside the package (tests/learners_outside.py) runs by ``--learner
-MODULE:FACTORY``, as ``--env`` takes a world: on the swarm and in one process, with the same
-numbers; a spec that is not one is refused in one line."""
+MODULE:FACTORY``, as ``--env`` takes a world: on the swarm and in one process, by either rollout,
+with the same numbers; a spec that is not one is refused in one line."""
 
 from __future__ import annotations
 
@@ -35,6 +35,10 @@ def test_an_outside_learner_gives_the_same_files_on_both_transports(tmp_path):
     written = (tmp_path / "zenoh" / "config.yaml").read_text()
     assert f"learner: {OUTSIDE}" in written and "learner_options:\n  hidden: 6\n  steps: 2\n" in written
     assert len((tmp_path / "zenoh" / "episodes.csv").read_text().splitlines()) == 1 + 3 * 3
+    # and a lockstep rollout (its actions step by step, the base learner's act) gives the same numbers
+    lock = run("run", "--out", str(tmp_path / "lockstep"), *args, "--transport", "inproc", "--rollout", "lockstep")
+    assert lock.returncode == 0, lock.stderr
+    assert_same_files(tmp_path / "inproc", tmp_path / "lockstep", "episodes.csv", "consensus.csv", "training.csv")
 
 
 @pytest.mark.parametrize("spec, options, needles", [
