@@ -20,19 +20,19 @@ import importlib
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from pydantic import BaseModel
 
-from agent.base import Learner
 from agent.behaviours import adversary_settings, shared_shapes
 from agent.detection import Detection
-from agent.paper import PaperLearner
 from agent.policy import actor_shapes
 from agent.settings import LearningConfig, PPOConfig
 from environment.world import Spaces
+
+if TYPE_CHECKING:  # (the learners import torch: the configuration, which looks them up, does not need it)
+    from agent.base import Learner
 
 FACTORY = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 Shapes = dict[str, tuple[int, ...]]
@@ -91,6 +91,8 @@ def _actor_inputs(cfg, spaces: Spaces, agent: int) -> int:
 
 # ------------------------------------------------------------------ paper
 def _paper(cfg, settings: LearningConfig, agent_id: int, common: dict) -> Learner:
+    from agent.paper import PaperLearner
+
     return PaperLearner(agent_id, cfg.agents, settings, **common)
 
 
@@ -127,6 +129,8 @@ def _ppo_actor(cfg, spaces: Spaces, agent: int) -> Shapes:
 
 def _ppo_shared(cfg, spaces: Spaces) -> Shapes:
     """Its critic's and reward network's tensors (with ``normalise``, their standardised output's statistics)."""
+    import torch
+
     from agent.ppo import value_net
 
     net = value_net(spaces.state, cfg.ppo.hidden, cfg.ppo.normalise, torch.Generator())
@@ -184,6 +188,8 @@ def names_where(test: Callable[[LearnerKind], bool]) -> str:
 def make_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces | None = None) -> Learner:
     """Agent ``agent_id`` of the run configured by ``cfg`` (a ``config.RunConfig``), its networks
     sized by its world's ``spaces`` (:func:`environment.worlds.spaces_of`)."""
+    import torch
+
     from environment.worlds import spaces_of
 
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent

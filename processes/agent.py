@@ -229,7 +229,7 @@ class AgentShell:
         learner.configure(release.behaviours, weights, release.aggregator)
         self.neighbours = frozenset(neighbours(weights, self.id))
         # phases of every consensus round, but on the step schedule (a round per step: its rollout is all)
-        phases = self.cfg.learning.schedule == "episode"
+        phases = not learner.learns_every_step()
         self.phase(e, "rollout")
         if release.rollout == "environment":
             episode = learn(learner, e, self.trajectory(e))

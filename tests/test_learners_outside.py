@@ -58,3 +58,15 @@ def test_a_learner_that_is_not_one_is_refused_in_one_line(swarm, tmp_path, spec,
     result = swarm("run", *TINY, "--config", config, "--learner", spec, "--out", tmp_path / "never")
     assert_one_line_error(result, *needles)
     assert not (tmp_path / "never").exists()
+
+
+def test_the_configuration_looks_learners_up_without_importing_torch():
+    """The learners' descriptions are plain data: reading a configuration (every command of the CLI
+    does) imports no learner, so torch's second of import is paid only by a process that learns."""
+    import subprocess
+    import sys
+
+    code = "import sys, config, swarm.cli; config.RunConfig(learner='ppo'); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
