@@ -6,8 +6,9 @@
 * ``PACKAGE.MODULE:FACTORY``: any importable callable that returns a PettingZoo ``ParallelEnv``
   (:mod:`environment.parallel_world`), called with the configuration's ``env_options``.
 
-:func:`make_world` builds the world of a run (the environment process, the in-process runner):
-one world for the ``paper`` learner, B copies (:mod:`environment.batch`, ``--worlds B``) for ``ppo``;
+:func:`play_world` builds the world of a run (the environment process, the in-process runner):
+one world (:func:`make_world`), or B copies (:func:`make_batch`, :mod:`environment.batch`,
+``--worlds B``) for a learner of rounds (``ppo``; the configuration's ``batched()``);
 :func:`spaces_of` gives every process the sizes of its networks; :func:`check` refuses, before any
 process starts, an env the tool cannot run (one line naming it and the reason).
 """
@@ -69,7 +70,7 @@ def _make(cfg, timed: bool = False):
 
 
 def make_world(cfg) -> World:
-    """The world of a run (``cfg`` a ``config.RunConfig``) for the ``paper`` learner, seeded from the run's seed."""
+    """The world of a run (``cfg`` a ``config.RunConfig``) for a learner of one world per episode, seeded from the run's seed."""
     if cfg.env == "grid":
         from environment.grid import make_world as grid
 
@@ -86,7 +87,7 @@ def _vmas(cfg, copies: int):
 
 
 def make_batch(cfg) -> BatchWorld:
-    """The ``cfg.worlds`` copies of the run's world that the ``ppo`` learner plays (:mod:`environment.batch`)."""
+    """The ``cfg.worlds`` copies of the run's world that a learner of rounds (``ppo``) plays (:mod:`environment.batch`)."""
     single_blas_thread()
     if kind(cfg.env) == "vmas":
         return _vmas(cfg, cfg.worlds)
@@ -99,8 +100,9 @@ def make_batch(cfg) -> BatchWorld:
 
 
 def play_world(cfg) -> "World | BatchWorld":
-    """What the run's environment plays: :func:`make_world` (``paper``) or :func:`make_batch` (``ppo``)."""
-    return make_batch(cfg) if cfg.learner == "ppo" else make_world(cfg)
+    """What the run's environment plays: :func:`make_batch` for a learner of rounds (``cfg.batched()``:
+    ``ppo``), else :func:`make_world`."""
+    return make_batch(cfg) if cfg.batched() else make_world(cfg)
 
 
 def _key(cfg) -> tuple:
@@ -130,9 +132,9 @@ def spaces_of(cfg) -> Spaces:
 
 
 def _as_played(cfg, spaces: Spaces) -> Spaces:
-    """A PettingZoo world's spaces as the run plays it: the ``ppo`` learner's copies end their state
-    with the elapsed fraction (:func:`make_batch`; a VMAS world's state has it already)."""
-    return timed_spaces(spaces) if cfg.learner == "ppo" and kind(cfg.env) != "vmas" else spaces
+    """A PettingZoo world's spaces as the run plays it: a learner of rounds' copies (``ppo``'s) end their
+    state with the elapsed fraction (:func:`make_batch`; a VMAS world's state has it already)."""
+    return timed_spaces(spaces) if cfg.batched() and kind(cfg.env) != "vmas" else spaces
 
 
 def names_of(cfg) -> tuple[str, ...]:

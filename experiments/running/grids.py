@@ -46,6 +46,9 @@ RESILIENCE_TRIM = 1
 ROUND_TIMEOUT = 1.0  # only a silent agent's neighbours wait it out (in one process nobody waits)
 
 
+
+DEFAULT_LEARNER = RunConfig.model_fields["learner"].default  # (a manifest of its runs names no learner)
+
 class ReproduceError(ValueError):
     """Arguments or a directory reproduce cannot use; the message is one line naming the fix."""
 
@@ -266,7 +269,7 @@ class _Navigation:
         )
 
     def describe(self, a: GridArguments) -> dict:
-        extra = {"learner": a.learner, "worlds": a.worlds} if a.learner != "paper" else {}
+        extra = {"learner": a.learner, "worlds": a.worlds} if a.learner != DEFAULT_LEARNER else {}
         extra |= {"attack_alone": True} if a.attack_alone else {}
         extra |= {"shares": list(a.shares)} if a.shares != (sharing.DEFAULT,) else {}
         extra |= {"agent_index": True} if a.agent_index else {}
@@ -275,7 +278,7 @@ class _Navigation:
 
     def flags(self, a: GridArguments) -> str:
         text = "".join(f" --aggregator {g}" for g in a.aggregators) + f" --env {a.env} --agents {a.agents}"
-        if a.learner != "paper":
+        if a.learner != DEFAULT_LEARNER:
             text += f" --learner {a.learner} --worlds {a.worlds}" + "".join(f" --ppo {k}={json.dumps(v)}" for k, v in a.ppo)
         if a.malicious_agent != MALICIOUS_AGENT:
             text += f" --malicious-agent {a.malicious_agent}"
