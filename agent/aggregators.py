@@ -39,8 +39,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from agent.consensus import Params, consensus_average
-from protocol.defence import AGGREGATORS, TRIMMING, Defence  # noqa: F401 - (AGGREGATORS, TRIMMING: importable beside the aggregators they name)
+from consensus_swarm.agent.consensus import Params, consensus_average
+from consensus_swarm.protocol.defence import AGGREGATORS, TRIMMING, Defence  # noqa: F401 - (AGGREGATORS, TRIMMING: importable beside the aggregators they name)
 
 Aggregator = Defence  # the defence under the name of what it chooses: the aggregator and its parameters
 

@@ -18,15 +18,15 @@ import copy
 import numpy as np
 import torch
 
-from agent.behaviours import KINDS, AdversarySettings, adversarial_reward, default_targets, team_reward_of
-from agent.consensus import Params
-from agent.detection import Detection, Suspicion
-from agent.optim import Adam
-from agent.policy import Policy, layers_of
-from agent.rounds import ConsensusRound, SharedNetworks
-from agent.sharing import DEFAULT, indexed, networks
-from environment.world import Spaces
-from protocol.defence import Defence
+from consensus_swarm.agent.behaviours import KINDS, AdversarySettings, adversarial_reward, default_targets, team_reward_of
+from consensus_swarm.agent.consensus import Params
+from consensus_swarm.agent.detection import Detection, Suspicion
+from consensus_swarm.agent.optim import Adam
+from consensus_swarm.agent.policy import Policy, layers_of
+from consensus_swarm.agent.rounds import ConsensusRound, SharedNetworks
+from consensus_swarm.agent.sharing import DEFAULT, indexed, networks
+from consensus_swarm.environment.world import Spaces
+from consensus_swarm.protocol.defence import Defence
 
 AGENT_STREAM = 1  # SeedSequence stream of agents; the environment uses 0
 

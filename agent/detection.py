@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.consensus import Params
+from consensus_swarm.agent.consensus import Params
 
 HUGE = 1e9  # the score of a neighbour apart from others that all agree exactly
 

@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.base import Learner
-from agent.consensus import Params
-from agent.rounds import ConsensusRound
-from environment.driver import Observation
-from environment.rollout import Trajectory
+from consensus_swarm.agent.base import Learner
+from consensus_swarm.agent.consensus import Params
+from consensus_swarm.agent.rounds import ConsensusRound
+from consensus_swarm.environment.driver import Observation
+from consensus_swarm.environment.rollout import Trajectory
 
 
 @dataclass(frozen=True)

@@ -25,14 +25,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import BaseModel
 
-from agent.behaviours import adversary_settings, shared_shapes
-from agent.detection import Detection
-from agent.policy import actor_shapes
-from agent.settings import LearningConfig, PPOConfig
-from environment.world import Spaces
+from consensus_swarm.agent.behaviours import adversary_settings, shared_shapes
+from consensus_swarm.agent.detection import Detection
+from consensus_swarm.agent.policy import actor_shapes
+from consensus_swarm.agent.settings import LearningConfig, PPOConfig
+from consensus_swarm.environment.world import Spaces
 
 if TYPE_CHECKING:  # (the learners import torch: the configuration, which looks them up, does not need it)
-    from agent.base import Learner
+    from consensus_swarm.agent.base import Learner
 
 FACTORY = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 Shapes = dict[str, tuple[int, ...]]
@@ -91,7 +91,7 @@ def _actor_inputs(cfg, spaces: Spaces, agent: int) -> int:
 
 # ------------------------------------------------------------------ paper
 def _paper(cfg, settings: LearningConfig, agent_id: int, common: dict) -> Learner:
-    from agent.paper import PaperLearner
+    from consensus_swarm.agent.paper import PaperLearner
 
     return PaperLearner(agent_id, cfg.agents, settings, **common)
 
@@ -106,8 +106,8 @@ PAPER = LearnerKind(
 
 # -------------------------------------------------------------------- ppo
 def _ppo(cfg, settings: PPOConfig, agent_id: int, common: dict) -> Learner:
-    from agent.ppo import PPOLearner
-    from runtime.threads import single_blas_thread
+    from consensus_swarm.agent.ppo import PPOLearner
+    from consensus_swarm.runtime.threads import single_blas_thread
 
     single_blas_thread()
     return PPOLearner(agent_id, cfg.agents, settings, rounds=cfg.episodes, **common)
@@ -131,7 +131,7 @@ def _ppo_shared(cfg, spaces: Spaces) -> Shapes:
     """Its critic's and reward network's tensors (with ``normalise``, their standardised output's statistics)."""
     import torch
 
-    from agent.ppo import value_net
+    from consensus_swarm.agent.ppo import value_net
 
     net = value_net(spaces.state, cfg.ppo.hidden, cfg.ppo.normalise, torch.Generator())
     return {f"{name}/{k}": tuple(v.shape) for name in ("reward", "critic") for k, v in net.state_dict().items()}
@@ -190,7 +190,7 @@ def make_learner(cfg, weights: np.ndarray, agent_id: int, spaces: Spaces | None 
     sized by its world's ``spaces`` (:func:`environment.registry.spaces_of`)."""
     import torch
 
-    from environment.registry import spaces_of
+    from consensus_swarm.environment.registry import spaces_of
 
     torch.set_num_threads(1)  # same kernels, same float sums, whichever process runs the agent
     common = {"weights": weights, "behaviour": cfg.behaviours()[agent_id], "adversary": adversary_settings(cfg),

@@ -22,14 +22,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from agent.base import Learner
-from agent.behaviours import KINDS
-from agent.networks import mlp
-from agent.optim import Adam
-from agent.rounds import ConsensusRound
-from agent.settings import LearningConfig
-from environment.world import Spaces
-from runtime import watchdog
+from consensus_swarm.agent.base import Learner
+from consensus_swarm.agent.behaviours import KINDS
+from consensus_swarm.agent.networks import mlp
+from consensus_swarm.agent.optim import Adam
+from consensus_swarm.agent.rounds import ConsensusRound
+from consensus_swarm.agent.settings import LearningConfig
+from consensus_swarm.environment.world import Spaces
+from consensus_swarm.runtime import watchdog
 
 
 def epsilon(cfg: LearningConfig, episode: int) -> float:

@@ -45,16 +45,16 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agent.base import AGENT_STREAM, Learner
-from agent.behaviours import KINDS
-from agent.networks import get_params
-from agent.optim import Adam
-from agent.policy import BatchPolicy
-from agent.rounds import ConsensusRound
-from agent.settings import PPOConfig
-from environment.batch import BatchTrajectory
-from environment.world import Spaces
-from runtime import watchdog
+from consensus_swarm.agent.base import AGENT_STREAM, Learner
+from consensus_swarm.agent.behaviours import KINDS
+from consensus_swarm.agent.networks import get_params
+from consensus_swarm.agent.optim import Adam
+from consensus_swarm.agent.policy import BatchPolicy
+from consensus_swarm.agent.rounds import ConsensusRound
+from consensus_swarm.agent.settings import PPOConfig
+from consensus_swarm.environment.batch import BatchTrajectory
+from consensus_swarm.environment.world import Spaces
+from consensus_swarm.runtime import watchdog
 
 ADAM_EPS = 1e-5  # CleanRL's (and the 37 details', no. 3)
 LOG_2PI = math.log(2 * math.pi)

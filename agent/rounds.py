@@ -16,12 +16,12 @@ from collections.abc import Generator
 import numpy as np
 import torch
 
-from agent.aggregators import aggregate
-from agent.behaviours import KINDS, applies_consensus
-from agent.consensus import Params
-from agent.detection import scores
-from agent.networks import get_params, set_params
-from topologies.weights import neighbours
+from consensus_swarm.agent.aggregators import aggregate
+from consensus_swarm.agent.behaviours import KINDS, applies_consensus
+from consensus_swarm.agent.consensus import Params
+from consensus_swarm.agent.detection import scores
+from consensus_swarm.agent.networks import get_params, set_params
+from consensus_swarm.topologies.weights import neighbours
 
 ConsensusRound = Generator[Params, dict[int, Params], None]
 

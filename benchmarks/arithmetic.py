@@ -86,7 +86,7 @@ def one(name: str, arithmetic: str, env: dict[str, str], tmp: Path) -> tuple[str
     out = tmp / name
     args = [str(ring) if a == "RING4" else a for a in RUNS[name]]
     started = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "swarm", "run", "--transport", "inproc", "--no-progress",
+    proc = subprocess.run([sys.executable, "-m", "consensus_swarm", "run", "--transport", "inproc", "--no-progress",
                            "--save-trajectories", "--arithmetic", arithmetic, "--out", str(out), *args],
                           capture_output=True, text=True, env=env)
     if proc.returncode != 0:
@@ -112,7 +112,7 @@ def cost_by_pin(repeats: int, env: dict[str, str]) -> dict:
         for r in range(repeats):
             for name, pins in PIN_GROUPS.items():
                 started = time.monotonic()
-                subprocess.run([sys.executable, "-m", "swarm", "run", "--transport", "inproc", "--no-progress",
+                subprocess.run([sys.executable, "-m", "consensus_swarm", "run", "--transport", "inproc", "--no-progress",
                                 "--arithmetic", "native", *COST_RUN, "--out", f"{tmp}/{name}-{r}"],
                                check=True, capture_output=True, env={**env, **pins})
                 times[name].append(time.monotonic() - started)

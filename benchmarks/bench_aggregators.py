@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from agent.aggregators import Aggregator, aggregate
-from agent.behaviours import shared_shapes
-from agent.detection import scores
-from topologies import complete
+from consensus_swarm.agent.aggregators import Aggregator, aggregate
+from consensus_swarm.agent.behaviours import shared_shapes
+from consensus_swarm.agent.detection import scores
+from consensus_swarm.topologies import complete
 
 
 def main() -> None:

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
 
 
 def bench(schedule: str, episodes: int, steps: int, agents: int) -> None:

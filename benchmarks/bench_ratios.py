@@ -52,7 +52,7 @@ SETTINGS: dict[str, list[str]] = {
 
 def timed(python: str, args: list[str], out: Path, cwd: Path | None = None) -> float:
     started = time.monotonic()
-    proc = subprocess.run([python, "-m", "swarm", "run", "--out", str(out), "--no-progress", "--seed", "1", *args],
+    proc = subprocess.run([python, "-m", "consensus_swarm", "run", "--out", str(out), "--no-progress", "--seed", "1", *args],
                           capture_output=True, text=True, cwd=cwd)
     if proc.returncode != 0:
         raise SystemExit(f"swarm run {' '.join(args)} failed: {proc.stderr.strip()[-300:]}")

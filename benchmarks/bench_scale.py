@@ -33,7 +33,7 @@ from pathlib import Path
 
 from floor import floor
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "consensus_swarm"]
 
 
 def grid_for(n: int) -> int:

@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
-from coordinator.outputs import RunWriter
-from coordinator.swarm import SwarmRunner
-from protocol.bus import free_port, zenoh_config
-from runtime.stats import memory_usage
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.coordinator.outputs import RunWriter
+from consensus_swarm.coordinator.swarm import SwarmRunner
+from consensus_swarm.protocol.bus import free_port, zenoh_config
+from consensus_swarm.runtime.stats import memory_usage
 
 
 def timed_run(cfg: RunConfig, out: Path) -> dict:
@@ -62,7 +62,7 @@ def ping_pong(n: int = 2000, via_router: bool = False) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = None
     if via_router:
-        router = subprocess.Popen([sys.executable, "-m", "swarm", "router", "--listen", endpoint],
+        router = subprocess.Popen([sys.executable, "-m", "consensus_swarm", "router", "--listen", endpoint],
                                   stdout=subprocess.DEVNULL)
         time.sleep(2.0)
     mode = "client" if via_router else "peer"
@@ -105,9 +105,9 @@ def frame_costs(n: int = 5000, agents: int = 5) -> dict:
     import os
     import timeit
 
-    from protocol.auth import Credentials, Sealer
-    from protocol.keys import Keys
-    from protocol.messages import Action, State
+    from consensus_swarm.protocol.auth import Credentials, Sealer
+    from consensus_swarm.protocol.keys import Keys
+    from consensus_swarm.protocol.messages import Action, State
 
     secret, keys = os.urandom(32), Keys("bench")
     env, agent, other = (Sealer(Credentials.issue(secret, "bench", role, agents)) for role in ("env", "agent/1", "agent/0"))

@@ -36,7 +36,7 @@ import numpy as np
 def _session(listen: list[str], connect: list[str], mode: str = "peer"):
     import zenoh
 
-    from protocol.session import zenoh_config
+    from consensus_swarm.protocol.session import zenoh_config
 
     return zenoh.open(zenoh_config(listen=listen, connect=connect, mode=mode))
 
@@ -44,7 +44,7 @@ def _session(listen: list[str], connect: list[str], mode: str = "peer"):
 def star(n: int) -> bool:
     """Link as the swarm does at this N (``swarm run --links auto``): a mesh of peers, or a star of
     clients around the environment as a router."""
-    from config.deployment import STAR_ABOVE
+    from consensus_swarm.config.deployment import STAR_ABOVE
 
     return n > STAR_ABOVE
 
@@ -56,7 +56,7 @@ class _Unsealed:
     """The lockstep layout without tags: packs and parses as the sealer does, checks no tag."""
 
     def __init__(self, role: str) -> None:
-        from protocol import lockstep
+        from consensus_swarm.protocol import lockstep
 
         self.lockstep, self.code = lockstep, lockstep.code(role)
 
@@ -70,7 +70,7 @@ class _Unsealed:
 
 
 def _sealer(role: str, n: int, layout: str = "lockstep"):
-    from protocol.auth import Credentials, Sealer
+    from consensus_swarm.protocol.auth import Credentials, Sealer
 
     if layout == "unsealed":
         return _Unsealed(role)
@@ -80,8 +80,8 @@ def _sealer(role: str, n: int, layout: str = "lockstep"):
 def agent(i: int, n: int, endpoint: str, sealed: bool, layout: str = "lockstep") -> None:
     import zenoh
 
-    from protocol.keys import Keys
-    from protocol.messages import Action, State
+    from consensus_swarm.protocol.keys import Keys
+    from consensus_swarm.protocol.messages import Action, State
 
     keys = Keys(RUN)
     sealer = _sealer(f"agent/{i}", n, layout) if sealed else None
@@ -112,9 +112,9 @@ def floor(n: int, steps: int = 1000, warmup: int = 50, sealed: bool = False, lay
     ``sealed``: with this project's sealed, validated messages (of ``layout``)."""
     import zenoh
 
-    from protocol.keys import Keys
-    from protocol.messages import Action, State
-    from protocol.session import free_port
+    from consensus_swarm.protocol.keys import Keys
+    from consensus_swarm.protocol.messages import Action, State
+    from consensus_swarm.protocol.session import free_port
 
     keys = Keys(RUN)
     sealer = _sealer("env", n, layout) if sealed else None

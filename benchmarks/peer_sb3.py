@@ -7,13 +7,13 @@ The code, and what it measures, is :mod:`experiments.evaluation.sb3_peer`'s.
 
 from __future__ import annotations
 
-from runtime.arithmetic import pin_from_environment
+from consensus_swarm.runtime.arithmetic import pin_from_environment
 
 pin_from_environment()  # before numpy and torch: the arithmetic a swarm run computes with (runtime/arithmetic.py)
 
 import sys
 
-from experiments.evaluation.sb3_peer import main
+from consensus_swarm.experiments.evaluation.sb3_peer import main
 
 if __name__ == "__main__":
     sys.exit(main())

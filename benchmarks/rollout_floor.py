@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.policy import Policy, forward, softmax
-from environment.grid import GridWorld, move, observe
-from environment.rollout import RolloutActor, rollout
+from consensus_swarm.agent.policy import Policy, forward, softmax
+from consensus_swarm.environment.grid import GridWorld, move, observe
+from consensus_swarm.environment.rollout import RolloutActor, rollout
 
 
 def actors(n: int, hidden: int = 30, seed: int = 0) -> list[list[tuple[np.ndarray, np.ndarray]]]:

@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "consensus_swarm"]
 
 WATCH = """() => {
   window.bench = { handled: null, acked: null };

@@ -31,7 +31,7 @@ import time
 import urllib.request
 from pathlib import Path
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "consensus_swarm"]
 
 
 def follower(url: str, arrivals: dict, stop: threading.Event) -> None:

@@ -16,10 +16,10 @@ The names below are importable from ``config`` itself, so that code using a conf
 not know which module defines each.
 """
 
-from agent.settings import LearningConfig, PPOConfig
-from config.changes import Change, InlineTopology, check_aggregator, inline, topology_spec
-from config.files import ConfigError, check_endpoint, describe_validation_error, load_config_file
-from config.run import (
+from consensus_swarm.agent.settings import LearningConfig, PPOConfig
+from consensus_swarm.config.changes import Change, InlineTopology, check_aggregator, inline, topology_spec
+from consensus_swarm.config.files import ConfigError, check_endpoint, describe_validation_error, load_config_file
+from consensus_swarm.config.run import (
     EPISODE_FRAME_BYTES_PER_AGENT_STEP,
     EPISODE_FRAME_OVERHEAD,
     GRID_FIELDS,

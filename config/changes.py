@@ -7,9 +7,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from agent.behaviours import BEHAVIOURS, canonical, parse_agent
-from protocol.defence import AggregatorName, Clip, Defence, Trim
-from topologies import Topology, TopologyError, complete, load_topology, validate
+from consensus_swarm.agent.behaviours import BEHAVIOURS, canonical, parse_agent
+from consensus_swarm.protocol.defence import AggregatorName, Clip, Defence, Trim
+from consensus_swarm.topologies import Topology, TopologyError, complete, load_topology, validate
 
 Behaviour = Literal[BEHAVIOURS]  # type: ignore[valid-type]  # agent.behaviours.KINDS
 RolloutName = Literal["environment", "lockstep"]

@@ -13,7 +13,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from config import ConfigError, check_endpoint, describe_validation_error
+from consensus_swarm.config import ConfigError, check_endpoint, describe_validation_error
 
 RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import yaml
 from pydantic import ValidationError
 
-from topologies import describe_yaml_error
+from consensus_swarm.topologies import describe_yaml_error
 
 
 class ConfigError(ValueError):

@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from config import Change, InlineTopology, RunConfig, check_aggregator, inline, topology_spec
-from protocol.defence import Defence
-from topologies import Topology, component
-from topologies.weights import metropolis_weights
+from consensus_swarm.config import Change, InlineTopology, RunConfig, check_aggregator, inline, topology_spec
+from consensus_swarm.protocol.defence import Defence
+from consensus_swarm.topologies import Topology, component
+from consensus_swarm.topologies.weights import metropolis_weights
 
 
 @dataclass

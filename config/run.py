@@ -13,20 +13,20 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from agent import sharing
-from agent.behaviours import ADVERSARIES, DEFAULT_ADVERSARY, check_faulty_params, parse_malicious
-from agent.learners import LEARNERS, LearnerKind, learner_help, learner_kind, names_where
-from agent.settings import LearningConfig, PPOConfig
-from config.changes import Change, InlineTopology, check_aggregator, inline, topology_spec
-from config.files import ConfigError, check_endpoint, describe_validation_error, load_config_file
-from environment.registry import check, kind, spaces_of
-from environment.rewards import REWARDS
-from protocol.defence import AGGREGATOR_HELP, CLIP_HELP, TRIM_HELP, AggregatorName, Clip, Defence, Trim
-from protocol.messages import MAX_FRAME
-from runtime.arithmetic import Arithmetic
-from topologies import Topology, TopologyError
-from topologies.robustness import max_trim
-from topologies.weights import neighbours
+from consensus_swarm.agent import sharing
+from consensus_swarm.agent.behaviours import ADVERSARIES, DEFAULT_ADVERSARY, check_faulty_params, parse_malicious
+from consensus_swarm.agent.learners import LEARNERS, LearnerKind, learner_help, learner_kind, names_where
+from consensus_swarm.agent.settings import LearningConfig, PPOConfig
+from consensus_swarm.config.changes import Change, InlineTopology, check_aggregator, inline, topology_spec
+from consensus_swarm.config.files import ConfigError, check_endpoint, describe_validation_error, load_config_file
+from consensus_swarm.environment.registry import check, kind, spaces_of
+from consensus_swarm.environment.rewards import REWARDS
+from consensus_swarm.protocol.defence import AGGREGATOR_HELP, CLIP_HELP, TRIM_HELP, AggregatorName, Clip, Defence, Trim
+from consensus_swarm.protocol.messages import MAX_FRAME
+from consensus_swarm.runtime.arithmetic import Arithmetic
+from consensus_swarm.topologies import Topology, TopologyError
+from consensus_swarm.topologies.robustness import max_trim
+from consensus_swarm.topologies.weights import neighbours
 
 EpisodeEnd = Literal["fixed", "consensus"]
 RewardName = Literal[tuple(REWARDS)]  # type: ignore[valid-type]  # environment.rewards.REWARDS

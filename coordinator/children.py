@@ -14,9 +14,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from runtime import roles
-from runtime.lifecycle import parent_death_env
-from runtime.waits import Deadline
+from consensus_swarm.runtime import roles
+from consensus_swarm.runtime.lifecycle import parent_death_env
+from consensus_swarm.runtime.waits import Deadline
 
 
 class SwarmError(RuntimeError):
@@ -37,7 +37,7 @@ def swarm_command() -> list[str]:
     if script.exists():
         return [sys.executable, str(script)]
     found = shutil.which("swarm")
-    return [sys.executable, found] if found else [sys.executable, "-m", "swarm"]
+    return [sys.executable, found] if found else [sys.executable, "-m", "consensus_swarm"]
 
 
 def child_env(parent_death: signal.Signals = signal.SIGKILL) -> dict[str, str]:

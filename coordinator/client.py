@@ -17,14 +17,14 @@ from typing import Optional
 
 import zenoh
 
-from protocol.auth import Credentials, Sealer, SecretError
-from protocol.bus import BusAccess
-from protocol.defence import Defence
-from protocol.keys import Keys
-from protocol.messages import Command
-from protocol.session import ask
-from runtime.lifecycle import is_zombie, start_ticks
-from runtime.waits import wait_until
+from consensus_swarm.protocol.auth import Credentials, Sealer, SecretError
+from consensus_swarm.protocol.bus import BusAccess
+from consensus_swarm.protocol.defence import Defence
+from consensus_swarm.protocol.keys import Keys
+from consensus_swarm.protocol.messages import Command
+from consensus_swarm.protocol.session import ask
+from consensus_swarm.runtime.lifecycle import is_zombie, start_ticks
+from consensus_swarm.runtime.waits import wait_until
 
 
 class ControlError(RuntimeError):
@@ -227,8 +227,8 @@ def _takes_effect(data: dict) -> str:
 def inject_behaviour(run: Path, agent_id: int, behaviour: str, at_episode: Optional[int] = None,
                      credentials: Optional[Path] = None, connection: Optional[Connection] = None) -> str:
     """``swarm inject``: the line it prints; raises :class:`Refused`."""
-    from agent.behaviours import canonical
-    from coordinator.commands import requester
+    from consensus_swarm.agent.behaviours import canonical
+    from consensus_swarm.coordinator.commands import requester
 
     try:
         behaviour = canonical(behaviour)
@@ -247,8 +247,8 @@ def change_aggregator(run: Path, aggregator: str | None, trim: Optional[int] = N
     named by its option of ``swarm defend`` (:data:`DEFEND_OPTIONS`)."""
     from pydantic import ValidationError
 
-    from config import describe_validation_error
-    from coordinator.commands import requester
+    from consensus_swarm.config import describe_validation_error
+    from consensus_swarm.coordinator.commands import requester
 
     if aggregator is None:
         raise Refused("Missing option '--aggregator'")
@@ -264,7 +264,7 @@ def change_aggregator(run: Path, aggregator: str | None, trim: Optional[int] = N
 def switch_rollout(run: Path, mode: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None,
                    connection: Optional[Connection] = None) -> str:
     """``swarm rollout``: the line it prints; raises :class:`Refused`."""
-    from coordinator.commands import requester
+    from consensus_swarm.coordinator.commands import requester
 
     if mode not in ("environment", "lockstep"):
         raise Refused(f"--mode: unknown rollout {mode!r}; choose environment or lockstep")
@@ -277,9 +277,9 @@ def switch_rollout(run: Path, mode: str, at_episode: Optional[int] = None, crede
 def apply_topology(run: Path, file: str, at_episode: Optional[int] = None, credentials: Optional[Path] = None,
                    connection: Optional[Connection] = None) -> str:
     """``swarm topology apply``: the line it prints; raises :class:`Refused`."""
-    from config import ConfigError, load_config_file
-    from coordinator.commands import requester
-    from topologies import TopologyError, load_topology
+    from consensus_swarm.config import ConfigError, load_config_file
+    from consensus_swarm.coordinator.commands import requester
+    from consensus_swarm.topologies import TopologyError, load_topology
 
     try:
         run_info(run)

@@ -12,10 +12,10 @@ import os
 import socket
 import time
 
-from agent import sharing
-from config import Change, InlineTopology
-from protocol.messages import Command, Join, Message, Reply
-from topologies import TopologyError
+from consensus_swarm.agent import sharing
+from consensus_swarm.config import Change, InlineTopology
+from consensus_swarm.protocol.messages import Command, Join, Message, Reply
+from consensus_swarm.topologies import TopologyError
 
 COMMAND_WINDOW_NS = 60 * 10**9  # commands older (or newer) than this are replays (or forgeries)
 

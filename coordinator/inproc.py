@@ -15,17 +15,17 @@ from collections.abc import Callable
 
 import numpy as np
 
-from agent.driver import Act, AgentEpisode, Publish, learn, play
-from agent.learners import make_learner
-from config import RunConfig
-from config.plan import Plan
-from coordinator.results import EpisodeResult, after_episode, episode_result
-from environment.batch import batch_rollout
-from environment.driver import finish, serve
-from environment.registry import play_world, spaces_of
-from environment.rollout import RolloutActor, rollout
-from protocol.messages import AgentReport
-from topologies.weights import neighbours
+from consensus_swarm.agent.driver import Act, AgentEpisode, Publish, learn, play
+from consensus_swarm.agent.learners import make_learner
+from consensus_swarm.config import RunConfig
+from consensus_swarm.config.plan import Plan
+from consensus_swarm.coordinator.results import EpisodeResult, after_episode, episode_result
+from consensus_swarm.environment.batch import batch_rollout
+from consensus_swarm.environment.driver import finish, serve
+from consensus_swarm.environment.registry import play_world, spaces_of
+from consensus_swarm.environment.rollout import RolloutActor, rollout
+from consensus_swarm.protocol.messages import AgentReport
+from consensus_swarm.topologies.weights import neighbours
 
 
 def _advance(episode: AgentEpisode, message) -> object:

@@ -12,13 +12,15 @@ import csv
 import json
 import os
 import shutil
+import threading
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
-from runtime.arithmetic import describe as describe_arithmetic
-from runtime.files import atomic_write
-from runtime.lifecycle import interrupt_deferred
+from consensus_swarm.runtime.arithmetic import describe as describe_arithmetic
+from consensus_swarm.runtime.files import atomic_write
+from consensus_swarm.runtime.lifecycle import interrupt_deferred
 
 EPISODE_COLUMNS = [  # of a run on the grid: its measures (environment.grid.GRID_MEASURES) after terminated
     "episode",
@@ -67,7 +69,7 @@ def summarise(rows: list[dict], n_agents: int, wall_time: float, measures=None) 
     measures (``measures``: :class:`environment.world.Measure`; default the grid's, whose
     reward-independent measures these are)."""
     if measures is None:
-        from environment.grid import GRID_MEASURES
+        from consensus_swarm.environment.grid import GRID_MEASURES
 
         measures = GRID_MEASURES
     means = [m.name for m in measures if m.per_agent]
@@ -255,7 +257,7 @@ class RunWriter:
         self, out: Path, config_yaml: str, *, n_agents: int, max_steps: int, save_trajectories: bool,
         resume_at: int | None = None, measures=None, names: tuple[str, ...] = (),
     ):
-        from environment.grid import GRID_MEASURES
+        from consensus_swarm.environment.grid import GRID_MEASURES
 
         self.measures = GRID_MEASURES if measures is None else tuple(measures)
         self.out = Path(out)
@@ -364,3 +366,17 @@ class RunWriter:
         self._consensus.close()
         self._training.close()
         self._suspicion.close()
+
+
+class EventLog:
+    """``events.jsonl``: one JSON object per line (time, episode, round, event, details)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = threading.Lock()
+
+    def __call__(self, event: str, **details) -> dict:
+        record = {"time": datetime.now(timezone.utc).isoformat(timespec="milliseconds"), "event": event, **details}
+        with self._lock, open(self.path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+        return record

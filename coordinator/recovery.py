@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import subprocess
 
-from coordinator.children import ChildLost, SwarmError
-from protocol.bus import Bus, BusTimeout, RunStopped
-from protocol.messages import Control, Release
-from runtime import roles
+from consensus_swarm.coordinator.children import ChildLost, SwarmError
+from consensus_swarm.protocol.bus import Bus, BusTimeout, RunStopped
+from consensus_swarm.protocol.messages import Control, Release
+from consensus_swarm.runtime import roles
 
 MAX_RECOVERIES = 10  # faults at one episode before the run gives up; faults spread over a run are not limited
 

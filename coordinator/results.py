@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.consensus import consensus_measures
-from config import Change
-from environment.metrics import episode_rows
-from protocol.messages import AgentReport
+from consensus_swarm.agent.consensus import consensus_measures
+from consensus_swarm.config import Change
+from consensus_swarm.environment.metrics import episode_rows
+from consensus_swarm.protocol.messages import AgentReport
 
 TRAINING_MEASURES = ("reward_loss", "critic_loss", "actor_loss", "entropy")
 

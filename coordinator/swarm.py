@@ -24,47 +24,44 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 import zenoh
 
-from agent import sharing
-from agent.behaviours import KINDS
-from config import RunConfig
-from config.deployment import STAR_ABOVE, Deployment
-from config.plan import Plan
-from coordinator.children import Child, ChildLost, SwarmError, child_env, launch, stop, swarm_command
-from coordinator.commands import CommandHandling, describe, requester
-from coordinator.recovery import Recovery
-from coordinator.results import EpisodeResult, after_episode, episode_result
-from environment.registry import measures_of, spaces_of
-from protocol.auth import Credentials, SecretError, load_secret, new_secret
-from protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
-from protocol.messages import AgentReport, Command, Control, EpisodeData, Hello, Join, Message, Phase, ProtocolError, Release
-from runtime import checkpoint, roles
-from runtime.files import atomic_write
-from runtime.forkserver import ForkServer, ForkServerGone
-from runtime.lifecycle import become_subreaper, start_ticks
-from runtime.stats import write_stats
-from runtime.waits import Deadline
+from consensus_swarm.agent import sharing
+from consensus_swarm.agent.behaviours import KINDS
+from consensus_swarm.config import RunConfig
+from consensus_swarm.config.deployment import STAR_ABOVE, Deployment
+from consensus_swarm.config.plan import Plan
+from consensus_swarm.coordinator.children import Child, ChildLost, SwarmError, child_env, launch, stop, swarm_command
+from consensus_swarm.coordinator.commands import CommandHandling, describe, requester
+from consensus_swarm.coordinator.outputs import EventLog
+from consensus_swarm.coordinator.recovery import Recovery
+from consensus_swarm.coordinator.results import EpisodeResult, after_episode, episode_result
+from consensus_swarm.environment.registry import measures_of, spaces_of
+from consensus_swarm.protocol.auth import Credentials, SecretError, load_secret, new_secret
+from consensus_swarm.protocol.bus import Bus, BusAccess, BusTimeout, RunStopped, free_port
+from consensus_swarm.protocol.messages import (
+    AgentReport,
+    Command,
+    Control,
+    EpisodeData,
+    Hello,
+    Join,
+    Message,
+    Phase,
+    ProtocolError,
+    Release,
+)
+from consensus_swarm.runtime import checkpoint, roles
+from consensus_swarm.runtime.files import atomic_write
+from consensus_swarm.runtime.forkserver import ForkServer, ForkServerGone
+from consensus_swarm.runtime.lifecycle import become_subreaper, start_ticks
+from consensus_swarm.runtime.stats import write_stats
+from consensus_swarm.runtime.waits import Deadline
 
 FAILURE_REPORT_SECONDS = 3.0  # how long a child that exited with an error is given to say why
-
-
-class EventLog:
-    """``events.jsonl``: one JSON object per line (time, episode, round, event, details)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._lock = threading.Lock()
-
-    def __call__(self, event: str, **details) -> dict:
-        record = {"time": datetime.now(timezone.utc).isoformat(timespec="milliseconds"), "event": event, **details}
-        with self._lock, open(self.path, "a") as f:
-            f.write(json.dumps(record) + "\n")
-        return record
 
 
 @dataclass

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator.results import TRAINING_MEASURES, EpisodeResult
+from consensus_swarm.coordinator.results import TRAINING_MEASURES, EpisodeResult
 
 
 class TensorBoardError(RuntimeError):

@@ -10,7 +10,7 @@
   (:mod:`environment.driver`), and what it leaves behind (:mod:`environment.metrics`).
 """
 
-from environment.grid import GridWorld, StepResult, manhattan_distance, observe
-from environment.rewards import REWARDS, make_reward
+from consensus_swarm.environment.grid import GridWorld, StepResult, manhattan_distance, observe
+from consensus_swarm.environment.rewards import REWARDS, make_reward
 
 __all__ = ["GridWorld", "StepResult", "manhattan_distance", "observe", "REWARDS", "make_reward"]

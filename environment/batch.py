@@ -24,9 +24,9 @@ from typing import Protocol
 
 import numpy as np
 
-from environment.parallel_world import ENV_STREAM, EnvError
-from environment.world import Spaces, World
-from runtime import watchdog
+from consensus_swarm.environment.parallel_world import ENV_STREAM, EnvError
+from consensus_swarm.environment.world import Spaces, World
+from consensus_swarm.runtime import watchdog
 
 
 def copy_seed(seed: int, episode: int, copy: int) -> int:

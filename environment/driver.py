@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from environment.metrics import EpisodeRecord
-from environment.world import World
+from consensus_swarm.environment.metrics import EpisodeRecord
+from consensus_swarm.environment.world import World
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from environment.rewards import RewardFn, make_reward
-from environment.world import Measure, Spaces
+from consensus_swarm.environment.rewards import RewardFn, make_reward
+from consensus_swarm.environment.world import Measure, Spaces
 
 LEFT, DOWN, RIGHT, UP, STAY = 0, 1, 2, 3, 4
 ACTION_NAMES = ("LEFT", "DOWN", "RIGHT", "UP", "STAY")

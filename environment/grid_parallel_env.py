@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from environment.grid import N_ACTIONS, GridWorld, observation_scale
+from consensus_swarm.environment.grid import N_ACTIONS, GridWorld, observation_scale
 
 
 class GridWorldParallelEnv(ParallelEnv):

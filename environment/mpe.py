@@ -29,8 +29,8 @@ import numpy as np
 from gymnasium import spaces as gym_spaces
 from pettingzoo import ParallelEnv
 
-from environment.parallel_world import EnvError, ParallelWorld
-from environment.world import Measure
+from consensus_swarm.environment.parallel_world import EnvError, ParallelWorld
+from consensus_swarm.environment.world import Measure
 
 SPREAD_MEASURES = (
     Measure("landmark_distance", float, per_agent=False,

@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
+from consensus_swarm.environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
 
 ENV_STREAM = 0  # SeedSequence stream of the environment, as the grid's (agents use 1)
 

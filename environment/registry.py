@@ -21,10 +21,10 @@ import re
 
 import numpy as np
 
-from environment.batch import BatchWorld, Copies
-from environment.parallel_world import ENV_STREAM, EnvError, ParallelWorld, checked, random_actions, timed_spaces
-from environment.world import Measure, Spaces, World
-from runtime.threads import single_blas_thread
+from consensus_swarm.environment.batch import BatchWorld, Copies
+from consensus_swarm.environment.parallel_world import ENV_STREAM, EnvError, ParallelWorld, checked, random_actions, timed_spaces
+from consensus_swarm.environment.world import Measure, Spaces, World
+from consensus_swarm.runtime.threads import single_blas_thread
 
 FACTORY = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 
@@ -59,7 +59,7 @@ def _make(cfg, timed: bool = False):
     """``(name, make env, wrap env -> world)`` of a run's PettingZoo world (``timed``: its state
     ends with the episode's elapsed fraction, as the ``ppo`` learner's copies have it)."""
     if kind(cfg.env) == "mpe":
-        from environment import mpe
+        from consensus_swarm.environment import mpe
 
         name = cfg.env[4:]
         options = {"continuous_actions": cfg.continuous_actions, **cfg.env_options}
@@ -72,7 +72,7 @@ def _make(cfg, timed: bool = False):
 def make_world(cfg) -> World:
     """The world of a run (``cfg`` a ``config.RunConfig``) for a learner of one world per episode, seeded from the run's seed."""
     if cfg.env == "grid":
-        from environment.grid import make_world as grid
+        from consensus_swarm.environment.grid import make_world as grid
 
         return grid(cfg)
     _, make, wrap = _make(cfg)
@@ -80,7 +80,7 @@ def make_world(cfg) -> World:
 
 
 def _vmas(cfg, copies: int):
-    from environment.vmas import VmasWorld
+    from consensus_swarm.environment.vmas import VmasWorld
 
     return VmasWorld(cfg.env[5:], copies=copies, seed=cfg.seed, max_steps=cfg.steps, agents=cfg.agents,
                      continuous=cfg.continuous_actions, options=dict(cfg.env_options))
@@ -92,7 +92,7 @@ def make_batch(cfg) -> BatchWorld:
     if kind(cfg.env) == "vmas":
         return _vmas(cfg, cfg.worlds)
     if cfg.env == "grid":
-        from environment.grid import make_world as grid
+        from consensus_swarm.environment.grid import make_world as grid
 
         return Copies([grid(cfg) for _ in range(cfg.worlds)], cfg.seed)
     _, make, wrap = _make(cfg, timed=True)  # (the time in the state: docs/algorithm.md)
@@ -125,7 +125,7 @@ def _spaces(key: tuple, cfg) -> Spaces:
 def spaces_of(cfg) -> Spaces:
     """The sizes the run's world gives its agents' networks (an env is made once per process to read them)."""
     if cfg.env == "grid":
-        from environment.grid import N_ACTIONS
+        from consensus_swarm.environment.grid import N_ACTIONS
 
         return Spaces(agents=cfg.agents, actions=N_ACTIONS, observation=cfg.agents, state=cfg.agents, shared=True)
     return _as_played(cfg, _spaces(_key(cfg), cfg))
@@ -149,15 +149,15 @@ def names_of(cfg) -> tuple[str, ...]:
 def measures_of(cfg) -> tuple[Measure, ...]:
     """The world's own measures: the columns of ``episodes.csv`` besides reward, steps, terminated."""
     if cfg.env == "grid":
-        from environment.grid import GRID_MEASURES
+        from consensus_swarm.environment.grid import GRID_MEASURES
 
         return GRID_MEASURES
     if kind(cfg.env) == "mpe":
-        from environment.mpe import measures
+        from consensus_swarm.environment.mpe import measures
 
         return measures(cfg.env[4:])
     if kind(cfg.env) == "vmas":
-        from environment.vmas import measures as vmas_measures
+        from consensus_swarm.environment.vmas import measures as vmas_measures
 
         return vmas_measures(cfg.env[5:])
     return ()

@@ -18,9 +18,9 @@ from typing import Protocol
 
 import numpy as np
 
-from environment.driver import finish, serve
-from environment.world import World
-from runtime import watchdog
+from consensus_swarm.environment.driver import finish, serve
+from consensus_swarm.environment.world import World
+from consensus_swarm.runtime import watchdog
 
 
 class Policy(Protocol):

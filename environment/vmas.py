@@ -37,10 +37,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from environment.batch import BatchStep, own_actions, step_rewards
-from environment.mpe import GOAL_SCENARIOS, goal_measures
-from environment.parallel_world import ENV_STREAM, EnvError, agent_count_error
-from environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
+from consensus_swarm.environment.batch import BatchStep, own_actions, step_rewards
+from consensus_swarm.environment.mpe import GOAL_SCENARIOS, goal_measures
+from consensus_swarm.environment.parallel_world import ENV_STREAM, EnvError, agent_count_error
+from consensus_swarm.environment.world import AgentSpace, Measure, Spaces, episode_seed, joint_space
 
 SPREAD_MEASURES = (
     Measure("landmark_distance", float, per_agent=False,
@@ -88,7 +88,7 @@ def _takes_n_agents(name: str) -> bool:
 def _scenario(name: str):
     """What VMAS is asked to make for ``vmas:NAME``: its own scenario, but simple_speaker_listener's
     and simple_reference's with goals of their own in every copy (:mod:`environment.vmas_goals`)."""
-    from environment import vmas_goals
+    from consensus_swarm.environment import vmas_goals
 
     return vmas_goals.SCENARIOS[name]() if name in vmas_goals.SCENARIOS else name
 

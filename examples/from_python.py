@@ -1,6 +1,6 @@
 """The tool from Python, as in a notebook: two runs, one of them with a byzantine agent, compared.
 
-``swarm.api.run`` takes a configuration (a dict of config.yaml's fields, a YAML file or a
+``consensus_swarm.swarm.api.run`` takes a configuration (a dict of config.yaml's fields, a YAML file or a
 ``RunConfig``) and a run directory, runs it as ``swarm run`` does (the same checks, the same
 runner, the same files and numbers) and returns what it wrote: ``directory``, ``config``,
 ``summary`` (summary.json), ``episodes`` (episodes.csv's rows) and ``table(name)`` for any of its
@@ -8,7 +8,7 @@ CSV files as a pandas DataFrame.
 
     python examples/from_python.py [--episodes 10] [--out runs/from-python]
 
-Import ``swarm.api`` before torch or numpy: it pins the arithmetic they compute with
+Import ``consensus_swarm.swarm.api`` before torch or numpy: it pins the arithmetic they compute with
 (docs/algorithm.md, "Same numbers where"); in a notebook, make it the first import of the kernel.
 """
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import swarm.api as api  # before anything that imports torch or numpy (argparse and pathlib do not): see above
+import consensus_swarm.swarm.api as api  # before anything that imports torch or numpy (argparse and pathlib do not): see above
 
 
 def main() -> None:

@@ -17,21 +17,21 @@ from pathlib import Path
 
 import torch
 
-from agent import sharing
-from agent.base import Learner
-from agent.behaviours import KINDS
-from agent.consensus import Params
-from agent.driver import Act, learn, play
-from agent.learners import make_learner
-from agent.policy import rng_state, set_rng_state
-from config import RunConfig
-from environment.batch import BatchTrajectory
-from environment.driver import Observation
-from environment.registry import spaces_of
-from environment.rollout import Trajectory
-from protocol.bus import Bus, BusAccess
-from protocol.membership import episode_loop, join_run, take_part
-from protocol.messages import (
+from consensus_swarm.agent import sharing
+from consensus_swarm.agent.base import Learner
+from consensus_swarm.agent.behaviours import KINDS
+from consensus_swarm.agent.consensus import Params
+from consensus_swarm.agent.driver import Act, learn, play
+from consensus_swarm.agent.learners import make_learner
+from consensus_swarm.agent.policy import rng_state, set_rng_state
+from consensus_swarm.config import RunConfig
+from consensus_swarm.environment.batch import BatchTrajectory
+from consensus_swarm.environment.driver import Observation
+from consensus_swarm.environment.registry import spaces_of
+from consensus_swarm.environment.rollout import Trajectory
+from consensus_swarm.protocol.bus import Bus, BusAccess
+from consensus_swarm.protocol.membership import episode_loop, join_run, take_part
+from consensus_swarm.protocol.messages import (
     Action,
     Actor,
     AgentReport,
@@ -45,10 +45,10 @@ from protocol.messages import (
     Release,
     State,
 )
-from runtime import checkpoint, roles
-from runtime.errors import first_line
-from runtime.stats import latency_summary, write_stats
-from topologies.weights import metropolis_weights, neighbours
+from consensus_swarm.runtime import checkpoint, roles
+from consensus_swarm.runtime.errors import first_line
+from consensus_swarm.runtime.stats import latency_summary, write_stats
+from consensus_swarm.topologies.weights import metropolis_weights, neighbours
 
 log = logging.getLogger("swarm.agent")
 

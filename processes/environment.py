@@ -21,16 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.policy import BatchPolicy, Policy, generator_from, layers_of, rng_state
-from config import RunConfig
-from environment.batch import batch_rollout
-from environment.driver import finish
-from environment.driver import serve as serve_episode
-from environment.registry import play_world, spaces_of
-from environment.rollout import RolloutActor, rollout
-from protocol.bus import Bus, BusAccess
-from protocol.membership import episode_loop, join_run, take_part
-from protocol.messages import (
+from consensus_swarm.agent.policy import BatchPolicy, Policy, generator_from, layers_of, rng_state
+from consensus_swarm.config import RunConfig
+from consensus_swarm.environment.batch import batch_rollout
+from consensus_swarm.environment.driver import finish
+from consensus_swarm.environment.driver import serve as serve_episode
+from consensus_swarm.environment.registry import play_world, spaces_of
+from consensus_swarm.environment.rollout import RolloutActor, rollout
+from consensus_swarm.protocol.bus import Bus, BusAccess
+from consensus_swarm.protocol.membership import episode_loop, join_run, take_part
+from consensus_swarm.protocol.messages import (
     Action,
     Actor,
     AgentTrajectory,
@@ -42,8 +42,8 @@ from protocol.messages import (
     Release,
     State,
 )
-from runtime import checkpoint, roles
-from runtime.stats import latency_summary, write_stats
+from consensus_swarm.runtime import checkpoint, roles
+from consensus_swarm.runtime.stats import latency_summary, write_stats
 
 log = logging.getLogger("swarm.env")
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import hmac
 
-from runtime.roles import COORDINATOR, ENV, OPERATOR, agent, file_name
+from consensus_swarm.runtime.roles import COORDINATOR, ENV, OPERATOR, agent, file_name
 
 # What the router may pass on to a member (egress): the messages, and the declarations of the
 # others (a declared publisher only sends once it has heard of a matching subscriber).

@@ -49,12 +49,21 @@ from typing import Any
 
 import msgpack
 
-from protocol import lockstep
-from protocol.acl import role_login
-from protocol.keys import Keys
-from protocol.messages import KINDS, MAX_FRAME, SCHEMA_VERSION, Action, Message, ProtocolError, State, validate_body
-from runtime.files import fsync_directory
-from runtime.roles import COORDINATOR, ENV, OPERATOR, agent, agent_id, is_role
+from consensus_swarm.protocol import lockstep
+from consensus_swarm.protocol.acl import role_login
+from consensus_swarm.protocol.keys import Keys
+from consensus_swarm.protocol.messages import (
+    KINDS,
+    MAX_FRAME,
+    SCHEMA_VERSION,
+    Action,
+    Message,
+    ProtocolError,
+    State,
+    validate_body,
+)
+from consensus_swarm.runtime.files import fsync_directory
+from consensus_swarm.runtime.roles import COORDINATOR, ENV, OPERATOR, agent, agent_id, is_role
 
 SECRET_BYTES = 32
 TAG_BYTES = 16  # keyed BLAKE2b, 128 bits

@@ -24,19 +24,19 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.auth import MAX_FRAME, Credentials, Rejected, Sealer, bus_credentials  # noqa: F401 (bus_credentials: re-exported)
-from protocol.keys import Keys
-from protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
-from protocol.session import (  # noqa: F401 (re-exported)
+from consensus_swarm.protocol.auth import MAX_FRAME, Credentials, Rejected, Sealer, bus_credentials  # noqa: F401 (bus_credentials: re-exported)
+from consensus_swarm.protocol.keys import Keys
+from consensus_swarm.protocol.messages import KINDS, Control, Failure, Message, ProtocolError, Reply
+from consensus_swarm.protocol.session import (  # noqa: F401 (re-exported)
     PLACEHOLDER,
     free_port,
     open_session,
     refuse_placeholder_passwords,
     zenoh_config,
 )
-from runtime import watchdog
-from runtime.stats import PhaseTimes
-from runtime.waits import Deadline, wait_until
+from consensus_swarm.runtime import watchdog
+from consensus_swarm.runtime.stats import PhaseTimes
+from consensus_swarm.runtime.waits import Deadline, wait_until
 
 log = logging.getLogger("swarm.bus")
 

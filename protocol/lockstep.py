@@ -37,7 +37,7 @@ import struct
 
 import numpy as np
 
-from protocol.messages import SCHEMA_VERSION, Action, Message, State
+from consensus_swarm.protocol.messages import SCHEMA_VERSION, Action, Message, State
 
 MAGIC = b"SWL" + bytes([SCHEMA_VERSION])
 KINDS = {"state": 1, "action": 2}

@@ -16,14 +16,14 @@ from dataclasses import dataclass
 
 import zenoh
 
-from protocol.auth import Sealer
-from protocol.bus import Bus, BusAccess, BusTimeout, Rewind, RunStopped
-from protocol.keys import Keys
-from protocol.messages import Control, Failure, Hello, Join, Release
-from protocol.session import ask
-from runtime import watchdog
-from runtime.errors import first_line
-from runtime.waits import Deadline
+from consensus_swarm.protocol.auth import Sealer
+from consensus_swarm.protocol.bus import Bus, BusAccess, BusTimeout, Rewind, RunStopped
+from consensus_swarm.protocol.keys import Keys
+from consensus_swarm.protocol.messages import Control, Failure, Hello, Join, Release
+from consensus_swarm.protocol.session import ask
+from consensus_swarm.runtime import watchdog
+from consensus_swarm.runtime.errors import first_line
+from consensus_swarm.runtime.waits import Deadline
 
 log = logging.getLogger("swarm.bus")
 

@@ -18,7 +18,7 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, ValidationError, field_validator
 
-from protocol.defence import AggregatorName, Clip, Defence, Trim
+from consensus_swarm.protocol.defence import AggregatorName, Clip, Defence, Trim
 
 SCHEMA_VERSION = 4
 MAX_FRAME = 8 * 1024 * 1024  # the largest frame a receiver looks at (an episode's record is the largest message)

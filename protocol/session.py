@@ -18,8 +18,8 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.auth import MAX_FRAME, Sealer
-from protocol.messages import Message, ProtocolError, Reply
+from consensus_swarm.protocol.auth import MAX_FRAME, Sealer
+from consensus_swarm.protocol.messages import Message, ProtocolError, Reply
 
 log = logging.getLogger("swarm.bus")
 

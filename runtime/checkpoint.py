@@ -11,9 +11,9 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
-from runtime.errors import first_line
-from runtime.files import atomic_write
-from runtime.roles import file_name
+from consensus_swarm.runtime.errors import first_line
+from consensus_swarm.runtime.files import atomic_write
+from consensus_swarm.runtime.roles import file_name
 
 KEEP = 2
 

@@ -39,7 +39,7 @@ import traceback
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from runtime.lifecycle import PARENT_DEATH_ENV
+from consensus_swarm.runtime.lifecycle import PARENT_DEATH_ENV
 
 ANSWER_TIMEOUT = 30.0  # seconds to wait for the server to say a child's pid
 ADOPTION_TIMEOUT = 10.0  # seconds a forked child waits to be the coordinator's

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.files import atomic_write
-from runtime.roles import file_name
+from consensus_swarm.runtime.files import atomic_write
+from consensus_swarm.runtime.roles import file_name
 
 
 def memory_usage() -> dict:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from runtime import watchdog
+from consensus_swarm.runtime import watchdog
 
 
 class Deadline:

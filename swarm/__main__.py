@@ -1,3 +1,3 @@
-from swarm.entry import main
+from consensus_swarm.swarm.entry import main
 
 main()

@@ -1,6 +1,6 @@
 """The tool from Python (a notebook, a script): run a configuration, get its results.
 
-    import swarm.api as api      # first, before torch or numpy (see "Arithmetic" below)
+    import consensus_swarm.swarm.api as api      # first, before torch or numpy (see "Arithmetic" below)
 
     result = api.run({"agents": 3, "episodes": 20, "steps": 50, "transport": "inproc"}, "runs/notebook")
     result.summary["team"]["mean_reward"]   # summary.json
@@ -17,7 +17,7 @@ a run that fails raises it too, after writing what it had.
 Arithmetic: a run computes with the kernels pinned before torch (and numpy) are imported
 (runtime/arithmetic.py). Importing this module pins ``SWARM_ARITHMETIC``'s mode, else portable,
 when neither is imported yet; if one is, the process computes as it was started, and a run asking
-for another arithmetic than that is refused in one line: import ``swarm.api`` first in a fresh
+for another arithmetic than that is refused in one line: import ``consensus_swarm.swarm.api`` first in a fresh
 process (a notebook: restart its kernel), or run with ``arithmetic: native``.
 """
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import sys
 
-from runtime import arithmetic as _arithmetic
+from consensus_swarm.runtime import arithmetic as _arithmetic
 
 # What was imported before this module, which decides the arithmetic this process can compute with.
 IMPORTED_BEFORE = [name for name in ("torch", "numpy") if name in sys.modules]
@@ -42,8 +42,8 @@ from typing import Any  # noqa: E402
 
 from pydantic import ValidationError  # noqa: E402
 
-from config import ConfigError, RunConfig, build_config, describe_validation_error  # noqa: E402
-from topologies import TopologyError  # noqa: E402
+from consensus_swarm.config import ConfigError, RunConfig, build_config, describe_validation_error  # noqa: E402
+from consensus_swarm.topologies import TopologyError  # noqa: E402
 
 
 class RunError(RuntimeError):
@@ -87,7 +87,7 @@ def _cell(value: str) -> Any:
 
 def load(directory: str | Path) -> RunResult:
     """The results of the run in ``directory`` (finished, or as far as it got)."""
-    from swarm.running import run_config
+    from consensus_swarm.swarm.running import run_config
 
     directory = Path(directory)
     if not (directory / "config.yaml").exists():
@@ -130,8 +130,8 @@ def run(config: RunConfig | dict | str | Path = None, out: str | Path | None = N
     ``out``: the run directory (default ``runs/WORLD__MODE__SCHEDULE__seedS__TIME``), refused if it
     holds a run. Raises :class:`RunError` (one line) for bad input or a failed run;
     ``KeyboardInterrupt`` after writing the results so far if interrupted."""
-    from swarm.app import QUIET, Failure
-    from swarm.running import execute, new_run_directory
+    from consensus_swarm.swarm.app import QUIET, Failure
+    from consensus_swarm.swarm.running import execute, new_run_directory
 
     quiet = QUIET.set(True)
     try:
@@ -142,16 +142,16 @@ def run(config: RunConfig | dict | str | Path = None, out: str | Path | None = N
             raise RunError(str(exc)) from None
         in_force = _arithmetic.in_force()
         if resolved.arithmetic != in_force:
-            why = f" ({' and '.join(IMPORTED_BEFORE)} imported before swarm.api)" if IMPORTED_BEFORE else ""
+            why = f" ({' and '.join(IMPORTED_BEFORE)} imported before consensus_swarm.swarm.api)" if IMPORTED_BEFORE else ""
             raise RunError(f"arithmetic: this process computes with the {in_force} arithmetic{why}, the run asks for "
-                           f"{resolved.arithmetic}; import swarm.api before torch and numpy in a fresh process (a "
-                           f"notebook: restart its kernel), or set arithmetic: {in_force}")
+                           f"{resolved.arithmetic}; import consensus_swarm.swarm.api before torch and numpy in a fresh process "
+                           f"(a notebook: restart its kernel), or set arithmetic: {in_force}")
         if (warning := resolved.trim_warning()) is not None:
             print(f"warning: {warning}", file=sys.stderr)
         directory = new_run_directory(cfg, Path(out) if out is not None else None)
         deployment = None
         if resolved.transport == "zenoh":
-            from config.deployment import Deployment, build
+            from consensus_swarm.config.deployment import Deployment, build
 
             deployment = build(Deployment, {}, {})
         code = execute(resolved, directory, progress, deployment=deployment)

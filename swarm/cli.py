@@ -6,9 +6,9 @@ import sys
 
 import typer
 
-from runtime.lifecycle import adopt_parent_death
-from swarm import controlling, evaluating, nodes, running, studies, web  # noqa: F401, I001  (each registers its commands, in this order)
-from swarm.app import app
+from consensus_swarm.runtime.lifecycle import adopt_parent_death
+from consensus_swarm.swarm import controlling, evaluating, nodes, running, studies, web  # noqa: F401, I001  (each registers its commands, in this order)
+from consensus_swarm.swarm.app import app
 
 
 def _is_usage_error(exc: BaseException) -> bool:

@@ -1,6 +1,6 @@
 """The CLI reference, ``docs/cli.md``, rendered from the command line itself.
 
-``python -m swarm.clidoc`` rewrites the file; ``--check`` exits 1 if it is out of date (a
+``python -m consensus_swarm.swarm.clidoc`` rewrites the file; ``--check`` exits 1 if it is out of date (a
 test runs the check, so the reference never drifts from ``swarm --help``).
 """
 
@@ -12,9 +12,9 @@ from pathlib import Path
 import typer.main
 from typer._click.core import Context  # typer's own copy of click
 
-import swarm.cli  # noqa: F401  (registers every command)
-from swarm.app import app
-from swarm.helpformat import PanelledCommand, panels
+import consensus_swarm.swarm.cli  # noqa: F401  (registers every command)
+from consensus_swarm.swarm.app import app
+from consensus_swarm.swarm.helpformat import PanelledCommand, panels
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "cli.md"
 
@@ -81,7 +81,7 @@ def render() -> str:
     lines = [
         "# CLI reference",
         "",
-        "Every command of `swarm`, rendered from the command line itself (`python -m swarm.clidoc`; a test "
+        "Every command of `swarm`, rendered from the command line itself (`python -m consensus_swarm.swarm.clidoc`; a test "
         "checks this file is current). Bad input gets one `error:` line naming the flag or field and exit code 2. "
         "The run configuration's fields, the output files and the studies are in [files.md](files.md); runtime "
         "control in [runtime.md](runtime.md); across hosts in [deploying.md](deploying.md). `swarm --version` prints "
@@ -96,7 +96,7 @@ def main() -> None:
     text = render()
     if "--check" in sys.argv[1:]:
         if not DOC.exists() or DOC.read_text() != text:
-            print(f"{DOC} is out of date: run python -m swarm.clidoc", file=sys.stderr)
+            print(f"{DOC} is out of date: run python -m consensus_swarm.swarm.clidoc", file=sys.stderr)
             sys.exit(1)
         return
     DOC.write_text(text)

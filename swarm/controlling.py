@@ -13,12 +13,12 @@ from typing import Optional
 
 import typer
 
-from coordinator.client import Refused, apply_topology, change_aggregator, inject_behaviour, switch_rollout  # noqa: F401
-from protocol.defence import Defence
-from swarm.app import app, fail, topology_app
-from swarm.options import command, model_flags
-from topologies import GENERATORS, TopologyError, dump, load_topology
-from topologies.robustness import EXACT_UP_TO, max_trim
+from consensus_swarm.coordinator.client import Refused, apply_topology, change_aggregator, inject_behaviour, switch_rollout  # noqa: F401
+from consensus_swarm.protocol.defence import Defence
+from consensus_swarm.swarm.app import app, fail, topology_app
+from consensus_swarm.swarm.options import command, model_flags
+from consensus_swarm.topologies import GENERATORS, TopologyError, dump, load_topology
+from consensus_swarm.topologies.robustness import EXACT_UP_TO, max_trim
 
 # swarm defend's options, made from the model as swarm run's are from RunConfig (the run's trim and clip by default)
 DEFEND_FLAGS = model_flags(Defence, defaults={"aggregator": "", "trim": "the run's", "clip": "the run's"})
@@ -29,7 +29,7 @@ OPERATOR_CREDENTIALS = typer.Option(
 
 
 def _control(run_dir: Path, command, credentials: Optional[Path] = None) -> dict:
-    from coordinator.client import ControlError, send
+    from consensus_swarm.coordinator.client import ControlError, send
 
     try:
         return send(run_dir, command, credentials=credentials)
@@ -43,8 +43,8 @@ def agent_of_run(run: Path, agent: str) -> int:
         return int(agent)
     import yaml
 
-    from config import RunConfig
-    from environment.registry import spaces_of
+    from consensus_swarm.config import RunConfig
+    from consensus_swarm.environment.registry import spaces_of
 
     try:
         cfg = RunConfig.model_validate(yaml.safe_load((run / "config.yaml").read_text()))
@@ -109,7 +109,7 @@ def status(
     watch: Optional[float] = typer.Option(None, "--watch", min=0.2, help="refresh every SECONDS until the run ends"),
 ) -> None:
     """A live view of a running swarm: episode, team reward, each agent's behaviour and health, the graph."""
-    from protocol.messages import Command
+    from consensus_swarm.protocol.messages import Command
 
     if watch is None:
         data = _control(run, Command(op="status"), credentials)
@@ -119,7 +119,7 @@ def status(
     from rich.live import Live
     from rich.text import Text
 
-    from coordinator.client import ControlError, send
+    from consensus_swarm.coordinator.client import ControlError, send
 
     console = Console()
     text = status_text(_control(run, Command(op="status"), credentials))

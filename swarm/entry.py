@@ -11,9 +11,9 @@ import sys
 
 
 def main() -> None:
-    from runtime.arithmetic import choose
+    from consensus_swarm.runtime.arithmetic import choose
 
     choose(sys.argv[1:])
-    from swarm.cli import main as cli_main
+    from consensus_swarm.swarm.cli import main as cli_main
 
     cli_main()

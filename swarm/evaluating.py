@@ -17,8 +17,8 @@ from typing import Optional
 import numpy as np
 import typer
 
-from swarm.app import app, fail
-from swarm.helpformat import panelled
+from consensus_swarm.swarm.app import app, fail
+from consensus_swarm.swarm.helpformat import panelled
 
 EVALUATION_STREAM = 7  # SeedSequence stream of the evaluation's world and draws (the run's: 0 world, 1 agents)
 MAX_FRAMES = 200  # a GIF of a longer episode shows every k-th step
@@ -32,7 +32,7 @@ def evaluation_seed(seed: int) -> int:
 def latest_networks(run_dir: Path, agents: int) -> tuple[int, list[Path]]:
     """The latest episode whose networks every agent has checkpointed, and their files; (-1, [])
     when there is none yet."""
-    from runtime import checkpoint, roles
+    from consensus_swarm.runtime import checkpoint, roles
 
     have = [set(checkpoint.episodes(run_dir, roles.agent(i), "pt")) for i in range(agents)]
     common = set.intersection(*have) if have else set()
@@ -44,11 +44,11 @@ def latest_networks(run_dir: Path, agents: int) -> tuple[int, list[Path]]:
 
 def load_agents(cfg, run_dir: Path):
     """The run's learners with their latest networks: (episode, learners)."""
-    from agent.learners import make_learner
-    from config.plan import Plan
-    from environment.registry import spaces_of
-    from processes.agent import load_checkpoint
-    from runtime.checkpoint import CheckpointError
+    from consensus_swarm.agent.learners import make_learner
+    from consensus_swarm.config.plan import Plan
+    from consensus_swarm.environment.registry import spaces_of
+    from consensus_swarm.processes.agent import load_checkpoint
+    from consensus_swarm.runtime.checkpoint import CheckpointError
 
     spaces = spaces_of(cfg)
     weights = Plan.from_config(cfg).weights
@@ -80,10 +80,10 @@ def load_agents(cfg, run_dir: Path):
 def play(cfg, learners, episodes: int, greedy: bool, seed: int):
     """Play ``episodes`` fresh episodes: (returns (K, N) per episode and agent, starts (K, N, ...),
     positions of the first episode (T+1, N, ...), its scenery)."""
-    from agent.policy import BatchPolicy, GreedyBatchPolicy, GreedyPolicy
-    from environment.batch import batch_rollout
-    from environment.registry import play_world
-    from environment.rollout import RolloutActor, rollout
+    from consensus_swarm.agent.policy import BatchPolicy, GreedyBatchPolicy, GreedyPolicy
+    from consensus_swarm.environment.batch import batch_rollout
+    from consensus_swarm.environment.registry import play_world
+    from consensus_swarm.environment.rollout import RolloutActor, rollout
 
     world_seed = evaluation_seed(seed)
     played_cfg = cfg.model_copy(update={"seed": world_seed, "worlds": episodes if cfg.batched() else 1})
@@ -111,7 +111,7 @@ def play(cfg, learners, episodes: int, greedy: bool, seed: int):
 
 def interval(values: np.ndarray, digits: int) -> str:
     """``mean [low, high]``, the 95 % interval of the mean over the episodes (Student t)."""
-    from experiments.store.stats import Stat
+    from consensus_swarm.experiments.store.stats import Stat
 
     stat = Stat.of(values)
     hw = stat.half_width
@@ -122,7 +122,7 @@ def interval(values: np.ndarray, digits: int) -> str:
 
 def write_gif(cfg, path: Path, positions: np.ndarray, scenery, kinds: list[str], title: str) -> None:
     """One episode's paths as an animated GIF (the grid's cells drawn as points of the plane)."""
-    from experiments.reports.trajectories import gif_paths
+    from consensus_swarm.experiments.reports.trajectories import gif_paths
 
     bounds = None
     if cfg.env == "grid":  # cell -> (column, row from the bottom); the consensus cell is the last
@@ -168,10 +168,10 @@ def evaluate(
     optimum, exact per episode); at 25 steps with discrete actions and no env_options, vmas:simple_spread (3 or 5
     agents), mpe:simple_spread (3) and vmas: and mpe:simple_speaker_listener (random and a scripted oracle, recorded:
     experiments/store/yardsticks.csv). Writes nothing into the run."""
-    from config import ConfigError
-    from environment.registry import names_of
-    from experiments.evaluation.scoring import yardstick
-    from swarm.running import run_config
+    from consensus_swarm.config import ConfigError
+    from consensus_swarm.environment.registry import names_of
+    from consensus_swarm.experiments.evaluation.scoring import yardstick
+    from consensus_swarm.swarm.running import run_config
 
     if episodes < 1:
         fail(f"--episodes: {episodes} episodes; play at least 1")

@@ -10,9 +10,9 @@ from typing import Optional
 
 import typer
 
-from config import ConfigError, RunConfig, check_endpoint
-from config.deployment import Meeting, build
-from swarm.app import app, credentials_app, fail
+from consensus_swarm.config import ConfigError, RunConfig, check_endpoint
+from consensus_swarm.config.deployment import Meeting, build
+from consensus_swarm.swarm.app import app, credentials_app, fail
 
 
 def _child_main(role: str, body) -> None:
@@ -20,8 +20,8 @@ def _child_main(role: str, body) -> None:
     join its run (no router, no coordinator, refused) says why in one ``error:`` line."""
     import logging
 
-    from protocol.bus import BusTimeout, RunStopped
-    from protocol.membership import JoinRefused
+    from consensus_swarm.protocol.bus import BusTimeout, RunStopped
+    from consensus_swarm.protocol.membership import JoinRefused
 
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {role} %(levelname)s %(message)s")
     try:
@@ -60,8 +60,8 @@ CHILD_OPTIONS = dict(
 def _child(role: str, connect: str, run_id: str, credentials: Path, state_dir: Optional[Path], zenoh_config: Optional[Path],
            embedded_hub: bool, star: bool, join_timeout: float, serve) -> None:
     """Check a child's options, then run it: ``serve(access, state_dir, join_timeout, parse)``."""
-    from protocol.auth import Credentials, SecretError
-    from protocol.bus import BusAccess
+    from consensus_swarm.protocol.auth import Credentials, SecretError
+    from consensus_swarm.protocol.bus import BusAccess
 
     try:
         build(Meeting, {"connect": connect, "run_id": run_id, "zenoh_config": zenoh_config, "join_timeout": join_timeout},
@@ -93,7 +93,7 @@ def agent_cmd(
     star: bool = CHILD_OPTIONS["star"],
 ) -> None:
     """One agent of a swarm run: joins the run (from any host) and learns until it ends."""
-    from processes.agent import serve
+    from consensus_swarm.processes.agent import serve
 
     if agent_id < 0:
         fail(f"--id: {agent_id} is not an agent id (ids are 0-based)")
@@ -113,7 +113,7 @@ def env_cmd(
     star: bool = CHILD_OPTIONS["star"],
 ) -> None:
     """The environment of a swarm run: joins the run (from any host) and serves the run's world until it ends."""
-    from processes.environment import serve
+    from consensus_swarm.processes.environment import serve
 
     _child("env", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, star, join_timeout, serve)
 
@@ -123,10 +123,11 @@ def fork_server_cmd(
     state_dir: Path = typer.Option(..., "--state-dir", help="the run directory it serves (names the run in ps)"),
 ) -> None:
     """The fork server a coordinator starts its local processes from (runtime/forkserver.py): JSON lines on stdin and stdout."""
-    from runtime.forkserver import serve
+    from consensus_swarm.runtime.forkserver import serve
 
-    preload = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "processes.agent", "processes.environment")
-    raise typer.Exit(serve(preload, "swarm.cli:main"))  # (by name: this module is one the entry point imports)
+    preload = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "consensus_swarm.processes.agent",
+               "consensus_swarm.processes.environment")
+    raise typer.Exit(serve(preload, "consensus_swarm.swarm.cli:main"))  # (by name: this module is one the entry point imports)
 
 
 @app.command()
@@ -155,7 +156,7 @@ def router(
     import signal
     import threading
 
-    from protocol.bus import zenoh_config as make_config
+    from consensus_swarm.protocol.bus import zenoh_config as make_config
 
     endpoints = listen or (None if zenoh_config is not None else ["tcp/0.0.0.0:7447"])
     for ep in endpoints or []:
@@ -180,7 +181,7 @@ def router(
         sections.append(section)
     import zenoh
 
-    from protocol.acl import merged
+    from consensus_swarm.protocol.acl import merged
 
     try:
         cfg = make_config(listen=endpoints, connect=[], mode="router", base=zenoh_config)
@@ -210,7 +211,7 @@ def router(
 @app.command()
 def secret(file: Path = typer.Argument(..., help="where to write the new secret (mode 0600; never overwritten)")) -> None:
     """Make a new master secret for a run: give it to `swarm run --secret-file` alone (other hosts get credentials)."""
-    from protocol.auth import SecretError, new_secret
+    from consensus_swarm.protocol.auth import SecretError, new_secret
 
     try:
         new_secret(file)
@@ -229,7 +230,7 @@ RUN_MATERIAL = dict(
 
 def _master(secret_file: Path, run_id: str, agents: int) -> bytes:
     """The master secret of run ``run_id`` of ``agents`` agents, with its options checked (one-line errors)."""
-    from protocol.auth import SecretError, load_secret
+    from consensus_swarm.protocol.auth import SecretError, load_secret
 
     if agents < 1:
         fail(f"--agents: {agents} must be 1 or more")
@@ -249,7 +250,7 @@ def credentials_issue(
     output: Path = typer.Option(..., "-o", "--output", help="the credentials file to write (mode 0600; never overwritten)"),
 ) -> None:
     """Credentials of one role of a run, from its master secret: give each to its host alone."""
-    from protocol.auth import Credentials, SecretError
+    from consensus_swarm.protocol.auth import Credentials, SecretError
 
     master = _master(secret_file, run_id, agents)
     try:
@@ -271,8 +272,8 @@ def credentials_acl(
                                                             "--acl`; never overwritten)"),
 ) -> None:
     """A router's per-role access control for one run: each role logs in as its own user and may send on its own keys only."""
-    from protocol.acl import access_control, users_lines
-    from protocol.auth import SecretError, write_private
+    from consensus_swarm.protocol.acl import access_control, users_lines
+    from consensus_swarm.protocol.auth import SecretError, write_private
 
     master = _master(secret_file, run_id, agents)
     try:

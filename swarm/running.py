@@ -11,15 +11,15 @@ from typing import Optional
 import numpy as np
 import typer
 
-from agent.learners import LEARNERS
-from config import ConfigError, RunConfig, build_config, load_config_file
-from config.deployment import Deployment, build
-from environment.registry import measures_of, names_of
-from runtime.files import DirectoryLocked, lock_directory
-from swarm.app import app, fail
-from swarm.helpformat import panelled
-from swarm.options import command, flag_names, model_flags, out_path
-from topologies import TopologyError
+from consensus_swarm.agent.learners import LEARNERS
+from consensus_swarm.config import ConfigError, RunConfig, build_config, load_config_file
+from consensus_swarm.config.deployment import Deployment, build
+from consensus_swarm.environment.registry import measures_of, names_of
+from consensus_swarm.runtime.files import DirectoryLocked, lock_directory
+from consensus_swarm.swarm.app import app, fail
+from consensus_swarm.swarm.helpformat import panelled
+from consensus_swarm.swarm.options import command, flag_names, model_flags, out_path
+from consensus_swarm.topologies import TopologyError
 
 # The help panels of swarm run, and the panel of every configuration field's option (a nested
 # model's name, a learner's section, covers its fields; a more specific path wins).
@@ -142,7 +142,7 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = Fa
 
     With ``resume`` a swarm run interrupted by the loss of its coordinator goes on from its last
     checkpoint."""
-    from runtime.arithmetic import in_force
+    from consensus_swarm.runtime.arithmetic import in_force
 
     if cfg.arithmetic != in_force():  # (the entry point pins it before torch is imported: only a library caller gets here)
         fail(f"arithmetic: this process computes with the {in_force()} arithmetic, the run asks for {cfg.arithmetic}; "
@@ -165,7 +165,7 @@ def execute(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool = Fa
 
 def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool, deployment,
                     tensorboard: Path | None, web: bool = False) -> int:
-    from swarm.web import start_page, stop_page
+    from consensus_swarm.swarm.web import start_page, stop_page
 
     pages: list = []  # swarm run --web: the page's process, stopped when the run ends however it ends
     try:
@@ -178,10 +178,10 @@ def _execute_locked(cfg: RunConfig, out: Path, show_progress: bool, *, resume: b
 
 def _execute_writing(cfg: RunConfig, out: Path, show_progress: bool, *, resume: bool, deployment,
                      tensorboard: Path | None, start, pages: list) -> int:
-    from coordinator.children import SwarmError
-    from coordinator.outputs import RunWriter, TornFile
-    from coordinator.progress import episode_progress
-    from coordinator.tensorboard import TensorBoardError, TensorBoardLog
+    from consensus_swarm.coordinator.children import SwarmError
+    from consensus_swarm.coordinator.outputs import RunWriter, TornFile
+    from consensus_swarm.coordinator.progress import episode_progress
+    from consensus_swarm.coordinator.tensorboard import TensorBoardError, TensorBoardLog
 
     try:
         board = TensorBoardLog(tensorboard, out.resolve().name) if tensorboard is not None else None
@@ -189,11 +189,11 @@ def _execute_writing(cfg: RunConfig, out: Path, show_progress: bool, *, resume: 
         fail(str(exc))
     try:
         if cfg.transport == "inproc":
-            from coordinator.inproc import InProcessRunner
+            from consensus_swarm.coordinator.inproc import InProcessRunner
 
             runner = InProcessRunner(cfg)
         else:
-            from coordinator.swarm import SwarmRunner
+            from consensus_swarm.coordinator.swarm import SwarmRunner
 
             runner = SwarmRunner(cfg, out, resume=resume, deployment=deployment)
     except SwarmError as exc:
@@ -260,7 +260,7 @@ def resume(
     web: bool = typer.Option(False, "--web", help="also serve the run's live page (as swarm run --web)"),
 ) -> None:
     """Continue a swarm run from its last completed episode (after its coordinator died)."""
-    from coordinator.client import ControlError, coordinator_alive, run_info
+    from consensus_swarm.coordinator.client import ControlError, coordinator_alive, run_info
 
     try:
         info = run_info(run_dir)

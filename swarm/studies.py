@@ -8,8 +8,8 @@ from typing import Optional
 
 import typer
 
-from swarm.app import app, fail
-from swarm.options import out_path
+from consensus_swarm.swarm.app import app, fail
+from consensus_swarm.swarm.options import out_path
 
 # The flags swarm reproduce took before studies were files, and the study key each sets (the
 # command lines of the shipped reports' "Made by" lines, which still run): flag -> (key, takes a value).
@@ -49,9 +49,9 @@ def _old_sets(old: list[tuple[str, str]], base: dict) -> list[tuple[str, object,
     """The old flags as the ``--set`` of the same keys: a repeated flag makes one axis (the aggregators
     and the rewards in their registries' order, as the old command put them; the others as given),
     ``--adversary KIND`` with ``--malicious-agent ID`` the axis ``malicious: [ID:KIND, ...]``."""
-    from experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS
-    from experiments.running.study import parse_value
-    from protocol.defence import AGGREGATORS
+    from consensus_swarm.experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS
+    from consensus_swarm.experiments.running.study import parse_value
+    from consensus_swarm.protocol.defence import AGGREGATORS
 
     lists: dict[str, list] = {}
     sets = []
@@ -132,8 +132,8 @@ def reproduce(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress view"),
 ) -> None:
     """Run a study: the grid of configurations of a study file, each an ordinary run directory; rerun to continue."""
-    from experiments.running.grids import ReproduceError
-    from experiments.running.runner import Reproduction, parse_part
+    from consensus_swarm.experiments.running.grids import ReproduceError
+    from consensus_swarm.experiments.running.runner import Reproduction, parse_part
 
     if not str(out).strip():
         fail("--out: an empty path; name a directory")
@@ -150,11 +150,11 @@ def study_arguments(words: list[str], out: Path | None, grid: str | None, settin
     """The :class:`experiments.running.grids.GridArguments` of a ``swarm reproduce`` command line:
     its study (a file, ``--grid NAME``, the study of ``OUT/reproduce.json``, else the paper's grid),
     its ``--quick``, its ``--set KEY=VALUE`` and the old flags, in that order."""
-    from experiments.running import study as studies
-    from experiments.running.grids import GridArguments
-    from experiments.running.runner import MANIFEST
-    from swarm.options import flag_names
-    from swarm.running import RUN_FLAGS
+    from consensus_swarm.experiments.running import study as studies
+    from consensus_swarm.experiments.running.grids import GridArguments
+    from consensus_swarm.experiments.running.runner import MANIFEST
+    from consensus_swarm.swarm.options import flag_names
+    from consensus_swarm.swarm.running import RUN_FLAGS
 
     spelling = studies.Spelling(flag_names(RUN_FLAGS))
     path, old = _words(words)
@@ -193,7 +193,7 @@ def report(
                                                                        "is left as it is)"),
 ) -> None:
     """Write DIR/report.md and DIR/figures/*.png: the findings with their intervals over seeds, the paper's tables beside ours."""
-    from experiments.reports.report import ReportError, write_report
+    from consensus_swarm.experiments.reports.report import ReportError, write_report
 
     try:
         path = write_report(directory, figures)

@@ -13,7 +13,7 @@ from typing import Optional
 
 import typer
 
-from swarm.app import app, fail
+from consensus_swarm.swarm.app import app, fail
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 NICENESS = 10  # swarm web runs at this lower CPU priority than the run it shows
@@ -59,8 +59,8 @@ def web(
 ) -> None:
     """Serve a live page of a run (graph, health, curves, events) and its controls; prints the URL to open, with its token."""
     try:
-        from webview.server import create_app, new_token
-        from webview.state import NotARun, load_run_config
+        from consensus_swarm.webview.server import create_app, new_token
+        from consensus_swarm.webview.state import NotARun, load_run_config
     except ImportError as exc:
         fail(f"swarm web needs the web extra: pip install -e '.[web]' ({exc})")
     import uvicorn
@@ -90,7 +90,7 @@ def web(
 def start_page(run_dir: Path) -> subprocess.Popen | None:
     """``swarm run --web``: the page of the run in ``run_dir`` as a process of its own (its URL line
     on this process's output), which goes when this process does; None (with a warning) if it cannot start."""
-    from coordinator.children import child_env, swarm_command
+    from consensus_swarm.coordinator.children import child_env, swarm_command
 
     try:
         return subprocess.Popen(swarm_command() + ["web", "--run", str(run_dir), "--port", "0"], stdin=subprocess.DEVNULL,

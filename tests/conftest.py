@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from runtime.arithmetic import pin
+from consensus_swarm.runtime.arithmetic import pin
 
 pin("portable")  # first, before anything imports torch: the suite computes as a `swarm` command does by default
 
@@ -10,7 +10,7 @@ import pytest  # noqa: E402
 from swarmtools import assert_nothing_left  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
-from swarm.cli import app  # noqa: E402
+from consensus_swarm.swarm.cli import app  # noqa: E402
 
 # Tiny budgets every CLI run of the suite uses unless a test says otherwise.
 TINY = ["--transport", "inproc", "--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]

@@ -27,10 +27,10 @@ import msgpack
 import numpy as np
 import zenoh
 
-from protocol.auth import MAX_FRAME, Credentials, Sealer
-from protocol.bus import bus_credentials, zenoh_config
-from protocol.keys import Keys
-from protocol.messages import (
+from consensus_swarm.protocol.auth import MAX_FRAME, Credentials, Sealer
+from consensus_swarm.protocol.bus import bus_credentials, zenoh_config
+from consensus_swarm.protocol.keys import Keys
+from consensus_swarm.protocol.messages import (
     SCHEMA_VERSION,
     Action,
     Actor,

@@ -17,11 +17,11 @@ import torch
 import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 
-from agent.base import Learner
-from agent.behaviours import KINDS
-from agent.learners import LearnerKind
-from agent.networks import mlp
-from agent.optim import Adam
+from consensus_swarm.agent.base import Learner
+from consensus_swarm.agent.behaviours import KINDS
+from consensus_swarm.agent.learners import LearnerKind
+from consensus_swarm.agent.networks import mlp
+from consensus_swarm.agent.optim import Adam
 
 
 class Settings(BaseModel):

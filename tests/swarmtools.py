@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "consensus_swarm"]
 
 
 def processes_mentioning(text: str) -> list[int]:
@@ -65,7 +65,7 @@ def in_this_process(*args: str) -> subprocess.CompletedProcess:
     """``swarm ARGS`` in this process (typer's test runner), as :func:`subprocess.run` reports it."""
     from typer.testing import CliRunner
 
-    from swarm.cli import app
+    from consensus_swarm.swarm.cli import app
 
     result = CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
     return subprocess.CompletedProcess(["swarm", *args], result.exit_code, result.stdout, result.stderr)

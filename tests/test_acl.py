@@ -16,9 +16,9 @@ import time
 import pytest
 from swarmtools import SWARM, run
 
-from protocol.acl import access_control, merged
-from protocol.auth import Credentials, load_secret
-from protocol.bus import free_port
+from consensus_swarm.protocol.acl import access_control, merged
+from consensus_swarm.protocol.auth import Credentials, load_secret
+from consensus_swarm.protocol.bus import free_port
 
 PROBE = r"""
 import json, sys, time, zenoh

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import TINY, assert_one_line_error
 
-from agent.behaviours import (
+from consensus_swarm.agent.behaviours import (
     ADVERSARIES,
     AdversarySettings,
     adversarial_reward,
@@ -23,14 +23,14 @@ from agent.behaviours import (
     parse_malicious,
     shared_shapes,
 )
-from agent.consensus import consensus_measures
-from agent.networks import get_params
-from agent.paper import PaperLearner
-from agent.settings import LearningConfig
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
-from environment.grid import observe
-from topologies import complete
+from consensus_swarm.agent.consensus import consensus_measures
+from consensus_swarm.agent.networks import get_params
+from consensus_swarm.agent.paper import PaperLearner
+from consensus_swarm.agent.settings import LearningConfig
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.environment.grid import observe
+from consensus_swarm.topologies import complete
 
 N = 3
 T = 8
@@ -373,7 +373,7 @@ def test_inject_refuses_an_unknown_kind(swarm, tmp_path):
 
 
 def test_every_adversary_kind_is_documented():
-    from agent.behaviours import KINDS
+    from consensus_swarm.agent.behaviours import KINDS
 
     assert set(ADVERSARIES) == set(KINDS) - {"cooperative"}
     for kind in KINDS.values():

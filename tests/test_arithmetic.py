@@ -11,8 +11,8 @@ import sys
 import pytest
 from conftest import TINY, assert_one_line_error
 
-from runtime import arithmetic
-from runtime.arithmetic import PORTABLE, PinError, in_force, pin, requested
+from consensus_swarm.runtime import arithmetic
+from consensus_swarm.runtime.arithmetic import PORTABLE, PinError, in_force, pin, requested
 
 # A run whose numbers go through every library pinned: torch's kernels, MKL's products (the
 # networks), numpy's loops (the environment, the measures), the paper learner and the ppo one.
@@ -33,8 +33,8 @@ def _files(out) -> dict[str, bytes]:
 def _subprocess_run(tmp_path, name: str, env: dict[str, str], *extra: str):
     out = tmp_path / name
     base = {k: v for k, v in os.environ.items() if k not in PORTABLE and not k.startswith("SWARM_")}
-    proc = subprocess.run([sys.executable, "-m", "swarm", "run", *extra, "--out", str(out)], capture_output=True, text=True,
-                          env={**base, **env}, cwd=tmp_path, timeout=180)
+    proc = subprocess.run([sys.executable, "-m", "consensus_swarm", "run", *extra, "--out", str(out)], capture_output=True,
+                          text=True, env={**base, **env}, cwd=tmp_path, timeout=180)
     assert proc.returncode == 0, proc.stderr
     return out
 

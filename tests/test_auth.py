@@ -10,7 +10,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from protocol.auth import (
+from consensus_swarm.protocol.auth import (
     INCARNATIONS_KEPT,
     MAX_FRAME,
     TAG_BYTES,
@@ -22,8 +22,8 @@ from protocol.auth import (
     load_secret,
     new_secret,
 )
-from protocol.keys import Keys
-from protocol.messages import Action, Command, Control, Hello, Parameters, State
+from consensus_swarm.protocol.keys import Keys
+from consensus_swarm.protocol.messages import Action, Command, Control, Hello, Parameters, State
 
 SECRET = bytes(range(32))
 RUN = "r1"
@@ -325,10 +325,10 @@ def test_what_only_the_receiver_can_judge_is_its_check():
     0..4 or of an agent the run does not have; the agent a release or a state that is not of its run."""
     from types import SimpleNamespace
 
-    from environment.world import AgentSpace, Spaces
-    from processes.agent import AgentShell
-    from processes.environment import EnvironmentShell
-    from protocol.messages import ProtocolError, Release
+    from consensus_swarm.environment.world import AgentSpace, Spaces
+    from consensus_swarm.processes.agent import AgentShell
+    from consensus_swarm.processes.environment import EnvironmentShell
+    from consensus_swarm.protocol.messages import ProtocolError, Release
 
     env = SimpleNamespace(cfg=SimpleNamespace(agents=3), spaces=Spaces(3, 5, 3, 3, shared=True))
     EnvironmentShell.check_action(env, Action(epoch=0, agent=2, episode=0, t=0, action=4))
@@ -414,12 +414,12 @@ def test_credentials_files(tmp_path):
 def test_neighbours_parameters_must_fit_the_agents_networks():
     from types import SimpleNamespace
 
-    from agent.learners import make_learner
-    from agent.networks import get_params
-    from config import RunConfig
-    from processes.agent import AgentShell, parameter_spec
-    from protocol.messages import ProtocolError
-    from topologies.weights import metropolis_weights
+    from consensus_swarm.agent.learners import make_learner
+    from consensus_swarm.agent.networks import get_params
+    from consensus_swarm.config import RunConfig
+    from consensus_swarm.processes.agent import AgentShell, parameter_spec
+    from consensus_swarm.protocol.messages import ProtocolError
+    from consensus_swarm.topologies.weights import metropolis_weights
 
     for schedule in ("episode", "step"):
         cfg = RunConfig(agents=3, learning={"schedule": schedule})
@@ -447,7 +447,7 @@ def test_neighbours_parameters_must_fit_the_agents_networks():
 
 
 def test_a_join_in_another_roles_name_is_refused():
-    from protocol.messages import Join
+    from consensus_swarm.protocol.messages import Join
 
     frame = sealer("agent/1").seal(Join(role="agent/2", pid=1), K.join)
     assert reason(lambda: sealer("coordinator").open(frame, K.join, (Join,))) == "sender"
@@ -457,7 +457,7 @@ def test_a_join_in_another_roles_name_is_refused():
 
 def sealed_body(sender: Sealer, kind: str, key: str, body: dict, reader: str) -> bytes:
     """A frame sealed with the sender's credentials around a body no honest sender would make."""
-    from protocol.auth import SCHEMA_VERSION
+    from consensus_swarm.protocol.auth import SCHEMA_VERSION
 
     payload = msgpack.packb({"v": SCHEMA_VERSION, "kind": kind, "run": RUN, "from": sender.sender, "key": key, "inc": 0,
                              "seq": 10**6, "body": body}, use_bin_type=True)

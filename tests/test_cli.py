@@ -12,8 +12,8 @@ import yaml
 from conftest import TINY, assert_one_line_error
 from scipy.io import loadmat
 
-from coordinator.outputs import normalise, percent_increase
-from environment.rewards import make_reward
+from consensus_swarm.coordinator.outputs import normalise, percent_increase
+from consensus_swarm.environment.rewards import make_reward
 
 REQUIRED_COLUMNS = ["episode", "agent", "behaviour", "reward", "steps", "final_distance"]
 
@@ -338,7 +338,7 @@ def test_an_empty_out_directory_is_used(swarm, tmp_path):
 )
 def test_usage_errors_of_the_swarm_script_are_one_line(monkeypatch, capsys, argv, needle):
     """Errors the command-line parser itself catches (types, unknown flags) go through ``main``."""
-    from swarm.cli import main
+    from consensus_swarm.swarm.cli import main
 
     monkeypatch.setattr("sys.argv", ["swarm", *argv])
     with pytest.raises(SystemExit) as info:
@@ -351,7 +351,7 @@ def test_usage_errors_of_the_swarm_script_are_one_line(monkeypatch, capsys, argv
 def test_the_liveness_bound_grows_with_the_swarm_unless_given():
     """5 s up to 20 agents; N/4 above (a hundred processes on two cores stay silent longer than 5 s
     when they all train at once); a given bound is kept, and survives config.yaml."""
-    from config import RunConfig
+    from consensus_swarm.config import RunConfig
 
     assert RunConfig(agents=20).liveness == 5.0
     big = RunConfig(agents=100, grid_size=15)

@@ -90,7 +90,7 @@ def test_bad_child_options(swarm, cred):
 def test_an_agent_with_no_run_to_join_says_so(tmp_path, cred):
     started = time.monotonic()
     r = subprocess.run(
-        [sys.executable, "-m", "swarm", "agent", "--id", "0", "--connect", "tcp/127.0.0.1:9", "--run", "x",
+        [sys.executable, "-m", "consensus_swarm", "agent", "--id", "0", "--connect", "tcp/127.0.0.1:9", "--run", "x",
          "--credentials", str(cred), "--state-dir", str(tmp_path / "state"), "--join-timeout", "2"],
         capture_output=True, text=True, timeout=60,
     )
@@ -102,14 +102,14 @@ def test_an_agent_with_no_run_to_join_says_so(tmp_path, cred):
 
 @pytest.mark.long
 def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
-    from protocol.bus import free_port
+    from consensus_swarm.protocol.bus import free_port
 
     hub = f"tcp/127.0.0.1:{free_port()}"
-    router = subprocess.Popen([sys.executable, "-m", "swarm", "router", "--listen", hub],
+    router = subprocess.Popen([sys.executable, "-m", "consensus_swarm", "router", "--listen", hub],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         r = subprocess.run(
-            [sys.executable, "-m", "swarm", "run", "--out", str(tmp_path / "r"), *SMALL, "--connect", hub,
+            [sys.executable, "-m", "consensus_swarm", "run", "--out", str(tmp_path / "r"), *SMALL, "--connect", hub,
              "--spawn", "none", "--run-id", "lonely", "--secret-file", str(key), "--join-timeout", "3", "--timeout", "3"],
             capture_output=True, text=True, timeout=120,
         )
@@ -123,7 +123,7 @@ def test_a_run_whose_processes_do_not_come_names_them(tmp_path, key):
     assert f"--connect {hub} --run lonely" in lines[1]
     # and without a router at all
     r = subprocess.run(
-        [sys.executable, "-m", "swarm", "run", "--out", str(tmp_path / "r2"), *SMALL, "--connect", hub,
+        [sys.executable, "-m", "consensus_swarm", "run", "--out", str(tmp_path / "r2"), *SMALL, "--connect", hub,
          "--spawn", "none", "--run-id", "lonely", "--secret-file", str(key), "--join-timeout", "1"],
         capture_output=True, text=True, timeout=120,
     )

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from swarmtools import processes_mentioning
 
-from experiments.running import executors
+from consensus_swarm.experiments.running import executors
 
 pytest.importorskip("ray")
 
@@ -23,7 +23,7 @@ TABLES = ("episodes.csv", "consensus.csv", "training.csv", "suspicion.csv")
 
 
 def reproduce(out: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "swarm", "reproduce", *GRID, *args, "--out", str(out)],
+    return subprocess.run([sys.executable, "-m", "consensus_swarm", "reproduce", *GRID, *args, "--out", str(out)],
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -59,8 +59,8 @@ def test_a_killed_ray_worker_has_its_run_retried_with_the_same_numbers(tmp_path)
     local = reproduce(tmp_path / "local", *budget, "--jobs", "2")
     assert local.returncode == 0, local.stderr
     out = tmp_path / "ray"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm", "reproduce", *GRID, *budget, "--executor", "ray", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "consensus_swarm", "reproduce", *GRID, *budget, "--executor", "ray", "--out",
+                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     killed = None
     try:
         deadline = time.monotonic() + 180

@@ -51,8 +51,8 @@ def test_status_watch_follows_the_run_to_its_end(clean):
 def test_the_shared_defend_action_names_bad_values_by_swarm_defends_own_options():
     """coordinator.client.change_aggregator (the CLI's and the page's) names a bad value by the
     option swarm defend makes from the Defence model."""
-    from coordinator.client import DEFEND_OPTIONS
-    from swarm.controlling import DEFEND_FLAGS
-    from swarm.options import flag_names
+    from consensus_swarm.coordinator.client import DEFEND_OPTIONS
+    from consensus_swarm.swarm.controlling import DEFEND_FLAGS
+    from consensus_swarm.swarm.options import flag_names
 
     assert DEFEND_OPTIONS == flag_names(DEFEND_FLAGS)

@@ -109,7 +109,7 @@ def test_a_world_of_one_agent_is_refused_in_one_line(swarm, tmp_path):
 def test_simple_adversarys_agents_are_its_n_good_ones_and_its_adversary():
     """mpe2's simple_adversary makes N good agents and 1 adversary: a run of ``agents`` is its
     N = agents - 1 (with N = agents it had one agent more than the run, whatever --agents said)."""
-    from environment.mpe import factory
+    from consensus_swarm.environment.mpe import factory
 
     for agents in (3, 4):
         assert len(factory("simple_adversary", agents, 5, {})().possible_agents) == agents
@@ -121,8 +121,8 @@ def test_a_vmas_worlds_rewards_are_read_as_one_number_a_copy():
     and the shapes."""
     import numpy as np
 
-    from environment.batch import step_rewards
-    from environment.parallel_world import EnvError
+    from consensus_swarm.environment.batch import step_rewards
+    from consensus_swarm.environment.parallel_world import EnvError
 
     column, flat = np.arange(3.0).reshape(3, 1), np.arange(3.0)
     assert (step_rewards("vmas:wheel", ("a", "b"), [column, flat], 3) == np.stack([flat, flat], axis=1)).all()
@@ -136,7 +136,7 @@ def test_a_vmas_scenario_of_rewards_of_another_shape_is_refused_before_the_run(s
     the world before any process starts, not by a learner's broadcast error."""
     from vmas.scenarios import load
 
-    from environment import vmas as world
+    from consensus_swarm.environment import vmas as world
 
     wheel = load("wheel.py").Scenario
 

@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from agent.consensus import consensus_average, consensus_row
-from topologies import complete, line, load_topology, random_connected, ring, shipped_names, star
-from topologies.weights import metropolis_weights, neighbours
+from consensus_swarm.agent.consensus import consensus_average, consensus_row
+from consensus_swarm.topologies import complete, line, load_topology, random_connected, ring, shipped_names, star
+from consensus_swarm.topologies.weights import metropolis_weights, neighbours
 
 SHIPPED = shipped_names()
 GENERATED = {

@@ -10,10 +10,10 @@ import pytest
 import torch
 from conftest import TINY, assert_one_line_error
 
-from coordinator.outputs import RunWriter, TornFile
-from processes.agent import load_checkpoint
-from runtime.checkpoint import CheckpointError
-from runtime.files import DirectoryLocked, lock_directory
+from consensus_swarm.coordinator.outputs import RunWriter, TornFile
+from consensus_swarm.processes.agent import load_checkpoint
+from consensus_swarm.runtime.checkpoint import CheckpointError
+from consensus_swarm.runtime.files import DirectoryLocked, lock_directory
 
 
 @pytest.fixture(scope="module")
@@ -114,9 +114,9 @@ def test_an_agent_checkpoint_cannot_run_code_when_loaded(tmp_path, monkeypatch):
 
 
 def test_an_agent_checkpoint_of_every_kind_loads_with_weights_only(tmp_path):
-    from agent.paper import PaperLearner
-    from config import LearningConfig
-    from topologies import complete
+    from consensus_swarm.agent.paper import PaperLearner
+    from consensus_swarm.config import LearningConfig
+    from consensus_swarm.topologies import complete
 
     for kind in ("cooperative", "strategic", "faulty", "byzantine", "adversarial"):
         learner = PaperLearner(0, 5, LearningConfig(), seed=5, weights=complete(5).weights, behaviour=kind)
@@ -132,9 +132,9 @@ def test_an_agent_checkpoint_of_every_kind_loads_with_weights_only(tmp_path):
 def test_a_corrupt_coordinator_checkpoint_is_one_error_line(swarm, finished, tmp_path):
     import shutil
 
-    from config import RunConfig
-    from coordinator.children import SwarmError
-    from coordinator.swarm import SwarmRunner
+    from consensus_swarm.config import RunConfig
+    from consensus_swarm.coordinator.children import SwarmError
+    from consensus_swarm.coordinator.swarm import SwarmRunner
 
     run = tmp_path / "run"
     shutil.copytree(finished, run)

@@ -6,10 +6,10 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from config import RunConfig
-from config.plan import Plan
-from protocol.defence import AGGREGATORS, Defence
-from protocol.messages import Command, Release, validate_body
+from consensus_swarm.config import RunConfig
+from consensus_swarm.config.plan import Plan
+from consensus_swarm.protocol.defence import AGGREGATORS, Defence
+from consensus_swarm.protocol.messages import Command, Release, validate_body
 
 
 def test_a_defence_is_checked_once_and_labelled():
@@ -51,7 +51,7 @@ def test_a_defend_command_is_typed_by_the_defence():
 
 def test_an_aggregator_change_keeps_the_trim_and_clip_in_force_unless_it_names_its_own():
     """What ``swarm defend`` and a configuration's ``{episode, aggregator}`` change schedule."""
-    from config import Change
+    from consensus_swarm.config import Change
 
     plan = Plan.from_config(RunConfig(agents=5, aggregator="trimmed-mean", trim=1, clip=0.5))
     assert plan.aggregator.with_change("median") == Defence(aggregator="median", trim=1, clip=0.5)

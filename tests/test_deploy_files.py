@@ -19,7 +19,7 @@ import typer.main
 import yaml
 import zenoh
 
-from swarm.cli import app
+from consensus_swarm.swarm.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"
@@ -485,6 +485,6 @@ def test_every_documented_command_uses_the_real_cli(path):
 
 
 def test_the_cli_reference_is_current():
-    from swarm import clidoc
+    from consensus_swarm.swarm import clidoc
 
-    assert (DEPLOY.parent / "docs" / "cli.md").read_text() == clidoc.render(), "run python -m swarm.clidoc"
+    assert (DEPLOY.parent / "docs" / "cli.md").read_text() == clidoc.render(), "run python -m consensus_swarm.swarm.clidoc"

@@ -57,7 +57,7 @@ def test_a_separate_process_gives_the_same_bytes(swarm, tmp_path):
     here = run(swarm, tmp_path / "here", 5, extra)
     env = {"PYTHONHASHSEED": "123", "PATH": "/usr/bin:/bin"}
     subprocess.run(
-        [sys.executable, "-m", "swarm", "run", *TINY, "--seed", "5", "--out", str(tmp_path / "there"), *extra],
+        [sys.executable, "-m", "consensus_swarm", "run", *TINY, "--seed", "5", "--out", str(tmp_path / "there"), *extra],
         check=True, capture_output=True, env=env, cwd=tmp_path, timeout=120,
     )
     assert (tmp_path / "there" / "episodes.csv").read_bytes() == here

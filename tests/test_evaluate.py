@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from conftest import TINY, Swarm, assert_one_line_error
 
-from config import RunConfig
-from experiments.evaluation.scoring import grid_values, recorded, yardstick
+from consensus_swarm.config import RunConfig
+from consensus_swarm.experiments.evaluation.scoring import grid_values, recorded, yardstick
 
 SWARM_TINY = ["--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]
 
@@ -145,7 +145,7 @@ def test_a_ppo_run_plays_its_episodes_as_copies(tmp_path):
 def test_the_grid_yardsticks_are_the_best_and_the_mean_over_every_action_sequence():
     cfg = RunConfig(agents=2, grid_size=2, steps=3, reward="euclidean")
     mean, best = grid_values(cfg, 3)
-    from environment.grid import GridWorld
+    from consensus_swarm.environment.grid import GridWorld
 
     world = GridWorld(n_agents=1, grid_size=2, max_steps=3, reward="euclidean")
     for start in range(4):

@@ -1,5 +1,5 @@
 """examples/: each one runs as its docstring says (with tiny budgets): the world of one's own, the
-annotated configuration, reading results with pandas, and the Python entry point (swarm.api)."""
+annotated configuration, reading results with pandas, and the Python entry point (consensus_swarm.swarm.api)."""
 
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ def test_the_meeting_world_is_a_parallel_env_the_tool_runs(swarm, tmp_path, root
 
 
 def test_the_annotated_configuration_validates_and_runs(swarm, tmp_path):
-    from config import RunConfig, build_config
+    from consensus_swarm.config import RunConfig, build_config
 
     path = EXAMPLES / "config.yaml"
     cfg = build_config(path, {})
@@ -84,9 +84,9 @@ def test_reading_a_run_and_a_study_with_pandas(swarm, tmp_path):
 
 
 def test_the_python_entry_point_is_swarm_run(swarm, tmp_path, monkeypatch):
-    """swarm.api.run writes what `swarm run` writes, byte for byte; bad input is one line; the
+    """consensus_swarm.swarm.api.run writes what `swarm run` writes, byte for byte; bad input is one line; the
     example script runs; a process that imported numpy first is refused in one line."""
-    import swarm.api as api
+    import consensus_swarm.swarm.api as api
 
     config = {"agents": 3, "episodes": 2, "steps": 15, "transport": "inproc", "seed": 3}
     result = api.run(config, tmp_path / "api", malicious=["0:byzantine"])
@@ -109,12 +109,13 @@ def test_the_python_entry_point_is_swarm_run(swarm, tmp_path, monkeypatch):
 
     runpy.run_path(str(EXAMPLES / "from_python.py"), run_name="__main__")
     assert (tmp_path / "example" / "byzantine" / "summary.json").exists()
-    from runtime.arithmetic import PORTABLE
+    from consensus_swarm.runtime.arithmetic import PORTABLE
 
     unpinned = {k: v for k, v in os.environ.items() if not k.startswith("SWARM_") and k not in PORTABLE}  # (a fresh shell's)
-    late = subprocess.run([sys.executable, "-c", "import numpy, swarm.api as api\ntry:\n    api.run({'agents': 3, 'episodes': 1, "
-                           "'steps': 5, 'transport': 'inproc'}, 'x')\nexcept api.RunError as e:\n    print(e)"],
+    late = subprocess.run([sys.executable, "-c", "import numpy, consensus_swarm.swarm.api as api\ntry:\n"
+                           "    api.run({'agents': 3, 'episodes': 1, 'steps': 5, 'transport': 'inproc'}, 'x')\n"
+                           "except api.RunError as e:\n    print(e)"],
                           capture_output=True, text=True, timeout=60, cwd=tmp_path, env=unpinned)
     assert late.stdout.startswith("arithmetic: this process computes with the native arithmetic (numpy imported before "
-                                  "swarm.api)"), late.stdout + late.stderr
+                                  "consensus_swarm.swarm.api)"), late.stdout + late.stderr
     assert not (tmp_path / "x").exists()

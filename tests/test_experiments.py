@@ -20,8 +20,8 @@ import pytest
 from conftest import Swarm, assert_one_line_error
 from reports import INTERVAL, check_figures, section, table_rows
 
-from config import RunConfig, load_config_file
-from experiments.running.runner import MANIFEST
+from consensus_swarm.config import RunConfig, load_config_file
+from consensus_swarm.experiments.running.runner import MANIFEST
 
 BUDGET = ["--quick", "--set", "transport=inproc", "--set", "episodes=2", "--set", "steps=10", "--no-progress"]
 PAPER = [*BUDGET, "--set", "reward=[chebyshev, combined]", "--set", "malicious=[0:greedy]"]
@@ -110,7 +110,7 @@ def test_every_run_leaves_its_record_and_the_report_of_the_records_alone_is_the_
 
 
 def test_a_record_holds_what_the_report_reads_of_its_run(paper_grid):
-    from experiments.store.data import load_recorded, load_run
+    from consensus_swarm.experiments.store.data import load_recorded, load_run
 
     for name in paper_names()[:2]:
         run, record = load_run(paper_grid / "runs" / name), load_recorded(paper_grid / "records" / f"{name}.parquet")

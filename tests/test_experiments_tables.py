@@ -17,18 +17,24 @@ from conftest import Swarm, assert_one_line_error
 from reports import check_figures, section, table_rows
 from test_experiments import BUDGET, PNG_SIGNATURE, reproduced
 
-from config import RunConfig, load_config_file
-from coordinator.outputs import RunWriter, normalise, percent_increase
-from coordinator.results import EpisodeResult
-from experiments.reports.paper_tables import PaperView, episode_end_table, paper_table, percent_table, with_without_table
-from experiments.reports.report import write_report
-from experiments.running import executors
-from experiments.running.grids import GridArguments, ReproduceError
-from experiments.running.runner import MANIFEST
-from experiments.store.data import load_results
-from experiments.store.paper import PAPER_REWARDS, load_paper_results
-from experiments.store.stats import Stat, difference
-from swarm.studies import study_arguments
+from consensus_swarm.config import RunConfig, load_config_file
+from consensus_swarm.coordinator.outputs import RunWriter, normalise, percent_increase
+from consensus_swarm.coordinator.results import EpisodeResult
+from consensus_swarm.experiments.reports.paper_tables import (
+    PaperView,
+    episode_end_table,
+    paper_table,
+    percent_table,
+    with_without_table,
+)
+from consensus_swarm.experiments.reports.report import write_report
+from consensus_swarm.experiments.running import executors
+from consensus_swarm.experiments.running.grids import GridArguments, ReproduceError
+from consensus_swarm.experiments.running.runner import MANIFEST
+from consensus_swarm.experiments.store.data import load_results
+from consensus_swarm.experiments.store.paper import PAPER_REWARDS, load_paper_results
+from consensus_swarm.experiments.store.stats import Stat, difference
+from consensus_swarm.swarm.studies import study_arguments
 
 
 def grid(name: str, *sets: str, quick: bool = False):
@@ -93,7 +99,7 @@ def test_runs_forked_from_the_fork_server_give_the_bytes_of_fresh_programs(tmp_p
     process cannot be a subreaper, the runs start as fresh programs: the same files either way."""
     args = [*BUDGET, "--set", "reward=[manhattan]", "--set", "seeds=1", "--set", "malicious=[0:greedy]", "--jobs", "2"]
     Swarm().ok("reproduce", *args, "--out", tmp_path / "forked")
-    monkeypatch.setattr("runtime.lifecycle.become_subreaper", lambda: False)
+    monkeypatch.setattr("consensus_swarm.runtime.lifecycle.become_subreaper", lambda: False)
     Swarm().ok("reproduce", *args, "--out", tmp_path / "fresh")
     assert (tmp_path / "forked" / "logs" / "fork-server.log").exists()
     assert not (tmp_path / "fresh" / "logs" / "fork-server.log").exists()
@@ -290,7 +296,7 @@ def test_paired_difference_by_hand_and_when_it_is_called():
     assert not welch.paired and welch.mean == 4.0
     assert welch.high - welch.mean == pytest.approx(4.302653 * np.sqrt(2), abs=1e-5)
     # the same from the two samples' means, variances and sizes (what compare.py reads off two reports)
-    from experiments.store.stats import welch as from_summaries
+    from consensus_swarm.experiments.store.stats import welch as from_summaries
     assert from_summaries(2.0, 2.0, 2, 6.0, 2.0, 2) == welch
     assert difference({0: 1.0}, {0: 2.0}).low is None  # one seed: no interval, nothing called
 
@@ -380,7 +386,7 @@ def test_paper_findings_with_one_seed_call_nothing_and_say_why(tmp_path):
     """A study's first seed alone (a grid run in order of seeds, stopped early) has no interval:
     the findings must not count its differences as "within noise" nor test the paper's claim on it.
     Manhattan with two seeds: greedy lowers the team by 5 and 5.5 (called: [-8.4, -2.1]); Euclidean with one seed."""
-    from experiments.reports.paper_findings import claim_findings, malicious_findings
+    from consensus_swarm.experiments.reports.paper_findings import claim_findings, malicious_findings
 
     runs = tmp_path / "runs"
     _hand_made_run(runs / "m0", "manhattan", 0, [[-10, -10]])
@@ -445,7 +451,7 @@ def test_report_of_a_single_run(swarm, tmp_path):
 
 def test_report_names_the_reproduce_command_of_every_study_below_it(tmp_path):
     """A directory holding several studies (the paper's fixed and early-ending runs) names each command."""
-    from experiments.reports.report_parts import manifest_line as _manifest_line
+    from consensus_swarm.experiments.reports.report_parts import manifest_line as _manifest_line
 
     made = {}
     for name, end in (("fixed", "fixed"), ("early", "consensus")):
@@ -469,8 +475,8 @@ def test_a_manifest_from_before_the_aggregators_reads_as_metropolis():
 
 
 def test_a_lead_tables_cell_states_each_verdict_once():
-    from experiments.reports.markdown import NA, outcome
-    from experiments.store.stats import difference
+    from consensus_swarm.experiments.reports.markdown import NA, outcome
+    from consensus_swarm.experiments.store.stats import difference
 
     noise = difference({0: 1.0, 1: 2.0, 2: 3.0}, {0: 1.5, 1: 1.5, 2: 3.5})
     assert outcome(noise, 1).startswith("within noise (+0.") and outcome(noise, 1).count("within noise") == 1
@@ -480,7 +486,7 @@ def test_a_lead_tables_cell_states_each_verdict_once():
 
 
 def test_a_normalised_score_puts_random_at_0_and_the_oracle_at_1():
-    from experiments.reports.scores import normalised
+    from consensus_swarm.experiments.reports.scores import normalised
 
     score = normalised(lambda r: r, random=-53.0, oracle=-32.0)
     assert score(-53.0) == 0.0 and score(-32.0) == 1.0 and abs(score(-42.5) - 0.5) < 1e-12
@@ -492,8 +498,8 @@ def test_what_consensus_adds_to_a_malicious_agents_harm_is_a_difference_of_paire
     pair of harms paired by seed again; None where a group is missing."""
     from types import SimpleNamespace
 
-    from experiments.reports.world_report import WorldView
-    from experiments.store.stats import difference
+    from consensus_swarm.experiments.reports.world_report import WorldView
+    from consensus_swarm.experiments.store.stats import difference
 
     values = {("cooperative", "none"): [-31.0, -30.0, -32.0], ("adversarial", "none"): [-40.0, -39.0, -41.5],
               ("cooperative", "metropolis"): [-31.0, -31.5, -30.5], ("adversarial", "metropolis"): [-62.0, -65.0, -61.0]}

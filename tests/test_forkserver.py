@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from swarmtools import child_pid, processes_mentioning, run, start, wait_for_episodes
 
-from protocol.bus import free_port
+from consensus_swarm.protocol.bus import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = r"""
 import json, os, signal, subprocess, sys, time
 from pathlib import Path
-from coordinator.children import swarm_command
-from runtime.forkserver import ForkServer, ForkServerGone
-from runtime.lifecycle import become_subreaper
+from consensus_swarm.coordinator.children import swarm_command
+from consensus_swarm.runtime.forkserver import ForkServer, ForkServerGone
+from consensus_swarm.runtime.lifecycle import become_subreaper
 
 tmp, port, port2 = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 assert become_subreaper()

@@ -17,7 +17,7 @@ record`` writes it again (only when a change of science is meant: say which numb
 from __future__ import annotations
 
 if __name__ == "__main__":  # recording: the portable arithmetic, pinned before numpy and torch are imported
-    from runtime.arithmetic import pin
+    from consensus_swarm.runtime.arithmetic import pin
 
     pin("portable")
 
@@ -186,7 +186,7 @@ def test_ppo_runs_keep_their_golden_numbers(swarm, tmp_path, name):
 def test_the_suite_computes_with_the_portable_arithmetic():
     """The golden files are the portable arithmetic's: this process (every in-process run of the
     suite) computes with it, whatever the environment the suite was started from asked for."""
-    from runtime.arithmetic import PORTABLE, in_force
+    from consensus_swarm.runtime.arithmetic import PORTABLE, in_force
 
     assert in_force() == "portable"
     assert {k: __import__("os").environ[k] for k in PORTABLE} == PORTABLE

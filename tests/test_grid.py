@@ -5,9 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from environment.grid import DOWN, LEFT, RIGHT, STAY, UP, GridWorld, manhattan_distance, move, observation_scale, observe
-from environment.grid_parallel_env import GridWorldParallelEnv
-from environment.metrics import EpisodeRecord, episode_rows
+from consensus_swarm.environment.grid import (
+    DOWN,
+    LEFT,
+    RIGHT,
+    STAY,
+    UP,
+    GridWorld,
+    manhattan_distance,
+    move,
+    observation_scale,
+    observe,
+)
+from consensus_swarm.environment.grid_parallel_env import GridWorldParallelEnv
+from consensus_swarm.environment.metrics import EpisodeRecord, episode_rows
 
 G = 6
 
@@ -163,7 +174,7 @@ def test_rewards_are_computed_on_the_post_move_positions():
 
 @pytest.mark.parametrize("reward", ["manhattan", "euclidean", "n-norm", "chebyshev", "chebyshev-true", "combined"])
 def test_rewards_follow_post_move_positions_on_random_walks(reward):
-    from environment.rewards import make_reward
+    from consensus_swarm.environment.rewards import make_reward
 
     fn = make_reward(reward)
 

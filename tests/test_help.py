@@ -9,10 +9,10 @@ from importlib.metadata import version
 import typer.main
 from typer.testing import CliRunner
 
-import swarm.cli  # noqa: F401  (registers every command)
-from agent.behaviours import ADVERSARIES
-from swarm.app import app
-from swarm.running import ADVERSARY, DEFENCE, LEARNER, OUTPUT, PROCESSES, SCHEDULE, WORLD
+import consensus_swarm.swarm.cli  # noqa: F401  (registers every command)
+from consensus_swarm.agent.behaviours import ADVERSARIES
+from consensus_swarm.swarm.app import app
+from consensus_swarm.swarm.running import ADVERSARY, DEFENCE, LEARNER, OUTPUT, PROCESSES, SCHEDULE, WORLD
 
 PANELS = (WORLD, LEARNER, ADVERSARY, DEFENCE, SCHEDULE, OUTPUT, PROCESSES)
 

@@ -27,6 +27,8 @@ LAYERS: dict[str, set[str]] = {
               "experiments"},
 }
 PRODUCT_FILES = sorted(p for package in LAYERS for p in (ROOT / package).rglob("*.py"))
+PACKAGE = "consensus_swarm"  # the one installed name: consensus_swarm.agent is agent/, and so on (pyproject.toml)
+FOLDERS = {*LAYERS, "webview"}
 
 
 def imported_packages(path: Path) -> set[str]:
@@ -39,10 +41,38 @@ def imported_packages(path: Path) -> set[str]:
         if id(node) in skip:
             continue
         if isinstance(node, ast.Import):
-            found |= {a.name.split(".")[0] for a in node.names}
+            found |= {_package(a.name) for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module == PACKAGE:
+            found |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            found.add(node.module.split(".")[0])
+            found.add(_package(node.module))
     return found & set(LAYERS)
+
+
+def _package(module: str) -> str:
+    """The project package a module path names (``consensus_swarm.agent.ppo``: agent); a bare
+    ``agent.ppo`` names none (what is installed is ``consensus_swarm`` alone)."""
+    parts = module.split(".")
+    return parts[1] if parts[0] == PACKAGE and len(parts) > 1 else f"<bare {parts[0]}>"
+
+
+def bare_imports(path: Path) -> list[str]:
+    """Imports of a project package by its folder's name instead of ``consensus_swarm.NAME``."""
+    tree = ast.parse(path.read_text(), str(path))
+    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    names += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 0 and n.module]
+    return sorted(m for m in names if m.split(".")[0] in FOLDERS)
+
+
+EVERY_FILE = sorted(p for p in ROOT.rglob("*.py") if not {".venv", ".git", "build"} & set(p.relative_to(ROOT).parts))
+
+
+def test_every_import_of_the_project_is_by_its_one_name():
+    """Product code, tests, benchmarks, examples and docs' scripts import ``consensus_swarm.X``,
+    never the folder ``X`` (which an installed copy does not have, and a user's own ``config.py``
+    or ``agent/`` would shadow)."""
+    wrong = {str(p.relative_to(ROOT)): bare for p in EVERY_FILE if (bare := bare_imports(p))}
+    assert not wrong, wrong
 
 
 @pytest.mark.parametrize("path", PRODUCT_FILES, ids=lambda p: str(p.relative_to(ROOT)))

@@ -6,13 +6,21 @@ import numpy as np
 import pytest
 import torch
 
-from agent.consensus import consensus_average, consensus_row
-from agent.networks import get_params
-from agent.paper import PaperLearner, actor_steps, critic_steps, discounted_returns, epsilon, standardise, td_error
-from agent.settings import LearningConfig
-from environment.grid import observe
-from topologies import complete, ring
-from topologies.weights import neighbours
+from consensus_swarm.agent.consensus import consensus_average, consensus_row
+from consensus_swarm.agent.networks import get_params
+from consensus_swarm.agent.paper import (
+    PaperLearner,
+    actor_steps,
+    critic_steps,
+    discounted_returns,
+    epsilon,
+    standardise,
+    td_error,
+)
+from consensus_swarm.agent.settings import LearningConfig
+from consensus_swarm.environment.grid import observe
+from consensus_swarm.topologies import complete, ring
+from consensus_swarm.topologies.weights import neighbours
 
 N = 3
 T = 6

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from protocol.bus import free_port
-from runtime.lifecycle import PARENT_DEATH_ENV, interrupt_deferred
+from consensus_swarm.protocol.bus import free_port
+from consensus_swarm.runtime.lifecycle import PARENT_DEATH_ENV, interrupt_deferred
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,7 +29,7 @@ def gone(pid: int) -> bool:
 def test_launch_passes_no_preexec_fn(monkeypatch, tmp_path):
     """A ``preexec_fn`` makes Python fork and run Python code in the child while the coordinator's
     Zenoh threads may hold locks; launch asks for the parent-death signal through the environment."""
-    import coordinator.children as children
+    import consensus_swarm.coordinator.children as children
 
     seen = {}
 
@@ -46,7 +46,7 @@ def test_launch_passes_no_preexec_fn(monkeypatch, tmp_path):
 def test_a_launched_child_dies_with_its_parent(clean):
     tmp_path = clean
     parent_code = (
-        "import sys, time; from pathlib import Path; from coordinator.children import launch, swarm_command; "
+        "import sys, time; from pathlib import Path; from consensus_swarm.coordinator.children import launch, swarm_command; "
         f"p = launch(swarm_command() + ['router', '--listen', 'tcp/127.0.0.1:{free_port()}'], Path(r'{tmp_path}') / "
         "'router.log'); "
         "print(p.pid, flush=True); time.sleep(600)"
@@ -72,7 +72,7 @@ def test_a_launched_child_dies_with_its_parent(clean):
 
 
 def test_a_child_whose_parent_died_before_it_asked_takes_the_signal_at_once():
-    code = "from runtime.lifecycle import adopt_parent_death; adopt_parent_death(); print('alive')"
+    code = "from consensus_swarm.runtime.lifecycle import adopt_parent_death; adopt_parent_death(); print('alive')"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60,
                        env={**os.environ, "PYTHONPATH": str(ROOT), PARENT_DEATH_ENV: f"{int(signal.SIGTERM)}:1"})
     assert r.returncode == -signal.SIGTERM and "alive" not in r.stdout
@@ -80,7 +80,7 @@ def test_a_child_whose_parent_died_before_it_asked_takes_the_signal_at_once():
 
 def test_a_child_that_dies_is_described_with_its_own_error_line(tmp_path):
     """A child's last ``error:`` line (a full disk, say) is in the coordinator's one line about it."""
-    from coordinator.children import Child, last_error_line
+    from consensus_swarm.coordinator.children import Child, last_error_line
 
     log = tmp_path / "agent-0.log"
     log.write_text("2026 agent/0 INFO joined\nTraceback (most recent call last):\n  ...\n"

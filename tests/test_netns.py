@@ -77,7 +77,7 @@ class Network:
 
     def start(self, ns: str, log: Path, *args: str) -> subprocess.Popen:
         with open(log, "w") as f:
-            return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "swarm", *args],
+            return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "consensus_swarm", *args],
                                     stdout=f, stderr=subprocess.STDOUT, text=True)
 
 

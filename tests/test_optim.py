@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from agent.networks import mlp
-from agent.optim import Adam
+from consensus_swarm.agent.networks import mlp
+from consensus_swarm.agent.optim import Adam
 
 
 def fit(net, opt, x, y, steps):

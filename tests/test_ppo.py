@@ -12,14 +12,14 @@ import pytest
 import torch
 from conftest import TINY, Swarm, assert_one_line_error
 
-from agent.policy import BatchPolicy
-from agent.ppo import PPOLearner, gae, value_net
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
-from environment.batch import Copies, batch_rollout, copy_seed
-from environment.parallel_world import EnvError
-from environment.registry import make_batch
-from topologies.weights import metropolis_weights
+from consensus_swarm.agent.policy import BatchPolicy
+from consensus_swarm.agent.ppo import PPOLearner, gae, value_net
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.environment.batch import Copies, batch_rollout, copy_seed
+from consensus_swarm.environment.parallel_world import EnvError
+from consensus_swarm.environment.registry import make_batch
+from consensus_swarm.topologies.weights import metropolis_weights
 
 
 def gae_by_hand(rewards, values, lengths, terminals, gamma, lam):
@@ -95,7 +95,7 @@ def test_the_gaussian_log_probability_is_normals():
 
 
 def make(cfg, agent: int) -> PPOLearner:
-    from agent.learners import make_learner
+    from consensus_swarm.agent.learners import make_learner
 
     return make_learner(cfg, metropolis_weights(cfg.agents, [(i, j) for i in range(cfg.agents) for j in range(i)]), agent)
 
@@ -129,7 +129,7 @@ def test_copies_are_seeded_from_seed_episode_and_copy():
 
 
 def test_copies_whose_spaces_differ_are_refused():
-    from environment.grid import GridWorld
+    from consensus_swarm.environment.grid import GridWorld
 
     with pytest.raises(EnvError, match="copy 1 has the spaces"):
         Copies([GridWorld(n_agents=3), GridWorld(n_agents=4)], seed=0)

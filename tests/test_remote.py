@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from swarmtools import SWARM, events, issue, run, wait_for_episodes
 
-from protocol.bus import free_port
+from consensus_swarm.protocol.bus import free_port
 
 ARGS = ["--agents", "3", "--episodes", "60", "--steps", "40", "--seed", "3", "--no-progress", "--liveness", "2"]
 

@@ -14,9 +14,9 @@ import pytest
 from conftest import Swarm
 from swarmtools import SWARM, assert_nothing_left, assert_same_files, processes_mentioning
 
-from experiments.running.runner import resumable
-from runtime import checkpoint, roles
-from runtime.lifecycle import start_ticks
+from consensus_swarm.experiments.running.runner import resumable
+from consensus_swarm.runtime import checkpoint, roles
+from consensus_swarm.runtime.lifecycle import start_ticks
 
 CONFIG = "transport: zenoh\nseed: 3\n"
 
@@ -89,7 +89,7 @@ def test_a_study_killed_mid_run_resumes_it_to_the_numbers_of_one_never_stopped(t
 def test_a_coordinator_that_exited_unreaped_is_not_going():
     """A killed coordinator whose parent died too stays a zombie where nothing reaps orphans: its
     pid answers signals, but the run is not going (``swarm resume`` and the study resume it)."""
-    from coordinator.client import coordinator_alive
+    from consensus_swarm.coordinator.client import coordinator_alive
 
     child = subprocess.Popen(["true"])
     try:

@@ -11,14 +11,23 @@ import pytest
 from conftest import TINY, Swarm, assert_one_line_error
 from reports import check_figures, section, table_rows
 
-from agent.aggregators import Aggregator, aggregate, clipped, median, metropolis, projection, resilient_mean, trimmed_mean
-from agent.consensus import consensus_average
-from agent.detection import Detection, Suspicion, scores
-from config import RunConfig, load_config_file
-from coordinator.inproc import InProcessRunner
-from experiments.running.runner import MANIFEST
-from topologies import GENERATORS, complete, ring
-from topologies.robustness import is_robust, max_trim
+from consensus_swarm.agent.aggregators import (
+    Aggregator,
+    aggregate,
+    clipped,
+    median,
+    metropolis,
+    projection,
+    resilient_mean,
+    trimmed_mean,
+)
+from consensus_swarm.agent.consensus import consensus_average
+from consensus_swarm.agent.detection import Detection, Suspicion, scores
+from consensus_swarm.config import RunConfig, load_config_file
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.experiments.running.runner import MANIFEST
+from consensus_swarm.topologies import GENERATORS, complete, ring
+from consensus_swarm.topologies.robustness import is_robust, max_trim
 
 ROW = np.array([0.4, 0.2, 0.2, 0.2])  # agent 0's Metropolis row: itself 0.4, three neighbours 0.2
 
@@ -285,7 +294,7 @@ def test_resilience_grid_and_its_report(tmp_path):
 def test_a_parameter_set_beyond_the_limit_is_dropped_like_a_missing_one(swarm, tmp_path):
     """Finite values pass every message check; 3e38 would still make an honest network's outputs
     inf. A set with any value beyond --param-limit is dropped and counted as missing."""
-    from agent.rounds import within_limit
+    from consensus_swarm.agent.rounds import within_limit
 
     small = {"critic/w": np.ones((2, 2), np.float32)}
     assert within_limit(small, 1.0) and not within_limit(small, 0.5)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from environment.rewards import (
+from consensus_swarm.environment.rewards import (
     REWARDS,
     chebyshev,
     chebyshev_true,

@@ -10,15 +10,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from agent.aggregators import AGGREGATORS
-from agent.behaviours import KINDS
-from agent.policy import Policy, actor_shapes, generator_from, layers_of, rng_state, set_rng_state
-from config import ConfigError, RunConfig, build_config
-from coordinator.inproc import InProcessRunner
-from environment.grid import GridWorld
-from environment.rollout import RolloutActor, rollout
-from environment.world import Spaces
-from protocol.messages import Actor, AgentTrajectory, ProtocolError, RandomState
+from consensus_swarm.agent.aggregators import AGGREGATORS
+from consensus_swarm.agent.behaviours import KINDS
+from consensus_swarm.agent.policy import Policy, actor_shapes, generator_from, layers_of, rng_state, set_rng_state
+from consensus_swarm.config import ConfigError, RunConfig, build_config
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.environment.grid import GridWorld
+from consensus_swarm.environment.rollout import RolloutActor, rollout
+from consensus_swarm.environment.world import Spaces
+from consensus_swarm.protocol.messages import Actor, AgentTrajectory, ProtocolError, RandomState
 
 
 def random_layers(n_in: int, rng: np.random.Generator, hidden: int = 30) -> list:
@@ -157,8 +157,8 @@ def test_the_longest_episode_the_frames_carry():
 def test_what_the_environment_and_an_agent_refuse_of_a_rollout():
     """The environment takes an actor only as the actor network of an agent of its run (names,
     shapes, float32); an agent a trajectory only of its own, of one episode of the run."""
-    from processes.agent import AgentShell
-    from processes.environment import EnvironmentShell
+    from consensus_swarm.processes.agent import AgentShell
+    from consensus_swarm.processes.environment import EnvironmentShell
 
     rng = RandomState(**rng_state(np.random.default_rng(0)))
     shapes = actor_shapes(3, 30, 5)

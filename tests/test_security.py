@@ -21,8 +21,8 @@ import pytest
 import zenoh
 from swarmtools import child_pid, episodes_done, events, finish, run, start, wait_for_episodes
 
-from protocol.auth import Credentials, bus_credentials
-from protocol.bus import zenoh_config
+from consensus_swarm.protocol.auth import Credentials, bus_credentials
+from consensus_swarm.protocol.bus import zenoh_config
 
 HERE = Path(__file__).parent
 ARGS = ["--agents", "3", "--episodes", "12", "--steps", "40", "--no-progress"]
@@ -150,8 +150,8 @@ def test_a_hostile_process_on_the_bus_changes_nothing(clean, rollout):
 def test_zenoh_reassembles_no_message_larger_than_a_frame():
     """Zenoh's own limit (1 GiB by default) would let a peer make every receiver buffer a huge
     message before the frame check; every session the bus opens is capped near the frame limit."""
-    from protocol.auth import MAX_FRAME
-    from protocol.bus import zenoh_config
+    from consensus_swarm.protocol.auth import MAX_FRAME
+    from consensus_swarm.protocol.bus import zenoh_config
 
     for mode in ("peer", "client"):
         cfg = zenoh_config(listen=[], connect=["tcp/127.0.0.1:7447"], mode=mode)
@@ -161,7 +161,7 @@ def test_zenoh_reassembles_no_message_larger_than_a_frame():
 def test_the_shipped_placeholder_passwords_are_refused(tmp_path):
     """deploy/zenoh's configs ship CHANGE-ME passwords; a deployment that kept them is refused
     before a session opens (the password, or a dictionary file that still holds one)."""
-    from protocol.bus import zenoh_config
+    from consensus_swarm.protocol.bus import zenoh_config
 
     shipped = Path(__file__).resolve().parents[1] / "deploy" / "zenoh"
     with pytest.raises(ValueError, match="usrpwd/password is the shipped placeholder"):
@@ -183,10 +183,10 @@ def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
     """An insider can seal as many valid frames as it likes; the receiver holds at most MAX_QUEUED
     unread and MAX_QUEUED unasked-for, drops the rest as "overflow", and still delivers what it is
     asked for."""
-    import protocol.bus as busmod
-    from protocol.auth import Credentials, Sealer
-    from protocol.bus import Bus, free_port
-    from protocol.messages import Parameters
+    import consensus_swarm.protocol.bus as busmod
+    from consensus_swarm.protocol.auth import Credentials, Sealer
+    from consensus_swarm.protocol.bus import Bus, free_port
+    from consensus_swarm.protocol.messages import Parameters
 
     monkeypatch.setattr(busmod, "MAX_QUEUED", 8)
     secret, run = bytes(range(32)), "flood"
@@ -224,10 +224,10 @@ def test_a_flood_of_authentic_frames_is_bounded_and_counted(monkeypatch):
 def test_the_messages_a_receiver_holds_are_bounded_in_bytes_too(monkeypatch):
     """Besides the count, the frame bytes of every message held (queue and stash) are bounded:
     beyond MAX_QUEUED_BYTES a new one is dropped as "overflow"; taking messages frees their bytes."""
-    import protocol.bus as busmod
-    from protocol.auth import Credentials, Sealer
-    from protocol.bus import Bus, free_port
-    from protocol.messages import Parameters
+    import consensus_swarm.protocol.bus as busmod
+    from consensus_swarm.protocol.auth import Credentials, Sealer
+    from consensus_swarm.protocol.bus import Bus, free_port
+    from consensus_swarm.protocol.messages import Parameters
 
     secret, run = bytes(range(32)), "bytes"
     bus = Bus(Credentials.issue(secret, run, "agent/2", 3), listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[])

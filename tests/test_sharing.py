@@ -13,11 +13,11 @@ import torch
 from conftest import TINY, assert_one_line_error
 from swarmtools import assert_same_files, kill_agent_then_env, run, start
 
-from agent import sharing
-from agent.behaviours import KINDS
-from agent.policy import forward, layers_of, tanh_forward
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
+from consensus_swarm.agent import sharing
+from consensus_swarm.agent.behaviours import KINDS
+from consensus_swarm.agent.policy import forward, layers_of, tanh_forward
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
 
 HERE = Path(__file__).parent
 ALL = "actor,critic,reward"
@@ -207,8 +207,8 @@ def test_a_config_file_takes_share_as_text_or_a_list(swarm, tmp_path, written):
 
 
 def test_status_and_the_page_show_what_is_shared(swarm, tmp_path):
-    from swarm.controlling import status_text
-    from webview.state import RunView
+    from consensus_swarm.swarm.controlling import status_text
+    from consensus_swarm.webview.state import RunView
 
     swarm.ok("run", *TINY, "--share", "reward,actor,critic", "--agent-index", "--out", tmp_path / "run")
     meta = RunView(tmp_path / "run").meta()
@@ -248,8 +248,8 @@ def test_bad_sharing_in_reproduce_is_one_line(swarm, tmp_path, args, needles):
 
 
 def test_reproduce_takes_sharing_as_an_axis():
-    from experiments.running.grids import GridArguments
-    from swarm.studies import study_arguments
+    from consensus_swarm.experiments.running.grids import GridArguments
+    from consensus_swarm.swarm.studies import study_arguments
 
     axes = ["aggregator=[metropolis, none]", f"share=[{sharing.DEFAULT!r}, {ALL!r}]", "agents=3"]
     args = study_arguments([], None, "navigation", [*axes, "malicious=[0:byzantine]"], quick=True)

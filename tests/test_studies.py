@@ -30,7 +30,7 @@ def test_there_are_shipped_studies_with_records():
 @pytest.mark.long
 @pytest.mark.parametrize("study", STUDIES, ids=[str(s) for s in STUDIES])
 def test_a_shipped_report_is_rebuilt_from_its_records_unchanged(study, tmp_path, monkeypatch):
-    from experiments.reports.report import write_report
+    from consensus_swarm.experiments.reports.report import write_report
 
     copy = tmp_path / study
     copy.mkdir(parents=True)
@@ -49,7 +49,7 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
     nothing about them. Every per-episode array of the records, NaN where both have none."""
     import numpy as np
 
-    from experiments.store.data import load_recorded, load_results
+    from consensus_swarm.experiments.store.data import load_recorded, load_results
 
     longer = sorted(load_results(ROOT / "docs" / "attacks" / "step-100").runs, key=lambda r: r.seed)
     assert [r.seed for r in longer] == list(range(5))
@@ -119,7 +119,7 @@ def test_a_readmes_report_command_on_the_tree_as_shipped_remakes_its_report(read
     out unchanged."""
     shutil.copytree(ROOT / directory, tmp_path / directory, ignore=shutil.ignore_patterns("report.md", "figures"))
     env = {k: v for k, v in os.environ.items() if k != "COLUMNS"}
-    result = subprocess.run([sys.executable, "-m", "swarm", "report", directory], cwd=tmp_path, env=env,
+    result = subprocess.run([sys.executable, "-m", "consensus_swarm", "report", directory], cwd=tmp_path, env=env,
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
     assert (tmp_path / directory / "report.md").read_text() == (ROOT / directory / "report.md").read_text()

@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 from conftest import Swarm, assert_one_line_error
 
-from experiments.running.grids import GridArguments, ReproduceError
-from experiments.running.runner import MANIFEST, Reproduction
-from experiments.running.study import GRIDS
-from swarm.studies import study_arguments
+from consensus_swarm.experiments.running.grids import GridArguments, ReproduceError
+from consensus_swarm.experiments.running.runner import MANIFEST, Reproduction
+from consensus_swarm.experiments.running.study import GRIDS
+from consensus_swarm.swarm.studies import study_arguments
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p.parent.relative_to(ROOT) for p in (ROOT / "docs").glob("**/reproduce.json"))

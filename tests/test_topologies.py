@@ -10,7 +10,7 @@ import pytest
 import yaml
 from conftest import assert_one_line_error
 
-from topologies import (
+from consensus_swarm.topologies import (
     GENERATORS,
     SHIPPED,
     TopologyError,
@@ -23,7 +23,7 @@ from topologies import (
     shipped_names,
     star,
 )
-from topologies.weights import metropolis_weights
+from consensus_swarm.topologies.weights import metropolis_weights
 
 GOOD = "agents: 4\nedges:\n  - [0, 1]\n  - [1, 2]\n  - [2, 3]\n"
 

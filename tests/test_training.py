@@ -31,10 +31,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent.settings import LearningConfig
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
-from environment.grid import observe
+from consensus_swarm.agent.settings import LearningConfig
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.environment.grid import observe
 
 SEEDS = (0, 1, 2)
 AGENTS = 2

@@ -23,12 +23,12 @@ import pytest
 from conftest import Swarm, assert_one_line_error
 from swarmtools import child_pid, events, finish, kill_agent_then_env, run, start, wait_for_episodes
 
-from agent.learners import make_learner
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
-from environment.batch import batch_rollout, joint_actions, own_actions
-from environment.registry import make_batch, spaces_of
-from topologies.weights import metropolis_weights
+from consensus_swarm.agent.learners import make_learner
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.environment.batch import batch_rollout, joint_actions, own_actions
+from consensus_swarm.environment.registry import make_batch, spaces_of
+from consensus_swarm.topologies.weights import metropolis_weights
 
 HERE = Path(__file__).parent
 TABLES = ("episodes.csv", "consensus.csv", "training.csv", "suspicion.csv")
@@ -120,7 +120,7 @@ def test_every_kind_and_aggregator_runs_with_unlike_agents(kind, aggregator):
 def test_a_name_is_the_agent_it_names(tmp_path):
     """--malicious pusher:byzantine is --malicious 2:byzantine; episodes.csv names every agent; swarm
     inject resolves a name from the run's config."""
-    from swarm.controlling import agent_of_run
+    from consensus_swarm.swarm.controlling import agent_of_run
 
     swarm = Swarm()
     common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--env", "worlds:unlike", "--agents", "3",
@@ -229,9 +229,9 @@ def test_a_record_keeps_the_agents_names_and_its_figures_show_them_as_the_run_di
     pytest.importorskip("mpe2")
     import pyarrow.parquet as pq
 
-    from experiments.reports import trajectories
-    from experiments.store.data import Group, load_recorded, load_run
-    from experiments.store.records import write_record
+    from consensus_swarm.experiments.reports import trajectories
+    from consensus_swarm.experiments.store.data import Group, load_recorded, load_run
+    from consensus_swarm.experiments.store.records import write_record
 
     swarm = Swarm()
     common = ["run", "--transport", "inproc", "--no-progress", "--learner", "ppo", "--agents", "2", "--worlds", "2",
@@ -294,7 +294,7 @@ def test_unlike_agents_give_the_same_numbers_on_the_swarm_and_in_one_process(cle
 
 def test_vmas_speaker_listener_has_its_agents_spaces():
     pytest.importorskip("vmas")
-    from environment.vmas import VmasWorld
+    from consensus_swarm.environment.vmas import VmasWorld
 
     world = VmasWorld("simple_speaker_listener", copies=2, seed=0, max_steps=5, agents=2, continuous=False, options={})
     s = world.spaces
@@ -312,7 +312,7 @@ def test_vmas_speaker_listener_has_its_agents_spaces():
 def _goal_world(name: str, copies: int, **options):
     import vmas
 
-    from environment.vmas_goals import SCENARIOS
+    from consensus_swarm.environment.vmas_goals import SCENARIOS
 
     return vmas.make_env(SCENARIOS[name](), num_envs=copies, device="cpu", continuous_actions=False, seed=3, **options)
 

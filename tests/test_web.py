@@ -274,7 +274,7 @@ def test_bad_input_is_one_line_and_exit_2(swarm, tmp_path):
 def test_the_view_follows_a_rewritten_run(tmp_path, swarm):
     """A resume rewrites the CSV logs in place (fewer rows, a new file): the view starts again from
     the files, and an episode whose rows are not all written yet is not shown."""
-    from webview.state import RunView
+    from consensus_swarm.webview.state import RunView
 
     out = tmp_path / "run"
     swarm.ok("run", *TINY, "--episodes", "3", "--out", out)
@@ -300,8 +300,8 @@ def served(run_dir: Path, token: str):
     """The page of ``run_dir`` served in this process (uvicorn on a thread); yields its base URL."""
     import uvicorn
 
-    from runtime.waits import wait_until
-    from webview.server import create_app
+    from consensus_swarm.runtime.waits import wait_until
+    from consensus_swarm.webview.server import create_app
 
     sock = socket.socket()
     sock.bind(("127.0.0.1", 0))
@@ -322,7 +322,7 @@ def test_a_fault_of_the_server_is_one_line_and_its_traceback_is_logged(tmp_path,
     exception, and logs its traceback; the page goes on serving. A control sent or waiting as the
     run ends (its end logged, its coordinator, which answers no more, still there) answers that the
     run has ended, in one line, at once: not after its timeout, nor 500."""
-    from coordinator import client
+    from consensus_swarm.coordinator import client
 
     out = tmp_path / "run"
     swarm.ok("run", *TINY, "--out", out)
@@ -360,9 +360,9 @@ def test_a_session_kept_open_renews_its_sealer_within_the_coordinators_window(mo
     takes commands in (else its questions were dropped as replays after a minute)."""
     from types import SimpleNamespace
 
-    from coordinator import client
-    from coordinator.commands import COMMAND_WINDOW_NS
-    from protocol.messages import Command
+    from consensus_swarm.coordinator import client
+    from consensus_swarm.coordinator.commands import COMMAND_WINDOW_NS
+    from consensus_swarm.protocol.messages import Command
 
     made: list[int] = []
     monkeypatch.setattr(client, "Sealer", lambda creds, incarnation: made.append(incarnation) or object())

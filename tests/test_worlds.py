@@ -31,7 +31,7 @@ def test_pettingzoo_parallel_api_of_every_world_wrapped():
     from pettingzoo.test import parallel_api_test
     from worlds import corridor
 
-    from environment.mpe import factory
+    from consensus_swarm.environment.mpe import factory
 
     parallel_api_test(factory("simple_spread", 3, 25, {})(), num_cycles=60)
     parallel_api_test(corridor(), num_cycles=60)
@@ -40,7 +40,7 @@ def test_pettingzoo_parallel_api_of_every_world_wrapped():
 def test_a_world_of_mpe_gives_its_spaces_state_and_positions():
     from types import SimpleNamespace
 
-    from environment.registry import make_world, spaces_of
+    from consensus_swarm.environment.registry import make_world, spaces_of
 
     cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
                           batched=lambda: False)  # (the paper learner's: one world per episode)
@@ -62,7 +62,7 @@ def test_the_ppo_learners_copies_of_a_pettingzoo_world_have_the_time_in_their_st
     world's does; the paper learner's state is the world's own."""
     from types import SimpleNamespace
 
-    from environment.registry import make_batch, make_world, spaces_of
+    from consensus_swarm.environment.registry import make_batch, make_world, spaces_of
 
     cfg = SimpleNamespace(env="mpe:simple_spread", env_options={}, agents=3, steps=25, seed=4, continuous_actions=False,
                           batched=lambda: True, worlds=2)  # (ppo's: rounds of copies)
@@ -129,8 +129,8 @@ def test_simple_speaker_listener_under_the_paper_learner_gives_the_same_numbers_
     assert [(r["name"], r["behaviour"]) for r in rows[:2]] == [("speaker_0", "cooperative"), ("listener_0", "adversarial")]
     with np.load(zen / "trajectories.npz") as z:
         positions, scenery = z["positions"][0], z["scenery"][0]  # episode 0: (T+1, 2, 2), the 3 landmarks
-    from environment.mpe import factory
-    from environment.world import episode_seed
+    from consensus_swarm.environment.mpe import factory
+    from consensus_swarm.environment.world import episode_seed
 
     env = factory("simple_speaker_listener", 2, 12, {})()
     env.reset(seed=episode_seed(3, 0, 0))
@@ -162,7 +162,7 @@ def test_simple_spreads_measures_equal_the_scenarios_own_benchmark_data():
     step): the same sum of min distances, bit for bit, and the same collisions, at every step."""
     import mpe2.simple_spread.simple_spread as scenario
 
-    from environment.mpe import _spread_step
+    from consensus_swarm.environment.mpe import _spread_step
 
     rng, collisions = np.random.default_rng(1), 0
     for n in (3, 5):
@@ -178,10 +178,10 @@ def test_simple_spreads_measures_equal_the_scenarios_own_benchmark_data():
 
 
 def test_off_the_grid_the_adversarial_kind_learns_minus_the_others_reward():
-    from agent.behaviours import AdversarySettings
-    from agent.paper import PaperLearner
-    from agent.settings import LearningConfig
-    from environment.world import Spaces
+    from consensus_swarm.agent.behaviours import AdversarySettings
+    from consensus_swarm.agent.paper import PaperLearner
+    from consensus_swarm.agent.settings import LearningConfig
+    from consensus_swarm.environment.world import Spaces
 
     learner = PaperLearner(1, 3, LearningConfig(), seed=0, weights=np.full((3, 3), 1 / 3), behaviour="adversarial",
                       adversary=AdversarySettings(grid=False), spaces=Spaces(3, 5, 2, 6))
@@ -284,7 +284,7 @@ def test_the_navigation_grid_and_its_report(tmp_path):
     assert {"learning_4.png", "paths_4.png", "episode_4.gif"} <= {p.name for p in (out / "figures").iterdir()}
     assert (out / "figures" / "episode_4.gif").read_bytes()[:6] == b"GIF89a"
     # three agents: trimmed-mean (H = 1 needs 3 neighbours) is left out of the grid
-    from swarm.studies import study_arguments
+    from consensus_swarm.swarm.studies import study_arguments
 
     small = study_arguments([], None, "navigation", ["agents=3", "transport=inproc"], quick=True)
     assert {c.aggregator for c in small.configurations()} == {"none", "metropolis"}
@@ -293,10 +293,10 @@ def test_the_navigation_grid_and_its_report(tmp_path):
 def test_the_checks_before_a_ppo_run_size_its_networks_with_the_time(tmp_path):
     """A faulty agent's parameters for a ppo run on mpe are checked against networks of the state
     the run plays (the world's 54 values and the time): 55 inputs pass, 54 are refused."""
-    from agent.behaviours import shared_shapes
-    from agent.learners import PPO
-    from config import RunConfig
-    from environment.world import Spaces
+    from consensus_swarm.agent.behaviours import shared_shapes
+    from consensus_swarm.agent.learners import PPO
+    from consensus_swarm.config import RunConfig
+    from consensus_swarm.environment.world import Spaces
 
     def published(inputs: int) -> dict:
         return PPO.published(RunConfig(learner="ppo"), Spaces(agents=3, actions=5, observation=inputs, state=inputs,
@@ -321,8 +321,8 @@ def test_the_checks_before_a_ppo_run_size_its_networks_with_the_time(tmp_path):
 def test_an_mpe_worlds_state_is_mpe2s_own_at_every_step(name, agents):
     """The state an mpe world gives (made from the step's observations) equals mpe2's ``state()``
     to the bit at every step, the last included, with and without the time."""
-    from environment import mpe
-    from environment.parallel_world import random_actions
+    from consensus_swarm.environment import mpe
+    from consensus_swarm.environment.parallel_world import random_actions
 
     for timed in (False, True):
         world = mpe.wrap(name, mpe.factory(name, agents, 25, {})(), max_steps=25, seed=1, timed=timed)
@@ -351,7 +351,7 @@ def test_every_mpe_scenario_steps_as_mpe2s_parallel_env_does(continuous):
     """``mpe.CycledEnv`` (the scenario's own env stepped without PettingZoo's conversion) gives what
     mpe2's ``parallel_env`` gives: observations, rewards (and their types), ends, infos, state and
     agents, to the bit, over whole episodes of random actions of every scenario."""
-    from environment import mpe
+    from consensus_swarm.environment import mpe
 
     for name in _scenarios():
         module = mpe._module(name)
@@ -381,7 +381,7 @@ def test_every_mpe_scenario_steps_as_mpe2s_parallel_env_does(continuous):
 
 
 def test_an_mpe_worlds_action_outside_its_space_is_refused_or_clipped():
-    from environment import mpe
+    from consensus_swarm.environment import mpe
 
     env = mpe.factory("simple_spread", 3, 25, {})()
     env.reset(seed=0)

@@ -18,7 +18,7 @@ def test_the_speaker_listener_oracle_reads_and_moves_as_its_docstring_says():
     import torch
     import vmas
 
-    from experiments.evaluation import speaker_listener as y
+    from consensus_swarm.experiments.evaluation import speaker_listener as y
 
     env = vmas.make_env("simple_speaker_listener", num_envs=4, device="cpu", continuous_actions=False, seed=3,
                         max_steps=y.STEPS)
@@ -44,7 +44,7 @@ def test_the_speaker_listener_oracle_reads_and_moves_as_its_docstring_says():
 def test_the_speaker_listener_oracle_beats_guessing_and_random():
     """On a few episodes (the benchmark's own seeds): oracle above guess above random."""
     pytest.importorskip("vmas")
-    from experiments.evaluation import speaker_listener as y
+    from consensus_swarm.experiments.evaluation import speaker_listener as y
 
     r = {p: y.episode_returns(p, 50, seed=1).mean() for p in ("random", "guess", "oracle")}
     assert r["oracle"] > r["guess"] > r["random"], r
@@ -55,7 +55,7 @@ def test_the_speaker_listener_yardsticks_on_mpe2_read_and_move_as_their_docstrin
     forces (no force, -x, +x, -y, +y) to the PD rule's, and on a few episodes the oracle beats the
     deaf listener heading for the centre, which beats random."""
     pytest.importorskip("mpe2")
-    from experiments.evaluation import speaker_listener as y
+    from consensus_swarm.experiments.evaluation import speaker_listener as y
 
     still, right, down = np.zeros((1, 11)), np.zeros((1, 11)), np.zeros((1, 11))
     right[0, 2:8] = [1.0, 0.1] * 3  # every landmark to its right
@@ -71,7 +71,7 @@ def test_the_oracle_ablations_change_the_part_they_name():
     share one), ``by-index`` agent i to landmark i, the full oracle to the least-distance assignment;
     on a few VMAS episodes the full oracle beats ``nearest``, which beats random."""
     pytest.importorskip("vmas")
-    from experiments.evaluation import spread as y
+    from consensus_swarm.experiments.evaluation import spread as y
 
     ab = probe("oracle_ablations")
 
@@ -95,9 +95,9 @@ def test_the_shared_actors_probe_leaves_every_actor_the_mean():
     every actor holds the mean of the actors it was given."""
     import torch
 
-    from config import RunConfig
-    from coordinator.inproc import InProcessRunner
-    from experiments.evaluation import learning as ppo_spread
+    from consensus_swarm.config import RunConfig
+    from consensus_swarm.coordinator.inproc import InProcessRunner
+    from consensus_swarm.experiments.evaluation import learning as ppo_spread
 
     cfg = RunConfig(env="grid", agents=3, steps=5, episodes=1, learner="ppo", worlds=2, seed=0)
     learners = InProcessRunner(cfg).learners
@@ -132,9 +132,9 @@ def test_the_sorted_landmarks_probe_shows_each_agent_its_nearest_first(monkeypat
     same landmarks as mpe2 gives it, nearest first, and the state is those observations (mpe2's own
     state is its observations, as unsorted)."""
     pytest.importorskip("mpe2")
-    from config import RunConfig
-    from environment.parallel_world import ParallelWorld
-    from environment.registry import make_batch
+    from consensus_swarm.config import RunConfig
+    from consensus_swarm.environment.parallel_world import ParallelWorld
+    from consensus_swarm.environment.registry import make_batch
 
     cfg = RunConfig(env="mpe:simple_spread", agents=3, steps=5, episodes=1, learner="ppo", worlds=1, seed=0)
     world = make_batch(cfg).worlds[0]
@@ -164,8 +164,8 @@ def test_the_evaluation_module_remakes_the_recorded_yardsticks():
     import json
     from pathlib import Path
 
-    from experiments.evaluation import speaker_listener, spread
-    from experiments.evaluation.scoring import recorded
+    from consensus_swarm.experiments.evaluation import speaker_listener, spread
+    from consensus_swarm.experiments.evaluation.scoring import recorded
 
     docs = Path(__file__).resolve().parents[1] / "docs"
     record = json.loads((docs / "navigation/yardsticks.json").read_text())["3"]

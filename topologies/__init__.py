@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from topologies.weights import degrees, metropolis_weights
+from consensus_swarm.topologies.weights import degrees, metropolis_weights
 
 SHIPPED = Path(__file__).resolve().parent
 ALLOWED_KEYS = {"name", "description", "agents", "edges"}

@@ -32,7 +32,7 @@ from starlette.responses import FileResponse, HTMLResponse, JSONResponse, Respon
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-from webview.state import RunView
+from consensus_swarm.webview.state import RunView
 
 STATIC = Path(__file__).resolve().parent / "static"
 MAX_UPLOAD = 64 * 1024  # bytes: the largest topology file the page takes (ring-20 is 300)
@@ -106,7 +106,7 @@ class Hub:
 
 def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> Starlette:
     """The web application of the run in ``run_dir``; ``token`` guards every request but the assets."""
-    from coordinator import client
+    from consensus_swarm.coordinator import client
 
     view = RunView(run_dir, credentials)
     hub = Hub(view)
@@ -275,7 +275,7 @@ def create_app(run_dir: Path, token: str, credentials: Path | None = None) -> St
     async def topologies(request: Request) -> Response:
         if (no := refused(request)) is not None:
             return no
-        from topologies import TopologyError, load_topology, shipped_names
+        from consensus_swarm.topologies import TopologyError, load_topology, shipped_names
 
         fits = []
         for name in shipped_names():  # the shipped graphs of this run's size

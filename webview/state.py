@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from config import ConfigError, RunConfig, load_config_file
+from consensus_swarm.config import ConfigError, RunConfig, load_config_file
 
 
 class NotARun(ValueError):
@@ -98,7 +98,7 @@ def _float(cell: str | None) -> float | None:
 
 def latest_plan(run_dir: Path, cfg: RunConfig):
     """The plan of the coordinator's last checkpoint (a run that is not running), else the config's."""
-    from config.plan import Plan
+    from consensus_swarm.config.plan import Plan
 
     directory = Path(run_dir) / "checkpoints" / "coordinator"
     for path in sorted(directory.glob("e*.json"), reverse=True) if directory.is_dir() else []:
@@ -195,7 +195,7 @@ class RunView:
         and the controls alike (opened on first use, and again for a new coordinator after a resume):
         a control then costs one query, not a session. None when the run is not running or cannot be
         reached (a control then opens a session of its own, whose error says why)."""
-        from coordinator.client import Connection, ControlError, coordinator_alive, run_info
+        from consensus_swarm.coordinator.client import Connection, ControlError, coordinator_alive, run_info
 
         try:
             info = run_info(self.run_dir)
@@ -216,8 +216,8 @@ class RunView:
 
     def _ask_status(self) -> dict | None:
         """The running coordinator's status, or None if it is not running."""
-        from coordinator.client import ControlError
-        from protocol.messages import Command
+        from consensus_swarm.coordinator.client import ControlError
+        from consensus_swarm.protocol.messages import Command
 
         connection = self.connection()
         if connection is None:
@@ -241,7 +241,7 @@ class RunView:
 
     def _from_files(self) -> dict:
         """The graph and settings in force for a run whose coordinator is not running."""
-        from coordinator.client import last_event
+        from consensus_swarm.coordinator.client import last_event
 
         plan, suspected = latest_plan(self.run_dir, self.cfg)
         if self.episodes:  # what the last recorded episode ran under
@@ -257,7 +257,7 @@ class RunView:
                 "isolated": list(plan.isolated), "pending": [], "processes": {}}
 
     def _status_view(self, now: float) -> dict:
-        from topologies.weights import metropolis_weights
+        from consensus_swarm.topologies.weights import metropolis_weights
 
         data = self._ask_status()
         view = {**data, "running": True, "state": "running"} if data is not None else self._from_files()

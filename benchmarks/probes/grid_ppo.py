@@ -14,7 +14,7 @@ written as JSON with ``--json``).
 
 from __future__ import annotations
 
-from runtime.arithmetic import pin_from_environment
+from consensus_swarm.runtime.arithmetic import pin_from_environment
 
 pin_from_environment()  # before numpy and torch: the arithmetic a swarm run computes with (runtime/arithmetic.py)
 
@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
 
 STEPS = 1000
 

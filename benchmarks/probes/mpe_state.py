@@ -17,8 +17,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from environment.parallel_world import random_actions
-from environment.registry import make_batch
+from consensus_swarm.environment.parallel_world import random_actions
+from consensus_swarm.environment.registry import make_batch
 
 
 def main(argv: list[str] | None = None) -> None:

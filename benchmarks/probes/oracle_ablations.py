@@ -28,7 +28,7 @@ mpe2 (one episode at a time), a second or two on VMAS.
 
 from __future__ import annotations
 
-from runtime.arithmetic import pin_from_environment
+from consensus_swarm.runtime.arithmetic import pin_from_environment
 
 pin_from_environment()  # before numpy and torch: the arithmetic a swarm run computes with (runtime/arithmetic.py)
 
@@ -40,8 +40,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from experiments.evaluation import spread as y
-from experiments.evaluation.returns import bootstrap_normalised, normalised
+from consensus_swarm.experiments.evaluation import spread as y
+from consensus_swarm.experiments.evaluation.returns import bootstrap_normalised, normalised
 
 
 class NearestOracle(y.OraclePolicy):

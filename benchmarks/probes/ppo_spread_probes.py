@@ -23,7 +23,7 @@ network's estimate, the observations' scale or a convention of landmark index ca
 
 from __future__ import annotations
 
-from runtime.arithmetic import pin_from_environment
+from consensus_swarm.runtime.arithmetic import pin_from_environment
 
 pin_from_environment()  # before numpy and torch: the arithmetic a swarm run computes with (runtime/arithmetic.py)
 
@@ -31,7 +31,7 @@ import sys
 
 import numpy as np
 
-from experiments.evaluation import learning
+from consensus_swarm.experiments.evaluation import learning
 
 STEPS = learning.STEPS
 
@@ -40,7 +40,7 @@ def reward_fit_probe(log: list[dict]):
     """Wrap the ppo learner's update so that agent 0 logs its reward network's fit each round."""
     import torch
 
-    from agent.ppo import PPOLearner
+    from consensus_swarm.agent.ppo import PPOLearner
 
     update = PPOLearner.update
 
@@ -62,7 +62,7 @@ def reward_fit_probe(log: list[dict]):
 def sort_landmarks_probe() -> None:
     """mpe2's simple_spread: each agent's landmarks nearest first, in its observation and the state
     (module docstring)."""
-    from environment.parallel_world import ParallelWorld
+    from consensus_swarm.environment.parallel_world import ParallelWorld
 
     stack = ParallelWorld._stack
 
@@ -86,7 +86,7 @@ def scale_observations_probe() -> dict[str, list[float]]:
     import torch
     import vmas
 
-    from environment.vmas import VmasWorld
+    from consensus_swarm.environment.vmas import VmasWorld
 
     env = vmas.make_env("simple_spread", num_envs=512, device="cpu", continuous_actions=False, seed=123, n_agents=3)
     gen, seen, obs = torch.Generator().manual_seed(123), [], env.reset()

@@ -16,8 +16,8 @@ import json
 import re
 from pathlib import Path
 
-from experiments.evaluation.returns import interval
-from experiments.store.stats import difference
+from consensus_swarm.experiments.evaluation.returns import interval
+from consensus_swarm.experiments.store.stats import difference
 
 
 def seeds(directory: Path, prefix: str) -> dict[int, dict]:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.evaluation.returns import interval
+from consensus_swarm.experiments.evaluation.returns import interval
 
 
 def runs(directory: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:

@@ -23,7 +23,7 @@ least-distance assignment of where they started. Nothing is asserted.
 
 from __future__ import annotations
 
-from runtime.arithmetic import pin_from_environment
+from consensus_swarm.runtime.arithmetic import pin_from_environment
 
 pin_from_environment()  # before numpy and torch: the arithmetic a swarm run computes with (runtime/arithmetic.py)
 
@@ -33,11 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
-from environment.batch import batch_rollout
-from experiments.evaluation import spread as yardsticks
-from experiments.evaluation.learning import STEPS, Greedy
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.environment.batch import batch_rollout
+from consensus_swarm.experiments.evaluation import spread as yardsticks
+from consensus_swarm.experiments.evaluation.learning import STEPS, Greedy
 
 SETTING = {"epochs": 10, "actor_lr": 0.001, "critic_lr": 0.002, "reward_lr": 0.002}
 CONTACT = 0.3  # two agents of size 0.15 touch closer than this (the scenario's is_collision)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from experiments.reports.scores import scores_markdown
+from consensus_swarm.experiments.reports.scores import scores_markdown
 
 HERE = Path(__file__).resolve().parent
 

@@ -44,12 +44,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.policy import layers_of, tanh_forward
-from config import RunConfig
-from coordinator.inproc import InProcessRunner
-from environment.batch import batch_rollout
-from experiments.evaluation import spread
-from experiments.store.stats import Stat
+from consensus_swarm.agent.policy import layers_of, tanh_forward
+from consensus_swarm.config import RunConfig
+from consensus_swarm.coordinator.inproc import InProcessRunner
+from consensus_swarm.environment.batch import batch_rollout
+from consensus_swarm.experiments.evaluation import spread
+from consensus_swarm.experiments.store.stats import Stat
 
 STEPS = 25
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.store.stats import Stat, t_quantile
+from consensus_swarm.experiments.store.stats import Stat, t_quantile
 
 
 def summary(returns: np.ndarray) -> dict:

@@ -54,8 +54,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from experiments.evaluation import spread
-from experiments.evaluation.returns import bootstrap_normalised, finish, normalised, seed_everything, summary
+from consensus_swarm.experiments.evaluation import spread
+from consensus_swarm.experiments.evaluation.returns import bootstrap_normalised, finish, normalised, seed_everything, summary
 
 WORLD = "mpe:simple_spread"
 N_AGENTS = 3

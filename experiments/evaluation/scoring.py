@@ -41,7 +41,7 @@ class Yardstick:
 def recorded() -> dict[tuple, tuple[float, float, str]]:
     """(env, agents, steps, continuous_actions) -> (R_random, R_oracle, how it was measured), from
     ``yardsticks.csv`` (each row names the script that measured it and the record it is copied from)."""
-    text = files("experiments.store").joinpath("yardsticks.csv").read_text()
+    text = files("consensus_swarm.experiments.store").joinpath("yardsticks.csv").read_text()
     return {(r["env"], int(r["agents"]), int(r["steps"]), r["continuous_actions"] == "true"):
             (float(r["random"]), float(r["oracle"]), f"{r['made_by']}, {r['episodes']} episodes")
             for r in csv.DictReader(text.splitlines())}
@@ -50,8 +50,8 @@ def recorded() -> dict[tuple, tuple[float, float, str]]:
 def grid_values(cfg, steps: int) -> tuple[np.ndarray, np.ndarray]:
     """Per start cell, a grid agent's expected return acting uniformly at random and its best
     return, over ``steps`` steps of the run's grid (``cfg`` a RunConfig)."""
-    from environment.grid import N_ACTIONS, offset_table, transitions
-    from environment.rewards import make_reward
+    from consensus_swarm.environment.grid import N_ACTIONS, offset_table, transitions
+    from consensus_swarm.environment.rewards import make_reward
 
     cells = cfg.grid_size**2
     nxt = transitions(cfg.grid_size)  # (cells, actions)

@@ -54,8 +54,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from experiments.evaluation.returns import normalised, summary
-from experiments.evaluation.spread import ORACLE_GAINS, encode_force, spec_of
+from consensus_swarm.experiments.evaluation.returns import normalised, summary
+from consensus_swarm.experiments.evaluation.spread import ORACLE_GAINS, encode_force, spec_of
 
 STEPS = 25
 BATCH = 50
@@ -114,7 +114,7 @@ def steer_mpe(obs: np.ndarray, target: np.ndarray | None, gains: dict) -> np.nda
 
 def run_mpe(policy: str, episodes: int, seed: int, rng: np.random.Generator, gains: dict) -> np.ndarray:
     """Team returns (episodes,) of mpe2's simple_speaker_listener, episode k reset with ``seed * 10**6 + k``."""
-    from environment.mpe import factory
+    from consensus_swarm.environment.mpe import factory
 
     env = factory("simple_speaker_listener", 2, STEPS, {})()  # (mpe2's own env, stepped as its parallel_env)
     out = np.zeros(episodes)

@@ -80,7 +80,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from experiments.evaluation.returns import bootstrap_normalised, finish, normalised, seed_everything, summary
+from consensus_swarm.experiments.evaluation.returns import bootstrap_normalised, finish, normalised, seed_everything, summary
 
 N_AGENTS = 3
 STEPS = 25

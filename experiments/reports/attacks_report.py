@@ -5,12 +5,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from experiments.reports.charts import figure_curves, figure_positions, mode_colour
-from experiments.reports.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, outcome, section, stat, verdict
-from experiments.reports.report_parts import learning_table as learning_rows
-from experiments.reports.report_parts import report_head
-from experiments.store import measures as m
-from experiments.store.data import Group, Results
+from consensus_swarm.experiments.reports.charts import figure_curves, figure_positions, mode_colour
+from consensus_swarm.experiments.reports.markdown import (
+    NA,
+    PLATEAU_NOTE,
+    Table,
+    cell,
+    diff,
+    figure,
+    fmt_diff,
+    outcome,
+    section,
+    stat,
+    verdict,
+)
+from consensus_swarm.experiments.reports.report_parts import learning_table as learning_rows
+from consensus_swarm.experiments.reports.report_parts import report_head
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.data import Group, Results
 
 SCHEDULE_LABELS = {"episode": "episode schedule (reference code: batch updates, 2 rounds per episode)",
                    "step": "step schedule (the paper's eqs. 1-6: one consensus round per step)"}

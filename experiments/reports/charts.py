@@ -11,10 +11,10 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from experiments.store.data import Group
-from experiments.store.measures import per_episode
-from experiments.store.records import figure_episodes
-from experiments.store.stats import LEVEL, t_quantile
+from consensus_swarm.experiments.store.data import Group
+from consensus_swarm.experiments.store.measures import per_episode
+from consensus_swarm.experiments.store.records import figure_episodes
+from consensus_swarm.experiments.store.stats import LEVEL, t_quantile
 
 NA = "n/a"
 AGENT_COLOURS = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink",

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.store.data import Group
-from experiments.store.stats import Difference, Stat, difference
+from consensus_swarm.experiments.store.data import Group
+from consensus_swarm.experiments.store.stats import Difference, Stat, difference
 
 NA = "n/a"
 NO_PAPER = "—"  # the paper has no such value
@@ -82,7 +82,7 @@ PLATEAU_NOTE = ("*Plateau*: the first episode whose 5-episode mean comes within 
 
 def plateau_cells(curve: np.ndarray, digits: int = 1) -> list[str]:
     """first 5 episodes, last quarter, plateau episode, episodes run, run / plateau: a learning table's cells."""
-    from experiments.store.measures import plateau
+    from consensus_swarm.experiments.store.measures import plateau
 
     p = plateau(curve)
     return [

@@ -7,10 +7,10 @@ from itertools import combinations
 
 import numpy as np
 
-from experiments.reports.markdown import NA, diff, fmt_diff, stat
-from experiments.reports.paper_tables import PaperView, paper_agents_direction, reward_label
-from experiments.store import measures as m
-from experiments.store.paper import PAPER_REWARDS, PaperResults
+from consensus_swarm.experiments.reports.markdown import NA, diff, fmt_diff, stat
+from consensus_swarm.experiments.reports.paper_tables import PaperView, paper_agents_direction, reward_label
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.paper import PAPER_REWARDS, PaperResults
 
 
 def _sign(d) -> int | None:

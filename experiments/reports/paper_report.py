@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments.reports import paper_findings as f
-from experiments.reports.charts import agent_colour, figure_curves, figure_positions, mode_colour, save
-from experiments.reports.markdown import NA, NO_PAPER, figure, markdown_table, stat
-from experiments.reports.paper_tables import (
+from consensus_swarm.experiments.reports import paper_findings as f
+from consensus_swarm.experiments.reports.charts import agent_colour, figure_curves, figure_positions, mode_colour, save
+from consensus_swarm.experiments.reports.markdown import NA, NO_PAPER, figure, markdown_table, stat
+from consensus_swarm.experiments.reports.paper_tables import (
     END_LABELS,
     PaperView,
     behaviour_with_without_table,
@@ -23,10 +23,10 @@ from experiments.reports.paper_tables import (
     timing_table,
     with_without_table,
 )
-from experiments.reports.report_parts import report_head
-from experiments.store import measures as m
-from experiments.store.data import Results
-from experiments.store.paper import PaperResults
+from consensus_swarm.experiments.reports.report_parts import report_head
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.data import Results
+from consensus_swarm.experiments.store.paper import PaperResults
 
 PAPER_FIGURES: dict[str, tuple[int, int]] = {
     "manhattan": (5, 10), "euclidean": (6, 11), "5-norm": (7, 12), "chebyshev": (8, 13), "combined": (9, 14),

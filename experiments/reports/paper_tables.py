@@ -5,11 +5,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from experiments.reports.markdown import NO_PAPER, Table, cell, diff, fmt, fmt_diff, fmt_value, seeds_text, stat, verdict
-from experiments.store import measures as m
-from experiments.store.data import Group, Results
-from experiments.store.paper import PAPER_AGENTS, PAPER_REWARDS, REWARD_LABELS, TABLES, PaperResults
-from experiments.store.stats import Stat
+from consensus_swarm.experiments.reports.markdown import (
+    NO_PAPER,
+    Table,
+    cell,
+    diff,
+    fmt,
+    fmt_diff,
+    fmt_value,
+    seeds_text,
+    stat,
+    verdict,
+)
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.data import Group, Results
+from consensus_swarm.experiments.store.paper import PAPER_AGENTS, PAPER_REWARDS, REWARD_LABELS, TABLES, PaperResults
+from consensus_swarm.experiments.store.stats import Stat
 
 EXTRA_REWARDS: tuple[str, ...] = ("chebyshev-true",)
 END_LABELS = {"fixed": "fixed (paper)", "consensus": "ends at consensus"}

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from experiments.reports import attacks_report, paper_report, resilience_report, world_report
-from experiments.reports.markdown import NOT_DRAWN
-from experiments.reports.paper_tables import PaperView
-from experiments.store.data import ReportError, load_results, read_manifest
-from experiments.store.paper import load_paper_results
-from runtime.files import atomic_write
+from consensus_swarm.experiments.reports import attacks_report, paper_report, resilience_report, world_report
+from consensus_swarm.experiments.reports.markdown import NOT_DRAWN
+from consensus_swarm.experiments.reports.paper_tables import PaperView
+from consensus_swarm.experiments.store.data import ReportError, load_results, read_manifest
+from consensus_swarm.experiments.store.paper import load_paper_results
+from consensus_swarm.runtime.files import atomic_write
 
 __all__ = ["ReportError", "write_report"]
 

@@ -14,14 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.reports.markdown import HOW_TO_READ, Table, plateau_cells
-from experiments.store import measures as m
-from experiments.store.data import Group, read_manifest
+from consensus_swarm.experiments.reports.markdown import HOW_TO_READ, Table, plateau_cells
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.data import Group, read_manifest
 
 
 def manifest_line(directory: Path) -> str:
     """How the runs were made: the reproduce command of DIR, or of each study directory below it."""
-    from experiments.running.grids import GridArguments
+    from consensus_swarm.experiments.running.grids import GridArguments
 
     def command(manifest_dir: Path) -> str | None:
         manifest = read_manifest(manifest_dir)

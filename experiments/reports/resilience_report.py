@@ -8,12 +8,23 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.reports.charts import figure_curves
-from experiments.reports.markdown import NA, PLATEAU_NOTE, Table, cell, diff, figure, fmt_diff, outcome, section, verdict
-from experiments.reports.report_parts import learning_table as learning_rows
-from experiments.reports.report_parts import report_head
-from experiments.store import measures as m
-from experiments.store.data import Group, Results
+from consensus_swarm.experiments.reports.charts import figure_curves
+from consensus_swarm.experiments.reports.markdown import (
+    NA,
+    PLATEAU_NOTE,
+    Table,
+    cell,
+    diff,
+    figure,
+    fmt_diff,
+    outcome,
+    section,
+    verdict,
+)
+from consensus_swarm.experiments.reports.report_parts import learning_table as learning_rows
+from consensus_swarm.experiments.reports.report_parts import report_head
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.data import Group, Results
 
 AGGREGATOR_COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
 

@@ -16,10 +16,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-from experiments.reports.markdown import cell, diff, fmt_diff, markdown_table, verdict
-from experiments.reports.world_report import WorldView, consensus_share_rows
-from experiments.store import measures as m
-from experiments.store.data import load_results
+from consensus_swarm.experiments.reports.markdown import cell, diff, fmt_diff, markdown_table, verdict
+from consensus_swarm.experiments.reports.world_report import WorldView, consensus_share_rows
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.data import load_results
 
 
 def normalised(measure, random: float, oracle: float):

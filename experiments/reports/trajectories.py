@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments.reports.charts import NA, agent_colour, empty, save
-from experiments.store.data import Group, RunData
-from experiments.store.records import figure_episodes
+from consensus_swarm.experiments.reports.charts import NA, agent_colour, empty, save
+from consensus_swarm.experiments.store.data import Group, RunData
+from consensus_swarm.experiments.store.records import figure_episodes
 
 
 def _first_with_positions(group: Group | None) -> RunData | None:

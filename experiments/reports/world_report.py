@@ -10,14 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.reports.charts import figure_curves, mode_colour
-from experiments.reports.markdown import Table, cell, diff, figure, fmt_diff, section, verdict
-from experiments.reports.report_parts import learning_table as learning_rows
-from experiments.reports.report_parts import report_head
-from experiments.reports.trajectories import figure_paths, gif_episode
-from experiments.store import measures as m
-from experiments.store.data import Group, Results
-from experiments.store.stats import Difference, difference
+from consensus_swarm.experiments.reports.charts import figure_curves, mode_colour
+from consensus_swarm.experiments.reports.markdown import Table, cell, diff, figure, fmt_diff, section, verdict
+from consensus_swarm.experiments.reports.report_parts import learning_table as learning_rows
+from consensus_swarm.experiments.reports.report_parts import report_head
+from consensus_swarm.experiments.reports.trajectories import figure_paths, gif_episode
+from consensus_swarm.experiments.store import measures as m
+from consensus_swarm.experiments.store.data import Group, Results
+from consensus_swarm.experiments.store.stats import Difference, difference
 
 AGGREGATOR_COLOURS = {"none": "tab:gray", "metropolis": "tab:blue", "trimmed-mean": "tab:red", "median": "tab:green",
                       "clipped": "tab:orange", "projection": "tab:purple"}

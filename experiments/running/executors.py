@@ -35,14 +35,14 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-from experiments.running.grids import Configuration, ReproduceError
+from consensus_swarm.experiments.running.grids import Configuration, ReproduceError
 
 PACKAGES = ("agent", "config", "coordinator", "environment", "experiments", "processes", "protocol", "runtime", "swarm",
             "topologies")
 EXECUTORS = ("local", "ray")
 
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "consensus_swarm"]
 
 
 def run_command(config_path: Path, run_dir: Path, resume: bool = False) -> list[str]:
@@ -56,7 +56,7 @@ def run_command(config_path: Path, run_dir: Path, resume: bool = False) -> list[
 @functools.cache
 def fingerprint() -> str:
     """The installed project: its version and a digest of its code (every ``.py`` file of its packages)."""
-    import agent
+    from consensus_swarm import agent
 
     root = Path(agent.__file__).resolve().parent.parent
     digest = hashlib.sha256()
@@ -102,9 +102,9 @@ class LocalExecutor:
     def _fork_server(self):
         """The study's fork server, started on first use (a study with nothing left to run starts none)."""
         if self._server is None and self._forking:
-            from coordinator.children import child_env, swarm_command
-            from runtime.forkserver import ForkServer
-            from runtime.lifecycle import become_subreaper
+            from consensus_swarm.coordinator.children import child_env, swarm_command
+            from consensus_swarm.runtime.forkserver import ForkServer
+            from consensus_swarm.runtime.lifecycle import become_subreaper
 
             self._forking = become_subreaper()
             if self._forking:
@@ -114,8 +114,8 @@ class LocalExecutor:
 
     def start(self, c: Configuration, config_path: Path, run_dir: Path, log_path: Path, resume: bool = False) -> None:
         """Start a run (``resume``: go on with its interrupted swarm run, its log appended to)."""
-        from coordinator.children import launch
-        from runtime.forkserver import ForkServerGone
+        from consensus_swarm.coordinator.children import launch
+        from consensus_swarm.runtime.forkserver import ForkServerGone
 
         command = run_command(config_path, run_dir, resume)
         proc = None
@@ -177,7 +177,7 @@ def _unpack(data: bytes, directory: Path) -> None:
 def run_task(name: str, config_text: str, expected: str) -> dict:
     """A Ray task: one run on this worker, its directory packed; ``version`` when this worker's
     project is not the one ``expected``."""
-    from coordinator.children import launch
+    from consensus_swarm.coordinator.children import launch
 
     here = fingerprint()
     if here != expected:

@@ -27,12 +27,12 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, fields
 
-from agent import sharing
-from agent.settings import LearningConfig
-from config import RunConfig
-from protocol.defence import TRIMMING
-from runtime.arithmetic import in_force
-from topologies import load_topology
+from consensus_swarm.agent import sharing
+from consensus_swarm.agent.settings import LearningConfig
+from consensus_swarm.config import RunConfig
+from consensus_swarm.protocol.defence import TRIMMING
+from consensus_swarm.runtime.arithmetic import in_force
+from consensus_swarm.topologies import load_topology
 
 PAPER_GRID_REWARDS: tuple[str, ...] = ("manhattan", "euclidean", "n-norm", "chebyshev", "combined", "chebyshev-true")
 N_NORM = 5.0  # the paper's n of eq. (10)

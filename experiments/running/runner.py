@@ -28,11 +28,11 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from experiments.running.executors import EXECUTORS, Finished, LocalExecutor, RayExecutor
-from experiments.running.grids import Configuration, GridArguments, ReproduceError
-from experiments.store.data import RECORDS, load_run
-from experiments.store.records import RecordError, read_record, record_path, write_record
-from runtime.files import atomic_write
+from consensus_swarm.experiments.running.executors import EXECUTORS, Finished, LocalExecutor, RayExecutor
+from consensus_swarm.experiments.running.grids import Configuration, GridArguments, ReproduceError
+from consensus_swarm.experiments.store.data import RECORDS, load_run
+from consensus_swarm.experiments.store.records import RecordError, read_record, record_path, write_record
+from consensus_swarm.runtime.files import atomic_write
 
 MANIFEST = "reproduce.json"
 MANIFEST_VERSION = 2
@@ -53,8 +53,8 @@ def resumable(run_dir: Path, config_text: str) -> int | None:
     its coordinator checkpointed at that episode boundary, the same numbers as a run that was never
     stopped), or None: no such run, a run in one process (it keeps no checkpoints) or of another
     configuration, or one that is still going."""
-    from coordinator.client import ControlError, coordinator_alive, run_info
-    from runtime import checkpoint, roles
+    from consensus_swarm.coordinator.client import ControlError, coordinator_alive, run_info
+    from consensus_swarm.runtime import checkpoint, roles
 
     try:
         if (run_dir / "config.yaml").read_text() != config_text:

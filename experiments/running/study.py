@@ -25,11 +25,11 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from agent import sharing
-from agent.behaviours import ADVERSARIES, canonical
-from config import ConfigError, RunConfig, describe_validation_error, load_config_file
-from experiments.running import grids
-from experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS, GridArguments, ReproduceError
+from consensus_swarm.agent import sharing
+from consensus_swarm.agent.behaviours import ADVERSARIES, canonical
+from consensus_swarm.config import ConfigError, RunConfig, describe_validation_error, load_config_file
+from consensus_swarm.experiments.running import grids
+from consensus_swarm.experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS, GridArguments, ReproduceError
 
 GRIDS = tuple(grids.GRIDS)
 LAYOUTS = Path(__file__).resolve().parent / "studies"  # each grid's own study: its axes, settings, defaults
@@ -272,7 +272,7 @@ def _choice(choices: tuple[str, ...], what: str):
 
 def arguments(study: Study, given: _Given, spelling: Spelling) -> GridArguments:
     """The study's :class:`GridArguments`: its keys, each onto the field it sets; checked whole."""
-    from protocol.defence import AGGREGATORS
+    from consensus_swarm.protocol.defence import AGGREGATORS
 
     run = _run_values(study, given, spelling)
     ppo = tuple(sorted((p.removeprefix("ppo."), v) for p, v in run.items() if p.startswith("ppo.")))

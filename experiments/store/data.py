@@ -14,11 +14,17 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.behaviours import BEHAVIOURS
-from agent.consensus import SHARED_NETS
-from config import ConfigError, RunConfig, load_config_file
-from coordinator.outputs import normalise, parse_consensus_row, parse_episode_row, parse_suspicion_row, parse_training_row
-from coordinator.results import TRAINING_MEASURES
+from consensus_swarm.agent.behaviours import BEHAVIOURS
+from consensus_swarm.agent.consensus import SHARED_NETS
+from consensus_swarm.config import ConfigError, RunConfig, load_config_file
+from consensus_swarm.coordinator.outputs import (
+    normalise,
+    parse_consensus_row,
+    parse_episode_row,
+    parse_suspicion_row,
+    parse_training_row,
+)
+from consensus_swarm.coordinator.results import TRAINING_MEASURES
 
 
 class ReportError(ValueError):
@@ -231,7 +237,7 @@ def load_recorded(path: Path) -> RunData | str:
     """The run whose record (:mod:`experiments.store.records`) is ``path``, or why it cannot be used (one line)."""
     import yaml
 
-    from experiments.store.records import RecordError, read_record
+    from consensus_swarm.experiments.store.records import RecordError, read_record
 
     try:
         text, summary, arrays, positions, part = read_record(path)
@@ -402,7 +408,7 @@ def _missing(directory: Path) -> dict[str, list[str]]:
 
 def _parts(results: Results, grid: str, names: list[str]) -> str:
     """Which parts of ``--part K/M`` the missing runs belong to, when the grid's records say M."""
-    from experiments.store.records import record_part
+    from consensus_swarm.experiments.store.records import record_part
 
     made = {record_part(p) for p in sorted((Path(grid) / RECORDS).glob("*.parquet"))} - {None}
     manifest = (read_manifest(Path(grid)) or {}).get("configurations")

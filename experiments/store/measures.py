@@ -12,9 +12,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from agent.consensus import SHARED_NETS
-from coordinator.results import TRAINING_MEASURES
-from experiments.store.data import RunData
+from consensus_swarm.agent.consensus import SHARED_NETS
+from consensus_swarm.coordinator.results import TRAINING_MEASURES
+from consensus_swarm.experiments.store.data import RunData
 
 Measure = Callable[[RunData], float]
 

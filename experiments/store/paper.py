@@ -77,7 +77,7 @@ def _column_label(column: str) -> str:
 
 
 def _rows(name: str) -> list[dict[str, str]]:
-    with files("experiments.store").joinpath(name).open(newline="") as f:
+    with files("consensus_swarm.experiments.store").joinpath(name).open(newline="") as f:
         return list(csv.DictReader(f))
 
 

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.consensus import SHARED_NETS
-from coordinator.results import TRAINING_MEASURES
+from consensus_swarm.agent.consensus import SHARED_NETS
+from consensus_swarm.coordinator.results import TRAINING_MEASURES
 
 FORMAT = "consensus-swarm-record/1"
 SUFFIX = ".parquet"
@@ -63,7 +63,7 @@ def write_record(run, path: Path, part: str = "1/1") -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from runtime.files import atomic_write
+    from consensus_swarm.runtime.files import atomic_write
 
     E, N = run.rewards.shape
     episode = np.repeat(np.arange(E, dtype=np.int64), N)

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.store.data import load_results
-from experiments.store.measures import mean_curve, plateau
-from experiments.store.stats import Stat, difference
+from consensus_swarm.experiments.store.data import load_results
+from consensus_swarm.experiments.store.measures import mean_curve, plateau
+from consensus_swarm.experiments.store.stats import Stat, difference
 
 HERE = Path(__file__).resolve().parent
 

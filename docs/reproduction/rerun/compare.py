@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from experiments.store.stats import t_quantile as t
-from experiments.store.stats import welch
+from consensus_swarm.experiments.store.stats import t_quantile as t
+from consensus_swarm.experiments.store.stats import welch
 
 HERE = Path(__file__).resolve().parent
 FIRST_SEEDS = 5
