@@ -27,6 +27,7 @@ COPY config ./config
 COPY runtime ./runtime
 COPY swarm ./swarm
 COPY webview ./webview
+COPY consensus_swarm ./consensus_swarm
 # Every dependency at the version the tests passed with (deploy/constraints.txt), not the newest.
 RUN pip install -c constraints.txt . && rm -rf /src
 
