@@ -120,10 +120,10 @@ def test_failed_configuration_is_named_and_the_exit_is_non_zero(tmp_path, monkey
     failing = "manhattan__greedy__fixed__seed0"
     real = executors.run_command
 
-    def fake(config_path: Path, run_dir: Path) -> list[str]:
+    def fake(config_path: Path, run_dir: Path, resume: bool = False) -> list[str]:
         if run_dir.name == failing:
             return [sys.executable, "-c", "import sys; print('error: boom: the hub went away', file=sys.stderr); sys.exit(1)"]
-        return real(config_path, run_dir)
+        return real(config_path, run_dir, resume)
 
     monkeypatch.setattr(executors, "run_command", fake)
     out = tmp_path / "failing"
