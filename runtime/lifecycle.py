@@ -60,22 +60,30 @@ def adopt_parent_death() -> None:
         os.kill(os.getpid(), sig)
 
 
+def _stat_fields(pid: int | None) -> list[str] | None:
+    """The fields of ``/proc/PID/stat`` after the command name (field 3, the state, first); None
+    where ``/proc`` does not say (no such process, not Linux)."""
+    try:
+        with open(f"/proc/{pid or 'self'}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
 def is_zombie(pid: int) -> bool:
     """Whether ``pid`` has exited and waits for its parent to reap it (Linux): the pid answers
     signals but no program runs, as when its parent was killed too and nothing reaps orphans."""
-    try:
-        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z"
-    except (OSError, IndexError):
-        return False
+    fields = _stat_fields(pid)
+    return bool(fields) and fields[0] == "Z"
 
 
 def start_ticks(pid: int | None = None) -> int | None:
     """When process ``pid`` (this one by default) started, in clock ticks since boot (Linux), so a
     pid reused by another process is told apart; None where ``/proc`` does not say."""
+    fields = _stat_fields(pid)
     try:
-        stat = open(f"/proc/{pid or 'self'}/stat").read()
-        return int(stat.rsplit(")", 1)[1].split()[19])  # field 22, counted after the command name
-    except (OSError, ValueError, IndexError):
+        return int(fields[19])  # field 22, counted after the command name
+    except (TypeError, ValueError, IndexError):
         return None
 
 
