@@ -56,7 +56,7 @@ from consensus_swarm.protocol.messages import (
 )
 from consensus_swarm.runtime import checkpoint, roles
 from consensus_swarm.runtime.files import atomic_write
-from consensus_swarm.runtime.forkserver import ForkServer, ForkServerGone
+from consensus_swarm.runtime.forkserver import ForkServer, ForkServerGone, discard_prestarted
 from consensus_swarm.runtime.lifecycle import become_subreaper, start_ticks
 from consensus_swarm.runtime.stats import write_stats
 from consensus_swarm.runtime.waits import Deadline
@@ -293,11 +293,15 @@ class SwarmRunner(CommandHandling, Recovery):
         else:
             self.events("resume", episode=self.first_episode, round=self.progress.rounds_before,
                         run_id=self.run_id, hub=self.hub, who=requester())
-        # Children first (they start while the bus opens), from the fork server: it is a fresh
-        # program that opens no Zenoh session, so forking it is safe while this process holds one.
+        # Children first (they start while the bus opens), from the fork server: a process that opens
+        # no Zenoh session, so forking it is safe while this one holds one. It is the one forked for
+        # this process before its command began (a study's run: runtime.forkserver.prestart), else a
+        # fresh program.
         if self.deploy.fork_server and self.local_roles and become_subreaper():
-            self.fork_server = ForkServer(swarm_command() + ["fork-server", "--state-dir", str(self.out.absolute())],
-                                          self.out / "logs" / "fork-server.log", child_env())
+            argv, log = ["fork-server", "--state-dir", str(self.out.absolute())], self.out / "logs" / "fork-server.log"
+            self.fork_server = ForkServer.prestarted(log, " ".join(argv)) or ForkServer(swarm_command() + argv, log, child_env())
+        else:
+            discard_prestarted()
         for role in self.local_roles:
             self._spawn(role)
         far = [r for r in self.roles if r not in self.local_roles]

@@ -19,8 +19,15 @@ server should that one die. It is set up as a fresh program is: a session of its
 command it runs (``ps``, ``pgrep``); it then runs that command's code in-process.
 
 The protocol, one JSON object per line: the coordinator writes ``{"argv", "log", "append",
-"parent_death"}`` on the server's stdin; the server answers ``{"pid"}`` (or ``{"error"}``), in
-order. When its stdin closes, the server exits.
+"parent_death", "prestart"}`` on the server's stdin; the server answers ``{"pid"}`` (or
+``{"error"}``), in order; ``{"stderr", "title"}`` sends the server's own errors to a file and names
+it in ``ps`` (answered ``{"ok"}``). When its stdin closes, the server exits.
+
+A child that will itself coordinate a run (``prestart``: a study's ``swarm run``) gets its own fork
+server before its command starts (:func:`prestart`): a copy of itself, forked while it is still
+single-threaded and holds neither files nor a Zenoh session, which has everything imported
+already. Its coordinator takes that one (:meth:`ForkServer.prestarted`) instead of starting a
+fresh program that imports torch again (about 2 s of a core per run).
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ from pathlib import Path
 
 from consensus_swarm.runtime.lifecycle import PARENT_DEATH_ENV
 
+PRESTARTED_LINE = "fork server forked from its coordinator"  # its log's first line, where it was (prestart)
 ANSWER_TIMEOUT = 30.0  # seconds to wait for the server to say a child's pid
 ADOPTION_TIMEOUT = 10.0  # seconds a forked child waits to be the coordinator's
 
@@ -80,11 +88,15 @@ def _child(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
     except Exception:  # noqa: BLE001 - a process title is a courtesy to ps, never a reason to fail
         pass
     sys.argv = [sys.argv[0], *argv]
+    if request.get("prestart"):
+        prestart(entry)
     try:
         entry()
     except SystemExit as done:
         code = done.code
         return code if isinstance(code, int) else (0 if code is None else 1)
+    finally:
+        discard_prestarted()
     return 0
 
 
@@ -141,6 +153,11 @@ def serve(preload: Iterable[str], entry: str) -> int:
     main = getattr(importlib.import_module(module), function)
     gc.collect()
     gc.freeze()  # the children's collections then never touch (and so never copy) the preloaded objects
+    return _loop(coordinator, main)
+
+
+def _loop(coordinator: int, main: Callable[[], None]) -> int:
+    """Fork a child running ``main`` for each request on stdin, for ``coordinator``; 0 when stdin closes."""
     buffer = b""
     while True:
         select.select([0], [], [])
@@ -151,9 +168,80 @@ def serve(preload: Iterable[str], entry: str) -> int:
         while b"\n" in buffer:
             line, buffer = buffer.split(b"\n", 1)
             try:
-                _write(1, {"pid": _spawn(json.loads(line), coordinator, main)})
+                request = json.loads(line)
+                if "stderr" in request:
+                    _name_self(request)
+                    _write(1, {"ok": True})
+                else:
+                    _write(1, {"pid": _spawn(request, coordinator, main)})
             except (ValueError, KeyError, TypeError, OSError) as exc:
                 _write(1, {"error": f"{type(exc).__name__}: {exc}"})
+
+
+def _name_self(request: dict) -> None:
+    """The server's own errors go to ``request["stderr"]`` from now on; ``ps`` shows ``request["title"]``."""
+    log = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    os.dup2(log, 2)
+    os.close(log)
+    os.write(2, f"{PRESTARTED_LINE} (pid {os.getppid()}), its imports done\n".encode())
+    try:
+        import setproctitle
+
+        setproctitle.setproctitle(" ".join([sys.executable, sys.argv[0], str(request["title"])]))
+    except Exception:  # noqa: BLE001 - titles are a courtesy to ps
+        pass
+
+
+def _single_threaded() -> bool:
+    """Whether this process runs one thread only (native ones counted: torch's, Zenoh's), so that a fork is safe."""
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:
+        return False
+
+
+_prestarted: "ForkServer | None" = None  # this process's own fork server, forked by prestart() and not yet taken
+
+
+def prestart(main: Callable[[], None]) -> bool:
+    """Fork this process's own fork server now, a copy of this process running ``main`` per request,
+    if this process is single-threaded (else nothing: its coordinator then starts a fresh program).
+    Call it before the process opens any file or session it would not want its server to hold.
+    Whether it was forked."""
+    global _prestarted
+    if _prestarted is not None or not _single_threaded():
+        return False
+    requests, to_server = os.pipe()
+    from_server, answers = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the server: its stdin and stdout are the pipes, its own session (a Ctrl-C is not for it)
+        code = 1
+        try:
+            os.setsid()
+            os.close(to_server)
+            os.close(from_server)
+            os.dup2(requests, 0)
+            os.dup2(answers, 1)
+            os.close(requests)
+            os.close(answers)
+            gc.freeze()
+            code = _loop(os.getppid(), main)
+        except BaseException:  # noqa: BLE001 - whatever it was, it goes to the server's stderr
+            traceback.print_exc()
+        finally:
+            os._exit(code)
+    os.close(requests)
+    os.close(answers)
+    _prestarted = ForkServer._of(_ServerChild(pid, os.fdopen(to_server, "wb"), os.fdopen(from_server, "rb")))
+    return True
+
+
+def discard_prestarted() -> None:
+    """Close this process's prestarted fork server if nothing took it (it exits and is waited for)."""
+    global _prestarted
+    server, _prestarted = _prestarted, None
+    if server is not None:
+        server.close()
 
 
 # ------------------------------------------------------------------ client
@@ -173,11 +261,40 @@ class ForkServer:
                                          start_new_session=True, env=env)
         self._lock = threading.Lock()
 
-    def start(self, argv: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL,
-              append: bool = True) -> "AdoptedChild":
-        """Fork the child that runs ``swarm ARGV``, its output going to ``log_path``."""
+    @classmethod
+    def _of(cls, proc: "_ServerChild") -> "ForkServer":
+        server = cls.__new__(cls)
+        server.proc, server._lock = proc, threading.Lock()
+        return server
+
+    @staticmethod
+    def prestarted(log_path: Path, title: str) -> "ForkServer | None":
+        """This process's own fork server if :func:`prestart` forked one (and it still listens), its
+        errors then going to ``log_path`` and ``ps`` naming it ``swarm TITLE``; else None."""
+        global _prestarted
+        server, _prestarted = _prestarted, None
+        if server is None:
+            return None
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        request = {"argv": argv, "log": str(log_path.absolute()), "append": append, "parent_death": int(parent_death)}
+        try:
+            server._ask({"stderr": str(log_path.absolute()), "title": title}, "ok", title)
+        except ForkServerGone:
+            server.close(grace=1.0)
+            return None
+        return server
+
+    def start(self, argv: list[str], log_path: Path, parent_death: signal.Signals = signal.SIGKILL,
+              append: bool = True, prestart: bool = False) -> "AdoptedChild":
+        """Fork the child that runs ``swarm ARGV``, its output going to ``log_path``; ``prestart``:
+        it coordinates a run, and gets a fork server of its own forked for it (:func:`prestart`)."""
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        request = {"argv": argv, "log": str(log_path.absolute()), "append": append, "parent_death": int(parent_death),
+                   "prestart": prestart}
+        answer = self._ask(request, "pid", " ".join(argv[:3]))
+        return AdoptedChild(int(answer["pid"]), argv)
+
+    def _ask(self, request: dict, key: str, what: str) -> dict:
+        """Send ``request``; the answer, which has ``key`` (else :class:`ForkServerGone` naming ``what``)."""
         with self._lock:
             if self.proc.poll() is not None:
                 raise ForkServerGone(f"the fork server has exited (code {self.proc.returncode})")
@@ -195,10 +312,10 @@ class ForkServer:
             answer = json.loads(line)
         except ValueError:
             answer = {}
-        if "pid" not in answer:
+        if key not in answer:
             why = answer.get("error") or ("it has exited" if not line else f"it said {line[:80]!r}")
-            raise ForkServerGone(f"the fork server could not start `swarm {' '.join(argv[:3])}`: {why}")
-        return AdoptedChild(int(answer["pid"]), argv)
+            raise ForkServerGone(f"the fork server could not start `swarm {what}`: {why}")
+        return answer
 
     def close(self, grace: float = 5.0) -> None:
         """No more children: the server exits (it is killed after ``grace`` seconds)."""
@@ -212,6 +329,8 @@ class ForkServer:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
 
 
 class AdoptedChild:
@@ -261,3 +380,12 @@ class AdoptedChild:
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
+
+
+class _ServerChild(AdoptedChild):
+    """A prestarted fork server as :class:`ForkServer` holds its process: this process's child, with
+    the pipes to its stdin and from its stdout."""
+
+    def __init__(self, pid: int, stdin, stdout) -> None:
+        super().__init__(pid, ["fork-server"])
+        self.stdin, self.stdout = stdin, stdout

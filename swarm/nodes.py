@@ -118,6 +118,11 @@ def env_cmd(
     _child("env", connect, run_id, credentials, state_dir, zenoh_config, embedded_hub, star, join_timeout, serve)
 
 
+# What a fork server imports before it forks the run's processes (all of them need these).
+PRELOAD = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "consensus_swarm.processes.agent",
+           "consensus_swarm.processes.environment")
+
+
 @app.command("fork-server", hidden=True)
 def fork_server_cmd(
     state_dir: Path = typer.Option(..., "--state-dir", help="the run directory it serves (names the run in ps)"),
@@ -125,9 +130,7 @@ def fork_server_cmd(
     """The fork server a coordinator starts its local processes from (runtime/forkserver.py): JSON lines on stdin and stdout."""
     from consensus_swarm.runtime.forkserver import serve
 
-    preload = ("numpy", "torch", "zenoh", "msgpack", "pydantic", "consensus_swarm.processes.agent",
-               "consensus_swarm.processes.environment")
-    raise typer.Exit(serve(preload, "consensus_swarm.swarm.cli:main"))  # (by name: this module is one the entry point imports)
+    raise typer.Exit(serve(PRELOAD, "consensus_swarm.swarm.cli:main"))  # (by name: this module is one the entry point imports)
 
 
 @app.command()

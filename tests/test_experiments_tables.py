@@ -95,9 +95,14 @@ def test_the_first_runs_of_a_study_get_its_own_report(attack_grid, tmp_path):
 
 
 def test_runs_forked_from_the_fork_server_give_the_bytes_of_fresh_programs(tmp_path, monkeypatch):
-    """--executor local forks every run from a fork server that imported torch once; where this
-    process cannot be a subreaper, the runs start as fresh programs: the same files either way."""
-    args = [*BUDGET, "--set", "reward=[manhattan]", "--set", "seeds=1", "--set", "malicious=[0:greedy]", "--jobs", "2"]
+    """--executor local forks every run from a fork server that imported torch once, and each swarm
+    run's own fork server from the run at once (runtime.forkserver.prestart), not as a fresh
+    program importing torch again; where this process cannot be a subreaper, the runs and their
+    fork servers start as fresh programs: the same files either way."""
+    from consensus_swarm.runtime.forkserver import PRESTARTED_LINE
+
+    args = [*BUDGET, "--set", "reward=[manhattan]", "--set", "seeds=1", "--set", "malicious=[0:greedy]", "--set",
+            "transport=zenoh", "--jobs", "2"]
     Swarm().ok("reproduce", *args, "--out", tmp_path / "forked")
     monkeypatch.setattr("consensus_swarm.runtime.lifecycle.become_subreaper", lambda: False)
     Swarm().ok("reproduce", *args, "--out", tmp_path / "fresh")
@@ -107,7 +112,10 @@ def test_runs_forked_from_the_fork_server_give_the_bytes_of_fresh_programs(tmp_p
     assert names == ["manhattan__cooperative__fixed__seed0", "manhattan__greedy__fixed__seed0"]
     for name in names:
         forked, fresh = tmp_path / "forked" / "runs" / name, tmp_path / "fresh" / "runs" / name
-        assert (forked / "episodes.csv").read_bytes() == (fresh / "episodes.csv").read_bytes()
+        assert (forked / "logs" / "fork-server.log").read_text().startswith(PRESTARTED_LINE)
+        assert not (fresh / "logs" / "fork-server.log").read_text().startswith(PRESTARTED_LINE)
+        for file in ("episodes.csv", "consensus.csv"):
+            assert (forked / file).read_bytes() == (fresh / file).read_bytes()
         summaries = [{k: v for k, v in json.loads((d / "summary.json").read_text()).items() if k != "wall_time_seconds"}
                      for d in (forked, fresh)]
         assert summaries[0] == summaries[1]

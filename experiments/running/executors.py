@@ -121,7 +121,7 @@ class LocalExecutor:
         proc = None
         if command[:len(SWARM)] == SWARM and self._fork_server() is not None:  # (another program starts fresh)
             try:  # SIGTERM when this process dies: `swarm run` then stops its own children
-                proc = self._server.start(command[len(SWARM):], log_path, signal.SIGTERM, append=resume)
+                proc = self._server.start(command[len(SWARM):], log_path, signal.SIGTERM, append=resume, prestart=True)
             except ForkServerGone as exc:
                 print(f"warning: {exc}; starting the study's runs as fresh programs from now on", file=sys.stderr, flush=True)
                 self._server, self._forking = None, False
