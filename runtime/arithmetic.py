@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import sys
 from pathlib import Path
 from typing import Literal
@@ -118,11 +119,20 @@ def describe() -> dict:
         info["pinned"] = dict(PORTABLE)
     else:
         info["environment"] = {k: os.environ[k] for k in PORTABLE if k in os.environ}
-    if "torch" in sys.modules:
-        import torch
-
-        info["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+    info["torch_cpu_capability"] = torch_cpu_capability(info["mode"])
     return info
+
+
+def torch_cpu_capability(mode: str) -> str:
+    """The kernels torch computes with in a process of ``mode``: under portable on x86-64 the pinned
+    ``AVX2`` (portable refuses a CPU without it), known without importing torch, so that a swarm's
+    coordinator (which computes nothing with torch) records what its agents compute with, as a
+    process that imported torch does; else torch's own answer."""
+    if "torch" not in sys.modules and mode == "portable" and platform.machine() in ("x86_64", "AMD64"):
+        return "AVX2"
+    import torch
+
+    return torch.backends.cpu.get_cpu_capability()
 
 
 def _from_config(path: str) -> str | None:

@@ -137,3 +137,17 @@ def test_a_run_asking_for_another_arithmetic_than_its_process_is_refused(swarm, 
     assert result.exit_code == 2 and not (tmp_path / "r" / "episodes.csv").exists()
     result = swarm("run", *TINY, "--arithmetic", "fast", "--out", tmp_path / "r")
     assert_one_line_error(result, "--arithmetic", "fast")
+
+
+def test_the_capability_a_portable_process_records_without_torch_is_torchs_own():
+    """A swarm's coordinator imports no torch: under portable it records the pinned capability,
+    which is what torch itself reports once imported with the pin (so summary.json is the same
+    whether the coordinator had torch imported, forked from a fork server, or not)."""
+    script = ("from consensus_swarm.runtime.arithmetic import pin, torch_cpu_capability; pin('portable'); "
+              "before = torch_cpu_capability('portable'); import torch; "
+              "print(before, torch.backends.cpu.get_cpu_capability())")
+    base = {k: v for k, v in os.environ.items() if k not in PORTABLE and not k.startswith("SWARM_")}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=base, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    before, after = proc.stdout.split()
+    assert before == after == "AVX2"
