@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import signal
@@ -9,6 +10,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from warm import Warm
 
 SWARM = [sys.executable, "-m", "consensus_swarm"]
 
@@ -52,13 +55,20 @@ def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     reference a swarm run is held against) and an operator's command to a run (``status``,
     ``inject``, ...: each opens its own session on the run's bus and closes it) in this process
     instead: the same code through the CLI's own entry, without the half second or more a fresh
-    program spends starting."""
+    program spends starting; a swarm run (``run``, ``resume``) forked from a warm process
+    (tests/warm.py), without the 2 s more its fork server spends importing torch."""
     transports = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--transport"]
     if args[:1] == ("run",) and transports[-1:] == ["inproc"]:
         return in_this_process(*args)
     if args[:1] and args[0] in CONTROLS and "--watch" not in args:
         return in_this_process(*args)
+    if args[:1] in (("run",), ("resume",)) and (done := WARM.run(args, timeout)) is not None:
+        return done
     return subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=timeout)
+
+
+WARM = Warm()  # this worker's warm process for `swarm run` and `swarm resume` (tests/warm.py)
+atexit.register(WARM.close)
 
 
 def in_this_process(*args: str) -> subprocess.CompletedProcess:

@@ -4,6 +4,7 @@ longer than 500 lines, and nothing points outside the repository (docs/architect
 from __future__ import annotations
 
 import ast
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -64,7 +65,17 @@ def bare_imports(path: Path) -> list[str]:
     return sorted(m for m in names if m.split(".")[0] in FOLDERS)
 
 
-EVERY_FILE = sorted(p for p in ROOT.rglob("*.py") if not {".venv", ".git", "build"} & set(p.relative_to(ROOT).parts))
+def _python_files(root: Path, skip: frozenset[str] = frozenset({".venv", ".git", "build"})) -> list[Path]:
+    """Every ``*.py`` under ``root``, not descending into ``skip`` (a virtual environment holds tens
+    of thousands of files: walking it cost every test worker most of a second of its collection)."""
+    found = []
+    for folder, dirs, files in os.walk(root):
+        dirs[:] = [d for d in dirs if d not in skip]
+        found += [Path(folder) / f for f in files if f.endswith(".py")]
+    return sorted(found)
+
+
+EVERY_FILE = _python_files(ROOT)
 
 
 def test_every_import_of_the_project_is_by_its_one_name():
