@@ -153,10 +153,10 @@ def serve(preload: Iterable[str], entry: str) -> int:
     main = getattr(importlib.import_module(module), function)
     gc.collect()
     gc.freeze()  # the children's collections then never touch (and so never copy) the preloaded objects
-    return _loop(coordinator, main)
+    return serve_requests(coordinator, main)
 
 
-def _loop(coordinator: int, main: Callable[[], None]) -> int:
+def serve_requests(coordinator: int, main: Callable[[], None]) -> int:
     """Fork a child running ``main`` for each request on stdin, for ``coordinator``; 0 when stdin closes."""
     buffer = b""
     while True:
@@ -225,15 +225,21 @@ def prestart(main: Callable[[], None]) -> bool:
             os.close(requests)
             os.close(answers)
             gc.freeze()
-            code = _loop(os.getppid(), main)
+            code = serve_requests(os.getppid(), main)
         except BaseException:  # noqa: BLE001 - whatever it was, it goes to the server's stderr
             traceback.print_exc()
         finally:
             os._exit(code)
     os.close(requests)
     os.close(answers)
-    _prestarted = ForkServer._of(_ServerChild(pid, os.fdopen(to_server, "wb"), os.fdopen(from_server, "rb")))
+    _prestarted = ForkServer.of(server_child(pid, to_server, from_server))
     return True
+
+
+def server_child(pid: int, to_server: int, from_server: int) -> "_ServerChild":
+    """A fork server that is this process's child ``pid``, with the pipe ends to its stdin and from
+    its stdout, as :class:`ForkServer` holds its process (:meth:`ForkServer.of`)."""
+    return _ServerChild(pid, os.fdopen(to_server, "wb"), os.fdopen(from_server, "rb"))
 
 
 def discard_prestarted() -> None:
@@ -262,7 +268,8 @@ class ForkServer:
         self._lock = threading.Lock()
 
     @classmethod
-    def _of(cls, proc: "_ServerChild") -> "ForkServer":
+    def of(cls, proc: "_ServerChild") -> "ForkServer":
+        """The client of a fork server already running as this process's child (:func:`server_child`)."""
         server = cls.__new__(cls)
         server.proc, server._lock = proc, threading.Lock()
         return server

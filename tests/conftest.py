@@ -2,15 +2,37 @@
 
 from __future__ import annotations
 
+import threading
+
 from consensus_swarm.runtime.arithmetic import pin
 
 pin("portable")  # first, before anything imports torch: the suite computes as a `swarm` command does by default
 
 import pytest  # noqa: E402
-from swarmtools import assert_nothing_left  # noqa: E402
+from swarmtools import WARM, assert_nothing_left  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
+from consensus_swarm.coordinator import swarm as swarm_coordinator  # noqa: E402
+from consensus_swarm.runtime import forkserver  # noqa: E402
 from consensus_swarm.swarm.cli import app  # noqa: E402
+
+
+class WarmForkServer(forkserver.ForkServer):
+    """A study or a swarm run in this process (``swarm reproduce``, ``swarm run`` through typer's
+    runner) starts its fork server as a fresh program importing torch again; here it is forked from
+    this worker's warm process instead (tests/warm.py), the same server loop on the same pipes, this process's child
+    as the fresh one would be. Anything the warm process cannot stand in for starts fresh."""
+
+    def __init__(self, cmd: list[str], log_path, env: dict[str, str]) -> None:
+        proc = WARM.fork_server(cmd[cmd.index("fork-server"):], log_path, env) if "fork-server" in cmd else None
+        if proc is None:
+            super().__init__(cmd, log_path, env)
+        else:
+            self.proc, self._lock = proc, threading.Lock()
+
+
+# What a study's executor looks up when it starts its server, and a swarm run's coordinator in this process.
+forkserver.ForkServer = swarm_coordinator.ForkServer = WarmForkServer
 
 # Tiny budgets every CLI run of the suite uses unless a test says otherwise.
 TINY = ["--transport", "inproc", "--agents", "3", "--episodes", "2", "--steps", "15", "--no-progress"]

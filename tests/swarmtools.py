@@ -94,6 +94,10 @@ def _interruptible() -> None:  # in the child: take Ctrl-C even if the test runn
 
 
 def start(*args: str) -> subprocess.Popen:
+    """``swarm ARGS`` going on, its stdout and stderr pipes (text); a run (``run``, ``resume``)
+    forked from this worker's warm process (tests/warm.py), anything else a fresh program."""
+    if args[:1] in (("run",), ("resume",)) and (proc := WARM.start(args)) is not None:
+        return proc
     return subprocess.Popen([*SWARM, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_interruptible)
 

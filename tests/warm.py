@@ -1,21 +1,33 @@
-"""A warm process that forks the suite's ``swarm run`` and ``swarm resume`` commands (swarmtools.run).
+"""A warm process that forks the suite's swarm runs and its studies' fork servers (swarmtools, conftest).
 
 A fresh ``swarm run`` spends about half a second of a core starting, and its coordinator starts a
-fork server as a fresh program that imports torch again (about 2 s more): over the suite's few
-dozen swarm runs, a good part of its time on 2 cores. This program is started once per test worker
-(:class:`Warm`), imports what a fork server does and the CLI, and then, per request, forks a child
-that runs the command as the ``swarm`` entry point would. The child is a fresh program's exact
-state but for those imports; it gets its own fork server forked from it at once
-(:func:`runtime.forkserver.prestart`, what a study's runs get), so the run's processes come from
-it as they come from a fresh fork server. What differs from a fresh program is only where the
-imports came from: the commands, the coordinator, the bus and every process of the run are the
-product's own code. A command that asks another arithmetic than the one this process imported
-with (``--arithmetic native``, a configuration's ``arithmetic:``, another environment) is refused
-with :data:`REFUSED` and then started fresh by the caller. The other ways the suite starts
-``swarm`` (``start``, the tests' own ``subprocess`` calls) are fresh programs as before.
+fork server as a fresh program that imports torch again (about 2 s more); a study run in the
+test's own process (``swarm reproduce`` through typer's runner) starts one too. Over the suite's
+few dozen of them, a good part of its time on 2 cores. This program is started once per test
+worker (:class:`Warm`) and imports what a fork server does and the CLI. Then, per request:
 
-Protocol, one JSON object per line: ``{"argv", "cwd", "env", "stdout", "stderr"}`` in; ``{"pid"}``
-when the child is forked, then ``{"code"}`` when it has exited. When stdin closes, it exits.
+* ``run``: it forks a child that runs a ``swarm`` command as the entry point would. The child is a
+  fresh program's exact state but for those imports; it gets its own fork server forked from it
+  at once (:func:`runtime.forkserver.prestart`, what a study's runs get), so the run's processes
+  come from it as they come from a fresh fork server. A command that asks another arithmetic than
+  the one this process imported with (``--arithmetic native``, a configuration's ``arithmetic:``,
+  another environment) is refused with :data:`REFUSED`, and the caller starts it fresh.
+* ``spawn``: the same, on pipes the worker passes, for :func:`swarmtools.start` (a run the test
+  reads, signals and kills while it goes: :class:`WarmPopen` stands in for ``subprocess.Popen``,
+  its exit code reported by this process, whose child it is).
+* ``server``: it forks (twice) a fork server for the test worker, on the pipes the worker passes
+  (``runtime.forkserver.serve_requests``, the loop of ``swarm fork-server``): the worker is a
+  subreaper (a study in it made itself one), so the server becomes its child, exactly as the fresh
+  ``swarm fork-server`` it stands in for.
+
+What differs from a fresh program is only where the imports came from: the commands, the
+coordinator, the bus, the fork server and every process of a run are the product's own code. The
+other ways the suite starts ``swarm`` (``start``, the tests' own ``subprocess`` calls) are fresh
+programs as before.
+
+Protocol: one JSON object per message on a Unix sequenced-packet socket (file descriptors beside
+it); each request has an ``id``, answered ``{"id", "pid"}`` once its child is forked; a ``run`` or
+``spawn`` child's exit is reported ``{"exit": PID, "code"}``.
 """
 
 from __future__ import annotations
@@ -24,6 +36,8 @@ import gc
 import json
 import os
 import select
+import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -32,17 +46,29 @@ import traceback
 from pathlib import Path
 
 REFUSED = 99  # the child's exit code when the command must be a fresh program (its arithmetic)
-START_TIMEOUT = 60.0
+TIMEOUT = 60.0  # seconds to wait for a fork's pid
 
 
-def _child(request: dict, main) -> int:
+def _same_arithmetic(env: dict[str, str]) -> bool:
+    """Whether ``env`` pins the kernels this process imported torch with."""
+    from consensus_swarm.runtime.arithmetic import MODE_VARIABLE, PORTABLE
+
+    return all(env.get(k) == os.environ.get(k) for k in (*PORTABLE, MODE_VARIABLE))
+
+
+def _command(request: dict, fds: list[int], main) -> int:
+    """In the forked child: become ``swarm ARGV`` (output to the request's files) and run it; its exit code."""
     from consensus_swarm.runtime.arithmetic import PinError, in_force, pin_requested
     from consensus_swarm.runtime.forkserver import discard_prestarted, prestart
 
-    os.setsid()
     null = os.open(os.devnull, os.O_RDONLY)
-    out = os.open(request["stdout"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    err = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    if request["kind"] == "spawn":  # as swarmtools.start's Popen: the test's pipes, Ctrl-C taken, its process group
+        out, err = fds
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    else:  # as subprocess.run: a session of its own (killed as a group on a timeout)
+        os.setsid()
+        out = os.open(request["stdout"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        err = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     for fd, target in ((null, 0), (out, 1), (err, 2)):
         os.dup2(fd, target)
         os.close(fd)
@@ -63,7 +89,9 @@ def _child(request: dict, main) -> int:
         setproctitle.setproctitle(" ".join([sys.executable, "-m", "consensus_swarm", *argv]))
     except Exception:  # noqa: BLE001 - a title is a courtesy to ps
         pass
-    sys.argv = ["swarm", *argv]
+    from consensus_swarm.coordinator.children import swarm_command
+
+    sys.argv = [swarm_command()[-1], *argv]  # (what its children's titles show, as a fresh server's do)
     prestart(main)
     try:
         main()
@@ -77,8 +105,66 @@ def _child(request: dict, main) -> int:
     return 0
 
 
-def serve() -> int:
+def _server(request: dict, fds: list[int], main, channel: socket.socket) -> int | None:
+    """Fork (twice) a fork server on the pipes ``fds`` (its stdin, its stdout) for the requesting
+    worker; the server's pid, once it is the worker's (the intermediate process has exited)."""
+    from consensus_swarm.runtime.forkserver import serve_requests
+
+    report_r, report_w = os.pipe()
+    middle = os.fork()
+    if middle == 0:
+        code = 1
+        try:
+            os.close(report_r)
+            channel.close()
+            pid = os.fork()
+            if pid == 0:  # the server
+                try:
+                    os.setsid()
+                    os.close(report_w)
+                    os.dup2(fds[0], 0)
+                    os.dup2(fds[1], 1)
+                    log = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+                    os.dup2(log, 2)
+                    for fd in (*fds, log):
+                        os.close(fd)
+                    os.environ.clear()
+                    os.environ.update(request["env"])
+                    try:
+                        import setproctitle
+
+                        setproctitle.setproctitle(" ".join([sys.executable, "-m", "consensus_swarm", *request["argv"]]))
+                    except Exception:  # noqa: BLE001 - a title is a courtesy to ps
+                        pass
+                    code = serve_requests(int(request["coordinator"]), main)
+                except BaseException:  # noqa: BLE001 - into its log
+                    traceback.print_exc()
+                finally:
+                    os._exit(code)
+            os.write(report_w, str(pid).encode())
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(report_w)
+    for fd in fds:
+        os.close(fd)
+    fds.clear()
+    answer = os.read(report_r, 64)
+    os.close(report_r)
+    os.waitpid(middle, 0)
+    return int(answer) if answer else None
+
+
+def _send(channel: socket.socket, message: dict) -> None:
+    channel.send(json.dumps(message).encode())
+
+
+def serve(fd: int) -> int:
+    import setproctitle
+
     from consensus_swarm.runtime.arithmetic import pin_from_environment
+
+    setproctitle.setproctitle(setproctitle.getproctitle())  # claims the room for titles before a child changes its environment
 
     pin_from_environment()  # as the entry point does, before torch
     import importlib
@@ -91,13 +177,34 @@ def serve() -> int:
 
     gc.collect()
     gc.freeze()
-    for line in sys.stdin.buffer:
-        request = json.loads(line)
+    channel = socket.socket(fileno=fd)
+    children: set[int] = set()
+    while True:
+        ready, _, _ = select.select([channel], [], [], 0.02 if children else None)
+        for pid in list(children):  # (its own children only: a server's intermediate process is waited for at once)
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                children.discard(pid)
+                _send(channel, {"exit": pid, "code": os.waitstatus_to_exitcode(status)})
+        if not ready:
+            continue
+        data, fds, _, _ = socket.recv_fds(channel, 1 << 20, 2)
+        if not data:
+            return 0
+        request = json.loads(data)
+        if request["kind"] == "server":
+            pid = _server(request, fds, main, channel) if _same_arithmetic(request["env"]) else None
+            if pid is None:
+                for f in fds:
+                    os.close(f)
+            _send(channel, {"id": request["id"], "pid": pid})
+            continue
         pid = os.fork()
         if pid == 0:
             code = 1
             try:
-                code = _child(request, main)
+                channel.close()
+                code = _command(request, fds, main)
             except BaseException:  # noqa: BLE001 - into the command's stderr
                 traceback.print_exc()
             finally:
@@ -106,60 +213,214 @@ def serve() -> int:
                     sys.stderr.flush()
                 finally:
                     os._exit(code)
-        os.write(1, (json.dumps({"pid": pid}) + "\n").encode())
-        _, status = os.waitpid(pid, 0)
-        os.write(1, (json.dumps({"code": os.waitstatus_to_exitcode(status)}) + "\n").encode())
-    return 0
+        for f in fds:
+            os.close(f)
+        children.add(pid)
+        _send(channel, {"id": request["id"], "pid": pid})
+
+
+def portable(args: tuple[str, ...]) -> bool:
+    """Whether ``swarm ARGS``, started from here now, computes with the portable arithmetic the warm
+    process imported torch with (the command line, its configuration and this environment say so)."""
+    from consensus_swarm.runtime.arithmetic import PORTABLE, requested
+
+    return requested(list(args)) == "portable" and all(os.environ.get(k) == v for k, v in PORTABLE.items())
+
+
+class WarmPopen:
+    """What :func:`swarmtools.start` returns from the warm process: the part of
+    :class:`subprocess.Popen` the tests use (text pipes from its stdout and stderr, poll, wait,
+    communicate, signals), its exit code as the warm process, its parent, reports it."""
+
+    def __init__(self, pid: int, args: list[str], stdout, stderr) -> None:
+        self.pid, self.args, self.stdout, self.stderr = pid, args, stdout, stderr
+        self.returncode: int | None = None
+        self._done = threading.Event()
+
+    def _exited(self, code: int) -> None:
+        self.returncode = code
+        self._done.set()
+
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if not self._done.wait(timeout):
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        return self.returncode
+
+    def communicate(self, timeout: float | None = None) -> tuple[str, str]:
+        texts = {}
+
+        def read(name: str, stream) -> None:
+            texts[name] = stream.read()
+
+        streams = (("out", self.stdout), ("err", self.stderr))
+        readers = [threading.Thread(target=read, args=pair, daemon=True) for pair in streams]
+        for r in readers:
+            r.start()
+        self.wait(timeout)
+        for r in readers:
+            r.join(timeout)
+        return texts.get("out", ""), texts.get("err", "")
+
+    def send_signal(self, sig: int) -> None:
+        if self.returncode is None:  # (not yet reported: the pid is still its, a zombie at worst)
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
 
 
 class Warm:
-    """The test worker's side: one warm process, started on first use; :meth:`run` is
-    :func:`subprocess.run` of ``swarm ARGS`` with its output captured, or None where the command
-    must be a fresh program (or the warm process is gone)."""
+    """The test worker's side: one warm process, started on first use. :meth:`run` is
+    :func:`subprocess.run` of ``swarm ARGS`` with its output captured, :meth:`start` a
+    :class:`WarmPopen` of it, :meth:`fork_server` a fork server's process for
+    :class:`runtime.forkserver.ForkServer`; each None where the warm process cannot stand in for a
+    fresh program (or is gone)."""
 
     def __init__(self) -> None:
         self.proc: subprocess.Popen | None = None
-        self.lock = threading.Lock()
+        self.channel: socket.socket | None = None
+        self.lock = threading.Lock()  # one request at a time
+        self.answers: dict[int, list] = {}  # request id -> [event, pid]
+        self.handles: dict[int, WarmPopen] = {}
+        self.exits: dict[int, int] = {}  # exits reported before their handle was made
+        self.reports = threading.Lock()  # (handles and exits, between the reading thread and the rest)
+        self.ids = 0
 
-    def _server(self) -> subprocess.Popen | None:
+    def _start(self) -> socket.socket | None:
         if self.proc is None:
-            self.proc = subprocess.Popen([sys.executable, str(Path(__file__))], stdin=subprocess.PIPE,
-                                         stdout=subprocess.PIPE)
-        return self.proc if self.proc.poll() is None else None
+            mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            self.proc = subprocess.Popen([sys.executable, str(Path(__file__)), str(theirs.fileno())],
+                                         pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL)
+            theirs.close()
+            self.channel = mine
+            threading.Thread(target=self._read, daemon=True).start()
+        return self.channel if self.proc.poll() is None else None
 
-    def _answer(self, key: str, timeout: float) -> int | None:
-        assert self.proc is not None and self.proc.stdout is not None
-        ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
-        line = self.proc.stdout.readline() if ready else b""
-        return json.loads(line)[key] if line else None
+    def _read(self) -> None:
+        assert self.channel is not None
+        while True:
+            try:
+                data = self.channel.recv(1 << 16)
+            except OSError:
+                data = b""
+            if not data:  # gone: nothing more will be reported
+                for event, _ in list(self.answers.values()):
+                    event.set()
+                for handle in list(self.handles.values()):
+                    if handle.returncode is None:
+                        handle._exited(-signal.SIGKILL)
+                return
+            message = json.loads(data)
+            if "exit" in message:
+                with self.reports:
+                    handle = self.handles.pop(message["exit"], None)
+                    if handle is None:
+                        self.exits[message["exit"]] = message["code"]
+                if handle is not None:
+                    handle._exited(message["code"])
+            else:
+                slot = self.answers[message["id"]]
+                slot[1] = message["pid"]
+                slot[0].set()
+
+    def _ask(self, request: dict, fds: list[int]) -> int | None:
+        """Send ``request`` (with ``fds``, which are closed here); the pid of what it forked, or None."""
+        channel = self._start()
+        if channel is None:
+            for fd in fds:
+                os.close(fd)
+            return None
+        self.ids += 1
+        request["id"] = self.ids
+        slot = self.answers[self.ids] = [threading.Event(), None]
+        try:
+            socket.send_fds(channel, [json.dumps(request).encode()], fds)
+        finally:
+            for fd in fds:
+                os.close(fd)
+        slot[0].wait(TIMEOUT)
+        del self.answers[request["id"]]
+        return slot[1]
+
+    def _handle(self, pid: int, args: list[str], stdout, stderr) -> WarmPopen:
+        handle = WarmPopen(pid, args, stdout, stderr)
+        with self.reports:
+            code = self.exits.pop(pid, None)
+            if code is None:
+                self.handles[pid] = handle
+        if code is not None:
+            handle._exited(code)
+        return handle
+
+    def _request(self, kind: str, args: tuple[str, ...]) -> dict:
+        return {"kind": kind, "argv": list(args), "cwd": os.getcwd(), "env": dict(os.environ)}
 
     def run(self, args: tuple[str, ...], timeout: float) -> subprocess.CompletedProcess | None:
-        with self.lock, tempfile.TemporaryDirectory(prefix="warm-") as tmp:
-            server = self._server()
-            if server is None:
-                return None
+        if not portable(args):
+            return None
+        with tempfile.TemporaryDirectory(prefix="warm-") as tmp:
             out, err = Path(tmp) / "stdout", Path(tmp) / "stderr"
-            request = {"argv": list(args), "cwd": os.getcwd(), "env": dict(os.environ), "stdout": str(out),
-                       "stderr": str(err)}
-            assert server.stdin is not None
-            server.stdin.write((json.dumps(request) + "\n").encode())
-            server.stdin.flush()
-            pid = self._answer("pid", START_TIMEOUT)
-            if pid is None:
-                return None
-            code = self._answer("code", timeout)
-            if code is None:  # as subprocess.run does: kill it, wait for it, raise
-                os.killpg(pid, 9)
-                self._answer("code", START_TIMEOUT)
-                raise subprocess.TimeoutExpired(["swarm", *args], timeout, out.read_text(), err.read_text())
+            with self.lock:
+                pid = self._ask({**self._request("run", args), "stdout": str(out), "stderr": str(err)}, [])
+                if pid is None:
+                    return None
+                handle = self._handle(pid, ["swarm", *args], None, None)
+            try:
+                code = handle.wait(timeout)
+            except subprocess.TimeoutExpired:  # as subprocess.run does: kill it, wait for it, raise
+                os.killpg(pid, signal.SIGKILL)
+                handle.wait(TIMEOUT)
+                raise subprocess.TimeoutExpired(["swarm", *args], timeout, out.read_text(), err.read_text()) from None
             if code == REFUSED:
                 return None
             return subprocess.CompletedProcess(["swarm", *args], code, out.read_text(), err.read_text())
 
+    def start(self, args: tuple[str, ...]) -> WarmPopen | None:
+        """``swarm ARGS`` going on: as ``subprocess.Popen(..., stdout=PIPE, stderr=PIPE, text=True)``,
+        or None if the warm process cannot stand in for a fresh program."""
+        if not portable(args):
+            return None
+        out_r, out_w = os.pipe()
+        err_r, err_w = os.pipe()
+        with self.lock:
+            pid = self._ask(self._request("spawn", args), [out_w, err_w])
+            if pid is None:
+                os.close(out_r)
+                os.close(err_r)
+                return None
+            handle = self._handle(pid, ["swarm", *args], os.fdopen(out_r), os.fdopen(err_r))
+        return handle
+
+    def fork_server(self, argv: list[str], log_path: Path, env: dict[str, str]):
+        """A fork server running ``swarm ARGV`` (``fork-server --state-dir DIR``) for this process,
+        which must be a subreaper: the process as ``ForkServer.proc`` holds it, or None."""
+        from consensus_swarm.runtime.forkserver import server_child
+
+        requests, to_server = os.pipe()
+        from_server, answers = os.pipe()
+        request = {"kind": "server", "argv": argv, "stderr": str(log_path.absolute()), "env": env,
+                   "coordinator": os.getpid()}
+        with self.lock:
+            pid = self._ask(request, [requests, answers])
+        if pid is None:
+            os.close(to_server)
+            os.close(from_server)
+            return None
+        return server_child(pid, to_server, from_server)
+
     def close(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
-            assert self.proc.stdin is not None
-            self.proc.stdin.close()
+            assert self.channel is not None
+            self.channel.shutdown(socket.SHUT_RDWR)
             try:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
@@ -168,4 +429,4 @@ class Warm:
 
 
 if __name__ == "__main__":
-    sys.exit(serve())
+    sys.exit(serve(int(sys.argv[1])))
