@@ -45,6 +45,8 @@ import threading
 import traceback
 from pathlib import Path
 
+from consensus_swarm.runtime.forkserver import AdoptedChild
+
 REFUSED = 99  # the child's exit code when the command must be a fresh program (its arithmetic)
 TIMEOUT = 60.0  # seconds to wait for a fork's pid
 
@@ -227,14 +229,15 @@ def portable(args: tuple[str, ...]) -> bool:
     return requested(list(args)) == "portable" and all(os.environ.get(k) == v for k, v in PORTABLE.items())
 
 
-class WarmPopen:
+class WarmPopen(AdoptedChild):
     """What :func:`swarmtools.start` returns from the warm process: the part of
     :class:`subprocess.Popen` the tests use (text pipes from its stdout and stderr, poll, wait,
-    communicate, signals), its exit code as the warm process, its parent, reports it."""
+    communicate, and the signals of :class:`runtime.forkserver.AdoptedChild`), its exit code as the
+    warm process, its parent, reports it."""
 
     def __init__(self, pid: int, args: list[str], stdout, stderr) -> None:
-        self.pid, self.args, self.stdout, self.stderr = pid, args, stdout, stderr
-        self.returncode: int | None = None
+        super().__init__(pid, args)
+        self.stdout, self.stderr = stdout, stderr
         self._done = threading.Event()
 
     def _exited(self, code: int) -> None:
@@ -263,19 +266,6 @@ class WarmPopen:
         for r in readers:
             r.join(timeout)
         return texts.get("out", ""), texts.get("err", "")
-
-    def send_signal(self, sig: int) -> None:
-        if self.returncode is None:  # (not yet reported: the pid is still its, a zombie at worst)
-            try:
-                os.kill(self.pid, sig)
-            except ProcessLookupError:
-                pass
-
-    def terminate(self) -> None:
-        self.send_signal(signal.SIGTERM)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
 
 
 class Warm:
