@@ -102,6 +102,13 @@ def _child(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
 
 def _spawn(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
     """Fork the child of ``request`` (twice, see the module's doc); its pid."""
+    return fork_twice(lambda: _child(request, coordinator, entry))
+
+
+def fork_twice(body: Callable[[], int]) -> int:
+    """Fork a process that runs ``body`` and exits with its code (a traceback to its stderr if it
+    raises), through an intermediate process that exits at once, so that it becomes the child of
+    this process's nearest subreaper; its pid, once the intermediate process has exited."""
     read, write = os.pipe()
     middle = os.fork()
     if middle == 0:
@@ -109,11 +116,11 @@ def _spawn(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
         try:
             os.close(read)
             pid = os.fork()
-            if pid == 0:  # the child proper: it never returns into the server's loop
+            if pid == 0:  # the process proper: it never returns into its caller
                 os.close(write)
                 try:
-                    code = _child(request, coordinator, entry)
-                except BaseException:  # noqa: BLE001 - whatever it was, it goes to the child's log
+                    code = body()
+                except BaseException:  # noqa: BLE001 - whatever it was, it goes to its stderr (its log)
                     traceback.print_exc()
                 finally:
                     try:

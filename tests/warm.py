@@ -107,54 +107,35 @@ def _command(request: dict, fds: list[int], main) -> int:
     return 0
 
 
-def _server(request: dict, fds: list[int], main, channel: socket.socket) -> int | None:
+def _server(request: dict, fds: list[int], main, channel: socket.socket) -> int:
     """Fork (twice) a fork server on the pipes ``fds`` (its stdin, its stdout) for the requesting
     worker; the server's pid, once it is the worker's (the intermediate process has exited)."""
-    from consensus_swarm.runtime.forkserver import serve_requests
+    from consensus_swarm.runtime.forkserver import fork_twice, serve_requests
 
-    report_r, report_w = os.pipe()
-    middle = os.fork()
-    if middle == 0:
-        code = 1
+    def server() -> int:
+        channel.close()
+        os.setsid()
+        os.dup2(fds[0], 0)
+        os.dup2(fds[1], 1)
+        log = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        os.dup2(log, 2)
+        for fd in (*fds, log):
+            os.close(fd)
+        os.environ.clear()
+        os.environ.update(request["env"])
         try:
-            os.close(report_r)
-            channel.close()
-            pid = os.fork()
-            if pid == 0:  # the server
-                try:
-                    os.setsid()
-                    os.close(report_w)
-                    os.dup2(fds[0], 0)
-                    os.dup2(fds[1], 1)
-                    log = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-                    os.dup2(log, 2)
-                    for fd in (*fds, log):
-                        os.close(fd)
-                    os.environ.clear()
-                    os.environ.update(request["env"])
-                    try:
-                        import setproctitle
+            import setproctitle
 
-                        setproctitle.setproctitle(" ".join([sys.executable, "-m", "consensus_swarm", *request["argv"]]))
-                    except Exception:  # noqa: BLE001 - a title is a courtesy to ps
-                        pass
-                    code = serve_requests(int(request["coordinator"]), main)
-                except BaseException:  # noqa: BLE001 - into its log
-                    traceback.print_exc()
-                finally:
-                    os._exit(code)
-            os.write(report_w, str(pid).encode())
-            code = 0
-        finally:
-            os._exit(code)
-    os.close(report_w)
-    for fd in fds:
-        os.close(fd)
-    fds.clear()
-    answer = os.read(report_r, 64)
-    os.close(report_r)
-    os.waitpid(middle, 0)
-    return int(answer) if answer else None
+            setproctitle.setproctitle(" ".join([sys.executable, "-m", "consensus_swarm", *request["argv"]]))
+        except Exception:  # noqa: BLE001 - a title is a courtesy to ps
+            pass
+        return serve_requests(int(request["coordinator"]), main)
+
+    try:
+        return fork_twice(server)
+    finally:
+        for fd in fds:
+            os.close(fd)
 
 
 def _send(channel: socket.socket, message: dict) -> None:
@@ -195,8 +176,10 @@ def serve(fd: int) -> int:
             return 0
         request = json.loads(data)
         if request["kind"] == "server":
-            pid = _server(request, fds, main, channel) if _same_arithmetic(request["env"]) else None
-            if pid is None:
+            if _same_arithmetic(request["env"]):
+                pid = _server(request, fds, main, channel)
+            else:
+                pid = None
                 for f in fds:
                     os.close(f)
             _send(channel, {"id": request["id"], "pid": pid})
