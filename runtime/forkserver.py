@@ -105,6 +105,25 @@ def _spawn(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
     return fork_twice(lambda: _child(request, coordinator, entry))
 
 
+def fork_child(body: Callable[[], int]) -> int:
+    """Fork a child that runs ``body`` and exits with its code, never returning into the caller
+    (a traceback to its stderr if it raises); its pid."""
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            code = body()
+        except BaseException:  # noqa: BLE001 - whatever it was, it goes to its stderr (its log)
+            traceback.print_exc()
+        finally:
+            try:
+                sys.stdout.flush()
+                sys.stderr.flush()
+            finally:
+                os._exit(code)
+    return pid
+
+
 def fork_twice(body: Callable[[], int]) -> int:
     """Fork a process that runs ``body`` and exits with its code (a traceback to its stderr if it
     raises), through an intermediate process that exits at once, so that it becomes the child of
@@ -115,19 +134,12 @@ def fork_twice(body: Callable[[], int]) -> int:
         code = 1
         try:
             os.close(read)
-            pid = os.fork()
-            if pid == 0:  # the process proper: it never returns into its caller
+
+            def proper() -> int:  # (the pipe is the intermediate process's to write)
                 os.close(write)
-                try:
-                    code = body()
-                except BaseException:  # noqa: BLE001 - whatever it was, it goes to its stderr (its log)
-                    traceback.print_exc()
-                finally:
-                    try:
-                        sys.stdout.flush()
-                        sys.stderr.flush()
-                    finally:
-                        os._exit(code)
+                return body()
+
+            pid = fork_child(proper)
             os.write(write, str(pid).encode())
             code = 0
         finally:

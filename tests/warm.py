@@ -42,7 +42,6 @@ import subprocess
 import sys
 import tempfile
 import threading
-import traceback
 from pathlib import Path
 
 from consensus_swarm.runtime.forkserver import AdoptedChild
@@ -58,8 +57,9 @@ def _same_arithmetic(env: dict[str, str]) -> bool:
     return all(env.get(k) == os.environ.get(k) for k in (*PORTABLE, MODE_VARIABLE))
 
 
-def _command(request: dict, fds: list[int], main) -> int:
-    """In the forked child: become ``swarm ARGV`` (output to the request's files) and run it; its exit code."""
+def _command(request: dict, fds: list[int], main, channel: socket.socket) -> int:
+    """In the forked child: become ``swarm ARGV`` (output to the request's files or pipes) and run it; its exit code."""
+    channel.close()
     from consensus_swarm.runtime.arithmetic import PinError, in_force, pin_requested
     from consensus_swarm.runtime.forkserver import discard_prestarted, prestart
 
@@ -152,6 +152,7 @@ def serve(fd: int) -> int:
     pin_from_environment()  # as the entry point does, before torch
     import importlib
 
+    from consensus_swarm.runtime.forkserver import fork_child
     from consensus_swarm.swarm.nodes import PRELOAD
 
     for name in PRELOAD:
@@ -184,20 +185,7 @@ def serve(fd: int) -> int:
                     os.close(f)
             _send(channel, {"id": request["id"], "pid": pid})
             continue
-        pid = os.fork()
-        if pid == 0:
-            code = 1
-            try:
-                channel.close()
-                code = _command(request, fds, main)
-            except BaseException:  # noqa: BLE001 - into the command's stderr
-                traceback.print_exc()
-            finally:
-                try:
-                    sys.stdout.flush()
-                    sys.stderr.flush()
-                finally:
-                    os._exit(code)
+        pid = fork_child(lambda request=request, fds=fds: _command(request, fds, main, channel))
         for f in fds:
             os.close(f)
         children.add(pid)
