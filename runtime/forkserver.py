@@ -61,6 +61,18 @@ def _write(fd: int, message: dict) -> None:
         pass
 
 
+def set_title(title: str | None = None) -> None:
+    """Show ``title`` for this process in ``ps`` and ``pgrep`` (None: its own title again, which
+    claims the environment's memory for titles before a child changes its environment); a title is
+    a courtesy to ps, never a reason to fail."""
+    try:
+        import setproctitle
+
+        setproctitle.setproctitle(setproctitle.getproctitle() if title is None else title)
+    except Exception:  # noqa: BLE001 - (see the doc)
+        pass
+
+
 def _child(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
     """In the forked child: become the process ``request`` asks for, wait to be ``coordinator``'s
     child, and run it (``entry``: the program's main, which reads ``sys.argv``); its exit code."""
@@ -81,12 +93,7 @@ def _child(request: dict, coordinator: int, entry: Callable[[], None]) -> int:
             return 1
         time.sleep(0.001)
     os.environ.update({"PYTHONUNBUFFERED": "1", PARENT_DEATH_ENV: f"{int(request.get('parent_death', 9))}:{coordinator}"})
-    try:
-        import setproctitle
-
-        setproctitle.setproctitle(" ".join([sys.executable, sys.argv[0], *argv]))
-    except Exception:  # noqa: BLE001 - a process title is a courtesy to ps, never a reason to fail
-        pass
+    set_title(" ".join([sys.executable, sys.argv[0], *argv]))
     sys.argv = [sys.argv[0], *argv]
     if request.get("prestart"):
         prestart(entry)
@@ -160,12 +167,7 @@ def serve(preload: Iterable[str], entry: str) -> int:
     ``preload`` and the program's main ``entry`` (``MODULE:FUNCTION``), then fork a child running
     it per request, for the coordinator (the parent)."""
     coordinator = os.getppid()
-    try:  # claims the environment's memory for process titles now, before any child changes its environment
-        import setproctitle
-
-        setproctitle.setproctitle(setproctitle.getproctitle())
-    except Exception:  # noqa: BLE001 - titles are a courtesy to ps
-        pass
+    set_title()  # (now, before any child changes its environment)
     for name in preload:
         importlib.import_module(name)
     module, _, function = entry.partition(":")
@@ -203,12 +205,7 @@ def _name_self(request: dict) -> None:
     os.dup2(log, 2)
     os.close(log)
     os.write(2, f"{PRESTARTED_LINE} (pid {os.getppid()}), its imports done\n".encode())
-    try:
-        import setproctitle
-
-        setproctitle.setproctitle(" ".join([sys.executable, sys.argv[0], str(request["title"])]))
-    except Exception:  # noqa: BLE001 - titles are a courtesy to ps
-        pass
+    set_title(" ".join([sys.executable, sys.argv[0], str(request["title"])]))
 
 
 def _single_threaded() -> bool:
@@ -232,27 +229,29 @@ def prestart(main: Callable[[], None]) -> bool:
         return False
     requests, to_server = os.pipe()
     from_server, answers = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the server: its stdin and stdout are the pipes, its own session (a Ctrl-C is not for it)
-        code = 1
-        try:
-            os.setsid()
-            os.close(to_server)
-            os.close(from_server)
-            os.dup2(requests, 0)
-            os.dup2(answers, 1)
-            os.close(requests)
-            os.close(answers)
-            gc.freeze()
-            code = serve_requests(os.getppid(), main)
-        except BaseException:  # noqa: BLE001 - whatever it was, it goes to the server's stderr
-            traceback.print_exc()
-        finally:
-            os._exit(code)
+
+    def server() -> int:
+        os.close(to_server)
+        os.close(from_server)
+        return serve_on(requests, answers, os.getppid(), main)
+
+    pid = fork_child(server)
     os.close(requests)
     os.close(answers)
     _prestarted = ForkServer.of(server_child(pid, to_server, from_server))
     return True
+
+
+def serve_on(requests: int, answers: int, coordinator: int, main: Callable[[], None]) -> int:
+    """In a forked fork server: take the pipe ends ``requests`` and ``answers`` as its stdin and
+    stdout, a session of its own (a Ctrl-C is not for it), and serve ``coordinator``'s requests."""
+    os.setsid()
+    os.dup2(requests, 0)
+    os.dup2(answers, 1)
+    os.close(requests)
+    os.close(answers)
+    gc.freeze()
+    return serve_requests(coordinator, main)
 
 
 def server_child(pid: int, to_server: int, from_server: int) -> "_ServerChild":
@@ -261,11 +260,16 @@ def server_child(pid: int, to_server: int, from_server: int) -> "_ServerChild":
     return _ServerChild(pid, os.fdopen(to_server, "wb"), os.fdopen(from_server, "rb"))
 
 
-def discard_prestarted() -> None:
-    """Close this process's prestarted fork server if nothing took it (it exits and is waited for)."""
+def _take_prestarted() -> "ForkServer | None":
+    """This process's prestarted fork server, no longer its to take again; None if there is none."""
     global _prestarted
     server, _prestarted = _prestarted, None
-    if server is not None:
+    return server
+
+
+def discard_prestarted() -> None:
+    """Close this process's prestarted fork server if nothing took it (it exits and is waited for)."""
+    if (server := _take_prestarted()) is not None:
         server.close()
 
 
@@ -282,23 +286,25 @@ class ForkServer:
     def __init__(self, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
         log_path.parent.mkdir(parents=True, exist_ok=True)
         with open(log_path, "ab") as log:
-            self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
-                                         start_new_session=True, env=env)
-        self._lock = threading.Lock()
+            self._hold(subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
+                                        start_new_session=True, env=env))
+
+    def _hold(self, proc: "subprocess.Popen | _ServerChild") -> None:
+        """Be the client of the fork server ``proc`` (its stdin and stdout the pipes to it)."""
+        self.proc, self._lock = proc, threading.Lock()
 
     @classmethod
     def of(cls, proc: "_ServerChild") -> "ForkServer":
         """The client of a fork server already running as this process's child (:func:`server_child`)."""
         server = cls.__new__(cls)
-        server.proc, server._lock = proc, threading.Lock()
+        server._hold(proc)
         return server
 
     @staticmethod
     def prestarted(log_path: Path, title: str) -> "ForkServer | None":
         """This process's own fork server if :func:`prestart` forked one (and it still listens), its
         errors then going to ``log_path`` and ``ps`` naming it ``swarm TITLE``; else None."""
-        global _prestarted
-        server, _prestarted = _prestarted, None
+        server = _take_prestarted()
         if server is None:
             return None
         log_path.parent.mkdir(parents=True, exist_ok=True)

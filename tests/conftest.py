@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-
 from consensus_swarm.runtime.arithmetic import pin
 
 pin("portable")  # first, before anything imports torch: the suite computes as a `swarm` command does by default
@@ -28,7 +26,7 @@ class WarmForkServer(forkserver.ForkServer):
         if proc is None:
             super().__init__(cmd, log_path, env)
         else:
-            self.proc, self._lock = proc, threading.Lock()
+            self._hold(proc)
 
 
 # What a study's executor looks up when it starts its server, and a swarm run's coordinator in this process.

@@ -18,7 +18,7 @@ worker (:class:`Warm`) and imports what a fork server does and the CLI. Then, pe
 * ``server``: it forks (twice) a fork server for the test worker, on the pipes the worker passes
   (``runtime.forkserver.serve_requests``, the loop of ``swarm fork-server``): the worker is a
   subreaper (a study in it made itself one), so the server becomes its child, exactly as the fresh
-  ``swarm fork-server`` it stands in for.
+  ``swarm fork-server`` it stands in for (asked only for the portable arithmetic this process has).
 
 What differs from a fresh program is only where the imports came from: the commands, the
 coordinator, the bus, the fork server and every process of a run are the product's own code. The
@@ -50,18 +50,13 @@ REFUSED = 99  # the child's exit code when the command must be a fresh program (
 TIMEOUT = 60.0  # seconds to wait for a fork's pid
 
 
-def _same_arithmetic(env: dict[str, str]) -> bool:
-    """Whether ``env`` pins the kernels this process imported torch with."""
-    from consensus_swarm.runtime.arithmetic import MODE_VARIABLE, PORTABLE
-
-    return all(env.get(k) == os.environ.get(k) for k in (*PORTABLE, MODE_VARIABLE))
-
-
 def _command(request: dict, fds: list[int], main, channel: socket.socket) -> int:
     """In the forked child: become ``swarm ARGV`` (output to the request's files or pipes) and run it; its exit code."""
-    channel.close()
+    from consensus_swarm.coordinator.children import swarm_command
     from consensus_swarm.runtime.arithmetic import PinError, in_force, pin_requested
-    from consensus_swarm.runtime.forkserver import discard_prestarted, prestart
+    from consensus_swarm.runtime.forkserver import discard_prestarted, prestart, set_title
+
+    channel.close()
 
     null = os.open(os.devnull, os.O_RDONLY)
     if request["kind"] == "spawn":  # as swarmtools.start's Popen: the test's pipes, Ctrl-C taken, its process group
@@ -85,14 +80,7 @@ def _command(request: dict, fds: list[int], main, channel: socket.socket) -> int
     if in_force() != "portable":
         return REFUSED
     os.environ["PYTHONUNBUFFERED"] = "1"
-    try:
-        import setproctitle
-
-        setproctitle.setproctitle(" ".join([sys.executable, "-m", "consensus_swarm", *argv]))
-    except Exception:  # noqa: BLE001 - a title is a courtesy to ps
-        pass
-    from consensus_swarm.coordinator.children import swarm_command
-
+    set_title(" ".join([sys.executable, "-m", "consensus_swarm", *argv]))
     sys.argv = [swarm_command()[-1], *argv]  # (what its children's titles show, as a fresh server's do)
     prestart(main)
     try:
@@ -110,26 +98,17 @@ def _command(request: dict, fds: list[int], main, channel: socket.socket) -> int
 def _server(request: dict, fds: list[int], main, channel: socket.socket) -> int:
     """Fork (twice) a fork server on the pipes ``fds`` (its stdin, its stdout) for the requesting
     worker; the server's pid, once it is the worker's (the intermediate process has exited)."""
-    from consensus_swarm.runtime.forkserver import fork_twice, serve_requests
+    from consensus_swarm.runtime.forkserver import fork_twice, serve_on, set_title
 
     def server() -> int:
         channel.close()
-        os.setsid()
-        os.dup2(fds[0], 0)
-        os.dup2(fds[1], 1)
         log = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
         os.dup2(log, 2)
-        for fd in (*fds, log):
-            os.close(fd)
+        os.close(log)
         os.environ.clear()
         os.environ.update(request["env"])
-        try:
-            import setproctitle
-
-            setproctitle.setproctitle(" ".join([sys.executable, "-m", "consensus_swarm", *request["argv"]]))
-        except Exception:  # noqa: BLE001 - a title is a courtesy to ps
-            pass
-        return serve_requests(int(request["coordinator"]), main)
+        set_title(" ".join([sys.executable, "-m", "consensus_swarm", *request["argv"]]))
+        return serve_on(fds[0], fds[1], int(request["coordinator"]), main)
 
     try:
         return fork_twice(server)
@@ -143,16 +122,13 @@ def _send(channel: socket.socket, message: dict) -> None:
 
 
 def serve(fd: int) -> int:
-    import setproctitle
-
-    from consensus_swarm.runtime.arithmetic import pin_from_environment
-
-    setproctitle.setproctitle(setproctitle.getproctitle())  # claims the room for titles before a child changes its environment
-
-    pin_from_environment()  # as the entry point does, before torch
     import importlib
 
-    from consensus_swarm.runtime.forkserver import fork_child
+    from consensus_swarm.runtime.arithmetic import pin_from_environment
+    from consensus_swarm.runtime.forkserver import fork_child, set_title
+
+    set_title()  # (now, before a child changes its environment)
+    pin_from_environment()  # as the entry point does, before torch
     from consensus_swarm.swarm.nodes import PRELOAD
 
     for name in PRELOAD:
@@ -177,13 +153,7 @@ def serve(fd: int) -> int:
             return 0
         request = json.loads(data)
         if request["kind"] == "server":
-            if _same_arithmetic(request["env"]):
-                pid = _server(request, fds, main, channel)
-            else:
-                pid = None
-                for f in fds:
-                    os.close(f)
-            _send(channel, {"id": request["id"], "pid": pid})
+            _send(channel, {"id": request["id"], "pid": _server(request, fds, main, channel)})
             continue
         pid = fork_child(lambda request=request, fds=fds: _command(request, fds, main, channel))
         for f in fds:
@@ -192,12 +162,15 @@ def serve(fd: int) -> int:
         _send(channel, {"id": request["id"], "pid": pid})
 
 
-def portable(args: tuple[str, ...]) -> bool:
-    """Whether ``swarm ARGS``, started from here now, computes with the portable arithmetic the warm
-    process imported torch with (the command line, its configuration and this environment say so)."""
-    from consensus_swarm.runtime.arithmetic import PORTABLE, requested
+def portable(args: tuple[str, ...], env: dict[str, str] | None = None) -> bool:
+    """Whether ``swarm ARGS``, started from here now (in ``env``: this process's environment by
+    default), computes with the portable arithmetic the warm process imported torch with (the
+    command line, its configuration and the environment say so)."""
+    from consensus_swarm.runtime.arithmetic import MODE_VARIABLE, PORTABLE, requested
 
-    return requested(list(args)) == "portable" and all(os.environ.get(k) == v for k, v in PORTABLE.items())
+    env = os.environ if env is None else env
+    return (requested(list(args)) == "portable" and env.get(MODE_VARIABLE, "portable") == "portable"
+            and all(env.get(k) == v for k, v in PORTABLE.items()))
 
 
 class WarmPopen(AdoptedChild):
@@ -366,6 +339,8 @@ class Warm:
         which must be a subreaper: the process as ``ForkServer.proc`` holds it, or None."""
         from consensus_swarm.runtime.forkserver import server_child
 
+        if not portable((), env):
+            return None
         requests, to_server = os.pipe()
         from_server, answers = os.pipe()
         request = {"kind": "server", "argv": argv, "stderr": str(log_path.absolute()), "env": env,
