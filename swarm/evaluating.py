@@ -7,10 +7,18 @@ code a run plays its own with (:func:`environment.rollout.rollout` for the paper
 per episode; :func:`environment.batch.batch_rollout` for ppo, the K episodes as K copies of one
 round), on a world made from the run's configuration with a seed of the evaluation's own, so
 they are not the run's episodes. Nothing is written into the run directory.
+
+Given a study's directory (``swarm reproduce --out DIR``: its ``reproduce.json`` and ``runs/``), it
+evaluates every finished run of the study the same way and gives each configuration's mean over its
+seeds with the 95 % interval over the seeds (Student t): the greedy scores a study's report of
+training rewards does not have. ``--csv FILE`` keeps one row per run.
 """
 
 from __future__ import annotations
 
+import csv
+import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -109,15 +117,9 @@ def play(cfg, learners, episodes: int, greedy: bool, seed: int):
     return np.stack(returns), np.stack(starts), first, scenery
 
 
-def interval(values: np.ndarray, digits: int) -> str:
-    """``mean [low, high]``, the 95 % interval of the mean over the episodes (Student t)."""
-    from consensus_swarm.experiments.store.stats import Stat
-
-    stat = Stat.of(values)
-    hw = stat.half_width
-    if hw is None:
-        return f"{stat.mean:.{digits}f} (one episode: no interval)"
-    return f"{stat.mean:.{digits}f} [{stat.mean - hw:.{digits}f}, {stat.mean + hw:.{digits}f}]"
+def interval(values: np.ndarray, digits: int, one: str = "one episode") -> str:
+    """``mean [low, high]``, the 95 % interval of the mean over the values (the episodes; Student t)."""
+    return interval_text(*bounds(values), digits, one)
 
 
 def write_gif(cfg, path: Path, positions: np.ndarray, scenery, kinds: list[str], title: str) -> None:
@@ -143,10 +145,161 @@ def write_gif(cfg, path: Path, positions: np.ndarray, scenery, kinds: list[str],
         fail(f"--gif: cannot write {path} ({exc.strerror or exc})")
 
 
+@dataclass(frozen=True)
+class Played:
+    """A run's latest networks on fresh episodes: what ``swarm evaluate`` prints of it."""
+
+    cfg: object
+    after: int  # the episodes the networks had trained for
+    kinds: list[str]
+    returns: np.ndarray  # (K, N): each episode's return of each agent
+    starts: np.ndarray
+    first: np.ndarray
+    scenery: object
+
+    @property
+    def team(self) -> np.ndarray:
+        return self.returns.mean(axis=1)
+
+    @property
+    def helpers(self) -> list[int]:
+        """The cooperative agents."""
+        return [i for i, k in enumerate(self.kinds) if k == "cooperative"]
+
+    @property
+    def mixed(self) -> bool:
+        """Some agents cooperative, some not (the cooperative agents' own figures then differ from the team's)."""
+        return 0 < len(self.helpers) < len(self.kinds)
+
+    def helpers_return(self) -> np.ndarray:
+        return self.returns[:, self.helpers].mean(axis=1) if self.helpers else self.team
+
+    def yardstick(self, agents: list[int] | None = None):
+        from consensus_swarm.experiments.evaluation.scoring import yardstick
+
+        return yardstick(self.cfg, self.starts if self.cfg.env == "grid" else None, agents)
+
+
+def config_of(run: Path):
+    """The resolved configuration of a run directory, or one error line naming its file."""
+    from consensus_swarm.config import ConfigError
+    from consensus_swarm.swarm.running import run_config
+
+    try:
+        return run_config(run)
+    except (ConfigError, ValueError) as exc:
+        where = str(run / "config.yaml")
+        fail(str(exc) if str(exc).startswith(where) else f"{where}: {exc}")
+
+
+def measure(run: Path, cfg, episodes: int, greedy: bool, seed: int, cooperative: bool) -> Played:
+    """The run's latest networks (every agent's at the latest episode they all have) on fresh episodes."""
+    at, learners = load_agents(cfg, run)
+    kinds = ["cooperative" if cooperative else learner.behaviour for learner in learners]
+    returns, starts, first, scenery = play(cfg, learners, episodes, greedy, seed)
+    return Played(cfg, at, kinds, returns, starts, first, scenery)
+
+
+def is_study(path: Path) -> bool:
+    """A study's directory (``swarm reproduce --out DIR``) rather than a run's."""
+    return (path / "reproduce.json").is_file() and (path / "runs").is_dir() and not (path / "config.yaml").exists()
+
+
+SEED_SUFFIX = re.compile(r"__seed(\d+)$")
+CSV_COLUMNS = ("run", "configuration", "seed", "networks_after", "episodes", "greedy", "evaluation_seed", "team_return",
+               "team_return_low", "team_return_high", "score", "score_low", "score_high", "cooperative_agents",
+               "cooperative_return", "cooperative_score", "cooperative_score_low", "cooperative_score_high")
+
+
+def bounds(values: np.ndarray | None) -> tuple[object, object, object]:
+    """(mean, low, high) of the 95 % interval of the mean (Student t); blanks where there is none."""
+    from consensus_swarm.experiments.store.stats import Stat
+
+    stat = None if values is None else Stat.of(values)
+    if stat is None:
+        return "", "", ""
+    hw = stat.half_width
+    return (stat.mean, "", "") if hw is None else (stat.mean, stat.mean - hw, stat.mean + hw)
+
+
+def evaluate_study(study: Path, episodes: int, greedy: bool, seed: int, cooperative: bool, table: Path | None) -> None:
+    """Every finished run of a study evaluated as ``swarm evaluate RUN`` would; each configuration's mean
+    over its seeds with the 95 % interval over the seeds."""
+    if table is not None and not table.parent.is_dir():
+        fail(f"--csv: cannot write {table} (no directory {table.parent}); name a file in a directory that exists")
+    runs = sorted(d for d in (study / "runs").iterdir() if (d / "config.yaml").is_file())
+    if not runs:
+        fail(f"{study}: no runs in {study / 'runs'} yet; swarm reproduce --out {study} runs them")
+    rows, figures, left_out = [], {}, []
+    for run in runs:
+        cfg = config_of(run)
+        after, _ = latest_networks(run, cfg.agents)
+        if after < cfg.episodes:
+            left_out.append(f"{run.name} ({'no networks yet' if after < 0 else f'after {after} of {cfg.episodes}'})")
+            continue
+        played = measure(run, cfg, episodes, greedy, seed, cooperative)
+        team_stick, own_stick = played.yardstick(), played.yardstick(played.helpers) if played.mixed else None
+        score = None if team_stick is None else team_stick.score(played.team)
+        own = score if not played.mixed else (None if own_stick is None else own_stick.score(played.helpers_return()))
+        m = SEED_SUFFIX.search(run.name)
+        configuration = run.name[: m.start()] if m else run.name
+        rows.append({"run": run.name, "configuration": configuration, "seed": cfg.seed, "networks_after": played.after,
+                     "episodes": episodes, "greedy": greedy, "evaluation_seed": seed,
+                     **dict(zip(("team_return", "team_return_low", "team_return_high"), bounds(played.team))),
+                     **dict(zip(("score", "score_low", "score_high"), bounds(score))),
+                     "cooperative_agents": " ".join(map(str, played.helpers)),
+                     "cooperative_return": float(played.helpers_return().mean()),
+                     **dict(zip(("cooperative_score", "cooperative_score_low", "cooperative_score_high"), bounds(own)))})
+        figures.setdefault(configuration, []).append(
+            (float(own.mean()), "score") if own is not None else (float(played.helpers_return().mean()), "return"))
+    if not rows:
+        fail(f"{study}: no run has finished yet ({len(left_out)} begun); evaluate one as it goes: swarm evaluate "
+             f"{study / 'runs' / runs[0].name}")
+    how = "acting greedily" if greedy else "sampling their policies"
+    typer.echo(f"{study}: {len(rows)} finished runs of {len(runs)}, each with its latest networks on {episodes} fresh "
+               f"episodes ({how}, seed {seed})")
+    width = max(len(r["run"]) for r in rows)
+    typer.echo(f"{'run':<{width}}  {'team return':<26}  {'normalised score':<23}  cooperative agents' score")
+    for r in rows:
+        ret = interval_text(r["team_return"], r["team_return_low"], r["team_return_high"], 2)
+        sc = interval_text(r["score"], r["score_low"], r["score_high"], 3)
+        own = interval_text(r["cooperative_score"], r["cooperative_score_low"], r["cooperative_score_high"], 3)
+        typer.echo(f"{r['run']:<{width}}  {ret:<26}  {sc:<23}  {own}")
+    if left_out:
+        typer.echo(f"left out, not finished: {', '.join(left_out)}")
+    typer.echo("each configuration over its seeds: the mean of its runs' figures above (the cooperative agents' score, "
+               "else their return), the 95 % interval over the seeds (Student t)")
+    width = max(len(c) for c in figures)
+    for configuration, values in figures.items():
+        seeds = "seed" if len(values) == 1 else "seeds"
+        text = interval(np.array([v for v, _ in values]), 3, "one seed")
+        typer.echo(f"{configuration:<{width}}  {len(values)} {seeds:<5}  {values[0][1]} {text}")
+    if table is not None:
+        try:
+            with open(table, "w", newline="") as f:
+                writer = csv.DictWriter(f, CSV_COLUMNS)
+                writer.writeheader()
+                writer.writerows(rows)
+        except OSError as exc:
+            fail(f"--csv: cannot write {table} ({exc.strerror or exc})")
+        typer.echo(f"wrote {table}")
+
+
+def interval_text(mean, low, high, digits: int, one: str = "one value") -> str:
+    """``mean [low, high]`` of :func:`bounds`' three; ``none`` for blanks."""
+    if mean == "":
+        return "none"
+    if low == "":
+        return f"{mean:.{digits}f} ({one}: no interval)"
+    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
 @app.command(cls=panelled())
 def evaluate(
     run: Path = typer.Argument(..., help="a run directory, finished or running (a swarm run: it "
-                                                            "checkpoints every agent's networks after each episode)"),
+                                                            "checkpoints every agent's networks after each episode), "
+                                                            "or a study's (swarm reproduce --out DIR): every finished "
+                                                            "run of it, and each configuration over its seeds"),
     episodes: int = typer.Option(20, "--episodes", metavar="K", help="fresh episodes to play (under the ppo learner "
                                                                      "K copies of the world in one round)"),
     greedy: bool = typer.Option(True, "--greedy/--sample", help="each agent's most probable action (a Box actor's "
@@ -159,6 +312,8 @@ def evaluate(
     cooperative: bool = typer.Option(False, "--cooperative", help="count every agent as cooperative (a kind changes "
                                                                   "what an agent learns and publishes, not how it acts: "
                                                                   "the episodes are the same)"),
+    csv_file: Optional[Path] = typer.Option(None, "--csv", metavar="FILE", help="with a study's directory: also write "
+                                                                                "one row per run to FILE (docs/files.md)"),
 ) -> None:
     """Play fresh episodes with a run's latest networks: the agents' returns and, where the world has yardsticks, the
     normalised score.
@@ -167,16 +322,23 @@ def evaluate(
     (R - R_random) / (R_best - R_random), random 0, best 1. Yardsticks: the grid with fixed episodes (random and
     optimum, exact per episode); at 25 steps with discrete actions and no env_options, vmas:simple_spread (3 or 5
     agents), mpe:simple_spread (3) and vmas: and mpe:simple_speaker_listener (random and a scripted oracle, recorded:
-    experiments/store/yardsticks.csv). Writes nothing into the run."""
-    from consensus_swarm.config import ConfigError
+    experiments/store/yardsticks.csv). Writes nothing into the run.
+
+    Given a study's directory, it evaluates every finished run of the study so (the same episodes for each), prints each
+    configuration's mean over its seeds with the 95 % interval over the seeds, and with --csv keeps the table."""
     from consensus_swarm.environment.registry import names_of
-    from consensus_swarm.experiments.evaluation.scoring import yardstick
-    from consensus_swarm.swarm.running import run_config
 
     if episodes < 1:
         fail(f"--episodes: {episodes} episodes; play at least 1")
+    if csv_file is not None and not is_study(run):
+        fail(f"--csv: {run} is a run's directory; --csv keeps a study's table (swarm evaluate STUDY_DIR --csv FILE)")
+    if is_study(run):
+        if gif is not None:
+            fail(f"--gif: {run} is a study's directory; draw one of its runs: swarm evaluate {run / 'runs' / 'NAME'} --gif F")
+        evaluate_study(run, episodes, greedy, seed, cooperative, csv_file)
+        return
     if not (run / "config.yaml").is_file():
-        fail(f"{run}: not a run directory (no config.yaml); name a directory swarm run wrote")
+        fail(f"{run}: not a run directory (no config.yaml); name a directory swarm run or swarm reproduce wrote")
     if gif is not None:
         if gif.suffix.lower() != ".gif":
             fail(f"--gif: {gif} is not a .gif file; name one ending in .gif")
@@ -186,37 +348,31 @@ def evaluate(
             import PIL  # noqa: F401  (matplotlib's GIF writer is pillow's)
         except ImportError:
             fail("--gif: needs pillow, which is not installed (pip install pillow)")
-    try:
-        cfg = run_config(run)
-    except (ConfigError, ValueError) as exc:
-        where = str(run / "config.yaml")
-        fail(str(exc) if str(exc).startswith(where) else f"{where}: {exc}")
-    at, learners = load_agents(cfg, run)
-    kinds = ["cooperative" if cooperative else learner.behaviour for learner in learners]
-    returns, starts, first, scenery = play(cfg, learners, episodes, greedy, seed)
+    cfg = config_of(run)
+    played = measure(run, cfg, episodes, greedy, seed, cooperative)
+    kinds, returns = played.kinds, played.returns
     if gif is not None:
-        write_gif(cfg, gif, first, scenery, kinds, f"{run.resolve().name}: episode 1 of {episodes}")
+        write_gif(cfg, gif, played.first, played.scenery, kinds, f"{run.resolve().name}: episode 1 of {episodes}")
     how = "acting greedily" if greedy else "sampling their policies"
-    typer.echo(f"{run}: the networks after {at} of {cfg.episodes} episodes, {episodes} fresh episodes of {cfg.env} "
-               f"({how}, seed {seed})")
+    typer.echo(f"{run}: the networks after {played.after} of {cfg.episodes} episodes, {episodes} fresh episodes of "
+               f"{cfg.env} ({how}, seed {seed})")
     names = names_of(cfg)  # (a world of unlike agents: their names too)
     typer.echo("agent  kind         return")
     for i, kind in enumerate(kinds):
         typer.echo(f"{i:<6} {kind:<12} {interval(returns[:, i], 2)}" + (f" ({names[i]})" if names else ""))
-    team = returns.mean(axis=1)
-    typer.echo(f"team return {interval(team, 2)}")
-    helpers = [i for i, k in enumerate(kinds) if k == "cooperative"]
-    if 0 < len(helpers) < len(kinds):
-        typer.echo(f"cooperative agents' return {interval(returns[:, helpers].mean(axis=1), 2)} (agents "
+    typer.echo(f"team return {interval(played.team, 2)}")
+    helpers = played.helpers
+    if played.mixed:
+        typer.echo(f"cooperative agents' return {interval(played.helpers_return(), 2)} (agents "
                    f"{', '.join(map(str, helpers))})")
-    stick = yardstick(cfg, starts if cfg.env == "grid" else None)
+    stick = played.yardstick()
     if stick is None:
         why = ("episodes that end at consensus: a random team's return is not known exactly" if cfg.env == "grid" else
                f"no yardsticks of {cfg.env} with {cfg.agents} agents, {cfg.steps} steps and these settings: swarm evaluate "
                "--help lists those there are")
         typer.echo(f"normalised score: none ({why})")
         return
-    typer.echo(f"normalised score {interval(stick.score(team), 3)} (random 0, {stick.best_name} 1; {stick.source})")
-    if 0 < len(helpers) < len(kinds):
-        own = yardstick(cfg, starts if cfg.env == "grid" else None, helpers)
-        typer.echo(f"cooperative agents' score {interval(own.score(returns[:, helpers].mean(axis=1)), 3)}")
+    typer.echo(f"normalised score {interval(stick.score(played.team), 3)} (random 0, {stick.best_name} 1; {stick.source})")
+    if played.mixed:
+        own = played.yardstick(helpers)
+        typer.echo(f"cooperative agents' score {interval(own.score(played.helpers_return()), 3)}")

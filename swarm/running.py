@@ -242,7 +242,7 @@ def _execute_writing(cfg: RunConfig, out: Path, show_progress: bool, *, resume: 
             typer.echo(f"error: cannot write {exc.filename or out}: {exc.strerror or exc}", err=True)
             return 1
     # the paper's eq. (35) normalisation is the grid's (its Tables III/IV); elsewhere it would read as a score
-    paper = f" (normalised {summary['team']['mean_normalized_reward']:.4f})" if cfg.env == "grid" else ""
+    paper = f" (the paper's normalised reward {summary['team']['mean_normalized_reward']:.4f})" if cfg.env == "grid" else ""
     typer.echo(f"team reward {summary['team']['mean_reward']:.2f}{paper} over {summary['episodes']} episodes in "
                f"{summary['wall_time_seconds']:.1f} s -> {out}")
     return 0

@@ -181,3 +181,75 @@ def test_recorded_yardsticks_match_their_records():
     assert table[("vmas:simple_speaker_listener", 2, 25, False)][:2] == (sl["policies"]["random"]["mean"],
                                                                         sl["policies"]["oracle"]["mean"])
     assert yardstick(RunConfig(env="vmas:simple_spread", learner="ppo", agents=4, steps=25), None) is None
+
+
+# ------------------------------------------------------------------ a study's directory
+GREEDY_RUN = "greedy-agent-0__seed3"  # (the module's grid_run, put among the study's runs)
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory, grid_run):
+    """A tiny study of swarm runs (their agents checkpoint their networks): the paper's grid, Manhattan
+    reward, cooperative, 2 seeds; and the module's run with a greedy agent 0 among its runs."""
+    out = tmp_path_factory.mktemp("study") / "study"
+    Swarm().ok("reproduce", "--quick", "--set", "transport=zenoh", "--set", "episodes=2", "--set", "steps=10",
+               "--set", "reward=[manhattan]", "--set", "malicious=[]", "--jobs", "2", "--no-progress", "--out", out)
+    shutil.copytree(grid_run, out / "runs" / GREEDY_RUN, symlinks=True)
+    return out
+
+
+def test_a_studys_directory_evaluates_every_finished_run_and_each_configuration_over_its_seeds(study_dir, tmp_path):
+    """Each run's figures are swarm evaluate RUN's own; a configuration's line is the mean of its
+    seeds' figures (the cooperative agents' score) with the 95 % interval over the seeds; --csv keeps
+    one row per run; nothing is written into the study; an unfinished run is left out by name."""
+    import csv
+
+    from consensus_swarm.experiments.store.stats import Stat
+
+    swarm = Swarm()
+    before = tree(study_dir)
+    table = tmp_path / "greedy.csv"
+    text = swarm.ok("evaluate", study_dir, "--episodes", "3", "--csv", table).stdout
+    assert tree(study_dir) == before
+    assert f"{study_dir}: 3 finished runs of 3, each with its latest networks on 3 fresh episodes" in text
+    rows = list(csv.DictReader(table.open()))
+    names = ["greedy-agent-0__seed3", "manhattan__cooperative__fixed__seed0", "manhattan__cooperative__fixed__seed1"]
+    assert [r["run"] for r in rows] == names
+    for r in rows:
+        alone = figures(swarm.ok("evaluate", study_dir / "runs" / r["run"], "--episodes", "3").stdout)
+        assert float(r["team_return"]) == pytest.approx(alone["team return"], abs=0.005)
+        assert float(r["score"]) == pytest.approx(alone["normalised score"], abs=0.0005)
+        own = alone.get("cooperative agents' score", alone["normalised score"])
+        assert float(r["cooperative_score"]) == pytest.approx(own, abs=0.0005)
+        assert r["networks_after"] == "2" and r["episodes"] == "3" and r["greedy"] == "True"
+        assert r["cooperative_agents"] == ("1 2" if r["run"] == GREEDY_RUN else "0 1 2 3 4")
+        line = next(x for x in text.splitlines() if x.startswith(r["run"]))
+        assert f"{float(r['score']):.3f} [" in line
+    assert rows[0]["cooperative_score"] != rows[0]["score"]  # (the greedy agent left out of its own figure)
+    stat = Stat.of([float(r["cooperative_score"]) for r in rows[1:]])
+    low, high = stat.mean - stat.half_width, stat.mean + stat.half_width
+    assert re.search(rf"^manhattan__cooperative__fixed +2 seeds +score {stat.mean:.3f} \[{low:.3f}, {high:.3f}\]$", text,
+                     re.MULTILINE), text
+    assert re.search(rf"^greedy-agent-0 +1 seed +score {float(rows[0]['cooperative_score']):.3f} \(one seed: no "
+                     r"interval\)$", text, re.MULTILINE), text
+    # a run not finished (its last episode's networks gone) is left out, named
+    shutil.copytree(study_dir, tmp_path / "copy", symlinks=True)
+    for agent in (tmp_path / "copy" / "runs" / names[2] / "checkpoints").glob("agent-*"):
+        for last in agent.glob("e000002*"):
+            last.unlink()
+    text = swarm.ok("evaluate", tmp_path / "copy", "--episodes", "3").stdout
+    assert "2 finished runs of 3" in text and f"left out, not finished: {names[2]} (after 1 of 2)" in text
+
+
+def test_a_studys_directory_refuses_what_only_a_run_takes(study_dir, grid_run, tmp_path):
+    swarm = Swarm()
+    result = swarm("evaluate", study_dir, "--gif", tmp_path / "e.gif")
+    assert result.exit_code == 2
+    assert_one_line_error(result, "--gif", "study's directory")
+    result = swarm("evaluate", grid_run, "--csv", tmp_path / "t.csv")
+    assert result.exit_code == 2
+    assert_one_line_error(result, "--csv", "run's directory")
+    assert not (tmp_path / "t.csv").exists()
+    result = swarm("evaluate", study_dir, "--csv", tmp_path / "no" / "such" / "t.csv")
+    assert result.exit_code == 2
+    assert_one_line_error(result, "--csv", "no directory")
