@@ -8,6 +8,12 @@ from typing import Optional
 
 import typer
 
+# The panels of `swarm --help`, in the order a user meets them (the command modules register their
+# commands in this order: swarm/cli.py).
+RUN_PANEL = "Run, study, read the results"
+LIVE_PANEL = "A running swarm"
+PARTS_PANEL = "A swarm's processes (swarm run starts them; by hand for runs across hosts)"
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Consensus of networked actor-critic agents, with and without malicious agents.")
 
@@ -33,10 +39,10 @@ def _root(
 ) -> None:
     pass
 topology_app = typer.Typer(no_args_is_help=True, help="Inspect, generate and apply communication graphs.")
-app.add_typer(topology_app, name="topology")
+app.add_typer(topology_app, name="topology", rich_help_panel=RUN_PANEL)
 credentials_app = typer.Typer(no_args_is_help=True, help="Credentials of one role of a run (for processes on other hosts, and "
                                                          "operators).")
-app.add_typer(credentials_app, name="credentials")
+app.add_typer(credentials_app, name="credentials", rich_help_panel=PARTS_PANEL)
 
 
 class Failure(typer.Exit):

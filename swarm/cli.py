@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 import typer
 
 from consensus_swarm.runtime.lifecycle import adopt_parent_death
-from consensus_swarm.swarm import controlling, evaluating, nodes, running, studies, web  # noqa: F401, I001  (each registers its commands, in this order)
 from consensus_swarm.swarm.app import app
+
+# Each module registers its commands when imported, and swarm --help lists them in that order: the
+# order a user meets them (its panels: swarm/app.py).
+COMMAND_MODULES = ("running", "studies", "evaluating", "controlling", "web", "nodes")
+for _module in COMMAND_MODULES:
+    importlib.import_module(f"consensus_swarm.swarm.{_module}")
 
 
 def _is_usage_error(exc: BaseException) -> bool:

@@ -15,7 +15,7 @@ import typer
 
 from consensus_swarm.coordinator.client import Refused, apply_topology, change_aggregator, inject_behaviour, switch_rollout  # noqa: F401
 from consensus_swarm.protocol.defence import Defence
-from consensus_swarm.swarm.app import app, fail, topology_app
+from consensus_swarm.swarm.app import LIVE_PANEL, app, fail, topology_app
 from consensus_swarm.swarm.options import command, model_flags
 from consensus_swarm.topologies import GENERATORS, TopologyError, dump, load_topology
 from consensus_swarm.topologies.robustness import EXACT_UP_TO, max_trim
@@ -63,7 +63,7 @@ def _say(action, *args) -> None:
         fail(str(exc))
 
 
-@app.command()
+@app.command(rich_help_panel=LIVE_PANEL)
 def inject(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
@@ -77,7 +77,7 @@ def inject(
     _say(inject_behaviour, run, agent_of_run(run, agent), behaviour, at_episode, credentials)
 
 
-@app.command()
+@app.command(rich_help_panel=LIVE_PANEL)
 @command(DEFEND_FLAGS)
 def defend(
     given: dict,
@@ -89,7 +89,7 @@ def defend(
     _say(change_aggregator, run, given.get("aggregator"), given.get("trim"), given.get("clip"), at_episode, credentials)
 
 
-@app.command()
+@app.command(rich_help_panel=LIVE_PANEL)
 def rollout(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,
@@ -101,7 +101,7 @@ def rollout(
     _say(switch_rollout, run, mode, at_episode, credentials)
 
 
-@app.command()
+@app.command(rich_help_panel=LIVE_PANEL)
 def status(
     run: Path = typer.Option(..., "--run", help="run directory of a running swarm"),
     credentials: Optional[Path] = OPERATOR_CREDENTIALS,

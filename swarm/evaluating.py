@@ -25,7 +25,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from consensus_swarm.swarm.app import app, fail
+from consensus_swarm.swarm.app import RUN_PANEL, app, fail
 from consensus_swarm.swarm.helpformat import panelled
 
 EVALUATION_STREAM = 7  # SeedSequence stream of the evaluation's world and draws (the run's: 0 world, 1 agents)
@@ -294,7 +294,7 @@ def interval_text(mean, low, high, digits: int, one: str = "one value") -> str:
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-@app.command(cls=panelled())
+@app.command(rich_help_panel=RUN_PANEL, cls=panelled())
 def evaluate(
     run: Path = typer.Argument(..., help="a run directory, finished or running (a swarm run: it "
                                                             "checkpoints every agent's networks after each episode), "

@@ -12,7 +12,7 @@ import typer
 
 from consensus_swarm.config import ConfigError, RunConfig, check_endpoint
 from consensus_swarm.config.deployment import Meeting, build
-from consensus_swarm.swarm.app import app, credentials_app, fail
+from consensus_swarm.swarm.app import PARTS_PANEL, app, credentials_app, fail
 
 
 def _child_main(role: str, body) -> None:
@@ -80,7 +80,7 @@ def _child(role: str, connect: str, run_id: str, credentials: Path, state_dir: O
     _child_main(role, lambda: serve(access, state_dir, join_timeout, RunConfig.model_validate))
 
 
-@app.command("agent")
+@app.command("agent", rich_help_panel=PARTS_PANEL)
 def agent_cmd(
     agent_id: int = typer.Option(..., "--id", help="0-based agent id"),
     connect: str = CHILD_OPTIONS["connect"],
@@ -101,7 +101,7 @@ def agent_cmd(
            lambda access, d, t, parse: serve(access, agent_id, d, t, parse))
 
 
-@app.command("env")
+@app.command("env", rich_help_panel=PARTS_PANEL)
 def env_cmd(
     connect: str = CHILD_OPTIONS["connect"],
     run_id: str = CHILD_OPTIONS["run_id"],
@@ -133,7 +133,7 @@ def fork_server_cmd(
     raise typer.Exit(serve(PRELOAD, "consensus_swarm.swarm.cli:main"))  # (by name: this module is one the entry point imports)
 
 
-@app.command()
+@app.command(rich_help_panel=PARTS_PANEL)
 def router(
     listen: Optional[list[str]] = typer.Option(
         None, "--listen", help="endpoint to listen on; repeatable (default: those of --zenoh-config, else tcp/0.0.0.0:7447)"
@@ -211,7 +211,7 @@ def router(
     typer.echo("router stopped")
 
 
-@app.command()
+@app.command(rich_help_panel=PARTS_PANEL)
 def secret(file: Path = typer.Argument(..., help="where to write the new secret (mode 0600; never overwritten)")) -> None:
     """Make a new master secret for a run: give it to `swarm run --secret-file` alone (other hosts get credentials)."""
     from consensus_swarm.protocol.auth import SecretError, new_secret

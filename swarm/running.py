@@ -16,7 +16,7 @@ from consensus_swarm.config import ConfigError, RunConfig, build_config, load_co
 from consensus_swarm.config.deployment import Deployment, build
 from consensus_swarm.environment.registry import measures_of, names_of
 from consensus_swarm.runtime.files import DirectoryLocked, lock_directory
-from consensus_swarm.swarm.app import app, fail
+from consensus_swarm.swarm.app import LIVE_PANEL, RUN_PANEL, app, fail
 from consensus_swarm.swarm.helpformat import panelled
 from consensus_swarm.swarm.options import command, flag_names, model_flags, out_path
 from consensus_swarm.topologies import TopologyError
@@ -79,7 +79,7 @@ def new_run_directory(cfg: RunConfig, out: Path | None) -> Path:
     return out
 
 
-@app.command(cls=panelled(WORLD, LEARNER, ADVERSARY, DEFENCE, SCHEDULE, OUTPUT, PROCESSES))
+@app.command(rich_help_panel=RUN_PANEL, cls=panelled(WORLD, LEARNER, ADVERSARY, DEFENCE, SCHEDULE, OUTPUT, PROCESSES))
 @command(RUN_FLAGS + DEPLOY_FLAGS, METAVARS)
 def run(
     given: dict,
@@ -253,7 +253,7 @@ def run_config(run_dir: Path) -> RunConfig:
     return RunConfig.model_validate(load_config_file(run_dir / "config.yaml"))
 
 
-@app.command()
+@app.command(rich_help_panel=LIVE_PANEL)
 def resume(
     run_dir: Path = typer.Argument(..., help="directory of a swarm run whose coordinator was killed"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),

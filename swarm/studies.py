@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from consensus_swarm.swarm.app import app, fail
+from consensus_swarm.swarm.app import RUN_PANEL, app, fail
 from consensus_swarm.swarm.options import out_path
 
 # The flags swarm reproduce took before studies were files, and the study key each sets (the
@@ -79,7 +79,7 @@ def _old_sets(old: list[tuple[str, str]], base: dict) -> list[tuple[str, object,
     return sets
 
 
-@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+@app.command(rich_help_panel=RUN_PANEL, context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 def reproduce(
     study: Optional[list[str]] = typer.Argument(
         None, metavar="STUDY", show_default=False,
@@ -184,7 +184,7 @@ def study_arguments(words: list[str], out: Path | None, grid: str | None, settin
     return studies.load(path, sets, quick=quick, spelling=spelling, base=base)
 
 
-@app.command()
+@app.command(rich_help_panel=RUN_PANEL)
 def report(
     directory: Path = typer.Argument(..., help="the --out directory of swarm reproduce (its run directories, or their records "
                                                "alone), a run directory, or any directory of runs"),

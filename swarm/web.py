@@ -13,7 +13,7 @@ from typing import Optional
 
 import typer
 
-from consensus_swarm.swarm.app import app, fail
+from consensus_swarm.swarm.app import LIVE_PANEL, app, fail
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 NICENESS = 10  # swarm web runs at this lower CPU priority than the run it shows
@@ -44,7 +44,7 @@ def url_of(host: str, port: int, token: str) -> str:
     return f"http://{shown}:{port}/?token={token}"
 
 
-@app.command()
+@app.command(rich_help_panel=LIVE_PANEL)
 def web(
     run: Path = typer.Option(..., "--run", help="run directory, running or finished"),
     port: int = typer.Option(8765, "--port", min=0, max=65535, help="port to listen on (0: a free one)"),
