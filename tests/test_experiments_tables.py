@@ -390,6 +390,65 @@ def test_tables_from_hand_made_runs(tmp_path):
     assert not (tmp_path / "figures" / "positions_manhattan.png").exists()
 
 
+def _hand_made_world_run(path: Path, seed: int, share: str, aggregator: str, rewards: list[float],
+                         malicious: list[str] = ()) -> None:
+    """A two-agent run of mpe2's simple_spread whose agents earn ``rewards`` (one each) in every one of its 4 episodes."""
+    from consensus_swarm.environment.mpe import SPREAD_MEASURES
+
+    cfg = RunConfig(env="mpe:simple_spread", agents=2, episodes=4, steps=25, seed=seed, learner="ppo", share=share,
+                    agent_index="actor" in share, aggregator=aggregator, malicious=list(malicious)).resolved()
+    kinds = cfg.behaviours()
+    with RunWriter(path, cfg.to_yaml(), n_agents=2, max_steps=25, save_trajectories=False,
+                   measures=SPREAD_MEASURES) as writer:
+        for e in range(4):
+            writer.episode(EpisodeResult([
+                {"episode": e, "agent": i, "behaviour": kinds[i], "topology": "complete-2", "reward": r, "steps": 25,
+                 "terminated": False, "landmark_distance": 0.5, "collisions": 0, "objective": r, "aggregator": aggregator}
+                for i, r in enumerate(rewards)
+            ], {}, [{"episode": e, "agent": i, "behaviour": kinds[i], "net": net, "disagreement": 0.0,
+                     "distance_to_malicious": None, "missing": 0} for i in range(2) for net in ("critic", "reward")]))
+        writer.finish(wall_time=1.0)
+
+
+def test_a_world_report_tells_the_sharings_apart_and_says_what_sharing_the_actor_does(tmp_path):
+    """Private and shared actors under Metropolis, each cooperative and with an adversarial agent 0,
+    and each agent alone (none), seeds 0 and 1 (t(0.975, 1) = 12.7062). The others' (agent 1's) reward:
+    private, cooperative -10, -12; adversarial -15, -17 (harm -5, -5); shared, cooperative -8, -9
+    (against private +2, +3: mean +2.5, s 0.7071, half-width 6.35, within noise); adversarial -20, -21
+    (harm -12, -12: what sharing adds -7, -7, called); alone -11, -13 (consensus +1, +1 private,
+    +3, +4 shared)."""
+    from consensus_swarm.experiments.reports.world_report import WorldView, consensus_table, lead_table
+
+    private, shared = "critic,reward", "actor,critic,reward"
+    runs = tmp_path / "runs"
+    for seed, (p, pa, sh, sha, alone) in enumerate([(-10, -15, -8, -20, -11), (-12, -17, -9, -21, -13)]):
+        _hand_made_world_run(runs / f"p{seed}", seed, private, "metropolis", [p, p])
+        _hand_made_world_run(runs / f"pa{seed}", seed, private, "metropolis", [0, pa], ["0:adversarial"])
+        _hand_made_world_run(runs / f"s{seed}", seed, shared, "metropolis", [sh, sh])
+        _hand_made_world_run(runs / f"sa{seed}", seed, shared, "metropolis", [0, sha], ["0:adversarial"])
+        _hand_made_world_run(runs / f"n{seed}", seed, private, "none", [alone, alone])
+    view = WorldView(load_results(tmp_path))
+    _, rows = lead_table(view)
+    found = {question: (d, answer) for _, question, d, answer in rows}
+    assert found["consensus (metropolis, private actors) against each agent alone (none): team reward"] == (
+        "+1.00 [+1.00, +1.00]", "consensus helps")
+    assert found["consensus (metropolis, shared actors with the index) against each agent alone (none): team reward"] == (
+        "+3.50 [-2.85, +9.85], within noise", "within noise")
+    assert found["shared actors with the index against private actors under metropolis: team reward"] == (
+        "+2.50 [-3.85, +8.85], within noise", "within noise")
+    key = "a malicious agent (adversarial) under metropolis, {}: the other agents' reward, with minus without"
+    assert found[key.format("private actors")] == ("-5.00 [-5.00, -5.00]", "it lowers it")
+    assert found[key.format("shared actors with the index")] == ("-12.00 [-12.00, -12.00]", "it lowers it")
+    assert found["a malicious agent (adversarial) under metropolis: its harm to the other agents' reward with shared "
+                 "actors with the index minus its harm with private actors (what sharing the actor adds)"] == (
+        "-7.00 [-7.00, -7.00]", "sharing adds to it")
+    _, rows = consensus_table(view)
+    assert [r[1] for r in rows] == ["none", "metropolis, private actors", "metropolis, shared actors with the index"]
+    path = write_report(tmp_path)
+    assert "metropolis, shared actors with the index" in path.read_text()
+    assert (tmp_path / "figures" / "learning_2.png").read_bytes()[:8] == PNG_SIGNATURE
+
+
 def test_paper_findings_with_one_seed_call_nothing_and_say_why(tmp_path):
     """A study's first seed alone (a grid run in order of seeds, stopped early) has no interval:
     the findings must not count its differences as "within noise" nor test the paper's claim on it.

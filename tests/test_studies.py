@@ -64,6 +64,31 @@ def test_the_attacks_studys_100_episode_baselines_begin_as_its_30_episode_runs()
             np.testing.assert_array_equal(values[:30], grid.measures[name], err_msg=f"seed {run.seed}: {name}")
 
 
+GREEDY_TABLES = sorted(p.relative_to(ROOT) for p in (ROOT / "docs").glob("**/greedy.csv") if (p.parent / "records").is_dir())
+
+
+@pytest.mark.parametrize("table", GREEDY_TABLES, ids=[str(t.parent) for t in GREEDY_TABLES])
+def test_a_studys_greedy_table_is_of_its_finished_runs(table):
+    """A study's committed ``greedy.csv`` (``swarm evaluate DIR --csv``, made where its runs ran: the
+    networks are not in the records) names runs the study has records of, their networks those of
+    each run's last episode, every row evaluated alike, its intervals around its means."""
+    import csv
+
+    from consensus_swarm.experiments.store.data import load_recorded
+
+    rows = list(csv.DictReader((ROOT / table).open()))
+    assert rows, table
+    assert len({(r["episodes"], r["greedy"], r["evaluation_seed"]) for r in rows}) == 1, table
+    for r in rows:
+        record = ROOT / table.parent / "records" / f"{r['run']}.parquet"
+        assert record.exists(), r["run"]
+        assert int(r["networks_after"]) == load_recorded(record).config.episodes, r["run"]
+        assert r["configuration"] + f"__seed{r['seed']}" == r["run"]
+        for key in ("team_return", "score", "cooperative_score"):
+            if r[f"{key}_low"] != "":
+                assert float(r[f"{key}_low"]) <= float(r[key]) <= float(r[f"{key}_high"]), (r["run"], key)
+
+
 SHARED_RUNS = {"goal-per-copy-listener": "goal-per-copy", "ppo-vmas-listener": "ppo-vmas"}  # study: whose runs it shares
 
 
