@@ -238,7 +238,8 @@ def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
     for n in view.sizes:
         panels = [(f"{n} agents, cooperative", "team reward per episode", [
             (f"{agg}{view.tag(sh)}", view.group("cooperative", agg, n, sh),
-             {"field": "rewards", "colour": (AGGREGATOR_COLOURS if sh in (None, PRIVATE) else SHARED_COLOURS).get(agg, "tab:green")})
+             {"field": "rewards",
+              "colour": (AGGREGATOR_COLOURS if sh in (None, PRIVATE) else SHARED_COLOURS).get(agg, "tab:green")})
             for agg in view.aggregators for sh in view.sharings(agg)])]
         for agg, sh in ((a, sh) for a in view.aggregators for sh in view.sharings(a)):
             if agg == "none" and not any(view.group(kind, agg, n) for kind in view.kinds):
