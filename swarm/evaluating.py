@@ -256,8 +256,8 @@ def evaluate_study(study: Path, episodes: int, greedy: bool, seed: int, cooperat
         fail(f"{study}: no run has finished yet ({len(left_out)} begun); evaluate one as it goes: swarm evaluate "
              f"{study / 'runs' / runs[0].name}")
     how = "acting greedily" if greedy else "sampling their policies"
-    typer.echo(f"{study}: {len(rows)} finished runs of {len(runs)}, each with its latest networks on {episodes} fresh "
-               f"episodes ({how}, seed {seed})")
+    typer.echo(f"{study}: {len(rows)} finished {'run' if len(rows) == 1 else 'runs'} of {len(runs)}, each with its latest "
+               f"networks on {episodes} fresh episodes ({how}, seed {seed})")
     width = max(len(r["run"]) for r in rows)
     typer.echo(f"{'run':<{width}}  {'team return':<26}  {'normalised score':<23}  cooperative agents' score")
     for r in rows:

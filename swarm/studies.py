@@ -48,7 +48,8 @@ def _words(words: list[str]) -> tuple[Path | None, list[tuple[str, str]]]:
 def _old_sets(old: list[tuple[str, str]], base: dict) -> list[tuple[str, object, str]]:
     """The old flags as the ``--set`` of the same keys: a repeated flag makes one axis (the aggregators
     and the rewards in their registries' order, as the old command put them; the others as given),
-    ``--adversary KIND`` with ``--malicious-agent ID`` the axis ``malicious: [ID:KIND, ...]``."""
+    ``--adversary KIND`` with ``--malicious-agent ID`` the axis ``malicious: [ID:KIND, ...]`` (``--adversary none``
+    alone: no malicious agent, ``malicious: []``)."""
     from consensus_swarm.experiments.running.grids import EPISODE_ENDS, PAPER_GRID_REWARDS
     from consensus_swarm.experiments.running.study import parse_value
     from consensus_swarm.protocol.defence import AGGREGATORS
@@ -75,7 +76,7 @@ def _old_sets(old: list[tuple[str, str]], base: dict) -> list[tuple[str, object,
     agent = next((v for f, v in reversed(old) if f == "--malicious-agent"), None)
     if "--adversary" in lists or agent is not None:
         kinds = lists.get("--adversary") or [str(m).partition(":")[2] for m in base.get("axes", {}).get("malicious", [])]
-        sets.append(("malicious", [f"{agent or 0}:{k}" for k in dict.fromkeys(kinds)], "--adversary"))
+        sets.append(("malicious", [f"{agent or 0}:{k}" for k in dict.fromkeys(kinds) if k != "none"], "--adversary"))
     return sets
 
 

@@ -575,7 +575,7 @@ def test_what_consensus_adds_to_a_malicious_agents_harm_is_a_difference_of_paire
         def __init__(self, groups):
             self.groups = groups
 
-        def group(self, mode, aggregator, agents):
+        def group(self, mode, aggregator, agents, sharing=None):
             found = self.groups.get((mode, aggregator))
             return None if found is None else SimpleNamespace(by_seed=lambda measure, v=found: dict(enumerate(v)))
 

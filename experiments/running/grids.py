@@ -133,7 +133,7 @@ class GridArguments:
     def flags(self) -> str:
         """The command-line flags that give these arguments."""
         text = f"--grid {self.grid} --seeds {self.seeds} --episodes {self.episodes} --steps {self.steps}"
-        text += "".join(f" --adversary {k}" for k in self.adversaries)
+        text += "".join(f" --adversary {k}" for k in self.adversaries) or " --adversary none"  # (none: cooperative runs alone)
         return text + GRIDS[self.grid].flags(self) + f" --transport {self.transport}"
 
     def to_json(self) -> dict:
