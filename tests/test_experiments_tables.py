@@ -444,9 +444,18 @@ def test_a_world_report_tells_the_sharings_apart_and_says_what_sharing_the_actor
         "-7.00 [-7.00, -7.00]", "sharing adds to it")
     _, rows = consensus_table(view)
     assert [r[1] for r in rows] == ["none", "metropolis, private actors", "metropolis, shared actors with the index"]
+    # the greedy scores of swarm evaluate DIR --csv DIR/greedy.csv: per configuration over its seeds
+    columns = ["run", "configuration", "seed", "episodes", "greedy", "evaluation_seed", "team_return", "cooperative_score"]
+    (tmp_path / "greedy.csv").write_text("\n".join([",".join(columns),
+                                                    "p__seed0,p,0,50,True,0,-10.0,0.5", "p__seed1,p,1,50,True,0,-12.0,0.7",
+                                                    "s__seed0,s,0,50,True,0,-8.0,0.9"]) + "\n")
     path = write_report(tmp_path)
-    assert "metropolis, shared actors with the index" in path.read_text()
+    text = path.read_text()
+    assert "metropolis, shared actors with the index" in text
     assert (tmp_path / "figures" / "learning_2.png").read_bytes()[:8] == PNG_SIGNATURE
+    greedy = section(text, "3. Acting greedily")
+    assert "| `p` | 2 | 0.600 ± 1.271 | -11.00 ± 12.71 |" in greedy and "| `s` | 1 | 0.900 | -8.00 |" in greedy  # 12.7062 * 0.1
+    assert "same 50 fresh episodes (acting greedily, evaluation seed 0)" in greedy
 
 
 def test_paper_findings_with_one_seed_call_nothing_and_say_why(tmp_path):

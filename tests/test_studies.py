@@ -36,6 +36,8 @@ def test_a_shipped_report_is_rebuilt_from_its_records_unchanged(study, tmp_path,
     copy.mkdir(parents=True)
     shutil.copy(ROOT / study / "reproduce.json", copy / "reproduce.json")
     shutil.copytree(ROOT / study / "records", copy / "records")
+    if (ROOT / study / "greedy.csv").exists():  # (its greedy scores: swarm evaluate DIR --csv, read by the report)
+        shutil.copy(ROOT / study / "greedy.csv", copy / "greedy.csv")
     monkeypatch.chdir(tmp_path)
     os.environ.pop("COLUMNS", None)
     write_report(study)

@@ -18,7 +18,7 @@ import numpy as np
 
 from consensus_swarm.agent import sharing as sharing_sets
 from consensus_swarm.experiments.reports.charts import figure_curves, mode_colour
-from consensus_swarm.experiments.reports.markdown import Table, cell, diff, figure, fmt_diff, section, verdict
+from consensus_swarm.experiments.reports.markdown import NA, Table, cell, diff, figure, fmt_diff, section, verdict
 from consensus_swarm.experiments.reports.report_parts import learning_table as learning_rows
 from consensus_swarm.experiments.reports.report_parts import report_head
 from consensus_swarm.experiments.reports.trajectories import figure_paths, gif_episode
@@ -233,6 +233,43 @@ def attack_table(view: WorldView) -> Table:
     return header, rows
 
 
+GREEDY_TABLE = "greedy.csv"  # beside a study's records: swarm evaluate DIR --csv DIR/greedy.csv
+
+
+def greedy_section(directory: Path) -> list[str]:
+    """The trained agents acting greedily, per configuration over its seeds, from the study's
+    ``greedy.csv`` (``swarm evaluate DIR --csv``: the networks are in the run directories, not in the
+    records); nothing where there is no such file."""
+    import csv
+
+    from consensus_swarm.experiments.store.stats import Stat
+
+    path = directory / GREEDY_TABLE
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    by: dict[str, list[dict]] = {}
+    for r in rows:
+        by.setdefault(r["configuration"], []).append(r)
+
+    def over_seeds(values: list[str], digits: int) -> str:
+        stat = Stat.of([float(v) for v in values if v != ""])
+        return NA if stat is None else stat.text(digits)
+
+    header = ["Configuration", "Seeds", "Cooperative agents' score", "Team return"]
+    table = [[f"`{name}`", str(len(rs)), over_seeds([r["cooperative_score"] for r in rs], 3),
+              over_seeds([r["team_return"] for r in rs], 2)] for name, rs in sorted(by.items())]
+    first = rows[0] if rows else {}
+    how = "acting greedily" if first.get("greedy") == "True" else "sampling their policies"
+    return section("3. Acting greedily", (header, table),
+                   f"Each run's last networks on the same {first.get('episodes', '?')} fresh episodes ({how}, evaluation seed "
+                   f"{first.get('evaluation_seed', '?')}), from `{GREEDY_TABLE}` (`swarm evaluate DIR --episodes K --csv "
+                   f"DIR/{GREEDY_TABLE}`, made where the runs ran: the networks are not in the records); the score "
+                   "normalised with random play 0 and the world's best yardstick 1; mean over the seeds ± the half-width of "
+                   "its 95% interval over the seeds.")
+
+
 def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
     figures: dict[str, Path | None] = {}
     for n in view.sizes:
@@ -279,6 +316,7 @@ def build(results: Results, figures: dict[str, Path | None]) -> str:
                  "use the last quarter of the episodes, after it."),
         *section("1. Consensus, or each agent alone", consensus_table(view)),
         *section("2. A malicious agent", attack_table(view)),
+        *greedy_section(d),
     ]
     for n in view.sizes:
         parts += [f"## Figures, {n} agents", "",
