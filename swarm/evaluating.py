@@ -179,6 +179,18 @@ class Played:
 
         return yardstick(self.cfg, self.starts if self.cfg.env == "grid" else None, agents)
 
+    def team_score(self) -> np.ndarray | None:
+        """Each episode's team return normalised by the world's yardsticks (None where it has none)."""
+        stick = self.yardstick()
+        return None if stick is None else stick.score(self.team)
+
+    def helpers_score(self) -> np.ndarray | None:
+        """The same of the cooperative agents alone (the team's where every agent is cooperative)."""
+        if not self.mixed:
+            return self.team_score()
+        stick = self.yardstick(self.helpers)
+        return None if stick is None else stick.score(self.helpers_return())
+
 
 def config_of(run: Path):
     """The resolved configuration of a run directory, or one error line naming its file."""
@@ -230,7 +242,7 @@ def evaluate_study(study: Path, episodes: int, greedy: bool, seed: int, cooperat
     runs = sorted(d for d in (study / "runs").iterdir() if (d / "config.yaml").is_file())
     if not runs:
         fail(f"{study}: no runs in {study / 'runs'} yet; swarm reproduce --out {study} runs them")
-    rows, figures, left_out = [], {}, []
+    rows, left_out = [], []
     for run in runs:
         cfg = config_of(run)
         after, _ = latest_networks(run, cfg.agents)
@@ -238,20 +250,16 @@ def evaluate_study(study: Path, episodes: int, greedy: bool, seed: int, cooperat
             left_out.append(f"{run.name} ({'no networks yet' if after < 0 else f'after {after} of {cfg.episodes}'})")
             continue
         played = measure(run, cfg, episodes, greedy, seed, cooperative)
-        team_stick, own_stick = played.yardstick(), played.yardstick(played.helpers) if played.mixed else None
-        score = None if team_stick is None else team_stick.score(played.team)
-        own = score if not played.mixed else (None if own_stick is None else own_stick.score(played.helpers_return()))
         m = SEED_SUFFIX.search(run.name)
         configuration = run.name[: m.start()] if m else run.name
         rows.append({"run": run.name, "configuration": configuration, "seed": cfg.seed, "networks_after": played.after,
                      "episodes": episodes, "greedy": greedy, "evaluation_seed": seed,
                      **dict(zip(("team_return", "team_return_low", "team_return_high"), bounds(played.team))),
-                     **dict(zip(("score", "score_low", "score_high"), bounds(score))),
+                     **dict(zip(("score", "score_low", "score_high"), bounds(played.team_score()))),
                      "cooperative_agents": " ".join(map(str, played.helpers)),
                      "cooperative_return": float(played.helpers_return().mean()),
-                     **dict(zip(("cooperative_score", "cooperative_score_low", "cooperative_score_high"), bounds(own)))})
-        figures.setdefault(configuration, []).append(
-            (float(own.mean()), "score") if own is not None else (float(played.helpers_return().mean()), "return"))
+                     **dict(zip(("cooperative_score", "cooperative_score_low", "cooperative_score_high"),
+                                bounds(played.helpers_score())))})
     if not rows:
         fail(f"{study}: no run has finished yet ({len(left_out)} begun); evaluate one as it goes: swarm evaluate "
              f"{study / 'runs' / runs[0].name}")
@@ -269,6 +277,10 @@ def evaluate_study(study: Path, episodes: int, greedy: bool, seed: int, cooperat
         typer.echo(f"left out, not finished: {', '.join(left_out)}")
     typer.echo("each configuration over its seeds: the mean of its runs' figures above (the cooperative agents' score, "
                "else their return), the 95 % interval over the seeds (Student t)")
+    figures: dict[str, list[tuple[float, str]]] = {}  # configuration -> its runs' (figure, its name)
+    for r in rows:
+        figures.setdefault(r["configuration"], []).append(
+            (r["cooperative_score"], "score") if r["cooperative_score"] != "" else (r["cooperative_return"], "return"))
     width = max(len(c) for c in figures)
     for configuration, values in figures.items():
         seeds = "seed" if len(values) == 1 else "seeds"
@@ -374,5 +386,4 @@ def evaluate(
         return
     typer.echo(f"normalised score {interval(stick.score(played.team), 3)} (random 0, {stick.best_name} 1; {stick.source})")
     if played.mixed:
-        own = played.yardstick(helpers)
-        typer.echo(f"cooperative agents' score {interval(own.score(played.helpers_return()), 3)}")
+        typer.echo(f"cooperative agents' score {interval(played.helpers_score(), 3)}")

@@ -66,6 +66,10 @@ class WorldView:
         """The sharings to tell apart under ``aggregator``: [None] where there is one (or none)."""
         return self.shares if self.multi and aggregator != "none" else [None]
 
+    def settings(self):
+        """Every (aggregator, sharing) a table has a row for, in order."""
+        return ((agg, sh) for agg in self.aggregators for sh in self.sharings(agg))
+
     def tag(self, sharing: Sharing | None) -> str:
         """``, shared actors``: what a label adds for a sharing (nothing where there is one)."""
         return "" if sharing is None else f", {sharing_label(sharing)}"
@@ -121,13 +125,12 @@ def consensus_share_rows(view: WorldView, agents: int, measure, digits: int, wha
     alone (only where the study ran the kind under ``none`` too)."""
     rows = []
     for kind in view.kinds:
-        for agg in (a for a in view.aggregators if a != "none"):
-            for sh in view.sharings(agg):
-                d = view.harm_through_consensus(kind, agg, agents, measure, sh)
-                if d is not None:
-                    rows.append([str(agents), f"{view.malicious(kind)}: its harm to the other agents' {what} under "
-                                 f"{agg}{view.tag(sh)} minus its harm under none (what consensus adds)", fmt_diff(d, digits),
-                                 verdict(d, "consensus adds to it", "consensus lessens it")])
+        for agg, sh in ((a, sh) for a, sh in view.settings() if a != "none"):
+            d = view.harm_through_consensus(kind, agg, agents, measure, sh)
+            if d is not None:
+                rows.append([str(agents), f"{view.malicious(kind)}: its harm to the other agents' {what} under "
+                             f"{agg}{view.tag(sh)} minus its harm under none (what consensus adds)", fmt_diff(d, digits),
+                             verdict(d, "consensus adds to it", "consensus lessens it")])
     return rows
 
 
@@ -165,21 +168,19 @@ def lead_table(view: WorldView) -> Table:
                              fmt_diff(d, 2), verdict(d, "consensus hurts", "consensus helps")])
         rows += actor_share_rows(view, n)
         for kind in view.kinds:
-            for agg in view.aggregators:
-                for sh in view.sharings(agg):
-                    attack = diff(view.group("cooperative", agg, n, sh), view.group(kind, agg, n, sh),
-                                  m.late_reward(view.others(n)))
-                    if attack is not None:
-                        rows.append([str(n), f"{view.malicious(kind)} under {agg}{view.tag(sh)}: the other agents' reward, "
-                                     "with minus without", fmt_diff(attack, 2), verdict(attack, "it lowers it", "it raises it")])
+            for agg, sh in view.settings():
+                attack = diff(view.group("cooperative", agg, n, sh), view.group(kind, agg, n, sh),
+                              m.late_reward(view.others(n)))
+                if attack is not None:
+                    rows.append([str(n), f"{view.malicious(kind)} under {agg}{view.tag(sh)}: the other agents' reward, "
+                                 "with minus without", fmt_diff(attack, 2), verdict(attack, "it lowers it", "it raises it")])
         rows += consensus_share_rows(view, n, m.late_reward(view.others(n)), 2, "reward")
     return header, rows
 
 
 def learning_table(view: WorldView) -> Table:
     return learning_rows(("Agents", "Aggregator"), ((str(n), f"{agg}{view.tag(sh)}", view.group("cooperative", agg, n, sh))
-                                                    for n in view.sizes for agg in view.aggregators
-                                                    for sh in view.sharings(agg)),
+                                                    for n in view.sizes for agg, sh in view.settings()),
                          plateau="plateau reached at episode", curve=view.cooperative_curve, digits=2)
 
 
@@ -187,7 +188,7 @@ def consensus_table(view: WorldView) -> Table:
     header = ["Agents", "Aggregator", "Seeds", "Team reward (last quarter)", *view.measures, "disagreement (critic)"]
     rows = []
     for n in view.sizes:
-        for agg, sh in ((a, sh) for a in view.aggregators for sh in view.sharings(a)):
+        for agg, sh in view.settings():
             g = view.group("cooperative", agg, n, sh)
             if g is None:
                 continue
@@ -205,7 +206,7 @@ def attack_table(view: WorldView) -> Table:
     for n in view.sizes:
         o = view.others(n)
         for kind in view.kinds:
-            for agg, sh in ((a, sh) for a in view.aggregators for sh in view.sharings(a)):
+            for agg, sh in view.settings():
                 g = view.group(kind, agg, n, sh)
                 if g is None:
                     continue
@@ -277,8 +278,8 @@ def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
             (f"{agg}{view.tag(sh)}", view.group("cooperative", agg, n, sh),
              {"field": "rewards",
               "colour": (AGGREGATOR_COLOURS if sh in (None, PRIVATE) else SHARED_COLOURS).get(agg, "tab:green")})
-            for agg in view.aggregators for sh in view.sharings(agg)])]
-        for agg, sh in ((a, sh) for a in view.aggregators for sh in view.sharings(a)):
+            for agg, sh in view.settings()])]
+        for agg, sh in view.settings():
             if agg == "none" and not any(view.group(kind, agg, n) for kind in view.kinds):
                 continue  # (no consensus and no attack under it: the first panel has its curve)
             panels.append((f"{n} agents, {agg}{view.tag(sh)}", "the other agents' reward per episode", [
@@ -286,8 +287,8 @@ def write_figures(view: WorldView, out: Path) -> dict[str, Path | None]:
                 for mode in view.modes]))
         figures[f"learning_{n}"] = figure_curves(panels, f"Reward per episode, {n} agents", out / f"learning_{n}.png",
                                                columns=min(3, len(panels)))  # (no empty panel beside two)
-        rows = [(f"{mode}, {agg}{view.tag(sh)}", view.group(mode, agg, n, sh)) for agg in view.aggregators
-                for sh in view.sharings(agg) for mode in view.modes if view.group(mode, agg, n, sh) is not None]
+        rows = [(f"{mode}, {agg}{view.tag(sh)}", view.group(mode, agg, n, sh)) for agg, sh in view.settings()
+                for mode in view.modes if view.group(mode, agg, n, sh) is not None]
         figures[f"paths_{n}"] = figure_paths(rows, f"The agents' paths in sample episodes, {n} agents", out / f"paths_{n}.png")
         first = view.sharings("metropolis")[0]
         figures[f"episode_{n}"] = gif_episode(
